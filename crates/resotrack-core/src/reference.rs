@@ -1,0 +1,69 @@
+//! The sinusoidal reference of eq. (9): x_ref(t) = A(t) sin(Σ_{τ≤t} ω̂(τ) Ts),
+//! the phase accumulated from the frequency in use and wrapped to [−π, π) so that
+//! hours of running lose no precision, the amplitude ramped from 0 to A_x.
+
+use core::f64::consts::PI;
+
+/// Shape of the amplitude ramp from 0 to A_x.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ramp {
+    /// A(t) = A_x · t / T (the paper's "progressively increased").
+    Linear,
+    /// A(t) = A_x · (1 − cos(π t / T)) / 2: no kink at either end, so no start-up transient.
+    RaisedCosine,
+}
+
+/// The reference generator: amplitude `amplitude` in V reached after `ramp_samples`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reference {
+    amplitude: f64,
+    ramp_samples: u64,
+    ramp: Ramp,
+    phase: f64,
+    t: u64,
+}
+
+impl Reference {
+    /// A reference of amplitude A_x = `amplitude` (V) ramped over `ramp_samples` samples.
+    pub const fn new(amplitude: f64, ramp_samples: u64, ramp: Ramp) -> Self {
+        Self {
+            amplitude,
+            ramp_samples,
+            ramp,
+            phase: 0.0,
+            t: 0,
+        }
+    }
+
+    /// The amplitude at sample `t` (V).
+    #[inline]
+    pub fn amplitude_at(&self, t: u64) -> f64 {
+        if t >= self.ramp_samples {
+            return self.amplitude;
+        }
+        let s = t as f64 / self.ramp_samples as f64;
+        match self.ramp {
+            Ramp::Linear => self.amplitude * s,
+            Ramp::RaisedCosine => self.amplitude * 0.5 * (1.0 - libm::cos(PI * s)),
+        }
+    }
+
+    /// Advances the phase by ω·Ts (ω in rad/s, Ts in s) and returns x_ref(t) in V.
+    #[inline]
+    pub fn next(&mut self, omega: f64, ts: f64) -> f64 {
+        let mut ph = self.phase + omega * ts;
+        if ph >= PI {
+            ph -= 2.0 * PI;
+        } else if ph < -PI {
+            ph += 2.0 * PI;
+        }
+        self.phase = ph;
+        self.t += 1;
+        self.amplitude_at(self.t) * libm::sin(ph)
+    }
+
+    /// The accumulated phase, wrapped to [−π, π), in rad.
+    pub fn phase(&self) -> f64 {
+        self.phase
+    }
+}

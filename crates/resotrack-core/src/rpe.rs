@@ -1,0 +1,300 @@
+//! Recursive prediction-error identification of the output-error model, eqs. (4)-(7).
+//!
+//! Model (6): G(z, θ) = (b1 z⁻¹ + b2 z⁻² [+ b3 z⁻³]) / (1 + f1 z⁻¹ + f2 z⁻² + f3 z⁻³),
+//! θ = (b1, b2, [b3,] f1, f2, f3). `N` is the number of parameters: 6 (nb = 3) or
+//! 5 (nb = 2, the paper's footnote 3 with b3 = 0).
+//!
+//! One step at sample t, from θ(t-1), u(t-1) and x(t):
+//! - predictor and gradient through the state space (5) of [G; ∂G/∂θ]:
+//!   x̂(t) = Σ bᵢ u(t-i) − Σ fᵢ x̂(t-i),
+//!   ψ_bᵢ(t) = (q⁻ⁱ u / F)(t), ψ_fᵢ(t) = −(q⁻ⁱ x̂ / F)(t);
+//! - covariance P = R⁻¹ by the matrix-inversion lemma applied to (7):
+//!   P(t) = [P − Pψψᵀ P / (λ + ψᵀPψ)] / λ, computed on one triangle and mirrored;
+//! - update (4): θ̂(t) = θ̂(t-1) + P(t) ψ(t) (x(t) − x̂(t)), with P(t)ψ = Pψ / (λ + ψᵀPψ);
+//! - the guard: if F(θ̂(t)) is not stable, θ̂(t) = θ̂(t-1).
+
+use crate::error::{all_finite, finite, Error};
+use crate::pole::is_stable;
+use nalgebra::{SMatrix, SVector};
+
+/// Tuning of the recursion: the paper's two numbers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RpeConfig {
+    /// Forgetting factor λ, 0 < λ ≤ 1 (the paper: 0.99998).
+    pub lambda: f64,
+    /// Initial covariance P(0) = p0·I, p0 > 0 (the paper's R(0) = 0.01 I, so p0 = 100).
+    pub p0: f64,
+}
+
+impl RpeConfig {
+    /// The paper's tuning: λ = 0.99998, P(0) = 100 I.
+    pub const PAPER: Self = Self::new(0.99998, 100.0);
+
+    /// A configuration; check it with [`RpeConfig::validate`].
+    pub const fn new(lambda: f64, p0: f64) -> Self {
+        Self { lambda, p0 }
+    }
+
+    /// Refuses λ outside (0, 1] and p0 ≤ 0, naming the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        let l = finite("forgetting_factor", self.lambda)?;
+        if !(l > 0.0 && l <= 1.0) {
+            return Err(Error::OutOfRange {
+                field: "forgetting_factor",
+                expected: "in (0, 1]",
+            });
+        }
+        if !(finite("initial_covariance", self.p0)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "initial_covariance",
+                expected: "> 0",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What [`RpeOe::reset`] does with θ̂.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResetTheta {
+    /// Keep the current estimate θ̂(t).
+    Keep,
+    /// Restore the initial estimate θ̂(0).
+    Initial,
+}
+
+/// Filter histories of the state space (5): the last three values of u, x̂, u/F, x̂/F.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct History {
+    u: [f64; 3],
+    xhat: [f64; 3],
+    uf: [f64; 3],
+    xf: [f64; 3],
+}
+
+/// The OE version of RPE, exactly as eqs. (4)-(7) of the paper.
+///
+/// ```
+/// use resotrack_core::rpe::{RpeOe, RpeConfig};
+/// let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+/// let mut est = RpeOe::<6>::new(theta0, RpeConfig::PAPER).unwrap();
+/// let xhat = est.step(0.0, 0.01).unwrap();
+/// assert_eq!(xhat, 0.0); // x̂(0) = 0: all histories start at zero
+/// assert!(est.step(f64::NAN, 0.0).is_err()); // refused, nothing changed
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct RpeOe<const N: usize> {
+    cfg: RpeConfig,
+    theta0: SVector<f64, N>,
+    theta: SVector<f64, N>,
+    p: SMatrix<f64, N, N>,
+    hist: History,
+    last_error: f64,
+    rejected: u64,
+}
+
+impl<const N: usize> RpeOe<N> {
+    const NB: usize = N - 3;
+    const ORDER_OK: () = assert!(
+        N == 5 || N == 6,
+        "RpeOe<N>: N must be 5 (nb = 2) or 6 (nb = 3)"
+    );
+
+    /// A new estimator at θ̂(0) = `theta0`, P(0) = p0·I, all histories zero.
+    ///
+    /// Refuses a bad configuration, a non-finite θ0 and an unstable F(θ0).
+    pub fn new(theta0: [f64; N], cfg: RpeConfig) -> Result<Self, Error> {
+        #[allow(clippy::let_unit_value)]
+        let () = Self::ORDER_OK;
+        cfg.validate()?;
+        all_finite("theta0", &theta0)?;
+        let f = [theta0[N - 3], theta0[N - 2], theta0[N - 1]];
+        if !is_stable(&f) {
+            return Err(Error::Unstable("theta0"));
+        }
+        let theta0 = SVector::from(theta0);
+        Ok(Self {
+            cfg,
+            theta0,
+            theta: theta0,
+            p: SMatrix::identity() * cfg.p0,
+            hist: History::default(),
+            last_error: 0.0,
+            rejected: 0,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> RpeConfig {
+        self.cfg
+    }
+    /// The current estimate θ̂(t) = (b…, f1, f2, f3).
+    pub fn theta(&self) -> &SVector<f64, N> {
+        &self.theta
+    }
+    /// The initial estimate θ̂(0).
+    pub fn theta0(&self) -> &SVector<f64, N> {
+        &self.theta0
+    }
+    /// The denominator coefficients (f1, f2, f3) of θ̂(t).
+    pub fn f(&self) -> [f64; 3] {
+        [self.theta[N - 3], self.theta[N - 2], self.theta[N - 1]]
+    }
+    /// The covariance P(t) = R(t)⁻¹ (symmetric by construction).
+    pub fn covariance(&self) -> &SMatrix<f64, N, N> {
+        &self.p
+    }
+    /// The last prediction error ε(t) = x(t) − x̂(t), in V.
+    pub fn last_error(&self) -> f64 {
+        self.last_error
+    }
+    /// How many updates the stability guard (or a non-finite result) has rejected.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    /// Re-initialises P = p0·I and the filter states (x̂ = 0, ψ = 0); θ̂ as `theta` says.
+    pub fn reset(&mut self, theta: ResetTheta) {
+        self.p = SMatrix::identity() * self.cfg.p0;
+        self.hist = History::default();
+        self.last_error = 0.0;
+        if theta == ResetTheta::Initial {
+            self.theta = self.theta0;
+        }
+    }
+
+    /// One sample of the recursion: `u_prev` = u(t-1) in V, `x` = x(t) in V.
+    /// Returns the a-priori prediction x̂(t) in V.
+    ///
+    /// Non-finite input is refused with the state unchanged. An update whose
+    /// F(θ̂(t)) is unstable keeps θ̂(t-1) (the paper's guard); one whose θ̂ or P
+    /// would not be finite keeps θ̂(t-1) and P(t-1).
+    #[inline]
+    pub fn step(&mut self, u_prev: f64, x: f64) -> Result<f64, Error> {
+        finite("u_prev", u_prev)?;
+        finite("x", x)?;
+        Ok(self.step_finite(u_prev, x))
+    }
+
+    /// [`RpeOe::step`] for inputs already known to be finite (the closed loop's path).
+    #[inline]
+    pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64) -> f64 {
+        let th = self.theta;
+        let (f1, f2, f3) = (th[N - 3], th[N - 2], th[N - 1]);
+        let h = self.hist;
+
+        // State space (5) with θ̂(t-1): shift in u(t-1), filter by 1/F.
+        let u = [u_prev, h.u[0], h.u[1]];
+        let mut xhat = -f1 * h.xhat[0] - f2 * h.xhat[1] - f3 * h.xhat[2];
+        for i in 0..Self::NB {
+            xhat += th[i] * u[i];
+        }
+        let uf0 = u_prev - f1 * h.uf[0] - f2 * h.uf[1] - f3 * h.uf[2];
+        let xf0 = h.xhat[0] - f1 * h.xf[0] - f2 * h.xf[1] - f3 * h.xf[2];
+        let uf = [uf0, h.uf[0], h.uf[1]];
+        let xf = [xf0, h.xf[0], h.xf[1]];
+        let mut psi = SVector::<f64, N>::zeros();
+        for i in 0..Self::NB {
+            psi[i] = uf[i];
+        }
+        for j in 0..3 {
+            psi[Self::NB + j] = -xf[j];
+        }
+        let eps = x - xhat;
+
+        self.update(&psi, eps);
+        self.hist = History {
+            u,
+            xhat: [xhat, h.xhat[0], h.xhat[1]],
+            uf,
+            xf,
+        };
+        self.last_error = eps;
+        xhat
+    }
+
+    /// Eqs. (4) and (7) with the matrix-inversion lemma, upper triangle mirrored.
+    #[inline]
+    fn update(&mut self, psi: &SVector<f64, N>, eps: f64) {
+        let lambda = self.cfg.lambda;
+        let p = &self.p;
+        let pp: SVector<f64, N> = p * psi;
+        let denom = lambda + psi.dot(&pp);
+        if !(denom > 0.0 && denom.is_finite() && eps.is_finite()) {
+            self.rejected += 1;
+            return;
+        }
+        let inv = 1.0 / denom;
+        let k = pp * inv; // P(t) ψ(t)
+        let theta = self.theta + k * eps;
+        let inv_l = 1.0 / lambda;
+        let mut pn = SMatrix::<f64, N, N>::zeros();
+        let mut ok = theta.iter().all(|v| v.is_finite());
+        for j in 0..N {
+            for i in 0..=j {
+                let v = (p[(i, j)] - k[i] * pp[j]) * inv_l;
+                ok &= v.is_finite();
+                pn[(i, j)] = v;
+                pn[(j, i)] = v;
+            }
+        }
+        if !ok {
+            self.rejected += 1;
+            return;
+        }
+        self.p = pn;
+        if is_stable(&[theta[N - 3], theta[N - 2], theta[N - 1]]) {
+            self.theta = theta;
+        } else {
+            self.rejected += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const THETA0: [f64; 6] = [
+        -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
+    ];
+
+    #[test]
+    fn bad_config_is_refused() {
+        assert!(RpeOe::<6>::new(THETA0, RpeConfig::new(0.0, 100.0)).is_err());
+        assert!(RpeOe::<6>::new(THETA0, RpeConfig::new(1.01, 100.0)).is_err());
+        assert!(RpeOe::<6>::new(THETA0, RpeConfig::new(0.99, 0.0)).is_err());
+        let mut bad = THETA0;
+        bad[5] = 1.5;
+        assert_eq!(
+            RpeOe::<6>::new(bad, RpeConfig::PAPER).unwrap_err(),
+            Error::Unstable("theta0")
+        );
+    }
+
+    #[test]
+    fn refused_step_changes_nothing() {
+        let mut e = RpeOe::<6>::new(THETA0, RpeConfig::PAPER).unwrap();
+        for t in 0..100 {
+            e.step(libm::sin(t as f64), 0.1).unwrap();
+        }
+        let before = e.clone();
+        assert_eq!(e.step(f64::INFINITY, 0.0), Err(Error::NonFinite("u_prev")));
+        assert_eq!(e.step(0.0, f64::NAN), Err(Error::NonFinite("x")));
+        assert_eq!(e, before);
+    }
+
+    #[test]
+    fn covariance_stays_symmetric() {
+        let mut e =
+            RpeOe::<5>::new([0.1, 0.05, -1.2, 0.5, -0.1], RpeConfig::new(0.999, 10.0)).unwrap();
+        let mut s = 1u32;
+        for _ in 0..10_000 {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            let u = if s >> 31 == 1 { 1.0 } else { -1.0 };
+            e.step(u, 0.3 * u).unwrap();
+        }
+        let p = e.covariance();
+        assert_eq!(*p, p.transpose());
+    }
+}
