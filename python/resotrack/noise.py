@@ -1,0 +1,60 @@
+"""The bench's noise model v_x(t) (drawn in the Rust core, configured here).
+
+v_x = low-frequency part + white floor:
+
+- low-frequency part: standard deviation 0.0027 V with its content in
+  [0, 100] rad/s (the paper's identification result): unit white Gaussian
+  noise through a second-order Butterworth low-pass with cut-off 100 rad/s,
+  scaled to the stationary standard deviation ``sigma_lf``;
+- floor: white Gaussian noise of rms ``floor`` V (default 1e-4 V), the
+  broadband floor any real read-out has. Without it a band-pass around the
+  resonance would see noise-free data.
+
+Both are seeded; the same seed gives the same bits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+from . import _core
+from .plant import TS
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """sigma_lf: V (std of the low-frequency part); band: rad/s (its cut-off);
+    floor: V rms (the white floor)."""
+
+    sigma_lf: float = 0.0027
+    band: float = 100.0
+    floor: float = 1e-4
+
+    def __post_init__(self):
+        for name in ("sigma_lf", "band", "floor"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"noise {name}: must be finite and >= 0, got {v!r}")
+        if self.band <= 0 or self.band >= np.pi / TS:
+            raise ValueError(f"noise band: must be in (0, pi/Ts) rad/s, got {self.band!r}")
+
+    def core_args(self, ts: float = TS) -> dict:
+        """Keyword arguments of the core's noise source (filter, gain, warm-up)."""
+        b, a = signal.butter(2, self.band / (2 * np.pi), fs=1.0 / ts)
+        b, a = b / a[0], a / a[0]
+        h = signal.lfilter(b, a, np.r_[1.0, np.zeros(int(40 / (self.band * ts)))])
+        gain = self.sigma_lf / np.sqrt(np.sum(h**2))
+        return {
+            "lp_b": [float(v) for v in b],
+            "lp_a": [float(a[1]), float(a[2])],
+            "lp_gain": float(gain),
+            "floor_rms": float(self.floor),
+            "warmup": int(20 / (self.band * ts)),
+        }
+
+    def sample(self, n: int, seed: int, ts: float = TS) -> np.ndarray:
+        """The first n samples (V) the closed loop draws for ``seed``."""
+        return _core.noise_sequence(n, seed, **self.core_args(ts))

@@ -1,0 +1,121 @@
+"""Plain NumPy implementations of the paper's equations, written for clarity.
+
+These are the oracles the Rust core is tested against: no speed tricks, one
+sample at a time, the equations of the paper in the order the paper gives
+them. They are slow (tens of microseconds per sample); use them on short runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def f_is_stable(f) -> bool:
+    """True if all roots of z^3 + f1 z^2 + f2 z + f3 are strictly inside the unit circle."""
+    return bool(np.all(np.abs(np.roots(np.r_[1.0, f])) < 1.0))
+
+
+class OracleRpeOe:
+    """RPE for the output-error model G = B/F, eqs. (4)-(7), in plain NumPy.
+
+    theta = (b1..b_nb, f1, f2, f3). Step t takes u(t-1) and x(t):
+
+    - predictor (5)/(6) with theta(t-1):
+      xhat(t) = sum_i b_i u(t-i) - sum_i f_i xhat(t-i)
+    - gradient (5): psi_b_i(t) = [q^-i u / F](t),  psi_f_i(t) = -[q^-i xhat / F](t)
+    - R(t) = lambda R(t-1) + psi psi^T (7), used through P = R^-1 and the
+      matrix-inversion lemma: P(t) = (P - P psi psi^T P / (lambda + psi^T P psi)) / lambda
+    - theta(t) = theta(t-1) + P(t) psi(t) (x(t) - xhat(t))  (4)
+    - if F(theta(t)) is unstable, theta(t) = theta(t-1).
+    """
+
+    def __init__(self, theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3):
+        self.nb = nb
+        self.n = nb + 3
+        self.lam = float(forgetting_factor)
+        self.p0 = float(initial_covariance)
+        self.theta0 = np.array(theta0, dtype=float)
+        self.theta = self.theta0.copy()
+        self.P = self.p0 * np.eye(self.n)
+        self.reset_histories()
+
+    def reset_histories(self):
+        # Most recent first: u_hist[0] = u(t-1) after the shift, etc.
+        self.u_hist = np.zeros(3)
+        self.xhat_hist = np.zeros(3)   # xhat(t-1), xhat(t-2), xhat(t-3)
+        self.uf_hist = np.zeros(3)     # (u/F)(t-1), (u/F)(t-2), (u/F)(t-3)
+        self.xf_hist = np.zeros(3)     # (xhat/F)(t-1), ...
+
+    def reset(self, keep_theta=True):
+        self.P = self.p0 * np.eye(self.n)
+        self.reset_histories()
+        if not keep_theta:
+            self.theta = self.theta0.copy()
+
+    def step(self, u_prev, x):
+        nb = self.nb
+        b = self.theta[:nb]
+        f = self.theta[nb:]
+        # shift u(t-1) into the input history
+        self.u_hist = np.r_[u_prev, self.u_hist[:2]]
+        xhat = b @ self.u_hist[:nb] - f @ self.xhat_hist
+        # 1/F filtering of u and xhat, one new sample each
+        uf_new = u_prev - f @ self.uf_hist
+        xf_new = self.xhat_hist[0] - f @ self.xf_hist
+        self.uf_hist = np.r_[uf_new, self.uf_hist[:2]]
+        self.xf_hist = np.r_[xf_new, self.xf_hist[:2]]
+        psi = np.r_[self.uf_hist[:nb], -self.xf_hist]
+        eps = x - xhat
+        Ppsi = self.P @ psi
+        denom = self.lam + psi @ Ppsi
+        P_new = (self.P - np.outer(Ppsi, Ppsi) / denom) / self.lam
+        theta_new = self.theta + P_new @ psi * eps
+        self.P = P_new
+        if f_is_stable(theta_new[nb:]):
+            self.theta = theta_new
+        self.xhat_hist = np.r_[xhat, self.xhat_hist[:2]]
+        return xhat
+
+    def run(self, u, x):
+        """theta after each step, shape (N, n); step t uses u[t-1] (u[-1] = 0) and x[t]."""
+        out = np.empty((len(x), self.n))
+        for t in range(len(x)):
+            self.step(u[t - 1] if t > 0 else 0.0, x[t])
+            out[t] = self.theta
+        return out
+
+
+def resonance_frequency_roots(theta, ts):
+    """omega = arg(p)/ts (eq. 8) from numpy.roots, the complex pole with Im p > 0."""
+    r = np.roots(np.r_[1.0, np.asarray(theta)[-3:]])
+    c = r[r.imag > 0]
+    if len(c) == 0:
+        raise ValueError("theta: F(z) has no complex pole")
+    return float(np.angle(c[0]) / ts)
+
+
+def closed_loop(plant_ad, plant_bd, ctrl, x_ref, noise, rbs, u_limit, estimator=None):
+    """The loop of Fig. 5 sample by sample, for a fixed plant and a given reference.
+
+    plant_ad (3, 3), plant_bd (3,): the discrete plant, output the third state.
+    ctrl: (A, B, C, D) of the controller. x_ref, noise, rbs: arrays of length N (V).
+    Returns dict(u, x, eps) of arrays, and feeds (u(t-1), x(t)) to ``estimator``.
+    """
+    A, B, C, D = (np.asarray(m, dtype=float) for m in ctrl)
+    s = np.zeros(3)
+    xc = np.zeros(len(B))
+    n = len(x_ref)
+    u_out, x_out, e_out = np.empty(n), np.empty(n), np.empty(n)
+    u_prev = 0.0
+    for t in range(n):
+        x = s[2] + noise[t]
+        e = x_ref[t] - x
+        uc = C @ xc + D * e
+        xc = A @ xc + B * e
+        u = min(max(uc + rbs[t], -u_limit), u_limit)
+        if estimator is not None:
+            estimator.step(u_prev, x)
+        s = plant_ad @ s + plant_bd * u
+        u_prev = u
+        u_out[t], x_out[t], e_out[t] = u, x, e
+    return {"u": u_out, "x": x_out, "eps": e_out}

@@ -1,0 +1,255 @@
+"""The simulated test bench: the loop of Fig. 5 driven block by block.
+
+The per-sample loop (plant, noise, reference, controller, RBS, estimator, pole
+read-out) runs in the Rust core, one block of at most 10 ms per call. Between
+blocks Python moves the plant's resonance along the thermal profile. Outputs
+stream into per-block traces (min/max of u and eps, the frequencies), so an
+hour of simulated time never holds an array per sample.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from . import _core
+from .controller import DiscreteController, shipped
+from .noise import NoiseModel
+from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
+from .thermal import Profile, constant
+
+MODES = ("fixed", "oracle", "adaptive")
+
+
+@dataclass(frozen=True)
+class Tracker:
+    """How the adaptive loop estimates the resonance (the paper's scheme by default).
+
+    forgetting_factor : lambda of eq. (7).
+    initial_covariance : p0, P(0) = p0 I (the paper's R(0) = 0.01 I).
+    reset_period_s : re-initialise the estimator every so many s (None: never). The paper: 30 s.
+    reset_keep_theta : a re-initialisation keeps theta (True) or restores the nominal model.
+    readout_period_s : read omega_hat from theta every so many s. The paper: 15 s
+        (15 s after each re-initialisation and just before the next: a staircase).
+    omega_min, omega_max : a read omega_hat is used only inside this interval, rad/s
+        (the paper: no interval).
+    """
+
+    name: str = "paper"
+    forgetting_factor: float = 0.99998
+    initial_covariance: float = 100.0
+    reset_period_s: float | None = 30.0
+    reset_keep_theta: bool = True
+    readout_period_s: float = 15.0
+    omega_min: float = 0.0
+    omega_max: float = math.pi / TS
+
+
+PAPER = Tracker()
+"""Section III of the paper: lambda = 0.99998, P(0) = 100 I, re-initialised every 30 s, read every 15 s."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """One simulated run.
+
+    profile : the chamber's temperature profile (°C against s).
+    mode : 'fixed' (reference at the nominal 72788.728864 rad/s, no RBS),
+        'oracle' (reference at the true omega_r(t), no RBS) or 'adaptive' (Fig. 5).
+    duration_s : simulated time, s (default: the profile's duration).
+    u_limit : actuator saturation, V. Default 10 V, a typical drive-electrode rail.
+    amplitude : A_x, V (0.5). ramp_s : its ramp from 0, s (4). ramp : 'raised-cosine' or 'linear'.
+    rbs_amplitude : the excitation r(t), V (0.02).
+    block_s : simulated time per core call, s (at most 0.01).
+    peaks_from_s : u_peak and eps_peak count from here, s (4).
+    omega_err_from_s : the frequency error counts from here, s (30).
+    """
+
+    profile: Profile = field(default_factory=lambda: constant(30.0, 70.0))
+    mode: str = "adaptive"
+    tracker: Tracker = PAPER
+    noise: NoiseModel = NoiseModel()
+    seed: int = 0
+    duration_s: float | None = None
+    u_limit: float = 10.0
+    amplitude: float = 0.5
+    ramp_s: float = 4.0
+    ramp: str = "raised-cosine"
+    rbs_amplitude: float = 0.02
+    block_s: float = 0.01
+    peaks_from_s: float = 4.0
+    omega_err_from_s: float = 30.0
+    plant: DriveMass = NOMINAL
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**64):
+            raise ValueError(f"seed: must be an integer in [0, 2**64), got {self.seed!r}")
+        d = self.duration
+        if not (math.isfinite(d) and d > 0):
+            raise ValueError(f"duration_s: must be finite and > 0 s, got {d!r}")
+        if not (0 < self.block_s <= 0.01 + 1e-12):
+            raise ValueError(f"block_s: must be in (0, 0.01] s, got {self.block_s!r}")
+        for name in ("u_limit", "amplitude", "ramp_s", "rbs_amplitude", "peaks_from_s", "omega_err_from_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+        if self.u_limit <= 0:
+            raise ValueError(f"u_limit: must be > 0 V, got {self.u_limit!r}")
+        tr = self.tracker
+        if tr.reset_period_s is not None and not (tr.reset_period_s > 0):
+            raise ValueError(f"reset_period_s: must be > 0 s or None, got {tr.reset_period_s!r}")
+        if not (tr.readout_period_s > 0):
+            raise ValueError(f"readout_period_s: must be > 0 s, got {tr.readout_period_s!r}")
+
+    @property
+    def duration(self) -> float:
+        return float(self.duration_s if self.duration_s is not None else self.profile.duration_s)
+
+
+def _samples(seconds: float, ts: float = TS) -> int:
+    return int(round(seconds / ts))
+
+
+def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> "_core.ClosedLoop":
+    """The Rust closed loop for ``cfg`` (at rest, nothing run yet)."""
+    k = controller or shipped()
+    plant0 = cfg.plant.with_omega_r(float(cfg.profile.omega_r(0.0)))
+    tr = cfg.tracker
+    na = cfg.noise.core_args(TS)
+    return _core.ClosedLoop(
+        ts=TS, xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf,
+        ctrl_a=k.A.tolist(), ctrl_b=k.B.tolist(), ctrl_c=k.C.tolist(), ctrl_d=float(k.D),
+        theta0=[float(v) for v in NOMINAL.theta(TS)],
+        forgetting_factor=tr.forgetting_factor, initial_covariance=tr.initial_covariance,
+        amplitude=cfg.amplitude, ramp_samples=_samples(cfg.ramp_s), ramp=cfg.ramp,
+        rbs_amplitude=cfg.rbs_amplitude, u_limit=cfg.u_limit, mode=cfg.mode,
+        omega_nominal=OMEGA_R_NOMINAL,
+        reset_period=0 if tr.reset_period_s is None else _samples(tr.reset_period_s),
+        reset_keep_theta=tr.reset_keep_theta, readout_period=_samples(tr.readout_period_s),
+        omega_min=tr.omega_min, omega_max=tr.omega_max,
+        peaks_from=_samples(cfg.peaks_from_s), omega_err_from=_samples(cfg.omega_err_from_s),
+        noise_lp_b=na["lp_b"], noise_lp_a=na["lp_a"], noise_lp_gain=na["lp_gain"],
+        noise_floor=na["floor_rms"], noise_warmup=na["warmup"], seed=cfg.seed,
+    )
+
+
+class Progress:
+    """A progress bar on stderr, shown only for runs that take more than a second."""
+
+    def __init__(self, total: float, label: str, enabled: bool = True, stream=None):
+        self.total, self.label, self.enabled = total, label, enabled
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+        self.last = self.t0
+        self.shown = False
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+        self.next_pct = 10
+
+    def update(self, done: float):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        el = now - self.t0
+        frac = done / self.total if self.total else 1.0
+        if not self.shown:
+            # Show once the run is known to last more than a second.
+            if el < 0.25 or (frac > 0 and el / frac < 1.0):
+                return
+            self.shown = True
+        if self.tty:
+            if now - self.last < 0.1 and frac < 1:
+                return
+            n = int(30 * frac)
+            eta = el / frac - el if frac > 0 else float("nan")
+            self.stream.write(f"\r{self.label} [{'#' * n}{'-' * (30 - n)}] {100 * frac:5.1f}% {el:5.1f} s, ~{eta:4.0f} s left")
+            self.stream.flush()
+        elif 100 * frac >= self.next_pct or frac >= 1:
+            self.stream.write(f"{self.label}: {100 * frac:3.0f}% ({el:.1f} s)\n")
+            self.next_pct = 10 * (int(100 * frac) // 10 + 1)
+        self.last = now
+
+    def close(self):
+        if self.enabled and self.shown and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+@dataclass
+class SimResult:
+    """Per-block traces (one row per block of ``block_s``) and the run's figures of merit.
+
+    t : block start times, s. u_min/u_max, eps_min/eps_max : V over each block.
+    omega_ref : frequency the reference was generated at, rad/s. omega_hat : the
+    estimate of the current theta (rad/s, NaN if none). omega_r : true resonance, rad/s.
+    temperature : °C. metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
+    omega_err_rms (rad/s, t >= 30 s), samples, wall_s and counters.
+    """
+
+    config: SimConfig
+    t: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    eps_min: np.ndarray
+    eps_max: np.ndarray
+    omega_ref: np.ndarray
+    omega_hat: np.ndarray
+    omega_r: np.ndarray
+    temperature: np.ndarray
+    metrics: dict
+
+    TRACES = ("t", "u_min", "u_max", "eps_min", "eps_max", "omega_ref", "omega_hat", "omega_r", "temperature")
+
+    def save_npz(self, path):
+        """Writes the traces and the metrics (as JSON text) to an .npz file."""
+        np.savez_compressed(path, **{k: getattr(self, k) for k in self.TRACES}, metrics=json.dumps(self.metrics))
+
+    def summary(self) -> dict:
+        """The JSON record: metrics plus the configuration that produced them."""
+        c = self.config
+        return {
+            **self.metrics,
+            "mode": c.mode,
+            "tracker": asdict(c.tracker) if c.mode == "adaptive" else None,
+            "profile": c.profile.name,
+            "duration_s": c.duration,
+            "seed": c.seed,
+            "noise": asdict(c.noise),
+            "u_limit": c.u_limit,
+        }
+
+
+def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None) -> SimResult:
+    """Runs ``cfg`` and returns its traces and metrics. Deterministic for a given seed."""
+    loop = build_loop(cfg, controller)
+    total = _samples(cfg.duration)
+    block = max(1, _samples(cfg.block_s))
+    nblocks = -(-total // block)
+    t = np.arange(nblocks) * block * TS
+    n_last = total - (nblocks - 1) * block
+    mid = t + 0.5 * block * TS
+    mid[-1] = t[-1] + 0.5 * n_last * TS
+    temperature = cfg.profile.temperature(mid)
+    omega_r = cfg.profile.omega_r(mid)
+    stats = np.empty((nblocks, 6))
+    bar = Progress(cfg.duration, f"simulate {cfg.mode}", enabled=progress)
+    t0 = time.perf_counter()
+    for i in range(nblocks):
+        n = block if i < nblocks - 1 else n_last
+        stats[i] = loop.run_block(n, float(omega_r[i]))
+        if i % 200 == 0 or i == nblocks - 1:
+            bar.update(min((i + 1) * block, total) * TS)
+    bar.close()
+    wall = time.perf_counter() - t0
+    m = dict(loop.metrics())
+    m["wall_s"] = wall
+    for k in ("u_peak", "eps_peak", "omega_err_peak", "omega_err_rms"):
+        m[k] = float(m[k])
+    return SimResult(cfg, t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
+                     omega_r, temperature, m)
