@@ -1,0 +1,191 @@
+"""The ``resotrack`` command: simulate the drive loop, run the paper's comparison.
+
+    resotrack simulate [--scenario nominal|thermal] [--profile FILE.csv] [--duration S]
+                       [--no-adapt | --oracle] [--noise-floor V] [--seed N] [--json FILE]
+    resotrack run [--out DIR]
+
+Errors are reported in one line on stderr (exit status 2), never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from . import scenarios
+from .thermal import ProfileError, ProfileWarning
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _seed(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not 0 <= v < 2**64:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2**64), got {v}")
+    return v
+
+
+def _nonneg(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
+    return v
+
+
+def _positive(text):
+    v = _nonneg(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return v
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="resotrack", description="Resonance tracking for MEMS gyroscope drive loops.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="simulate one run of the drive loop")
+    s.add_argument("--scenario", choices=sorted(scenarios.SCENARIOS), default="nominal",
+                   help="nominal: 70 s at 30 °C; thermal: 30 -> 70 °C at 0.05 °C/s")
+    s.add_argument("--profile", metavar="FILE.csv", help="temperature profile (header time_s,temperature_c) instead of the scenario's")
+    s.add_argument("--duration", type=_positive, metavar="S", help="simulated time, s (default: the profile's)")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--no-adapt", action="store_true", help="keep the reference at the nominal frequency")
+    g.add_argument("--oracle", action="store_true", help="generate the reference at the true omega_r(t) (no RBS)")
+    s.add_argument("--tracker", choices=sorted(scenarios.TRACKERS), default=scenarios.DEFAULT_TRACKER,
+                   help="estimation scheme of the adaptive loop")
+    s.add_argument("--noise-floor", type=_nonneg, default=1e-4, metavar="V", help="white read-out floor, V rms (1e-4)")
+    s.add_argument("--u-limit", type=_positive, default=10.0, metavar="V", help="actuator saturation, V (10)")
+    s.add_argument("--seed", type=_seed, default=0, metavar="N")
+    s.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    s.add_argument("--npz", metavar="FILE", help="write the per-block traces as .npz")
+    s.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    r = sub.add_parser("run", help="the thermal scenario with and without adaptation, side by side")
+    r.add_argument("--out", default="out", metavar="DIR", help="folder for figures and JSON (out)")
+    r.add_argument("--duration", type=_positive, metavar="S", help="simulated time, s (default: the profile's)")
+    r.add_argument("--noise-floor", type=_nonneg, default=1e-4, metavar="V")
+    r.add_argument("--seed", type=_seed, default=0, metavar="N")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    f = sub.add_parser("fig2", help="draw Fig. 2 (|G| and |K|) of the shipped controller")
+    f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
+    return p
+
+
+def _print_table(rows: dict, file=sys.stdout):
+    keys = [("u_peak", "V", "{:.4g}"), ("eps_peak", "V", "{:.4g}"), ("omega_err_peak", "rad/s", "{:.4g}"),
+            ("omega_err_rms", "rad/s", "{:.4g}"), ("saturated_samples", "", "{:d}"), ("wall_s", "s", "{:.2f}")]
+    w = max(12, *(len(k) for k in rows))
+    print(f"{'metric':<22}" + "".join(f"{k:>{w + 2}}" for k in rows), file=file)
+    for key, unit, fmt in keys:
+        label = f"{key} ({unit})" if unit else key
+        cells = []
+        for m in rows.values():
+            v = m.get(key)
+            cells.append(f"{'-' if v is None else fmt.format(v):>{w + 2}}")
+        print(f"{label:<22}" + "".join(cells), file=file)
+
+
+def _simulate(args):
+    from .figures import plot_omega, plot_runs
+    from .simulation import simulate
+
+    mode = "fixed" if args.no_adapt else "oracle" if args.oracle else "adaptive"
+    cfg = scenarios.make_config(args.scenario, args.profile, args.duration, mode, args.noise_floor, args.seed,
+                                args.tracker, u_limit=args.u_limit)
+    cfg.profile.check()
+    res = simulate(cfg, progress=not args.quiet)
+    summary = res.summary()
+    _print_table({mode: summary})
+    if args.json:
+        _write(args.json, json.dumps(summary, indent=2) + "\n")
+    if args.npz:
+        Path(args.npz).parent.mkdir(parents=True, exist_ok=True)
+        res.save_npz(args.npz)
+    if args.figures:
+        d = Path(args.figures)
+        plot_runs({mode: res}, d / f"{mode}.png", title=f"{cfg.profile.name}, {mode}")
+        plot_omega(res, d / f"{mode}-omega.png", title=f"{cfg.profile.name}, {mode}")
+    return 0
+
+
+def _write(path, text):
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(text)
+
+
+def _run(args):
+    from .figures import plot_omega, plot_runs
+    from .simulation import simulate
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = {
+        "fixed": dict(mode="fixed"),
+        scenarios.DEFAULT_TRACKER: dict(mode="adaptive", tracker=scenarios.DEFAULT_TRACKER),
+        "oracle": dict(mode="oracle"),
+    }
+    cfgs = {k: scenarios.make_config("thermal", None, args.duration, noise_floor=args.noise_floor, seed=args.seed, **v)
+            for k, v in runs.items()}
+    t0 = time.perf_counter()
+    print(f"thermal scenario: {next(iter(cfgs.values())).profile.name}, "
+          f"{next(iter(cfgs.values())).duration:g} s simulated, seed {args.seed}", file=sys.stderr)
+    # The core releases the GIL inside each block, so the runs share both cores.
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futs = {k: pool.submit(simulate, c, not args.quiet) for k, c in cfgs.items()}
+        results = {k: f.result() for k, f in futs.items()}
+    summaries = {k: r.summary() for k, r in results.items()}
+    _print_table(summaries)
+    print(f"(paper's nominal performance: u_peak 0.2 V, eps_peak 0.015 V; wall time {time.perf_counter() - t0:.1f} s)")
+    _write(out / "run.json", json.dumps(summaries, indent=2) + "\n")
+    plot_runs(results, out / "thermal.png", title="thermal scenario: fixed reference, paper's scheme, oracle")
+    for k in results:
+        if k != "fixed":
+            plot_omega(results[k], out / f"thermal-omega-{k}.png", title=f"thermal scenario, {k}")
+    print(f"figures and run.json in {out}/")
+    return 0
+
+
+def _fig2(args):
+    from .figures import plot_fig2
+
+    plot_fig2(args.out)
+    print(args.out)
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"resotrack: warning: {message}", file=sys.stderr)
+
+    warnings.showwarning = show
+    try:
+        return {"simulate": _simulate, "run": _run, "fig2": _fig2}[args.command](args)
+    except (ValueError, ProfileError, OSError, CliError) as e:
+        print(f"resotrack: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("resotrack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
