@@ -1,0 +1,111 @@
+//! Property tests of the core's facts: bad input never panics and changes nothing,
+//! P stays symmetric, the pole solver finds the pole it was built from, the
+//! controller realises its transfer function.
+
+use nalgebra::Complex;
+use proptest::prelude::*;
+use resotrack_core::controller::Controller;
+use resotrack_core::pole::{closed_form_pole, complex_pole, is_stable, resonance_frequency, unit_pole};
+use resotrack_core::rpe::{RpeConfig, RpeOe};
+
+fn cubic(r: f64, ang: f64, p: f64) -> [f64; 3] {
+    let a1 = -2.0 * r * ang.cos();
+    let a0 = r * r;
+    [a1 - p, a0 - p * a1, -p * a0]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn pole_solver_recovers_the_pole(r in 0.3f64..0.99999, ang in 0.05f64..3.0, p in -0.95f64..0.95,
+                                     w0 in 0.0f64..196000.0) {
+        let f = cubic(r, ang, p);
+        prop_assert!(is_stable(&f));
+        let z = complex_pole(&f, unit_pole(w0, 1.6e-5)).unwrap();
+        let want = Complex::new(r * ang.cos(), r * ang.sin());
+        prop_assert!((z - want).norm_sqr() < 1e-18, "{} vs {}", z, want);
+        let zc = closed_form_pole(&f).unwrap();
+        prop_assert!((zc - want).norm_sqr() < 1e-18);
+        let (w, _) = resonance_frequency(&f, 1.6e-5, unit_pole(w0, 1.6e-5)).unwrap();
+        prop_assert!((w - ang / 1.6e-5).abs() < 1e-6 * ang / 1.6e-5);
+    }
+
+    #[test]
+    fn jury_agrees_with_roots(r in 0.0f64..1.5, ang in 0.05f64..3.0, p in -1.5f64..1.5) {
+        let f = cubic(r, ang, p);
+        let stable = r < 1.0 && p.abs() < 1.0;
+        // Away from the boundary the test is exact.
+        if (r - 1.0).abs() > 1e-9 && (p.abs() - 1.0).abs() > 1e-9 {
+            prop_assert_eq!(is_stable(&f), stable);
+        }
+    }
+
+    #[test]
+    fn bad_numbers_never_panic_and_change_nothing(u in prop::num::f64::ANY, x in prop::num::f64::ANY,
+                                                   steps in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0), 0..200)) {
+        let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+        let mut e = RpeOe::<6>::new(theta0, RpeConfig::PAPER).unwrap();
+        for (a, b) in steps {
+            e.step(a, b).unwrap();
+        }
+        let before = e.clone();
+        match e.step(u, x) {
+            Ok(_) => {
+                prop_assert!(u.is_finite() && x.is_finite());
+                // Whatever the numbers, nothing non-finite is ever stored.
+                prop_assert!(e.theta().iter().all(|v| v.is_finite()));
+                prop_assert!(e.covariance().iter().all(|v| v.is_finite()));
+            }
+            Err(_) => prop_assert_eq!(e, before),
+        }
+    }
+
+    #[test]
+    fn covariance_is_exactly_symmetric(lambda in 0.95f64..1.0, seed in any::<u32>()) {
+        let mut e = RpeOe::<5>::new([0.3, -0.2, -1.2, 0.6, -0.1], RpeConfig::new(lambda, 10.0)).unwrap();
+        let mut s = seed;
+        for _ in 0..2000 {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            let u = if s >> 31 == 1 { 1.0 } else { -1.0 };
+            e.step(u, 0.1 * u).unwrap();
+        }
+        let p = e.covariance();
+        prop_assert_eq!(*p, p.transpose());
+    }
+
+    #[test]
+    fn controller_from_tf_is_the_difference_equation(b in prop::collection::vec(-1.0f64..1.0, 1..5),
+                                                     a in prop::collection::vec(-0.2f64..0.2, 4),
+                                                     e in prop::collection::vec(-1.0f64..1.0, 50)) {
+        // Direct evaluation of a0 u(t) = sum b_i e(t-i) - sum a_i u(t-i) against the state space.
+        let mut den = vec![1.0];
+        den.extend_from_slice(&a);
+        let mut num = vec![0.0; den.len() - b.len()];
+        num.extend_from_slice(&b);
+        let mut k = Controller::<6>::from_tf(&num, &den).unwrap();
+        let mut us: Vec<f64> = Vec::new();
+        for t in 0..e.len() {
+            let mut u = 0.0;
+            for i in 0..num.len() {
+                if t >= i { u += num[i] * e[t - i]; }
+            }
+            for i in 1..den.len() {
+                if t >= i { u -= den[i] * us[t - i]; }
+            }
+            us.push(u);
+            let got = k.step(e[t]).unwrap();
+            prop_assert!((got - u).abs() <= 1e-12 * (1.0 + u.abs()), "t={} {} vs {}", t, got, u);
+        }
+    }
+}
+
+#[test]
+fn controller_rejects_bad_shapes() {
+    assert!(Controller::<4>::from_tf(&[1.0, 2.0, 3.0], &[1.0, 0.5]).is_err());
+    assert!(Controller::<4>::from_tf(&[1.0], &[0.0, 1.0]).is_err());
+    assert!(Controller::<4>::from_tf(&[1.0], &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]).is_err());
+    assert!(Controller::<4>::from_ss(&[1.0; 4], &[1.0], &[1.0, 1.0], 0.0, 2).is_err());
+    let mut k = Controller::<4>::from_tf(&[1.0], &[1.0]).unwrap();
+    assert!(k.step(f64::NAN).is_err());
+}
