@@ -38,6 +38,16 @@ class Tracker:
         (15 s after each re-initialisation and just before the next: a staircase).
     omega_min, omega_max : a read omega_hat is used only inside this interval, rad/s
         (the paper: no interval).
+    omega_rate_limit : largest change of the reference frequency, rad/s per s (the paper: none).
+    method : 'forgetting' (eq. 7) or 'kalman' (random-walk model of theta, as
+        MATLAB's recursiveOE 'kf'); for 'kalman', noise_variance r (V^2) and
+        drift_b, drift_f (random-walk variance per sample of each b and f parameter).
+    max_trace : bound on trace(P) (None: none).
+    guard : 'reject' (the paper: keep theta(t-1)) or 'project' (reflect unstable
+        roots into radius rho).
+    a_posteriori : a-posteriori prediction in the regressor (Ljung's RPE).
+    prefilter_band : (low, high) rad/s of a 2nd-order Butterworth band-pass L(q)
+        applied to u and x before the estimator (None: none).
     """
 
     name: str = "paper"
@@ -48,6 +58,38 @@ class Tracker:
     readout_period_s: float = 15.0
     omega_min: float = 0.0
     omega_max: float = math.pi / TS
+    omega_rate_limit: float = math.inf
+    method: str = "forgetting"
+    noise_variance: float = 1.0
+    drift_b: float = 0.0
+    drift_f: float = 0.0
+    max_trace: float | None = None
+    guard: str = "reject"
+    rho: float = 0.999999
+    a_posteriori: bool = False
+    prefilter_band: tuple | None = None
+
+    def prefilter_sections(self, ts: float = TS):
+        """The prefilter as biquad sections [(b0, b1, b2, a1, a2), ...], or None."""
+        if self.prefilter_band is None:
+            return None
+        lo, hi = self.prefilter_band
+        if not (0 < lo < hi < math.pi / ts):
+            raise ValueError(f"prefilter_band: must satisfy 0 < low < high < pi/Ts rad/s, got {self.prefilter_band!r}")
+        from scipy import signal
+
+        sos = signal.butter(2, [lo / (2 * math.pi), hi / (2 * math.pi)], btype="bandpass", fs=1.0 / ts, output="sos")
+        return [[float(r[0] / r[3]), float(r[1] / r[3]), float(r[2] / r[3]), float(r[4] / r[3]), float(r[5] / r[3])]
+                for r in sos]
+
+    def estimator_kwargs(self, ts: float = TS) -> dict:
+        """The keyword arguments of resotrack.RpeOe for this tracker."""
+        return dict(
+            forgetting_factor=self.forgetting_factor, initial_covariance=self.initial_covariance,
+            method=self.method, noise_variance=self.noise_variance, drift_b=self.drift_b,
+            drift_f=self.drift_f, max_trace=self.max_trace, guard=self.guard, rho=self.rho,
+            a_posteriori=self.a_posteriori, prefilter=self.prefilter_sections(ts),
+        )
 
 
 PAPER = Tracker()
@@ -127,13 +169,13 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
         ts=TS, xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf,
         ctrl_a=k.A.tolist(), ctrl_b=k.B.tolist(), ctrl_c=k.C.tolist(), ctrl_d=float(k.D),
         theta0=[float(v) for v in NOMINAL.theta(TS)],
-        forgetting_factor=tr.forgetting_factor, initial_covariance=tr.initial_covariance,
+        **tr.estimator_kwargs(TS),
         amplitude=cfg.amplitude, ramp_samples=_samples(cfg.ramp_s), ramp=cfg.ramp,
         rbs_amplitude=cfg.rbs_amplitude, u_limit=cfg.u_limit, mode=cfg.mode,
         omega_nominal=OMEGA_R_NOMINAL,
         reset_period=0 if tr.reset_period_s is None else _samples(tr.reset_period_s),
         reset_keep_theta=tr.reset_keep_theta, readout_period=_samples(tr.readout_period_s),
-        omega_min=tr.omega_min, omega_max=tr.omega_max,
+        omega_min=tr.omega_min, omega_max=tr.omega_max, omega_rate_limit=tr.omega_rate_limit,
         peaks_from=_samples(cfg.peaks_from_s), omega_err_from=_samples(cfg.omega_err_from_s),
         noise_lp_b=na["lp_b"], noise_lp_a=na["lp_a"], noise_lp_gain=na["lp_gain"],
         noise_floor=na["floor_rms"], noise_warmup=na["warmup"], seed=cfg.seed,

@@ -57,6 +57,8 @@ pub struct LoopConfig {
     pub omega_min: f64,
     /// See `omega_min`.
     pub omega_max: f64,
+    /// Largest change of the reference frequency, rad/s per s (∞: none; the paper: none).
+    pub omega_rate_limit: f64,
     /// u_peak and eps_peak count samples from here (the CLI: 4 s).
     pub peaks_from: u64,
     /// The frequency error counts samples from here (the CLI: 30 s).
@@ -90,6 +92,9 @@ impl LoopConfig {
         }
         finite("omega_min", self.omega_min)?;
         finite("omega_max", self.omega_max)?;
+        if !(self.omega_rate_limit > 0.0) {
+            return Err(Error::OutOfRange { field: "omega_rate_limit", expected: "> 0 rad/s per s (or infinite)" });
+        }
         if !(self.omega_min < self.omega_max) {
             return Err(Error::OutOfRange {
                 field: "omega_max",
@@ -324,7 +329,8 @@ impl ClosedLoop {
         if cfg.readout_period > 0 && self.t % cfg.readout_period == 0 {
             match resonance_frequency(&self.estimator.f(), cfg.ts, self.pole) {
                 Ok((w, p)) if w >= cfg.omega_min && w <= cfg.omega_max => {
-                    self.omega_ref = w;
+                    let step = cfg.omega_rate_limit * cfg.readout_period as f64 * cfg.ts;
+                    self.omega_ref += (w - self.omega_ref).clamp(-step, step);
                     self.omega_hat = w;
                     self.pole = p;
                     m.readouts_used += 1;

@@ -155,6 +155,65 @@ pub fn resonance_frequency(
     Ok((libm::atan2(p.im, p.re) / ts, p))
 }
 
+/// The roots of F(z): one real root and a complex pair, or three real roots.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Roots {
+    /// A real root and the complex pole with Im p > 0 (its conjugate is the third root).
+    RealAndPair(f64, Complex<f64>),
+    /// Three real roots.
+    ThreeReal([f64; 3]),
+}
+
+/// All roots of z³ + f1 z² + f2 z + f3 in closed form (Cardano / Viète).
+pub fn roots(f: &[f64; 3]) -> Result<Roots, Error> {
+    all_finite("theta", f)?;
+    if let Ok(p) = closed_form_pole(f) {
+        let r = -f[2] / p.norm_sqr();
+        let r = if r.is_finite() { r } else { real_root(f).unwrap_or(0.0) };
+        return Ok(Roots::RealAndPair(r, p));
+    }
+    // Three real roots: Viète's trigonometric form of the depressed cubic.
+    let [a, b, c] = *f;
+    let p = b - a * a / 3.0;
+    let q = 2.0 * a * a * a / 27.0 - a * b / 3.0 + c;
+    let mut out = [-a / 3.0; 3];
+    if p < 0.0 {
+        let m = 2.0 * libm::sqrt(-p / 3.0);
+        let arg = (3.0 * q / (p * m)).clamp(-1.0, 1.0);
+        let phi = libm::acos(arg) / 3.0;
+        for (k, o) in out.iter_mut().enumerate() {
+            *o += m * libm::cos(phi - 2.0 * core::f64::consts::PI * k as f64 / 3.0);
+        }
+    }
+    Ok(Roots::ThreeReal(out))
+}
+
+/// Reflects every root of F on or outside the circle of radius `rho` (< 1) to
+/// radius min(1/|z|, rho), keeping its angle, and returns the new (f1, f2, f3):
+/// the stability projection used as an alternative to rejecting an update.
+pub fn project_stable(f: &[f64; 3], rho: f64) -> Result<[f64; 3], Error> {
+    let refl = |m: f64| if m >= rho { (1.0 / m).min(rho) } else { m };
+    Ok(match roots(f)? {
+        Roots::RealAndPair(r, p) => {
+            let rm = r.abs();
+            let r = if rm >= rho { r.signum() * refl(rm) } else { r };
+            let pm = libm::sqrt(p.norm_sqr());
+            let p = if pm >= rho { p * (refl(pm) / pm) } else { p };
+            let a1 = -2.0 * p.re;
+            let a0 = p.norm_sqr();
+            [a1 - r, a0 - r * a1, -r * a0]
+        }
+        Roots::ThreeReal(z) => {
+            let z = z.map(|v| if v.abs() >= rho { v.signum() * refl(v.abs()) } else { v });
+            [
+                -(z[0] + z[1] + z[2]),
+                z[0] * z[1] + z[0] * z[2] + z[1] * z[2],
+                -z[0] * z[1] * z[2],
+            ]
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -14,41 +14,129 @@
 //! - the guard: if F(θ̂(t)) is not stable, θ̂(t) = θ̂(t-1).
 
 use crate::error::{all_finite, finite, Error};
-use crate::pole::is_stable;
+use crate::pole::{is_stable, project_stable};
 use nalgebra::{SMatrix, SVector};
 
-/// Tuning of the recursion: the paper's two numbers.
+/// How the gain and the covariance P are updated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Gain {
+    /// The paper's eq. (7) with forgetting factor λ in (0, 1]:
+    /// P(t) = [P − Pψψᵀ P / (λ + ψᵀPψ)] / λ.
+    Forgetting {
+        /// λ, 0 < λ ≤ 1.
+        lambda: f64,
+    },
+    /// The Kalman-filter (random-walk) form, as the 'kf' method of MATLAB's
+    /// `recursiveOE`: θ₀ drifts as a random walk of covariance diag(q_b…, q_f…)
+    /// per sample, the measurement noise has variance r:
+    /// P(t) = P − Pψψᵀ P / (r + ψᵀPψ) + Q.
+    Kalman {
+        /// Measurement-noise variance r > 0 (V²).
+        r: f64,
+        /// Random-walk variance per sample of each b parameter, ≥ 0.
+        q_b: f64,
+        /// Random-walk variance per sample of each f parameter, ≥ 0.
+        q_f: f64,
+    },
+}
+
+/// What happens when an update would make F(θ̂) unstable.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Guard {
+    /// The paper's guard: keep θ̂(t-1).
+    Reject,
+    /// Reflect the unstable roots of F into the circle of radius `rho` < 1.
+    Project {
+        /// The largest root radius kept, 0 < ρ < 1.
+        rho: f64,
+    },
+}
+
+/// A band-pass (or any) prefilter L(q) applied to u and x before the estimator:
+/// two biquad sections in cascade, each (b0, b1, b2, a1, a2) with a0 = 1.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prefilter {
+    /// The sections' coefficients (b0, b1, b2, a1, a2).
+    pub sections: [[f64; 5]; 2],
+}
+
+impl Prefilter {
+    /// The identity filter.
+    pub const IDENTITY: Self = Self { sections: [[1.0, 0.0, 0.0, 0.0, 0.0]; 2] };
+}
+
+/// Tuning of the recursion. [`RpeConfig::PAPER`] is the paper's algorithm and nothing else.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RpeConfig {
-    /// Forgetting factor λ, 0 < λ ≤ 1 (the paper: 0.99998).
-    pub lambda: f64,
+    /// Gain and covariance update.
+    pub gain: Gain,
     /// Initial covariance P(0) = p0·I, p0 > 0 (the paper's R(0) = 0.01 I, so p0 = 100).
     pub p0: f64,
+    /// Upper bound on trace(P): a larger P is scaled down to it (∞: no bound).
+    pub max_trace: f64,
+    /// The stability guard.
+    pub guard: Guard,
+    /// Feed the a-posteriori prediction θ̂(t)ᵀφ(t) back into the regressor (Ljung's RPE)
+    /// instead of the a-priori x̂(t) of eq. (5).
+    pub a_posteriori: bool,
+    /// Optional prefilter L(q) on u and x.
+    pub prefilter: Option<Prefilter>,
 }
 
 impl RpeConfig {
-    /// The paper's tuning: λ = 0.99998, P(0) = 100 I.
+    /// The paper's tuning: λ = 0.99998, P(0) = 100 I, guard by rejection, nothing else.
     pub const PAPER: Self = Self::new(0.99998, 100.0);
 
-    /// A configuration; check it with [`RpeConfig::validate`].
+    /// The paper's algorithm with forgetting factor `lambda` and P(0) = `p0`·I.
     pub const fn new(lambda: f64, p0: f64) -> Self {
-        Self { lambda, p0 }
+        Self {
+            gain: Gain::Forgetting { lambda },
+            p0,
+            max_trace: f64::INFINITY,
+            guard: Guard::Reject,
+            a_posteriori: false,
+            prefilter: None,
+        }
     }
 
-    /// Refuses λ outside (0, 1] and p0 ≤ 0, naming the field.
+    /// Refuses λ outside (0, 1], p0 ≤ 0, r ≤ 0, q < 0, ρ outside (0, 1), a
+    /// non-positive trace bound or a non-finite prefilter, naming the field.
     pub fn validate(&self) -> Result<(), Error> {
-        let l = finite("forgetting_factor", self.lambda)?;
-        if !(l > 0.0 && l <= 1.0) {
-            return Err(Error::OutOfRange {
-                field: "forgetting_factor",
-                expected: "in (0, 1]",
-            });
+        match self.gain {
+            Gain::Forgetting { lambda } => {
+                let l = finite("forgetting_factor", lambda)?;
+                if !(l > 0.0 && l <= 1.0) {
+                    return Err(Error::OutOfRange { field: "forgetting_factor", expected: "in (0, 1]" });
+                }
+            }
+            Gain::Kalman { r, q_b, q_f } => {
+                if !(finite("noise_variance", r)? > 0.0) {
+                    return Err(Error::OutOfRange { field: "noise_variance", expected: "> 0" });
+                }
+                if !(finite("drift_b", q_b)? >= 0.0) {
+                    return Err(Error::OutOfRange { field: "drift_b", expected: ">= 0" });
+                }
+                if !(finite("drift_f", q_f)? >= 0.0) {
+                    return Err(Error::OutOfRange { field: "drift_f", expected: ">= 0" });
+                }
+            }
         }
         if !(finite("initial_covariance", self.p0)? > 0.0) {
-            return Err(Error::OutOfRange {
-                field: "initial_covariance",
-                expected: "> 0",
-            });
+            return Err(Error::OutOfRange { field: "initial_covariance", expected: "> 0" });
+        }
+        if !(self.max_trace > 0.0) || self.max_trace.is_nan() {
+            return Err(Error::OutOfRange { field: "max_trace", expected: "> 0 (or infinite)" });
+        }
+        if let Guard::Project { rho } = self.guard {
+            let r = finite("rho", rho)?;
+            if !(r > 0.0 && r < 1.0) {
+                return Err(Error::OutOfRange { field: "rho", expected: "in (0, 1)" });
+            }
+        }
+        if let Some(pf) = &self.prefilter {
+            for s in &pf.sections {
+                all_finite("prefilter", s)?;
+            }
         }
         Ok(())
     }
@@ -72,7 +160,22 @@ struct History {
     xf: [f64; 3],
 }
 
-/// The OE version of RPE, exactly as eqs. (4)-(7) of the paper.
+/// States of the prefilter's two sections, for u and for x.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct PrefilterState {
+    u: [[f64; 2]; 2],
+    x: [[f64; 2]; 2],
+}
+
+#[inline]
+fn biquad(c: &[f64; 5], z: &mut [f64; 2], v: f64) -> f64 {
+    let y = c[0] * v + z[0];
+    z[0] = c[1] * v - c[3] * y + z[1];
+    z[1] = c[2] * v - c[4] * y;
+    y
+}
+
+/// The OE version of RPE, exactly as eqs. (4)-(7) of the paper with [`RpeConfig::PAPER`].
 ///
 /// ```
 /// use resotrack_core::rpe::{RpeOe, RpeConfig};
@@ -89,16 +192,14 @@ pub struct RpeOe<const N: usize> {
     theta: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
     hist: History,
+    pre: PrefilterState,
     last_error: f64,
     rejected: u64,
 }
 
 impl<const N: usize> RpeOe<N> {
     const NB: usize = N - 3;
-    const ORDER_OK: () = assert!(
-        N == 5 || N == 6,
-        "RpeOe<N>: N must be 5 (nb = 2) or 6 (nb = 3)"
-    );
+    const ORDER_OK: () = assert!(N == 5 || N == 6, "RpeOe<N>: N must be 5 (nb = 2) or 6 (nb = 3)");
 
     /// A new estimator at θ̂(0) = `theta0`, P(0) = p0·I, all histories zero.
     ///
@@ -119,6 +220,7 @@ impl<const N: usize> RpeOe<N> {
             theta: theta0,
             p: SMatrix::identity() * cfg.p0,
             hist: History::default(),
+            pre: PrefilterState::default(),
             last_error: 0.0,
             rejected: 0,
         })
@@ -144,16 +246,17 @@ impl<const N: usize> RpeOe<N> {
     pub fn covariance(&self) -> &SMatrix<f64, N, N> {
         &self.p
     }
-    /// The last prediction error ε(t) = x(t) − x̂(t), in V.
+    /// The last prediction error ε(t) = x(t) − x̂(t), in V (of the prefiltered x if a prefilter is set).
     pub fn last_error(&self) -> f64 {
         self.last_error
     }
-    /// How many updates the stability guard (or a non-finite result) has rejected.
+    /// How many updates the stability guard (or a non-finite result) has rejected or projected.
     pub fn rejected(&self) -> u64 {
         self.rejected
     }
 
-    /// Re-initialises P = p0·I and the filter states (x̂ = 0, ψ = 0); θ̂ as `theta` says.
+    /// Re-initialises P = p0·I and the filter states of (5) (x̂ = 0, ψ = 0); θ̂ as
+    /// `theta` says. The prefilter, a data path outside the recursion, keeps running.
     pub fn reset(&mut self, theta: ResetTheta) {
         self.p = SMatrix::identity() * self.cfg.p0;
         self.hist = History::default();
@@ -167,8 +270,8 @@ impl<const N: usize> RpeOe<N> {
     /// Returns the a-priori prediction x̂(t) in V.
     ///
     /// Non-finite input is refused with the state unchanged. An update whose
-    /// F(θ̂(t)) is unstable keeps θ̂(t-1) (the paper's guard); one whose θ̂ or P
-    /// would not be finite keeps θ̂(t-1) and P(t-1).
+    /// F(θ̂(t)) is unstable keeps θ̂(t-1) (the paper's guard) or is projected;
+    /// one whose θ̂ or P would not be finite keeps θ̂(t-1) and P(t-1).
     #[inline]
     pub fn step(&mut self, u_prev: f64, x: f64) -> Result<f64, Error> {
         finite("u_prev", u_prev)?;
@@ -179,6 +282,24 @@ impl<const N: usize> RpeOe<N> {
     /// [`RpeOe::step`] for inputs already known to be finite (the closed loop's path).
     #[inline]
     pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64) -> f64 {
+        let (u_prev, x) = match &self.cfg.prefilter {
+            None => (u_prev, x),
+            Some(pf) => {
+                let mut pre = self.pre;
+                let mut uf = u_prev;
+                let mut xf = x;
+                for (k, c) in pf.sections.iter().enumerate() {
+                    uf = biquad(c, &mut pre.u[k], uf);
+                    xf = biquad(c, &mut pre.x[k], xf);
+                }
+                if !(uf.is_finite() && xf.is_finite()) {
+                    self.rejected += 1;
+                    return 0.0;
+                }
+                self.pre = pre;
+                (uf, xf)
+            }
+        };
         let th = self.theta;
         let (f1, f2, f3) = (th[N - 3], th[N - 2], th[N - 1]);
         let h = self.hist;
@@ -203,9 +324,20 @@ impl<const N: usize> RpeOe<N> {
         let eps = x - xhat;
 
         self.update(&psi, eps);
+        // The value fed back into the regressor: x̂(t), or θ̂(t)ᵀφ(t) a posteriori.
+        let fed = if self.cfg.a_posteriori {
+            let t = &self.theta;
+            let mut v = -t[N - 3] * h.xhat[0] - t[N - 2] * h.xhat[1] - t[N - 1] * h.xhat[2];
+            for i in 0..Self::NB {
+                v += t[i] * u[i];
+            }
+            v
+        } else {
+            xhat
+        };
         self.hist = History {
             u,
-            xhat: [xhat, h.xhat[0], h.xhat[1]],
+            xhat: [fed, h.xhat[0], h.xhat[1]],
             uf,
             xf,
         };
@@ -216,37 +348,68 @@ impl<const N: usize> RpeOe<N> {
     /// Eqs. (4) and (7) with the matrix-inversion lemma, upper triangle mirrored.
     #[inline]
     fn update(&mut self, psi: &SVector<f64, N>, eps: f64) {
-        let lambda = self.cfg.lambda;
+        let (c, scale, q_b, q_f) = match self.cfg.gain {
+            Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
+            Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),
+        };
         let p = &self.p;
-        let pp: SVector<f64, N> = p * psi;
-        let denom = lambda + psi.dot(&pp);
+        // P ψ from the upper triangle (P is symmetric).
+        let mut pp = SVector::<f64, N>::zeros();
+        for j in 0..N {
+            for i in 0..N {
+                let pij = if i <= j { p[(i, j)] } else { p[(j, i)] };
+                pp[i] += pij * psi[j];
+            }
+        }
+        let denom = c + psi.dot(&pp);
         if !(denom > 0.0 && denom.is_finite() && eps.is_finite()) {
             self.rejected += 1;
             return;
         }
-        let inv = 1.0 / denom;
-        let k = pp * inv; // P(t) ψ(t)
-        let theta = self.theta + k * eps;
-        let inv_l = 1.0 / lambda;
+        let k = pp * (1.0 / denom); // P(t) ψ(t)
+        let mut theta = self.theta + k * eps;
         let mut pn = SMatrix::<f64, N, N>::zeros();
         let mut ok = theta.iter().all(|v| v.is_finite());
+        let mut trace = 0.0;
         for j in 0..N {
             for i in 0..=j {
-                let v = (p[(i, j)] - k[i] * pp[j]) * inv_l;
+                let mut v = (p[(i, j)] - k[i] * pp[j]) * scale;
+                if i == j {
+                    v += if i < Self::NB { q_b } else { q_f };
+                    trace += v;
+                }
                 ok &= v.is_finite();
                 pn[(i, j)] = v;
-                pn[(j, i)] = v;
             }
         }
         if !ok {
             self.rejected += 1;
             return;
         }
+        let shrink = if trace > self.cfg.max_trace { self.cfg.max_trace / trace } else { 1.0 };
+        for j in 0..N {
+            for i in 0..=j {
+                let v = pn[(i, j)] * shrink;
+                pn[(i, j)] = v;
+                pn[(j, i)] = v;
+            }
+        }
         self.p = pn;
-        if is_stable(&[theta[N - 3], theta[N - 2], theta[N - 1]]) {
+        let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
+        if is_stable(&f) {
             self.theta = theta;
-        } else {
-            self.rejected += 1;
+            return;
+        }
+        self.rejected += 1;
+        if let Guard::Project { rho } = self.cfg.guard {
+            if let Ok(fp) = project_stable(&f, rho) {
+                if is_stable(&fp) {
+                    theta[N - 3] = fp[0];
+                    theta[N - 2] = fp[1];
+                    theta[N - 1] = fp[2];
+                    self.theta = theta;
+                }
+            }
         }
     }
 }

@@ -14,7 +14,7 @@ use resotrack_core::plant::{zoh as core_zoh, PlantParams};
 use resotrack_core::pole;
 use resotrack_core::rbs::Rbs as CoreRbs;
 use resotrack_core::reference::Ramp;
-use resotrack_core::rpe::{ResetTheta, RpeConfig, RpeOe as CoreRpe};
+use resotrack_core::rpe::{Gain, Guard, Prefilter, ResetTheta, RpeConfig, RpeOe as CoreRpe};
 use resotrack_core::Error;
 
 fn err(e: Error) -> PyErr {
@@ -34,6 +34,73 @@ fn check_finite(name: &str, xs: &[f64]) -> PyResult<()> {
             "{name}: must be finite (NaN or Inf at index {i})"
         ))),
     }
+}
+
+
+#[allow(clippy::too_many_arguments)]
+fn rpe_config(
+    forgetting_factor: f64,
+    initial_covariance: f64,
+    method: &str,
+    noise_variance: f64,
+    drift_b: f64,
+    drift_f: f64,
+    max_trace: Option<f64>,
+    guard: &str,
+    rho: f64,
+    a_posteriori: bool,
+    prefilter: Option<Vec<Vec<f64>>>,
+) -> PyResult<RpeConfig> {
+    let gain = match method {
+        "forgetting" => Gain::Forgetting { lambda: forgetting_factor },
+        "kalman" => Gain::Kalman { r: noise_variance, q_b: drift_b, q_f: drift_f },
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "method: must be 'forgetting' or 'kalman', got {other:?}"
+            )))
+        }
+    };
+    let guard = match guard {
+        "reject" => Guard::Reject,
+        "project" => Guard::Project { rho },
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "guard: must be 'reject' or 'project', got {other:?}"
+            )))
+        }
+    };
+    let prefilter = match prefilter {
+        None => None,
+        Some(secs) => {
+            if secs.is_empty() || secs.len() > 2 {
+                return Err(PyValueError::new_err(format!(
+                    "prefilter: must be 1 or 2 sections (b0, b1, b2, a1, a2), got {}",
+                    secs.len()
+                )));
+            }
+            let mut pf = Prefilter::IDENTITY;
+            for (k, sec) in secs.iter().enumerate() {
+                if sec.len() != 5 {
+                    return Err(PyValueError::new_err(format!(
+                        "prefilter: section {k} must have 5 coefficients (b0, b1, b2, a1, a2), got {}",
+                        sec.len()
+                    )));
+                }
+                pf.sections[k].copy_from_slice(sec);
+            }
+            Some(pf)
+        }
+    };
+    let cfg = RpeConfig {
+        gain,
+        p0: initial_covariance,
+        max_trace: max_trace.unwrap_or(f64::INFINITY),
+        guard,
+        a_posteriori,
+        prefilter,
+    };
+    cfg.validate().map_err(err)?;
+    Ok(cfg)
 }
 
 #[derive(Clone)]
@@ -59,6 +126,13 @@ macro_rules! rpe_dispatch {
 /// forgetting_factor: λ in (0, 1]. initial_covariance: p0 > 0, P(0) = p0·I
 /// (the paper's R(0) = 0.01 I). nb: 3, or 2 for the paper's b3 = 0.
 /// The defaults are the paper's algorithm and nothing else.
+///
+/// Keyword-only variants (none is the paper's): method='kalman' with
+/// noise_variance r (V²), drift_b and drift_f (random-walk variance per sample of
+/// each b and f parameter); max_trace (bound on trace P); guard='project' with
+/// rho (reflect unstable roots into radius rho instead of rejecting);
+/// a_posteriori=True (a-posteriori prediction in the regressor); prefilter
+/// (1 or 2 biquad sections (b0, b1, b2, a1, a2) applied to u and x).
 #[pyclass(module = "resotrack._core", name = "RpeOe")]
 #[derive(Clone)]
 struct RpeOe {
@@ -68,14 +142,27 @@ struct RpeOe {
 #[pymethods]
 impl RpeOe {
     #[new]
-    #[pyo3(signature = (theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3))]
+    #[pyo3(signature = (theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *,
+        method="forgetting", noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None,
+        guard="reject", rho=0.999999, a_posteriori=false, prefilter=None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         theta0: Vec<f64>,
         forgetting_factor: f64,
         initial_covariance: f64,
         nb: usize,
+        method: &str,
+        noise_variance: f64,
+        drift_b: f64,
+        drift_f: f64,
+        max_trace: Option<f64>,
+        guard: &str,
+        rho: f64,
+        a_posteriori: bool,
+        prefilter: Option<Vec<Vec<f64>>>,
     ) -> PyResult<Self> {
-        let cfg = RpeConfig::new(forgetting_factor, initial_covariance);
+        let cfg = rpe_config(forgetting_factor, initial_covariance, method, noise_variance, drift_b,
+            drift_f, max_trace, guard, rho, a_posteriori, prefilter)?;
         let n = nb + 3;
         if nb != 2 && nb != 3 {
             return Err(PyValueError::new_err(format!(
@@ -126,10 +213,13 @@ impl RpeOe {
         rpe_dispatch!(&self.inner, e => e.theta().len())
     }
 
-    /// The forgetting factor λ.
+    /// The forgetting factor λ (None for the Kalman form).
     #[getter]
-    fn forgetting_factor(&self) -> f64 {
-        rpe_dispatch!(&self.inner, e => e.config().lambda)
+    fn forgetting_factor(&self) -> Option<f64> {
+        match rpe_dispatch!(&self.inner, e => e.config().gain) {
+            Gain::Forgetting { lambda } => Some(lambda),
+            Gain::Kalman { .. } => None,
+        }
     }
 
     /// The initial covariance p0.
@@ -209,12 +299,8 @@ impl RpeOe {
     }
 
     fn __repr__(&self) -> String {
-        let (n, l, p0) =
-            rpe_dispatch!(&self.inner, e => (e.theta().len(), e.config().lambda, e.config().p0));
-        format!(
-            "RpeOe(nb={}, forgetting_factor={l}, initial_covariance={p0})",
-            n - 3
-        )
+        let (n, cfg) = rpe_dispatch!(&self.inner, e => (e.theta().len(), e.config()));
+        format!("RpeOe(nb={}, {:?}, initial_covariance={})", n - 3, cfg.gain, cfg.p0)
     }
 }
 
@@ -475,9 +561,10 @@ impl ClosedLoop {
     #[new]
     #[allow(clippy::too_many_arguments)]
     #[pyo3(signature = (*, ts, xi, omega_n, k, kf, ctrl_a, ctrl_b, ctrl_c, ctrl_d, theta0,
-        forgetting_factor, initial_covariance, amplitude, ramp_samples, ramp, rbs_amplitude,
+        forgetting_factor, initial_covariance, method, noise_variance, drift_b, drift_f, max_trace,
+        guard, rho, a_posteriori, prefilter, amplitude, ramp_samples, ramp, rbs_amplitude,
         u_limit, mode, omega_nominal, reset_period, reset_keep_theta, readout_period,
-        omega_min, omega_max, peaks_from, omega_err_from,
+        omega_min, omega_max, omega_rate_limit, peaks_from, omega_err_from,
         noise_lp_b, noise_lp_a, noise_lp_gain, noise_floor, noise_warmup, seed))]
     fn new(
         ts: f64,
@@ -492,6 +579,15 @@ impl ClosedLoop {
         theta0: [f64; 6],
         forgetting_factor: f64,
         initial_covariance: f64,
+        method: &str,
+        noise_variance: f64,
+        drift_b: f64,
+        drift_f: f64,
+        max_trace: Option<f64>,
+        guard: &str,
+        rho: f64,
+        a_posteriori: bool,
+        prefilter: Option<Vec<Vec<f64>>>,
         amplitude: f64,
         ramp_samples: u64,
         ramp: &str,
@@ -504,6 +600,7 @@ impl ClosedLoop {
         readout_period: u64,
         omega_min: f64,
         omega_max: f64,
+        omega_rate_limit: f64,
         peaks_from: u64,
         omega_err_from: u64,
         noise_lp_b: [f64; 3],
@@ -538,6 +635,7 @@ impl ClosedLoop {
             readout_period,
             omega_min,
             omega_max,
+            omega_rate_limit,
             peaks_from,
             omega_err_from,
         };
@@ -549,7 +647,8 @@ impl ClosedLoop {
             noise_warmup,
         )?;
         let plant = plant_params(xi, omega_n, k, kf)?;
-        let rpe = RpeConfig::new(forgetting_factor, initial_covariance);
+        let rpe = rpe_config(forgetting_factor, initial_covariance, method, noise_variance, drift_b,
+            drift_f, max_trace, guard, rho, a_posteriori, prefilter)?;
         let inner =
             CoreLoop::new(cfg, plant, controller, &noise, theta0, rpe, seed).map_err(err)?;
         Ok(Self { inner })
