@@ -94,22 +94,61 @@ def resonance_frequency_roots(theta, ts):
     return float(np.angle(c[0]) / ts)
 
 
-def closed_loop(plant_ad, plant_bd, ctrl, x_ref, noise, rbs, u_limit, estimator=None):
-    """The loop of Fig. 5 sample by sample, for a fixed plant and a given reference.
+M64 = (1 << 64) - 1
 
-    plant_ad (3, 3), plant_bd (3,): the discrete plant, output the third state.
-    ctrl: (A, B, C, D) of the controller. x_ref, noise, rbs: arrays of length N (V).
-    Returns dict(u, x, eps) of arrays, and feeds (u(t-1), x(t)) to ``estimator``.
+
+def splitmix64(z: int) -> int:
+    """SplitMix64 of a 64-bit integer (as the core's seeding)."""
+    z = (z + 0x9E3779B97F4A7C15) & M64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & M64
+    return z ^ (z >> 31)
+
+
+def prbs31(amplitude: float, seed: int, n: int) -> np.ndarray:
+    """The maximal-length PRBS-31 (x^31 + x^28 + 1) of the core, bit by bit."""
+    s = splitmix64(seed) & 0x7FFFFFFF or 1
+    out = np.empty(n)
+    for t in range(n):
+        bit = ((s >> 30) ^ (s >> 27)) & 1
+        s = ((s << 1) | bit) & 0x7FFFFFFF
+        out[t] = amplitude if bit else -amplitude
+    return out
+
+
+def amplitude_ramp(t: int, amplitude: float, ramp_samples: int, ramp: str) -> float:
+    """A(t) of the reference: linear or raised-cosine from 0 to ``amplitude`` over ``ramp_samples``."""
+    if t >= ramp_samples:
+        return amplitude
+    s = t / ramp_samples
+    return amplitude * s if ramp == "linear" else amplitude * 0.5 * (1 - np.cos(np.pi * s))
+
+
+def closed_loop(plant_ad, plant_bd, ctrl, noise, rbs, *, ts, amplitude, ramp_samples, ramp,
+                u_limit, omega_nominal, estimator=None, readout_period=0, reset_period=0,
+                reset_keep_theta=True, omega_min=0.0, omega_max=np.inf):
+    """The loop of Fig. 5 sample by sample (plant fixed), in plain NumPy.
+
+    plant_ad (3, 3), plant_bd (3,): the discrete plant, output its third state.
+    ctrl: (A, B, C, D) of the controller. noise, rbs: arrays of length N (V).
+    With ``estimator`` (an OracleRpeOe) the reference follows eq. (9) at the
+    frequency read from the estimate every ``readout_period`` samples; the
+    estimator is re-initialised every ``reset_period`` samples (after the read).
+    Returns dict(u, x, x_ref, eps, omega_ref) of arrays.
     """
     A, B, C, D = (np.asarray(m, dtype=float) for m in ctrl)
     s = np.zeros(3)
     xc = np.zeros(len(B))
-    n = len(x_ref)
-    u_out, x_out, e_out = np.empty(n), np.empty(n), np.empty(n)
-    u_prev = 0.0
+    n = len(noise)
+    out = {k: np.empty(n) for k in ("u", "x", "x_ref", "eps", "omega_ref")}
+    u_prev, phase, omega = 0.0, 0.0, omega_nominal
     for t in range(n):
+        phase += omega * ts                      # eq. (9): sum of omega * Ts
+        if phase >= np.pi:
+            phase -= 2 * np.pi
+        x_ref = amplitude_ramp(t + 1, amplitude, ramp_samples, ramp) * np.sin(phase)
         x = s[2] + noise[t]
-        e = x_ref[t] - x
+        e = x_ref - x
         uc = C @ xc + D * e
         xc = A @ xc + B * e
         u = min(max(uc + rbs[t], -u_limit), u_limit)
@@ -117,5 +156,16 @@ def closed_loop(plant_ad, plant_bd, ctrl, x_ref, noise, rbs, u_limit, estimator=
             estimator.step(u_prev, x)
         s = plant_ad @ s + plant_bd * u
         u_prev = u
-        u_out[t], x_out[t], e_out[t] = u, x, e
-    return {"u": u_out, "x": x_out, "eps": e_out}
+        for k, v in (("u", u), ("x", x), ("x_ref", x_ref), ("eps", e), ("omega_ref", omega)):
+            out[k][t] = v
+        if estimator is not None:
+            if readout_period and (t + 1) % readout_period == 0:
+                try:
+                    w = resonance_frequency_roots(estimator.theta, ts)
+                    if omega_min <= w <= omega_max:
+                        omega = w
+                except ValueError:
+                    pass
+            if reset_period and (t + 1) % reset_period == 0:
+                estimator.reset(keep_theta=reset_keep_theta)
+    return out
