@@ -193,8 +193,28 @@ pub struct RpeOe<const N: usize> {
     p: SMatrix<f64, N, N>,
     hist: History,
     pre: PrefilterState,
+    terms: GainTerms,
     last_error: f64,
     rejected: u64,
+}
+
+/// The gain update P(t) = (P − Pψψᵀ P / (c + ψᵀPψ))·scale + diag(q), precomputed
+/// from [`Gain`] so that a step does one division.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct GainTerms {
+    c: f64,
+    scale: f64,
+    q_b: f64,
+    q_f: f64,
+}
+
+impl GainTerms {
+    fn of(gain: Gain) -> Self {
+        match gain {
+            Gain::Forgetting { lambda } => Self { c: lambda, scale: 1.0 / lambda, q_b: 0.0, q_f: 0.0 },
+            Gain::Kalman { r, q_b, q_f } => Self { c: r, scale: 1.0, q_b, q_f },
+        }
+    }
 }
 
 impl<const N: usize> RpeOe<N> {
@@ -221,6 +241,7 @@ impl<const N: usize> RpeOe<N> {
             p: SMatrix::identity() * cfg.p0,
             hist: History::default(),
             pre: PrefilterState::default(),
+            terms: GainTerms::of(cfg.gain),
             last_error: 0.0,
             rejected: 0,
         })
@@ -348,19 +369,11 @@ impl<const N: usize> RpeOe<N> {
     /// Eqs. (4) and (7) with the matrix-inversion lemma, upper triangle mirrored.
     #[inline]
     fn update(&mut self, psi: &SVector<f64, N>, eps: f64) {
-        let (c, scale, q_b, q_f) = match self.cfg.gain {
-            Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
-            Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),
-        };
+        let GainTerms { c, scale, q_b, q_f } = self.terms;
         let p = &self.p;
-        // P ψ from the upper triangle (P is symmetric).
-        let mut pp = SVector::<f64, N>::zeros();
-        for j in 0..N {
-            for i in 0..N {
-                let pij = if i <= j { p[(i, j)] } else { p[(j, i)] };
-                pp[i] += pij * psi[j];
-            }
-        }
+        // P is kept exactly symmetric (every update mirrors its upper triangle), so
+        // the full product is the symmetric one.
+        let pp: SVector<f64, N> = p * psi;
         let denom = c + psi.dot(&pp);
         if !(denom > 0.0 && denom.is_finite() && eps.is_finite()) {
             self.rejected += 1;
@@ -386,12 +399,12 @@ impl<const N: usize> RpeOe<N> {
             self.rejected += 1;
             return;
         }
-        let shrink = if trace > self.cfg.max_trace { self.cfg.max_trace / trace } else { 1.0 };
+        if trace > self.cfg.max_trace {
+            pn *= self.cfg.max_trace / trace;
+        }
         for j in 0..N {
-            for i in 0..=j {
-                let v = pn[(i, j)] * shrink;
-                pn[(i, j)] = v;
-                pn[(j, i)] = v;
+            for i in 0..j {
+                pn[(j, i)] = pn[(i, j)];
             }
         }
         self.p = pn;
