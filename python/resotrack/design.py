@@ -21,7 +21,7 @@ Design (``synthesize_controller``), an S/KS mixed-sensitivity problem solved by
   (w-plane resonance at 1 rad/s), and the plant is put in a real modal form first:
   in physical coordinates the problem is too badly scaled for the Riccati solvers.
 * W1 (on S): resonant weight at wr, peak 300, floor 0.5, damping 1e-4.
-* W2 (on KS): c (s^2 + 2 za s + 1)/(s^2 + 2 zb s + 1), c = 10, zb = 0.05,
+* W2 (on KS): c (s^2 + 2 za s + 1)/(s^2 + 2 zb s + 1), c = 5, zb = 0.05,
   za = zb/100: 100 times smaller at wr than at low AND high frequency, so that
   |K| stays below 1 at the 0..100 rad/s noise band and rolls off away from wr.
 * Pole-region shift: the problem is posed for the shifted plant G_w(s - eps)
@@ -30,7 +30,10 @@ Design (``synthesize_controller``), an S/KS mixed-sensitivity problem solved by
   it the optimal S/KS controller cancels the plant's lightly damped poles (a
   sharp notch of K at the nominal wr, closed-loop poles left at radius
   0.99999313), which is fragile as wr moves.
-* Reduction: the seventh-order optimal controller is reduced to order 4 by
+* gamma: control.mixsyn gives gamma_opt; the controller kept is the central
+  suboptimal one at 1.2 gamma_opt (better conditioned: no near pole/zero
+  cancellation at wr, |K| ~ 0.006 at DC and < 0.3 above 80000 rad/s).
+* Reduction: the seventh-order controller is reduced to order 4 by
   balanced residualization (singular perturbation of the balanced realisation,
   which keeps the DC gain and therefore the low-frequency noise path K(1)).
 
@@ -82,10 +85,11 @@ DEFAULT_DESIGN = dict(
     w1_peak=300.0,
     w1_floor=0.5,
     w1_damping=1e-4,
-    w2_gain=10.0,
+    w2_gain=5.0,
     w2_ratio=100.0,
     w2_damping=0.05,
     shift=3e-4,
+    gamma_factor=1.2,
 )
 
 
@@ -259,6 +263,7 @@ def synthesize_controller(
     w2_ratio: float = DEFAULT_DESIGN["w2_ratio"],
     w2_damping: float = DEFAULT_DESIGN["w2_damping"],
     shift: float = DEFAULT_DESIGN["shift"],
+    gamma_factor: float = DEFAULT_DESIGN["gamma_factor"],
 ):
     """H-infinity S/KS mixed-sensitivity synthesis of the discrete controller K_x(z) (Ts = 1.6e-5 s).
 
@@ -274,10 +279,14 @@ def synthesize_controller(
     w2_damping : damping zb of W2's poles (-); W2 = gain (s^2 + 2 (zb/ratio) s + 1)/(s^2 + 2 zb s + 1).
     shift : pole-region shift eps (scaled w units, 1/s): design for G_w(s - eps), so the
         nominal closed-loop w-plane poles satisfy Re < -eps.
+    gamma_factor : the shipped controller is the central suboptimal controller at
+        gamma = gamma_factor * gamma_opt (gamma_opt from ``control.mixsyn``); near
+        gamma_opt the central controller is ill-conditioned (DC gain at its bound,
+        near pole/zero cancellations at wr). 1 gives mixsyn's own controller.
 
     Returns a dict: "A", "B", "C", "D" (discrete K of order ``order``, input e in V,
     output u in V, balanced realisation), "ts" (s), "gamma" (H-infinity level of the
-    shifted problem), "full_order", "hankel_singular_values" (w plane),
+    shifted problem met by the full-order controller), "gamma_opt", "full_order", "hankel_singular_values" (w plane),
     "full" (the discrete full-order controller as (A, B, C, D)) and "design"
     (a JSON-ready description of the weights).
 
@@ -305,9 +314,20 @@ def synthesize_controller(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         K, _cl, info = ct.mixsyn(G, W1, W2, None)
-    gamma = float(info[0])
-    Ak = np.asarray(K.A) - shift * np.eye(K.nstates)
-    Bk, Ck, Dk = np.asarray(K.B), np.asarray(K.C), np.asarray(K.D)
+    gamma_opt = float(info[0])
+    if gamma_factor == 1.0:
+        gamma = gamma_opt
+        Ak, Bk, Ck, Dk = (np.asarray(M) for M in (K.A, K.B, K.C, K.D))
+    else:
+        from slycot import sb10ad
+
+        gamma = gamma_factor * gamma_opt
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            P = ct.augw(G, W1, W2, None)  # the generalised plant mixsyn uses
+        out = sb10ad(P.nstates, P.ninputs, P.noutputs, 1, 1, gamma, P.A, P.B, P.C, P.D, job=4)
+        Ak, Bk, Ck, Dk = out[1:5]
+    Ak = Ak - shift * np.eye(Ak.shape[0])
     if np.linalg.eigvals(Ak).real.max() >= 0:
         raise RuntimeError("full-order controller is not stable; balanced residualization needs a stable K")
     Ar, Br, Cr, Dr, hsv = balanced_residualization(Ak, Bk, Ck, Dk, order)
@@ -325,8 +345,11 @@ def synthesize_controller(
         f"({w2_ratio!r}x smaller at wr than at low and high frequency)",
         "shift": f"design on G_w(s - {shift!r}) (s = w/w0), controller shifted back: nominal "
         f"closed-loop w-plane poles have Re(w) < -{shift * w0!r} rad/s",
+        "gamma_opt": gamma_opt,
         "gamma": gamma,
-        "full_order": int(K.nstates),
+        "controller": f"central suboptimal H-infinity controller at gamma = {gamma_factor!r} * gamma_opt "
+        "(slycot sb10ad, job 4, on control.augw's generalised plant)",
+        "full_order": int(Ak.shape[0]),
         "reduction": f"balanced residualization (DC-preserving) in the w plane to order {order}",
         "hankel_singular_values_full": [float(x) for x in hsv],
     }
@@ -337,7 +360,8 @@ def synthesize_controller(
         "D": Dd,
         "ts": TS,
         "gamma": gamma,
-        "full_order": int(K.nstates),
+        "gamma_opt": gamma_opt,
+        "full_order": int(Ak.shape[0]),
         "hankel_singular_values": hsv,
         "full": full,
         "design": design,
@@ -659,7 +683,7 @@ def main(argv=None):
     res = synthesize_controller()
     rec = build_record(res, seed=args.seed)
     rep = rec["report"]
-    print(f"gamma (shifted problem) = {res['gamma']:.6g}, full order {res['full_order']} -> order {rec['order']}")
+    print(f"gamma_opt = {res['gamma_opt']:.6g}, gamma (shifted problem) = {res['gamma']:.6g}, full order {res['full_order']} -> order {rec['order']}")
     print("Hankel singular values (full):", np.array2string(res["hankel_singular_values"], precision=4))
     print(f"worst closed-loop pole radius over the interval = {rep['worst_closed_loop_pole_radius']!r} "
           f"(margin {1 - rep['worst_closed_loop_pole_radius']:.3e})")
