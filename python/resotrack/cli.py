@@ -138,6 +138,7 @@ def _run(args):
     out.mkdir(parents=True, exist_ok=True)
     runs = {
         "fixed": dict(mode="fixed"),
+        "paper": dict(mode="adaptive", tracker="paper"),
         scenarios.DEFAULT_TRACKER: dict(mode="adaptive", tracker=scenarios.DEFAULT_TRACKER),
         "oracle": dict(mode="oracle"),
     }
@@ -154,7 +155,7 @@ def _run(args):
     _print_table(summaries)
     print(f"(paper's nominal performance: u_peak 0.2 V, eps_peak 0.015 V; wall time {time.perf_counter() - t0:.1f} s)")
     _write(out / "run.json", json.dumps(summaries, indent=2) + "\n")
-    plot_runs(results, out / "thermal.png", title="thermal scenario: fixed reference, paper's scheme, oracle")
+    plot_runs(results, out / "thermal.png", title="thermal scenario: " + ", ".join(results))
     for k in results:
         if k != "fixed":
             plot_omega(results[k], out / f"thermal-omega-{k}.png", title=f"thermal scenario, {k}")
@@ -163,7 +164,7 @@ def _run(args):
 
 
 def _fig2(args):
-    from .figures import plot_fig2
+    from .design import plot_fig2
 
     plot_fig2(args.out)
     print(args.out)

@@ -17,10 +17,38 @@ SCENARIOS = {
     "thermal": thermal.thermal_default,
 }
 
-TRACKERS = {"paper": PAPER}
-"""Estimation schemes selectable by name; ``paper`` is section III exactly."""
+PHYSICAL_INTERVAL = (72700.0, 72900.0)
+"""A read resonance outside this interval (rad/s) is not used by the robust trackers."""
+BAND = (72000.0, 73600.0)
+"""Pass band of the robust trackers' prefilter L(q), rad/s."""
 
-DEFAULT_TRACKER = "paper"
+_CONTINUOUS = dict(reset_period_s=None, readout_period_s=0.01, omega_min=PHYSICAL_INTERVAL[0],
+                   omega_max=PHYSICAL_INTERVAL[1], omega_rate_limit=1.0)
+
+ROBUST = Tracker(
+    name="robust", method="kalman", noise_variance=1.0, drift_f=1e-12, drift_b=0.0, initial_covariance=1e-4,
+    prefilter_band=BAND, **_CONTINUOUS,
+)
+"""The default: Kalman random-walk update (q_f/r = 1e-12 per sample on F, none on B),
+P(0) = 1e-4 I, a second-order Butterworth band-pass 72000-73600 rad/s on u and x,
+omega_hat read every 10 ms, used only inside [72700, 72900] rad/s, the reference
+frequency moving at most 1 rad/s per s. No re-initialisation."""
+
+TRACKERS = {
+    "paper": PAPER,
+    "paper-restore": Tracker(name="paper-restore", reset_keep_theta=False),
+    "forgetting-bp": Tracker(name="forgetting-bp", forgetting_factor=0.99998, initial_covariance=1e-4,
+                             max_trace=1e-3, prefilter_band=BAND, **_CONTINUOUS),
+    "kalman": Tracker(name="kalman", method="kalman", drift_f=1e-12, initial_covariance=1e-4, **_CONTINUOUS),
+    "robust": ROBUST,
+    "robust-project": Tracker(**{**ROBUST.__dict__, "name": "robust-project", "guard": "project"}),
+    "robust-aposteriori": Tracker(**{**ROBUST.__dict__, "name": "robust-aposteriori", "a_posteriori": True}),
+}
+"""Estimation schemes selectable by name. ``paper`` is section III exactly (its
+re-initialisation keeps theta; ``paper-restore`` restores the nominal model);
+``robust`` is the default; the others isolate one ingredient each."""
+
+DEFAULT_TRACKER = "robust"
 
 
 def make_config(

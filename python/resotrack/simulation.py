@@ -192,7 +192,7 @@ class Progress:
         self.last = self.t0
         self.shown = False
         self.tty = getattr(self.stream, "isatty", lambda: False)()
-        self.next_pct = 10
+        self.next_pct = 25
 
     def update(self, done: float):
         if not self.enabled:
@@ -214,7 +214,7 @@ class Progress:
             self.stream.flush()
         elif 100 * frac >= self.next_pct or frac >= 1:
             self.stream.write(f"{self.label}: {100 * frac:3.0f}% ({el:.1f} s)\n")
-            self.next_pct = 10 * (int(100 * frac) // 10 + 1)
+            self.next_pct = 25 * (int(100 * frac) // 25 + 1)
         self.last = now
 
     def close(self):
@@ -280,7 +280,8 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     temperature = cfg.profile.temperature(mid)
     omega_r = cfg.profile.omega_r(mid)
     stats = np.empty((nblocks, 6))
-    bar = Progress(cfg.duration, f"simulate {cfg.mode}", enabled=progress)
+    label = cfg.tracker.name if cfg.mode == "adaptive" else cfg.mode
+    bar = Progress(cfg.duration, f"simulate {label}", enabled=progress)
     t0 = time.perf_counter()
     for i in range(nblocks):
         n = block if i < nblocks - 1 else n_last
