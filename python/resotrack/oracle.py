@@ -29,15 +29,36 @@ class OracleRpeOe:
     - if F(theta(t)) is unstable, theta(t) = theta(t-1).
     """
 
-    def __init__(self, theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3):
+    def __init__(self, theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *,
+                 method="forgetting", noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None,
+                 guard="reject", rho=0.999999, a_posteriori=False, prefilter=None):
         self.nb = nb
         self.n = nb + 3
         self.lam = float(forgetting_factor)
         self.p0 = float(initial_covariance)
+        self.method = method
+        self.r = float(noise_variance)
+        self.Q = np.diag(np.r_[np.full(nb, drift_b), np.full(3, drift_f)]) if method == "kalman" else None
+        self.max_trace = max_trace
+        self.guard = guard
+        self.rho = rho
+        self.a_posteriori = a_posteriori
+        # prefilter: biquad sections (b0, b1, b2, a1, a2), each with its own state for u and for x
+        self.prefilter = None if prefilter is None else [np.asarray(sec, dtype=float) for sec in prefilter]
+        self.pre_u = [np.zeros(2) for _ in self.prefilter or []]
+        self.pre_x = [np.zeros(2) for _ in self.prefilter or []]
         self.theta0 = np.array(theta0, dtype=float)
         self.theta = self.theta0.copy()
         self.P = self.p0 * np.eye(self.n)
+        self.rejected = 0
         self.reset_histories()
+
+    @staticmethod
+    def _biquad(c, z, v):
+        y = c[0] * v + z[0]
+        z[0] = c[1] * v - c[3] * y + z[1]
+        z[1] = c[2] * v - c[4] * y
+        return y
 
     def reset_histories(self):
         # Most recent first: u_hist[0] = u(t-1) after the shift, etc.
@@ -53,6 +74,10 @@ class OracleRpeOe:
             self.theta = self.theta0.copy()
 
     def step(self, u_prev, x):
+        if self.prefilter is not None:
+            for c, zu, zx in zip(self.prefilter, self.pre_u, self.pre_x):
+                u_prev = self._biquad(c, zu, u_prev)
+                x = self._biquad(c, zx, x)
         nb = self.nb
         b = self.theta[:nb]
         f = self.theta[nb:]
@@ -67,13 +92,36 @@ class OracleRpeOe:
         psi = np.r_[self.uf_hist[:nb], -self.xf_hist]
         eps = x - xhat
         Ppsi = self.P @ psi
-        denom = self.lam + psi @ Ppsi
-        P_new = (self.P - np.outer(Ppsi, Ppsi) / denom) / self.lam
-        theta_new = self.theta + P_new @ psi * eps
+        if self.method == "kalman":
+            # random-walk model theta(t) = theta(t-1) + w, cov(w) = Q; measurement noise variance r
+            denom = self.r + psi @ Ppsi
+            gain = Ppsi / denom
+            P_new = self.P - np.outer(Ppsi, Ppsi) / denom + self.Q
+        else:
+            # eq. (7) through the matrix-inversion lemma
+            denom = self.lam + psi @ Ppsi
+            P_new = (self.P - np.outer(Ppsi, Ppsi) / denom) / self.lam
+            gain = P_new @ psi if self.max_trace is None else Ppsi / denom   # eq. (4): P(t) psi(t)
+        if self.max_trace is not None and np.trace(P_new) > self.max_trace:
+            P_new = P_new * (self.max_trace / np.trace(P_new))
+        theta_new = self.theta + gain * eps
         self.P = P_new
         if f_is_stable(theta_new[nb:]):
             self.theta = theta_new
-        self.xhat_hist = np.r_[xhat, self.xhat_hist[:2]]
+        else:
+            self.rejected += 1
+            if self.guard == "project":
+                roots = np.roots(np.r_[1.0, theta_new[nb:]])
+                mag = np.abs(roots)
+                big = mag >= self.rho
+                roots[big] *= np.minimum(1.0 / mag[big], self.rho) / mag[big]
+                theta_new[nb:] = np.real(np.poly(roots))[1:]
+                if f_is_stable(theta_new[nb:]):
+                    self.theta = theta_new
+        fed = xhat
+        if self.a_posteriori:
+            fed = self.theta[:nb] @ self.u_hist[:nb] - self.theta[nb:] @ self.xhat_hist
+        self.xhat_hist = np.r_[fed, self.xhat_hist[:2]]
         return xhat
 
     def run(self, u, x):
