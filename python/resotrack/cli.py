@@ -82,6 +82,16 @@ def _parser():
     r.add_argument("--seed", type=_seed, default=0, metavar="N")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
 
+    e = sub.add_parser("evaluate", help="every tracker against the oracle loop over profiles, floors and seeds")
+    e.add_argument("--profiles", default="full-cycle,slow-cycle,range-ends",
+                   help="comma-separated: full-cycle, slow-cycle, range-ends, or CSV files")
+    e.add_argument("--floors", default="0,1e-4,1e-3", help="comma-separated noise floors, V rms")
+    e.add_argument("--seeds", type=int, default=5, metavar="N", help="seeds 0..N-1 (5)")
+    e.add_argument("--trackers", default="fixed,paper,robust", help="comma-separated tracker names, 'fixed', 'oracle'")
+    e.add_argument("--duration", type=_positive, metavar="S", help="cut every profile to S seconds")
+    e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
+    e.add_argument("--out", default="out/evaluate", metavar="DIR")
+
     f = sub.add_parser("fig2", help="draw Fig. 2 (|G| and |K|) of the shipped controller")
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
     return p
@@ -163,6 +173,42 @@ def _run(args):
     return 0
 
 
+def _evaluate(args):
+    from . import evaluation, thermal
+    from .figures import plot_omega
+
+    std = evaluation.standard_profiles()
+    profiles = {}
+    for name in filter(None, (p.strip() for p in args.profiles.split(","))):
+        prof = std[name] if name in std else thermal.read_csv(name)
+        prof.check()
+        profiles[name if name in std else Path(name).stem] = prof
+    try:
+        floors = [float(f) for f in args.floors.split(",") if f.strip()]
+    except ValueError:
+        raise CliError(f"--floors: must be comma-separated numbers, got {args.floors!r}") from None
+    if any(not (math.isfinite(f) and f >= 0) for f in floors):
+        raise CliError(f"--floors: must be finite and >= 0, got {args.floors!r}")
+    trackers = [t.strip() for t in args.trackers.split(",") if t.strip()]
+    for t in trackers:
+        if t not in scenarios.TRACKERS and t not in ("fixed", "oracle"):
+            raise CliError(f"--trackers: unknown tracker {t!r} (known: fixed, oracle, {', '.join(scenarios.TRACKERS)})")
+    if args.seeds < 1 or args.jobs < 1:
+        raise CliError("--seeds and --jobs: must be >= 1")
+    out = Path(args.out)
+    plot_key = lambda k: k.split("|")[2] == "0" and k.split("|")[3] != "fixed"
+    runs, kept = evaluation.evaluate(profiles, floors, range(args.seeds), trackers, jobs=args.jobs, out=out,
+                                     keep_traces=plot_key, duration_s=args.duration)
+    rows = evaluation.summarise(runs)
+    evaluation.print_table(rows)
+    _write(out / "summary.json", json.dumps(rows, indent=2) + "\n")
+    for key, res in kept.items():
+        p, floor, seed, t = key.split("|")
+        plot_omega(res, out / f"omega-{p}-{floor}-{t}.png", title=f"{p}, floor {floor} V, {t}")
+    print(f"summary.json, runs.jsonl and figures in {out}/")
+    return 0
+
+
 def _fig2(args):
     from .design import plot_fig2
 
@@ -179,7 +225,7 @@ def main(argv=None) -> int:
 
     warnings.showwarning = show
     try:
-        return {"simulate": _simulate, "run": _run, "fig2": _fig2}[args.command](args)
+        return {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "fig2": _fig2}[args.command](args)
     except (ValueError, ProfileError, OSError, CliError) as e:
         print(f"resotrack: error: {e}", file=sys.stderr)
         return 2
