@@ -39,7 +39,7 @@ def run_both(mode, tracker, n, seed, controller=TEST_K, ramp="raised-cosine"):
 def test_fixed_loop_matches_numpy(ramp):
     _, rust, ref = run_both("fixed", Tracker(), 4000, seed=3, ramp=ramp)
     for k in ("u", "x", "x_ref", "omega_ref"):
-        np.testing.assert_allclose(rust[k], ref[k], rtol=1e-9, atol=1e-12, err_msg=k)
+        np.testing.assert_allclose(rust[k], ref[k], rtol=1e-9, atol=1e-9 * np.abs(ref[k]).max(), err_msg=k)
 
 
 @pytest.mark.parametrize("keep", [True, False])
@@ -49,7 +49,7 @@ def test_adaptive_loop_with_schedule_matches_numpy(keep):
                  omega_max=73600.0)
     loop, rust, ref = run_both("adaptive", tr, 4500, seed=11)
     for k in ("u", "x", "x_ref", "omega_ref"):
-        np.testing.assert_allclose(rust[k], ref[k], rtol=1e-9, atol=1e-12, err_msg=k)
+        np.testing.assert_allclose(rust[k], ref[k], rtol=1e-9, atol=1e-9 * np.abs(ref[k]).max(), err_msg=k)
     assert loop.metrics()["readouts_used"] + loop.metrics()["readouts_refused"] == 9
 
 

@@ -370,44 +370,61 @@ impl<const N: usize> RpeOe<N> {
     #[inline]
     fn update(&mut self, psi: &SVector<f64, N>, eps: f64) {
         let GainTerms { c, scale, q_b, q_f } = self.terms;
-        let p = &self.p;
-        // P is kept exactly symmetric (every update mirrors its upper triangle), so
-        // the full product is the symmetric one.
-        let pp: SVector<f64, N> = p * psi;
-        let denom = c + psi.dot(&pp);
+        // P is exactly symmetric, so P ψ is a sum of P's columns (contiguous in
+        // nalgebra's column-major storage) and every entry of the new P is
+        // computed from the symmetric product ppᵢ·ppⱼ: the full update is exactly
+        // symmetric without a mirroring pass.
+        let p: &[[f64; N]; N] = &self.p.data.0; // p[j][i] = P(i, j), column-major
+        let mut pp = [0.0; N];
+        for j in 0..N {
+            for i in 0..N {
+                pp[i] += p[j][i] * psi[j];
+            }
+        }
+        let mut denom = c;
+        for i in 0..N {
+            denom += psi[i] * pp[i];
+        }
         if !(denom > 0.0 && denom.is_finite() && eps.is_finite()) {
             self.rejected += 1;
             return;
         }
-        let k = pp * (1.0 / denom); // P(t) ψ(t)
-        let mut theta = self.theta + k * eps;
-        let mut pn = SMatrix::<f64, N, N>::zeros();
-        let mut ok = theta.iter().all(|v| v.is_finite());
+        let inv = 1.0 / denom;
+        let step = inv * eps;
+        let mut theta = self.theta;
+        for i in 0..N {
+            theta[i] += pp[i] * step; // θ + P(t) ψ ε, P(t)ψ = Pψ / denom
+        }
+        // The new diagonal first: for a symmetric positive semi-definite P,
+        // |P_ij| ≤ √(P_ii P_jj), so a NaN or an overflow anywhere in the new P
+        // shows on its diagonal, and the update can be refused before P is touched.
+        let mut diag = [0.0; N];
         let mut trace = 0.0;
         for j in 0..N {
-            for i in 0..=j {
-                let mut v = (p[(i, j)] - k[i] * pp[j]) * scale;
-                if i == j {
-                    v += if i < Self::NB { q_b } else { q_f };
-                    trace += v;
-                }
-                ok &= v.is_finite();
-                pn[(i, j)] = v;
-            }
+            let q = if j < Self::NB { q_b } else { q_f };
+            diag[j] = (p[j][j] - (pp[j] * pp[j]) * inv) * scale + q;
+            trace += diag[j];
+        }
+        let mut ok = trace.is_finite();
+        for v in theta.iter() {
+            ok &= v.is_finite();
         }
         if !ok {
             self.rejected += 1;
             return;
         }
-        if trace > self.cfg.max_trace {
-            pn *= self.cfg.max_trace / trace;
-        }
+        // In place: each entry depends only on its own old value. Upper triangle
+        // computed, lower mirrored: exactly symmetric.
+        let shrink = if trace > self.cfg.max_trace { self.cfg.max_trace / trace } else { 1.0 };
+        let p = &mut self.p.data.0;
         for j in 0..N {
             for i in 0..j {
-                pn[(j, i)] = pn[(i, j)];
+                let v = (p[j][i] - (pp[i] * pp[j]) * inv) * scale * shrink;
+                p[j][i] = v;
+                p[i][j] = v;
             }
+            p[j][j] = diag[j] * shrink;
         }
-        self.p = pn;
         let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
         if is_stable(&f) {
             self.theta = theta;
