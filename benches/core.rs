@@ -4,32 +4,69 @@
 //! per iteration (or one solve), so the median is the per-sample cost in ns.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use resotrack_core::closed_loop::{ClosedLoop, Faults, LoopConfig, RefMode};
 use resotrack_core::controller::Controller;
-use resotrack_core::pole::{resonance_frequency, unit_pole};
-use resotrack_core::rpe::{RpeConfig, RpeOe};
-use resotrack_core::{OMEGA_R_NOMINAL, TS};
-use resotrack_core::closed_loop::{ClosedLoop, LoopConfig, RefMode};
 use resotrack_core::noise::NoiseConfig;
 use resotrack_core::plant::PlantParams;
+use resotrack_core::pole::{resonance_frequency, unit_pole};
 use resotrack_core::reference::Ramp;
 use resotrack_core::rpe::{Gain, Prefilter, ResetTheta};
+use resotrack_core::rpe::{RpeConfig, RpeOe};
+use resotrack_core::{OMEGA_R_NOMINAL, TS};
 use std::hint::black_box;
 
 /// The shipped H-infinity controller (python/resotrack/data/hinf_controller.json).
-const K_A: [f64; 16] = [ 0.3930164277443788, 0.9172680377866598, -0.00418232118694142, 0.00257168553838757, -0.9172680377866627, 0.39599340108971043, 0.002948092044968079, -0.00180575239795046, 0.004182321186957083, 0.0029480920449852866, 0.38470337697166296, -0.9118458654458729, 0.0025716855383568983, 0.001805752397933772, 0.9118458654459675, 0.3994987455836016 ];
-const K_B: [f64; 4] = [ 0.42789854557158485, -0.2567205480424347, -0.366715142098954, -0.2196266931476612 ];
-const K_C: [f64; 4] = [ 0.4278985455711029, 0.2567205480431138, 0.3667151420973234, -0.21962669315039973 ];
-const K_D: f64 = 0.03364010832356456 ;
+const K_A: [f64; 16] = [
+    0.3930164277443788,
+    0.9172680377866598,
+    -0.00418232118694142,
+    0.00257168553838757,
+    -0.9172680377866627,
+    0.39599340108971043,
+    0.002948092044968079,
+    -0.00180575239795046,
+    0.004182321186957083,
+    0.0029480920449852866,
+    0.38470337697166296,
+    -0.9118458654458729,
+    0.0025716855383568983,
+    0.001805752397933772,
+    0.9118458654459675,
+    0.3994987455836016,
+];
+const K_B: [f64; 4] = [
+    0.42789854557158485,
+    -0.2567205480424347,
+    -0.366715142098954,
+    -0.2196266931476612,
+];
+const K_C: [f64; 4] = [
+    0.4278985455711029,
+    0.2567205480431138,
+    0.3667151420973234,
+    -0.21962669315039973,
+];
+const K_D: f64 = 0.03364010832356456;
 
 /// The robust tracker's band-pass 72000-73600 rad/s (scenarios.ROBUST).
 const BAND: [[f64; 5]; 2] = [
-    [0.0001609184356694281, 0.0003218368713388562, 0.0001609184356694281, -0.7662749211028665, 0.981991742635016],
+    [
+        0.0001609184356694281,
+        0.0003218368713388562,
+        0.0001609184356694281,
+        -0.7662749211028665,
+        0.981991742635016,
+    ],
     [1.0, -2.0, 1.0, -0.7992938639592557, 0.9821301071253499],
 ];
 
 fn robust_config() -> RpeConfig {
     RpeConfig {
-        gain: Gain::Kalman { r: 1.0, q_b: 0.0, q_f: 1e-12 },
+        gain: Gain::Kalman {
+            r: 1.0,
+            q_b: 0.0,
+            q_f: 1e-12,
+        },
         p0: 1e-4,
         prefilter: Some(Prefilter { sections: BAND }),
         ..RpeConfig::PAPER
@@ -63,7 +100,11 @@ fn bench_rpe(c: &mut Criterion) {
             black_box(est.step(black_box(u[t]), black_box(x[t])).unwrap())
         })
     });
-    let mut est5 = RpeOe::<5>::new([THETA0[0], THETA0[1], THETA0[3], THETA0[4], THETA0[5]], RpeConfig::PAPER).unwrap();
+    let mut est5 = RpeOe::<5>::new(
+        [THETA0[0], THETA0[1], THETA0[3], THETA0[4], THETA0[5]],
+        RpeConfig::PAPER,
+    )
+    .unwrap();
     c.bench_function("rpe_step_nb2", |b| {
         b.iter(|| {
             t = (t + 1) & 4095;
@@ -75,9 +116,33 @@ fn bench_rpe(c: &mut Criterion) {
 fn bench_rpe_variants(c: &mut Criterion) {
     let (u, x) = signals();
     let variants: [(&str, RpeConfig); 4] = [
-        ("rpe_step_kalman", RpeConfig { gain: Gain::Kalman { r: 1.0, q_b: 0.0, q_f: 1e-12 }, p0: 1e-4, ..RpeConfig::PAPER }),
-        ("rpe_step_trace_bound", RpeConfig { max_trace: 1e-3, p0: 1e-4, ..RpeConfig::PAPER }),
-        ("rpe_step_a_posteriori", RpeConfig { a_posteriori: true, ..RpeConfig::PAPER }),
+        (
+            "rpe_step_kalman",
+            RpeConfig {
+                gain: Gain::Kalman {
+                    r: 1.0,
+                    q_b: 0.0,
+                    q_f: 1e-12,
+                },
+                p0: 1e-4,
+                ..RpeConfig::PAPER
+            },
+        ),
+        (
+            "rpe_step_trace_bound",
+            RpeConfig {
+                max_trace: 1e-3,
+                p0: 1e-4,
+                ..RpeConfig::PAPER
+            },
+        ),
+        (
+            "rpe_step_a_posteriori",
+            RpeConfig {
+                a_posteriori: true,
+                ..RpeConfig::PAPER
+            },
+        ),
         ("rpe_step_robust (kalman + band-pass)", robust_config()),
     ];
     for (name, cfg) in variants {
@@ -108,11 +173,16 @@ fn closed_loop(mode: RefMode, rpe: RpeConfig, readout: u64, reset: u64) -> Close
         omega_min: 72700.0,
         omega_max: 72900.0,
         omega_rate_limit: 1.0,
+        sensor_fault_threshold: f64::INFINITY,
         peaks_from: 250_000,
         omega_err_from: 1_875_000,
     };
     let noise = NoiseConfig {
-        lp_b: [6.392766048595084e-07, 1.2785532097190167e-06, 6.392766048595084e-07],
+        lp_b: [
+            6.392766048595084e-07,
+            1.2785532097190167e-06,
+            6.392766048595084e-07,
+        ],
         lp_a: [-1.9977372592640028, 0.9977398163704222],
         lp_gain: 0.11352104023490968,
         floor_rms: 1e-4,
@@ -128,12 +198,23 @@ fn bench_closed_loop(c: &mut Criterion) {
     g.throughput(criterion::Throughput::Elements(625));
     let cases = [
         ("fixed", closed_loop(RefMode::Fixed, RpeConfig::PAPER, 0, 0)),
-        ("paper", closed_loop(RefMode::Adaptive, RpeConfig::PAPER, 937_500, 1_875_000)),
-        ("robust", closed_loop(RefMode::Adaptive, robust_config(), 625, 0)),
+        (
+            "paper",
+            closed_loop(RefMode::Adaptive, RpeConfig::PAPER, 937_500, 1_875_000),
+        ),
+        (
+            "robust",
+            closed_loop(RefMode::Adaptive, robust_config(), 625, 0),
+        ),
     ];
     for (name, mut lp) in cases {
         g.bench_function(name, |b| {
-            b.iter(|| black_box(lp.run_block(625, black_box(OMEGA_R_NOMINAL - 1.0), None).unwrap()))
+            b.iter(|| {
+                black_box(
+                    lp.run_block(625, black_box(OMEGA_R_NOMINAL - 1.0), Faults::NONE, None)
+                        .unwrap(),
+                )
+            })
         });
     }
     g.finish();
@@ -141,11 +222,9 @@ fn bench_closed_loop(c: &mut Criterion) {
 
 fn bench_controller(c: &mut Criterion) {
     // A fourth-order controller with poles near the unit circle.
-    let mut k = Controller::<4>::from_tf(
-        &[0.1, -0.2, 0.3, -0.2, 0.1],
-        &[1.0, -1.6, 2.1, -1.5, 0.8],
-    )
-    .unwrap();
+    let mut k =
+        Controller::<4>::from_tf(&[0.1, -0.2, 0.3, -0.2, 0.1], &[1.0, -1.6, 2.1, -1.5, 0.8])
+            .unwrap();
     let mut e = 0.001;
     c.bench_function("controller_step_order4", |b| {
         b.iter(|| {
@@ -166,5 +245,12 @@ fn bench_pole(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_rpe, bench_rpe_variants, bench_controller, bench_pole, bench_closed_loop);
+criterion_group!(
+    benches,
+    bench_rpe,
+    bench_rpe_variants,
+    bench_controller,
+    bench_pole,
+    bench_closed_loop
+);
 criterion_main!(benches);

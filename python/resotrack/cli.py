@@ -70,6 +70,8 @@ def _parser():
     s.add_argument("--noise-floor", type=_nonneg, default=1e-4, metavar="V", help="white read-out floor, V rms (1e-4)")
     s.add_argument("--u-limit", type=_positive, default=10.0, metavar="V", help="actuator saturation, V (10)")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
+    s.add_argument("--fault", action="append", default=[], metavar="KIND:START:DURATION",
+                   help="inject a fault (repeatable): dropout, freeze, spike, saturate, freq-step, no-excitation")
     s.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     s.add_argument("--npz", metavar="FILE", help="write the per-block traces as .npz")
     s.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR")
@@ -115,13 +117,19 @@ def _simulate(args):
     from .figures import plot_omega, plot_runs
     from .simulation import simulate
 
+    from .simulation import Fault
+
     mode = "fixed" if args.no_adapt else "oracle" if args.oracle else "adaptive"
+    faults = tuple(Fault.parse(f) for f in args.fault)
     cfg = scenarios.make_config(args.scenario, args.profile, args.duration, mode, args.noise_floor, args.seed,
-                                args.tracker, u_limit=args.u_limit)
+                                args.tracker, u_limit=args.u_limit, faults=faults)
     cfg.profile.check()
     res = simulate(cfg, progress=not args.quiet)
     summary = res.summary()
     _print_table({mode: summary})
+    for f in summary.get("faults", []):
+        rec = "never" if f["recovered_s"] is None else f"{f['recovered_s']:.2f} s"
+        print(f"fault {f['kind']} at {f['start_s']:g} s for {f['duration_s']:g} s: recovered after {rec}")
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n")
     if args.npz:

@@ -6,10 +6,11 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 from . import thermal
-from .noise import NoiseModel
+from .noise import NoiseModel  # noqa: F401 (re-exported for scripts)
 from .simulation import PAPER, SimConfig, Tracker
 
 SCENARIOS = {
@@ -27,12 +28,17 @@ _CONTINUOUS = dict(reset_period_s=None, readout_period_s=0.01, omega_min=PHYSICA
 
 ROBUST = Tracker(
     name="robust", method="kalman", noise_variance=1.0, drift_f=1e-12, drift_b=0.0, initial_covariance=1e-4,
-    prefilter_band=BAND, **_CONTINUOUS,
+    prefilter_band=BAND, sensor_fault_threshold=0.25, outlier_gate=10.0, sigma0=5e-6, scale_time=31250.0,
+    **_CONTINUOUS,
 )
 """The default: Kalman random-walk update (q_f/r = 1e-12 per sample on F, none on B),
 P(0) = 1e-4 I, a second-order Butterworth band-pass 72000-73600 rad/s on u and x,
 omega_hat read every 10 ms, used only inside [72700, 72900] rad/s, the reference
-frequency moving at most 1 rad/s per s. No re-initialisation."""
+frequency moving at most 1 rad/s per s. No re-initialisation. Fault guards: a
+tracking error above 0.25 V marks the measurement corrupt (no learning from it
+nor the next 20 ms); prediction errors above 10 times their running scale are
+kept out of the update (the scale grows by e per 0.5 s while they are), and a
+read-out is not used while more than a tenth of its data was kept out."""
 
 TRACKERS = {
     "paper": PAPER,
@@ -41,6 +47,8 @@ TRACKERS = {
                              max_trace=1e-3, prefilter_band=BAND, **_CONTINUOUS),
     "kalman": Tracker(name="kalman", method="kalman", drift_f=1e-12, initial_covariance=1e-4, **_CONTINUOUS),
     "robust": ROBUST,
+    "robust-unguarded": Tracker(**{**ROBUST.__dict__, "name": "robust-unguarded", "sensor_fault_threshold": math.inf,
+                                   "outlier_gate": None}),
     "robust-project": Tracker(**{**ROBUST.__dict__, "name": "robust-project", "guard": "project"}),
     "robust-aposteriori": Tracker(**{**ROBUST.__dict__, "name": "robust-aposteriori", "a_posteriori": True}),
 }

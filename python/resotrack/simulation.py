@@ -48,6 +48,12 @@ class Tracker:
     a_posteriori : a-posteriori prediction in the regressor (Ljung's RPE).
     prefilter_band : (low, high) rad/s of a 2nd-order Butterworth band-pass L(q)
         applied to u and x before the estimator (None: none).
+    outlier_gate : skip updates whose prediction error exceeds this many times
+        its running scale (None: off); scale_time (samples) and sigma0 (V) set
+        that scale. max_step : largest change of any f coefficient per update (None: none).
+    sensor_fault_threshold : a tracking error |x_ref - x| above this (V) marks the
+        measurement as corrupt; the estimator does not learn from it nor from the
+        next 20 ms (inf: off).
     """
 
     name: str = "paper"
@@ -68,6 +74,11 @@ class Tracker:
     rho: float = 0.999999
     a_posteriori: bool = False
     prefilter_band: tuple | None = None
+    outlier_gate: float | None = None
+    scale_time: float = 62500.0
+    sigma0: float = 1e-3
+    max_step: float | None = None
+    sensor_fault_threshold: float = math.inf
 
     def prefilter_sections(self, ts: float = TS):
         """The prefilter as biquad sections [(b0, b1, b2, a1, a2), ...], or None."""
@@ -89,7 +100,63 @@ class Tracker:
             method=self.method, noise_variance=self.noise_variance, drift_b=self.drift_b,
             drift_f=self.drift_f, max_trace=self.max_trace, guard=self.guard, rho=self.rho,
             a_posteriori=self.a_posteriori, prefilter=self.prefilter_sections(ts),
+            outlier_gate=self.outlier_gate, scale_time=self.scale_time, sigma0=self.sigma0,
+            max_step=self.max_step,
         )
+
+
+FAULT_BITS = {"dropout": 1, "freeze": 2, "spike": 4, "saturate": 8, "no-excitation": 16, "freq-step": 0}
+"""Fault kinds; the bits are the core's (freq-step moves the plant instead)."""
+FREQ_STEP = 5.0
+"""Jump of omega_r in a freq-step fault, rad/s."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault injected from ``start_s`` for ``duration_s`` seconds.
+
+    kind : dropout (x reads 0), freeze (x holds its last value), spike (±5 V
+    outliers on x at 100 Hz), saturate (actuator limit / 10), freq-step
+    (omega_r + 5 rad/s; duration 0 means for the rest of the run),
+    no-excitation (RBS off).
+    """
+
+    kind: str
+    start_s: float
+    duration_s: float
+
+    def __post_init__(self):
+        if self.kind not in FAULT_BITS:
+            raise ValueError(f"fault kind: must be one of {', '.join(FAULT_BITS)}, got {self.kind!r}")
+        for name in ("start_s", "duration_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"fault {name}: must be finite and >= 0 s, got {v!r}")
+        if self.kind != "freq-step" and self.duration_s <= 0:
+            raise ValueError(f"fault duration_s: must be > 0 s for {self.kind}, got {self.duration_s!r}")
+
+    @property
+    def end_s(self) -> float:
+        """When the fault ends (a permanent freq-step ends at its start)."""
+        return self.start_s + self.duration_s
+
+    def active(self, t_s: float) -> bool:
+        if self.kind == "freq-step" and self.duration_s == 0:
+            return t_s >= self.start_s
+        return self.start_s <= t_s < self.end_s
+
+    @classmethod
+    def parse(cls, text: str) -> "Fault":
+        """From 'KIND:START:DURATION' (seconds), e.g. 'dropout:40:2'."""
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise ValueError(f"--fault: expected KIND:START:DURATION, got {text!r}")
+        kind, start, dur = parts
+        try:
+            start_s, duration_s = float(start), float(dur)
+        except ValueError:
+            raise ValueError(f"--fault: START and DURATION must be numbers (s), got {text!r}") from None
+        return cls(kind.strip(), start_s, duration_s)
 
 
 PAPER = Tracker()
@@ -127,6 +194,7 @@ class SimConfig:
     peaks_from_s: float = 4.0
     omega_err_from_s: float = 30.0
     plant: DriveMass = NOMINAL
+    faults: tuple = ()
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -144,6 +212,8 @@ class SimConfig:
                 raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
         if self.u_limit <= 0:
             raise ValueError(f"u_limit: must be > 0 V, got {self.u_limit!r}")
+        if not all(isinstance(f, Fault) for f in self.faults):
+            raise ValueError("faults: must be a tuple of Fault")
         tr = self.tracker
         if tr.reset_period_s is not None and not (tr.reset_period_s > 0):
             raise ValueError(f"reset_period_s: must be > 0 s or None, got {tr.reset_period_s!r}")
@@ -176,6 +246,7 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
         reset_period=0 if tr.reset_period_s is None else _samples(tr.reset_period_s),
         reset_keep_theta=tr.reset_keep_theta, readout_period=_samples(tr.readout_period_s),
         omega_min=tr.omega_min, omega_max=tr.omega_max, omega_rate_limit=tr.omega_rate_limit,
+        sensor_fault_threshold=tr.sensor_fault_threshold,
         peaks_from=_samples(cfg.peaks_from_s), omega_err_from=_samples(cfg.omega_err_from_s),
         noise_lp_b=na["lp_b"], noise_lp_a=na["lp_a"], noise_lp_gain=na["lp_gain"],
         noise_floor=na["floor_rms"], noise_warmup=na["warmup"], seed=cfg.seed,
@@ -264,7 +335,43 @@ class SimResult:
             "seed": c.seed,
             "noise": asdict(c.noise),
             "u_limit": c.u_limit,
+            "faults_injected": [asdict(f) for f in c.faults],
         }
+
+
+def _block_edges(cfg: SimConfig, total: int, block: int) -> np.ndarray:
+    """Sample indices where blocks start: every ``block`` samples and at every fault edge."""
+    edges = set(range(0, total, block))
+    for f in cfg.faults:
+        for t in (f.start_s, f.end_s):
+            k = _samples(t)
+            if 0 < k < total:
+                edges.add(k)
+    return np.array(sorted(edges) + [total], dtype=np.int64)
+
+
+def recovery_time(res: "SimResult", fault: Fault, window_s: float = 1.0, omega_tol: float = 1.0,
+                  u_factor: float = 1.2):
+    """Seconds after ``fault`` ends until, over a whole ``window_s`` window, |omega_ref - omega_r|
+    <= omega_tol and max |u| <= u_factor times its value in the ``window_s`` before the fault.
+    None if that never happens."""
+    t, u = res.t, np.maximum(np.abs(res.u_min), np.abs(res.u_max))
+    err = np.abs(res.omega_ref - res.omega_r)
+    pre = (t >= fault.start_s - window_s) & (t < fault.start_s)
+    if not pre.any():
+        return None
+    u_pre = u[pre].max()
+    good = (err <= omega_tol) & (u <= u_factor * u_pre)
+    # the first block after the end from which a whole window is good
+    bad_after = np.flatnonzero(~good)
+    for i in np.flatnonzero(t >= fault.end_s):
+        w_end = t[i] + window_s
+        if w_end > t[-1]:
+            return None
+        nxt = bad_after[bad_after >= i]
+        if len(nxt) == 0 or t[nxt[0]] >= w_end:
+            return float(t[i] - fault.end_s)
+    return None
 
 
 def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None) -> SimResult:
@@ -272,27 +379,38 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     loop = build_loop(cfg, controller)
     total = _samples(cfg.duration)
     block = max(1, _samples(cfg.block_s))
-    nblocks = -(-total // block)
-    t = np.arange(nblocks) * block * TS
-    n_last = total - (nblocks - 1) * block
-    mid = t + 0.5 * block * TS
-    mid[-1] = t[-1] + 0.5 * n_last * TS
+    edges = _block_edges(cfg, total, block)
+    lengths = np.diff(edges)
+    t = edges[:-1] * TS
+    mid = t + 0.5 * lengths * TS
     temperature = cfg.profile.temperature(mid)
     omega_r = cfg.profile.omega_r(mid)
-    stats = np.empty((nblocks, 6))
+    bits = np.zeros(len(t), dtype=np.int64)
+    for f in cfg.faults:
+        on = np.array([f.active(x) for x in t])
+        if f.kind == "freq-step":
+            omega_r = omega_r + FREQ_STEP * on
+        else:
+            bits |= FAULT_BITS[f.kind] * on
+    stats = np.empty((len(t), 6))
     label = cfg.tracker.name if cfg.mode == "adaptive" else cfg.mode
     bar = Progress(cfg.duration, f"simulate {label}", enabled=progress)
     t0 = time.perf_counter()
-    for i in range(nblocks):
-        n = block if i < nblocks - 1 else n_last
-        stats[i] = loop.run_block(n, float(omega_r[i]))
-        if i % 200 == 0 or i == nblocks - 1:
-            bar.update(min((i + 1) * block, total) * TS)
+    for i in range(len(t)):
+        stats[i] = loop.run_block(int(lengths[i]), float(omega_r[i]), faults=int(bits[i]))
+        if i % 200 == 0 or i == len(t) - 1:
+            bar.update(edges[i + 1] * TS)
     bar.close()
     wall = time.perf_counter() - t0
     m = dict(loop.metrics())
     m["wall_s"] = wall
     for k in ("u_peak", "eps_peak", "omega_err_peak", "omega_err_rms"):
         m[k] = float(m[k])
-    return SimResult(cfg, t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
-                     omega_r, temperature, m)
+    res = SimResult(cfg, t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
+                    omega_r, temperature, m)
+    if cfg.faults:
+        m["faults"] = [{"kind": f.kind, "start_s": f.start_s, "duration_s": f.duration_s,
+                        "recovered_s": recovery_time(res, f)} for f in cfg.faults]
+        w = res.omega_ref[t >= min(f.start_s for f in cfg.faults)]
+        m["omega_ref_range_after_faults"] = [float(w.min()), float(w.max())] if len(w) else None
+    return res

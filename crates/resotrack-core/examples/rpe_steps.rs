@@ -3,8 +3,13 @@
 use resotrack_core::rpe::{RpeConfig, RpeOe};
 
 fn main() {
-    let n: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(100_000);
-    let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+    let n: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(100_000);
+    let theta0 = [
+        -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
+    ];
     let mut e = RpeOe::<6>::new(theta0, RpeConfig::PAPER).unwrap();
     let mut s = 1u32;
     let (u, x): (Vec<f64>, Vec<f64>) = (0..4096)

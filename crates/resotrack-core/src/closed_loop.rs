@@ -59,6 +59,10 @@ pub struct LoopConfig {
     pub omega_max: f64,
     /// Largest change of the reference frequency, rad/s per s (∞: none; the paper: none).
     pub omega_rate_limit: f64,
+    /// A tracking error |x_ref − x| above this (V) marks the measurement as corrupt
+    /// (dropout, freeze, spike): the estimator does not learn from it nor from the
+    /// next `SENSOR_HOLDOFF` samples (∞: off; the paper: off).
+    pub sensor_fault_threshold: f64,
     /// u_peak and eps_peak count samples from here (the CLI: 4 s).
     pub peaks_from: u64,
     /// The frequency error counts samples from here (the CLI: 30 s).
@@ -92,8 +96,17 @@ impl LoopConfig {
         }
         finite("omega_min", self.omega_min)?;
         finite("omega_max", self.omega_max)?;
+        if !(self.sensor_fault_threshold > 0.0) || self.sensor_fault_threshold.is_nan() {
+            return Err(Error::OutOfRange {
+                field: "sensor_fault_threshold",
+                expected: "> 0 V (or infinite)",
+            });
+        }
         if !(self.omega_rate_limit > 0.0) {
-            return Err(Error::OutOfRange { field: "omega_rate_limit", expected: "> 0 rad/s per s (or infinite)" });
+            return Err(Error::OutOfRange {
+                field: "omega_rate_limit",
+                expected: "> 0 rad/s per s (or infinite)",
+            });
         }
         if !(self.omega_min < self.omega_max) {
             return Err(Error::OutOfRange {
@@ -104,6 +117,52 @@ impl LoopConfig {
         Ok(())
     }
 }
+
+/// Faults injected into one block (section "faults" of the bench).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Faults {
+    /// The measured x reads 0.
+    pub dropout: bool,
+    /// The measured x holds its last value.
+    pub freeze: bool,
+    /// Isolated outliers of ±5 V on x at 100 Hz.
+    pub spike: bool,
+    /// The actuator limit drops to a tenth.
+    pub saturate: bool,
+    /// The RBS excitation is off.
+    pub no_excitation: bool,
+}
+
+impl Faults {
+    /// No fault.
+    pub const NONE: Self = Self {
+        dropout: false,
+        freeze: false,
+        spike: false,
+        saturate: false,
+        no_excitation: false,
+    };
+
+    /// From a bit mask: 1 dropout, 2 freeze, 4 spike, 8 saturate, 16 no-excitation.
+    pub const fn from_bits(bits: u32) -> Self {
+        Self {
+            dropout: bits & 1 != 0,
+            freeze: bits & 2 != 0,
+            spike: bits & 4 != 0,
+            saturate: bits & 8 != 0,
+            no_excitation: bits & 16 != 0,
+        }
+    }
+}
+
+/// Samples the estimator keeps not learning after a corrupt measurement (20 ms),
+/// so the prefilter's ringing does not enter the criterion.
+pub const SENSOR_HOLDOFF: u64 = 1250;
+
+/// Amplitude of an injected spike, V.
+pub const SPIKE_V: f64 = 5.0;
+/// Samples between injected spikes (100 Hz at 62.5 kHz).
+pub const SPIKE_PERIOD: u64 = 625;
 
 /// Min and max of u and ε over one block, and the frequencies at its end.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -141,6 +200,8 @@ pub struct Metrics {
     pub readouts_refused: u64,
     /// Read-outs of ω̂ used.
     pub readouts_used: u64,
+    /// Read-outs skipped because the estimator's outlier gate was active since the last one.
+    pub readouts_held: u64,
 }
 
 /// Optional per-sample traces of one block (each slice as long as the block).
@@ -171,6 +232,10 @@ pub struct ClosedLoop {
     u_prev: f64,
     t: u64,
     metrics: Metrics,
+    x_last: f64,
+    spike_sign: f64,
+    gated_at_read: u64,
+    hold_until: u64,
 }
 
 impl ClosedLoop {
@@ -201,6 +266,10 @@ impl ClosedLoop {
             u_prev: 0.0,
             t: 0,
             metrics: Metrics::default(),
+            x_last: 0.0,
+            spike_sign: 1.0,
+            gated_at_read: 0,
+            hold_until: 0,
         })
     }
 
@@ -232,6 +301,7 @@ impl ClosedLoop {
         &mut self,
         n: usize,
         omega_r: f64,
+        faults: Faults,
         mut traces: Option<Traces<'_>>,
     ) -> Result<BlockStats, Error> {
         finite("omega_r", omega_r)?;
@@ -262,6 +332,12 @@ impl ClosedLoop {
             ..BlockStats::default()
         };
         let mut m = self.metrics;
+        let u_limit = if faults.saturate {
+            0.1 * cfg.u_limit
+        } else {
+            cfg.u_limit
+        };
+        let excite = adaptive && !faults.no_excitation;
         for i in 0..n {
             let omega = match cfg.mode {
                 RefMode::Fixed => cfg.omega_nominal,
@@ -269,21 +345,39 @@ impl ClosedLoop {
                 RefMode::Adaptive => self.omega_ref,
             };
             let x_ref = self.reference.next(omega, cfg.ts);
-            let x = self.plant.output() + self.noise.next();
+            let mut x = self.plant.output() + self.noise.next();
+            if faults.dropout {
+                x = 0.0;
+            } else if faults.freeze {
+                x = self.x_last;
+            }
+            if faults.spike && self.t % SPIKE_PERIOD == 0 {
+                x += self.spike_sign * SPIKE_V;
+                self.spike_sign = -self.spike_sign;
+            }
+            self.x_last = x;
             let e = x_ref - x;
             let mut u = self.controller.step_finite(e);
             if adaptive {
-                u += self.rbs.next();
+                // The sequence runs on when switched off, so a fault does not shift it.
+                let r = self.rbs.next();
+                if excite {
+                    u += r;
+                }
             }
-            if u > cfg.u_limit {
-                u = cfg.u_limit;
+            if u > u_limit {
+                u = u_limit;
                 m.saturated += 1;
-            } else if u < -cfg.u_limit {
-                u = -cfg.u_limit;
+            } else if u < -u_limit {
+                u = -u_limit;
                 m.saturated += 1;
             }
             if adaptive {
-                self.estimator.step_finite(self.u_prev, x);
+                if e.abs() > cfg.sensor_fault_threshold {
+                    self.hold_until = self.t + SENSOR_HOLDOFF;
+                }
+                let learn = self.t >= self.hold_until;
+                self.estimator.step_inner(self.u_prev, x, learn);
             }
             self.plant.advance(u);
             self.u_prev = u;
@@ -327,15 +421,24 @@ impl ClosedLoop {
     fn schedule(&mut self, m: &mut Metrics) {
         let cfg = &self.cfg;
         if cfg.readout_period > 0 && self.t % cfg.readout_period == 0 {
-            match resonance_frequency(&self.estimator.f(), cfg.ts, self.pole) {
-                Ok((w, p)) if w >= cfg.omega_min && w <= cfg.omega_max => {
-                    let step = cfg.omega_rate_limit * cfg.readout_period as f64 * cfg.ts;
-                    self.omega_ref += (w - self.omega_ref).clamp(-step, step);
-                    self.omega_hat = w;
-                    self.pole = p;
-                    m.readouts_used += 1;
+            // An estimate formed while the outlier gate rejected more than a tenth of
+            // the data since the last read-out is not used.
+            let gated = self.estimator.gated();
+            let recent = gated - self.gated_at_read;
+            self.gated_at_read = gated;
+            if 10 * recent > cfg.readout_period {
+                m.readouts_held += 1;
+            } else {
+                match resonance_frequency(&self.estimator.f(), cfg.ts, self.pole) {
+                    Ok((w, p)) if w >= cfg.omega_min && w <= cfg.omega_max => {
+                        let step = cfg.omega_rate_limit * cfg.readout_period as f64 * cfg.ts;
+                        self.omega_ref += (w - self.omega_ref).clamp(-step, step);
+                        self.omega_hat = w;
+                        self.pole = p;
+                        m.readouts_used += 1;
+                    }
+                    _ => m.readouts_refused += 1,
                 }
-                _ => m.readouts_refused += 1,
             }
         }
         if cfg.reset_period > 0 && self.t % cfg.reset_period == 0 {

@@ -169,7 +169,11 @@ pub fn roots(f: &[f64; 3]) -> Result<Roots, Error> {
     all_finite("theta", f)?;
     if let Ok(p) = closed_form_pole(f) {
         let r = -f[2] / p.norm_sqr();
-        let r = if r.is_finite() { r } else { real_root(f).unwrap_or(0.0) };
+        let r = if r.is_finite() {
+            r
+        } else {
+            real_root(f).unwrap_or(0.0)
+        };
         return Ok(Roots::RealAndPair(r, p));
     }
     // Three real roots: Viète's trigonometric form of the depressed cubic.
@@ -204,7 +208,13 @@ pub fn project_stable(f: &[f64; 3], rho: f64) -> Result<[f64; 3], Error> {
             [a1 - r, a0 - r * a1, -r * a0]
         }
         Roots::ThreeReal(z) => {
-            let z = z.map(|v| if v.abs() >= rho { v.signum() * refl(v.abs()) } else { v });
+            let z = z.map(|v| {
+                if v.abs() >= rho {
+                    v.signum() * refl(v.abs())
+                } else {
+                    v
+                }
+            });
             [
                 -(z[0] + z[1] + z[2]),
                 z[0] * z[1] + z[0] * z[2] + z[1] * z[2],

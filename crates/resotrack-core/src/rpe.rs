@@ -62,7 +62,9 @@ pub struct Prefilter {
 
 impl Prefilter {
     /// The identity filter.
-    pub const IDENTITY: Self = Self { sections: [[1.0, 0.0, 0.0, 0.0, 0.0]; 2] };
+    pub const IDENTITY: Self = Self {
+        sections: [[1.0, 0.0, 0.0, 0.0, 0.0]; 2],
+    };
 }
 
 /// Tuning of the recursion. [`RpeConfig::PAPER`] is the paper's algorithm and nothing else.
@@ -81,6 +83,17 @@ pub struct RpeConfig {
     pub a_posteriori: bool,
     /// Optional prefilter L(q) on u and x.
     pub prefilter: Option<Prefilter>,
+    /// Outlier gate: an update whose prediction error exceeds `outlier_gate`·σ̂ is
+    /// skipped (∞: off, the paper). σ̂² is a running mean of ε² over the accepted
+    /// samples; while samples are gated it grows by a factor e per `scale_time`
+    /// samples, so a lasting change of the plant is accepted again after a while.
+    pub outlier_gate: f64,
+    /// Time constant of σ̂², in samples.
+    pub scale_time: f64,
+    /// Initial σ̂ and its floor, V: errors below `outlier_gate`·`sigma0` always enter the update.
+    pub sigma0: f64,
+    /// Largest change of any f coefficient in one update (∞: none); a larger step is scaled down.
+    pub max_step: f64,
 }
 
 impl RpeConfig {
@@ -96,6 +109,10 @@ impl RpeConfig {
             guard: Guard::Reject,
             a_posteriori: false,
             prefilter: None,
+            outlier_gate: f64::INFINITY,
+            scale_time: 62_500.0,
+            sigma0: 1e-3,
+            max_step: f64::INFINITY,
         }
     }
 
@@ -106,37 +123,82 @@ impl RpeConfig {
             Gain::Forgetting { lambda } => {
                 let l = finite("forgetting_factor", lambda)?;
                 if !(l > 0.0 && l <= 1.0) {
-                    return Err(Error::OutOfRange { field: "forgetting_factor", expected: "in (0, 1]" });
+                    return Err(Error::OutOfRange {
+                        field: "forgetting_factor",
+                        expected: "in (0, 1]",
+                    });
                 }
             }
             Gain::Kalman { r, q_b, q_f } => {
                 if !(finite("noise_variance", r)? > 0.0) {
-                    return Err(Error::OutOfRange { field: "noise_variance", expected: "> 0" });
+                    return Err(Error::OutOfRange {
+                        field: "noise_variance",
+                        expected: "> 0",
+                    });
                 }
                 if !(finite("drift_b", q_b)? >= 0.0) {
-                    return Err(Error::OutOfRange { field: "drift_b", expected: ">= 0" });
+                    return Err(Error::OutOfRange {
+                        field: "drift_b",
+                        expected: ">= 0",
+                    });
                 }
                 if !(finite("drift_f", q_f)? >= 0.0) {
-                    return Err(Error::OutOfRange { field: "drift_f", expected: ">= 0" });
+                    return Err(Error::OutOfRange {
+                        field: "drift_f",
+                        expected: ">= 0",
+                    });
                 }
             }
         }
         if !(finite("initial_covariance", self.p0)? > 0.0) {
-            return Err(Error::OutOfRange { field: "initial_covariance", expected: "> 0" });
+            return Err(Error::OutOfRange {
+                field: "initial_covariance",
+                expected: "> 0",
+            });
         }
         if !(self.max_trace > 0.0) || self.max_trace.is_nan() {
-            return Err(Error::OutOfRange { field: "max_trace", expected: "> 0 (or infinite)" });
+            return Err(Error::OutOfRange {
+                field: "max_trace",
+                expected: "> 0 (or infinite)",
+            });
         }
         if let Guard::Project { rho } = self.guard {
             let r = finite("rho", rho)?;
             if !(r > 0.0 && r < 1.0) {
-                return Err(Error::OutOfRange { field: "rho", expected: "in (0, 1)" });
+                return Err(Error::OutOfRange {
+                    field: "rho",
+                    expected: "in (0, 1)",
+                });
             }
         }
         if let Some(pf) = &self.prefilter {
             for s in &pf.sections {
                 all_finite("prefilter", s)?;
             }
+        }
+        if !(self.outlier_gate > 0.0) || self.outlier_gate.is_nan() {
+            return Err(Error::OutOfRange {
+                field: "outlier_gate",
+                expected: "> 0 (or infinite)",
+            });
+        }
+        if !(finite("scale_time", self.scale_time)? >= 1.0) {
+            return Err(Error::OutOfRange {
+                field: "scale_time",
+                expected: ">= 1 sample",
+            });
+        }
+        if !(finite("sigma0", self.sigma0)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "sigma0",
+                expected: "> 0 V",
+            });
+        }
+        if !(self.max_step > 0.0) || self.max_step.is_nan() {
+            return Err(Error::OutOfRange {
+                field: "max_step",
+                expected: "> 0 (or infinite)",
+            });
         }
         Ok(())
     }
@@ -196,6 +258,8 @@ pub struct RpeOe<const N: usize> {
     terms: GainTerms,
     last_error: f64,
     rejected: u64,
+    sigma2: f64,
+    gated: u64,
 }
 
 /// The gain update P(t) = (P − Pψψᵀ P / (c + ψᵀPψ))·scale + diag(q), precomputed
@@ -211,15 +275,28 @@ struct GainTerms {
 impl GainTerms {
     fn of(gain: Gain) -> Self {
         match gain {
-            Gain::Forgetting { lambda } => Self { c: lambda, scale: 1.0 / lambda, q_b: 0.0, q_f: 0.0 },
-            Gain::Kalman { r, q_b, q_f } => Self { c: r, scale: 1.0, q_b, q_f },
+            Gain::Forgetting { lambda } => Self {
+                c: lambda,
+                scale: 1.0 / lambda,
+                q_b: 0.0,
+                q_f: 0.0,
+            },
+            Gain::Kalman { r, q_b, q_f } => Self {
+                c: r,
+                scale: 1.0,
+                q_b,
+                q_f,
+            },
         }
     }
 }
 
 impl<const N: usize> RpeOe<N> {
     const NB: usize = N - 3;
-    const ORDER_OK: () = assert!(N == 5 || N == 6, "RpeOe<N>: N must be 5 (nb = 2) or 6 (nb = 3)");
+    const ORDER_OK: () = assert!(
+        N == 5 || N == 6,
+        "RpeOe<N>: N must be 5 (nb = 2) or 6 (nb = 3)"
+    );
 
     /// A new estimator at θ̂(0) = `theta0`, P(0) = p0·I, all histories zero.
     ///
@@ -244,6 +321,8 @@ impl<const N: usize> RpeOe<N> {
             terms: GainTerms::of(cfg.gain),
             last_error: 0.0,
             rejected: 0,
+            sigma2: cfg.sigma0 * cfg.sigma0,
+            gated: 0,
         })
     }
 
@@ -275,6 +354,14 @@ impl<const N: usize> RpeOe<N> {
     pub fn rejected(&self) -> u64 {
         self.rejected
     }
+    /// How many samples the outlier gate has kept out of the update.
+    pub fn gated(&self) -> u64 {
+        self.gated
+    }
+    /// The running scale σ̂ of the prediction error used by the outlier gate, V.
+    pub fn error_scale(&self) -> f64 {
+        libm::sqrt(self.sigma2)
+    }
 
     /// Re-initialises P = p0·I and the filter states of (5) (x̂ = 0, ψ = 0); θ̂ as
     /// `theta` says. The prefilter, a data path outside the recursion, keeps running.
@@ -303,6 +390,20 @@ impl<const N: usize> RpeOe<N> {
     /// [`RpeOe::step`] for inputs already known to be finite (the closed loop's path).
     #[inline]
     pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64) -> f64 {
+        self.step_inner(u_prev, x, true)
+    }
+
+    /// Runs the predictor and the filters on one sample without updating θ̂ or P
+    /// (the sample is known to be corrupt). Refuses non-finite input like [`RpeOe::step`].
+    #[inline]
+    pub fn step_hold(&mut self, u_prev: f64, x: f64) -> Result<f64, Error> {
+        finite("u_prev", u_prev)?;
+        finite("x", x)?;
+        Ok(self.step_inner(u_prev, x, false))
+    }
+
+    #[inline]
+    pub(crate) fn step_inner(&mut self, u_prev: f64, x: f64, learn: bool) -> f64 {
         let (u_prev, x) = match &self.cfg.prefilter {
             None => (u_prev, x),
             Some(pf) => {
@@ -344,7 +445,22 @@ impl<const N: usize> RpeOe<N> {
         }
         let eps = x - xhat;
 
-        self.update(&psi, eps);
+        if !learn {
+            self.gated += 1;
+        } else if self.cfg.outlier_gate.is_finite() {
+            let s2 = self.sigma2.max(self.cfg.sigma0 * self.cfg.sigma0);
+            let lim = self.cfg.outlier_gate * self.cfg.outlier_gate * s2;
+            let a = 1.0 / self.cfg.scale_time;
+            if eps * eps > lim {
+                self.gated += 1;
+                self.sigma2 *= 1.0 + a;
+            } else {
+                self.sigma2 += a * (eps * eps - self.sigma2);
+                self.update(&psi, eps);
+            }
+        } else {
+            self.update(&psi, eps);
+        }
         // The value fed back into the regressor: x̂(t), or θ̂(t)ᵀφ(t) a posteriori.
         let fed = if self.cfg.a_posteriori {
             let t = &self.theta;
@@ -390,7 +506,16 @@ impl<const N: usize> RpeOe<N> {
             return;
         }
         let inv = 1.0 / denom;
-        let step = inv * eps;
+        let mut step = inv * eps;
+        if self.cfg.max_step.is_finite() {
+            let mut big = 0.0f64;
+            for i in Self::NB..N {
+                big = big.max((pp[i] * step).abs());
+            }
+            if big > self.cfg.max_step {
+                step *= self.cfg.max_step / big;
+            }
+        }
         let mut theta = self.theta;
         for i in 0..N {
             theta[i] += pp[i] * step; // θ + P(t) ψ ε, P(t)ψ = Pψ / denom
@@ -415,7 +540,11 @@ impl<const N: usize> RpeOe<N> {
         }
         // In place: each entry depends only on its own old value. Upper triangle
         // computed, lower mirrored: exactly symmetric.
-        let shrink = if trace > self.cfg.max_trace { self.cfg.max_trace / trace } else { 1.0 };
+        let shrink = if trace > self.cfg.max_trace {
+            self.cfg.max_trace / trace
+        } else {
+            1.0
+        };
         let p = &mut self.p.data.0;
         for j in 0..N {
             for i in 0..j {

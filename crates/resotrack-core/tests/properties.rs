@@ -5,7 +5,9 @@
 use nalgebra::Complex;
 use proptest::prelude::*;
 use resotrack_core::controller::Controller;
-use resotrack_core::pole::{closed_form_pole, complex_pole, is_stable, resonance_frequency, unit_pole};
+use resotrack_core::pole::{
+    closed_form_pole, complex_pole, is_stable, resonance_frequency, unit_pole,
+};
 use resotrack_core::rpe::{RpeConfig, RpeOe};
 
 fn cubic(r: f64, ang: f64, p: f64) -> [f64; 3] {

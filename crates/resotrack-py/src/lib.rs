@@ -7,7 +7,7 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use resotrack_core::closed_loop::{ClosedLoop as CoreLoop, LoopConfig, RefMode, Traces};
+use resotrack_core::closed_loop::{ClosedLoop as CoreLoop, Faults, LoopConfig, RefMode, Traces};
 use resotrack_core::controller::Controller as CoreController;
 use resotrack_core::noise::{Noise, NoiseConfig};
 use resotrack_core::plant::{zoh as core_zoh, PlantParams};
@@ -36,7 +36,6 @@ fn check_finite(name: &str, xs: &[f64]) -> PyResult<()> {
     }
 }
 
-
 #[allow(clippy::too_many_arguments)]
 fn rpe_config(
     forgetting_factor: f64,
@@ -50,10 +49,17 @@ fn rpe_config(
     rho: f64,
     a_posteriori: bool,
     prefilter: Option<Vec<Vec<f64>>>,
+    gate: Gate,
 ) -> PyResult<RpeConfig> {
     let gain = match method {
-        "forgetting" => Gain::Forgetting { lambda: forgetting_factor },
-        "kalman" => Gain::Kalman { r: noise_variance, q_b: drift_b, q_f: drift_f },
+        "forgetting" => Gain::Forgetting {
+            lambda: forgetting_factor,
+        },
+        "kalman" => Gain::Kalman {
+            r: noise_variance,
+            q_b: drift_b,
+            q_f: drift_f,
+        },
         other => {
             return Err(PyValueError::new_err(format!(
                 "method: must be 'forgetting' or 'kalman', got {other:?}"
@@ -98,9 +104,21 @@ fn rpe_config(
         guard,
         a_posteriori,
         prefilter,
+        outlier_gate: gate.outlier_gate.unwrap_or(f64::INFINITY),
+        scale_time: gate.scale_time,
+        sigma0: gate.sigma0,
+        max_step: gate.max_step.unwrap_or(f64::INFINITY),
     };
     cfg.validate().map_err(err)?;
     Ok(cfg)
+}
+
+/// The fault guards of the estimator (None: off).
+struct Gate {
+    outlier_gate: Option<f64>,
+    scale_time: f64,
+    sigma0: f64,
+    max_step: Option<f64>,
 }
 
 #[derive(Clone)]
@@ -144,7 +162,8 @@ impl RpeOe {
     #[new]
     #[pyo3(signature = (theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *,
         method="forgetting", noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None,
-        guard="reject", rho=0.999999, a_posteriori=false, prefilter=None))]
+        guard="reject", rho=0.999999, a_posteriori=false, prefilter=None, outlier_gate=None,
+        scale_time=62500.0, sigma0=1e-3, max_step=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         theta0: Vec<f64>,
@@ -160,9 +179,30 @@ impl RpeOe {
         rho: f64,
         a_posteriori: bool,
         prefilter: Option<Vec<Vec<f64>>>,
+        outlier_gate: Option<f64>,
+        scale_time: f64,
+        sigma0: f64,
+        max_step: Option<f64>,
     ) -> PyResult<Self> {
-        let cfg = rpe_config(forgetting_factor, initial_covariance, method, noise_variance, drift_b,
-            drift_f, max_trace, guard, rho, a_posteriori, prefilter)?;
+        let cfg = rpe_config(
+            forgetting_factor,
+            initial_covariance,
+            method,
+            noise_variance,
+            drift_b,
+            drift_f,
+            max_trace,
+            guard,
+            rho,
+            a_posteriori,
+            prefilter,
+            Gate {
+                outlier_gate,
+                scale_time,
+                sigma0,
+                max_step,
+            },
+        )?;
         let n = nb + 3;
         if nb != 2 && nb != 3 {
             return Err(PyValueError::new_err(format!(
@@ -228,6 +268,12 @@ impl RpeOe {
         rpe_dispatch!(&self.inner, e => e.config().p0)
     }
 
+    /// Samples kept out of the update by the outlier gate so far.
+    #[getter]
+    fn gated(&self) -> u64 {
+        rpe_dispatch!(&self.inner, e => e.gated())
+    }
+
     /// Updates rejected by the stability guard so far.
     #[getter]
     fn rejected(&self) -> u64 {
@@ -238,6 +284,12 @@ impl RpeOe {
     #[getter]
     fn last_error(&self) -> f64 {
         rpe_dispatch!(&self.inner, e => e.last_error())
+    }
+
+    /// One sample without learning: the predictor and filters run, θ̂ and P stay
+    /// (for a sample known to be corrupt). Returns x̂(t) (V).
+    fn step_hold(&mut self, u_prev: f64, x: f64) -> PyResult<f64> {
+        rpe_dispatch!(&mut self.inner, e => e.step_hold(u_prev, x)).map_err(err)
     }
 
     /// One sample: u_prev = u(t−1) (V), x = x(t) (V). Returns x̂(t) (V).
@@ -300,7 +352,12 @@ impl RpeOe {
 
     fn __repr__(&self) -> String {
         let (n, cfg) = rpe_dispatch!(&self.inner, e => (e.theta().len(), e.config()));
-        format!("RpeOe(nb={}, {:?}, initial_covariance={})", n - 3, cfg.gain, cfg.p0)
+        format!(
+            "RpeOe(nb={}, {:?}, initial_covariance={})",
+            n - 3,
+            cfg.gain,
+            cfg.p0
+        )
     }
 }
 
@@ -562,9 +619,10 @@ impl ClosedLoop {
     #[allow(clippy::too_many_arguments)]
     #[pyo3(signature = (*, ts, xi, omega_n, k, kf, ctrl_a, ctrl_b, ctrl_c, ctrl_d, theta0,
         forgetting_factor, initial_covariance, method, noise_variance, drift_b, drift_f, max_trace,
-        guard, rho, a_posteriori, prefilter, amplitude, ramp_samples, ramp, rbs_amplitude,
+        guard, rho, a_posteriori, prefilter, outlier_gate, scale_time, sigma0, max_step,
+        amplitude, ramp_samples, ramp, rbs_amplitude,
         u_limit, mode, omega_nominal, reset_period, reset_keep_theta, readout_period,
-        omega_min, omega_max, omega_rate_limit, peaks_from, omega_err_from,
+        omega_min, omega_max, omega_rate_limit, sensor_fault_threshold, peaks_from, omega_err_from,
         noise_lp_b, noise_lp_a, noise_lp_gain, noise_floor, noise_warmup, seed))]
     fn new(
         ts: f64,
@@ -588,6 +646,10 @@ impl ClosedLoop {
         rho: f64,
         a_posteriori: bool,
         prefilter: Option<Vec<Vec<f64>>>,
+        outlier_gate: Option<f64>,
+        scale_time: f64,
+        sigma0: f64,
+        max_step: Option<f64>,
         amplitude: f64,
         ramp_samples: u64,
         ramp: &str,
@@ -601,6 +663,7 @@ impl ClosedLoop {
         omega_min: f64,
         omega_max: f64,
         omega_rate_limit: f64,
+        sensor_fault_threshold: f64,
         peaks_from: u64,
         omega_err_from: u64,
         noise_lp_b: [f64; 3],
@@ -636,6 +699,7 @@ impl ClosedLoop {
             omega_min,
             omega_max,
             omega_rate_limit,
+            sensor_fault_threshold,
             peaks_from,
             omega_err_from,
         };
@@ -647,8 +711,25 @@ impl ClosedLoop {
             noise_warmup,
         )?;
         let plant = plant_params(xi, omega_n, k, kf)?;
-        let rpe = rpe_config(forgetting_factor, initial_covariance, method, noise_variance, drift_b,
-            drift_f, max_trace, guard, rho, a_posteriori, prefilter)?;
+        let rpe = rpe_config(
+            forgetting_factor,
+            initial_covariance,
+            method,
+            noise_variance,
+            drift_b,
+            drift_f,
+            max_trace,
+            guard,
+            rho,
+            a_posteriori,
+            prefilter,
+            Gate {
+                outlier_gate,
+                scale_time,
+                sigma0,
+                max_step,
+            },
+        )?;
         let inner =
             CoreLoop::new(cfg, plant, controller, &noise, theta0, rpe, seed).map_err(err)?;
         Ok(Self { inner })
@@ -657,15 +738,17 @@ impl ClosedLoop {
     /// Runs n samples at the true resonance omega_r (rad/s). Returns the block's
     /// (u_min, u_max, eps_min, eps_max, omega_ref, omega_hat); with traces=True
     /// also a dict of per-sample arrays u, x, x_ref, omega_ref.
-    #[pyo3(signature = (n, omega_r, traces=false))]
+    #[pyo3(signature = (n, omega_r, traces=false, faults=0))]
     fn run_block<'py>(
         &mut self,
         py: Python<'py>,
         n: usize,
         omega_r: f64,
         traces: bool,
+        faults: u32,
     ) -> PyResult<Bound<'py, PyAny>> {
         let inner = &mut self.inner;
+        let faults = Faults::from_bits(faults);
         if traces {
             let (mut u, mut x, mut xr, mut w) =
                 (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
@@ -674,6 +757,7 @@ impl ClosedLoop {
                     inner.run_block(
                         n,
                         omega_r,
+                        faults,
                         Some(Traces {
                             u: &mut u,
                             x: &mut x,
@@ -699,7 +783,7 @@ impl ClosedLoop {
             Ok((t, d).into_pyobject(py)?.into_any())
         } else {
             let st = py
-                .detach(|| inner.run_block(n, omega_r, None))
+                .detach(|| inner.run_block(n, omega_r, faults, None))
                 .map_err(err)?;
             let t = (
                 st.u_min,
@@ -729,6 +813,8 @@ impl ClosedLoop {
         d.set_item("saturated_samples", m.saturated)?;
         d.set_item("readouts_used", m.readouts_used)?;
         d.set_item("readouts_refused", m.readouts_refused)?;
+        d.set_item("readouts_held", m.readouts_held)?;
+        d.set_item("estimator_gated", self.inner.estimator().gated())?;
         d.set_item("estimator_rejected", self.inner.estimator().rejected())?;
         d.set_item("samples", self.inner.samples())?;
         Ok(d)
