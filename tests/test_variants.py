@@ -20,6 +20,8 @@ VARIANTS = {
     "project": dict(guard="project", rho=0.99, initial_covariance=1e3),
     "aposteriori": dict(a_posteriori=True),
     "prefilter": dict(prefilter=[[0.2, 0.1, 0.05, -0.5, 0.2], [1.0, -0.3, 0.0, 0.1, 0.0]]),
+    "gate": dict(outlier_gate=2.0, sigma0=0.01, scale_time=50.0),
+    "max_step": dict(max_step=1e-3, initial_covariance=10.0),
     "all": dict(method="kalman", noise_variance=0.0025, drift_f=1e-8, max_trace=50.0, guard="project", a_posteriori=True,
                 prefilter=[[0.3, 0.0, -0.3, -0.2, 0.4]]),
 }

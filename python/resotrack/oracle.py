@@ -31,7 +31,8 @@ class OracleRpeOe:
 
     def __init__(self, theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *,
                  method="forgetting", noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None,
-                 guard="reject", rho=0.999999, a_posteriori=False, prefilter=None):
+                 guard="reject", rho=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None,
+                 scale_time=62500.0, sigma0=1e-3, max_step=None):
         self.nb = nb
         self.n = nb + 3
         self.lam = float(forgetting_factor)
@@ -47,6 +48,14 @@ class OracleRpeOe:
         self.prefilter = None if prefilter is None else [np.asarray(sec, dtype=float) for sec in prefilter]
         self.pre_u = [np.zeros(2) for _ in self.prefilter or []]
         self.pre_x = [np.zeros(2) for _ in self.prefilter or []]
+        # outlier gate: skip updates with |eps| > gate * max(sigma, sigma0); sigma^2 is a running
+        # mean of accepted eps^2 and grows by a factor (1 + 1/scale_time) per gated sample
+        self.gate = outlier_gate
+        self.scale_time = scale_time
+        self.sigma0 = sigma0
+        self.sigma2 = sigma0**2
+        self.gated = 0
+        self.max_step = max_step
         self.theta0 = np.array(theta0, dtype=float)
         self.theta = self.theta0.copy()
         self.P = self.p0 * np.eye(self.n)
@@ -73,7 +82,8 @@ class OracleRpeOe:
         if not keep_theta:
             self.theta = self.theta0.copy()
 
-    def step(self, u_prev, x):
+    def step(self, u_prev, x, learn=True):
+        """One sample; with learn=False the filters run but theta and P stay (a corrupt sample)."""
         if self.prefilter is not None:
             for c, zu, zx in zip(self.prefilter, self.pre_u, self.pre_x):
                 u_prev = self._biquad(c, zu, u_prev)
@@ -91,6 +101,14 @@ class OracleRpeOe:
         self.xf_hist = np.r_[xf_new, self.xf_hist[:2]]
         psi = np.r_[self.uf_hist[:nb], -self.xf_hist]
         eps = x - xhat
+        if not learn or (self.gate is not None and eps**2 > self.gate**2 * max(self.sigma2, self.sigma0**2)):
+            self.gated += 1
+            if learn:
+                self.sigma2 *= 1 + 1 / self.scale_time
+            self.xhat_hist = np.r_[xhat, self.xhat_hist[:2]]
+            return xhat
+        if self.gate is not None:
+            self.sigma2 += (eps**2 - self.sigma2) / self.scale_time
         Ppsi = self.P @ psi
         if self.method == "kalman":
             # random-walk model theta(t) = theta(t-1) + w, cov(w) = Q; measurement noise variance r
@@ -104,7 +122,10 @@ class OracleRpeOe:
             gain = P_new @ psi if self.max_trace is None else Ppsi / denom   # eq. (4): P(t) psi(t)
         if self.max_trace is not None and np.trace(P_new) > self.max_trace:
             P_new = P_new * (self.max_trace / np.trace(P_new))
-        theta_new = self.theta + gain * eps
+        delta = gain * eps
+        if self.max_step is not None and np.abs(delta[nb:]).max() > self.max_step:
+            delta = delta * (self.max_step / np.abs(delta[nb:]).max())   # bound the step of the f coefficients
+        theta_new = self.theta + delta
         self.P = P_new
         if f_is_stable(theta_new[nb:]):
             self.theta = theta_new
