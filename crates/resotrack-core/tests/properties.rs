@@ -111,3 +111,56 @@ fn controller_rejects_bad_shapes() {
     let mut k = Controller::<4>::from_tf(&[1.0], &[1.0]).unwrap();
     assert!(k.step(f64::NAN).is_err());
 }
+
+mod loop_props {
+    use proptest::prelude::*;
+    use resotrack_core::closed_loop::{ClosedLoop, Faults, LoopConfig, RefMode};
+    use resotrack_core::controller::Controller;
+    use resotrack_core::noise::NoiseConfig;
+    use resotrack_core::plant::PlantParams;
+    use resotrack_core::reference::Ramp;
+    use resotrack_core::rpe::{ResetTheta, RpeConfig};
+
+    const THETA0: [f64; 6] = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+
+    fn any_f64() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(-f64::INFINITY),
+            Just(0.0),
+            -1e6f64..1e6,
+            prop::num::f64::ANY
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Whatever the settings and inputs, building and running the loop never panics:
+        /// bad values come back as errors, and the loop's outputs stay finite or are refused.
+        #[test]
+        fn closed_loop_never_panics(ts in any_f64(), amp in any_f64(), ulim in any_f64(), wmin in any_f64(),
+                                    wr in any_f64(), lambda in any_f64(), p0 in any_f64(), bits in 0u32..32,
+                                    mode in 0u8..3, n in 0usize..700) {
+            let cfg = LoopConfig {
+                ts, amplitude: amp, ramp_samples: 100, ramp: Ramp::Linear, rbs_amplitude: 0.02, u_limit: ulim,
+                mode: [RefMode::Fixed, RefMode::Oracle, RefMode::Adaptive][mode as usize],
+                omega_nominal: 72788.7, reset_period: 300, reset_theta: ResetTheta::Keep, readout_period: 100,
+                omega_min: wmin, omega_max: 72900.0, omega_rate_limit: 1.0, sensor_fault_threshold: 0.25,
+                peaks_from: 0, omega_err_from: 0,
+            };
+            let noise = NoiseConfig { lp_b: [1e-6, 2e-6, 1e-6], lp_a: [-1.99, 0.99], lp_gain: 0.1, floor_rms: 1e-4, warmup: 10 };
+            let k = Controller::<4>::from_tf(&[0.2, -0.1], &[1.0, -0.3]).unwrap();
+            if let Ok(mut lp) = ClosedLoop::new(cfg, PlantParams::PAPER, k, &noise, THETA0, RpeConfig::new(lambda, p0), 3) {
+                let before = lp.samples();
+                match lp.run_block(n, wr, Faults::from_bits(bits), None) {
+                    Ok(_) => prop_assert_eq!(lp.samples(), before + n as u64),
+                    Err(_) => prop_assert_eq!(lp.samples(), before),
+                }
+                prop_assert!(lp.estimator().theta().iter().all(|v| v.is_finite()));
+                prop_assert!(lp.estimator().covariance().iter().all(|v| v.is_finite()));
+            }
+        }
+    }
+}
