@@ -64,11 +64,7 @@ from scipy import linalg, signal
 # ---------------------------------------------------------------------------
 # Constants of the paper (Section II)
 # ---------------------------------------------------------------------------
-TS = 1.6e-5  #: sampling time (s)
-XI = 5.9e-6  #: damping ratio of the drive mode (-)
-K_STATIC = -5.46e-5  #: static gain of eq. (1) (V/V)
-KF = 5.7e4  #: instrumentation pole (rad/s)
-OMEGA_R_NOMINAL = 72788.728864  #: nominal resonance at 30 C (rad/s)
+from .plant import NOMINAL, OMEGA_R_NOMINAL, TS  # noqa: E402  (the plant of eq. (1) lives in plant.py)
 OMEGA_R_INTERVAL = (72748.0, 72828.0)  #: resonance interval over -10..70 C (rad/s)
 X_REF_AMPLITUDE = 0.5  #: amplitude of x_ref (V)
 RAMP_DURATION = 4.0  #: amplitude ramp duration (s)
@@ -98,22 +94,13 @@ DEFAULT_DESIGN = dict(
 # ---------------------------------------------------------------------------
 def natural_frequency(omega_r: float) -> float:
     """Natural frequency wn (rad/s) whose resonance wn sqrt(1 - 2 xi^2) is ``omega_r`` (rad/s)."""
-    return float(omega_r) / math.sqrt(1.0 - 2.0 * XI**2)
+    return NOMINAL.with_omega_r(float(omega_r)).omega_n
 
 
 def continuous_plant(omega_r: float = OMEGA_R_NOMINAL):
-    """Continuous state space (A, B, C, D) of eq. (1) in physical coordinates.
-
-    States q (V), dq/dt (V/s) and y (V):
-    d2q/dt2 = -wn^2 q - 2 xi wn dq/dt + k wn^2 u, dy/dt = -kf y + kf q, output y.
-    ``omega_r`` is the resonance (rad/s); input u and output y in V.
-    """
-    wn = natural_frequency(omega_r)
-    A = np.array([[0.0, 1.0, 0.0], [-(wn**2), -2.0 * XI * wn, 0.0], [KF, 0.0, -KF]])
-    B = np.array([[0.0], [K_STATIC * wn**2], [0.0]])
-    C = np.array([[0.0, 0.0, 1.0]])
-    D = np.zeros((1, 1))
-    return A, B, C, D
+    """Continuous state space (A, B, C, D) of eq. (1) with its resonance at ``omega_r`` (rad/s):
+    ``resotrack.plant.DriveMass.continuous`` (states q, dq/dt / wn, x; input u and output x in V)."""
+    return NOMINAL.with_omega_r(float(omega_r)).continuous()
 
 
 def nominal_plant_zoh(omega_r: float = OMEGA_R_NOMINAL):

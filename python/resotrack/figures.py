@@ -16,6 +16,17 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path, title):
+    """Titles, lays out and writes ``fig`` to ``path`` (PNG), creating the folder."""
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_runs(results: dict, path, title: str = ""):
     """u, eps, omega and temperature against time for one or more runs.
 
@@ -40,13 +51,7 @@ def plot_runs(results: dict, path, title: str = ""):
         a.legend(loc="upper left", fontsize=8)
         a.grid(alpha=0.3)
     ax[3].grid(alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
 
 
 def plot_omega(result, path, title: str = ""):
@@ -64,10 +69,4 @@ def plot_omega(result, path, title: str = ""):
     ax[1].set_ylabel("omega_ref - omega_r (rad/s)")
     ax[1].set_xlabel("time (s)")
     ax[1].grid(alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
