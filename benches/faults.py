@@ -1,0 +1,63 @@
+"""Fault table: every fault kind at 30 °C and during a 0.05 °C/s ramp, several seeds.
+
+Each run holds 30 °C (or ramps 30 -> 40 °C at 0.05 °C/s from t = 30 s), injects
+one fault at t = 40 s and runs to t = 75 s (110 s for the 60 s no-excitation
+window). Prints, per kind and condition, the worst recovered_s over the seeds
+(None if any seed never recovers), the range omega_ref took after the fault and
+the largest |omega_ref - omega_r| after it.
+
+    python benches/faults.py [--seeds 5] [--tracker robust]
+"""
+
+import argparse
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from resotrack import scenarios, thermal
+from resotrack.simulation import Fault, SimConfig, simulate
+
+FAULTS = [Fault("dropout", 40, 10), Fault("freeze", 40, 10), Fault("spike", 40, 10), Fault("saturate", 40, 10),
+          Fault("freq-step", 40, 0), Fault("no-excitation", 40, 60)]
+
+
+def conditions():
+    ramp = thermal.through([30.0, 40.0], start_hold_s=30.0)
+    return {"30 °C": thermal.constant(30.0, 200.0),
+            "ramp 0.05 °C/s": thermal.Profile(ramp.times_s + (400.0,), ramp.temps_c + (40.0,), "ramp")}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--tracker", default="robust", choices=sorted(scenarios.TRACKERS))
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+    tr = scenarios.TRACKERS[args.tracker]
+    jobs = []
+    for cname, prof in conditions().items():
+        for f in FAULTS:
+            dur = 110.0 if f.kind == "no-excitation" else 75.0
+            for seed in range(args.seeds):
+                jobs.append(((cname, f.kind), SimConfig(profile=prof, tracker=tr, faults=(f,), duration_s=dur, seed=seed)))
+    with ThreadPoolExecutor(args.jobs) as pool:
+        results = list(pool.map(lambda j: (j[0], simulate(j[1], progress=False)), jobs))
+    rows = {}
+    for key, r in results:
+        m = r.metrics
+        after = r.t >= 40
+        rows.setdefault(key, []).append((m["faults"][0]["recovered_s"], m["omega_ref_range_after_faults"],
+                                         float(np.abs(r.omega_ref - r.omega_r)[after].max())))
+    print(f"tracker {args.tracker}, {args.seeds} seeds")
+    print("| condition | fault | worst recovered_s | omega_ref after (rad/s) | max abs(omega_ref - omega_r) after |")
+    print("|---|---|---|---|---|")
+    for (cname, kind), items in rows.items():
+        recs = [i[0] for i in items]
+        worst = "never (" + str(sum(x is None for x in recs)) + " seeds)" if None in recs else f"{max(recs):.2f}"
+        lo = min(i[1][0] for i in items)
+        hi = max(i[1][1] for i in items)
+        print(f"| {cname} | {kind} | {worst} | {lo:.1f} .. {hi:.1f} | {max(i[2] for i in items):.2f} |")
+
+
+if __name__ == "__main__":
+    main()
