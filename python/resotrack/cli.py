@@ -126,7 +126,8 @@ def _simulate(args):
     cfg.profile.check()
     res = simulate(cfg, progress=not args.quiet)
     summary = res.summary()
-    _print_table({mode: summary})
+    label = cfg.tracker.name if mode == "adaptive" else mode
+    _print_table({label: summary})
     for f in summary.get("faults", []):
         rec = "never" if f["recovered_s"] is None else f"{f['recovered_s']:.2f} s"
         print(f"fault {f['kind']} at {f['start_s']:g} s for {f['duration_s']:g} s: recovered after {rec}")
@@ -237,6 +238,9 @@ def main(argv=None) -> int:
     except (ValueError, ProfileError, OSError, CliError) as e:
         print(f"resotrack: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. piped into head
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("resotrack: interrupted", file=sys.stderr)
         return 130
