@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 import warnings
@@ -235,12 +236,12 @@ def main(argv=None) -> int:
     warnings.showwarning = show
     try:
         return {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "fig2": _fig2}[args.command](args)
+    except BrokenPipeError:  # e.g. piped into head: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (ValueError, ProfileError, OSError, CliError) as e:
         print(f"resotrack: error: {e}", file=sys.stderr)
         return 2
-    except BrokenPipeError:  # e.g. piped into head
-        sys.stderr.close()
-        return 0
     except KeyboardInterrupt:
         print("resotrack: interrupted", file=sys.stderr)
         return 130
