@@ -436,7 +436,7 @@ impl<const N: usize> RpeOe<N> {
         let xf0 = h.xhat[0] - f1 * h.xf[0] - f2 * h.xf[1] - f3 * h.xf[2];
         let uf = [uf0, h.uf[0], h.uf[1]];
         let xf = [xf0, h.xf[0], h.xf[1]];
-        let mut psi = SVector::<f64, N>::zeros();
+        let mut psi = [0.0; N];
         for i in 0..Self::NB {
             psi[i] = uf[i];
         }
@@ -484,7 +484,7 @@ impl<const N: usize> RpeOe<N> {
 
     /// Eqs. (4) and (7) with the matrix-inversion lemma, upper triangle mirrored.
     #[inline]
-    fn update(&mut self, psi: &SVector<f64, N>, eps: f64) {
+    fn update(&mut self, psi: &[f64; N], eps: f64) {
         let GainTerms { c, scale, q_b, q_f } = self.terms;
         // P is exactly symmetric, so P ψ is a sum of P's columns (contiguous in
         // nalgebra's column-major storage) and every entry of the new P is
