@@ -150,7 +150,10 @@ macro_rules! rpe_dispatch {
 /// each b and f parameter); max_trace (bound on trace P); guard='project' with
 /// rho (reflect unstable roots into radius rho instead of rejecting);
 /// a_posteriori=True (a-posteriori prediction in the regressor); prefilter
-/// (1 or 2 biquad sections (b0, b1, b2, a1, a2) applied to u and x).
+/// (1 or 2 biquad sections (b0, b1, b2, a1, a2) applied to u and x);
+/// outlier_gate (skip updates whose error exceeds outlier_gate·σ̂, σ̂ a running
+/// scale with time constant scale_time samples and floor sigma0 V); max_step
+/// (largest change of any f coefficient per update).
 #[pyclass(module = "resotrack._core", name = "RpeOe")]
 #[derive(Clone)]
 struct RpeOe {
