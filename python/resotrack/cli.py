@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from . import scenarios
-from .thermal import ProfileError, ProfileWarning
+from .thermal import ProfileError
 
 
 class CliError(Exception):

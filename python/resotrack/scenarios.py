@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 from . import thermal
 from .noise import NoiseModel  # noqa: F401 (re-exported for scripts)

@@ -13,6 +13,8 @@
 //! its object unchanged.
 #![cfg_attr(not(any(feature = "std", test)), no_std)]
 #![deny(missing_docs)]
+// `!(x > 0.0)` is deliberate throughout: it refuses NaN as well as the out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod closed_loop;
 pub mod controller;
