@@ -238,8 +238,7 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     return _core.ClosedLoop(
         ts=TS, xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf,
         ctrl_a=k.A.tolist(), ctrl_b=k.B.tolist(), ctrl_c=k.C.tolist(), ctrl_d=float(k.D),
-        theta0=[float(v) for v in NOMINAL.theta(TS)],
-        **tr.estimator_kwargs(TS),
+        estimator=_core.RpeOe(NOMINAL.theta(TS), **tr.estimator_kwargs(TS)),
         amplitude=cfg.amplitude, ramp_samples=_samples(cfg.ramp_s), ramp=cfg.ramp,
         rbs_amplitude=cfg.rbs_amplitude, u_limit=cfg.u_limit, mode=cfg.mode,
         omega_nominal=OMEGA_R_NOMINAL,

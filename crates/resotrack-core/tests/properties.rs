@@ -121,7 +121,9 @@ mod loop_props {
     use resotrack_core::reference::Ramp;
     use resotrack_core::rpe::{ResetTheta, RpeConfig};
 
-    const THETA0: [f64; 6] = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+    const THETA0: [f64; 6] = [
+        -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
+    ];
 
     fn any_f64() -> impl Strategy<Value = f64> {
         prop_oneof![

@@ -590,6 +590,8 @@ fn plant_zoh<'py>(
 
 /// The closed loop of Fig. 5 run inside the core, a block of samples per call.
 /// Built by resotrack.simulation; see there for the meaning of every argument.
+/// `estimator` is an RpeOe (nb = 3): the loop's own estimator starts from its
+/// configuration and its theta0.
 #[pyclass(module = "resotrack._core", name = "ClosedLoop")]
 struct ClosedLoop {
     inner: CoreLoop,
@@ -620,9 +622,7 @@ fn parse_ramp(ramp: &str) -> PyResult<Ramp> {
 impl ClosedLoop {
     #[new]
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (*, ts, xi, omega_n, k, kf, ctrl_a, ctrl_b, ctrl_c, ctrl_d, theta0,
-        forgetting_factor, initial_covariance, method, noise_variance, drift_b, drift_f, max_trace,
-        guard, rho, a_posteriori, prefilter, outlier_gate, scale_time, sigma0, max_step,
+    #[pyo3(signature = (*, ts, xi, omega_n, k, kf, ctrl_a, ctrl_b, ctrl_c, ctrl_d, estimator,
         amplitude, ramp_samples, ramp, rbs_amplitude,
         u_limit, mode, omega_nominal, reset_period, reset_keep_theta, readout_period,
         omega_min, omega_max, omega_rate_limit, sensor_fault_threshold, peaks_from, omega_err_from,
@@ -637,22 +637,7 @@ impl ClosedLoop {
         ctrl_b: Vec<f64>,
         ctrl_c: Vec<f64>,
         ctrl_d: f64,
-        theta0: [f64; 6],
-        forgetting_factor: f64,
-        initial_covariance: f64,
-        method: &str,
-        noise_variance: f64,
-        drift_b: f64,
-        drift_f: f64,
-        max_trace: Option<f64>,
-        guard: &str,
-        rho: f64,
-        a_posteriori: bool,
-        prefilter: Option<Vec<Vec<f64>>>,
-        outlier_gate: Option<f64>,
-        scale_time: f64,
-        sigma0: f64,
-        max_step: Option<f64>,
+        estimator: PyRef<'_, RpeOe>,
         amplitude: f64,
         ramp_samples: u64,
         ramp: &str,
@@ -714,25 +699,19 @@ impl ClosedLoop {
             noise_warmup,
         )?;
         let plant = plant_params(xi, omega_n, k, kf)?;
-        let rpe = rpe_config(
-            forgetting_factor,
-            initial_covariance,
-            method,
-            noise_variance,
-            drift_b,
-            drift_f,
-            max_trace,
-            guard,
-            rho,
-            a_posteriori,
-            prefilter,
-            Gate {
-                outlier_gate,
-                scale_time,
-                sigma0,
-                max_step,
-            },
-        )?;
+        // The loop's estimator starts from the given one's configuration and theta0.
+        let (theta0, rpe) = match &estimator.inner {
+            Rpe::Nb3(e) => {
+                let mut th = [0.0; 6];
+                th.copy_from_slice(e.theta0().as_slice());
+                (th, e.config())
+            }
+            Rpe::Nb2(_) => {
+                return Err(PyValueError::new_err(
+                    "estimator: the closed loop identifies the full model, nb = 3",
+                ))
+            }
+        };
         let inner =
             CoreLoop::new(cfg, plant, controller, &noise, theta0, rpe, seed).map_err(err)?;
         Ok(Self { inner })
