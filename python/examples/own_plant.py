@@ -3,7 +3,7 @@
 The closed loop of Fig. 5 written by hand: a drive mass whose resonance you
 move yourself, the shipped controller, the RBS and the eq. (9) reference, with
 the per-sample API ``RpeOe.step`` and ``resonance_frequency``. Slow (Python per
-sample, about 5 us); ``resotrack.simulation`` runs the same loop in Rust.
+sample, about 10 us measured); ``resotrack.simulation`` runs the same loop in Rust.
 
     python python/examples/own_plant.py
 """
