@@ -90,27 +90,35 @@ fn signals() -> (Vec<f64>, Vec<f64>) {
         .unzip()
 }
 
-fn bench_rpe(c: &mut Criterion) {
-    let (u, x) = signals();
-    let mut est = RpeOe::<6>::new(THETA0, RpeConfig::PAPER).unwrap();
+/// One RPE step per iteration over the synthetic signals.
+fn bench_steps<const N: usize>(
+    c: &mut Criterion,
+    name: &str,
+    mut est: RpeOe<N>,
+    u: &[f64],
+    x: &[f64],
+) {
     let mut t = 0usize;
-    c.bench_function("rpe_step_nb3", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             t = (t + 1) & 4095;
             black_box(est.step(black_box(u[t]), black_box(x[t])).unwrap())
         })
     });
-    let mut est5 = RpeOe::<5>::new(
-        [THETA0[0], THETA0[1], THETA0[3], THETA0[4], THETA0[5]],
-        RpeConfig::PAPER,
-    )
-    .unwrap();
-    c.bench_function("rpe_step_nb2", |b| {
-        b.iter(|| {
-            t = (t + 1) & 4095;
-            black_box(est5.step(black_box(u[t]), black_box(x[t])).unwrap())
-        })
-    });
+}
+
+fn bench_rpe(c: &mut Criterion) {
+    let (u, x) = signals();
+    let est = RpeOe::<6>::new(THETA0, RpeConfig::PAPER).unwrap();
+    bench_steps(c, "rpe_step_nb3", est, &u, &x);
+    let nb2 = [THETA0[0], THETA0[1], THETA0[3], THETA0[4], THETA0[5]];
+    bench_steps(
+        c,
+        "rpe_step_nb2",
+        RpeOe::<5>::new(nb2, RpeConfig::PAPER).unwrap(),
+        &u,
+        &x,
+    );
 }
 
 fn bench_rpe_variants(c: &mut Criterion) {
@@ -119,13 +127,8 @@ fn bench_rpe_variants(c: &mut Criterion) {
         (
             "rpe_step_kalman",
             RpeConfig {
-                gain: Gain::Kalman {
-                    r: 1.0,
-                    q_b: 0.0,
-                    q_f: 1e-12,
-                },
-                p0: 1e-4,
-                ..RpeConfig::PAPER
+                prefilter: None,
+                ..robust_config()
             },
         ),
         (
@@ -146,14 +149,7 @@ fn bench_rpe_variants(c: &mut Criterion) {
         ("rpe_step_robust (kalman + band-pass)", robust_config()),
     ];
     for (name, cfg) in variants {
-        let mut est = RpeOe::<6>::new(THETA0, cfg).unwrap();
-        let mut t = 0usize;
-        c.bench_function(name, |b| {
-            b.iter(|| {
-                t = (t + 1) & 4095;
-                black_box(est.step(black_box(u[t]), black_box(x[t])).unwrap())
-            })
-        });
+        bench_steps(c, name, RpeOe::<6>::new(THETA0, cfg).unwrap(), &u, &x);
     }
 }
 
