@@ -36,37 +36,22 @@ fn check_finite(name: &str, xs: &[f64]) -> PyResult<()> {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn rpe_config(
-    forgetting_factor: f64,
-    initial_covariance: f64,
-    method: &str,
-    noise_variance: f64,
-    drift_b: f64,
-    drift_f: f64,
-    max_trace: Option<f64>,
-    guard: &str,
-    rho: f64,
-    a_posteriori: bool,
-    prefilter: Option<Vec<Vec<f64>>>,
-    gate: Gate,
-) -> PyResult<RpeConfig> {
-    let gain = match method {
-        "forgetting" => Gain::Forgetting {
-            lambda: forgetting_factor,
-        },
-        "kalman" => Gain::Kalman {
-            r: noise_variance,
-            q_b: drift_b,
-            q_f: drift_f,
-        },
+/// The gain update named by `method`.
+fn parse_gain(method: &str, lambda: f64, r: f64, q_b: f64, q_f: f64) -> PyResult<Gain> {
+    Ok(match method {
+        "forgetting" => Gain::Forgetting { lambda },
+        "kalman" => Gain::Kalman { r, q_b, q_f },
         other => {
             return Err(PyValueError::new_err(format!(
                 "method: must be 'forgetting' or 'kalman', got {other:?}"
             )))
         }
-    };
-    let guard = match guard {
+    })
+}
+
+/// The stability guard named by `guard`.
+fn parse_guard(guard: &str, rho: f64) -> PyResult<Guard> {
+    Ok(match guard {
         "reject" => Guard::Reject,
         "project" => Guard::Project { rho },
         other => {
@@ -74,51 +59,31 @@ fn rpe_config(
                 "guard: must be 'reject' or 'project', got {other:?}"
             )))
         }
-    };
-    let prefilter = match prefilter {
-        None => None,
-        Some(secs) => {
-            if secs.is_empty() || secs.len() > 2 {
-                return Err(PyValueError::new_err(format!(
-                    "prefilter: must be 1 or 2 sections (b0, b1, b2, a1, a2), got {}",
-                    secs.len()
-                )));
-            }
-            let mut pf = Prefilter::IDENTITY;
-            for (k, sec) in secs.iter().enumerate() {
-                if sec.len() != 5 {
-                    return Err(PyValueError::new_err(format!(
-                        "prefilter: section {k} must have 5 coefficients (b0, b1, b2, a1, a2), got {}",
-                        sec.len()
-                    )));
-                }
-                pf.sections[k].copy_from_slice(sec);
-            }
-            Some(pf)
-        }
-    };
-    let cfg = RpeConfig {
-        gain,
-        p0: initial_covariance,
-        max_trace: max_trace.unwrap_or(f64::INFINITY),
-        guard,
-        a_posteriori,
-        prefilter,
-        outlier_gate: gate.outlier_gate.unwrap_or(f64::INFINITY),
-        scale_time: gate.scale_time,
-        sigma0: gate.sigma0,
-        max_step: gate.max_step.unwrap_or(f64::INFINITY),
-    };
-    cfg.validate().map_err(err)?;
-    Ok(cfg)
+    })
 }
 
-/// The fault guards of the estimator (None: off).
-struct Gate {
-    outlier_gate: Option<f64>,
-    scale_time: f64,
-    sigma0: f64,
-    max_step: Option<f64>,
+/// One or two biquad sections (b0, b1, b2, a1, a2), or none.
+fn parse_prefilter(prefilter: Option<Vec<Vec<f64>>>) -> PyResult<Option<Prefilter>> {
+    let Some(secs) = prefilter else {
+        return Ok(None);
+    };
+    if secs.is_empty() || secs.len() > 2 {
+        return Err(PyValueError::new_err(format!(
+            "prefilter: must be 1 or 2 sections (b0, b1, b2, a1, a2), got {}",
+            secs.len()
+        )));
+    }
+    let mut pf = Prefilter::IDENTITY;
+    for (k, sec) in secs.iter().enumerate() {
+        if sec.len() != 5 {
+            return Err(PyValueError::new_err(format!(
+                "prefilter: section {k} must have 5 coefficients (b0, b1, b2, a1, a2), got {}",
+                sec.len()
+            )));
+        }
+        pf.sections[k].copy_from_slice(sec);
+    }
+    Ok(Some(pf))
 }
 
 #[derive(Clone)]
@@ -187,25 +152,19 @@ impl RpeOe {
         sigma0: f64,
         max_step: Option<f64>,
     ) -> PyResult<Self> {
-        let cfg = rpe_config(
-            forgetting_factor,
-            initial_covariance,
-            method,
-            noise_variance,
-            drift_b,
-            drift_f,
-            max_trace,
-            guard,
-            rho,
+        let cfg = RpeConfig {
+            gain: parse_gain(method, forgetting_factor, noise_variance, drift_b, drift_f)?,
+            p0: initial_covariance,
+            max_trace: max_trace.unwrap_or(f64::INFINITY),
+            guard: parse_guard(guard, rho)?,
             a_posteriori,
-            prefilter,
-            Gate {
-                outlier_gate,
-                scale_time,
-                sigma0,
-                max_step,
-            },
-        )?;
+            prefilter: parse_prefilter(prefilter)?,
+            outlier_gate: outlier_gate.unwrap_or(f64::INFINITY),
+            scale_time,
+            sigma0,
+            max_step: max_step.unwrap_or(f64::INFINITY),
+        };
+        cfg.validate().map_err(err)?;
         let n = nb + 3;
         if nb != 2 && nb != 3 {
             return Err(PyValueError::new_err(format!(
