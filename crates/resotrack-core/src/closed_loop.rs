@@ -236,6 +236,10 @@ pub struct ClosedLoop {
     spike_sign: f64,
     gated_at_read: u64,
     hold_until: u64,
+    /// Samples left until the next read-out (0: read-outs off).
+    to_readout: u64,
+    /// Samples left until the next re-initialisation (0: off).
+    to_reset: u64,
 }
 
 impl ClosedLoop {
@@ -270,6 +274,8 @@ impl ClosedLoop {
             spike_sign: 1.0,
             gated_at_read: 0,
             hold_until: 0,
+            to_readout: cfg.readout_period,
+            to_reset: cfg.reset_period,
         })
     }
 
@@ -416,33 +422,48 @@ impl ClosedLoop {
         Ok(st)
     }
 
-    /// Read-out and re-initialisation on schedule (section III.B): read first, then reset.
+    /// Read-out and re-initialisation on schedule (section III.B): read first, then
+    /// reset, at every multiple of their periods (count-downs, not a division per sample).
     #[inline]
     fn schedule(&mut self, m: &mut Metrics) {
-        let cfg = &self.cfg;
-        if cfg.readout_period > 0 && self.t % cfg.readout_period == 0 {
-            // An estimate formed while the outlier gate rejected more than a tenth of
-            // the data since the last read-out is not used.
-            let gated = self.estimator.gated();
-            let recent = gated - self.gated_at_read;
-            self.gated_at_read = gated;
-            if 10 * recent > cfg.readout_period {
-                m.readouts_held += 1;
-            } else {
-                match resonance_frequency(&self.estimator.f(), cfg.ts, self.pole) {
-                    Ok((w, p)) if w >= cfg.omega_min && w <= cfg.omega_max => {
-                        let step = cfg.omega_rate_limit * cfg.readout_period as f64 * cfg.ts;
-                        self.omega_ref += (w - self.omega_ref).clamp(-step, step);
-                        self.omega_hat = w;
-                        self.pole = p;
-                        m.readouts_used += 1;
-                    }
-                    _ => m.readouts_refused += 1,
-                }
+        if self.to_readout > 0 {
+            self.to_readout -= 1;
+            if self.to_readout == 0 {
+                self.to_readout = self.cfg.readout_period;
+                self.readout(m);
             }
         }
-        if cfg.reset_period > 0 && self.t % cfg.reset_period == 0 {
-            self.estimator.reset(cfg.reset_theta);
+        if self.to_reset > 0 {
+            self.to_reset -= 1;
+            if self.to_reset == 0 {
+                self.to_reset = self.cfg.reset_period;
+                self.estimator.reset(self.cfg.reset_theta);
+            }
+        }
+    }
+
+    /// Reads ω̂ from θ̂ and moves the reference frequency towards it (eq. (8)).
+    #[cold]
+    fn readout(&mut self, m: &mut Metrics) {
+        let cfg = &self.cfg;
+        // An estimate formed while the outlier gate rejected more than a tenth of
+        // the data since the last read-out is not used.
+        let gated = self.estimator.gated();
+        let recent = gated - self.gated_at_read;
+        self.gated_at_read = gated;
+        if 10 * recent > cfg.readout_period {
+            m.readouts_held += 1;
+            return;
+        }
+        match resonance_frequency(&self.estimator.f(), cfg.ts, self.pole) {
+            Ok((w, p)) if w >= cfg.omega_min && w <= cfg.omega_max => {
+                let step = cfg.omega_rate_limit * cfg.readout_period as f64 * cfg.ts;
+                self.omega_ref += (w - self.omega_ref).clamp(-step, step);
+                self.omega_hat = w;
+                self.pole = p;
+                m.readouts_used += 1;
+            }
+            _ => m.readouts_refused += 1,
         }
     }
 }

@@ -25,6 +25,7 @@ pub mod pole;
 pub mod rbs;
 pub mod reference;
 pub mod rpe;
+pub mod trig;
 
 pub use error::Error;
 

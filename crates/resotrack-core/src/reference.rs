@@ -59,7 +59,7 @@ impl Reference {
         }
         self.phase = ph;
         self.t += 1;
-        self.amplitude_at(self.t) * libm::sin(ph)
+        self.amplitude_at(self.t) * crate::trig::sin(ph)
     }
 
     /// The accumulated phase, wrapped to [−π, π), in rad.

@@ -487,9 +487,7 @@ impl<const N: usize> RpeOe<N> {
     fn update(&mut self, psi: &[f64; N], eps: f64) {
         let GainTerms { c, scale, q_b, q_f } = self.terms;
         // P is exactly symmetric, so P ψ is a sum of P's columns (contiguous in
-        // nalgebra's column-major storage) and every entry of the new P is
-        // computed from the symmetric product ppᵢ·ppⱼ: the full update is exactly
-        // symmetric without a mirroring pass.
+        // nalgebra's column-major storage).
         let p: &[[f64; N]; N] = &self.p.data.0; // p[j][i] = P(i, j), column-major
         let mut pp = [0.0; N];
         for j in 0..N {
@@ -517,8 +515,10 @@ impl<const N: usize> RpeOe<N> {
             }
         }
         let mut theta = self.theta;
+        let mut g = [0.0; N]; // the gain P(t-1)ψ / denom
         for i in 0..N {
             theta[i] += pp[i] * step; // θ + P(t) ψ ε, P(t)ψ = Pψ / denom
+            g[i] = pp[i] * inv;
         }
         // The new diagonal first: for a symmetric positive semi-definite P,
         // |P_ij| ≤ √(P_ii P_jj), so a NaN or an overflow anywhere in the new P
@@ -527,7 +527,7 @@ impl<const N: usize> RpeOe<N> {
         let mut trace = 0.0;
         for j in 0..N {
             let q = if j < Self::NB { q_b } else { q_f };
-            diag[j] = (p[j][j] - (pp[j] * pp[j]) * inv) * scale + q;
+            diag[j] = (p[j][j] - g[j] * pp[j]) * scale + q;
             trace += diag[j];
         }
         let mut ok = trace.is_finite();
@@ -540,19 +540,18 @@ impl<const N: usize> RpeOe<N> {
         }
         // In place: each entry depends only on its own old value. Upper triangle
         // computed, lower mirrored: exactly symmetric.
-        let shrink = if trace > self.cfg.max_trace {
-            self.cfg.max_trace / trace
-        } else {
-            1.0
-        };
         let p = &mut self.p.data.0;
         for j in 0..N {
             for i in 0..j {
-                let v = (p[j][i] - (pp[i] * pp[j]) * inv) * scale * shrink;
+                let v = (p[j][i] - g[i] * pp[j]) * scale;
                 p[j][i] = v;
                 p[i][j] = v;
             }
-            p[j][j] = diag[j] * shrink;
+            p[j][j] = diag[j];
+        }
+        if trace > self.cfg.max_trace {
+            // The trace bound: scale the whole P down (rare, so out of the common path).
+            self.p *= self.cfg.max_trace / trace;
         }
         let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
         if is_stable(&f) {

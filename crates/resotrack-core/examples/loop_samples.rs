@@ -1,0 +1,32 @@
+//! Runs the bench's closed loop (robust tracker, or `paper` / `fixed` as the second
+//! argument) for a number of 10 ms blocks after the amplitude ramp, for instruction counting:
+//! `valgrind --tool=callgrind target/release/examples/loop_samples 200 robust`.
+#[path = "../../../benches/fixture.rs"]
+mod fixture;
+
+use resotrack_core::closed_loop::{Faults, RefMode};
+use resotrack_core::rpe::RpeConfig;
+use resotrack_core::OMEGA_R_NOMINAL;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let blocks: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(200);
+    let mut lp = match args.next().as_deref().unwrap_or("robust") {
+        "fixed" => fixture::closed_loop(RefMode::Fixed, RpeConfig::PAPER, 0, 0),
+        "paper" => fixture::closed_loop(RefMode::Adaptive, RpeConfig::PAPER, 937_500, 1_875_000),
+        _ => fixture::closed_loop(RefMode::Adaptive, fixture::robust_config(), 625, 0),
+    };
+    // Past the 4 s amplitude ramp first, so the count is the steady state's.
+    for _ in 0..450 {
+        lp.run_block(625, OMEGA_R_NOMINAL - 1.0, Faults::NONE, None)
+            .unwrap();
+    }
+    let mut acc = 0.0;
+    for _ in 0..blocks {
+        acc += lp
+            .run_block(625, OMEGA_R_NOMINAL - 1.0, Faults::NONE, None)
+            .unwrap()
+            .u_max;
+    }
+    println!("{acc}");
+}
