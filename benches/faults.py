@@ -10,6 +10,7 @@ the largest |omega_ref - omega_r| after it.
 """
 
 import argparse
+import dataclasses
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -32,8 +33,11 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--tracker", default="robust", choices=sorted(scenarios.TRACKERS))
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--set", default="", help="tracker overrides, e.g. 'equation_error=True,outlier_gate=None'")
     args = ap.parse_args(argv)
     tr = scenarios.TRACKERS[args.tracker]
+    if args.set:
+        tr = dataclasses.replace(tr, **eval(f"dict({args.set})"))
     jobs = []
     for cname, prof in conditions().items():
         for f in FAULTS:

@@ -7,6 +7,8 @@ them. They are slow (tens of microseconds per sample); use them on short runs.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -32,8 +34,9 @@ class OracleRpeOe:
     def __init__(self, theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *,
                  method="forgetting", noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None,
                  guard="reject", rho=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None,
-                 scale_time=62500.0, sigma0=1e-3, max_step=None):
+                 scale_time=62500.0, sigma0=1e-3, max_step=None, equation_error=False):
         self.nb = nb
+        self.equation_error = equation_error
         self.n = nb + 3
         self.lam = float(forgetting_factor)
         self.p0 = float(initial_covariance)
@@ -48,13 +51,14 @@ class OracleRpeOe:
         self.prefilter = None if prefilter is None else [np.asarray(sec, dtype=float) for sec in prefilter]
         self.pre_u = [np.zeros(2) for _ in self.prefilter or []]
         self.pre_x = [np.zeros(2) for _ in self.prefilter or []]
-        # outlier gate: skip updates with |eps| > gate * max(sigma, sigma0); sigma^2 is a running
-        # mean of accepted eps^2 and grows by a factor (1 + 1/scale_time) per gated sample
+        # outlier clip (Huber): eps beyond gate * max(sigma, sigma0) enters clipped to it; sigma^2
+        # is a running mean of the clipped eps^2
         self.gate = outlier_gate
         self.scale_time = scale_time
         self.sigma0 = sigma0
         self.sigma2 = sigma0**2
         self.gated = 0
+        self.clipped = 0
         self.max_step = max_step
         self.theta0 = np.array(theta0, dtype=float)
         self.theta = self.theta0.copy()
@@ -99,16 +103,23 @@ class OracleRpeOe:
         xf_new = self.xhat_hist[0] - f @ self.xf_hist
         self.uf_hist = np.r_[uf_new, self.uf_hist[:2]]
         self.xf_hist = np.r_[xf_new, self.xf_hist[:2]]
-        psi = np.r_[self.uf_hist[:nb], -self.xf_hist]
+        # equation error (ARX): psi = phi, the measured x in xhat_hist
+        psi = np.r_[self.u_hist[:nb], -self.xhat_hist] if self.equation_error else np.r_[self.uf_hist[:nb], -self.xf_hist]
         eps = x - xhat
-        if not learn or (self.gate is not None and eps**2 > self.gate**2 * max(self.sigma2, self.sigma0**2)):
+        if not learn:
             self.gated += 1
-            if learn:
-                self.sigma2 *= 1 + 1 / self.scale_time
-            self.xhat_hist = np.r_[xhat, self.xhat_hist[:2]]
+            self.xhat_hist = np.r_[x if self.equation_error else xhat, self.xhat_hist[:2]]
             return xhat
         if self.gate is not None:
-            self.sigma2 += (eps**2 - self.sigma2) / self.scale_time
+            lim2 = self.gate**2 * max(self.sigma2, self.sigma0**2)
+            if eps**2 > lim2:
+                self.clipped += 1
+                eps_in = math.copysign(math.sqrt(lim2), eps)
+            else:
+                eps_in = eps
+            self.sigma2 += (min(eps**2, lim2) - self.sigma2) / self.scale_time
+        else:
+            eps_in = eps
         Ppsi = self.P @ psi
         if self.method == "kalman":
             # random-walk model theta(t) = theta(t-1) + w, cov(w) = Q; measurement noise variance r
@@ -122,7 +133,7 @@ class OracleRpeOe:
             gain = P_new @ psi if self.max_trace is None else Ppsi / denom   # eq. (4): P(t) psi(t)
         if self.max_trace is not None and np.trace(P_new) > self.max_trace:
             P_new = P_new * (self.max_trace / np.trace(P_new))
-        delta = gain * eps
+        delta = gain * eps_in
         if self.max_step is not None and np.abs(delta[nb:]).max() > self.max_step:
             delta = delta * (self.max_step / np.abs(delta[nb:]).max())   # bound the step of the f coefficients
         theta_new = self.theta + delta
@@ -139,8 +150,8 @@ class OracleRpeOe:
                 theta_new[nb:] = np.real(np.poly(roots))[1:]
                 if f_is_stable(theta_new[nb:]):
                     self.theta = theta_new
-        fed = xhat
-        if self.a_posteriori:
+        fed = x if self.equation_error else xhat
+        if self.a_posteriori and not self.equation_error:
             fed = self.theta[:nb] @ self.u_hist[:nb] - self.theta[nb:] @ self.xhat_hist
         self.xhat_hist = np.r_[fed, self.xhat_hist[:2]]
         return xhat

@@ -46,11 +46,13 @@ class Tracker:
     guard : 'reject' (the paper: keep theta(t-1)) or 'project' (reflect unstable
         roots into radius rho).
     a_posteriori : a-posteriori prediction in the regressor (Ljung's RPE).
+    equation_error : the equation-error (ARX) form: the measured x in the
+        regressor instead of the model's x-hat, no 1/F filtering (one minimum).
     prefilter_band : (low, high) rad/s of a 2nd-order Butterworth band-pass L(q)
         applied to u and x before the estimator (None: none).
-    outlier_gate : skip updates whose prediction error exceeds this many times
-        its running scale (None: off); scale_time (samples) and sigma0 (V) set
-        that scale. max_step : largest change of any f coefficient per update (None: none).
+    outlier_gate : Huber clip: a prediction error beyond this many times its
+        running scale enters the update clipped to it (None: off); scale_time
+        (samples) and sigma0 (V) set that scale. max_step : largest change of any f coefficient per update (None: none).
     sensor_fault_threshold : a tracking error |x_ref - x| above this (V) marks the
         measurement as corrupt; the estimator does not learn from it nor from the
         next 20 ms (inf: off).
@@ -78,6 +80,7 @@ class Tracker:
     scale_time: float = 62500.0
     sigma0: float = 1e-3
     max_step: float | None = None
+    equation_error: bool = False
     sensor_fault_threshold: float = math.inf
 
     def prefilter_sections(self, ts: float = TS):
@@ -101,7 +104,7 @@ class Tracker:
             drift_f=self.drift_f, max_trace=self.max_trace, guard=self.guard, rho=self.rho,
             a_posteriori=self.a_posteriori, prefilter=self.prefilter_sections(ts),
             outlier_gate=self.outlier_gate, scale_time=self.scale_time, sigma0=self.sigma0,
-            max_step=self.max_step,
+            max_step=self.max_step, equation_error=self.equation_error,
         )
 
 

@@ -81,16 +81,22 @@ pub struct RpeConfig {
     /// Feed the a-posteriori prediction θ̂(t)ᵀφ(t) back into the regressor (Ljung's RPE)
     /// instead of the a-priori x̂(t) of eq. (5).
     pub a_posteriori: bool,
+    /// The equation-error (ARX) form instead of the output error: the regressor holds
+    /// the measured x(t-i) in place of x̂(t-i) and is not filtered by 1/F, so ψ = φ and
+    /// the criterion is quadratic in θ (one minimum, found from any start), at the
+    /// price of a bias under coloured noise that a band-pass prefilter keeps small.
+    pub equation_error: bool,
     /// Optional prefilter L(q) on u and x.
     pub prefilter: Option<Prefilter>,
-    /// Outlier gate: an update whose prediction error exceeds `outlier_gate`·σ̂ is
-    /// skipped (∞: off, the paper). σ̂² is a running mean of ε² over the accepted
-    /// samples; while samples are gated it grows by a factor e per `scale_time`
-    /// samples, so a lasting change of the plant is accepted again after a while.
+    /// Outlier clip (Huber's ψ): a prediction error beyond `outlier_gate`·σ̂ enters
+    /// the update clipped to ±`outlier_gate`·σ̂ (∞: off, the paper). σ̂² is a running
+    /// mean of the clipped ε², so isolated outliers barely move it while a lasting
+    /// change of the plant raises it and is followed: the direction of every error
+    /// still reaches θ̂, only its size is bounded.
     pub outlier_gate: f64,
     /// Time constant of σ̂², in samples.
     pub scale_time: f64,
-    /// Initial σ̂ and its floor, V: errors below `outlier_gate`·`sigma0` always enter the update.
+    /// Initial σ̂ and its floor, V: errors below `outlier_gate`·`sigma0` are never clipped.
     pub sigma0: f64,
     /// Largest change of any f coefficient in one update (∞: none); a larger step is scaled down.
     pub max_step: f64,
@@ -108,6 +114,7 @@ impl RpeConfig {
             max_trace: f64::INFINITY,
             guard: Guard::Reject,
             a_posteriori: false,
+            equation_error: false,
             prefilter: None,
             outlier_gate: f64::INFINITY,
             scale_time: 62_500.0,
@@ -260,6 +267,7 @@ pub struct RpeOe<const N: usize> {
     rejected: u64,
     sigma2: f64,
     gated: u64,
+    clipped: u64,
 }
 
 /// The gain update P(t) = (P − Pψψᵀ P / (c + ψᵀPψ))·scale + diag(q), precomputed
@@ -323,6 +331,7 @@ impl<const N: usize> RpeOe<N> {
             rejected: 0,
             sigma2: cfg.sigma0 * cfg.sigma0,
             gated: 0,
+            clipped: 0,
         })
     }
 
@@ -354,9 +363,13 @@ impl<const N: usize> RpeOe<N> {
     pub fn rejected(&self) -> u64 {
         self.rejected
     }
-    /// How many samples the outlier gate has kept out of the update.
+    /// How many samples were kept out of the update (known corrupt: [`RpeOe::step_hold`]).
     pub fn gated(&self) -> u64 {
         self.gated
+    }
+    /// How many prediction errors entered the update clipped by the outlier clip.
+    pub fn clipped(&self) -> u64 {
+        self.clipped
     }
     /// The running scale σ̂ of the prediction error used by the outlier gate, V.
     pub fn error_scale(&self) -> f64 {
@@ -437,11 +450,21 @@ impl<const N: usize> RpeOe<N> {
         let uf = [uf0, h.uf[0], h.uf[1]];
         let xf = [xf0, h.xf[0], h.xf[1]];
         let mut psi = [0.0; N];
-        for i in 0..Self::NB {
-            psi[i] = uf[i];
-        }
-        for j in 0..3 {
-            psi[Self::NB + j] = -xf[j];
+        if self.cfg.equation_error {
+            // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured x.
+            for i in 0..Self::NB {
+                psi[i] = u[i];
+            }
+            for j in 0..3 {
+                psi[Self::NB + j] = -h.xhat[j];
+            }
+        } else {
+            for i in 0..Self::NB {
+                psi[i] = uf[i];
+            }
+            for j in 0..3 {
+                psi[Self::NB + j] = -xf[j];
+            }
         }
         let eps = x - xhat;
 
@@ -449,20 +472,24 @@ impl<const N: usize> RpeOe<N> {
             self.gated += 1;
         } else if self.cfg.outlier_gate.is_finite() {
             let s2 = self.sigma2.max(self.cfg.sigma0 * self.cfg.sigma0);
-            let lim = self.cfg.outlier_gate * self.cfg.outlier_gate * s2;
+            let lim2 = self.cfg.outlier_gate * self.cfg.outlier_gate * s2;
             let a = 1.0 / self.cfg.scale_time;
-            if eps * eps > lim {
-                self.gated += 1;
-                self.sigma2 *= 1.0 + a;
+            let e2 = eps * eps;
+            if e2 > lim2 {
+                self.clipped += 1;
+                self.sigma2 += a * (lim2 - self.sigma2);
+                self.update(&psi, libm::copysign(libm::sqrt(lim2), eps));
             } else {
-                self.sigma2 += a * (eps * eps - self.sigma2);
+                self.sigma2 += a * (e2 - self.sigma2);
                 self.update(&psi, eps);
             }
         } else {
             self.update(&psi, eps);
         }
         // The value fed back into the regressor: x̂(t), or θ̂(t)ᵀφ(t) a posteriori.
-        let fed = if self.cfg.a_posteriori {
+        let fed = if self.cfg.equation_error {
+            x
+        } else if self.cfg.a_posteriori {
             let t = &self.theta;
             let mut v = -t[N - 3] * h.xhat[0] - t[N - 2] * h.xhat[1] - t[N - 1] * h.xhat[2];
             for i in 0..Self::NB {

@@ -116,9 +116,11 @@ macro_rules! rpe_dispatch {
 /// rho (reflect unstable roots into radius rho instead of rejecting);
 /// a_posteriori=True (a-posteriori prediction in the regressor); prefilter
 /// (1 or 2 biquad sections (b0, b1, b2, a1, a2) applied to u and x);
-/// outlier_gate (skip updates whose error exceeds outlier_gate·σ̂, σ̂ a running
-/// scale with time constant scale_time samples and floor sigma0 V); max_step
-/// (largest change of any f coefficient per update).
+/// outlier_gate (Huber clip: an error beyond outlier_gate·σ̂ enters the update
+/// clipped to it, σ̂ a running scale of the clipped errors with time constant
+/// scale_time samples and floor sigma0 V); max_step
+/// (largest change of any f coefficient per update); equation_error=True (the
+/// ARX form: measured x in the regressor, no 1/F filtering).
 #[pyclass(module = "resotrack._core", name = "RpeOe")]
 #[derive(Clone)]
 struct RpeOe {
@@ -131,7 +133,7 @@ impl RpeOe {
     #[pyo3(signature = (theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *,
         method="forgetting", noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None,
         guard="reject", rho=0.999999, a_posteriori=false, prefilter=None, outlier_gate=None,
-        scale_time=62500.0, sigma0=1e-3, max_step=None))]
+        scale_time=62500.0, sigma0=1e-3, max_step=None, equation_error=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         theta0: Vec<f64>,
@@ -151,6 +153,7 @@ impl RpeOe {
         scale_time: f64,
         sigma0: f64,
         max_step: Option<f64>,
+        equation_error: bool,
     ) -> PyResult<Self> {
         let cfg = RpeConfig {
             gain: parse_gain(method, forgetting_factor, noise_variance, drift_b, drift_f)?,
@@ -163,6 +166,7 @@ impl RpeOe {
             scale_time,
             sigma0,
             max_step: max_step.unwrap_or(f64::INFINITY),
+            equation_error,
         };
         cfg.validate().map_err(err)?;
         let n = nb + 3;
@@ -230,10 +234,16 @@ impl RpeOe {
         rpe_dispatch!(&self.inner, e => e.config().p0)
     }
 
-    /// Samples kept out of the update by the outlier gate so far.
+    /// Samples kept out of the update so far (step_hold: known corrupt).
     #[getter]
     fn gated(&self) -> u64 {
         rpe_dispatch!(&self.inner, e => e.gated())
+    }
+
+    /// Prediction errors clipped by the outlier clip so far.
+    #[getter]
+    fn clipped(&self) -> u64 {
+        rpe_dispatch!(&self.inner, e => e.clipped())
     }
 
     /// Updates rejected by the stability guard so far.
@@ -756,6 +766,7 @@ impl ClosedLoop {
         d.set_item("readouts_refused", m.readouts_refused)?;
         d.set_item("readouts_held", m.readouts_held)?;
         d.set_item("estimator_gated", self.inner.estimator().gated())?;
+        d.set_item("estimator_clipped", self.inner.estimator().clipped())?;
         d.set_item("estimator_rejected", self.inner.estimator().rejected())?;
         d.set_item("samples", self.inner.samples())?;
         Ok(d)
