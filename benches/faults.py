@@ -15,18 +15,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from resotrack import scenarios, thermal
-from resotrack.simulation import Fault, SimConfig, simulate
-
-FAULTS = [Fault("dropout", 40, 10), Fault("freeze", 40, 10), Fault("spike", 40, 10), Fault("saturate", 40, 10),
-          Fault("freq-step", 40, 0), Fault("no-excitation", 40, 60)]
-
-
-def conditions():
-    ramp = thermal.through([30.0, 40.0], start_hold_s=30.0)
-    return {"30 °C": thermal.constant(30.0, 200.0),
-            "ramp 0.05 °C/s": thermal.Profile(ramp.times_s + (400.0,), ramp.temps_c + (40.0,), "ramp")}
-
+from resotrack import scenarios
+from resotrack.simulation import SimConfig, simulate
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -39,9 +29,8 @@ def main(argv=None):
     if args.set:
         tr = dataclasses.replace(tr, **eval(f"dict({args.set})"))
     jobs = []
-    for cname, prof in conditions().items():
-        for f in FAULTS:
-            dur = 110.0 if f.kind == "no-excitation" else 75.0
+    for cname, prof in scenarios.fault_conditions().items():
+        for f, dur in scenarios.FAULT_CASES:
             for seed in range(args.seeds):
                 jobs.append(((cname, f.kind), SimConfig(profile=prof, tracker=tr, faults=(f,), duration_s=dur, seed=seed)))
     with ThreadPoolExecutor(args.jobs) as pool:

@@ -1,11 +1,13 @@
-"""Fault injection: parsing, recovery of the default tracker at 30 °C, determinism."""
+"""Fault injection: parsing, recovery of the default tracker at 30 °C and in a ramp (5 seeds), determinism."""
+
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
 
 import resotrack
 from resotrack.cli import main
-from resotrack.scenarios import ROBUST
+from resotrack.scenarios import FAULT_CASES, ROBUST, fault_conditions
 from resotrack.simulation import FREQ_STEP, Fault, SimConfig, simulate
 from resotrack.thermal import constant
 
@@ -33,31 +35,40 @@ def test_bad_fault_on_the_command_line_is_one_line(capsys):
     assert "--fault" in err and "Traceback" not in err
 
 
-CASES = [
-    (Fault("dropout", 40, 10), 75.0),
-    (Fault("freeze", 40, 10), 75.0),
-    (Fault("spike", 40, 10), 75.0),
-    (Fault("saturate", 40, 10), 75.0),
-    (Fault("freq-step", 40, 0), 75.0),
-    (Fault("no-excitation", 40, 60), 110.0),
-]
+def _fault_run(job):
+    (cname, prof), (fault, duration), seed = job
+    r = simulate(SimConfig(profile=prof, tracker=ROBUST, faults=(fault,), duration_s=duration, seed=seed),
+                 progress=False)
+    return cname, fault, seed, r
 
 
-@pytest.mark.parametrize("fault, duration", CASES, ids=[f.kind for f, _ in CASES])
-def test_default_tracker_recovers_at_30C(fault, duration):
-    r = simulate(SimConfig(profile=constant(30.0, duration), tracker=ROBUST, faults=(fault,)), progress=False)
-    m = r.metrics
-    rec = m["faults"][0]["recovered_s"]
-    assert rec is not None and rec <= 15.0, m["faults"]
-    lo, hi = m["omega_ref_range_after_faults"]
-    assert 72700.0 <= lo and hi <= 72900.0
-    assert np.all(np.isfinite(r.omega_ref))
-    err_end = r.omega_ref[-1] - r.omega_r[-1]
-    assert abs(err_end) < 0.5
-    if fault.kind == "no-excitation":
-        # 60 s without excitation: the estimate does not drift by more than 1 rad/s
-        window = (r.t >= 40) & (r.t < 100)
-        assert np.abs(r.omega_ref[window] - r.omega_r[window]).max() < 1.0
+@pytest.fixture(scope="module")
+def fault_runs():
+    """Every fault kind, at 30 °C and inside a 0.05 °C/s ramp, seeds 0..4 (60 runs)."""
+    jobs = [(c, case, seed) for c in fault_conditions().items() for case in FAULT_CASES for seed in range(5)]
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(_fault_run, jobs))
+
+
+@pytest.mark.parametrize("kind", [f.kind for f, _ in FAULT_CASES])
+def test_default_tracker_recovers_from_every_fault_at_30C_and_in_a_ramp(kind, fault_runs):
+    runs = [(c, s, r) for c, f, s, r in fault_runs if f.kind == kind]
+    assert len(runs) == 10
+    for cname, seed, r in runs:
+        m = r.metrics
+        where = f"{kind}, {cname}, seed {seed}: {m['faults']}"
+        rec = m["faults"][0]["recovered_s"]
+        assert rec is not None and rec <= 15.0, where
+        lo, hi = m["omega_ref_range_after_faults"]
+        assert 72700.0 <= lo and hi <= 72900.0, where
+        hat = r.omega_hat[np.isfinite(r.omega_hat)]
+        assert len(hat) == len(r.omega_hat), where              # a complex pole at every block end
+        assert np.all(np.isfinite(r.omega_ref)), where
+        assert abs(r.omega_ref[-1] - r.omega_r[-1]) < 0.5, where
+        if kind == "no-excitation":
+            # 60 s without excitation: the estimate does not drift by more than 1 rad/s
+            window = (r.t >= 40) & (r.t < 100)
+            assert np.abs(r.omega_ref[window] - r.omega_r[window]).max() < 1.0, where
 
 
 def test_freq_step_moves_the_plant():
