@@ -12,7 +12,7 @@ use resotrack_core::{OMEGA_R_NOMINAL, TS};
 use std::hint::black_box;
 
 mod fixture;
-use fixture::{closed_loop, robust_config, THETA0};
+use fixture::{closed_loop, robust_config, robust_oe_config, THETA0};
 
 /// Synthetic input u and output x: the nominal resonance plus a binary excitation.
 fn signals() -> (Vec<f64>, Vec<f64>) {
@@ -60,12 +60,13 @@ fn bench_rpe(c: &mut Criterion) {
 
 fn bench_rpe_variants(c: &mut Criterion) {
     let (u, x) = signals();
-    let variants: [(&str, RpeConfig); 4] = [
+    let variants: [(&str, RpeConfig); 6] = [
         (
-            "rpe_step_kalman",
+            "rpe_step_kalman (OE, no prefilter)",
             RpeConfig {
                 prefilter: None,
-                ..robust_config()
+                outlier_gate: f64::INFINITY,
+                ..robust_oe_config()
             },
         ),
         (
@@ -83,7 +84,15 @@ fn bench_rpe_variants(c: &mut Criterion) {
                 ..RpeConfig::PAPER
             },
         ),
-        ("rpe_step_robust (kalman + band-pass)", robust_config()),
+        (
+            "rpe_step_equation_error",
+            RpeConfig {
+                equation_error: true,
+                ..RpeConfig::PAPER
+            },
+        ),
+        ("rpe_step_robust (default)", robust_config()),
+        ("rpe_step_robust_oe", robust_oe_config()),
     ];
     for (name, cfg) in variants {
         bench_steps(c, name, RpeOe::<6>::new(THETA0, cfg).unwrap(), &u, &x);
@@ -103,6 +112,10 @@ fn bench_closed_loop(c: &mut Criterion) {
         (
             "robust",
             closed_loop(RefMode::Adaptive, robust_config(), 625, 0),
+        ),
+        (
+            "robust_oe",
+            closed_loop(RefMode::Adaptive, robust_oe_config(), 625, 0),
         ),
     ];
     for (name, mut lp) in cases {

@@ -55,7 +55,28 @@ const BAND: [[f64; 5]; 2] = [
     [1.0, -2.0, 1.0, -0.7992938639592557, 0.9821301071253499],
 ];
 
+/// The default `robust` tracker's estimator (scenarios.ROBUST): equation-error form,
+/// Kalman update q_f/r = 1e-6, P0 = I, the band-pass, the Huber clip at 10 sigma.
 pub fn robust_config() -> RpeConfig {
+    RpeConfig {
+        gain: Gain::Kalman {
+            r: 1.0,
+            q_b: 0.0,
+            q_f: 1e-6,
+        },
+        p0: 1.0,
+        prefilter: Some(Prefilter { sections: BAND }),
+        equation_error: true,
+        outlier_gate: 10.0,
+        sigma0: 5e-6,
+        scale_time: 31250.0,
+        ..RpeConfig::PAPER
+    }
+}
+
+/// The `robust-oe` tracker's estimator (scenarios.ROBUST_OE): the paper's output-error
+/// form with the Kalman update q_f/r = 1e-12, P0 = 1e-4 I, the band-pass and the clip.
+pub fn robust_oe_config() -> RpeConfig {
     RpeConfig {
         gain: Gain::Kalman {
             r: 1.0,
@@ -63,8 +84,8 @@ pub fn robust_config() -> RpeConfig {
             q_f: 1e-12,
         },
         p0: 1e-4,
-        prefilter: Some(Prefilter { sections: BAND }),
-        ..RpeConfig::PAPER
+        equation_error: false,
+        ..robust_config()
     }
 }
 
@@ -88,7 +109,8 @@ pub fn closed_loop(mode: RefMode, rpe: RpeConfig, readout: u64, reset: u64) -> C
         omega_min: 72700.0,
         omega_max: 72900.0,
         omega_rate_limit: 1.0,
-        sensor_fault_threshold: f64::INFINITY,
+        // The robust trackers' sensor guard (0.25 V); it never fires without faults.
+        sensor_fault_threshold: if readout == 625 { 0.25 } else { f64::INFINITY },
         peaks_from: 250_000,
         omega_err_from: 1_875_000,
     };

@@ -406,6 +406,48 @@ impl<const N: usize> RpeOe<N> {
         self.step_inner(u_prev, x, true)
     }
 
+    /// Runs a block of samples: step t uses u(t−1) = `u[t−1]` (`u_before` for t = 0)
+    /// and x(t) = `x[t]`, and hands θ̂(t) to `sink` after each step.
+    ///
+    /// Every input is checked before the first step (equal lengths, all finite), so a
+    /// refused block changes nothing.
+    ///
+    /// ```
+    /// use resotrack_core::rpe::{RpeOe, RpeConfig};
+    /// let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+    /// let mut est = RpeOe::<6>::new(theta0, RpeConfig::PAPER).unwrap();
+    /// let (u, x) = ([0.1, -0.1, 0.1], [0.0, 0.01, 0.02]);
+    /// let mut thetas = Vec::new();
+    /// est.run(0.0, &u, &x, |th| thetas.extend_from_slice(th)).unwrap();
+    /// assert_eq!(thetas.len(), 3 * 6);
+    /// assert!(est.run(0.0, &u, &[0.0, f64::NAN, 0.0], |_| ()).is_err()); // nothing run
+    /// ```
+    pub fn run(
+        &mut self,
+        u_before: f64,
+        u: &[f64],
+        x: &[f64],
+        mut sink: impl FnMut(&[f64]),
+    ) -> Result<(), Error> {
+        if u.len() != x.len() {
+            return Err(Error::Length {
+                field: "x",
+                expected: u.len(),
+                got: x.len(),
+            });
+        }
+        finite("u_before", u_before)?;
+        all_finite("u", u)?;
+        all_finite("x", x)?;
+        let mut up = u_before;
+        for (&ut, &xt) in u.iter().zip(x) {
+            self.step_finite(up, xt);
+            sink(self.theta.as_slice());
+            up = ut;
+        }
+        Ok(())
+    }
+
     /// Runs the predictor and the filters on one sample without updating θ̂ or P
     /// (the sample is known to be corrupt). Refuses non-finite input like [`RpeOe::step`].
     #[inline]
@@ -445,27 +487,30 @@ impl<const N: usize> RpeOe<N> {
         for i in 0..Self::NB {
             xhat += th[i] * u[i];
         }
-        let uf0 = u_prev - f1 * h.uf[0] - f2 * h.uf[1] - f3 * h.uf[2];
-        let xf0 = h.xhat[0] - f1 * h.xf[0] - f2 * h.xf[1] - f3 * h.xf[2];
-        let uf = [uf0, h.uf[0], h.uf[1]];
-        let xf = [xf0, h.xf[0], h.xf[1]];
         let mut psi = [0.0; N];
-        if self.cfg.equation_error {
-            // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured x.
+        let (uf, xf) = if self.cfg.equation_error {
+            // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured x,
+            // and the 1/F filters are not needed.
             for i in 0..Self::NB {
                 psi[i] = u[i];
             }
             for j in 0..3 {
                 psi[Self::NB + j] = -h.xhat[j];
             }
+            (h.uf, h.xf)
         } else {
+            let uf0 = u_prev - f1 * h.uf[0] - f2 * h.uf[1] - f3 * h.uf[2];
+            let xf0 = h.xhat[0] - f1 * h.xf[0] - f2 * h.xf[1] - f3 * h.xf[2];
+            let uf = [uf0, h.uf[0], h.uf[1]];
+            let xf = [xf0, h.xf[0], h.xf[1]];
             for i in 0..Self::NB {
                 psi[i] = uf[i];
             }
             for j in 0..3 {
                 psi[Self::NB + j] = -xf[j];
             }
-        }
+            (uf, xf)
+        };
         let eps = x - xhat;
 
         if !learn {

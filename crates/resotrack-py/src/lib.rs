@@ -3,7 +3,7 @@
 //! that name the field, and a refused call leaves every object as it was.
 
 use nalgebra::Complex;
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLike1, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -16,15 +16,30 @@ use resotrack_core::rbs::Rbs as CoreRbs;
 use resotrack_core::reference::Ramp;
 use resotrack_core::rpe::{Gain, Guard, Prefilter, ResetTheta, RpeConfig, RpeOe as CoreRpe};
 use resotrack_core::Error;
+use std::borrow::Cow;
 
 fn err(e: Error) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
-fn slice<'a>(name: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64]> {
-    a.as_slice().map_err(|_| {
-        PyValueError::new_err(format!("{name}: must be a contiguous 1-D float64 array"))
-    })
+/// `obj` as a 1-D float64 array: any array-like NumPy can cast to float64 (lists,
+/// integer arrays) is accepted; anything else is a ValueError naming `name`.
+fn floats<'py>(
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<PyArrayLike1<'py, f64, AllowTypeChange>> {
+    obj.extract::<PyArrayLike1<'py, f64, AllowTypeChange>>()
+        .map_err(|e| {
+            PyValueError::new_err(format!("{name}: expected a 1-D array of numbers ({e})"))
+        })
+}
+
+/// The values of a 1-D array, borrowed when it is contiguous, copied otherwise.
+fn values<'a>(a: &'a PyReadonlyArray1<'_, f64>) -> Cow<'a, [f64]> {
+    match a.as_slice() {
+        Ok(s) => Cow::Borrowed(s),
+        Err(_) => Cow::Owned(a.as_array().to_vec()),
+    }
 }
 
 fn check_finite(name: &str, xs: &[f64]) -> PyResult<()> {
@@ -275,11 +290,11 @@ impl RpeOe {
     fn run<'py>(
         &mut self,
         py: Python<'py>,
-        u: PyReadonlyArray1<'py, f64>,
-        x: PyReadonlyArray1<'py, f64>,
+        u: &Bound<'py, PyAny>,
+        x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let us = slice("u", &u)?;
-        let xs = slice("x", &x)?;
+        let (u, x) = (floats("u", u)?, floats("x", x)?);
+        let (us, xs) = (values(&u), values(&x));
         if us.len() != xs.len() {
             return Err(PyValueError::new_err(format!(
                 "x: expected the length of u ({}), got {}",
@@ -287,24 +302,17 @@ impl RpeOe {
                 xs.len()
             )));
         }
-        check_finite("u", us)?;
-        check_finite("x", xs)?;
+        check_finite("u", &us)?;
+        check_finite("x", &xs)?;
         let n = self.n();
-        let mut work = self.inner.clone();
-        let out = py.detach(|| {
-            let mut out = vec![0.0; us.len() * n];
-            rpe_dispatch!(&mut work, e => {
-                for t in 0..us.len() {
-                    let up = if t == 0 { 0.0 } else { us[t - 1] };
-                    // Inputs were checked finite: step cannot fail.
-                    let _ = e.step(up, xs[t]);
-                    out[t * n..(t + 1) * n].copy_from_slice(e.theta().as_slice());
-                }
-            });
-            out
-        });
-        self.inner = work;
-        PyArray1::from_vec(py, out).reshape([us.len(), n])
+        // Filled as it runs (no zeroing pass over a fresh allocation).
+        let mut out = Vec::with_capacity(xs.len() * n);
+        let inner = &mut self.inner;
+        py.detach(
+            || rpe_dispatch!(inner, e => e.run(0.0, &us, &xs, |th| out.extend_from_slice(th))),
+        )
+        .map_err(err)?;
+        PyArray1::from_vec(py, out).reshape([xs.len(), n])
     }
 
     /// Re-initialises P = p0·I and the filter states; keep_theta=False restores θ̂(0).
@@ -433,10 +441,11 @@ impl Controller {
     fn run<'py>(
         &mut self,
         py: Python<'py>,
-        e: PyReadonlyArray1<'py, f64>,
+        e: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let es = slice("e", &e)?;
-        check_finite("e", es)?;
+        let e = floats("e", e)?;
+        let es = values(&e);
+        check_finite("e", &es)?;
         let inner = &mut self.inner;
         let out: Vec<f64> = py.detach(|| {
             es.iter()
