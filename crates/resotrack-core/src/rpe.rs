@@ -630,8 +630,17 @@ impl<const N: usize> RpeOe<N> {
             self.theta = theta;
             return;
         }
+        self.unstable(theta);
+    }
+
+    /// The guard's rare path: θ̂(t) would make F unstable. Kept out of line so the
+    /// common path of [`Self::update`] stays small.
+    #[cold]
+    #[inline(never)]
+    fn unstable(&mut self, mut theta: SVector<f64, N>) {
         self.rejected += 1;
         if let Guard::Project { rho } = self.cfg.guard {
+            let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
             if let Ok(fp) = project_stable(&f, rho) {
                 if is_stable(&fp) {
                     theta[N - 3] = fp[0];
