@@ -1,0 +1,150 @@
+"""Bad input across the Python API: wrong shapes and dtypes, NaN and Inf, out-of-range
+settings. Each is refused with an error that names the field and leaves the object
+as it was; array-likes NumPy can cast to float64 (lists, integer arrays, strided
+views) are accepted and give the same result as float64 arrays."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import resotrack
+from resotrack import scenarios
+from resotrack.noise import NoiseModel
+from resotrack.simulation import Fault, SimConfig, simulate
+from resotrack.thermal import constant
+
+
+def estimator_state(e):
+    return (e.theta.tobytes(), e.covariance.tobytes(), e.last_error, e.rejected, e.gated, e.clipped)
+
+
+@pytest.fixture
+def warm(theta_nominal):
+    rng = np.random.default_rng(1)
+    e = resotrack.RpeOe(theta_nominal)
+    e.run(rng.standard_normal(300), 0.01 * rng.standard_normal(300))
+    return e
+
+
+@pytest.mark.parametrize(
+    "u, x, field",
+    [
+        (np.zeros((10, 2)), np.zeros(20), "u"),                   # 2-D
+        (np.zeros(20), np.zeros((4, 5)), "x"),                    # 2-D
+        (np.array(["a"] * 20), np.zeros(20), "u"),                # strings
+        (np.zeros(20), np.zeros(19), "x"),                        # length
+        (np.zeros(20), np.r_[np.zeros(19), np.inf], "x"),         # Inf
+        (np.r_[np.nan, np.zeros(19)], np.zeros(20), "u"),         # NaN
+        (np.zeros(0, dtype=object), np.zeros(3), "x"),            # empty u, 3 x
+        ("abc", np.zeros(3), "u"),
+        (None, np.zeros(3), "u"),
+    ],
+)
+def test_run_refuses_bad_arrays_naming_the_argument(warm, u, x, field):
+    before = estimator_state(warm)
+    with pytest.raises(ValueError, match=rf"^{field}\b"):
+        warm.run(u, x)
+    assert estimator_state(warm) == before
+
+
+def test_run_accepts_array_likes_as_float64(theta_nominal):
+    rng = np.random.default_rng(2)
+    ui = rng.integers(-3, 4, 400)
+    xi = rng.integers(-2, 3, 400)
+    ref = resotrack.RpeOe(theta_nominal).run(ui.astype(float), xi.astype(float))
+    assert np.array_equal(resotrack.RpeOe(theta_nominal).run(ui, xi), ref)                  # int64 arrays
+    assert np.array_equal(resotrack.RpeOe(theta_nominal).run(ui.tolist(), xi.tolist()), ref)  # lists
+    assert np.array_equal(resotrack.RpeOe(theta_nominal).run(ui.astype(np.float32), xi.astype(np.float32)), ref)
+    wide_u = np.repeat(ui.astype(float), 2)[::2]                                               # strided views
+    wide_x = np.repeat(xi.astype(float), 2)[::2]
+    assert not wide_u.flags.c_contiguous
+    assert np.array_equal(resotrack.RpeOe(theta_nominal).run(wide_u, wide_x), ref)
+
+
+@pytest.mark.parametrize("u, x, field", [(np.nan, 0.0, "u_prev"), (0.0, np.inf, "x"), ("a", 0.0, "u_prev"),
+                                         (0.0, [1.0], "x"), (None, 0.0, "u_prev")])
+def test_step_and_step_hold_refuse_bad_samples(warm, u, x, field):
+    before = estimator_state(warm)
+    for call in (warm.step, warm.step_hold):
+        with pytest.raises((ValueError, TypeError), match=field):
+            call(u, x)
+        assert estimator_state(warm) == before
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(method="bayes"), "method"),
+        (dict(method="kalman", noise_variance=0.0), "noise_variance"),
+        (dict(method="kalman", drift_f=-1e-9), "drift_f"),
+        (dict(method="kalman", drift_b=float("nan")), "drift_b"),
+        (dict(max_trace=0.0), "max_trace"),
+        (dict(guard="clip"), "guard"),
+        (dict(guard="project", rho=1.0), "rho"),
+        (dict(prefilter=[[1.0, 0.0, 0.0, 0.0]]), "prefilter"),
+        (dict(prefilter=[[1.0, 0.0, 0.0, float("nan"), 0.0]]), "prefilter"),
+        (dict(outlier_gate=-1.0), "outlier_gate"),
+        (dict(outlier_gate=2.0, scale_time=0.5), "scale_time"),
+        (dict(outlier_gate=2.0, sigma0=0.0), "sigma0"),
+        (dict(max_step=0.0), "max_step"),
+    ],
+)
+def test_estimator_settings_are_refused_naming_the_field(theta_nominal, kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        resotrack.RpeOe(theta_nominal, **kwargs)
+
+
+def test_theta0_of_the_wrong_type_names_theta0():
+    with pytest.raises((ValueError, TypeError), match="theta0"):
+        resotrack.RpeOe("abcdef")
+    with pytest.raises((ValueError, TypeError), match="theta0"):
+        resotrack.RpeOe([[1.0] * 6])
+
+
+def test_controller_run_refuses_bad_arrays_and_keeps_its_state():
+    k = resotrack.Controller([0.1, 0.2], [1.0, -0.5])
+    k.run(np.ones(10))
+    for bad, field in [(np.zeros((2, 2)), "e"), (np.r_[0.0, np.nan], "e"), ("x", "e")]:
+        with pytest.raises(ValueError, match=rf"^{field}\b"):
+            k.run(bad)
+    after = k.run(np.ones(5))
+    ref = resotrack.Controller([0.1, 0.2], [1.0, -0.5])
+    ref.run(np.ones(10))
+    assert np.array_equal(after, ref.run(np.ones(5)))  # the refused calls changed nothing
+    assert np.array_equal(resotrack.Controller([0.1, 0.2], [1.0, -0.5]).run([1, 2, 3]),
+                          resotrack.Controller([0.1, 0.2], [1.0, -0.5]).run(np.array([1.0, 2.0, 3.0])))
+
+
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda: NoiseModel(floor=-1e-4), "floor"),
+        (lambda: NoiseModel(sigma_lf=float("nan")), "sigma_lf"),
+        (lambda: NoiseModel(band=1e9), "band"),
+        (lambda: Fault("dropout", float("inf"), 1.0), "start_s"),
+        (lambda: SimConfig(profile=constant(30.0, 1.0), seed=-1), "seed"),
+        (lambda: SimConfig(profile=constant(30.0, 1.0), amplitude=float("nan")), "amplitude"),
+        (lambda: SimConfig(profile=constant(30.0, 1.0), rbs_amplitude=-0.1), "rbs_amplitude"),
+    ],
+)
+def test_python_settings_are_refused_naming_the_field(make, field):
+    with pytest.raises(ValueError, match=field):
+        make()
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        (dict(drift_f=-1.0), "drift_f"),
+        (dict(outlier_gate=0.0), "outlier_gate"),
+        (dict(prefilter_band=(73000.0, 72000.0)), "prefilter_band"),
+        (dict(omega_rate_limit=0.0), "omega_rate_limit"),
+        (dict(omega_min=72900.0, omega_max=72700.0), "omega_max"),
+        (dict(sensor_fault_threshold=float("nan")), "sensor_fault_threshold"),
+    ],
+)
+def test_bad_tracker_settings_are_refused_before_running(override, field):
+    tr = dataclasses.replace(scenarios.ROBUST, **override)
+    with pytest.raises(ValueError, match=field):
+        simulate(SimConfig(profile=constant(30.0, 0.05), tracker=tr), progress=False)
