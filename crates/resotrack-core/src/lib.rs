@@ -6,7 +6,8 @@
 //! resonance ([`pole`]), the controller's difference equation ([`controller`]),
 //! the adaptive sinusoidal reference ([`reference`]), the excitation ([`rbs`]), and
 //! for simulation the drive-mass plant ([`plant`]), the noise model ([`noise`]) and
-//! the closed loop of Fig. 5 ([`closed_loop`]).
+//! the closed loop of Fig. 5 ([`closed_loop`]); [`trig`] holds the small-argument
+//! sine and cosine the reference and the noise use.
 //!
 //! `no_std`, no heap, fixed-size `nalgebra` matrices, `libm` for the math. Every
 //! public per-sample function refuses non-finite input with a [`Error`] and leaves
