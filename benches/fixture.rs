@@ -111,6 +111,7 @@ pub fn closed_loop(mode: RefMode, rpe: RpeConfig, readout: u64, reset: u64) -> C
         omega_rate_limit: 1.0,
         // The robust trackers' sensor guard (0.25 V); it never fires without faults.
         sensor_fault_threshold: if readout == 625 { 0.25 } else { f64::INFINITY },
+        sensor_max_hold: 937_500,
         peaks_from: 250_000,
         omega_err_from: 1_875_000,
     };

@@ -142,6 +142,7 @@ def test_python_settings_are_refused_naming_the_field(make, field):
         (dict(omega_rate_limit=0.0), "omega_rate_limit"),
         (dict(omega_min=72900.0, omega_max=72700.0), "omega_max"),
         (dict(sensor_fault_threshold=float("nan")), "sensor_fault_threshold"),
+        (dict(sensor_max_hold_s=0.0), "sensor_max_hold_s"),
     ],
 )
 def test_bad_tracker_settings_are_refused_before_running(override, field):

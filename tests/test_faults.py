@@ -1,5 +1,7 @@
 """Fault injection: parsing, recovery of the default tracker at 30 °C and in a ramp (5 seeds), determinism."""
 
+import dataclasses
+import math
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -95,3 +97,17 @@ def test_step_hold_runs_filters_without_learning(theta_nominal):
     assert e.gated == 1 and np.isfinite(xh)
     with pytest.raises(ValueError, match="x"):
         e.step_hold(0.0, float("nan"))
+
+
+def test_a_start_far_off_is_not_taken_for_a_failed_sensor():
+    # Started at 70 °C (40 rad/s from the 30 °C model) the actuator saturates and the
+    # tracking error stays above the sensor guard's 0.25 V: after 15 s of holding, the
+    # guard lets the estimator learn, and the reference locks (rate limit 1 rad/s/s).
+    r = simulate(SimConfig(profile=constant(70.0, 90.0), tracker=ROBUST), progress=False)
+    err = np.abs(r.omega_ref - r.omega_r)
+    held = (r.t > 6) & (r.t < 15)
+    assert err[held].min() > 35.0 and np.ptp(r.omega_ref[held]) < 1e-3    # the estimator held
+    assert err[r.t >= 70].max() < 0.2            # then found the resonance
+    unlimited = dataclasses.replace(ROBUST, sensor_max_hold_s=math.inf)
+    r = simulate(SimConfig(profile=constant(70.0, 40.0), tracker=unlimited), progress=False)
+    assert np.abs(r.omega_ref - r.omega_r)[-1] > 35.0   # without the limit it never learns

@@ -25,7 +25,7 @@ BAND = (72000.0, 73600.0)
 _CONTINUOUS = dict(reset_period_s=None, readout_period_s=0.01, omega_min=PHYSICAL_INTERVAL[0],
                    omega_max=PHYSICAL_INTERVAL[1], omega_rate_limit=1.0)
 
-_GUARDS = dict(sensor_fault_threshold=0.25, outlier_gate=10.0, sigma0=5e-6, scale_time=31250.0)
+_GUARDS = dict(sensor_fault_threshold=0.25, sensor_max_hold_s=15.0, outlier_gate=10.0, sigma0=5e-6, scale_time=31250.0)
 
 ROBUST_OE = Tracker(
     name="robust-oe", method="kalman", noise_variance=1.0, drift_f=1e-12, drift_b=0.0, initial_covariance=1e-4,
@@ -47,7 +47,8 @@ P(0) = I, a second-order Butterworth band-pass 72000-73600 rad/s on u and x (whi
 also keeps the equation error's noise bias small), omega_hat read every 10 ms,
 used only inside [72700, 72900] rad/s, the reference frequency moving at most
 1 rad/s per s. No re-initialisation. Fault guards: a tracking error above 0.25 V
-marks the measurement corrupt (no learning from it nor the next 20 ms);
+marks the measurement corrupt (no learning from it nor the next 20 ms; an error
+that lasts beyond 15 s is taken for a loop off its resonance and learning resumes);
 prediction errors beyond 10 times their running scale enter the update clipped
 (Huber), and a read-out is not used while more than a tenth of its data was
 kept out."""

@@ -55,7 +55,9 @@ class Tracker:
         (samples) and sigma0 (V) set that scale. max_step : largest change of any f coefficient per update (None: none).
     sensor_fault_threshold : a tracking error |x_ref - x| above this (V) marks the
         measurement as corrupt; the estimator does not learn from it nor from the
-        next 20 ms (inf: off).
+        next 20 ms (inf: off). sensor_max_hold_s : a tracking error that stays
+        above the threshold longer than this (s) is taken for a loop off its
+        resonance, not a failed sensor, and learning resumes (inf: no limit).
     """
 
     name: str = "paper"
@@ -82,6 +84,7 @@ class Tracker:
     max_step: float | None = None
     equation_error: bool = False
     sensor_fault_threshold: float = math.inf
+    sensor_max_hold_s: float = math.inf
 
     def prefilter_sections(self, ts: float = TS):
         """The prefilter as biquad sections [(b0, b1, b2, a1, a2), ...], or None."""
@@ -220,6 +223,8 @@ class SimConfig:
         tr = self.tracker
         if tr.reset_period_s is not None and not (tr.reset_period_s > 0):
             raise ValueError(f"reset_period_s: must be > 0 s or None, got {tr.reset_period_s!r}")
+        if not (tr.sensor_max_hold_s > 0):
+            raise ValueError(f"sensor_max_hold_s: must be > 0 s (or inf), got {tr.sensor_max_hold_s!r}")
         if not (tr.readout_period_s > 0):
             raise ValueError(f"readout_period_s: must be > 0 s, got {tr.readout_period_s!r}")
 
@@ -249,6 +254,7 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
         reset_keep_theta=tr.reset_keep_theta, readout_period=_samples(tr.readout_period_s),
         omega_min=tr.omega_min, omega_max=tr.omega_max, omega_rate_limit=tr.omega_rate_limit,
         sensor_fault_threshold=tr.sensor_fault_threshold,
+        sensor_max_hold=2**64 - 1 if math.isinf(tr.sensor_max_hold_s) else _samples(tr.sensor_max_hold_s),
         peaks_from=_samples(cfg.peaks_from_s), omega_err_from=_samples(cfg.omega_err_from_s),
         noise_lp_b=na["lp_b"], noise_lp_a=na["lp_a"], noise_lp_gain=na["lp_gain"],
         noise_floor=na["floor_rms"], noise_warmup=na["warmup"], seed=cfg.seed,

@@ -63,6 +63,11 @@ pub struct LoopConfig {
     /// (dropout, freeze, spike): the estimator does not learn from it nor from the
     /// next `SENSOR_HOLDOFF` samples (∞: off; the paper: off).
     pub sensor_fault_threshold: f64,
+    /// Longest hold, in samples: a tracking error that stays above the threshold
+    /// longer than this is taken for a loop off its resonance (a start far from the
+    /// nominal model, a saturated actuator), not for a failed sensor, and the
+    /// estimator learns again (u64::MAX: no limit).
+    pub sensor_max_hold: u64,
     /// u_peak and eps_peak count samples from here (the CLI: 4 s).
     pub peaks_from: u64,
     /// The frequency error counts samples from here (the CLI: 30 s).
@@ -236,6 +241,7 @@ pub struct ClosedLoop {
     spike_sign: f64,
     gated_at_read: u64,
     hold_until: u64,
+    hold_since: u64,
     /// Samples left until the next read-out (0: read-outs off).
     to_readout: u64,
     /// Samples left until the next re-initialisation (0: off).
@@ -274,6 +280,7 @@ impl ClosedLoop {
             spike_sign: 1.0,
             gated_at_read: 0,
             hold_until: 0,
+            hold_since: 0,
             to_readout: cfg.readout_period,
             to_reset: cfg.reset_period,
         })
@@ -380,9 +387,13 @@ impl ClosedLoop {
             }
             if adaptive {
                 if e.abs() > cfg.sensor_fault_threshold {
+                    if self.t >= self.hold_until {
+                        self.hold_since = self.t; // a new episode of corrupt data
+                    }
                     self.hold_until = self.t + SENSOR_HOLDOFF;
                 }
-                let learn = self.t >= self.hold_until;
+                let learn =
+                    self.t >= self.hold_until || self.t - self.hold_since >= cfg.sensor_max_hold;
                 self.estimator.step_inner(self.u_prev, x, learn);
             }
             self.plant.advance(u);

@@ -149,7 +149,7 @@ mod loop_props {
                 ts, amplitude: amp, ramp_samples: 100, ramp: Ramp::Linear, rbs_amplitude: 0.02, u_limit: ulim,
                 mode: [RefMode::Fixed, RefMode::Oracle, RefMode::Adaptive][mode as usize],
                 omega_nominal: 72788.7, reset_period: 300, reset_theta: ResetTheta::Keep, readout_period: 100,
-                omega_min: wmin, omega_max: 72900.0, omega_rate_limit: 1.0, sensor_fault_threshold: 0.25,
+                omega_min: wmin, omega_max: 72900.0, omega_rate_limit: 1.0, sensor_fault_threshold: 0.25, sensor_max_hold: 937_500,
                 peaks_from: 0, omega_err_from: 0,
             };
             let noise = NoiseConfig { lp_b: [1e-6, 2e-6, 1e-6], lp_a: [-1.99, 0.99], lp_gain: 0.1, floor_rms: 1e-4, warmup: 10 };

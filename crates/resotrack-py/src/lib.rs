@@ -603,8 +603,8 @@ impl ClosedLoop {
     #[pyo3(signature = (*, ts, xi, omega_n, k, kf, ctrl_a, ctrl_b, ctrl_c, ctrl_d, estimator,
         amplitude, ramp_samples, ramp, rbs_amplitude,
         u_limit, mode, omega_nominal, reset_period, reset_keep_theta, readout_period,
-        omega_min, omega_max, omega_rate_limit, sensor_fault_threshold, peaks_from, omega_err_from,
-        noise_lp_b, noise_lp_a, noise_lp_gain, noise_floor, noise_warmup, seed))]
+        omega_min, omega_max, omega_rate_limit, sensor_fault_threshold, sensor_max_hold=u64::MAX,
+        peaks_from, omega_err_from, noise_lp_b, noise_lp_a, noise_lp_gain, noise_floor, noise_warmup, seed))]
     fn new(
         ts: f64,
         xi: f64,
@@ -630,6 +630,7 @@ impl ClosedLoop {
         omega_max: f64,
         omega_rate_limit: f64,
         sensor_fault_threshold: f64,
+        sensor_max_hold: u64,
         peaks_from: u64,
         omega_err_from: u64,
         noise_lp_b: [f64; 3],
@@ -666,6 +667,7 @@ impl ClosedLoop {
             omega_max,
             omega_rate_limit,
             sensor_fault_threshold,
+            sensor_max_hold,
             peaks_from,
             omega_err_from,
         };
