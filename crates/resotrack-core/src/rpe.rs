@@ -487,30 +487,28 @@ impl<const N: usize> RpeOe<N> {
         for i in 0..Self::NB {
             xhat += th[i] * u[i];
         }
+        let uf0 = u_prev - f1 * h.uf[0] - f2 * h.uf[1] - f3 * h.uf[2];
+        let xf0 = h.xhat[0] - f1 * h.xf[0] - f2 * h.xf[1] - f3 * h.xf[2];
+        let uf = [uf0, h.uf[0], h.uf[1]];
+        let xf = [xf0, h.xf[0], h.xf[1]];
         let mut psi = [0.0; N];
-        let (uf, xf) = if self.cfg.equation_error {
-            // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured x,
-            // and the 1/F filters are not needed.
+        if self.cfg.equation_error {
+            // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured x
+            // (the 1/F filters above run on, unused).
             for i in 0..Self::NB {
                 psi[i] = u[i];
             }
             for j in 0..3 {
                 psi[Self::NB + j] = -h.xhat[j];
             }
-            (h.uf, h.xf)
         } else {
-            let uf0 = u_prev - f1 * h.uf[0] - f2 * h.uf[1] - f3 * h.uf[2];
-            let xf0 = h.xhat[0] - f1 * h.xf[0] - f2 * h.xf[1] - f3 * h.xf[2];
-            let uf = [uf0, h.uf[0], h.uf[1]];
-            let xf = [xf0, h.xf[0], h.xf[1]];
             for i in 0..Self::NB {
                 psi[i] = uf[i];
             }
             for j in 0..3 {
                 psi[Self::NB + j] = -xf[j];
             }
-            (uf, xf)
-        };
+        }
         let eps = x - xhat;
 
         if !learn {
@@ -561,8 +559,8 @@ impl<const N: usize> RpeOe<N> {
         // P is exactly symmetric, so P ψ is a sum of P's columns (contiguous in
         // nalgebra's column-major storage).
         let p: &[[f64; N]; N] = &self.p.data.0; // p[j][i] = P(i, j), column-major
-        let mut pp = [0.0; N];
-        for j in 0..N {
+        let mut pp = p[0].map(|v| v * psi[0]);
+        for j in 1..N {
             for i in 0..N {
                 pp[i] += p[j][i] * psi[j];
             }
@@ -571,7 +569,7 @@ impl<const N: usize> RpeOe<N> {
         for i in 0..N {
             denom += psi[i] * pp[i];
         }
-        if !(denom > 0.0 && denom.is_finite() && eps.is_finite()) {
+        if !((denom > 0.0) & (denom < f64::INFINITY) & (eps.abs() < f64::INFINITY)) {
             self.rejected += 1;
             return;
         }
@@ -602,10 +600,13 @@ impl<const N: usize> RpeOe<N> {
             diag[j] = (p[j][j] - g[j] * pp[j]) * scale + q;
             trace += diag[j];
         }
-        let mut ok = trace.is_finite();
+        // One test for θ and the trace: a sum is finite only if every term is
+        // (an overflow of the sum itself only refuses the update).
+        let mut sum = trace;
         for v in theta.iter() {
-            ok &= v.is_finite();
+            sum += v;
         }
+        let ok = sum.abs() < f64::INFINITY;
         if !ok {
             self.rejected += 1;
             return;
