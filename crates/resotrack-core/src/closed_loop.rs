@@ -394,7 +394,9 @@ impl ClosedLoop {
                 }
                 let learn =
                     self.t >= self.hold_until || self.t - self.hold_since >= cfg.sensor_max_hold;
-                self.estimator.step_inner(self.u_prev, x, learn);
+                if self.estimator.step_inner(self.u_prev, x, learn).is_none() {
+                    self.estimator.skipped();
+                }
             }
             self.plant.advance(u);
             self.u_prev = u;

@@ -31,6 +31,8 @@ pub enum Error {
     Unstable(&'static str),
     /// F(z) has three real roots, so there is no resonance to read.
     NoComplexPole,
+    /// Finite input so large that the named result would overflow; refused.
+    Overflow(&'static str),
 }
 
 impl fmt::Display for Error {
@@ -46,6 +48,10 @@ impl fmt::Display for Error {
             Error::Unstable(field) => write!(
                 f,
                 "{field}: F(z) must be stable (all roots strictly inside the unit circle)"
+            ),
+            Error::Overflow(field) => write!(
+                f,
+                "{field}: would overflow (input too large); the sample was refused"
             ),
             Error::NoComplexPole => write!(
                 f,

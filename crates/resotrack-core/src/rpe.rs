@@ -390,19 +390,21 @@ impl<const N: usize> RpeOe<N> {
     /// One sample of the recursion: `u_prev` = u(t-1) in V, `x` = x(t) in V.
     /// Returns the a-priori prediction x̂(t) in V.
     ///
-    /// Non-finite input is refused with the state unchanged. An update whose
+    /// Non-finite input is refused with the state unchanged, and so is finite input
+    /// so large that the prediction or the filters would overflow
+    /// ([`Error::Overflow`]). An update whose
     /// F(θ̂(t)) is unstable keeps θ̂(t-1) (the paper's guard) or is projected;
     /// one whose θ̂ or P would not be finite keeps θ̂(t-1) and P(t-1).
     #[inline]
     pub fn step(&mut self, u_prev: f64, x: f64) -> Result<f64, Error> {
         finite("u_prev", u_prev)?;
         finite("x", x)?;
-        Ok(self.step_finite(u_prev, x))
+        self.step_finite(u_prev, x).ok_or(Error::Overflow("x_hat"))
     }
 
     /// [`RpeOe::step`] for inputs already known to be finite (the closed loop's path).
     #[inline]
-    pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64) -> f64 {
+    pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64) -> Option<f64> {
         self.step_inner(u_prev, x, true)
     }
 
@@ -410,7 +412,9 @@ impl<const N: usize> RpeOe<N> {
     /// and x(t) = `x[t]`, and hands θ̂(t) to `sink` after each step.
     ///
     /// Every input is checked before the first step (equal lengths, all finite), so a
-    /// refused block changes nothing.
+    /// refused block changes nothing. A sample that would overflow the prediction is
+    /// skipped (state unchanged, counted in [`RpeOe::rejected`]), as [`RpeOe::step`]
+    /// refuses it.
     ///
     /// ```
     /// use resotrack_core::rpe::{RpeOe, RpeConfig};
@@ -441,11 +445,19 @@ impl<const N: usize> RpeOe<N> {
         all_finite("x", x)?;
         let mut up = u_before;
         for (&ut, &xt) in u.iter().zip(x) {
-            self.step_finite(up, xt);
+            if self.step_finite(up, xt).is_none() {
+                self.skipped();
+            }
             sink(self.theta.as_slice());
             up = ut;
         }
         Ok(())
+    }
+
+    /// Counts a sample refused by [`Self::step_inner`] and skipped by its caller.
+    #[cold]
+    pub(crate) fn skipped(&mut self) {
+        self.rejected += 1;
     }
 
     /// Runs the predictor and the filters on one sample without updating θ̂ or P
@@ -454,11 +466,15 @@ impl<const N: usize> RpeOe<N> {
     pub fn step_hold(&mut self, u_prev: f64, x: f64) -> Result<f64, Error> {
         finite("u_prev", u_prev)?;
         finite("x", x)?;
-        Ok(self.step_inner(u_prev, x, false))
+        self.step_inner(u_prev, x, false)
+            .ok_or(Error::Overflow("x_hat"))
     }
 
+    /// One sample, `learn` = false for a sample known to be corrupt. `None`: the
+    /// prediction or a filter state would not be finite; the sample is refused
+    /// with the state unchanged (a caller that skips it counts it: [`Self::skipped`]).
     #[inline]
-    pub(crate) fn step_inner(&mut self, u_prev: f64, x: f64, learn: bool) -> f64 {
+    pub(crate) fn step_inner(&mut self, u_prev: f64, x: f64, learn: bool) -> Option<f64> {
         let (u_prev, x) = match &self.cfg.prefilter {
             None => (u_prev, x),
             Some(pf) => {
@@ -470,8 +486,7 @@ impl<const N: usize> RpeOe<N> {
                     xf = biquad(c, &mut pre.x[k], xf);
                 }
                 if !(uf.is_finite() && xf.is_finite()) {
-                    self.rejected += 1;
-                    return 0.0;
+                    return None;
                 }
                 self.pre = pre;
                 (uf, xf)
@@ -510,6 +525,11 @@ impl<const N: usize> RpeOe<N> {
             }
         }
         let eps = x - xhat;
+        // Finite input can still overflow the prediction or the filters (|x| near
+        // 1e300): refuse the sample before anything is stored.
+        if !((eps + uf0 + xf0).abs() < f64::INFINITY) {
+            return None;
+        }
 
         if !learn {
             self.gated += 1;
@@ -518,14 +538,19 @@ impl<const N: usize> RpeOe<N> {
             let lim2 = self.cfg.outlier_gate * self.cfg.outlier_gate * s2;
             let a = 1.0 / self.cfg.scale_time;
             let e2 = eps * eps;
-            if e2 > lim2 {
+            let (e_in, s_new) = if e2 > lim2 {
                 self.clipped += 1;
-                self.sigma2 += a * (lim2 - self.sigma2);
-                self.update(&psi, libm::copysign(libm::sqrt(lim2), eps));
+                (
+                    libm::copysign(libm::sqrt(lim2), eps),
+                    self.sigma2 + a * (lim2 - self.sigma2),
+                )
             } else {
-                self.sigma2 += a * (e2 - self.sigma2);
-                self.update(&psi, eps);
+                (eps, self.sigma2 + a * (e2 - self.sigma2))
+            };
+            if s_new < f64::INFINITY {
+                self.sigma2 = s_new; // (an overflowing scale is not stored)
             }
+            self.update(&psi, e_in);
         } else {
             self.update(&psi, eps);
         }
@@ -538,7 +563,11 @@ impl<const N: usize> RpeOe<N> {
             for i in 0..Self::NB {
                 v += t[i] * u[i];
             }
-            v
+            if v.abs() < f64::INFINITY {
+                v
+            } else {
+                xhat
+            }
         } else {
             xhat
         };
@@ -549,7 +578,7 @@ impl<const N: usize> RpeOe<N> {
             xf,
         };
         self.last_error = eps;
-        xhat
+        Some(xhat)
     }
 
     /// Eqs. (4) and (7) with the matrix-inversion lemma, upper triangle mirrored.

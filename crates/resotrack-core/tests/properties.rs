@@ -8,7 +8,7 @@ use resotrack_core::controller::Controller;
 use resotrack_core::pole::{
     closed_form_pole, complex_pole, is_stable, resonance_frequency, unit_pole,
 };
-use resotrack_core::rpe::{RpeConfig, RpeOe};
+use resotrack_core::rpe::{Gain, Guard, Prefilter, RpeConfig, RpeOe};
 
 fn cubic(r: f64, ang: f64, p: f64) -> [f64; 3] {
     let a1 = -2.0 * r * ang.cos();
@@ -60,6 +60,52 @@ proptest! {
                 prop_assert!(e.covariance().iter().all(|v| v.is_finite()));
             }
             Err(_) => prop_assert_eq!(e, before),
+        }
+    }
+
+    #[test]
+    fn every_configuration_survives_any_numbers(cfg_i in 0usize..4,
+            block in prop::collection::vec((prop_oneof![Just(f64::NAN), Just(1e300), Just(-1e300), -1e3f64..1e3,
+                                                        prop::num::f64::ANY],
+                                            prop_oneof![Just(f64::INFINITY), Just(1e300), -1e3f64..1e3,
+                                                        prop::num::f64::ANY]), 0..300),
+            hold in any::<bool>()) {
+        // The paper, the default robust estimator (equation error, Kalman, clip, band-pass),
+        // its output-error twin, and everything else switched on.
+        let band = [[0.00016, 0.00032, 0.00016, -0.766, 0.982], [1.0, -2.0, 1.0, -0.799, 0.982]];
+        let robust = RpeConfig {
+            gain: Gain::Kalman { r: 1.0, q_b: 0.0, q_f: 1e-6 }, p0: 1.0, equation_error: true,
+            prefilter: Some(Prefilter { sections: band }), outlier_gate: 10.0, sigma0: 5e-6, scale_time: 31250.0,
+            ..RpeConfig::PAPER
+        };
+        let cfgs = [
+            RpeConfig::PAPER,
+            robust,
+            RpeConfig { gain: Gain::Kalman { r: 1.0, q_b: 0.0, q_f: 1e-12 }, p0: 1e-4, equation_error: false, ..robust },
+            RpeConfig { max_trace: 1e-3, guard: Guard::Project { rho: 0.999 }, a_posteriori: true, max_step: 1e-4,
+                        ..robust },
+        ];
+        let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+        let mut e = RpeOe::<6>::new(theta0, cfgs[cfg_i]).unwrap();
+        let (u, x): (Vec<f64>, Vec<f64>) = block.iter().copied().unzip();
+        // A block with any non-finite value is refused whole, and changes nothing.
+        let before = e.clone();
+        let mut seen = 0;
+        match e.run(0.0, &u, &x, |_| seen += 1) {
+            Ok(()) => prop_assert!(u.iter().chain(&x).all(|v| v.is_finite()) && seen == u.len()),
+            Err(_) => prop_assert!(seen == 0 && e == before),
+        }
+        // Sample by sample: every finite sample is taken, and nothing non-finite is ever stored.
+        for (&a, &b) in u.iter().zip(&x) {
+            let before = e.clone();
+            let r = if hold { e.step_hold(a, b) } else { e.step(a, b) };
+            match r {
+                Ok(_) => prop_assert!(a.is_finite() && b.is_finite()),
+                Err(_) => prop_assert_eq!(&e, &before),
+            }
+            prop_assert!(e.theta().iter().all(|v| v.is_finite()));
+            prop_assert!(e.covariance().iter().all(|v| v.is_finite()));
+            prop_assert!(e.error_scale().is_finite());
         }
     }
 
