@@ -12,6 +12,11 @@
 //!   P(t) = [P − Pψψᵀ P / (λ + ψᵀPψ)] / λ, computed on one triangle and mirrored;
 //! - update (4): θ̂(t) = θ̂(t-1) + P(t) ψ(t) (x(t) − x̂(t)), with P(t)ψ = Pψ / (λ + ψᵀPψ);
 //! - the guard: if F(θ̂(t)) is not stable, θ̂(t) = θ̂(t-1).
+//!
+//! Options beyond the paper ([`RpeConfig`]): the Kalman (random-walk) form of the
+//! gain, the equation-error form (x(t-i) measured in the regressor, ψ = φ), a
+//! prefilter on u and x, a Huber clip of ε, bounds on trace(P) and on the step,
+//! stability projection, the a-posteriori regressor. [`RpeConfig::PAPER`] has none.
 
 use crate::error::{all_finite, finite, Error};
 use crate::pole::{is_stable, project_stable};
@@ -85,6 +90,7 @@ pub struct RpeConfig {
     /// the measured x(t-i) in place of x̂(t-i) and is not filtered by 1/F, so ψ = φ and
     /// the criterion is quadratic in θ (one minimum, found from any start), at the
     /// price of a bias under coloured noise that a band-pass prefilter keeps small.
+    /// (`a_posteriori` has no effect then: the regressor holds measurements.)
     pub equation_error: bool,
     /// Optional prefilter L(q) on u and x.
     pub prefilter: Option<Prefilter>,
