@@ -4,7 +4,7 @@
 //! identification (Morelli et al.): the recursive prediction-error estimator of a
 //! third-order output-error model ([`rpe`]), the complex-pole read-out of the
 //! resonance ([`pole`]), the controller's difference equation ([`controller`]),
-//! the adaptive sinusoidal reference ([`reference`]), the excitation ([`rbs`]), and
+//! the adaptive sinusoidal reference ([`reference`](mod@reference)), the excitation ([`rbs`]), and
 //! for simulation the drive-mass plant ([`plant`]), the noise model ([`noise`]) and
 //! the closed loop of Fig. 5 ([`closed_loop`]); [`trig`] holds the small-argument
 //! sine and cosine the reference and the noise use.
