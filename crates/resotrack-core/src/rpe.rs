@@ -1,7 +1,7 @@
 //! Recursive prediction-error identification of the output-error model, eqs. (4)-(7).
 //!
-//! Model (6): G(z, θ) = (b1 z⁻¹ + b2 z⁻² [+ b3 z⁻³]) / (1 + f1 z⁻¹ + f2 z⁻² + f3 z⁻³),
-//! θ = (b1, b2, [b3,] f1, f2, f3). `N` is the number of parameters: 6 (nb = 3) or
+//! Model (6): G(z, θ) = (b1 z⁻¹ + b2 z⁻² \[+ b3 z⁻³\]) / (1 + f1 z⁻¹ + f2 z⁻² + f3 z⁻³),
+//! θ = (b1, b2, \[b3,\] f1, f2, f3). `N` is the number of parameters: 6 (nb = 3) or
 //! 5 (nb = 2, the paper's footnote 3 with b3 = 0).
 //!
 //! One step at sample t, from θ(t-1), u(t-1) and x(t):
