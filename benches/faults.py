@@ -6,7 +6,7 @@ window). Prints, per kind and condition, the worst recovered_s over the seeds
 (None if any seed never recovers), the range omega_ref took after the fault and
 the largest |omega_ref - omega_r| after it.
 
-    python benches/faults.py [--seeds 5] [--tracker robust]
+    python benches/faults.py [--seeds 5] [--tracker robust] [--figure faults.png]
 """
 
 import argparse
@@ -23,6 +23,9 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--tracker", default="robust", choices=sorted(scenarios.TRACKERS))
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--figure", default=None, metavar="PNG",
+                    help="also plot omega_ref - omega_r through every fault in the ramp, seed 0, "
+                         "for this tracker and robust-oe")
     ap.add_argument("--set", default="", help="tracker overrides, e.g. 'equation_error=True,outlier_gate=None'")
     args = ap.parse_args(argv)
     tr = scenarios.TRACKERS[args.tracker]
@@ -50,6 +53,15 @@ def main(argv=None):
         lo = min(i[1][0] for i in items)
         hi = max(i[1][1] for i in items)
         print(f"| {cname} | {kind} | {worst} | {lo:.1f} .. {hi:.1f} | {max(i[2] for i in items):.2f} |")
+
+    if args.figure:
+        from resotrack.figures import plot_faults
+
+        prof = scenarios.fault_conditions()["ramp 0.05 °C/s"]
+        others = {args.tracker: tr, "robust-oe": scenarios.TRACKERS["robust-oe"]}
+        runs = {f.kind: {name: simulate(SimConfig(profile=prof, tracker=t, faults=(f,), duration_s=dur), progress=False)
+                         for name, t in others.items()} for f, dur in scenarios.FAULT_CASES}
+        print(plot_faults(runs, args.figure, title="faults inside a 0.05 °C/s ramp (seed 0)"))
 
 
 if __name__ == "__main__":

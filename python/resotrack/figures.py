@@ -70,3 +70,23 @@ def plot_omega(result, path, title: str = ""):
     ax[1].set_xlabel("time (s)")
     ax[1].grid(alpha=0.3)
     return _save(plt, fig, path, title)
+
+
+def plot_faults(results: dict, path, title: str = ""):
+    """One panel per fault kind: omega_ref - omega_r (rad/s) against time (s) for each
+    {label: SimResult} in ``results[kind]``, the fault window shaded."""
+    plt = _plt()
+    kinds = list(results)
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(8, 1.9 * len(kinds)), sharex=True, squeeze=False)
+    for ax, kind in zip(axes[:, 0], kinds):
+        for label, res in results[kind].items():
+            ax.plot(res.t, res.omega_ref - res.omega_r, lw=0.9, label=label)
+        f = next(iter(results[kind].values())).config.faults[0]
+        ax.axvspan(f.start_s, f.end_s if f.duration_s > 0 else f.start_s + 0.2, color="0.85", zorder=0)
+        ax.set_ylim(-6, 6)
+        ax.set_ylabel("rad/s")
+        ax.set_title(f"{kind}: omega_ref - omega_r", fontsize=9, loc="left")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8, loc="upper right")
+    axes[-1, 0].set_xlabel("t (s)")
+    return _save(plt, fig, path, title)
