@@ -437,7 +437,7 @@ impl<const N: usize> RpeOe<N> {
         u_before: f64,
         u: &[f64],
         x: &[f64],
-        mut sink: impl FnMut(&[f64]),
+        mut sink: impl FnMut(&[f64; N]),
     ) -> Result<(), Error> {
         if u.len() != x.len() {
             return Err(Error::Length {
@@ -454,7 +454,7 @@ impl<const N: usize> RpeOe<N> {
             if self.step_finite(up, xt).is_none() {
                 self.skipped();
             }
-            sink(self.theta.as_slice());
+            sink(&self.theta.data.0[0]);
             up = ut;
         }
         Ok(())
