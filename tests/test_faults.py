@@ -65,6 +65,7 @@ def test_default_tracker_recovers_from_every_fault_at_30C_and_in_a_ramp(kind, fa
         assert 72700.0 <= lo and hi <= 72900.0, where
         hat = r.omega_hat[np.isfinite(r.omega_hat)]
         assert len(hat) == len(r.omega_hat), where              # a complex pole at every block end
+        assert 72700.0 <= hat.min() and hat.max() <= 72900.0, where   # the raw estimate too, not only omega_ref
         assert np.all(np.isfinite(r.omega_ref)), where
         assert abs(r.omega_ref[-1] - r.omega_r[-1]) < 0.5, where
         if kind == "no-excitation":
