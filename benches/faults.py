@@ -11,6 +11,7 @@ the largest |omega_ref - omega_r| after it.
 
 import argparse
 import dataclasses
+import math
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -30,19 +31,20 @@ def main(argv=None):
     args = ap.parse_args(argv)
     tr = scenarios.TRACKERS[args.tracker]
     if args.set:
-        tr = dataclasses.replace(tr, **eval(f"dict({args.set})"))
+        # Literals only: numbers, strings, True/False/None and inf.
+        tr = dataclasses.replace(tr, **eval(f"dict({args.set})", {"__builtins__": {}}, {"dict": dict, "inf": math.inf}))
     jobs = []
     for cname, prof in scenarios.fault_conditions().items():
         for f, dur in scenarios.FAULT_CASES:
             for seed in range(args.seeds):
-                jobs.append(((cname, f.kind), SimConfig(profile=prof, tracker=tr, faults=(f,), duration_s=dur, seed=seed)))
+                jobs.append(((cname, f.kind, seed), SimConfig(profile=prof, tracker=tr, faults=(f,), duration_s=dur, seed=seed)))
     with ThreadPoolExecutor(args.jobs) as pool:
         results = list(pool.map(lambda j: (j[0], simulate(j[1], progress=False)), jobs))
     rows = {}
-    for key, r in results:
+    for (cname, kind, _), r in results:
         m = r.metrics
         after = r.t >= 40
-        rows.setdefault(key, []).append((m["faults"][0]["recovered_s"], m["omega_ref_range_after_faults"],
+        rows.setdefault((cname, kind), []).append((m["faults"][0]["recovered_s"], m["omega_ref_range_after_faults"],
                                          float(np.abs(r.omega_ref - r.omega_r)[after].max())))
     print(f"tracker {args.tracker}, {args.seeds} seeds")
     print("| condition | fault | worst recovered_s | omega_ref after (rad/s) | max abs(omega_ref - omega_r) after |")
@@ -57,10 +59,14 @@ def main(argv=None):
     if args.figure:
         from resotrack.figures import plot_faults
 
-        prof = scenarios.fault_conditions()["ramp 0.05 °C/s"]
-        others = {args.tracker: tr, "robust-oe": scenarios.TRACKERS["robust-oe"]}
-        runs = {f.kind: {name: simulate(SimConfig(profile=prof, tracker=t, faults=(f,), duration_s=dur), progress=False)
-                         for name, t in others.items()} for f, dur in scenarios.FAULT_CASES}
+        ramp = "ramp 0.05 °C/s"
+        prof = scenarios.fault_conditions()[ramp]
+        done = dict(results)  # seed 0 of this tracker is already run; only robust-oe is added
+        runs = {f.kind: {args.tracker: done[(ramp, f.kind, 0)]} for f, _ in scenarios.FAULT_CASES}
+        if args.tracker != "robust-oe":
+            for f, dur in scenarios.FAULT_CASES:
+                runs[f.kind]["robust-oe"] = simulate(SimConfig(profile=prof, tracker=scenarios.TRACKERS["robust-oe"],
+                                                               faults=(f,), duration_s=dur), progress=False)
         print(plot_faults(runs, args.figure, title="faults inside a 0.05 °C/s ramp (seed 0)"))
 
 

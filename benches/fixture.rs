@@ -1,4 +1,4 @@
-//! Shared by `benches/core.rs` and the core's instruction-count examples: the
+//! Shared by `benches/core.rs`, the core's instruction-count examples and its property tests: the
 //! shipped controller, the robust tracker's settings and the bench's closed loop.
 #![allow(dead_code)]
 

@@ -205,7 +205,8 @@ pub struct Metrics {
     pub readouts_refused: u64,
     /// Read-outs of ω̂ used.
     pub readouts_used: u64,
-    /// Read-outs skipped because the estimator's outlier gate was active since the last one.
+    /// Read-outs skipped because more than a tenth of the samples since the last one
+    /// were kept out of the update (the sensor guard).
     pub readouts_held: u64,
 }
 
@@ -459,8 +460,8 @@ impl ClosedLoop {
     #[cold]
     fn readout(&mut self, m: &mut Metrics) {
         let cfg = &self.cfg;
-        // An estimate formed while the outlier gate rejected more than a tenth of
-        // the data since the last read-out is not used.
+        // An estimate formed while more than a tenth of the data since the last
+        // read-out was kept out of the update (the sensor guard) is not used.
         let gated = self.estimator.gated();
         let recent = gated - self.gated_at_read;
         self.gated_at_read = gated;

@@ -377,7 +377,7 @@ impl<const N: usize> RpeOe<N> {
     pub fn clipped(&self) -> u64 {
         self.clipped
     }
-    /// The running scale σ̂ of the prediction error used by the outlier gate, V.
+    /// The running scale σ̂ of the prediction error used by the outlier clip, V.
     pub fn error_scale(&self) -> f64 {
         libm::sqrt(self.sigma2)
     }

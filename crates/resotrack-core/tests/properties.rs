@@ -8,7 +8,11 @@ use resotrack_core::controller::Controller;
 use resotrack_core::pole::{
     closed_form_pole, complex_pole, is_stable, resonance_frequency, unit_pole,
 };
-use resotrack_core::rpe::{Gain, Guard, Prefilter, RpeConfig, RpeOe};
+use resotrack_core::rpe::{Guard, RpeConfig, RpeOe};
+
+/// The benches' settings of the default and robust-oe estimators.
+#[path = "../../../benches/fixture.rs"]
+mod fixture;
 
 fn cubic(r: f64, ang: f64, p: f64) -> [f64; 3] {
     let a1 = -2.0 * r * ang.cos();
@@ -72,16 +76,11 @@ proptest! {
             hold in any::<bool>()) {
         // The paper, the default robust estimator (equation error, Kalman, clip, band-pass),
         // its output-error twin, and everything else switched on.
-        let band = [[0.00016, 0.00032, 0.00016, -0.766, 0.982], [1.0, -2.0, 1.0, -0.799, 0.982]];
-        let robust = RpeConfig {
-            gain: Gain::Kalman { r: 1.0, q_b: 0.0, q_f: 1e-6 }, p0: 1.0, equation_error: true,
-            prefilter: Some(Prefilter { sections: band }), outlier_gate: 10.0, sigma0: 5e-6, scale_time: 31250.0,
-            ..RpeConfig::PAPER
-        };
+        let robust = fixture::robust_config();
         let cfgs = [
             RpeConfig::PAPER,
             robust,
-            RpeConfig { gain: Gain::Kalman { r: 1.0, q_b: 0.0, q_f: 1e-12 }, p0: 1e-4, equation_error: false, ..robust },
+            fixture::robust_oe_config(),
             RpeConfig { max_trace: 1e-3, guard: Guard::Project { rho: 0.999 }, a_posteriori: true, max_step: 1e-4,
                         ..robust },
         ];
