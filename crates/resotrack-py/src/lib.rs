@@ -136,7 +136,7 @@ macro_rules! rpe_dispatch {
 /// scale_time samples and floor sigma0 V); max_step
 /// (largest change of any f coefficient per update); equation_error=True (the
 /// ARX form: measured x in the regressor, no 1/F filtering).
-#[pyclass(module = "resotrack._core", name = "RpeOe")]
+#[pyclass(module = "resotrack._core", name = "RpeOe", subclass)]
 #[derive(Clone)]
 struct RpeOe {
     inner: Rpe,
@@ -393,7 +393,7 @@ const MAX_ORDER: usize = 8;
 /// Controller(num, den): a transfer function in descending powers of z, as
 /// scipy.signal.lfilter's (b, a); order at most 8. Controller.from_ss(A, B, C, D)
 /// for a state space. e and u in V.
-#[pyclass(module = "resotrack._core", name = "Controller")]
+#[pyclass(module = "resotrack._core", name = "Controller", subclass)]
 #[derive(Clone)]
 struct Controller {
     inner: CoreController<MAX_ORDER>,
