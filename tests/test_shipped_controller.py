@@ -1,9 +1,12 @@
 """The shipped H-infinity controller: robust stability over the interval, gain, nominal performance."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
-from resotrack import design
+from resotrack import verification
 from resotrack.controller import shipped
 from resotrack.plant import NOMINAL, TS
 from resotrack.simulation import SimConfig, simulate
@@ -41,10 +44,40 @@ def test_gain_stays_high_across_the_interval_and_rolls_off():
     assert np.abs(k.frequency_response(np.linspace(8e4, np.pi / TS, 200))).max() < 1.0
 
 
-def test_design_module_checks_agree():
+def test_verification_checks_agree():
     k = shipped()
-    ok, rep = design.check_robust_stability(k.A, k.B.reshape(-1, 1), k.C.reshape(1, -1), np.array([[k.D]]))
+    ok, rep = verification.check_robust_stability(k.A, k.B.reshape(-1, 1), k.C.reshape(1, -1), np.array([[k.D]]))
     assert ok, rep
+    assert verification.check_robust_stability(k)[1]["worst_closed_loop_pole_radius"] == rep["worst_closed_loop_pole_radius"]
+    ok, info = verification.check_structure(k)
+    assert ok, info
+
+
+def test_linear_nominal_run_draws_the_bench_noise():
+    # verification's linear run uses noise.py's samples, so its peaks are the bench's (fixed mode, no RBS)
+    ok, lin = verification.check_nominal_performance(shipped())
+    assert ok, lin
+    r = simulate(SimConfig(profile=constant(30.0, 70.0), mode="fixed"), progress=False)
+    assert lin["eps_peak"] == pytest.approx(r.metrics["eps_peak"], rel=1e-2)
+    assert lin["u_peak"] == pytest.approx(r.metrics["u_peak"], rel=1e-2)
+
+
+def test_synthesis_imports_without_the_design_extra():
+    code = "import sys, resotrack.synthesis, resotrack.design; assert not {'control', 'slycot'} & set(sys.modules)"
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_synthesis_reproduces_the_shipped_controller():
+    pytest.importorskip("control")
+    pytest.importorskip("slycot")
+    from resotrack import synthesis
+
+    res = synthesis.synthesize_controller()
+    k = shipped()
+    assert res["gamma_opt"] == pytest.approx(k.info["design"]["gamma_opt"], rel=1e-3)
+    new = verification.as_controller(res["A"], res["B"], res["C"], res["D"])
+    w = np.r_[0.0, 1.0, 100.0, np.linspace(72748.0, 72828.0, 41), 8e4, np.pi / TS]
+    np.testing.assert_allclose(np.abs(new.frequency_response(w)), np.abs(k.frequency_response(w)), rtol=1e-3)
 
 
 def test_nominal_run_meets_the_paper_figures():

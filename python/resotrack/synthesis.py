@@ -1,0 +1,468 @@
+"""H-infinity synthesis of the drive loop's fourth-order controller K_x(z), and its JSON record.
+
+Owns the design of K_x: the w-plane (bilinear) transforms and their prewarp, the
+real modal form that makes the plant solvable, the S/KS mixed-sensitivity
+problem (``synthesize_controller``), the balanced residualisation to order 4,
+and the record written to ``python/resotrack/data/hinf_controller.json``
+(``build_record``, ``write_record``). The checks of the result are those of
+``resotrack.verification``; the plant is ``resotrack.plant``'s ZOH (Rust core).
+
+Needs the optional ``design`` extra (python-control and slycot,
+``pip install resotrack[design]``), imported by ``synthesize_controller`` only:
+importing this module needs numpy and scipy alone.
+
+Loop of Fig. 1 of Morelli et al.: e = x_ref - x, u = K_x(z) e, x = G_x(z) u + v,
+sampled every TS = 1.6e-5 s. The plant is the exact zero-order-hold
+discretisation of eq. (1),
+
+    G(s) = k / ((s^2/wn^2 + 2 xi s/wn + 1) (s/kf + 1)),
+
+xi = 5.9e-6, k = -5.46e-5, kf = 5.7e4 rad/s and wn = wr / sqrt(1 - 2 xi^2), the
+resonance wr lying in [72748, 72828] rad/s (-10..70 C, nominal 72788.728864 rad/s
+at 30 C).
+
+Design (``synthesize_controller``), an S/KS mixed-sensitivity problem solved by
+``control.mixsyn`` (slycot):
+
+* w-plane: the exact ZOH plant is mapped to a continuous "w" plane by the
+  bilinear (Tustin) map z = (1 + w Ts/2) / (1 - w Ts/2), which preserves
+  H-infinity norms and stability; the controller is mapped back with the inverse
+  map. The w-plane frequency is (2/Ts) tan(omega Ts/2), so the weights sit at the
+  warped frequencies. w is further scaled by the warped nominal resonance
+  (w-plane resonance at 1 rad/s), and the plant is put in a real modal form first:
+  in physical coordinates the problem is too badly scaled for the Riccati solvers.
+* W1 (on S): resonant weight at wr, peak 300, floor 0.5, damping 1e-4.
+* W2 (on KS): c (s^2 + 2 za s + 1)/(s^2 + 2 zb s + 1), c = 5, zb = 0.05,
+  za = zb/100: 100 times smaller at wr than at low AND high frequency, so that
+  |K| stays below 1 at the 0..100 rad/s noise band and rolls off away from wr.
+* Pole-region shift: the problem is posed for the shifted plant G_w(s - eps)
+  (eps = 3e-4 in scaled w units, i.e. about 25 rad/s) and the controller shifted
+  back, so every nominal closed-loop w-plane pole has real part < -eps. Without
+  it the optimal S/KS controller cancels the plant's lightly damped poles (a
+  sharp notch of K at the nominal wr, closed-loop poles left at radius
+  0.99999313), which is fragile as wr moves.
+* gamma: control.mixsyn gives gamma_opt; the controller kept is the central
+  suboptimal one at 1.2 gamma_opt (better conditioned: no near pole/zero
+  cancellation at wr, |K| ~ 0.006 at DC and < 0.3 above 80000 rad/s).
+* Reduction: the seventh-order controller is reduced to order 4 by
+  balanced residualization (singular perturbation of the balanced realisation,
+  which keeps the DC gain and therefore the low-frequency noise path K(1)).
+
+Regenerate the shipped coefficients with
+
+    python -m resotrack.design --out python/resotrack/data/hinf_controller.json
+
+Units are SI throughout: s, rad/s, V.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy import linalg
+
+from .noise import NoiseModel
+from .plant import OMEGA_R_NOMINAL, TS
+from .verification import (
+    OMEGA_R_INTERVAL,
+    RAMP_DURATION,
+    RUN_DURATION,
+    linear_nominal_run,
+    plant_zoh,
+    robustness_report,
+    transfer_function,
+)
+
+
+#: default weights of ``synthesize_controller`` (scaled w-plane, resonance at 1 rad/s)
+DEFAULT_DESIGN = dict(
+    order=4,
+    w1_peak=300.0,
+    w1_floor=0.5,
+    w1_damping=1e-4,
+    w2_gain=5.0,
+    w2_ratio=100.0,
+    w2_damping=0.05,
+    shift=3e-4,
+    gamma_factor=1.2,
+)
+
+
+# ---------------------------------------------------------------------------
+# Plant in real modal form
+# ---------------------------------------------------------------------------
+def real_modal_form(A, B, C, D):
+    """Real modal realisation of a SISO state space (continuous or discrete).
+
+    One 2x2 block [[s, w], [-w, s]] per complex pair and one 1x1 block per real pole,
+    each block scaled so that its input and output vectors have equal norms (and the
+    complex blocks rotated so that their input vector is [b, 0]). This realisation is
+    well conditioned where the physical one (entries 1e-5 .. 5e9) is not.
+
+    Parameters
+    ----------
+    A, B, C, D : arrays (n, n), (n, 1), (1, n), (1, 1)
+        The state space; time unit and signal units are kept.
+
+    Returns
+    -------
+    (Am, Bm, Cm, Dm)
+        The same transfer function in real modal coordinates.
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(-1, 1)
+    C = np.asarray(C, float).reshape(1, -1)
+    D = np.asarray(D, float).reshape(1, 1)
+    ev, V = np.linalg.eig(A)
+    n = len(ev)
+    used = np.zeros(n, bool)
+    cols, sizes = [], []
+    for i in np.argsort(-np.abs(ev)):
+        if used[i]:
+            continue
+        if abs(ev[i].imag) > 1e-12 * max(1.0, abs(ev[i])):
+            cand = [k for k in range(n) if not used[k] and k != i]
+            j = cand[int(np.argmin([abs(ev[k] - ev[i].conjugate()) for k in cand]))]
+            used[i] = used[j] = True
+            v = V[:, i] if ev[i].imag > 0 else V[:, j]
+            cols.append(np.column_stack([v.real, v.imag]))
+            sizes.append(2)
+        else:
+            used[i] = True
+            cols.append(V[:, [i]].real)
+            sizes.append(1)
+    T = np.hstack(cols)
+    Am = np.linalg.solve(T, A @ T)
+    Bm = np.linalg.solve(T, B)
+    Cm = C @ T
+    S = np.eye(n)
+    k = 0
+    for nb in sizes:
+        blk = slice(k, k + nb)
+        b, c = Bm[blk, 0], Cm[0, blk]
+        sc = math.sqrt(np.linalg.norm(b) / max(np.linalg.norm(c), 1e-300))
+        if nb == 2:
+            th = math.atan2(b[1], b[0])
+            S[blk, blk] = sc * np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+        else:
+            S[blk, blk] = sc
+        k += nb
+    Am = np.linalg.solve(S, Am @ S)
+    Bm = np.linalg.solve(S, Bm)
+    Cm = Cm @ S
+    # exact block structure: drop the round-off couplings between blocks
+    mask = np.zeros((n, n), bool)
+    k = 0
+    for nb in sizes:
+        mask[k : k + nb, k : k + nb] = True
+        k += nb
+    Am = np.where(mask, Am, 0.0)
+    return Am, Bm, Cm, D.copy()
+
+
+def plant_modal(omega_r: float = OMEGA_R_NOMINAL, ts: float = TS):
+    """ZOH plant of resonance ``omega_r`` (rad/s), sampled every ``ts`` s, in real modal form.
+
+    The ZOH is ``resotrack.verification.plant_zoh`` (``resotrack.plant``, Rust core);
+    the realisation that of ``real_modal_form`` (input u in V, output x in V).
+    """
+    return real_modal_form(*plant_zoh(omega_r, ts))
+
+
+# ---------------------------------------------------------------------------
+# w-plane (bilinear) maps and reduction
+# ---------------------------------------------------------------------------
+def prewarp(omega, ts: float = TS):
+    """w-plane frequency (rad/s) of the discrete frequency ``omega`` (rad/s): (2/ts) tan(omega ts/2).
+
+    ``ts`` is the sampling time (s).
+    """
+    return (2.0 / ts) * np.tan(np.asarray(omega, float) * ts / 2.0)
+
+
+def discrete_to_w(A, B, C, D, alpha: float):
+    """Bilinear map z = (alpha + w)/(alpha - w) of a discrete state space to the w plane.
+
+    Gramians and H-infinity norm are preserved.
+
+    Parameters
+    ----------
+    A, B, C, D : arrays
+        Discrete state space (one step per Ts s).
+    alpha : float
+        2/Ts (1/s) for the plain Tustin map, or 2/(Ts w0) (dimensionless) for a w
+        plane whose frequencies are in units of w0 (rad/s).
+
+    Returns
+    -------
+    (Aw, Bw, Cw, Dw)
+        Continuous state space in the w plane.
+    """
+    n = A.shape[0]
+    eye = np.eye(n)
+    M = np.linalg.inv(A + eye)
+    r = math.sqrt(2.0 * alpha)
+    return alpha * (A - eye) @ M, r * M @ B, r * C @ M, D - C @ M @ B
+
+
+def w_to_discrete(A, B, C, D, alpha: float):
+    """Inverse of ``discrete_to_w``: w = alpha (z - 1)/(z + 1) (alpha in the units of ``discrete_to_w``)."""
+    n = A.shape[0]
+    eye = np.eye(n)
+    M = np.linalg.inv(alpha * eye - A)
+    r = math.sqrt(2.0 * alpha)
+    return (alpha * eye + A) @ M, r * M @ B, r * C @ M, D + C @ M @ B
+
+
+def _psd_sqrt(M):
+    w, V = np.linalg.eigh((M + M.T) / 2.0)
+    return V * np.sqrt(np.clip(w, 1e-300, None))
+
+
+def balanced_residualization(A, B, C, D, order: int):
+    """Balanced residualization (singular perturbation approximation) of a stable continuous system.
+
+    Keeps ``order`` states of the balanced realisation and residualises the others
+    (their derivatives set to zero), which preserves the DC gain.
+
+    Parameters
+    ----------
+    A, B, C, D : arrays
+        Stable continuous state space (any time unit, kept).
+    order : int
+        Number of states kept.
+
+    Returns
+    -------
+    (Ar, Br, Cr, Dr, hankel_singular_values)
+    """
+    P = linalg.solve_continuous_lyapunov(A, -B @ B.T)
+    Q = linalg.solve_continuous_lyapunov(A.T, -C.T @ C)
+    R, L = _psd_sqrt(P), _psd_sqrt(Q)
+    U, hsv, Vt = np.linalg.svd(L.T @ R)
+    S = np.diag(hsv**-0.5)
+    T = R @ Vt.T @ S
+    Ti = S @ U.T @ L.T
+    Ab, Bb, Cb = Ti @ A @ T, Ti @ B, C @ T
+    r = order
+    A11, A12, A21, A22 = Ab[:r, :r], Ab[:r, r:], Ab[r:, :r], Ab[r:, r:]
+    X = np.linalg.solve(A22, A21)
+    Y = np.linalg.solve(A22, Bb[r:])
+    return A11 - A12 @ X, Bb[:r] - A12 @ Y, Cb[:, :r] - Cb[:, r:] @ X, D - Cb[:, r:] @ Y, hsv
+
+
+# ---------------------------------------------------------------------------
+# Synthesis
+# ---------------------------------------------------------------------------
+def synthesize_controller(
+    omega_r: float = OMEGA_R_NOMINAL,
+    order: int = DEFAULT_DESIGN["order"],
+    w1_peak: float = DEFAULT_DESIGN["w1_peak"],
+    w1_floor: float = DEFAULT_DESIGN["w1_floor"],
+    w1_damping: float = DEFAULT_DESIGN["w1_damping"],
+    w2_gain: float = DEFAULT_DESIGN["w2_gain"],
+    w2_ratio: float = DEFAULT_DESIGN["w2_ratio"],
+    w2_damping: float = DEFAULT_DESIGN["w2_damping"],
+    shift: float = DEFAULT_DESIGN["shift"],
+    gamma_factor: float = DEFAULT_DESIGN["gamma_factor"],
+):
+    """H-infinity S/KS mixed-sensitivity synthesis of the discrete controller K_x(z) (Ts = 1.6e-5 s).
+
+    The frequency-like parameters are in the scaled w plane, where 1 is the warped
+    resonance (2/Ts) tan(omega_r Ts/2) rad/s and 1e-4 is about 8 rad/s. Needs
+    python-control and slycot (``pip install resotrack[design]``), imported here.
+
+    Parameters
+    ----------
+    omega_r : float
+        Nominal resonance of the design model (rad/s).
+    order : int
+        Order of the shipped (reduced) controller.
+    w1_peak, w1_floor : float
+        |W1| at the resonance and far from it (dimensionless).
+    w1_damping : float
+        Damping d of W1's poles (dimensionless);
+        W1 = floor (s^2 + 2 (peak/floor) d s + 1)/(s^2 + 2 d s + 1).
+    w2_gain : float
+        |W2| at low and high frequency (dimensionless).
+    w2_ratio : float
+        |W2| far from the resonance divided by |W2| at it (dimensionless).
+    w2_damping : float
+        Damping zb of W2's poles (dimensionless);
+        W2 = gain (s^2 + 2 (zb/ratio) s + 1)/(s^2 + 2 zb s + 1).
+    shift : float
+        Pole-region shift eps (scaled w units: 1 is w0, about 8.23e4 rad/s): design
+        for G_w(s - eps), so the nominal closed-loop w-plane poles satisfy Re < -eps.
+    gamma_factor : float
+        The shipped controller is the central suboptimal controller at
+        gamma = gamma_factor * gamma_opt (gamma_opt from ``control.mixsyn``); near
+        gamma_opt the central controller is ill-conditioned (DC gain at its bound,
+        near pole/zero cancellations at wr). 1 gives mixsyn's own controller.
+
+    Returns
+    -------
+    dict
+        "A", "B", "C", "D" (discrete K of order ``order``, input e in V, output u in
+        V, balanced realisation), "ts" (s), "gamma" (H-infinity level of the
+        shifted problem met by the full-order controller), "gamma_opt",
+        "full_order", "hankel_singular_values" (w plane), "full" (the discrete
+        full-order controller as (A, B, C, D)) and "design" (a JSON-ready
+        description of the weights).
+
+    Raises
+    ------
+    ImportError
+        Without python-control or slycot.
+    """
+    try:
+        import control as ct
+        import slycot  # noqa: F401  (control.mixsyn needs it)
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "resotrack.synthesis.synthesize_controller needs python-control and slycot: "
+            "pip install resotrack[design]"
+        ) from exc
+    import warnings
+
+    w0 = float(prewarp(omega_r))  # warped resonance (rad/s)
+    alpha = (2.0 / TS) / w0  # bilinear constant of the scaled w plane
+    Aw, Bw, Cw, Dw = discrete_to_w(*plant_modal(omega_r), alpha)
+    G = ct.ss(Aw + shift * np.eye(3), Bw, Cw, Dw)
+    s = ct.tf("s")
+    zn = w1_damping * w1_peak / w1_floor
+    W1 = ct.ss(w1_floor * (s**2 + 2 * zn * s + 1) / (s**2 + 2 * w1_damping * s + 1))
+    za = w2_damping / w2_ratio
+    W2 = ct.ss(w2_gain * (s**2 + 2 * za * s + 1) / (s**2 + 2 * w2_damping * s + 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        K, _cl, info = ct.mixsyn(G, W1, W2, None)
+    gamma_opt = float(info[0])
+    if gamma_factor == 1.0:
+        gamma = gamma_opt
+        Ak, Bk, Ck, Dk = (np.asarray(M) for M in (K.A, K.B, K.C, K.D))
+    else:
+        from slycot import sb10ad
+
+        gamma = gamma_factor * gamma_opt
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            P = ct.augw(G, W1, W2, None)  # the generalised plant mixsyn uses
+        out = sb10ad(P.nstates, P.ninputs, P.noutputs, 1, 1, gamma, P.A, P.B, P.C, P.D, job=4)
+        Ak, Bk, Ck, Dk = out[1:5]
+    Ak = Ak - shift * np.eye(Ak.shape[0])
+    if np.linalg.eigvals(Ak).real.max() >= 0:
+        raise RuntimeError("full-order controller is not stable; balanced residualization needs a stable K")
+    Ar, Br, Cr, Dr, hsv = balanced_residualization(Ak, Bk, Ck, Dk, order)
+    Ad, Bd, Cd, Dd = w_to_discrete(Ar, Br, Cr, Dr, alpha)
+    full = w_to_discrete(Ak, Bk, Ck, Dk, alpha)
+    design = {
+        "method": "H-infinity S/KS mixed sensitivity, control.mixsyn (slycot sb10ad), in the w plane",
+        "w_plane": "bilinear map z = (1 + w Ts/2)/(1 - w Ts/2) of the exact ZOH plant, w scaled by "
+        "w0 = (2/Ts) tan(omega_r Ts/2); controller mapped back by the inverse bilinear map",
+        "omega_r_design_rad_s": float(omega_r),
+        "w0_warped_rad_s": w0,
+        "W1": f"{w1_floor!r} (s^2 + 2*{zn!r} s + 1)/(s^2 + 2*{w1_damping!r} s + 1), s = w/w0 "
+        f"(peak {w1_peak!r} at wr, floor {w1_floor!r})",
+        "W2": f"{w2_gain!r} (s^2 + 2*{za!r} s + 1)/(s^2 + 2*{w2_damping!r} s + 1), s = w/w0 "
+        f"({w2_ratio!r}x smaller at wr than at low and high frequency)",
+        "shift": f"design on G_w(s - {shift!r}) (s = w/w0), controller shifted back: nominal "
+        f"closed-loop w-plane poles have Re(w) < -{shift * w0!r} rad/s",
+        "gamma_opt": gamma_opt,
+        "gamma": gamma,
+        "controller": f"central suboptimal H-infinity controller at gamma = {gamma_factor!r} * gamma_opt "
+        "(slycot sb10ad, job 4, on control.augw's generalised plant)",
+        "full_order": int(Ak.shape[0]),
+        "reduction": f"balanced residualization (DC-preserving) in the w plane to order {order}",
+        "hankel_singular_values_full": [float(x) for x in hsv],
+    }
+    return {
+        "A": Ad,
+        "B": Bd,
+        "C": Cd,
+        "D": Dd,
+        "ts": TS,
+        "gamma": gamma,
+        "gamma_opt": gamma_opt,
+        "full_order": int(Ak.shape[0]),
+        "hankel_singular_values": hsv,
+        "full": full,
+        "design": design,
+    }
+
+
+# ---------------------------------------------------------------------------
+# The JSON record (python/resotrack/data/hinf_controller.json)
+# ---------------------------------------------------------------------------
+def build_record(result, seed: int = 0, n_grid: int = 161, floors=(1e-4, 1e-3)):
+    """JSON-ready record (dict) of a ``synthesize_controller`` result with its verification report.
+
+    Parameters
+    ----------
+    result : dict
+        From ``synthesize_controller`` (needs "A", "B", "C", "D", "design").
+    seed : int
+        Noise seed of the nominal runs.
+    n_grid : int
+        Number of resonances over [72748, 72828] rad/s for the robustness report.
+    floors : tuple of float
+        White noise floors (V rms) of the nominal runs (``resotrack.noise.NoiseModel``
+        otherwise at its defaults).
+
+    Returns
+    -------
+    dict
+        The layout of ``data/hinf_controller.json``: "ts" (s), "A", "B", "C", "D",
+        "num", "den" (descending powers of z), "order", "realization", "design",
+        "report" (``resotrack.verification.robustness_report`` and
+        ``linear_nominal_run`` results, V and rad/s).
+    """
+    A, B, C, D = (np.asarray(x, float) for x in (result["A"], result["B"], result["C"], result["D"]))
+    rep = robustness_report(A, B, C, D, np.linspace(*OMEGA_R_INTERVAL, n_grid))
+    base = NoiseModel()
+    runs = {fl: linear_nominal_run(A, B, C, D, noise=NoiseModel(base.sigma_lf, base.band, fl), seed=seed)
+            for fl in floors}
+    num, den = transfer_function(A, B, C, D)
+    report = {
+        "omega_r_grid": f"{n_grid} points over [{OMEGA_R_INTERVAL[0]!r}, {OMEGA_R_INTERVAL[1]!r}] rad/s",
+        "worst_closed_loop_pole_radius": rep["worst_closed_loop_pole_radius"],
+        "abs_K_min_over_interval": rep["abs_K_min"],
+        "abs_K_max_over_interval": rep["abs_K_max"],
+        "abs_S_at_wr_max_over_interval": rep["abs_S_max"],
+        "abs_S_at_wr_nominal": rep["abs_S_nominal"],
+        "abs_K_dc": rep["abs_K_dc"],
+        "abs_K_max_above_80000_rad_s": rep["abs_K_max_above_80000_rad_s"],
+        "controller_stable": rep["controller_stable"],
+        "controller_pole_radius_max": rep["controller_pole_radius_max"],
+        "nominal_run": {
+            "duration_s": RUN_DURATION,
+            "noise": f"resotrack.noise.NoiseModel (Rust core): std {base.sigma_lf!r} V, 2nd-order Butterworth "
+            f"0..{base.band!r} rad/s, plus white floor; seed {seed}",
+            "peaks_for_t_ge_s": RAMP_DURATION,
+            **{f"floor_{fl:.0e}".replace("e-0", "e-"): {"u_peak": r["u_peak"], "eps_peak": r["eps_peak"]}
+               for fl, r in runs.items()},
+        },
+    }
+    return {
+        "ts": TS,
+        "A": A.tolist(),
+        "B": B.ravel().tolist(),
+        "C": C.ravel().tolist(),
+        "D": float(D.ravel()[0]),
+        "num": num.tolist(),
+        "den": den.tolist(),
+        "order": int(A.shape[0]),
+        "realization": "balanced (balanced residualization in the w plane, mapped by the gramian-preserving bilinear map)",
+        "design": result["design"],
+        "report": report,
+    }
+
+
+def write_record(record: dict, path) -> Path:
+    """Write a ``build_record`` record as JSON (indent 1, trailing newline) to ``path``; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=1) + "\n")
+    return path
