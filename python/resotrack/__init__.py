@@ -13,13 +13,13 @@ Units are SI throughout: s, rad/s, V, °C.
 from ._core import (
     OMEGA_R_NOMINAL,
     TS,
-    Controller,
     Rbs,
-    RpeOe,
     complex_pole,
     is_stable,
     resonance_frequency,
 )
+from .controller import Controller
+from .models import RpeOe, tf_to_theta, theta_from, theta_to_tf, to_dlti
 
 __all__ = [
     "OMEGA_R_NOMINAL",
@@ -30,6 +30,10 @@ __all__ = [
     "complex_pole",
     "is_stable",
     "resonance_frequency",
+    "theta_from",
+    "theta_to_tf",
+    "tf_to_theta",
+    "to_dlti",
 ]
 
 __version__ = "0.1.0"

@@ -5,6 +5,10 @@ discrete controller synthesised from the nominal model by an H-infinity
 mixed-sensitivity design (``resotrack.design``, needs the ``design`` extra);
 its coefficients live in ``data/hinf_controller.json`` so that nothing at run
 time needs slycot.
+
+``Controller`` is the core's difference equation built from (num, den), a
+``scipy.signal.dlti`` or python-control system, or a state space
+(``Controller.from_ss``), with the sampling time ``dt`` (s) it was designed for.
 """
 
 from __future__ import annotations
@@ -15,9 +19,9 @@ from functools import lru_cache
 from importlib import resources
 
 import numpy as np
-from scipy import signal
 
 from . import _core
+from .models import TS, _check_dt, _ss_arrays, _ss_to_tf, is_system, system_tf
 
 SHIPPED = "hinf_controller.json"
 
@@ -42,6 +46,8 @@ class DiscreteController:
 
     def tf(self):
         """(num, den) in descending powers of z, den[0] = 1."""
+        from scipy import signal
+
         num, den = signal.ss2tf(self.A, self.B.reshape(-1, 1), self.C.reshape(1, -1), np.array([[self.D]]))
         return np.ravel(num) / den[0], den / den[0]
 
@@ -58,6 +64,13 @@ class DiscreteController:
         """A fresh Rust controller with this difference equation (state zero)."""
         return _core.Controller.from_ss(self.A.tolist(), self.B.tolist(), self.C.tolist(), float(self.D))
 
+    def to_dlti(self):
+        """This controller as a ``scipy.signal.dlti`` state space sampled every ``dt`` s."""
+        from scipy import signal
+
+        n = self.order
+        return signal.dlti(self.A, self.B.reshape(n, 1), self.C.reshape(1, n), np.array([[self.D]]), dt=self.dt)
+
 
 @lru_cache(maxsize=None)
 def shipped() -> DiscreteController:
@@ -72,3 +85,104 @@ def shipped() -> DiscreteController:
         dt=float(d["ts"]),
         info={k: d[k] for k in ("design", "report") if k in d},
     )
+
+
+class Controller(_core.Controller):
+    """A discrete controller's difference equation, one ``step(e) -> u`` per sample.
+
+    ``resotrack._core.Controller`` that also takes a system object and knows its
+    sampling time. e = x_ref - x and u are in V.
+
+    Parameters
+    ----------
+    num : array_like or scipy.signal.dlti or control.TransferFunction or control.StateSpace
+        Numerator coefficients in descending powers of z (scipy.signal.lfilter's
+        b), or a discrete SISO system (then ``den`` is omitted).
+    den : array_like, optional
+        Denominator coefficients in descending powers of z (lfilter's a), order at
+        most 8; required with coefficients, refused with a system.
+    dt : float, optional, keyword-only
+        Sampling time in s the controller runs at; default Ts = 1.6e-5 s. A
+        system's own sampling time must equal it (relative tolerance 1e-9); a
+        system with ``dt=True`` (discrete, unspecified) is accepted.
+
+    Raises
+    ------
+    ValueError
+        Naming the field: ``num`` (a continuous-time, MIMO or unsupported system,
+        or bad coefficients), ``den`` or ``dt``.
+
+    Notes
+    -----
+    A system is converted to its transfer function (a state space by
+    ``scipy.signal.ss2tf``) and realised in the transposed direct form II of
+    ``scipy.signal.lfilter``. The same holds for ``from_ss``: the core's own
+    state-space realisation, ``resotrack._core.Controller.from_ss``, cannot be
+    given to a subclass. The outputs agree to rounding (about 2e-12 relative for
+    the shipped fourth-order controller); for the bit-exact state-space
+    realisation use ``shipped().core()`` or ``resotrack._core.Controller.from_ss``.
+    """
+
+    __slots__ = ("_dt",)
+
+    def __new__(cls, num, den=None, *, dt: float = TS):
+        dt = _check_dt(dt)
+        if is_system(num):
+            if den is not None:
+                raise ValueError("den: must be omitted when num is a system (Controller(system, dt=...))")
+            num, den = system_tf(num, dt=dt, name="num")
+        elif den is None:
+            raise ValueError(
+                "den: missing; give Controller(num, den) with coefficients in descending powers of z, "
+                "or Controller(system) with a scipy.signal.dlti or python-control system"
+            )
+        self = super().__new__(cls, num, den)
+        self._dt = dt
+        return self
+
+    @classmethod
+    def from_ss(cls, A, B, C, D, dt: float = TS) -> "Controller":
+        """From a state space x(t+1) = A x + B e, u = C x + D e.
+
+        Parameters
+        ----------
+        A : array_like, shape (n, n)
+            State matrix, n at most 8.
+        B : array_like, shape (n, 1) or (n,)
+            Input matrix (V of e to state).
+        C : array_like, shape (1, n) or (n,)
+            Output matrix (state to V of u).
+        D : float or array_like of shape (1, 1) or (1,)
+            Feedthrough, V/V.
+        dt : float, optional
+            Sampling time in s; default Ts = 1.6e-5 s.
+
+        Returns
+        -------
+        Controller
+            The transfer function of (A, B, C, D) (``scipy.signal.ss2tf``), see
+            the class notes on the realisation.
+
+        Raises
+        ------
+        ValueError
+            Naming ``A``, ``B``, ``C``, ``D`` (wrong shape, not numbers, not
+            finite, order above the core's maximum) or ``dt``.
+        """
+        dt = _check_dt(dt)
+        A, B, C, D = _ss_arrays(A, B, C, D)
+        num, den = _ss_to_tf(A, B, C, D)
+        try:
+            return cls(num, den, dt=dt)
+        except ValueError as exc:
+            if str(exc).startswith("den:"):
+                raise ValueError(f"A: order {A.shape[0]}: {exc}") from None
+            raise
+
+    @property
+    def dt(self) -> float:
+        """Sampling time in s."""
+        return self._dt
+
+    def __repr__(self) -> str:
+        return f"Controller(order={self.order}, dt={self._dt!r})"
