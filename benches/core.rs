@@ -6,13 +6,15 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use resotrack_core::closed_loop::{Faults, RefMode};
 use resotrack_core::controller::Controller;
+use resotrack_core::estimator::{Estimator, Prefilter};
 use resotrack_core::pole::{resonance_frequency, unit_pole};
-use resotrack_core::rpe::{RpeConfig, RpeOe};
+use resotrack_core::presets;
+use resotrack_core::rpe::{Regressor, RpeConfig};
 use resotrack_core::{OMEGA_R_NOMINAL, TS};
 use std::hint::black_box;
 
 mod fixture;
-use fixture::{closed_loop, robust_config, robust_oe_config, THETA0};
+use fixture::{closed_loop, THETA0};
 
 /// Synthetic input u and output x: the nominal resonance plus a binary excitation.
 fn signals() -> (Vec<f64>, Vec<f64>) {
@@ -27,11 +29,12 @@ fn signals() -> (Vec<f64>, Vec<f64>) {
         .unzip()
 }
 
-/// One RPE step per iteration over the synthetic signals.
+/// One estimator step (prefilter, if any, and the RPE recursion) per iteration over
+/// the synthetic signals.
 fn bench_steps<const N: usize>(
     c: &mut Criterion,
     name: &str,
-    mut est: RpeOe<N>,
+    mut est: Estimator<N>,
     u: &[f64],
     x: &[f64],
 ) {
@@ -39,20 +42,26 @@ fn bench_steps<const N: usize>(
     c.bench_function(name, |b| {
         b.iter(|| {
             t = (t + 1) & 4095;
-            black_box(est.step(black_box(u[t]), black_box(x[t])).unwrap())
+            black_box(est.step(black_box(u[t]), black_box(x[t]), true).unwrap())
         })
     });
 }
 
+/// The estimator stage of a preset (its recursion behind its prefilter).
+fn stage(s: &resotrack_core::tracker::TrackerSettings) -> Estimator<6> {
+    let cfg = fixture::tracker(s);
+    Estimator::new(THETA0, cfg.estimator, cfg.prefilter).unwrap()
+}
+
 fn bench_rpe(c: &mut Criterion) {
     let (u, x) = signals();
-    let est = RpeOe::<6>::new(THETA0, RpeConfig::PAPER).unwrap();
+    let est = Estimator::<6>::new(THETA0, RpeConfig::PAPER, None).unwrap();
     bench_steps(c, "rpe_step_nb3", est, &u, &x);
     let nb2 = [THETA0[0], THETA0[1], THETA0[3], THETA0[4], THETA0[5]];
     bench_steps(
         c,
         "rpe_step_nb2",
-        RpeOe::<5>::new(nb2, RpeConfig::PAPER).unwrap(),
+        Estimator::<5>::new(nb2, RpeConfig::PAPER, None).unwrap(),
         &u,
         &x,
     );
@@ -60,42 +69,62 @@ fn bench_rpe(c: &mut Criterion) {
 
 fn bench_rpe_variants(c: &mut Criterion) {
     let (u, x) = signals();
-    let variants: [(&str, RpeConfig); 6] = [
+    let none: Option<Prefilter> = None;
+    let variants: [(&str, Estimator<6>); 6] = [
         (
             "rpe_step_kalman (OE, no prefilter)",
-            RpeConfig {
-                prefilter: None,
-                outlier_gate: f64::INFINITY,
-                ..robust_oe_config()
-            },
+            Estimator::new(
+                THETA0,
+                RpeConfig {
+                    clip: None,
+                    ..presets::ROBUST_OE.estimator
+                },
+                none,
+            )
+            .unwrap(),
         ),
         (
             "rpe_step_trace_bound",
-            RpeConfig {
-                max_trace: 1e-3,
-                p0: 1e-4,
-                ..RpeConfig::PAPER
-            },
+            Estimator::new(
+                THETA0,
+                RpeConfig {
+                    max_trace: Some(1e-3),
+                    p0: 1e-4,
+                    ..RpeConfig::PAPER
+                },
+                none,
+            )
+            .unwrap(),
         ),
         (
             "rpe_step_a_posteriori",
-            RpeConfig {
-                a_posteriori: true,
-                ..RpeConfig::PAPER
-            },
+            Estimator::new(
+                THETA0,
+                RpeConfig {
+                    regressor: Regressor::OutputErrorAPosteriori,
+                    ..RpeConfig::PAPER
+                },
+                none,
+            )
+            .unwrap(),
         ),
         (
             "rpe_step_equation_error",
-            RpeConfig {
-                equation_error: true,
-                ..RpeConfig::PAPER
-            },
+            Estimator::new(
+                THETA0,
+                RpeConfig {
+                    regressor: Regressor::EquationError,
+                    ..RpeConfig::PAPER
+                },
+                none,
+            )
+            .unwrap(),
         ),
-        ("rpe_step_robust (default)", robust_config()),
-        ("rpe_step_robust_oe", robust_oe_config()),
+        ("rpe_step_robust (default)", stage(&presets::ROBUST)),
+        ("rpe_step_robust_oe", stage(&presets::ROBUST_OE)),
     ];
-    for (name, cfg) in variants {
-        bench_steps(c, name, RpeOe::<6>::new(THETA0, cfg).unwrap(), &u, &x);
+    for (name, est) in variants {
+        bench_steps(c, name, est, &u, &x);
     }
 }
 
@@ -104,19 +133,10 @@ fn bench_closed_loop(c: &mut Criterion) {
     let mut g = c.benchmark_group("closed_loop_625_samples");
     g.throughput(criterion::Throughput::Elements(625));
     let cases = [
-        ("fixed", closed_loop(RefMode::Fixed, RpeConfig::PAPER, 0, 0)),
-        (
-            "paper",
-            closed_loop(RefMode::Adaptive, RpeConfig::PAPER, 937_500, 1_875_000),
-        ),
-        (
-            "robust",
-            closed_loop(RefMode::Adaptive, robust_config(), 625, 0),
-        ),
-        (
-            "robust_oe",
-            closed_loop(RefMode::Adaptive, robust_oe_config(), 625, 0),
-        ),
+        ("fixed", closed_loop(RefMode::Fixed, &presets::PAPER)),
+        ("paper", closed_loop(RefMode::Adaptive, &presets::PAPER)),
+        ("robust", closed_loop(RefMode::Adaptive, &presets::ROBUST)),
+        ("robust_oe", closed_loop(RefMode::Adaptive, &presets::ROBUST_OE)),
     ];
     for (name, mut lp) in cases {
         g.bench_function(name, |b| {

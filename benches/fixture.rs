@@ -1,131 +1,88 @@
-//! Shared by `benches/core.rs`, the core's instruction-count examples and its property tests: the
-//! shipped controller, the robust tracker's settings and the bench's closed loop.
+//! Shared by `benches/core.rs`, the core's instruction-count examples and its property
+//! tests: the bench's closed loop built from the same sources Python reads (the
+//! shipped controller's JSON, the core's presets and bench defaults); nothing pasted.
 #![allow(dead_code)]
 
-use resotrack_core::closed_loop::{ClosedLoop, LoopConfig, RefMode};
+use resotrack_core::closed_loop::{ClosedLoop, LoopConfig, RefMode, BENCH};
 use resotrack_core::controller::Controller;
 use resotrack_core::noise::NoiseConfig;
 use resotrack_core::plant::PlantParams;
-use resotrack_core::reference::Ramp;
-use resotrack_core::rpe::{Gain, Prefilter, ResetTheta, RpeConfig};
+use resotrack_core::reference::ReferenceConfig;
+use resotrack_core::tracker::{TrackerConfig, TrackerSettings};
 use resotrack_core::{OMEGA_R_NOMINAL, TS};
 
-/// The shipped H-infinity controller (python/resotrack/data/hinf_controller.json).
-const K_A: [f64; 16] = [
-    0.3930164277443788,
-    0.9172680377866598,
-    -0.00418232118694142,
-    0.00257168553838757,
-    -0.9172680377866627,
-    0.39599340108971043,
-    0.002948092044968079,
-    -0.00180575239795046,
-    0.004182321186957083,
-    0.0029480920449852866,
-    0.38470337697166296,
-    -0.9118458654458729,
-    0.0025716855383568983,
-    0.001805752397933772,
-    0.9118458654459675,
-    0.3994987455836016,
-];
-const K_B: [f64; 4] = [
-    0.42789854557158485,
-    -0.2567205480424347,
-    -0.366715142098954,
-    -0.2196266931476612,
-];
-const K_C: [f64; 4] = [
-    0.4278985455711029,
-    0.2567205480431138,
-    0.3667151420973234,
-    -0.21962669315039973,
-];
-const K_D: f64 = 0.03364010832356456;
+/// The shipped H-infinity controller, read from the file the Python package ships.
+const CONTROLLER_JSON: &str = include_str!("../python/resotrack/data/hinf_controller.json");
 
-/// The robust tracker's band-pass 72000-73600 rad/s (scenarios.ROBUST).
-const BAND: [[f64; 5]; 2] = [
-    [
-        0.0001609184356694281,
-        0.0003218368713388562,
-        0.0001609184356694281,
-        -0.7662749211028665,
-        0.981991742635016,
-    ],
-    [1.0, -2.0, 1.0, -0.7992938639592557, 0.9821301071253499],
-];
-
-/// The default `robust` tracker's estimator (scenarios.ROBUST): equation-error form,
-/// Kalman update q_f/r = 1e-6, P0 = I, the band-pass, the Huber clip at 10 sigma.
-pub fn robust_config() -> RpeConfig {
-    RpeConfig {
-        gain: Gain::Kalman {
-            r: 1.0,
-            q_b: 0.0,
-            q_f: 1e-6,
-        },
-        p0: 1.0,
-        prefilter: Some(Prefilter { sections: BAND }),
-        equation_error: true,
-        outlier_gate: 10.0,
-        sigma0: 5e-6,
-        scale_time: 31250.0,
-        ..RpeConfig::PAPER
-    }
+/// The shipped controller's (A row-major, B, C, D).
+pub fn shipped_controller() -> (Vec<f64>, Vec<f64>, Vec<f64>, f64) {
+    let v: serde_json::Value = serde_json::from_str(CONTROLLER_JSON).expect("controller JSON");
+    let nums = |k: &str| -> Vec<f64> {
+        let a = &v[k];
+        match a {
+            serde_json::Value::Array(rows) => rows
+                .iter()
+                .flat_map(|r| match r {
+                    serde_json::Value::Array(xs) => xs.iter().map(|x| x.as_f64().unwrap()).collect(),
+                    x => vec![x.as_f64().unwrap()],
+                })
+                .collect(),
+            x => vec![x.as_f64().unwrap()],
+        }
+    };
+    (nums("A"), nums("B"), nums("C"), nums("D")[0])
 }
 
-/// The `robust-oe` tracker's estimator (scenarios.ROBUST_OE): the paper's output-error
-/// form with the Kalman update q_f/r = 1e-12, P0 = 1e-4 I, the band-pass and the clip.
-pub fn robust_oe_config() -> RpeConfig {
-    RpeConfig {
-        gain: Gain::Kalman {
-            r: 1.0,
-            q_b: 0.0,
-            q_f: 1e-12,
-        },
-        p0: 1e-4,
-        equation_error: false,
-        ..robust_config()
-    }
-}
-
+/// A model near the nominal one (rounded; a test input, not a setting).
 pub const THETA0: [f64; 6] = [
     -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
 ];
 
-pub fn closed_loop(mode: RefMode, rpe: RpeConfig, readout: u64, reset: u64) -> ClosedLoop {
+/// The noise model's coefficients at the default 1e-4 V floor:
+/// `resotrack.noise.NoiseModel().core_args()` (scipy's Butterworth low-pass), checked
+/// against it by `tests/test_single_source.py`.
+pub const NOISE: NoiseConfig = NoiseConfig {
+    lp_b: [
+        6.392766048595084e-07,
+        1.2785532097190167e-06,
+        6.392766048595084e-07,
+    ],
+    lp_a: [-1.9977372592640028, 0.9977398163704222],
+    lp_gain: 0.11352104023490968,
+    floor_rms: 1e-4,
+    warmup: 12500,
+};
+
+fn samples(s: f64) -> u64 {
+    libm::round(s / TS) as u64
+}
+
+/// The reference of the bench's defaults.
+pub fn reference() -> ReferenceConfig {
+    ReferenceConfig {
+        amplitude: BENCH.amplitude,
+        ramp_samples: samples(BENCH.ramp_s),
+        ramp: BENCH.ramp,
+    }
+}
+
+/// The tracker `settings` at Ts from [`THETA0`] and the nominal resonance.
+pub fn tracker(settings: &TrackerSettings) -> TrackerConfig {
+    TrackerConfig::from_settings(settings, TS, THETA0, OMEGA_R_NOMINAL, reference()).unwrap()
+}
+
+/// The bench's closed loop around the tracker `settings` (seed 1).
+pub fn closed_loop(mode: RefMode, settings: &TrackerSettings) -> ClosedLoop {
     let cfg = LoopConfig {
         ts: TS,
-        amplitude: 0.5,
-        ramp_samples: 250_000,
-        ramp: Ramp::RaisedCosine,
-        rbs_amplitude: 0.02,
-        u_limit: 10.0,
+        rbs_amplitude: BENCH.rbs_amplitude,
+        u_limit: BENCH.u_limit,
         mode,
         omega_nominal: OMEGA_R_NOMINAL,
-        reset_period: reset,
-        reset_theta: ResetTheta::Keep,
-        readout_period: readout,
-        omega_min: 72700.0,
-        omega_max: 72900.0,
-        omega_rate_limit: 1.0,
-        // The robust trackers' sensor guard (0.25 V); it never fires without faults.
-        sensor_fault_threshold: if readout == 625 { 0.25 } else { f64::INFINITY },
-        sensor_max_hold: 937_500,
-        peaks_from: 250_000,
-        omega_err_from: 1_875_000,
+        peaks_from: samples(BENCH.peaks_from_s),
+        omega_err_from: samples(BENCH.omega_err_from_s),
     };
-    let noise = NoiseConfig {
-        lp_b: [
-            6.392766048595084e-07,
-            1.2785532097190167e-06,
-            6.392766048595084e-07,
-        ],
-        lp_a: [-1.9977372592640028, 0.9977398163704222],
-        lp_gain: 0.11352104023490968,
-        floor_rms: 1e-4,
-        warmup: 12500,
-    };
-    let k = Controller::<4>::from_ss(&K_A, &K_B, &K_C, K_D, 4).unwrap();
-    ClosedLoop::new(cfg, PlantParams::PAPER, k, &noise, THETA0, rpe, 1).unwrap()
+    let (a, b, c, d) = shipped_controller();
+    let k = Controller::<4>::from_ss(&a, &b, &c, d, 4).unwrap();
+    ClosedLoop::new(cfg, PlantParams::PAPER, k, &NOISE, tracker(settings), 1).unwrap()
 }

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import resotrack
-from resotrack import scenarios
+from resotrack import _core, scenarios
+from resotrack.plant import NOMINAL
 from resotrack.noise import NoiseModel
 from resotrack.simulation import Fault, SimConfig, simulate
 from resotrack.thermal import constant
@@ -146,6 +147,13 @@ def test_python_settings_are_refused_naming_the_field(make, field):
     ],
 )
 def test_bad_tracker_settings_are_refused_before_running(override, field):
-    tr = dataclasses.replace(scenarios.ROBUST, **override)
+    # Refused when the settings are made (the core checks them), so never run.
     with pytest.raises(ValueError, match=field):
+        tr = dataclasses.replace(scenarios.ROBUST, **override)
         simulate(SimConfig(profile=constant(30.0, 0.05), tracker=tr), progress=False)
+    # and the core's own entry points refuse the same settings
+    settings = {**scenarios.ROBUST.settings(), **override}
+    with pytest.raises(ValueError, match=field):
+        _core.normalize_tracker(settings)
+    with pytest.raises(ValueError, match=field):
+        _core.Tracker(settings, list(NOMINAL.theta()))

@@ -6,72 +6,45 @@
 
 from __future__ import annotations
 
-import math
-
 from . import thermal
 from .noise import NoiseModel  # noqa: F401 (re-exported for scripts)
-from .simulation import PAPER, Fault, SimConfig, Tracker
+from . import _core
+from .simulation import PAPER, Fault, SimConfig, TrackerSettings
+
+Tracker = TrackerSettings  # the former name
 
 SCENARIOS = {
     "nominal": lambda: thermal.constant(30.0, 70.0),
     "thermal": thermal.thermal_default,
 }
 
-PHYSICAL_INTERVAL = (72700.0, 72900.0)
-"""A read resonance outside this interval (rad/s) is not used by the robust trackers."""
-BAND = (72000.0, 73600.0)
-"""Pass band of the robust trackers' prefilter L(q), rad/s."""
+PHYSICAL_INTERVAL = tuple(_core.PRESET_CONSTANTS["physical_interval"])
+"""A read resonance outside this interval (rad/s) is not used by the robust trackers (the core's presets)."""
+BAND = tuple(_core.PRESET_CONSTANTS["band"])
+"""Pass band of the robust trackers' prefilter L(q), rad/s (the core's presets)."""
 
-_CONTINUOUS = dict(reset_period_s=None, readout_period_s=0.01, omega_min=PHYSICAL_INTERVAL[0],
-                   omega_max=PHYSICAL_INTERVAL[1], omega_rate_limit=1.0)
+TRACKERS = {name: TrackerSettings(name=name, **d) for name, d in _core.tracker_presets().items()}
+"""Estimation schemes selectable by name, read from the core's presets
+(``crates/resotrack-core/src/presets.rs``, the one place they are written):
 
-_GUARDS = dict(sensor_fault_threshold=0.25, sensor_max_hold_s=15.0, outlier_gate=10.0, sigma0=5e-6, scale_time=31250.0)
+- ``paper``: section III exactly (lambda = 0.99998, P(0) = 100 I, read every 15 s,
+  re-initialised every 30 s keeping theta); ``paper-restore`` restores the nominal
+  model at each re-initialisation;
+- ``robust`` (the default): the model of eq. (6) in its equation-error form, Kalman
+  random-walk update, band-pass prefilter, read every 10 ms inside the physical
+  interval at a bounded rate, the sensor guard and the Huber clip;
+- ``robust-oe``: the same with the paper's output-error form;
+- ``forgetting-bp``, ``kalman``, ``robust-unguarded``, ``robust-project``,
+  ``robust-oe-aposteriori``: one ingredient each.
+"""
 
-ROBUST_OE = Tracker(
-    name="robust-oe", method="kalman", noise_variance=1.0, drift_f=1e-12, drift_b=0.0, initial_covariance=1e-4,
-    prefilter_band=BAND, **_GUARDS, **_CONTINUOUS,
-)
-"""The paper's output-error model with a Kalman random-walk update (q_f/r = 1e-12
-per sample on F, none on B), P(0) = 1e-4 I, the band-pass, continuous read-out and
-the fault guards of ``robust``. The most accurate while it is locked, but a sudden
-5 rad/s change of the resonance can send it the wrong way (benches/faults.py)."""
+ROBUST = TRACKERS["robust"]
+"""The default tracker (see TRACKERS)."""
+ROBUST_OE = TRACKERS["robust-oe"]
+"""``robust`` with the output-error form: the most accurate while it is locked, but a
+sudden 5 rad/s change of the resonance can send it the wrong way (benches/faults.py)."""
 
-ROBUST = Tracker(
-    name="robust", method="kalman", equation_error=True, noise_variance=1.0, drift_f=1e-6, drift_b=0.0,
-    initial_covariance=1.0, prefilter_band=BAND, **_GUARDS, **_CONTINUOUS,
-)
-"""The default. The model of eq. (6) (nb = 3, na = 3) fitted in its equation-error
-(ARX) form, whose criterion has one minimum, so the estimate comes back from any
-fault: Kalman random-walk update (q_f/r = 1e-6 per sample on F, none on B),
-P(0) = I, a second-order Butterworth band-pass 72000-73600 rad/s on u and x (which
-also keeps the equation error's noise bias small), omega_hat read every 10 ms,
-used only inside [72700, 72900] rad/s, the reference frequency moving at most
-1 rad/s per s. No re-initialisation. Fault guards: a tracking error above 0.25 V
-marks the measurement corrupt (no learning from it nor the next 20 ms; an error
-that lasts beyond 15 s is taken for a loop off its resonance and learning resumes);
-prediction errors beyond 10 times their running scale enter the update clipped
-(Huber), and a read-out is not used while more than a tenth of its data was
-kept out."""
-
-TRACKERS = {
-    "paper": PAPER,
-    "paper-restore": Tracker(name="paper-restore", reset_keep_theta=False),
-    "forgetting-bp": Tracker(name="forgetting-bp", forgetting_factor=0.99998, initial_covariance=1e-4,
-                             max_trace=1e-3, prefilter_band=BAND, **_CONTINUOUS),
-    "kalman": Tracker(name="kalman", method="kalman", drift_f=1e-12, initial_covariance=1e-4, **_CONTINUOUS),
-    "robust": ROBUST,
-    "robust-oe": ROBUST_OE,
-    "robust-unguarded": Tracker(**{**ROBUST.__dict__, "name": "robust-unguarded", "sensor_fault_threshold": math.inf,
-                                   "outlier_gate": None}),
-    "robust-project": Tracker(**{**ROBUST.__dict__, "name": "robust-project", "guard": "project"}),
-    "robust-oe-aposteriori": Tracker(**{**ROBUST_OE.__dict__, "name": "robust-oe-aposteriori", "a_posteriori": True}),
-}
-"""Estimation schemes selectable by name. ``paper`` is section III exactly (its
-re-initialisation keeps theta; ``paper-restore`` restores the nominal model);
-``robust`` is the default; ``robust-oe`` is the same with the paper's output-error
-form; the others isolate one ingredient each."""
-
-DEFAULT_TRACKER = "robust"
+DEFAULT_TRACKER = _core.DEFAULT_TRACKER
 
 
 def make_config(
@@ -81,13 +54,13 @@ def make_config(
     mode: str = "adaptive",
     noise_floor: float = 1e-4,
     seed: int = 0,
-    tracker: str | Tracker = DEFAULT_TRACKER,
+    tracker: str | TrackerSettings = DEFAULT_TRACKER,
     **overrides,
 ) -> SimConfig:
     """A SimConfig for a named scenario, or for a CSV profile (``profile_path``) instead.
 
     ``duration_s`` (s) overrides the profile's length; ``noise_floor`` is the white
-    floor's rms (V); ``tracker`` names an entry of TRACKERS or is a Tracker.
+    floor's rms (V); ``tracker`` names an entry of TRACKERS or is a TrackerSettings.
     """
     if profile_path is not None:
         profile = thermal.read_csv(profile_path)

@@ -26,81 +26,120 @@ from .thermal import Profile, constant
 MODES = ("fixed", "oracle", "adaptive")
 
 
-@dataclass(frozen=True)
-class Tracker:
-    """How the adaptive loop estimates the resonance (the paper's scheme by default).
+_PAPER = _core.tracker_presets()["paper"]
+"""The paper's settings, from the core's presets (the defaults of every field below)."""
 
-    forgetting_factor : lambda of eq. (7).
-    initial_covariance : p0, P(0) = p0 I (the paper's R(0) = 0.01 I).
-    reset_period_s : re-initialise the estimator every so many s (None: never). The paper: 30 s.
-    reset_keep_theta : a re-initialisation keeps theta (True) or restores the nominal model.
-    readout_period_s : read omega_hat from theta every so many s. The paper: 15 s
-        (15 s after each re-initialisation and just before the next: a staircase).
-    omega_min, omega_max : a read omega_hat is used only inside this interval, rad/s
-        (the paper: no interval).
-    omega_rate_limit : largest change of the reference frequency, rad/s per s (the paper: none).
-    method : 'forgetting' (eq. 7) or 'kalman' (random-walk model of theta, as
-        MATLAB's recursiveOE 'kf'); for 'kalman', noise_variance r (V^2) and
-        drift_b, drift_f (random-walk variance per sample of each b and f parameter).
-    max_trace : bound on trace(P) (None: none).
-    guard : 'reject' (the paper: keep theta(t-1)) or 'project' (reflect unstable
-        roots into radius rho).
-    a_posteriori : a-posteriori prediction in the regressor (Ljung's RPE).
-    equation_error : the equation-error (ARX) form: the measured x in the
-        regressor instead of the model's x-hat, no 1/F filtering (one minimum).
-    prefilter_band : (low, high) rad/s of a 2nd-order Butterworth band-pass L(q)
-        applied to u and x before the estimator (None: none).
-    outlier_gate : Huber clip: a prediction error beyond this many times its
-        running scale enters the update clipped to it (None: off); scale_time
-        (samples) and sigma0 (V) set that scale. max_step : largest change of any f coefficient per update (None: none).
-    sensor_fault_threshold : a tracking error |x_ref - x| above this (V) marks the
-        measurement as corrupt; the estimator does not learn from it nor from the
-        next 20 ms (inf: off). sensor_max_hold_s : a tracking error that stays
-        above the threshold longer than this (s) is taken for a loop off its
-        resonance, not a failed sensor, and learning resumes (inf: no limit).
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """How the adaptive loop estimates the resonance; the defaults are the paper's
+    scheme (section III), read from the core's presets (``resotrack-core``'s
+    ``presets.rs`` is the one home of every named tracker).
+
+    None switches an option off. Converted to the core's types in one place
+    (``_core.normalize_tracker``), which refuses a bad value naming its field.
+
+    Parameters
+    ----------
+    forgetting_factor : float
+        lambda of eq. (7), in (0, 1].
+    initial_covariance : float
+        p0, P(0) = p0 I (the paper's R(0) = 0.01 I, so 100).
+    reset_period_s : float or None
+        Re-initialise the estimator every so many s (the paper: 30 s).
+    reset_keep_theta : bool
+        A re-initialisation keeps theta (True) or restores the nominal model.
+    readout_period_s : float
+        Read omega_hat from theta every so many s (the paper: 15 s: a staircase).
+    omega_min, omega_max : float or None
+        A read omega_hat is used only inside this interval, rad/s (the paper: any).
+    omega_rate_limit : float or None
+        Largest change of the reference frequency, rad/s per s (the paper: none).
+    method : {'forgetting', 'kalman'}
+        Eq. (7), or the random-walk model of theta (MATLAB recursiveOE's 'kf'),
+        with noise_variance r (V^2) and drift_b, drift_f (random-walk variance per
+        sample of each b and f parameter).
+    max_trace : float or None
+        Bound on trace(P).
+    guard : {'reject', 'project'}
+        The paper's stability guard (keep theta(t-1)), or reflect unstable roots
+        into radius ``rho``.
+    a_posteriori : bool
+        A-posteriori prediction in the output-error regressor (Ljung's RPE).
+    equation_error : bool
+        The equation-error (ARX) form: the measured x in the regressor, no 1/F
+        filtering (one minimum). Excludes ``a_posteriori``.
+    prefilter_band : (float, float) or None
+        (low, high) rad/s of a 2nd-order Butterworth band-pass L(q) on u and x.
+    outlier_gate : float or None
+        Huber clip: a prediction error beyond this many times its running scale
+        enters the update clipped to it; ``scale_time`` (samples) and ``sigma0``
+        (V) set that scale.
+    max_step : float or None
+        Largest change of any f coefficient per update.
+    sensor_fault_threshold : float or None
+        A tracking error |x_ref - x| above this (V) marks the measurement corrupt;
+        the estimator does not learn from it nor from the next 20 ms.
+    sensor_max_hold_s : float or None
+        A tracking error that stays above the threshold longer than this (s) is
+        taken for a loop off its resonance and learning resumes (None: no limit).
     """
 
     name: str = "paper"
-    forgetting_factor: float = 0.99998
-    initial_covariance: float = 100.0
-    reset_period_s: float | None = 30.0
-    reset_keep_theta: bool = True
-    readout_period_s: float = 15.0
-    omega_min: float = 0.0
-    omega_max: float = math.pi / TS
-    omega_rate_limit: float = math.inf
-    method: str = "forgetting"
-    noise_variance: float = 1.0
-    drift_b: float = 0.0
-    drift_f: float = 0.0
-    max_trace: float | None = None
-    guard: str = "reject"
-    rho: float = 0.999999
-    a_posteriori: bool = False
-    prefilter_band: tuple | None = None
-    outlier_gate: float | None = None
-    scale_time: float = 62500.0
-    sigma0: float = 1e-3
-    max_step: float | None = None
-    equation_error: bool = False
-    sensor_fault_threshold: float = math.inf
-    sensor_max_hold_s: float = math.inf
+    forgetting_factor: float = _PAPER["forgetting_factor"]
+    initial_covariance: float = _PAPER["initial_covariance"]
+    reset_period_s: float | None = _PAPER["reset_period_s"]
+    reset_keep_theta: bool = _PAPER["reset_keep_theta"]
+    readout_period_s: float = _PAPER["readout_period_s"]
+    omega_min: float | None = _PAPER["omega_min"]
+    omega_max: float | None = _PAPER["omega_max"]
+    omega_rate_limit: float | None = _PAPER["omega_rate_limit"]
+    method: str = _PAPER["method"]
+    noise_variance: float = _PAPER["noise_variance"]
+    drift_b: float = _PAPER["drift_b"]
+    drift_f: float = _PAPER["drift_f"]
+    max_trace: float | None = _PAPER["max_trace"]
+    guard: str = _PAPER["guard"]
+    rho: float = _PAPER["rho"]
+    a_posteriori: bool = _PAPER["a_posteriori"]
+    prefilter_band: tuple | None = _PAPER["prefilter_band"]
+    outlier_gate: float | None = _PAPER["outlier_gate"]
+    scale_time: float = _PAPER["scale_time"]
+    sigma0: float = _PAPER["sigma0"]
+    max_step: float | None = _PAPER["max_step"]
+    equation_error: bool = _PAPER["equation_error"]
+    sensor_fault_threshold: float | None = _PAPER["sensor_fault_threshold"]
+    sensor_max_hold_s: float | None = _PAPER["sensor_max_hold_s"]
+
+    def __post_init__(self):
+        if self.prefilter_band is not None:
+            object.__setattr__(self, "prefilter_band", tuple(self.prefilter_band))
+        _core.normalize_tracker(self.settings())  # refuses a bad value, naming it
+
+    def settings(self) -> dict:
+        """The flat settings dict the core takes (every field but ``name``)."""
+        d = asdict(self)
+        del d["name"]
+        return d
+
+    @classmethod
+    def preset(cls, name: str) -> "TrackerSettings":
+        """The named tracker of the core's presets."""
+        presets = _core.tracker_presets()
+        if name not in presets:
+            raise ValueError(f"tracker: must be one of {', '.join(presets)}, got {name!r}")
+        return cls(name=name, **presets[name])
 
     def prefilter_sections(self, ts: float = TS):
-        """The prefilter as biquad sections [(b0, b1, b2, a1, a2), ...], or None."""
+        """The prefilter as biquad sections [(b0, b1, b2, a1, a2), ...] (designed in
+        the core, equal to scipy.signal.butter's), or None."""
         if self.prefilter_band is None:
             return None
         lo, hi = self.prefilter_band
-        if not (0 < lo < hi < math.pi / ts):
-            raise ValueError(f"prefilter_band: must satisfy 0 < low < high < pi/Ts rad/s, got {self.prefilter_band!r}")
-        from scipy import signal
-
-        sos = signal.butter(2, [lo / (2 * math.pi), hi / (2 * math.pi)], btype="bandpass", fs=1.0 / ts, output="sos")
-        return [[float(r[0] / r[3]), float(r[1] / r[3]), float(r[2] / r[3]), float(r[4] / r[3]), float(r[5] / r[3])]
-                for r in sos]
+        return [list(s) for s in _core.butter_bandpass(float(lo), float(hi), ts)]
 
     def estimator_kwargs(self, ts: float = TS) -> dict:
-        """The keyword arguments of resotrack.RpeOe for this tracker."""
+        """The keyword arguments of resotrack.RpeOe (and of the NumPy oracle) for this tracker."""
         return dict(
             forgetting_factor=self.forgetting_factor, initial_covariance=self.initial_covariance,
             method=self.method, noise_variance=self.noise_variance, drift_b=self.drift_b,
@@ -110,9 +149,29 @@ class Tracker:
             max_step=self.max_step, equation_error=self.equation_error,
         )
 
+    def build(self, theta0=None, *, ts: float = TS, omega_start: float = OMEGA_R_NOMINAL,
+              amplitude: float | None = None, ramp_s: float | None = None, ramp: str | None = None) -> "_core.Tracker":
+        """The core tracker unit with these settings, at rest.
 
-FAULT_BITS = {"dropout": 1, "freeze": 2, "spike": 4, "saturate": 8, "no-excitation": 16, "freq-step": 0}
-"""Fault kinds; the bits are the core's (freq-step moves the plant instead)."""
+        theta0 : the initial model (default: the nominal drive mass at ``ts``);
+        omega_start : where the reference starts, rad/s; amplitude (V), ramp_s (s)
+        and ramp: the reference of eq. (9) (default: the bench's).
+        """
+        bench = _core.BENCH_DEFAULTS
+        return _core.Tracker(
+            self.settings(), list(NOMINAL.theta(ts) if theta0 is None else theta0), ts=ts, omega_start=omega_start,
+            amplitude=bench["amplitude"] if amplitude is None else amplitude,
+            ramp_s=bench["ramp_s"] if ramp_s is None else ramp_s,
+            ramp=bench["ramp"] if ramp is None else ramp,
+        )
+
+
+Tracker = TrackerSettings
+"""The former name of TrackerSettings."""
+
+
+FAULT_BITS = dict(_core.FAULT_KINDS)
+"""Fault kinds and their bits, from the core (freq-step, 0, moves the plant instead)."""
 FREQ_STEP = 5.0
 """Jump of omega_r in a freq-step fault, rad/s."""
 
@@ -165,8 +224,11 @@ class Fault:
         return cls(kind.strip(), start_s, duration_s)
 
 
-PAPER = Tracker()
+PAPER = TrackerSettings()
 """Section III of the paper: lambda = 0.99998, P(0) = 100 I, re-initialised every 30 s, read every 15 s."""
+
+_BENCH = _core.BENCH_DEFAULTS
+"""The bench's defaults, from the core."""
 
 
 @dataclass(frozen=True)
@@ -177,6 +239,9 @@ class SimConfig:
     mode : 'fixed' (reference at the nominal 72788.728864 rad/s, no RBS),
         'oracle' (reference at the true omega_r(t), no RBS) or 'adaptive' (Fig. 5).
     duration_s : simulated time, s (default: the profile's duration).
+    The defaults of u_limit, amplitude, ramp_s, ramp, rbs_amplitude, peaks_from_s
+    and omega_err_from_s are the core's (``_core.BENCH_DEFAULTS``).
+
     u_limit : actuator saturation, V. Default 10 V, a typical drive-electrode rail.
     amplitude : A_x, V (0.5). ramp_s : its ramp from 0, s (4). ramp : 'raised-cosine' or 'linear'.
     rbs_amplitude : the excitation r(t), V (0.02).
@@ -187,18 +252,18 @@ class SimConfig:
 
     profile: Profile = field(default_factory=lambda: constant(30.0, 70.0))
     mode: str = "adaptive"
-    tracker: Tracker = PAPER
+    tracker: TrackerSettings = PAPER
     noise: NoiseModel = NoiseModel()
     seed: int = 0
     duration_s: float | None = None
-    u_limit: float = 10.0
-    amplitude: float = 0.5
-    ramp_s: float = 4.0
-    ramp: str = "raised-cosine"
-    rbs_amplitude: float = 0.02
+    u_limit: float = _BENCH["u_limit"]
+    amplitude: float = _BENCH["amplitude"]
+    ramp_s: float = _BENCH["ramp_s"]
+    ramp: str = _BENCH["ramp"]
+    rbs_amplitude: float = _BENCH["rbs_amplitude"]
     block_s: float = 0.01
-    peaks_from_s: float = 4.0
-    omega_err_from_s: float = 30.0
+    peaks_from_s: float = _BENCH["peaks_from_s"]
+    omega_err_from_s: float = _BENCH["omega_err_from_s"]
     plant: DriveMass = NOMINAL
     faults: tuple = ()
 
@@ -220,13 +285,8 @@ class SimConfig:
             raise ValueError(f"u_limit: must be > 0 V, got {self.u_limit!r}")
         if not all(isinstance(f, Fault) for f in self.faults):
             raise ValueError("faults: must be a tuple of Fault")
-        tr = self.tracker
-        if tr.reset_period_s is not None and not (tr.reset_period_s > 0):
-            raise ValueError(f"reset_period_s: must be > 0 s or None, got {tr.reset_period_s!r}")
-        if not (tr.sensor_max_hold_s > 0):
-            raise ValueError(f"sensor_max_hold_s: must be > 0 s (or inf), got {tr.sensor_max_hold_s!r}")
-        if not (tr.readout_period_s > 0):
-            raise ValueError(f"readout_period_s: must be > 0 s, got {tr.readout_period_s!r}")
+        if not isinstance(self.tracker, TrackerSettings):
+            raise ValueError("tracker: must be a TrackerSettings")
 
     @property
     def duration(self) -> float:
@@ -241,23 +301,13 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     """The Rust closed loop for ``cfg`` (at rest, nothing run yet)."""
     k = controller or shipped()
     plant0 = cfg.plant.with_omega_r(float(cfg.profile.omega_r(0.0)))
-    tr = cfg.tracker
-    na = cfg.noise.core_args(TS)
+    bench = dict(ts=TS, u_limit=cfg.u_limit, rbs_amplitude=cfg.rbs_amplitude, mode=cfg.mode,
+                 omega_nominal=OMEGA_R_NOMINAL, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
+                 peaks_from_s=cfg.peaks_from_s, omega_err_from_s=cfg.omega_err_from_s)
+    plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
     return _core.ClosedLoop(
-        ts=TS, xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf,
-        ctrl_a=k.A.tolist(), ctrl_b=k.B.tolist(), ctrl_c=k.C.tolist(), ctrl_d=float(k.D),
-        estimator=_core.RpeOe(NOMINAL.theta(TS), **tr.estimator_kwargs(TS)),
-        amplitude=cfg.amplitude, ramp_samples=_samples(cfg.ramp_s), ramp=cfg.ramp,
-        rbs_amplitude=cfg.rbs_amplitude, u_limit=cfg.u_limit, mode=cfg.mode,
-        omega_nominal=OMEGA_R_NOMINAL,
-        reset_period=0 if tr.reset_period_s is None else _samples(tr.reset_period_s),
-        reset_keep_theta=tr.reset_keep_theta, readout_period=_samples(tr.readout_period_s),
-        omega_min=tr.omega_min, omega_max=tr.omega_max, omega_rate_limit=tr.omega_rate_limit,
-        sensor_fault_threshold=tr.sensor_fault_threshold,
-        sensor_max_hold=2**64 - 1 if math.isinf(tr.sensor_max_hold_s) else _samples(tr.sensor_max_hold_s),
-        peaks_from=_samples(cfg.peaks_from_s), omega_err_from=_samples(cfg.omega_err_from_s),
-        noise_lp_b=na["lp_b"], noise_lp_a=na["lp_a"], noise_lp_gain=na["lp_gain"],
-        noise_floor=na["floor_rms"], noise_warmup=na["warmup"], seed=cfg.seed,
+        bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(TS),
+        tracker=cfg.tracker.settings(), theta0=list(NOMINAL.theta(TS)), omega_start=OMEGA_R_NOMINAL, seed=cfg.seed,
     )
 
 
@@ -405,12 +455,14 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     bar = Progress(cfg.duration, f"simulate {label}", enabled=progress)
     t0 = time.perf_counter()
     for i in range(len(t)):
-        stats[i] = loop.run_block(int(lengths[i]), float(omega_r[i]), faults=int(bits[i]))
+        stats[i] = loop.run_block(int(lengths[i]), float(omega_r[i]), faults=int(bits[i])).as_tuple()
         if i % 200 == 0 or i == len(t) - 1:
             bar.update(edges[i + 1] * TS)
     bar.close()
     wall = time.perf_counter() - t0
     m = dict(loop.metrics())
+    # The frequency the reference is handed at the end: the tracker's, or the mode's own.
+    m["omega_ref_final"] = float(loop.omega_ref) if cfg.mode == "adaptive" else float(stats[-1, 4])
     m["wall_s"] = wall
     for k in ("u_peak", "eps_peak", "omega_err_peak", "omega_err_rms"):
         m[k] = float(m[k])

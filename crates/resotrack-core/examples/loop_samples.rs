@@ -5,16 +5,19 @@
 mod fixture;
 
 use resotrack_core::closed_loop::{Faults, RefMode};
-use resotrack_core::rpe::RpeConfig;
+use resotrack_core::presets;
 use resotrack_core::OMEGA_R_NOMINAL;
 
 fn main() {
     let mut args = std::env::args().skip(1);
     let blocks: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(200);
     let mut lp = match args.next().as_deref().unwrap_or("robust") {
-        "fixed" => fixture::closed_loop(RefMode::Fixed, RpeConfig::PAPER, 0, 0),
-        "paper" => fixture::closed_loop(RefMode::Adaptive, RpeConfig::PAPER, 937_500, 1_875_000),
-        _ => fixture::closed_loop(RefMode::Adaptive, fixture::robust_config(), 625, 0),
+        "fixed" => fixture::closed_loop(RefMode::Fixed, &presets::PAPER),
+        "paper" => fixture::closed_loop(RefMode::Adaptive, &presets::PAPER),
+        name => match presets::preset(name) {
+            Some(s) => fixture::closed_loop(RefMode::Adaptive, &s),
+            None => fixture::closed_loop(RefMode::Adaptive, &presets::ROBUST),
+        },
     };
     // Past the 4 s amplitude ramp first, so the count is the steady state's.
     for _ in 0..450 {

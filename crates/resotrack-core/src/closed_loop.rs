@@ -1,6 +1,7 @@
-//! The drive loop of Fig. 5 run sample by sample inside the core, a block at a time:
-//! plant, noise, reference (9), controller K_x, excitation r, estimator (4)-(7)
-//! and the pole read-out (8) on schedule.
+//! The simulated bench of Fig. 5 run sample by sample inside the core, a block at a
+//! time: plant, noise, controller K_x, excitation r, saturation, faults and metrics
+//! around a [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), guard and the
+//! reference (9)), which sees nothing but u(t−1) and x(t).
 //!
 //! u(t) = sat(K_x(z)(x_ref(t) − x(t)) + r(t)), x(t) = x̆(t) + v_x(t).
 
@@ -8,11 +9,9 @@ use crate::controller::Controller;
 use crate::error::{finite, Error};
 use crate::noise::{Noise, NoiseConfig};
 use crate::plant::{DrivePlant, PlantParams};
-use crate::pole::{resonance_frequency, unit_pole};
 use crate::rbs::Rbs;
-use crate::reference::{Ramp, Reference};
-use crate::rpe::{ResetTheta, RpeConfig, RpeOe};
-use nalgebra::Complex;
+use crate::reference::Reference;
+use crate::tracker::{Tracker, TrackerConfig};
 
 /// Order of the controller inside the closed loop (lower orders are zero-padded).
 pub const LOOP_CONTROLLER_ORDER: usize = 4;
@@ -24,50 +23,53 @@ pub enum RefMode {
     Fixed,
     /// The true ω_r(t) handed in with each block (no excitation, no estimator): the best any estimator could do.
     Oracle,
-    /// The estimate ω̂ read from the RPE model on schedule (Fig. 5).
+    /// The tracker's reference (Fig. 5).
     Adaptive,
 }
 
-/// The loop's settings; times are in samples of `ts`.
+/// The bench's defaults in physical units (the CLI's and `resotrack.simulation.SimConfig`'s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BenchSettings {
+    /// Actuator saturation, V (a typical drive-electrode rail).
+    pub u_limit: f64,
+    /// Reference amplitude A_x, V (the paper: 0.5).
+    pub amplitude: f64,
+    /// Its ramp from 0, s (the paper: 4).
+    pub ramp_s: f64,
+    /// The ramp's shape.
+    pub ramp: crate::reference::Ramp,
+    /// The RBS excitation's amplitude, V (the paper: 0.02).
+    pub rbs_amplitude: f64,
+    /// u_peak and eps_peak count from here, s.
+    pub peaks_from_s: f64,
+    /// The frequency error counts from here, s.
+    pub omega_err_from_s: f64,
+}
+
+/// The bench as the paper describes it, with a 10 V actuator rail.
+pub const BENCH: BenchSettings = BenchSettings {
+    u_limit: 10.0,
+    amplitude: 0.5,
+    ramp_s: 4.0,
+    ramp: crate::reference::Ramp::RaisedCosine,
+    rbs_amplitude: 0.02,
+    peaks_from_s: 4.0,
+    omega_err_from_s: 30.0,
+};
+
+/// The bench's settings (the tracker's are in its [`TrackerConfig`]); times in samples.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LoopConfig {
     /// Sampling time Ts in s.
     pub ts: f64,
-    /// Reference amplitude A_x in V (the paper: 0.5).
-    pub amplitude: f64,
-    /// Length of the amplitude ramp (the paper: 4 s).
-    pub ramp_samples: u64,
-    /// Shape of the ramp.
-    pub ramp: Ramp,
-    /// RBS amplitude a in V (the paper: 0.02).
+    /// RBS amplitude a in V (the paper: 0.02), added to u in the adaptive mode.
     pub rbs_amplitude: f64,
     /// Actuator saturation |u| ≤ u_limit, in V.
     pub u_limit: f64,
     /// Reference mode.
     pub mode: RefMode,
-    /// The nominal resonance, the fixed mode's frequency and the adaptive start, rad/s.
+    /// The fixed mode's frequency, rad/s.
     pub omega_nominal: f64,
-    /// Re-initialise the estimator every so many samples (0: never). The paper: 30 s.
-    pub reset_period: u64,
-    /// What a re-initialisation does with θ̂.
-    pub reset_theta: ResetTheta,
-    /// Read ω̂ from θ̂ every so many samples (0: never). The paper: 15 s.
-    pub readout_period: u64,
-    /// A read ω̂ is used only inside [omega_min, omega_max] (rad/s).
-    pub omega_min: f64,
-    /// See `omega_min`.
-    pub omega_max: f64,
-    /// Largest change of the reference frequency, rad/s per s (∞: none; the paper: none).
-    pub omega_rate_limit: f64,
-    /// A tracking error |x_ref − x| above this (V) marks the measurement as corrupt
-    /// (dropout, freeze, spike): the estimator does not learn from it nor from the
-    /// next `SENSOR_HOLDOFF` samples (∞: off; the paper: off).
-    pub sensor_fault_threshold: f64,
-    /// Longest hold, in samples: a tracking error that stays above the threshold
-    /// longer than this is taken for a loop off its resonance (a start far from the
-    /// nominal model, a saturated actuator), not for a failed sensor, and the
-    /// estimator learns again (u64::MAX: no limit).
-    pub sensor_max_hold: u64,
     /// u_peak and eps_peak count samples from here (the CLI: 4 s).
     pub peaks_from: u64,
     /// The frequency error counts samples from here (the CLI: 30 s).
@@ -87,36 +89,10 @@ impl LoopConfig {
         pos("ts", self.ts, "> 0 s")?;
         pos("u_limit", self.u_limit, "> 0 V")?;
         pos("omega_nominal", self.omega_nominal, "> 0 rad/s")?;
-        if finite("amplitude", self.amplitude)? < 0.0 {
-            return Err(Error::OutOfRange {
-                field: "amplitude",
-                expected: ">= 0 V",
-            });
-        }
         if finite("rbs_amplitude", self.rbs_amplitude)? < 0.0 {
             return Err(Error::OutOfRange {
                 field: "rbs_amplitude",
                 expected: ">= 0 V",
-            });
-        }
-        finite("omega_min", self.omega_min)?;
-        finite("omega_max", self.omega_max)?;
-        if !(self.sensor_fault_threshold > 0.0) || self.sensor_fault_threshold.is_nan() {
-            return Err(Error::OutOfRange {
-                field: "sensor_fault_threshold",
-                expected: "> 0 V (or infinite)",
-            });
-        }
-        if !(self.omega_rate_limit > 0.0) {
-            return Err(Error::OutOfRange {
-                field: "omega_rate_limit",
-                expected: "> 0 rad/s per s (or infinite)",
-            });
-        }
-        if !(self.omega_min < self.omega_max) {
-            return Err(Error::OutOfRange {
-                field: "omega_max",
-                expected: "> omega_min",
             });
         }
         Ok(())
@@ -148,6 +124,17 @@ impl Faults {
         no_excitation: false,
     };
 
+    /// The kinds by name with their bits ([`Faults::from_bits`]); a freq-step moves the
+    /// plant instead (bit 0).
+    pub const KINDS: [(&'static str, u32); 6] = [
+        ("dropout", 1),
+        ("freeze", 2),
+        ("spike", 4),
+        ("saturate", 8),
+        ("no-excitation", 16),
+        ("freq-step", 0),
+    ];
+
     /// From a bit mask: 1 dropout, 2 freeze, 4 spike, 8 saturate, 16 no-excitation.
     pub const fn from_bits(bits: u32) -> Self {
         Self {
@@ -159,10 +146,6 @@ impl Faults {
         }
     }
 }
-
-/// Samples the estimator keeps not learning after a corrupt measurement (20 ms),
-/// so the prefilter's ringing does not enter the criterion.
-pub const SENSOR_HOLDOFF: u64 = 1250;
 
 /// Amplitude of an injected spike, V.
 pub const SPIKE_V: f64 = 5.0;
@@ -182,7 +165,8 @@ pub struct BlockStats {
     pub eps_max: f64,
     /// The frequency the reference was generated at in the block's last sample, rad/s.
     pub omega_ref: f64,
-    /// ω̂ of the current θ̂ at the block's end (NaN if it has no complex pole), rad/s.
+    /// ω̂ of the current θ̂ at the block's end (NaN if it has no complex pole, or
+    /// outside the adaptive mode), rad/s.
     pub omega_hat: f64,
 }
 
@@ -201,13 +185,6 @@ pub struct Metrics {
     pub omega_err_count: u64,
     /// Samples where the actuator saturated.
     pub saturated: u64,
-    /// Read-outs of ω̂ that were refused (no complex pole, or outside the interval).
-    pub readouts_refused: u64,
-    /// Read-outs of ω̂ used.
-    pub readouts_used: u64,
-    /// Read-outs skipped because more than a tenth of the samples since the last one
-    /// were kept out of the update (the sensor guard).
-    pub readouts_held: u64,
 }
 
 /// Optional per-sample traces of one block (each slice as long as the block).
@@ -228,62 +205,51 @@ pub struct ClosedLoop {
     cfg: LoopConfig,
     plant: DrivePlant,
     controller: Controller<LOOP_CONTROLLER_ORDER>,
-    reference: Reference,
+    tracker: Tracker,
+    /// The reference of the fixed and oracle modes (the tracker's coefficients).
+    open_reference: Reference,
     rbs: Rbs,
     noise: Noise,
-    estimator: RpeOe<6>,
-    pole: Complex<f64>,
-    omega_ref: f64,
-    omega_hat: f64,
     u_prev: f64,
     t: u64,
     metrics: Metrics,
     x_last: f64,
     spike_sign: f64,
-    gated_at_read: u64,
-    hold_until: u64,
-    hold_since: u64,
-    /// Samples left until the next read-out (0: read-outs off).
-    to_readout: u64,
-    /// Samples left until the next re-initialisation (0: off).
-    to_reset: u64,
 }
 
 impl ClosedLoop {
-    /// A loop at rest. `theta0` is the nominal OE model (b1, b2, b3, f1, f2, f3).
+    /// A loop at rest around the tracker `tracker` (used in the adaptive mode; the
+    /// others take its reference coefficients only).
     pub fn new(
         cfg: LoopConfig,
         plant: PlantParams,
         controller: Controller<LOOP_CONTROLLER_ORDER>,
         noise: &NoiseConfig,
-        theta0: [f64; 6],
-        rpe: RpeConfig,
+        tracker: TrackerConfig,
         seed: u64,
     ) -> Result<Self, Error> {
         cfg.validate()?;
-        let estimator = RpeOe::new(theta0, rpe)?;
+        if tracker.ts != cfg.ts {
+            return Err(Error::OutOfRange {
+                field: "tracker.ts",
+                expected: "equal to the loop's ts",
+            });
+        }
+        let tracker = Tracker::new(tracker)?;
         let plant = DrivePlant::new(plant, cfg.ts)?;
         Ok(Self {
             cfg,
             plant,
             controller,
-            reference: Reference::new(cfg.amplitude, cfg.ramp_samples, cfg.ramp),
+            open_reference: Reference::from_config(&tracker.config().reference),
+            tracker,
             rbs: Rbs::new(cfg.rbs_amplitude, seed ^ 0x5eed_0f_2b5),
             noise: Noise::new(noise, seed),
-            estimator,
-            pole: unit_pole(cfg.omega_nominal, cfg.ts),
-            omega_ref: cfg.omega_nominal,
-            omega_hat: cfg.omega_nominal,
             u_prev: 0.0,
             t: 0,
             metrics: Metrics::default(),
             x_last: 0.0,
             spike_sign: 1.0,
-            gated_at_read: 0,
-            hold_until: 0,
-            hold_since: 0,
-            to_readout: cfg.readout_period,
-            to_reset: cfg.reset_period,
         })
     }
 
@@ -295,17 +261,13 @@ impl ClosedLoop {
     pub fn metrics(&self) -> &Metrics {
         &self.metrics
     }
-    /// The estimator inside the loop.
-    pub fn estimator(&self) -> &RpeOe<6> {
-        &self.estimator
+    /// The tracker inside the loop.
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
     }
     /// The plant inside the loop.
     pub fn plant(&self) -> &DrivePlant {
         &self.plant
-    }
-    /// The last ω̂ used by the reference, rad/s.
-    pub fn omega_hat(&self) -> f64 {
-        self.omega_hat
     }
 
     /// Runs `n` samples with the true resonance `omega_r` (rad/s) held over the
@@ -353,12 +315,6 @@ impl ClosedLoop {
         };
         let excite = adaptive && !faults.no_excitation;
         for i in 0..n {
-            let omega = match cfg.mode {
-                RefMode::Fixed => cfg.omega_nominal,
-                RefMode::Oracle => omega_r,
-                RefMode::Adaptive => self.omega_ref,
-            };
-            let x_ref = self.reference.next(omega, cfg.ts);
             let mut x = self.plant.output() + self.noise.next();
             if faults.dropout {
                 x = 0.0;
@@ -370,6 +326,17 @@ impl ClosedLoop {
                 self.spike_sign = -self.spike_sign;
             }
             self.x_last = x;
+            let (x_ref, omega) = match cfg.mode {
+                RefMode::Adaptive => {
+                    let o = self.tracker.step_skipping(self.u_prev, x);
+                    (o.x_ref, o.omega)
+                }
+                RefMode::Fixed => (
+                    self.open_reference.next(cfg.omega_nominal, cfg.ts),
+                    cfg.omega_nominal,
+                ),
+                RefMode::Oracle => (self.open_reference.next(omega_r, cfg.ts), omega_r),
+            };
             let e = x_ref - x;
             let mut u = self.controller.step_finite(e);
             if adaptive {
@@ -385,19 +352,6 @@ impl ClosedLoop {
             } else if u < -u_limit {
                 u = -u_limit;
                 m.saturated += 1;
-            }
-            if adaptive {
-                if e.abs() > cfg.sensor_fault_threshold {
-                    if self.t >= self.hold_until {
-                        self.hold_since = self.t; // a new episode of corrupt data
-                    }
-                    self.hold_until = self.t + SENSOR_HOLDOFF;
-                }
-                let learn =
-                    self.t >= self.hold_until || self.t - self.hold_since >= cfg.sensor_max_hold;
-                if self.estimator.step_inner(self.u_prev, x, learn).is_none() {
-                    self.estimator.skipped();
-                }
             }
             self.plant.advance(u);
             self.u_prev = u;
@@ -424,60 +378,9 @@ impl ClosedLoop {
             }
             st.omega_ref = omega;
             self.t += 1;
-            if adaptive {
-                self.schedule(&mut m);
-            }
         }
         self.metrics = m;
-        st.omega_hat = match resonance_frequency(&self.estimator.f(), cfg.ts, self.pole) {
-            Ok((w, _)) => w,
-            Err(_) => f64::NAN,
-        };
+        st.omega_hat = self.tracker.omega_hat_now();
         Ok(st)
-    }
-
-    /// Read-out and re-initialisation on schedule (section III.B): read first, then
-    /// reset, at every multiple of their periods (count-downs, not a division per sample).
-    #[inline]
-    fn schedule(&mut self, m: &mut Metrics) {
-        if self.to_readout > 0 {
-            self.to_readout -= 1;
-            if self.to_readout == 0 {
-                self.to_readout = self.cfg.readout_period;
-                self.readout(m);
-            }
-        }
-        if self.to_reset > 0 {
-            self.to_reset -= 1;
-            if self.to_reset == 0 {
-                self.to_reset = self.cfg.reset_period;
-                self.estimator.reset(self.cfg.reset_theta);
-            }
-        }
-    }
-
-    /// Reads ω̂ from θ̂ and moves the reference frequency towards it (eq. (8)).
-    #[cold]
-    fn readout(&mut self, m: &mut Metrics) {
-        let cfg = &self.cfg;
-        // An estimate formed while more than a tenth of the data since the last
-        // read-out was kept out of the update (the sensor guard) is not used.
-        let gated = self.estimator.gated();
-        let recent = gated - self.gated_at_read;
-        self.gated_at_read = gated;
-        if 10 * recent > cfg.readout_period {
-            m.readouts_held += 1;
-            return;
-        }
-        match resonance_frequency(&self.estimator.f(), cfg.ts, self.pole) {
-            Ok((w, p)) if w >= cfg.omega_min && w <= cfg.omega_max => {
-                let step = cfg.omega_rate_limit * cfg.readout_period as f64 * cfg.ts;
-                self.omega_ref += (w - self.omega_ref).clamp(-step, step);
-                self.omega_hat = w;
-                self.pole = p;
-                m.readouts_used += 1;
-            }
-            _ => m.readouts_refused += 1,
-        }
     }
 }

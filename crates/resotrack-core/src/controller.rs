@@ -72,6 +72,34 @@ impl<const N: usize> Controller<N> {
         Ok(k)
     }
 
+    /// The same controller (coefficients and state) with room for `M` states: refused
+    /// if a state beyond `M` is coupled (the controller's order exceeds `M`).
+    pub fn resized<const M: usize>(&self) -> Result<Controller<M>, Error> {
+        let coupled = |i: usize| {
+            self.b[i] != 0.0
+                || self.c[i] != 0.0
+                || self.x[i] != 0.0
+                || (0..N).any(|j| self.a[(i, j)] != 0.0 || self.a[(j, i)] != 0.0)
+        };
+        if (M..N).any(coupled) {
+            return Err(Error::OutOfRange {
+                field: "controller",
+                expected: "of an order the closed loop holds",
+            });
+        }
+        let mut k = Controller::<M>::zero();
+        for i in 0..M.min(N) {
+            for j in 0..M.min(N) {
+                k.a[(i, j)] = self.a[(i, j)];
+            }
+            k.b[i] = self.b[i];
+            k.c[i] = self.c[i];
+            k.x[i] = self.x[i];
+        }
+        k.d = self.d;
+        Ok(k)
+    }
+
     /// From a transfer function num(z)/den(z), coefficients in descending powers
     /// of z (as `scipy.signal.lfilter`'s b and a), realised in the transposed
     /// direct form II that lfilter uses (observer canonical form).

@@ -1,13 +1,20 @@
 //! # resotrack-core
 //!
 //! Resonance-frequency tracking for a MEMS gyroscope's drive mode by recursive
-//! identification (Morelli et al.): the recursive prediction-error estimator of a
-//! third-order output-error model ([`rpe`]), the complex-pole read-out of the
-//! resonance ([`pole`]), the controller's difference equation ([`controller`]),
-//! the adaptive sinusoidal reference ([`reference`](mod@reference)), the excitation ([`rbs`]), and
-//! for simulation the drive-mass plant ([`plant`]), the noise model ([`noise`]) and
-//! the closed loop of Fig. 5 ([`closed_loop`]); [`trig`] holds the small-argument
-//! sine and cosine the reference and the noise use.
+//! identification (Morelli et al.).
+//!
+//! The deployable unit is the [`tracker`]: one call per sample with u(t−1) and
+//! x(t), composed of stages with one job each: the [`prefilter`] L(q) and the
+//! recursive prediction-error estimator of the third-order model ([`rpe`], eqs.
+//! (4)-(7), behind the prefilter in [`estimator`]), the read-out policy
+//! ([`readout`]: the complex-pole read-out of [`pole`], eq. (8), on schedule), the
+//! sensor [`guard`] and the sinusoidal reference ([`reference`](mod@reference), eq. (9)).
+//! The named trackers are defined once in [`presets`].
+//!
+//! Around it, for simulation: the controller's difference equation
+//! ([`controller`]), the excitation ([`rbs`]), the drive-mass plant ([`plant`]),
+//! the noise model ([`noise`]) and the bench of Fig. 5 ([`closed_loop`]); [`trig`]
+//! holds the small-argument sine and cosine the reference and the noise use.
 //!
 //! `no_std`, no heap, fixed-size `nalgebra` matrices, `libm` for the math. Every
 //! public per-sample function refuses non-finite input with a [`Error`] and leaves
@@ -20,12 +27,18 @@
 pub mod closed_loop;
 pub mod controller;
 pub mod error;
+pub mod estimator;
+pub mod guard;
 pub mod noise;
 pub mod plant;
 pub mod pole;
+pub mod prefilter;
+pub mod presets;
 pub mod rbs;
+pub mod readout;
 pub mod reference;
 pub mod rpe;
+pub mod tracker;
 pub mod trig;
 
 pub use error::Error;

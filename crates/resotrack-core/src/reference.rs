@@ -13,6 +13,30 @@ pub enum Ramp {
     RaisedCosine,
 }
 
+/// The reference's coefficients.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReferenceConfig {
+    /// A_x in V (≥ 0; the paper: 0.5).
+    pub amplitude: f64,
+    /// Length of the amplitude ramp from 0, samples (the paper: 4 s).
+    pub ramp_samples: u64,
+    /// Shape of the ramp.
+    pub ramp: Ramp,
+}
+
+impl ReferenceConfig {
+    /// Refuses a negative or non-finite amplitude, naming the field.
+    pub fn validate(&self) -> Result<(), crate::Error> {
+        if !(crate::error::finite("amplitude", self.amplitude)? >= 0.0) {
+            return Err(crate::Error::OutOfRange {
+                field: "amplitude",
+                expected: ">= 0 V",
+            });
+        }
+        Ok(())
+    }
+}
+
 /// The reference generator: amplitude `amplitude` in V reached after `ramp_samples`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Reference {
@@ -46,6 +70,11 @@ impl Reference {
             Ramp::Linear => self.amplitude * s,
             Ramp::RaisedCosine => self.amplitude * 0.5 * (1.0 - libm::cos(PI * s)),
         }
+    }
+
+    /// A reference at rest with the coefficients `cfg`.
+    pub const fn from_config(cfg: &ReferenceConfig) -> Self {
+        Self::new(cfg.amplitude, cfg.ramp_samples, cfg.ramp)
     }
 
     /// Advances the phase by ω·Ts (ω in rad/s, Ts in s) and returns x_ref(t) in V.

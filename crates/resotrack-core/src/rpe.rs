@@ -14,9 +14,11 @@
 //! - the guard: if F(θ̂(t)) is not stable, θ̂(t) = θ̂(t-1).
 //!
 //! Options beyond the paper ([`RpeConfig`]): the Kalman (random-walk) form of the
-//! gain, the equation-error form (x(t-i) measured in the regressor, ψ = φ), a
-//! prefilter on u and x, a Huber clip of ε, bounds on trace(P) and on the step,
-//! stability projection, the a-posteriori regressor. [`RpeConfig::PAPER`] has none.
+//! gain, the regressor form ([`Regressor`]: equation error, x(t-i) measured in the
+//! regressor and ψ = φ, or the a-posteriori output error), a Huber clip of ε
+//! ([`Clip`]), bounds on trace(P) and on the step, stability projection.
+//! [`RpeConfig::PAPER`] has none. A prefilter on u and x is a stage of its own in
+//! front of the recursion ([`crate::estimator`]).
 
 use crate::error::{all_finite, finite, Error};
 use crate::pole::{is_stable, project_stable};
@@ -57,80 +59,90 @@ pub enum Guard {
     },
 }
 
-/// A band-pass (or any) prefilter L(q) applied to u and x before the estimator:
-/// two biquad sections in cascade, each (b0, b1, b2, a1, a2) with a0 = 1.
+/// Which regressor the recursion uses (eqs. (5)-(6) and their variants).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Regressor {
+    /// The paper's output error: x̂(t-i) of the model in the regressor, ψ filtered by 1/F.
+    OutputError,
+    /// Output error with the a-posteriori prediction θ̂(t)ᵀφ(t) fed back into the
+    /// regressor (Ljung's RPE) instead of the a-priori x̂(t) of eq. (5).
+    OutputErrorAPosteriori,
+    /// The equation-error (ARX) form: the regressor holds the measured x(t-i) in place
+    /// of x̂(t-i) and is not filtered by 1/F, so ψ = φ and the criterion is quadratic
+    /// in θ (one minimum, found from any start), at the price of a bias under coloured
+    /// noise that a band-pass prefilter keeps small.
+    EquationError,
+}
+
+/// Huber's ψ on the prediction error: an error beyond `gate`·σ̂ enters the update
+/// clipped to ±`gate`·σ̂. σ̂² is a running mean of the clipped ε², so isolated
+/// outliers barely move it while a lasting change of the plant raises it and is
+/// followed: the direction of every error still reaches θ̂, only its size is bounded.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Prefilter {
-    /// The sections' coefficients (b0, b1, b2, a1, a2).
-    pub sections: [[f64; 5]; 2],
+pub struct Clip {
+    /// The clip in units of σ̂, > 0.
+    pub gate: f64,
+    /// Time constant of σ̂², in samples (≥ 1).
+    pub scale_time: f64,
+    /// Initial σ̂ and its floor, V (> 0): errors below `gate`·`sigma0` are never clipped.
+    pub sigma0: f64,
 }
 
-impl Prefilter {
-    /// The identity filter.
-    pub const IDENTITY: Self = Self {
-        sections: [[1.0, 0.0, 0.0, 0.0, 0.0]; 2],
-    };
-}
-
-/// Tuning of the recursion. [`RpeConfig::PAPER`] is the paper's algorithm and nothing else.
+/// Tuning of the recursion. [`RpeConfig::PAPER`] is the paper's algorithm and nothing
+/// else; every option beyond it is an `Option` or an enum, so a meaningless
+/// combination cannot be written.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RpeConfig {
     /// Gain and covariance update.
     pub gain: Gain,
     /// Initial covariance P(0) = p0·I, p0 > 0 (the paper's R(0) = 0.01 I, so p0 = 100).
     pub p0: f64,
-    /// Upper bound on trace(P): a larger P is scaled down to it (∞: no bound).
-    pub max_trace: f64,
+    /// Upper bound on trace(P): a larger P is scaled down to it (None: no bound, the paper).
+    pub max_trace: Option<f64>,
     /// The stability guard.
     pub guard: Guard,
-    /// Feed the a-posteriori prediction θ̂(t)ᵀφ(t) back into the regressor (Ljung's RPE)
-    /// instead of the a-priori x̂(t) of eq. (5).
-    pub a_posteriori: bool,
-    /// The equation-error (ARX) form instead of the output error: the regressor holds
-    /// the measured x(t-i) in place of x̂(t-i) and is not filtered by 1/F, so ψ = φ and
-    /// the criterion is quadratic in θ (one minimum, found from any start), at the
-    /// price of a bias under coloured noise that a band-pass prefilter keeps small.
-    /// (`a_posteriori` has no effect then: the regressor holds measurements.)
-    pub equation_error: bool,
-    /// Optional prefilter L(q) on u and x.
-    pub prefilter: Option<Prefilter>,
-    /// Outlier clip (Huber's ψ): a prediction error beyond `outlier_gate`·σ̂ enters
-    /// the update clipped to ±`outlier_gate`·σ̂ (∞: off, the paper). σ̂² is a running
-    /// mean of the clipped ε², so isolated outliers barely move it while a lasting
-    /// change of the plant raises it and is followed: the direction of every error
-    /// still reaches θ̂, only its size is bounded.
-    pub outlier_gate: f64,
-    /// Time constant of σ̂², in samples.
-    pub scale_time: f64,
-    /// Initial σ̂ and its floor, V: errors below `outlier_gate`·`sigma0` are never clipped.
-    pub sigma0: f64,
-    /// Largest change of any f coefficient in one update (∞: none); a larger step is scaled down.
-    pub max_step: f64,
+    /// The regressor form (the paper: [`Regressor::OutputError`]).
+    pub regressor: Regressor,
+    /// The Huber clip of ε (None: off, the paper).
+    pub clip: Option<Clip>,
+    /// Largest change of any f coefficient in one update; a larger step is scaled
+    /// down (None: no bound, the paper).
+    pub max_step: Option<f64>,
 }
+
+/// The paper's forgetting factor λ (section III.A).
+pub const PAPER_LAMBDA: f64 = 0.99998;
+/// The paper's initial covariance: R(0) = 0.01 I, so P(0) = 100 I.
+pub const PAPER_P0: f64 = 100.0;
+
+/// σ̂ a fresh estimator starts from when it has no clip (it is only reported then), V.
+pub const SIGMA0_DEFAULT: f64 = 1e-3;
 
 impl RpeConfig {
     /// The paper's tuning: λ = 0.99998, P(0) = 100 I, guard by rejection, nothing else.
-    pub const PAPER: Self = Self::new(0.99998, 100.0);
+    pub const PAPER: Self = Self::new(PAPER_LAMBDA, PAPER_P0);
 
     /// The paper's algorithm with forgetting factor `lambda` and P(0) = `p0`·I.
     pub const fn new(lambda: f64, p0: f64) -> Self {
         Self {
             gain: Gain::Forgetting { lambda },
             p0,
-            max_trace: f64::INFINITY,
+            max_trace: None,
             guard: Guard::Reject,
-            a_posteriori: false,
-            equation_error: false,
-            prefilter: None,
-            outlier_gate: f64::INFINITY,
-            scale_time: 62_500.0,
-            sigma0: 1e-3,
-            max_step: f64::INFINITY,
+            regressor: Regressor::OutputError,
+            clip: None,
+            max_step: None,
         }
     }
 
+    /// True for the equation-error form.
+    #[inline]
+    pub const fn equation_error(&self) -> bool {
+        matches!(self.regressor, Regressor::EquationError)
+    }
+
     /// Refuses λ outside (0, 1], p0 ≤ 0, r ≤ 0, q < 0, ρ outside (0, 1), a
-    /// non-positive trace bound or a non-finite prefilter, naming the field.
+    /// non-positive bound or a bad clip, naming the field.
     pub fn validate(&self) -> Result<(), Error> {
         match self.gain {
             Gain::Forgetting { lambda } => {
@@ -169,11 +181,13 @@ impl RpeConfig {
                 expected: "> 0",
             });
         }
-        if !(self.max_trace > 0.0) || self.max_trace.is_nan() {
-            return Err(Error::OutOfRange {
-                field: "max_trace",
-                expected: "> 0 (or infinite)",
-            });
+        if let Some(m) = self.max_trace {
+            if !(finite("max_trace", m)? > 0.0) {
+                return Err(Error::OutOfRange {
+                    field: "max_trace",
+                    expected: "> 0 (or None)",
+                });
+            }
         }
         if let Guard::Project { rho } = self.guard {
             let r = finite("rho", rho)?;
@@ -184,34 +198,33 @@ impl RpeConfig {
                 });
             }
         }
-        if let Some(pf) = &self.prefilter {
-            for s in &pf.sections {
-                all_finite("prefilter", s)?;
+        if let Some(c) = self.clip {
+            if !(finite("outlier_gate", c.gate)? > 0.0) {
+                return Err(Error::OutOfRange {
+                    field: "outlier_gate",
+                    expected: "> 0 (or None)",
+                });
+            }
+            if !(finite("scale_time", c.scale_time)? >= 1.0) {
+                return Err(Error::OutOfRange {
+                    field: "scale_time",
+                    expected: ">= 1 sample",
+                });
+            }
+            if !(finite("sigma0", c.sigma0)? > 0.0) {
+                return Err(Error::OutOfRange {
+                    field: "sigma0",
+                    expected: "> 0 V",
+                });
             }
         }
-        if !(self.outlier_gate > 0.0) || self.outlier_gate.is_nan() {
-            return Err(Error::OutOfRange {
-                field: "outlier_gate",
-                expected: "> 0 (or infinite)",
-            });
-        }
-        if !(finite("scale_time", self.scale_time)? >= 1.0) {
-            return Err(Error::OutOfRange {
-                field: "scale_time",
-                expected: ">= 1 sample",
-            });
-        }
-        if !(finite("sigma0", self.sigma0)? > 0.0) {
-            return Err(Error::OutOfRange {
-                field: "sigma0",
-                expected: "> 0 V",
-            });
-        }
-        if !(self.max_step > 0.0) || self.max_step.is_nan() {
-            return Err(Error::OutOfRange {
-                field: "max_step",
-                expected: "> 0 (or infinite)",
-            });
+        if let Some(m) = self.max_step {
+            if !(finite("max_step", m)? > 0.0) {
+                return Err(Error::OutOfRange {
+                    field: "max_step",
+                    expected: "> 0 (or None)",
+                });
+            }
         }
         Ok(())
     }
@@ -235,21 +248,6 @@ struct History {
     xf: [f64; 3],
 }
 
-/// States of the prefilter's two sections, for u and for x.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct PrefilterState {
-    u: [[f64; 2]; 2],
-    x: [[f64; 2]; 2],
-}
-
-#[inline]
-fn biquad(c: &[f64; 5], z: &mut [f64; 2], v: f64) -> f64 {
-    let y = c[0] * v + z[0];
-    z[0] = c[1] * v - c[3] * y + z[1];
-    z[1] = c[2] * v - c[4] * y;
-    y
-}
-
 /// The OE version of RPE, exactly as eqs. (4)-(7) of the paper with [`RpeConfig::PAPER`].
 ///
 /// ```
@@ -267,13 +265,27 @@ pub struct RpeOe<const N: usize> {
     theta: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
     hist: History,
-    pre: PrefilterState,
     terms: GainTerms,
     last_error: f64,
-    rejected: u64,
     sigma2: f64,
-    gated: u64,
-    clipped: u64,
+    counts: Counts,
+}
+
+/// What happened to the samples an estimator was given, one counter per event.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counts {
+    /// Samples run without learning (known corrupt: [`RpeOe::step_hold`], the sensor guard).
+    pub held: u64,
+    /// Prediction errors that entered the update clipped by the Huber clip.
+    pub clipped: u64,
+    /// Updates the stability guard rejected (or projected): F(θ̂(t)) was not stable.
+    pub unstable: u64,
+    /// Updates refused because the gain's denominator, θ̂ or P would not be finite
+    /// (θ̂(t-1) and P(t-1) kept).
+    pub degenerate: u64,
+    /// Samples refused whole because the prediction or a filter would overflow
+    /// (skipped by the block runner and the tracker; [`RpeOe::step`] returns an error).
+    pub refused: u64,
 }
 
 /// The gain update P(t) = (P − Pψψᵀ P / (c + ψᵀPψ))·scale + diag(q), precomputed
@@ -331,13 +343,16 @@ impl<const N: usize> RpeOe<N> {
             theta: theta0,
             p: SMatrix::identity() * cfg.p0,
             hist: History::default(),
-            pre: PrefilterState::default(),
             terms: GainTerms::of(cfg.gain),
             last_error: 0.0,
-            rejected: 0,
-            sigma2: cfg.sigma0 * cfg.sigma0,
-            gated: 0,
-            clipped: 0,
+            sigma2: {
+                let s0 = match cfg.clip {
+                    Some(c) => c.sigma0,
+                    None => SIGMA0_DEFAULT,
+                };
+                s0 * s0
+            },
+            counts: Counts::default(),
         })
     }
 
@@ -361,21 +376,14 @@ impl<const N: usize> RpeOe<N> {
     pub fn covariance(&self) -> &SMatrix<f64, N, N> {
         &self.p
     }
-    /// The last prediction error ε(t) = x(t) − x̂(t), in V (of the prefiltered x if a prefilter is set).
+    /// The last prediction error ε(t) = x(t) − x̂(t), in V (of the data the estimator was
+    /// given: prefiltered if it sits behind a prefilter).
     pub fn last_error(&self) -> f64 {
         self.last_error
     }
-    /// How many updates the stability guard (or a non-finite result) has rejected or projected.
-    pub fn rejected(&self) -> u64 {
-        self.rejected
-    }
-    /// How many samples were kept out of the update (known corrupt: [`RpeOe::step_hold`]).
-    pub fn gated(&self) -> u64 {
-        self.gated
-    }
-    /// How many prediction errors entered the update clipped by the outlier clip.
-    pub fn clipped(&self) -> u64 {
-        self.clipped
+    /// What happened to the samples so far.
+    pub fn counts(&self) -> &Counts {
+        &self.counts
     }
     /// The running scale σ̂ of the prediction error used by the outlier clip, V.
     pub fn error_scale(&self) -> f64 {
@@ -383,7 +391,7 @@ impl<const N: usize> RpeOe<N> {
     }
 
     /// Re-initialises P = p0·I and the filter states of (5) (x̂ = 0, ψ = 0); θ̂ as
-    /// `theta` says. The prefilter, a data path outside the recursion, keeps running.
+    /// `theta` says. (A prefilter in front, a data path outside the recursion, keeps running.)
     pub fn reset(&mut self, theta: ResetTheta) {
         self.p = SMatrix::identity() * self.cfg.p0;
         self.hist = History::default();
@@ -419,7 +427,7 @@ impl<const N: usize> RpeOe<N> {
     ///
     /// Every input is checked before the first step (equal lengths, all finite), so a
     /// refused block changes nothing. A sample that would overflow the prediction is
-    /// skipped (state unchanged, counted in [`RpeOe::rejected`]), as [`RpeOe::step`]
+    /// skipped (state unchanged, counted in [`Counts::refused`]), as [`RpeOe::step`]
     /// refuses it.
     ///
     /// ```
@@ -463,7 +471,7 @@ impl<const N: usize> RpeOe<N> {
     /// Counts a sample refused by [`Self::step_inner`] and skipped by its caller.
     #[cold]
     pub(crate) fn skipped(&mut self) {
-        self.rejected += 1;
+        self.counts.refused += 1;
     }
 
     /// Runs the predictor and the filters on one sample without updating θ̂ or P
@@ -481,23 +489,6 @@ impl<const N: usize> RpeOe<N> {
     /// with the state unchanged (a caller that skips it counts it: [`Self::skipped`]).
     #[inline]
     pub(crate) fn step_inner(&mut self, u_prev: f64, x: f64, learn: bool) -> Option<f64> {
-        let (u_prev, x) = match &self.cfg.prefilter {
-            None => (u_prev, x),
-            Some(pf) => {
-                let mut pre = self.pre;
-                let mut uf = u_prev;
-                let mut xf = x;
-                for (k, c) in pf.sections.iter().enumerate() {
-                    uf = biquad(c, &mut pre.u[k], uf);
-                    xf = biquad(c, &mut pre.x[k], xf);
-                }
-                if !(uf.is_finite() && xf.is_finite()) {
-                    return None;
-                }
-                self.pre = pre;
-                (uf, xf)
-            }
-        };
         let th = self.theta;
         let (f1, f2, f3) = (th[N - 3], th[N - 2], th[N - 1]);
         let h = self.hist;
@@ -513,7 +504,7 @@ impl<const N: usize> RpeOe<N> {
         let uf = [uf0, h.uf[0], h.uf[1]];
         let xf = [xf0, h.xf[0], h.xf[1]];
         let mut psi = [0.0; N];
-        if self.cfg.equation_error {
+        if self.cfg.equation_error() {
             // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured x
             // (the 1/F filters above run on, unused).
             for i in 0..Self::NB {
@@ -538,14 +529,14 @@ impl<const N: usize> RpeOe<N> {
         }
 
         if !learn {
-            self.gated += 1;
-        } else if self.cfg.outlier_gate.is_finite() {
-            let s2 = self.sigma2.max(self.cfg.sigma0 * self.cfg.sigma0);
-            let lim2 = self.cfg.outlier_gate * self.cfg.outlier_gate * s2;
-            let a = 1.0 / self.cfg.scale_time;
+            self.counts.held += 1;
+        } else if let Some(clip) = self.cfg.clip {
+            let s2 = self.sigma2.max(clip.sigma0 * clip.sigma0);
+            let lim2 = clip.gate * clip.gate * s2;
+            let a = 1.0 / clip.scale_time;
             let e2 = eps * eps;
             let (e_in, s_new) = if e2 > lim2 {
-                self.clipped += 1;
+                self.counts.clipped += 1;
                 (
                     libm::copysign(libm::sqrt(lim2), eps),
                     self.sigma2 + a * (lim2 - self.sigma2),
@@ -561,9 +552,9 @@ impl<const N: usize> RpeOe<N> {
             self.update(&psi, eps);
         }
         // The value fed back into the regressor: x̂(t), or θ̂(t)ᵀφ(t) a posteriori.
-        let fed = if self.cfg.equation_error {
+        let fed = if self.cfg.regressor == Regressor::EquationError {
             x
-        } else if self.cfg.a_posteriori {
+        } else if self.cfg.regressor == Regressor::OutputErrorAPosteriori {
             let t = &self.theta;
             let mut v = -t[N - 3] * h.xhat[0] - t[N - 2] * h.xhat[1] - t[N - 1] * h.xhat[2];
             for i in 0..Self::NB {
@@ -605,18 +596,18 @@ impl<const N: usize> RpeOe<N> {
             denom += psi[i] * pp[i];
         }
         if !((denom > 0.0) & (denom < f64::INFINITY) & (eps.abs() < f64::INFINITY)) {
-            self.rejected += 1;
+            self.counts.degenerate += 1;
             return;
         }
         let inv = 1.0 / denom;
         let mut step = inv * eps;
-        if self.cfg.max_step.is_finite() {
+        if let Some(max_step) = self.cfg.max_step {
             let mut big = 0.0f64;
             for i in Self::NB..N {
                 big = big.max((pp[i] * step).abs());
             }
-            if big > self.cfg.max_step {
-                step *= self.cfg.max_step / big;
+            if big > max_step {
+                step *= max_step / big;
             }
         }
         let mut theta = self.theta;
@@ -643,7 +634,7 @@ impl<const N: usize> RpeOe<N> {
         }
         let ok = sum.abs() < f64::INFINITY;
         if !ok {
-            self.rejected += 1;
+            self.counts.degenerate += 1;
             return;
         }
         // In place: each entry depends only on its own old value. Upper triangle
@@ -657,9 +648,11 @@ impl<const N: usize> RpeOe<N> {
             }
             p[j][j] = diag[j];
         }
-        if trace > self.cfg.max_trace {
-            // The trace bound: scale the whole P down (rare, so out of the common path).
-            self.p *= self.cfg.max_trace / trace;
+        if let Some(max_trace) = self.cfg.max_trace {
+            if trace > max_trace {
+                // The trace bound: scale the whole P down.
+                self.p *= max_trace / trace;
+            }
         }
         let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
         if is_stable(&f) {
@@ -674,7 +667,7 @@ impl<const N: usize> RpeOe<N> {
     #[cold]
     #[inline(never)]
     fn unstable(&mut self, mut theta: SVector<f64, N>) {
-        self.rejected += 1;
+        self.counts.unstable += 1;
         if let Guard::Project { rho } = self.cfg.guard {
             let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
             if let Ok(fp) = project_stable(&f, rho) {

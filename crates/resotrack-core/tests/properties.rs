@@ -1,18 +1,39 @@
 //! Property tests of the core's facts: bad input never panics and changes nothing,
 //! P stays symmetric, the pole solver finds the pole it was built from, the
 //! controller realises its transfer function.
+//!
+//! Deterministic: every proptest runs from a fixed seed (and the committed
+//! regressions), so CI cannot pass or fail by chance. `PROPTEST_EXPLORE=1 cargo
+//! test` explores from a random seed instead, for local runs.
 
 use nalgebra::Complex;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 use resotrack_core::controller::Controller;
+use resotrack_core::estimator::Estimator;
 use resotrack_core::pole::{
     closed_form_pole, complex_pole, is_stable, resonance_frequency, unit_pole,
 };
-use resotrack_core::rpe::{Guard, RpeConfig, RpeOe};
+use resotrack_core::presets;
+use resotrack_core::rpe::{Guard, Regressor, RpeConfig, RpeOe};
+use resotrack_core::tracker::Tracker;
 
-/// The benches' settings of the default and robust-oe estimators.
+/// The bench's closed loop and trackers, built from the core's presets.
 #[path = "../../../benches/fixture.rs"]
 mod fixture;
+
+/// `cases` cases from a fixed seed (random with PROPTEST_EXPLORE set).
+fn config(cases: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases,
+        rng_seed: if std::env::var_os("PROPTEST_EXPLORE").is_some() {
+            RngSeed::Random
+        } else {
+            RngSeed::Fixed(0x7e50_7ac4)
+        },
+        ..ProptestConfig::default()
+    }
+}
 
 fn cubic(r: f64, ang: f64, p: f64) -> [f64; 3] {
     let a1 = -2.0 * r * ang.cos();
@@ -21,7 +42,7 @@ fn cubic(r: f64, ang: f64, p: f64) -> [f64; 3] {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(config(256))]
 
     #[test]
     fn pole_solver_recovers_the_pole(r in 0.3f64..0.99999, ang in 0.05f64..3.0, p in -0.95f64..0.95,
@@ -74,37 +95,59 @@ proptest! {
                                             prop_oneof![Just(f64::INFINITY), Just(1e300), -1e3f64..1e3,
                                                         prop::num::f64::ANY]), 0..300),
             hold in any::<bool>()) {
-        // The paper, the default robust estimator (equation error, Kalman, clip, band-pass),
+        // The paper, the default robust stage (equation error, Kalman, clip, band-pass),
         // its output-error twin, and everything else switched on.
-        let robust = fixture::robust_config();
+        let robust = fixture::tracker(&presets::ROBUST);
+        let oe = fixture::tracker(&presets::ROBUST_OE);
         let cfgs = [
-            RpeConfig::PAPER,
-            robust,
-            fixture::robust_oe_config(),
-            RpeConfig { max_trace: 1e-3, guard: Guard::Project { rho: 0.999 }, a_posteriori: true, max_step: 1e-4,
-                        ..robust },
+            (RpeConfig::PAPER, None),
+            (robust.estimator, robust.prefilter),
+            (oe.estimator, oe.prefilter),
+            (RpeConfig { max_trace: Some(1e-3), guard: Guard::Project { rho: 0.999 },
+                         regressor: Regressor::OutputErrorAPosteriori, max_step: Some(1e-4),
+                         ..robust.estimator }, robust.prefilter),
         ];
-        let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
-        let mut e = RpeOe::<6>::new(theta0, cfgs[cfg_i]).unwrap();
+        let (rpe, pf) = cfgs[cfg_i];
+        let mut e = Estimator::<6>::new(fixture::THETA0, rpe, pf).unwrap();
         let (u, x): (Vec<f64>, Vec<f64>) = block.iter().copied().unzip();
         // A block with any non-finite value is refused whole, and changes nothing.
         let before = e.clone();
         let mut seen = 0;
-        match e.run(0.0, &u, &x, |_| seen += 1) {
+        match e.run(0.0, &u, &x, 1, |_| seen += 1) {
             Ok(()) => prop_assert!(u.iter().chain(&x).all(|v| v.is_finite()) && seen == u.len()),
             Err(_) => prop_assert!(seen == 0 && e == before),
         }
         // Sample by sample: every finite sample is taken, and nothing non-finite is ever stored.
         for (&a, &b) in u.iter().zip(&x) {
             let before = e.clone();
-            let r = if hold { e.step_hold(a, b) } else { e.step(a, b) };
-            match r {
+            match e.step(a, b, !hold) {
                 Ok(_) => prop_assert!(a.is_finite() && b.is_finite()),
                 Err(_) => prop_assert_eq!(&e, &before),
             }
-            prop_assert!(e.theta().iter().all(|v| v.is_finite()));
-            prop_assert!(e.covariance().iter().all(|v| v.is_finite()));
-            prop_assert!(e.error_scale().is_finite());
+            let r = e.rpe();
+            prop_assert!(r.theta().iter().all(|v| v.is_finite()));
+            prop_assert!(r.covariance().iter().all(|v| v.is_finite()));
+            prop_assert!(r.error_scale().is_finite());
+        }
+    }
+
+    /// The whole tracker (every preset): a refused sample changes nothing at all,
+    /// and an accepted one stores nothing non-finite.
+    #[test]
+    fn tracker_refuses_without_change(preset_i in 0usize..presets::PRESETS.len(),
+            block in prop::collection::vec((prop_oneof![Just(f64::NAN), Just(1e300), Just(-1e300), -1e3f64..1e3,
+                                                        prop::num::f64::ANY],
+                                            prop_oneof![Just(f64::INFINITY), Just(1e308), -1e3f64..1e3,
+                                                        prop::num::f64::ANY]), 0..200)) {
+        let mut tr = Tracker::new(fixture::tracker(&presets::PRESETS[preset_i].1)).unwrap();
+        for &(u, x) in &block {
+            let before = tr.clone();
+            match tr.step(u, x) {
+                Ok(o) => prop_assert!(o.x_ref.is_finite() && o.omega.is_finite()),
+                Err(_) => prop_assert_eq!(&tr, &before),
+            }
+            prop_assert!(tr.estimator().rpe().theta().iter().all(|v| v.is_finite()));
+            prop_assert!(tr.omega_ref().is_finite());
         }
     }
 
@@ -163,8 +206,10 @@ mod loop_props {
     use resotrack_core::controller::Controller;
     use resotrack_core::noise::NoiseConfig;
     use resotrack_core::plant::PlantParams;
-    use resotrack_core::reference::Ramp;
-    use resotrack_core::rpe::{ResetTheta, RpeConfig};
+    use resotrack_core::presets;
+    use resotrack_core::reference::{Ramp, ReferenceConfig};
+    use resotrack_core::rpe::RpeConfig;
+    use resotrack_core::tracker::{TrackerConfig, TrackerSettings};
 
     const THETA0: [f64; 6] = [
         -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
@@ -182,7 +227,7 @@ mod loop_props {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
+        #![proptest_config(super::config(64))]
 
         /// Whatever the settings and inputs, building and running the loop never panics:
         /// bad values come back as errors, and the loop's outputs stay finite or are refused.
@@ -191,23 +236,58 @@ mod loop_props {
                                     wr in any_f64(), lambda in any_f64(), p0 in any_f64(), bits in 0u32..32,
                                     mode in 0u8..3, n in 0usize..700) {
             let cfg = LoopConfig {
-                ts, amplitude: amp, ramp_samples: 100, ramp: Ramp::Linear, rbs_amplitude: 0.02, u_limit: ulim,
+                ts, rbs_amplitude: 0.02, u_limit: ulim,
                 mode: [RefMode::Fixed, RefMode::Oracle, RefMode::Adaptive][mode as usize],
-                omega_nominal: 72788.7, reset_period: 300, reset_theta: ResetTheta::Keep, readout_period: 100,
-                omega_min: wmin, omega_max: 72900.0, omega_rate_limit: 1.0, sensor_fault_threshold: 0.25, sensor_max_hold: 937_500,
-                peaks_from: 0, omega_err_from: 0,
+                omega_nominal: 72788.7, peaks_from: 0, omega_err_from: 0,
             };
+            let settings = TrackerSettings {
+                estimator: RpeConfig::new(lambda, p0),
+                readout_period_s: 100.0 * 1.6e-5,
+                interval: Some((wmin, 72900.0)),
+                sensor_guard: Some((0.25, Some(15.0))),
+                ..presets::ROBUST
+            };
+            let reference = ReferenceConfig { amplitude: amp, ramp_samples: 100, ramp: Ramp::Linear };
+            let tracker = TrackerConfig::from_settings(&settings, ts, THETA0, 72788.7, reference);
             let noise = NoiseConfig { lp_b: [1e-6, 2e-6, 1e-6], lp_a: [-1.99, 0.99], lp_gain: 0.1, floor_rms: 1e-4, warmup: 10 };
             let k = Controller::<4>::from_tf(&[0.2, -0.1], &[1.0, -0.3]).unwrap();
-            if let Ok(mut lp) = ClosedLoop::new(cfg, PlantParams::PAPER, k, &noise, THETA0, RpeConfig::new(lambda, p0), 3) {
+            if let Ok(mut lp) = tracker.and_then(|t| ClosedLoop::new(cfg, PlantParams::PAPER, k, &noise, t, 3)) {
                 let before = lp.samples();
                 match lp.run_block(n, wr, Faults::from_bits(bits), None) {
                     Ok(_) => prop_assert_eq!(lp.samples(), before + n as u64),
                     Err(_) => prop_assert_eq!(lp.samples(), before),
                 }
-                prop_assert!(lp.estimator().theta().iter().all(|v| v.is_finite()));
-                prop_assert!(lp.estimator().covariance().iter().all(|v| v.is_finite()));
+                let est = lp.tracker().estimator().rpe();
+                prop_assert!(est.theta().iter().all(|v| v.is_finite()));
+                prop_assert!(est.covariance().iter().all(|v| v.is_finite()));
             }
         }
     }
+}
+
+/// The bug of issue #10, kept as a regression: with a prefilter, a sample refused
+/// for overflow used to store the prefilter's new state, so a refused sample
+/// changed the estimator (after reset() the next prediction differed from a twin's).
+#[test]
+fn refused_sample_leaves_the_prefilter_as_it_was() {
+    use resotrack_core::prefilter::{Biquad, Cascade};
+    let pf = Cascade {
+        sections: [
+            Biquad::from_array([0.5, 0.5, 0.0, 0.0, 0.0]),
+            Biquad::from_array([1.0, 0.0, 0.0, 0.0, 0.0]),
+        ],
+    };
+    let mut e = Estimator::<6>::new(fixture::THETA0, RpeConfig::PAPER, Some(pf)).unwrap();
+    let twin_before = {
+        let _ = e.step(1e308, 0.0, true);
+        let _ = e.step(1e308, 0.0, true);
+        e.clone()
+    };
+    // The issue's reproduction: this sample overflows the 1/F filters and is refused.
+    assert!(e.step(0.0, 0.0, true).is_err());
+    assert_eq!(e, twin_before, "a refused sample changed the estimator");
+    let mut twin = twin_before.clone();
+    e.reset(resotrack_core::rpe::ResetTheta::Keep);
+    twin.reset(resotrack_core::rpe::ResetTheta::Keep);
+    assert_eq!(e.step(0.1, 0.2, true), twin.step(0.1, 0.2, true));
 }

@@ -2,25 +2,28 @@
 //! validates; all the arithmetic is in the core. Errors become `ValueError`s
 //! that name the field, and a refused call leaves every object as it was.
 
+mod settings;
+
 use nalgebra::Complex;
 use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLike1, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use resotrack_core::closed_loop::{ClosedLoop as CoreLoop, Faults, LoopConfig, RefMode, Traces};
+use resotrack_core::closed_loop::{ClosedLoop as CoreLoop, Faults, LoopConfig, Traces, BENCH};
 use resotrack_core::controller::Controller as CoreController;
-use resotrack_core::noise::{Noise, NoiseConfig};
-use resotrack_core::plant::{zoh as core_zoh, PlantParams};
+use resotrack_core::estimator::{Estimator, Prefilter};
+use resotrack_core::noise::Noise;
+use resotrack_core::plant::zoh as core_zoh;
 use resotrack_core::pole;
+use resotrack_core::prefilter::{butter_bandpass as core_butter_bandpass, Biquad};
+use resotrack_core::presets;
 use resotrack_core::rbs::Rbs as CoreRbs;
-use resotrack_core::reference::Ramp;
-use resotrack_core::rpe::{Gain, Guard, Prefilter, ResetTheta, RpeConfig, RpeOe as CoreRpe};
-use resotrack_core::Error;
+use resotrack_core::readout::ReadoutEvent;
+use resotrack_core::reference::ReferenceConfig;
+use resotrack_core::rpe::{Gain, ResetTheta, PAPER_LAMBDA, PAPER_P0};
+use resotrack_core::tracker::{Tracker as CoreTracker, TrackerConfig, N_THETA};
+use settings::{err, RpeKnobs};
 use std::borrow::Cow;
-
-fn err(e: Error) -> PyErr {
-    PyValueError::new_err(e.to_string())
-}
 
 /// `obj` as a 1-D float64 array: any array-like NumPy can cast to float64 (lists,
 /// integer arrays) is accepted; anything else is a ValueError naming `name`.
@@ -51,32 +54,6 @@ fn check_finite(name: &str, xs: &[f64]) -> PyResult<()> {
     }
 }
 
-/// The gain update named by `method`.
-fn parse_gain(method: &str, lambda: f64, r: f64, q_b: f64, q_f: f64) -> PyResult<Gain> {
-    Ok(match method {
-        "forgetting" => Gain::Forgetting { lambda },
-        "kalman" => Gain::Kalman { r, q_b, q_f },
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "method: must be 'forgetting' or 'kalman', got {other:?}"
-            )))
-        }
-    })
-}
-
-/// The stability guard named by `guard`.
-fn parse_guard(guard: &str, rho: f64) -> PyResult<Guard> {
-    Ok(match guard {
-        "reject" => Guard::Reject,
-        "project" => Guard::Project { rho },
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "guard: must be 'reject' or 'project', got {other:?}"
-            )))
-        }
-    })
-}
-
 /// One or two biquad sections (b0, b1, b2, a1, a2), or none.
 fn parse_prefilter(prefilter: Option<Vec<Vec<f64>>>) -> PyResult<Option<Prefilter>> {
     let Some(secs) = prefilter else {
@@ -90,21 +67,22 @@ fn parse_prefilter(prefilter: Option<Vec<Vec<f64>>>) -> PyResult<Option<Prefilte
     }
     let mut pf = Prefilter::IDENTITY;
     for (k, sec) in secs.iter().enumerate() {
-        if sec.len() != 5 {
-            return Err(PyValueError::new_err(format!(
+        let c: [f64; 5] = sec.as_slice().try_into().map_err(|_| {
+            PyValueError::new_err(format!(
                 "prefilter: section {k} must have 5 coefficients (b0, b1, b2, a1, a2), got {}",
                 sec.len()
-            )));
-        }
-        pf.sections[k].copy_from_slice(sec);
+            ))
+        })?;
+        pf.sections[k] = Biquad::from_array(c);
     }
+    pf.validate("prefilter").map_err(err)?;
     Ok(Some(pf))
 }
 
 #[derive(Clone)]
 enum Rpe {
-    Nb3(CoreRpe<6>),
-    Nb2(CoreRpe<5>),
+    Nb3(Estimator<6>),
+    Nb2(Estimator<5>),
 }
 
 macro_rules! rpe_dispatch {
@@ -145,10 +123,11 @@ struct RpeOe {
 #[pymethods]
 impl RpeOe {
     #[new]
-    #[pyo3(signature = (theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *,
-        method="forgetting", noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None,
-        guard="reject", rho=0.999999, a_posteriori=false, prefilter=None, outlier_gate=None,
-        scale_time=62500.0, sigma0=1e-3, max_step=None, equation_error=false))]
+    #[pyo3(signature = (theta0, forgetting_factor=PAPER_LAMBDA, initial_covariance=PAPER_P0, nb=3, *,
+        method="forgetting", noise_variance=presets::DEFAULT_NOISE_VARIANCE, drift_b=0.0, drift_f=0.0,
+        max_trace=None, guard="reject", rho=presets::DEFAULT_RHO, a_posteriori=false, prefilter=None,
+        outlier_gate=None, scale_time=presets::DEFAULT_SCALE_TIME, sigma0=presets::DEFAULT_SIGMA0,
+        max_step=None, equation_error=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         theta0: Vec<f64>,
@@ -170,20 +149,25 @@ impl RpeOe {
         max_step: Option<f64>,
         equation_error: bool,
     ) -> PyResult<Self> {
-        let cfg = RpeConfig {
-            gain: parse_gain(method, forgetting_factor, noise_variance, drift_b, drift_f)?,
-            p0: initial_covariance,
-            max_trace: max_trace.unwrap_or(f64::INFINITY),
-            guard: parse_guard(guard, rho)?,
+        let cfg = RpeKnobs {
+            method,
+            forgetting_factor,
+            initial_covariance,
+            noise_variance,
+            drift_b,
+            drift_f,
+            max_trace,
+            guard,
+            rho,
             a_posteriori,
-            prefilter: parse_prefilter(prefilter)?,
-            outlier_gate: outlier_gate.unwrap_or(f64::INFINITY),
+            equation_error,
+            outlier_gate,
             scale_time,
             sigma0,
-            max_step: max_step.unwrap_or(f64::INFINITY),
-            equation_error,
-        };
-        cfg.validate().map_err(err)?;
+            max_step,
+        }
+        .config()?;
+        let pf = parse_prefilter(prefilter)?;
         let n = nb + 3;
         if nb != 2 && nb != 3 {
             return Err(PyValueError::new_err(format!(
@@ -197,9 +181,9 @@ impl RpeOe {
             )));
         }
         let inner = if nb == 3 {
-            Rpe::Nb3(CoreRpe::new(theta0.try_into().unwrap(), cfg).map_err(err)?)
+            Rpe::Nb3(Estimator::new(theta0.try_into().unwrap(), cfg, pf).map_err(err)?)
         } else {
-            Rpe::Nb2(CoreRpe::new(theta0.try_into().unwrap(), cfg).map_err(err)?)
+            Rpe::Nb2(Estimator::new(theta0.try_into().unwrap(), cfg, pf).map_err(err)?)
         };
         Ok(Self { inner })
     }
@@ -207,14 +191,14 @@ impl RpeOe {
     /// θ̂(t) as a new float64 array of length nb + 3.
     #[getter]
     fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let v: Vec<f64> = rpe_dispatch!(&self.inner, e => e.theta().iter().copied().collect());
+        let v: Vec<f64> = rpe_dispatch!(&self.inner, e => e.rpe().theta().iter().copied().collect());
         PyArray1::from_vec(py, v)
     }
 
     /// θ̂(0), the initial estimate.
     #[getter]
     fn theta0<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let v: Vec<f64> = rpe_dispatch!(&self.inner, e => e.theta0().iter().copied().collect());
+        let v: Vec<f64> = rpe_dispatch!(&self.inner, e => e.rpe().theta0().iter().copied().collect());
         PyArray1::from_vec(py, v)
     }
 
@@ -222,7 +206,7 @@ impl RpeOe {
     #[getter]
     fn covariance<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (n, v): (usize, Vec<f64>) = rpe_dispatch!(&self.inner, e => {
-            let p = e.covariance();
+            let p = e.rpe().covariance();
             (p.nrows(), p.transpose().iter().copied().collect())
         });
         PyArray1::from_vec(py, v).reshape([n, n])
@@ -231,13 +215,13 @@ impl RpeOe {
     /// Number of model parameters n = nb + 3.
     #[getter]
     fn n(&self) -> usize {
-        rpe_dispatch!(&self.inner, e => e.theta().len())
+        rpe_dispatch!(&self.inner, e => e.rpe().theta().len())
     }
 
     /// The forgetting factor λ (None for the Kalman form).
     #[getter]
     fn forgetting_factor(&self) -> Option<f64> {
-        match rpe_dispatch!(&self.inner, e => e.config().gain) {
+        match rpe_dispatch!(&self.inner, e => e.rpe().config().gain) {
             Gain::Forgetting { lambda } => Some(lambda),
             Gain::Kalman { .. } => None,
         }
@@ -246,52 +230,79 @@ impl RpeOe {
     /// The initial covariance p0.
     #[getter]
     fn initial_covariance(&self) -> f64 {
-        rpe_dispatch!(&self.inner, e => e.config().p0)
+        rpe_dispatch!(&self.inner, e => e.rpe().config().p0)
     }
 
-    /// Samples kept out of the update so far (step_hold: known corrupt).
+    /// Samples run without learning so far (step_hold, the sensor guard).
+    #[getter]
+    fn held(&self) -> u64 {
+        rpe_dispatch!(&self.inner, e => e.counts().held)
+    }
+
+    /// The same as `held` (its former name).
     #[getter]
     fn gated(&self) -> u64 {
-        rpe_dispatch!(&self.inner, e => e.gated())
+        self.held()
     }
 
-    /// Prediction errors clipped by the outlier clip so far.
+    /// Prediction errors that entered the update clipped by the Huber clip so far.
     #[getter]
     fn clipped(&self) -> u64 {
-        rpe_dispatch!(&self.inner, e => e.clipped())
+        rpe_dispatch!(&self.inner, e => e.counts().clipped)
     }
 
-    /// Updates rejected by the stability guard so far.
+    /// Updates the stability guard rejected (or projected) so far.
+    #[getter]
+    fn unstable(&self) -> u64 {
+        rpe_dispatch!(&self.inner, e => e.counts().unstable)
+    }
+
+    /// Updates refused because the gain, θ̂ or P would not be finite, so far.
+    #[getter]
+    fn degenerate(&self) -> u64 {
+        rpe_dispatch!(&self.inner, e => e.counts().degenerate)
+    }
+
+    /// Samples skipped by run() because they would overflow, so far.
+    #[getter]
+    fn refused(&self) -> u64 {
+        rpe_dispatch!(&self.inner, e => e.counts().refused)
+    }
+
+    /// unstable + degenerate + refused: every update that did not happen as computed.
     #[getter]
     fn rejected(&self) -> u64 {
-        rpe_dispatch!(&self.inner, e => e.rejected())
+        rpe_dispatch!(&self.inner, e => { let c = e.counts(); c.unstable + c.degenerate + c.refused })
     }
 
-    /// The last prediction error ε(t) = x(t) − x̂(t), V.
+    /// The last prediction error ε(t) = x(t) − x̂(t), V (of the prefiltered data).
     #[getter]
     fn last_error(&self) -> f64 {
-        rpe_dispatch!(&self.inner, e => e.last_error())
+        rpe_dispatch!(&self.inner, e => e.rpe().last_error())
     }
 
     /// One sample without learning: the predictor and filters run, θ̂ and P stay
     /// (for a sample known to be corrupt). Returns x̂(t) (V).
     fn step_hold(&mut self, u_prev: f64, x: f64) -> PyResult<f64> {
-        rpe_dispatch!(&mut self.inner, e => e.step_hold(u_prev, x)).map_err(err)
+        rpe_dispatch!(&mut self.inner, e => e.step(u_prev, x, false)).map_err(err)
     }
 
     /// One sample: u_prev = u(t−1) (V), x = x(t) (V). Returns x̂(t) (V).
     fn step(&mut self, u_prev: f64, x: f64) -> PyResult<f64> {
-        rpe_dispatch!(&mut self.inner, e => e.step(u_prev, x)).map_err(err)
+        rpe_dispatch!(&mut self.inner, e => e.step(u_prev, x, true)).map_err(err)
     }
 
     /// Runs t = 0..N−1: step t uses u[t−1] (u[−1] = 0) and x[t]. Returns θ̂ after
-    /// each step as an (N, n) array. All inputs are checked before any step, so a
-    /// refused call changes nothing. The GIL is released while it runs.
+    /// steps every−1, 2·every−1, … as an (N // every, n) array (every=1: after each
+    /// step). All inputs are checked before any step, so a refused call changes
+    /// nothing. The GIL is released while it runs.
+    #[pyo3(signature = (u, x, every=1))]
     fn run<'py>(
         &mut self,
         py: Python<'py>,
         u: &Bound<'py, PyAny>,
         x: &Bound<'py, PyAny>,
+        every: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (u, x) = (floats("u", u)?, floats("x", x)?);
         let (us, xs) = (values(&u), values(&x));
@@ -302,20 +313,25 @@ impl RpeOe {
                 xs.len()
             )));
         }
+        if every == 0 {
+            return Err(PyValueError::new_err("every: must be >= 1 sample"));
+        }
         check_finite("u", &us)?;
         check_finite("x", &xs)?;
         let n = self.n();
+        let rows = xs.len() / every;
         // Filled as it runs (no zeroing pass over a fresh allocation).
-        let mut out = Vec::with_capacity(xs.len() * n);
+        let mut out = Vec::with_capacity(rows * n);
         let inner = &mut self.inner;
         py.detach(
-            || rpe_dispatch!(inner, e => e.run(0.0, &us, &xs, |th| out.extend_from_slice(th))),
+            || rpe_dispatch!(inner, e => e.run(0.0, &us, &xs, every, |th| out.extend_from_slice(th))),
         )
         .map_err(err)?;
-        PyArray1::from_vec(py, out).reshape([xs.len(), n])
+        PyArray1::from_vec(py, out).reshape([rows, n])
     }
 
     /// Re-initialises P = p0·I and the filter states; keep_theta=False restores θ̂(0).
+    /// The prefilter keeps running.
     #[pyo3(signature = (keep_theta=true))]
     fn reset(&mut self, keep_theta: bool) {
         let how = if keep_theta {
@@ -331,7 +347,7 @@ impl RpeOe {
     }
 
     fn __repr__(&self) -> String {
-        let (n, cfg) = rpe_dispatch!(&self.inner, e => (e.theta().len(), e.config()));
+        let (n, cfg) = rpe_dispatch!(&self.inner, e => (e.rpe().theta().len(), e.rpe().config()));
         format!(
             "RpeOe(nb={}, {:?}, initial_covariance={})",
             n - 3,
@@ -489,34 +505,6 @@ impl Rbs {
     }
 }
 
-fn noise_config(
-    lp_b: [f64; 3],
-    lp_a: [f64; 2],
-    lp_gain: f64,
-    floor_rms: f64,
-    warmup: u32,
-) -> PyResult<NoiseConfig> {
-    check_finite("noise_lp_b", &lp_b)?;
-    check_finite("noise_lp_a", &lp_a)?;
-    if !(lp_gain.is_finite() && lp_gain >= 0.0) {
-        return Err(PyValueError::new_err(
-            "noise_lp_gain: must be finite and >= 0",
-        ));
-    }
-    if !(floor_rms.is_finite() && floor_rms >= 0.0) {
-        return Err(PyValueError::new_err(
-            "noise_floor: must be finite and >= 0 V",
-        ));
-    }
-    Ok(NoiseConfig {
-        lp_b,
-        lp_a,
-        lp_gain,
-        floor_rms,
-        warmup,
-    })
-}
-
 /// n samples of the bench's noise v_x (V) for a seed: the same sequence the closed loop draws.
 #[pyfunction]
 #[pyo3(signature = (n, seed, lp_b, lp_a, lp_gain, floor_rms, warmup))]
@@ -530,17 +518,12 @@ fn noise_sequence<'py>(
     floor_rms: f64,
     warmup: u32,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let cfg = noise_config(lp_b, lp_a, lp_gain, floor_rms, warmup)?;
+    let cfg = settings::noise_config(lp_b, lp_a, lp_gain, floor_rms, warmup)?;
     let mut src = Noise::new(&cfg, seed);
     let v: Vec<f64> = py.detach(|| (0..n).map(|_| src.next()).collect());
     Ok(PyArray1::from_vec(py, v))
 }
 
-fn plant_params(xi: f64, omega_n: f64, k: f64, kf: f64) -> PyResult<PlantParams> {
-    let p = PlantParams { xi, omega_n, k, kf };
-    p.validate().map_err(err)?;
-    Ok(p)
-}
 
 /// Exact zero-order hold of eq. (1) at ts (s): returns (Ad (3, 3), Bd (3,)) in the
 /// coordinates (q, q̇/ωn, x); C = (0, 0, 1), D = 0.
@@ -554,7 +537,12 @@ fn plant_zoh<'py>(
     kf: f64,
     ts: f64,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
-    let p = plant_params(xi, omega_n, k, kf)?;
+    let d = PyDict::new(py);
+    d.set_item("xi", xi)?;
+    d.set_item("omega_n", omega_n)?;
+    d.set_item("k", k)?;
+    d.set_item("kf", kf)?;
+    let p = settings::plant_from_dict(&d)?;
     if !(ts.is_finite() && ts > 0.0) {
         return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
     }
@@ -566,140 +554,339 @@ fn plant_zoh<'py>(
     ))
 }
 
-/// The closed loop of Fig. 5 run inside the core, a block of samples per call.
-/// Built by resotrack.simulation; see there for the meaning of every argument.
-/// `estimator` is an RpeOe (nb = 3): the loop's own estimator starts from its
-/// configuration and its theta0.
+/// Reference coefficients from the bench's physical settings.
+fn reference_config(amplitude: f64, ramp_s: f64, ramp: &str, ts: f64) -> PyResult<ReferenceConfig> {
+    if !(ramp_s.is_finite() && ramp_s >= 0.0) {
+        return Err(PyValueError::new_err("ramp_s: must be finite and >= 0 s"));
+    }
+    if !(ts.is_finite() && ts > 0.0) {
+        return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
+    }
+    let r = ReferenceConfig {
+        amplitude,
+        ramp_samples: (ramp_s / ts).round() as u64,
+        ramp: settings::parse_ramp(ramp)?,
+    };
+    r.validate().map_err(err)?;
+    Ok(r)
+}
+
+/// The tracker's coefficients from its flat settings and its context.
+fn tracker_config(
+    tracker: &Bound<'_, PyDict>,
+    theta0: Vec<f64>,
+    ts: f64,
+    omega_start: f64,
+    reference: ReferenceConfig,
+) -> PyResult<TrackerConfig> {
+    let s = settings::tracker_from_dict(tracker)?;
+    let theta0: [f64; N_THETA] = theta0.as_slice().try_into().map_err(|_| {
+        PyValueError::new_err(format!(
+            "theta0: the tracker identifies the full model, length {N_THETA}, got {}",
+            theta0.len()
+        ))
+    })?;
+    TrackerConfig::from_settings(&s, ts, theta0, omega_start, reference).map_err(err)
+}
+
+/// Status codes of a read-out in Tracker.run's result.
+const READOUT_USED: u8 = 0;
+const READOUT_REFUSED: u8 = 1;
+const READOUT_HELD: u8 = 2;
+
+/// The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, sensor guard
+/// and the reference of eq. (9). It sees nothing but u(t−1) and x(t).
+///
+/// Tracker(settings, theta0, *, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=0.5,
+/// ramp_s=4.0, ramp="raised-cosine")
+///
+/// settings: the flat dict of a tracker (resotrack.scenarios.TRACKERS[name].settings(),
+/// or tracker_presets()[name]); theta0: the initial model (b1, b2, b3, f1, f2, f3);
+/// ts in s; omega_start: where the reference starts, rad/s; amplitude in V; ramp_s in s.
+#[pyclass(module = "resotrack._core", name = "Tracker")]
+#[derive(Clone)]
+struct Tracker {
+    inner: CoreTracker,
+}
+
+#[pymethods]
+impl Tracker {
+    #[new]
+    #[pyo3(signature = (settings, theta0, *, ts=resotrack_core::TS, omega_start=resotrack_core::OMEGA_R_NOMINAL,
+        amplitude=BENCH.amplitude, ramp_s=BENCH.ramp_s, ramp=settings::ramp_name(BENCH.ramp)))]
+    fn new(
+        settings: &Bound<'_, PyDict>,
+        theta0: Vec<f64>,
+        ts: f64,
+        omega_start: f64,
+        amplitude: f64,
+        ramp_s: f64,
+        ramp: &str,
+    ) -> PyResult<Self> {
+        let r = reference_config(amplitude, ramp_s, ramp, ts)?;
+        let cfg = tracker_config(settings, theta0, ts, omega_start, r)?;
+        Ok(Self {
+            inner: CoreTracker::new(cfg).map_err(err)?,
+        })
+    }
+
+    /// One sample: u_prev = u(t−1), the actuation applied (V), x = x(t), the
+    /// measurement (V). Returns x_ref(t) (V). Refused input changes nothing.
+    fn step(&mut self, u_prev: f64, x: f64) -> PyResult<f64> {
+        self.inner.step(u_prev, x).map(|o| o.x_ref).map_err(err)
+    }
+
+    /// Runs a recording: step t uses u[t−1] (u_before for t = 0) and x[t].
+    /// Returns a dict of the read-outs: "sample" (index t of the sample after which
+    /// it happened), "omega_hat" (rad/s, NaN if none), "omega_ref" (the reference
+    /// frequency after it, rad/s), "status" (0 used, 1 refused, 2 held); with
+    /// traces=True also per-sample "x_ref" (V) and "omega" (rad/s, the frequency
+    /// x_ref[t] was generated at). Inputs are checked before the first step; a
+    /// sample the estimator refuses (overflow) is skipped by it, the reference runs on.
+    #[pyo3(signature = (u, x, u_before=0.0, traces=false))]
+    fn run<'py>(
+        &mut self,
+        py: Python<'py>,
+        u: &Bound<'py, PyAny>,
+        x: &Bound<'py, PyAny>,
+        u_before: f64,
+        traces: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (u, x) = (floats("u", u)?, floats("x", x)?);
+        let (us, xs) = (values(&u), values(&x));
+        if us.len() != xs.len() {
+            return Err(PyValueError::new_err(format!(
+                "x: expected the length of u ({}), got {}",
+                us.len(),
+                xs.len()
+            )));
+        }
+        if !u_before.is_finite() {
+            return Err(PyValueError::new_err("u_before: must be finite"));
+        }
+        check_finite("u", &us)?;
+        check_finite("x", &xs)?;
+        let n = xs.len();
+        let inner = &mut self.inner;
+        let (mut t_read, mut w_hat, mut w_ref, mut status) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut x_ref, mut omega) = if traces {
+            (Vec::with_capacity(n), Vec::with_capacity(n))
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        py.detach(|| {
+            let mut up = u_before;
+            for (t, (&ut, &xt)) in us.iter().zip(xs.iter()).enumerate() {
+                let o = inner.step_skipping(up, xt);
+                if traces {
+                    x_ref.push(o.x_ref);
+                    omega.push(o.omega);
+                }
+                if let Some(ev) = o.status.readout {
+                    t_read.push(t as u64);
+                    let (w, code) = match ev {
+                        ReadoutEvent::Used(w) => (w, READOUT_USED),
+                        ReadoutEvent::Refused(w) => (w, READOUT_REFUSED),
+                        ReadoutEvent::Held => (f64::NAN, READOUT_HELD),
+                    };
+                    w_hat.push(w);
+                    w_ref.push(inner.omega_ref());
+                    status.push(code);
+                }
+                up = ut;
+            }
+        });
+        let d = PyDict::new(py);
+        d.set_item("sample", PyArray1::from_vec(py, t_read))?;
+        d.set_item("omega_hat", PyArray1::from_vec(py, w_hat))?;
+        d.set_item("omega_ref", PyArray1::from_vec(py, w_ref))?;
+        d.set_item("status", PyArray1::from_vec(py, status))?;
+        if traces {
+            d.set_item("x_ref", PyArray1::from_vec(py, x_ref))?;
+            d.set_item("omega", PyArray1::from_vec(py, omega))?;
+        }
+        Ok(d)
+    }
+
+    /// The frequency the next reference sample is generated at, rad/s.
+    #[getter]
+    fn omega_ref(&self) -> f64 {
+        self.inner.omega_ref()
+    }
+
+    /// The last ω̂ the read-out used, rad/s.
+    #[getter]
+    fn omega_hat(&self) -> f64 {
+        self.inner.readout().omega_hat()
+    }
+
+    /// θ̂ of the estimator now.
+    #[getter]
+    fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.estimator().rpe().theta().iter().copied().collect())
+    }
+
+    /// Samples run so far.
+    #[getter]
+    fn samples(&self) -> u64 {
+        self.inner.samples()
+    }
+
+    /// The tracker's counters: read-outs used/refused/held and the estimator's
+    /// held/clipped/unstable/degenerate/refused samples.
+    fn counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        counts_dict(py, &self.inner)
+    }
+
+    fn copy(&self) -> Self {
+        self.clone()
+    }
+}
+
+fn counts_dict<'py>(py: Python<'py>, t: &CoreTracker) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let r = t.readout().counts();
+    d.set_item("readouts_used", r.used)?;
+    d.set_item("readouts_refused", r.refused)?;
+    d.set_item("readouts_held", r.held)?;
+    let c = t.estimator().counts();
+    d.set_item("estimator_held", c.held)?;
+    d.set_item("estimator_clipped", c.clipped)?;
+    d.set_item("estimator_unstable", c.unstable)?;
+    d.set_item("estimator_degenerate", c.degenerate)?;
+    d.set_item("estimator_refused", c.refused)?;
+    Ok(d)
+}
+
+/// One block's results: min and max of u and ε = x_ref − x (V), the frequency the
+/// reference used in the block's last sample and ω̂ of the model at its end (rad/s).
+#[pyclass(module = "resotrack._core", name = "BlockStats", frozen, get_all)]
+struct BlockStats {
+    u_min: f64,
+    u_max: f64,
+    eps_min: f64,
+    eps_max: f64,
+    omega_ref: f64,
+    omega_hat: f64,
+}
+
+#[pymethods]
+impl BlockStats {
+    /// (u_min, u_max, eps_min, eps_max, omega_ref, omega_hat).
+    fn as_tuple(&self) -> (f64, f64, f64, f64, f64, f64) {
+        (self.u_min, self.u_max, self.eps_min, self.eps_max, self.omega_ref, self.omega_hat)
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "BlockStats(u_min={}, u_max={}, eps_min={}, eps_max={}, omega_ref={}, omega_hat={})",
+            self.u_min, self.u_max, self.eps_min, self.eps_max, self.omega_ref, self.omega_hat
+        )
+    }
+}
+
+/// The simulated bench of Fig. 5 run inside the core, a block of samples per call.
+///
+/// ClosedLoop(*, bench, plant, controller, noise, tracker, theta0, omega_start, seed)
+///
+/// bench: {ts, u_limit, rbs_amplitude, mode, omega_nominal, amplitude, ramp_s, ramp,
+/// peaks_from_s, omega_err_from_s} (s, V, rad/s); plant: {xi, omega_n, k, kf};
+/// controller: a Controller of order <= 4; noise: NoiseModel.core_args(); tracker:
+/// the tracker's flat settings; theta0: its initial model; omega_start: rad/s.
+/// Built by resotrack.simulation.build_loop.
 #[pyclass(module = "resotrack._core", name = "ClosedLoop")]
 struct ClosedLoop {
     inner: CoreLoop,
 }
 
-fn parse_mode(mode: &str) -> PyResult<RefMode> {
-    match mode {
-        "fixed" => Ok(RefMode::Fixed),
-        "oracle" => Ok(RefMode::Oracle),
-        "adaptive" => Ok(RefMode::Adaptive),
-        other => Err(PyValueError::new_err(format!(
-            "mode: must be 'fixed', 'oracle' or 'adaptive', got {other:?}"
-        ))),
-    }
-}
-
-fn parse_ramp(ramp: &str) -> PyResult<Ramp> {
-    match ramp {
-        "linear" => Ok(Ramp::Linear),
-        "raised-cosine" => Ok(Ramp::RaisedCosine),
-        other => Err(PyValueError::new_err(format!(
-            "ramp: must be 'linear' or 'raised-cosine', got {other:?}"
-        ))),
-    }
-}
+const BENCH_KEYS: [&str; 10] = [
+    "ts",
+    "u_limit",
+    "rbs_amplitude",
+    "mode",
+    "omega_nominal",
+    "amplitude",
+    "ramp_s",
+    "ramp",
+    "peaks_from_s",
+    "omega_err_from_s",
+];
 
 #[pymethods]
 impl ClosedLoop {
     #[new]
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (*, ts, xi, omega_n, k, kf, ctrl_a, ctrl_b, ctrl_c, ctrl_d, estimator,
-        amplitude, ramp_samples, ramp, rbs_amplitude,
-        u_limit, mode, omega_nominal, reset_period, reset_keep_theta, readout_period,
-        omega_min, omega_max, omega_rate_limit, sensor_fault_threshold, sensor_max_hold=u64::MAX,
-        peaks_from, omega_err_from, noise_lp_b, noise_lp_a, noise_lp_gain, noise_floor, noise_warmup, seed))]
+    #[pyo3(signature = (*, bench, plant, controller, noise, tracker, theta0, omega_start, seed))]
     fn new(
-        ts: f64,
-        xi: f64,
-        omega_n: f64,
-        k: f64,
-        kf: f64,
-        ctrl_a: Vec<Vec<f64>>,
-        ctrl_b: Vec<f64>,
-        ctrl_c: Vec<f64>,
-        ctrl_d: f64,
-        estimator: PyRef<'_, RpeOe>,
-        amplitude: f64,
-        ramp_samples: u64,
-        ramp: &str,
-        rbs_amplitude: f64,
-        u_limit: f64,
-        mode: &str,
-        omega_nominal: f64,
-        reset_period: u64,
-        reset_keep_theta: bool,
-        readout_period: u64,
-        omega_min: f64,
-        omega_max: f64,
-        omega_rate_limit: f64,
-        sensor_fault_threshold: f64,
-        sensor_max_hold: u64,
-        peaks_from: u64,
-        omega_err_from: u64,
-        noise_lp_b: [f64; 3],
-        noise_lp_a: [f64; 2],
-        noise_lp_gain: f64,
-        noise_floor: f64,
-        noise_warmup: u32,
+        bench: &Bound<'_, PyDict>,
+        plant: &Bound<'_, PyDict>,
+        controller: PyRef<'_, Controller>,
+        noise: &Bound<'_, PyDict>,
+        tracker: &Bound<'_, PyDict>,
+        theta0: Vec<f64>,
+        omega_start: f64,
         seed: u64,
     ) -> PyResult<Self> {
-        let order = ctrl_a.len();
-        if ctrl_a.iter().any(|r| r.len() != order) {
-            return Err(PyValueError::new_err("ctrl_a: must be square"));
+        for k in bench.keys() {
+            let k: String = k.extract()?;
+            if !BENCH_KEYS.contains(&k.as_str()) {
+                return Err(PyValueError::new_err(format!(
+                    "{k}: unknown bench setting (known: {})",
+                    BENCH_KEYS.join(", ")
+                )));
+            }
         }
-        let flat: Vec<f64> = ctrl_a.into_iter().flatten().collect();
-        let controller =
-            CoreController::from_ss(&flat, &ctrl_b, &ctrl_c, ctrl_d, order).map_err(err)?;
+        let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+            bench
+                .get_item(k)?
+                .ok_or_else(|| PyValueError::new_err(format!("{k}: missing bench setting")))
+        };
+        let num = |k: &str| -> PyResult<f64> {
+            get(k)?
+                .extract::<f64>()
+                .map_err(|e| PyValueError::new_err(format!("{k}: wrong type ({e})")))
+        };
+        let ts = num("ts")?;
+        let secs = |k: &str| -> PyResult<u64> {
+            let v = num(k)?;
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(PyValueError::new_err(format!("{k}: must be finite and >= 0 s")));
+            }
+            Ok((v / ts).round() as u64)
+        };
+        let mode: String = get("mode")?.extract()?;
+        let ramp: String = get("ramp")?.extract()?;
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
+        }
         let cfg = LoopConfig {
             ts,
-            amplitude,
-            ramp_samples,
-            ramp: parse_ramp(ramp)?,
-            rbs_amplitude,
-            u_limit,
-            mode: parse_mode(mode)?,
-            omega_nominal,
-            reset_period,
-            reset_theta: if reset_keep_theta {
-                ResetTheta::Keep
-            } else {
-                ResetTheta::Initial
-            },
-            readout_period,
-            omega_min,
-            omega_max,
-            omega_rate_limit,
-            sensor_fault_threshold,
-            sensor_max_hold,
-            peaks_from,
-            omega_err_from,
+            rbs_amplitude: num("rbs_amplitude")?,
+            u_limit: num("u_limit")?,
+            mode: settings::parse_mode(&mode)?,
+            omega_nominal: num("omega_nominal")?,
+            peaks_from: secs("peaks_from_s")?,
+            omega_err_from: secs("omega_err_from_s")?,
         };
-        let noise = noise_config(
-            noise_lp_b,
-            noise_lp_a,
-            noise_lp_gain,
-            noise_floor,
-            noise_warmup,
-        )?;
-        let plant = plant_params(xi, omega_n, k, kf)?;
-        // The loop's estimator starts from the given one's configuration and theta0.
-        let (theta0, rpe) = match &estimator.inner {
-            Rpe::Nb3(e) => {
-                let mut th = [0.0; 6];
-                th.copy_from_slice(e.theta0().as_slice());
-                (th, e.config())
-            }
-            Rpe::Nb2(_) => {
-                return Err(PyValueError::new_err(
-                    "estimator: the closed loop identifies the full model, nb = 3",
-                ))
-            }
-        };
-        let inner =
-            CoreLoop::new(cfg, plant, controller, &noise, theta0, rpe, seed).map_err(err)?;
+        cfg.validate().map_err(err)?;
+        if controller.order > resotrack_core::closed_loop::LOOP_CONTROLLER_ORDER {
+            return Err(PyValueError::new_err(format!(
+                "controller: the loop runs controllers of order <= {}, got {}",
+                resotrack_core::closed_loop::LOOP_CONTROLLER_ORDER,
+                controller.order
+            )));
+        }
+        let k = controller.inner.resized::<{ resotrack_core::closed_loop::LOOP_CONTROLLER_ORDER }>().map_err(err)?;
+        let reference = reference_config(num("amplitude")?, num("ramp_s")?, &ramp, ts)?;
+        let tr = tracker_config(tracker, theta0, ts, omega_start, reference)?;
+        let noise = settings::noise_from_dict(noise)?;
+        let plant = settings::plant_from_dict(plant)?;
+        let inner = CoreLoop::new(cfg, plant, k, &noise, tr, seed).map_err(err)?;
         Ok(Self { inner })
     }
 
-    /// Runs n samples at the true resonance omega_r (rad/s). Returns the block's
-    /// (u_min, u_max, eps_min, eps_max, omega_ref, omega_hat); with traces=True
-    /// also a dict of per-sample arrays u, x, x_ref, omega_ref.
+    /// Runs n samples at the true resonance omega_r (rad/s) with the faults of the
+    /// bit mask `faults` (FAULT_KINDS). Returns the block's BlockStats; with
+    /// traces=True also a dict of per-sample arrays u, x, x_ref, omega_ref.
     #[pyo3(signature = (n, omega_r, traces=false, faults=0))]
     fn run_block<'py>(
         &mut self,
@@ -709,8 +896,21 @@ impl ClosedLoop {
         traces: bool,
         faults: u32,
     ) -> PyResult<Bound<'py, PyAny>> {
+        if faults >= 32 {
+            return Err(PyValueError::new_err(format!(
+                "faults: a bit mask of FAULT_KINDS (< 32), got {faults}"
+            )));
+        }
         let inner = &mut self.inner;
         let faults = Faults::from_bits(faults);
+        let stats = |st: resotrack_core::closed_loop::BlockStats| BlockStats {
+            u_min: st.u_min,
+            u_max: st.u_max,
+            eps_min: st.eps_min,
+            eps_max: st.eps_max,
+            omega_ref: st.omega_ref,
+            omega_hat: st.omega_hat,
+        };
         if traces {
             let (mut u, mut x, mut xr, mut w) =
                 (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
@@ -734,35 +934,19 @@ impl ClosedLoop {
             d.set_item("x", PyArray1::from_vec(py, x))?;
             d.set_item("x_ref", PyArray1::from_vec(py, xr))?;
             d.set_item("omega_ref", PyArray1::from_vec(py, w))?;
-            let t = (
-                st.u_min,
-                st.u_max,
-                st.eps_min,
-                st.eps_max,
-                st.omega_ref,
-                st.omega_hat,
-            );
-            Ok((t, d).into_pyobject(py)?.into_any())
+            Ok((Bound::new(py, stats(st))?, d).into_pyobject(py)?.into_any())
         } else {
             let st = py
                 .detach(|| inner.run_block(n, omega_r, faults, None))
                 .map_err(err)?;
-            let t = (
-                st.u_min,
-                st.u_max,
-                st.eps_min,
-                st.eps_max,
-                st.omega_ref,
-                st.omega_hat,
-            );
-            Ok(t.into_pyobject(py)?.into_any())
+            Ok(Bound::new(py, stats(st))?.into_any())
         }
     }
 
     /// The run's figures of merit so far, as a dict (V, rad/s, counts).
     fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let m = self.inner.metrics();
-        let d = PyDict::new(py);
+        let d = counts_dict(py, self.inner.tracker())?;
         d.set_item("u_peak", m.u_peak)?;
         d.set_item("eps_peak", m.eps_peak)?;
         d.set_item("omega_err_peak", m.omega_err_peak)?;
@@ -773,12 +957,6 @@ impl ClosedLoop {
         };
         d.set_item("omega_err_rms", rms)?;
         d.set_item("saturated_samples", m.saturated)?;
-        d.set_item("readouts_used", m.readouts_used)?;
-        d.set_item("readouts_refused", m.readouts_refused)?;
-        d.set_item("readouts_held", m.readouts_held)?;
-        d.set_item("estimator_gated", self.inner.estimator().gated())?;
-        d.set_item("estimator_clipped", self.inner.estimator().clipped())?;
-        d.set_item("estimator_rejected", self.inner.estimator().rejected())?;
         d.set_item("samples", self.inner.samples())?;
         Ok(d)
     }
@@ -786,7 +964,16 @@ impl ClosedLoop {
     /// θ̂ of the estimator in the loop.
     #[getter]
     fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_vec(py, self.inner.estimator().theta().iter().copied().collect())
+        PyArray1::from_vec(
+            py,
+            self.inner.tracker().estimator().rpe().theta().iter().copied().collect(),
+        )
+    }
+
+    /// The frequency the tracker hands to the reference now, rad/s.
+    #[getter]
+    fn omega_ref(&self) -> f64 {
+        self.inner.tracker().omega_ref()
     }
 
     /// Samples run so far.
@@ -796,18 +983,72 @@ impl ClosedLoop {
     }
 }
 
+/// Every named tracker's settings as flat dicts (None: off), from the core's presets.
+#[pyfunction]
+fn tracker_presets<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, s) in presets::PRESETS.iter() {
+        d.set_item(*name, settings::tracker_to_dict(py, s)?)?;
+    }
+    Ok(d)
+}
+
+/// The flat settings dict normalised by the core (unknown keys and bad values
+/// refused, naming the field): what the core will run.
+#[pyfunction]
+fn normalize_tracker<'py>(py: Python<'py>, settings: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+    let s = settings::tracker_from_dict(settings)?;
+    // Everything the coefficients need is checked too (band, periods, guard), at Ts.
+    let reference = ReferenceConfig {
+        amplitude: BENCH.amplitude,
+        ramp_samples: 0,
+        ramp: BENCH.ramp,
+    };
+    let theta0 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    TrackerConfig::from_settings(&s, resotrack_core::TS, theta0, resotrack_core::OMEGA_R_NOMINAL, reference)
+        .map_err(err)?;
+    settings::tracker_to_dict(py, &s)
+}
+
+/// The second-order Butterworth band-pass (low, high in rad/s, ts in s) as two
+/// biquad sections [[b0, b1, b2, a1, a2], ...] (a0 = 1), equal to
+/// scipy.signal.butter(2, ..., btype="bandpass", output="sos").
+#[pyfunction]
+fn butter_bandpass(low: f64, high: f64, ts: f64) -> PyResult<Vec<[f64; 5]>> {
+    let c = core_butter_bandpass(low, high, ts).map_err(err)?;
+    Ok(c.sections.iter().map(|s| s.to_array()).collect())
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
     m.add_class::<RpeOe>()?;
     m.add_class::<Controller>()?;
     m.add_class::<Rbs>()?;
+    m.add_class::<Tracker>()?;
+    m.add_class::<BlockStats>()?;
     m.add_class::<ClosedLoop>()?;
     m.add_function(wrap_pyfunction!(resonance_frequency, m)?)?;
     m.add_function(wrap_pyfunction!(complex_pole, m)?)?;
     m.add_function(wrap_pyfunction!(is_stable, m)?)?;
     m.add_function(wrap_pyfunction!(noise_sequence, m)?)?;
     m.add_function(wrap_pyfunction!(plant_zoh, m)?)?;
+    m.add_function(wrap_pyfunction!(tracker_presets, m)?)?;
+    m.add_function(wrap_pyfunction!(normalize_tracker, m)?)?;
+    m.add_function(wrap_pyfunction!(butter_bandpass, m)?)?;
     m.add("TS", resotrack_core::TS)?;
     m.add("OMEGA_R_NOMINAL", resotrack_core::OMEGA_R_NOMINAL)?;
+    m.add("DEFAULT_TRACKER", presets::DEFAULT)?;
+    m.add("TRACKER_FIELDS", settings::TRACKER_FIELDS.to_vec())?;
+    m.add("BENCH_DEFAULTS", settings::bench_to_dict(py, &BENCH)?)?;
+    let kinds = PyDict::new(py);
+    for (name, bits) in Faults::KINDS {
+        kinds.set_item(name, bits)?;
+    }
+    m.add("FAULT_KINDS", kinds)?;
+    let lim = PyDict::new(py);
+    lim.set_item("band", presets::BAND)?;
+    lim.set_item("physical_interval", presets::PHYSICAL_INTERVAL)?;
+    m.add("PRESET_CONSTANTS", lim)?;
     Ok(())
 }

@@ -1,0 +1,155 @@
+//! The tracker's estimator stage: an optional prefilter L(q) on u and x in front of
+//! the RPE recursion of [`crate::rpe`].
+//!
+//! The prefilter is a data path outside the recursion (a re-initialisation of the
+//! estimator leaves it running), so it is a stage of its own here rather than an
+//! option of [`RpeOe`]. A refused sample changes neither: the prefilter's new state
+//! is committed only once the recursion has accepted the filtered sample.
+
+use crate::error::{finite, Error};
+use crate::prefilter::{Cascade, CascadeState};
+use crate::rpe::{Counts, ResetTheta, RpeConfig, RpeOe};
+
+/// Sections of the prefilter cascade: a second-order band-pass is two biquads.
+pub const PREFILTER_SECTIONS: usize = 2;
+
+/// The prefilter's coefficients (see [`crate::prefilter::butter_bandpass`]).
+pub type Prefilter = Cascade<PREFILTER_SECTIONS>;
+
+/// Prefilter (optional) + RPE recursion, `N` parameters (6: nb = 3, 5: nb = 2).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimator<const N: usize> {
+    prefilter: Option<Prefilter>,
+    pre_u: CascadeState<PREFILTER_SECTIONS>,
+    pre_x: CascadeState<PREFILTER_SECTIONS>,
+    rpe: RpeOe<N>,
+}
+
+impl<const N: usize> Estimator<N> {
+    /// The recursion at θ̂(0) = `theta0` behind `prefilter` (None: the data as given).
+    ///
+    /// Refuses a bad configuration, a non-finite θ0, an unstable F(θ0) and a
+    /// non-finite prefilter, naming the field.
+    pub fn new(theta0: [f64; N], cfg: RpeConfig, prefilter: Option<Prefilter>) -> Result<Self, Error> {
+        if let Some(pf) = &prefilter {
+            pf.validate("prefilter")?;
+        }
+        Ok(Self {
+            prefilter,
+            pre_u: CascadeState::default(),
+            pre_x: CascadeState::default(),
+            rpe: RpeOe::new(theta0, cfg)?,
+        })
+    }
+
+    /// The recursion.
+    #[inline]
+    pub fn rpe(&self) -> &RpeOe<N> {
+        &self.rpe
+    }
+    /// The prefilter, if any.
+    pub fn prefilter(&self) -> Option<&Prefilter> {
+        self.prefilter.as_ref()
+    }
+    /// What happened to the samples so far.
+    #[inline]
+    pub fn counts(&self) -> &Counts {
+        self.rpe.counts()
+    }
+    /// The denominator (f1, f2, f3) of θ̂(t).
+    #[inline]
+    pub fn f(&self) -> [f64; 3] {
+        self.rpe.f()
+    }
+
+    /// Re-initialises the recursion (P, its filter states, θ̂ as `theta` says); the
+    /// prefilter keeps running.
+    pub fn reset(&mut self, theta: ResetTheta) {
+        self.rpe.reset(theta);
+    }
+
+    /// One sample: `u_prev` = u(t-1), `x` = x(t) in V; `learn` = false for a sample
+    /// known to be corrupt (the filters run, θ̂ and P stay). Returns x̂(t) in V.
+    /// Non-finite input, and finite input so large that a filter or the prediction
+    /// would overflow, is refused with nothing changed.
+    #[inline]
+    pub fn step(&mut self, u_prev: f64, x: f64, learn: bool) -> Result<f64, Error> {
+        finite("u_prev", u_prev)?;
+        finite("x", x)?;
+        self.step_finite(u_prev, x, learn)
+            .ok_or(Error::Overflow("x_hat"))
+    }
+
+    /// [`Self::step`] for finite inputs; `None`: refused, nothing changed (the caller
+    /// that skips the sample counts it with [`Self::skipped`]).
+    #[inline]
+    pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64, learn: bool) -> Option<f64> {
+        match &self.prefilter {
+            None => self.rpe.step_inner(u_prev, x, learn),
+            Some(pf) => {
+                let (uf, su) = pf.filter(&self.pre_u, u_prev);
+                let (xf, sx) = pf.filter(&self.pre_x, x);
+                if !(uf.is_finite() && xf.is_finite()) {
+                    return None;
+                }
+                let xhat = self.rpe.step_inner(uf, xf, learn)?;
+                // Committed only now: a sample the recursion refused leaves the
+                // prefilter as it was.
+                self.pre_u = su;
+                self.pre_x = sx;
+                Some(xhat)
+            }
+        }
+    }
+
+    /// Counts a refused sample that the caller skipped.
+    #[cold]
+    pub(crate) fn skipped(&mut self) {
+        self.rpe.skipped();
+    }
+
+    /// Runs a block: step t uses u(t−1) = `u[t−1]` (`u_before` for t = 0) and
+    /// x(t) = `x[t]`, and hands θ̂(t) to `sink` every `every` steps (after steps
+    /// `every`−1, 2·`every`−1, …; 1: after each). Every input is checked before the
+    /// first step, so a refused block changes nothing; a sample that would overflow
+    /// is skipped (counted in [`Counts::refused`]).
+    pub fn run(
+        &mut self,
+        u_before: f64,
+        u: &[f64],
+        x: &[f64],
+        every: usize,
+        mut sink: impl FnMut(&[f64; N]),
+    ) -> Result<(), Error> {
+        if u.len() != x.len() {
+            return Err(Error::Length {
+                field: "x",
+                expected: u.len(),
+                got: x.len(),
+            });
+        }
+        if every == 0 {
+            return Err(Error::OutOfRange {
+                field: "every",
+                expected: ">= 1 sample",
+            });
+        }
+        finite("u_before", u_before)?;
+        crate::error::all_finite("u", u)?;
+        crate::error::all_finite("x", x)?;
+        let mut up = u_before;
+        let mut left = every;
+        for (&ut, &xt) in u.iter().zip(x) {
+            if self.step_finite(up, xt, true).is_none() {
+                self.skipped();
+            }
+            left -= 1;
+            if left == 0 {
+                sink(&self.rpe.theta().data.0[0]);
+                left = every;
+            }
+            up = ut;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,175 @@
+//! The named trackers, defined once. Python (`resotrack.scenarios.TRACKERS`), the
+//! NumPy oracle's defaults, the Rust benches and the property tests all read them
+//! from here; nothing else writes a setting out by hand.
+//!
+//! Every preset is a [`TrackerSettings`] in physical units; the band, interval and
+//! guards are those of the paper's device (72788.73 rad/s at 30 °C, Ts = 1.6e-5 s).
+
+use crate::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
+use crate::tracker::TrackerSettings;
+
+/// Pass band of the robust trackers' prefilter L(q), rad/s.
+pub const BAND: (f64, f64) = (72000.0, 73600.0);
+/// A read resonance outside this interval (rad/s) is not used by the robust trackers.
+pub const PHYSICAL_INTERVAL: (f64, f64) = (72700.0, 72900.0);
+/// The robust trackers' read-out period, s.
+pub const CONTINUOUS_READOUT_S: f64 = 0.01;
+/// The robust trackers' rate limit on the reference frequency, rad/s per s.
+pub const RATE_LIMIT: f64 = 1.0;
+/// The robust trackers' sensor guard: threshold (V) and longest hold (s).
+pub const SENSOR_GUARD: (f64, Option<f64>) = (0.25, Some(15.0));
+/// The robust trackers' Huber clip.
+pub const CLIP: Clip = Clip {
+    gate: 10.0,
+    scale_time: 31250.0,
+    sigma0: 5e-6,
+};
+
+/// Defaults of the knobs a preset leaves unused (shown in the flat Python form):
+/// the Kalman form's r (V²).
+pub const DEFAULT_NOISE_VARIANCE: f64 = 1.0;
+/// The projection guard's radius.
+pub const DEFAULT_RHO: f64 = 0.999999;
+/// The clip's scale time constant, samples (1 s).
+pub const DEFAULT_SCALE_TIME: f64 = 62500.0;
+/// The clip's initial scale and floor, V.
+pub const DEFAULT_SIGMA0: f64 = crate::rpe::SIGMA0_DEFAULT;
+
+/// Section III of the paper exactly: λ = 0.99998, P(0) = 100 I, read every 15 s,
+/// re-initialised (θ̂ kept) every 30 s, no interval, no rate limit, no guard.
+pub const PAPER: TrackerSettings = TrackerSettings {
+    estimator: RpeConfig::PAPER,
+    prefilter_band: None,
+    readout_period_s: 15.0,
+    reset: Some((30.0, ResetTheta::Keep)),
+    interval: None,
+    rate_limit: None,
+    sensor_guard: None,
+};
+
+/// The paper's scheme with the re-initialisation restoring the nominal model.
+pub const PAPER_RESTORE: TrackerSettings = TrackerSettings {
+    reset: Some((30.0, ResetTheta::Initial)),
+    ..PAPER
+};
+
+/// Continuous read-out (10 ms, interval, rate limit), no reset, no guard.
+const CONTINUOUS: TrackerSettings = TrackerSettings {
+    readout_period_s: CONTINUOUS_READOUT_S,
+    reset: None,
+    interval: Some(PHYSICAL_INTERVAL),
+    rate_limit: Some(RATE_LIMIT),
+    ..PAPER
+};
+
+/// Forgetting with the band-pass and a trace bound, continuous read-out.
+pub const FORGETTING_BP: TrackerSettings = TrackerSettings {
+    estimator: RpeConfig {
+        p0: 1e-4,
+        max_trace: Some(1e-3),
+        ..RpeConfig::PAPER
+    },
+    prefilter_band: Some(BAND),
+    ..CONTINUOUS
+};
+
+/// The Kalman (random-walk) update on the output-error model, continuous read-out.
+pub const KALMAN: TrackerSettings = TrackerSettings {
+    estimator: RpeConfig {
+        gain: Gain::Kalman {
+            r: DEFAULT_NOISE_VARIANCE,
+            q_b: 0.0,
+            q_f: 1e-12,
+        },
+        p0: 1e-4,
+        ..RpeConfig::PAPER
+    },
+    ..CONTINUOUS
+};
+
+/// The default. The model of eq. (6) fitted in its equation-error (ARX) form, whose
+/// criterion has one minimum, so the estimate comes back from any fault: Kalman
+/// random-walk update (q_f/r = 1e-6 per sample on F, none on B), P(0) = I, the
+/// band-pass 72000-73600 rad/s on u and x, ω̂ read every 10 ms and used only inside
+/// [72700, 72900] rad/s, the reference moving at most 1 rad/s per s, no
+/// re-initialisation; the sensor guard (0.25 V, 15 s) and the Huber clip at 10 σ̂.
+pub const ROBUST: TrackerSettings = TrackerSettings {
+    estimator: RpeConfig {
+        gain: Gain::Kalman {
+            r: DEFAULT_NOISE_VARIANCE,
+            q_b: 0.0,
+            q_f: 1e-6,
+        },
+        p0: 1.0,
+        regressor: Regressor::EquationError,
+        clip: Some(CLIP),
+        ..RpeConfig::PAPER
+    },
+    prefilter_band: Some(BAND),
+    sensor_guard: Some(SENSOR_GUARD),
+    ..CONTINUOUS
+};
+
+/// `robust` with the paper's output-error form (q_f/r = 1e-12, P(0) = 1e-4 I).
+pub const ROBUST_OE: TrackerSettings = TrackerSettings {
+    estimator: RpeConfig {
+        gain: Gain::Kalman {
+            r: DEFAULT_NOISE_VARIANCE,
+            q_b: 0.0,
+            q_f: 1e-12,
+        },
+        p0: 1e-4,
+        regressor: Regressor::OutputError,
+        ..ROBUST.estimator
+    },
+    ..ROBUST
+};
+
+/// `robust` without the sensor guard and the clip.
+pub const ROBUST_UNGUARDED: TrackerSettings = TrackerSettings {
+    estimator: RpeConfig {
+        clip: None,
+        ..ROBUST.estimator
+    },
+    sensor_guard: None,
+    ..ROBUST
+};
+
+/// `robust` with the stability guard projecting instead of rejecting.
+pub const ROBUST_PROJECT: TrackerSettings = TrackerSettings {
+    estimator: RpeConfig {
+        guard: Guard::Project { rho: DEFAULT_RHO },
+        ..ROBUST.estimator
+    },
+    ..ROBUST
+};
+
+/// `robust-oe` with the a-posteriori regressor.
+pub const ROBUST_OE_APOSTERIORI: TrackerSettings = TrackerSettings {
+    estimator: RpeConfig {
+        regressor: Regressor::OutputErrorAPosteriori,
+        ..ROBUST_OE.estimator
+    },
+    ..ROBUST_OE
+};
+
+/// Every named tracker, in the order the CLI lists them.
+pub const PRESETS: [(&str, TrackerSettings); 9] = [
+    ("paper", PAPER),
+    ("paper-restore", PAPER_RESTORE),
+    ("forgetting-bp", FORGETTING_BP),
+    ("kalman", KALMAN),
+    ("robust", ROBUST),
+    ("robust-oe", ROBUST_OE),
+    ("robust-unguarded", ROBUST_UNGUARDED),
+    ("robust-project", ROBUST_PROJECT),
+    ("robust-oe-aposteriori", ROBUST_OE_APOSTERIORI),
+];
+
+/// The default tracker of `simulate`, `run` and `evaluate`.
+pub const DEFAULT: &str = "robust";
+
+/// The preset called `name`.
+pub fn preset(name: &str) -> Option<TrackerSettings> {
+    PRESETS.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
+}

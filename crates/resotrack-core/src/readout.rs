@@ -1,0 +1,223 @@
+//! The read-out policy: when ω̂ is read from θ̂ by the pole of eq. (8), which
+//! readings the reference may use, how fast the reference frequency may follow,
+//! and when the estimator is re-initialised (section III.B).
+//!
+//! The paper's staircase is a read-out every 15 s with a re-initialisation every
+//! 30 s and nothing else; the robust trackers read every 10 ms, use a reading only
+//! inside a physical interval and move the reference at a bounded rate.
+
+use crate::error::{finite, Error};
+use crate::estimator::Estimator;
+use crate::pole::{resonance_frequency, unit_pole};
+use crate::rpe::ResetTheta;
+use nalgebra::Complex;
+
+/// A read-out is not used while more than 1 / `HELD_SHARE_DENOMINATOR` of the
+/// samples since the last read-out were held by the sensor guard (the estimate was
+/// formed on too little good data).
+pub const HELD_SHARE_DENOMINATOR: u64 = 10;
+
+/// The periodic re-initialisation of the estimator (section III.A).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Reinit {
+    /// Every so many samples (> 0). The paper: 30 s.
+    pub period: u64,
+    /// What it does with θ̂ (the paper: keeps it).
+    pub theta: ResetTheta,
+}
+
+/// The policy's coefficients (times in samples of `ts`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReadoutConfig {
+    /// Sampling time Ts, s.
+    pub ts: f64,
+    /// Read ω̂ every so many samples (0: never). The paper: 15 s.
+    pub period: u64,
+    /// Re-initialise the estimator on schedule (None: never).
+    pub reinit: Option<Reinit>,
+    /// A reading is used only inside [min, max] rad/s (None: any reading).
+    pub interval: Option<(f64, f64)>,
+    /// Largest change of the reference frequency, rad/s per s (None: none, the paper).
+    pub rate_limit: Option<f64>,
+}
+
+impl ReadoutConfig {
+    /// Refuses settings that cannot run, naming the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        if !(finite("ts", self.ts)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "ts",
+                expected: "> 0 s",
+            });
+        }
+        if let Some(r) = self.reinit {
+            if r.period == 0 {
+                return Err(Error::OutOfRange {
+                    field: "reset_period",
+                    expected: "> 0 samples (or None: never)",
+                });
+            }
+        }
+        if let Some((lo, hi)) = self.interval {
+            finite("omega_min", lo)?;
+            finite("omega_max", hi)?;
+            if !(lo < hi) {
+                return Err(Error::OutOfRange {
+                    field: "omega_max",
+                    expected: "> omega_min",
+                });
+            }
+        }
+        if let Some(r) = self.rate_limit {
+            if !(finite("omega_rate_limit", r)? > 0.0) {
+                return Err(Error::OutOfRange {
+                    field: "omega_rate_limit",
+                    expected: "> 0 rad/s per s (or None: none)",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one read-out did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ReadoutEvent {
+    /// ω̂ (rad/s) was read and the reference moved towards it.
+    Used(f64),
+    /// No complex pole, or ω̂ (rad/s, NaN without a pole) outside the interval.
+    Refused(f64),
+    /// Not read: too much of the data since the last read-out was held.
+    Held,
+}
+
+/// Read-outs so far, by outcome.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ReadoutCounts {
+    /// Read-outs used.
+    pub used: u64,
+    /// Read-outs refused (no complex pole, or outside the interval).
+    pub refused: u64,
+    /// Read-outs skipped because too much data was held ([`HELD_SHARE_DENOMINATOR`]).
+    pub held: u64,
+}
+
+/// The policy's state: the schedule, the frequency handed to the reference, the
+/// last ω̂ used and the pole that warm-starts the next solve.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Readout {
+    cfg: ReadoutConfig,
+    /// Largest step of the reference frequency per read-out, rad/s (∞: none).
+    max_step: f64,
+    omega_ref: f64,
+    omega_hat: f64,
+    pole: Complex<f64>,
+    held_at_read: u64,
+    to_readout: u64,
+    to_reset: u64,
+    counts: ReadoutCounts,
+}
+
+impl Readout {
+    /// The policy at rest, the reference starting at `omega_start` rad/s (also the
+    /// warm start of the first pole solve).
+    pub fn new(cfg: ReadoutConfig, omega_start: f64) -> Result<Self, Error> {
+        cfg.validate()?;
+        if !(finite("omega_start", omega_start)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "omega_start",
+                expected: "> 0 rad/s",
+            });
+        }
+        Ok(Self {
+            cfg,
+            max_step: match cfg.rate_limit {
+                Some(r) => r * cfg.period as f64 * cfg.ts,
+                None => f64::INFINITY,
+            },
+            omega_ref: omega_start,
+            omega_hat: omega_start,
+            pole: unit_pole(omega_start, cfg.ts),
+            held_at_read: 0,
+            to_readout: cfg.period,
+            to_reset: cfg.reinit.map_or(0, |r| r.period),
+            counts: ReadoutCounts::default(),
+        })
+    }
+
+    /// The coefficients.
+    pub fn config(&self) -> &ReadoutConfig {
+        &self.cfg
+    }
+    /// The frequency the reference is generated at, rad/s.
+    #[inline]
+    pub fn omega_ref(&self) -> f64 {
+        self.omega_ref
+    }
+    /// The last ω̂ used, rad/s.
+    pub fn omega_hat(&self) -> f64 {
+        self.omega_hat
+    }
+    /// The warm start of the next pole solve (the last pole used).
+    pub fn pole(&self) -> Complex<f64> {
+        self.pole
+    }
+    /// Read-outs so far.
+    pub fn counts(&self) -> &ReadoutCounts {
+        &self.counts
+    }
+
+    /// After each sample: read first, then re-initialise, at every multiple of their
+    /// periods (count-downs, not a division per sample).
+    #[inline]
+    pub fn tick<const N: usize>(&mut self, est: &mut Estimator<N>) -> Option<ReadoutEvent> {
+        let mut ev = None;
+        if self.to_readout > 0 {
+            self.to_readout -= 1;
+            if self.to_readout == 0 {
+                self.to_readout = self.cfg.period;
+                ev = Some(self.read(est));
+            }
+        }
+        if self.to_reset > 0 {
+            self.to_reset -= 1;
+            if self.to_reset == 0 {
+                if let Some(r) = self.cfg.reinit {
+                    self.to_reset = r.period;
+                    est.reset(r.theta);
+                }
+            }
+        }
+        ev
+    }
+
+    /// Reads ω̂ from θ̂ (eq. (8)) and moves the reference frequency towards it.
+    #[cold]
+    fn read<const N: usize>(&mut self, est: &Estimator<N>) -> ReadoutEvent {
+        let held = est.counts().held;
+        let recent = held - self.held_at_read;
+        self.held_at_read = held;
+        if HELD_SHARE_DENOMINATOR * recent > self.cfg.period {
+            self.counts.held += 1;
+            return ReadoutEvent::Held;
+        }
+        match resonance_frequency(&est.f(), self.cfg.ts, self.pole) {
+            Ok((w, p)) if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) => {
+                let d = w - self.omega_ref;
+                self.omega_ref += d.clamp(-self.max_step, self.max_step);
+                self.omega_hat = w;
+                self.pole = p;
+                self.counts.used += 1;
+                ReadoutEvent::Used(w)
+            }
+            Ok((w, _)) => {
+                self.counts.refused += 1;
+                ReadoutEvent::Refused(w)
+            }
+            Err(_) => {
+                self.counts.refused += 1;
+                ReadoutEvent::Refused(f64::NAN)
+            }
+        }
+    }
+}

@@ -1,0 +1,337 @@
+//! The tracker: the unit that goes to a drive card or to a lab recording.
+//!
+//! Composed of parts with one job each, every one replaceable:
+//! the estimator stage ([`Estimator`]: prefilter L(q) + the RPE recursion of eqs.
+//! (4)-(7)), the read-out policy ([`Readout`]: eq. (8) on schedule, interval, rate
+//! limit, re-initialisation), the sensor guard ([`SensorGuard`], optional) and the
+//! reference generator of eq. (9) ([`Reference`]).
+//!
+//! One call per sample, [`Tracker::step`]: it takes u(t−1) and x(t) and returns
+//! x_ref(t) with a small status. It depends on nothing but u and x, so the same
+//! tracker runs in the simulated loop, on a recording and on the card.
+//!
+//! Coefficients are built from physical units by [`TrackerConfig::from_settings`]
+//! (see [`crate::presets`] for the named trackers).
+
+use crate::error::{all_finite, finite, Error};
+use crate::estimator::{Estimator, Prefilter};
+use crate::guard::{SensorGuard, SensorGuardState, SENSOR_HOLDOFF_S};
+use crate::pole::resonance_frequency;
+use crate::prefilter::butter_bandpass;
+use crate::readout::{ReadoutConfig, ReadoutEvent, Readout, Reinit};
+use crate::reference::{Reference, ReferenceConfig};
+use crate::rpe::{ResetTheta, RpeConfig};
+
+/// Parameters of the tracker's model: θ = (b1, b2, b3, f1, f2, f3) of eq. (6).
+pub const N_THETA: usize = 6;
+
+/// A tracker in physical units (s, rad/s, V): what a named preset is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerSettings {
+    /// The recursion's tuning.
+    pub estimator: RpeConfig,
+    /// Pass band (low, high) of the second-order Butterworth band-pass L(q) on u and x,
+    /// rad/s (None: no prefilter).
+    pub prefilter_band: Option<(f64, f64)>,
+    /// Read ω̂ every so many seconds.
+    pub readout_period_s: f64,
+    /// Re-initialise every so many seconds, and what that does with θ̂ (None: never).
+    pub reset: Option<(f64, ResetTheta)>,
+    /// A reading is used only inside this interval, rad/s (None: any).
+    pub interval: Option<(f64, f64)>,
+    /// Largest change of the reference frequency, rad/s per s (None: none).
+    pub rate_limit: Option<f64>,
+    /// The sensor guard: threshold (V) and longest hold (s; None: no limit); None: off.
+    pub sensor_guard: Option<(f64, Option<f64>)>,
+}
+
+/// Samples in `s` seconds at `ts`, rounded to the nearest.
+fn samples(field: &'static str, s: f64, ts: f64) -> Result<u64, Error> {
+    let n = finite(field, s)? / ts;
+    if !(0.0..1.8e19).contains(&n) {
+        return Err(Error::OutOfRange {
+            field,
+            expected: ">= 0 s and representable in samples",
+        });
+    }
+    Ok(libm::round(n) as u64)
+}
+
+/// The tracker's coefficients, in samples of `ts`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerConfig {
+    /// Sampling time Ts, s.
+    pub ts: f64,
+    /// The initial model θ̂(0) (b1, b2, b3, f1, f2, f3).
+    pub theta0: [f64; N_THETA],
+    /// Where the reference starts, rad/s (and the first pole solve's warm start).
+    pub omega_start: f64,
+    /// The recursion.
+    pub estimator: RpeConfig,
+    /// The prefilter (None: none).
+    pub prefilter: Option<Prefilter>,
+    /// The read-out policy.
+    pub readout: ReadoutConfig,
+    /// The sensor guard (None: off).
+    pub guard: Option<SensorGuard>,
+    /// The reference generator.
+    pub reference: ReferenceConfig,
+}
+
+impl TrackerConfig {
+    /// Coefficients from physical settings at sampling time `ts` (s), starting from
+    /// the model `theta0` and the frequency `omega_start` (rad/s). Refuses what
+    /// cannot run, naming the field.
+    pub fn from_settings(
+        s: &TrackerSettings,
+        ts: f64,
+        theta0: [f64; N_THETA],
+        omega_start: f64,
+        reference: ReferenceConfig,
+    ) -> Result<Self, Error> {
+        if !(finite("ts", ts)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "ts",
+                expected: "> 0 s",
+            });
+        }
+        let prefilter = match s.prefilter_band {
+            None => None,
+            Some((lo, hi)) => Some(butter_bandpass(lo, hi, ts)?),
+        };
+        if !(finite("readout_period_s", s.readout_period_s)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "readout_period_s",
+                expected: "> 0 s",
+            });
+        }
+        let reinit = match s.reset {
+            None => None,
+            Some((period_s, theta)) => {
+                if !(finite("reset_period_s", period_s)? > 0.0) {
+                    return Err(Error::OutOfRange {
+                        field: "reset_period_s",
+                        expected: "> 0 s (or None: never)",
+                    });
+                }
+                Some(Reinit {
+                    period: samples("reset_period_s", period_s, ts)?,
+                    theta,
+                })
+            }
+        };
+        let guard = match s.sensor_guard {
+            None => None,
+            Some((threshold, max_hold_s)) => Some(SensorGuard {
+                threshold,
+                holdoff: samples("sensor_holdoff_s", SENSOR_HOLDOFF_S, ts)?,
+                max_hold: match max_hold_s {
+                    None => None,
+                    Some(h) => {
+                        if !(finite("sensor_max_hold_s", h)? > 0.0) {
+                            return Err(Error::OutOfRange {
+                                field: "sensor_max_hold_s",
+                                expected: "> 0 s (or None: no limit)",
+                            });
+                        }
+                        Some(samples("sensor_max_hold_s", h, ts)?)
+                    }
+                },
+            }),
+        };
+        let cfg = Self {
+            ts,
+            theta0,
+            omega_start,
+            estimator: s.estimator,
+            prefilter,
+            readout: ReadoutConfig {
+                ts,
+                period: samples("readout_period_s", s.readout_period_s, ts)?,
+                reinit,
+                interval: s.interval,
+                rate_limit: s.rate_limit,
+            },
+            guard,
+            reference,
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Refuses coefficients that cannot run, naming the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        all_finite("theta0", &self.theta0)?;
+        self.estimator.validate()?;
+        if let Some(pf) = &self.prefilter {
+            pf.validate("prefilter")?;
+        }
+        self.readout.validate()?;
+        if let Some(g) = &self.guard {
+            g.validate()?;
+        }
+        self.reference.validate()
+    }
+}
+
+/// What happened in one sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Status {
+    /// The estimator learnt from the sample (false: held by the sensor guard, or refused).
+    pub learned: bool,
+    /// The estimator refused the sample (a filter or the prediction would overflow);
+    /// the reference ran on.
+    pub refused: bool,
+    /// A read-out took place after this sample.
+    pub readout: Option<ReadoutEvent>,
+}
+
+/// One sample's result.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Output {
+    /// The reference x_ref(t), V.
+    pub x_ref: f64,
+    /// The frequency x_ref(t) was generated at, rad/s.
+    pub omega: f64,
+    /// What happened.
+    pub status: Status,
+}
+
+/// The tracker of Fig. 5: estimator, read-out, guard and reference.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tracker {
+    cfg: TrackerConfig,
+    estimator: Estimator<N_THETA>,
+    readout: Readout,
+    guard_state: SensorGuardState,
+    reference: Reference,
+    t: u64,
+}
+
+impl Tracker {
+    /// A tracker at rest.
+    pub fn new(cfg: TrackerConfig) -> Result<Self, Error> {
+        cfg.validate()?;
+        Ok(Self {
+            estimator: Estimator::new(cfg.theta0, cfg.estimator, cfg.prefilter)?,
+            readout: Readout::new(cfg.readout, cfg.omega_start)?,
+            guard_state: SensorGuardState::default(),
+            reference: Reference::from_config(&cfg.reference),
+            t: 0,
+            cfg,
+        })
+    }
+
+    /// The coefficients.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+    /// The estimator stage.
+    pub fn estimator(&self) -> &Estimator<N_THETA> {
+        &self.estimator
+    }
+    /// The read-out policy's state.
+    pub fn readout(&self) -> &Readout {
+        &self.readout
+    }
+    /// The reference generator.
+    pub fn reference(&self) -> &Reference {
+        &self.reference
+    }
+    /// Samples run so far.
+    pub fn samples(&self) -> u64 {
+        self.t
+    }
+    /// The frequency the next reference sample is generated at, rad/s.
+    #[inline]
+    pub fn omega_ref(&self) -> f64 {
+        self.readout.omega_ref()
+    }
+    /// ω̂ of the current θ̂ (rad/s), warm-started at the last pole used; NaN if F has
+    /// no complex pole. (Reads the model now; the reference follows read-outs only.)
+    pub fn omega_hat_now(&self) -> f64 {
+        match resonance_frequency(&self.estimator.f(), self.cfg.ts, self.readout.pole()) {
+            Ok((w, _)) => w,
+            Err(_) => f64::NAN,
+        }
+    }
+
+    /// One sample: `u_prev` = u(t−1), the actuation applied (after saturation), and
+    /// `x` = x(t), the measurement, both in V. Returns x_ref(t).
+    ///
+    /// Non-finite input, and finite input so large that the estimator would
+    /// overflow, is refused with nothing changed (a loop that must run on uses
+    /// [`Tracker::step_skipping`], which skips such a sample in the estimator only).
+    pub fn step(&mut self, u_prev: f64, x: f64) -> Result<Output, Error> {
+        finite("u_prev", u_prev)?;
+        finite("x", x)?;
+        self.advance::<true>(u_prev, x)
+            .ok_or(Error::Overflow("x_hat"))
+    }
+
+    /// The path of a loop that must run on (the simulated bench, a recording):
+    /// finite inputs; a sample the estimator refuses is skipped by it (counted in
+    /// its [`crate::rpe::Counts::refused`]) while the reference and the schedule run on.
+    #[inline]
+    pub fn step_skipping(&mut self, u_prev: f64, x: f64) -> Output {
+        match self.advance::<false>(u_prev, x) {
+            Some(o) => o,
+            None => unreachable_output(),
+        }
+    }
+
+    /// One sample. STRICT: a refused sample returns None and changes nothing;
+    /// otherwise the estimator skips it and the rest runs on.
+    #[inline(always)]
+    fn advance<const STRICT: bool>(&mut self, u_prev: f64, x: f64) -> Option<Output> {
+        let omega = self.readout.omega_ref();
+        let mut reference = self.reference.clone();
+        let x_ref = reference.next(omega, self.cfg.ts);
+        let mut guard_state = self.guard_state;
+        let learn = match &self.cfg.guard {
+            None => true,
+            Some(g) => g.learn(&mut guard_state, self.t, x_ref - x),
+        };
+        let refused = self.estimator.step_finite(u_prev, x, learn).is_none();
+        if refused {
+            if STRICT {
+                return None;
+            }
+            self.estimator.skipped();
+        }
+        self.reference = reference;
+        self.guard_state = guard_state;
+        self.t += 1;
+        let readout = self.readout.tick(&mut self.estimator);
+        Some(Output {
+            x_ref,
+            omega,
+            status: Status {
+                learned: learn && !refused,
+                refused,
+                readout,
+            },
+        })
+    }
+
+    /// Re-initialises the estimator as the paper's schedule does (P = p0 I, filter
+    /// states zero, θ̂ as `theta` says); the reference, the read-out state and the
+    /// prefilter run on.
+    pub fn reset_estimator(&mut self, theta: ResetTheta) {
+        self.estimator.reset(theta);
+    }
+}
+
+/// The non-strict path never returns None; this keeps a panic out of the code.
+#[cold]
+fn unreachable_output() -> Output {
+    Output {
+        x_ref: 0.0,
+        omega: f64::NAN,
+        status: Status {
+            learned: false,
+            refused: true,
+            readout: None,
+        },
+    }
+}

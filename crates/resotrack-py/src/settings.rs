@@ -1,0 +1,340 @@
+//! The one place where Python's settings become the core's types: strings to enums,
+//! None (or ∞) to "off", flat dictionaries to the structured configurations, and
+//! back. Every unknown key or bad value is a ValueError naming the field.
+
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+use resotrack_core::closed_loop::{BenchSettings, RefMode};
+use resotrack_core::noise::NoiseConfig;
+use resotrack_core::plant::PlantParams;
+use resotrack_core::presets::{DEFAULT_NOISE_VARIANCE, DEFAULT_RHO, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0};
+use resotrack_core::reference::Ramp;
+use resotrack_core::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
+use resotrack_core::tracker::TrackerSettings;
+use resotrack_core::Error;
+
+/// A core error as a ValueError (its text names the field).
+pub fn err(e: Error) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn bad(field: &str, what: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(format!("{field}: {what}"))
+}
+
+/// None and +∞ mean "off" (−∞ and NaN are passed on, for the core to refuse).
+fn off_or(v: Option<f64>) -> Option<f64> {
+    v.filter(|x| *x != f64::INFINITY)
+}
+
+/// The knobs of the recursion as Python names them (RpeOe's keywords, the
+/// tracker's fields).
+pub struct RpeKnobs<'a> {
+    pub method: &'a str,
+    pub forgetting_factor: f64,
+    pub initial_covariance: f64,
+    pub noise_variance: f64,
+    pub drift_b: f64,
+    pub drift_f: f64,
+    pub max_trace: Option<f64>,
+    pub guard: &'a str,
+    pub rho: f64,
+    pub a_posteriori: bool,
+    pub equation_error: bool,
+    pub outlier_gate: Option<f64>,
+    pub scale_time: f64,
+    pub sigma0: f64,
+    pub max_step: Option<f64>,
+}
+
+impl RpeKnobs<'_> {
+    /// The core configuration, validated.
+    pub fn config(&self) -> PyResult<RpeConfig> {
+        let gain = match self.method {
+            "forgetting" => Gain::Forgetting {
+                lambda: self.forgetting_factor,
+            },
+            "kalman" => Gain::Kalman {
+                r: self.noise_variance,
+                q_b: self.drift_b,
+                q_f: self.drift_f,
+            },
+            other => return Err(bad("method", format!("must be 'forgetting' or 'kalman', got {other:?}"))),
+        };
+        let guard = match self.guard {
+            "reject" => Guard::Reject,
+            "project" => Guard::Project { rho: self.rho },
+            other => return Err(bad("guard", format!("must be 'reject' or 'project', got {other:?}"))),
+        };
+        let regressor = match (self.equation_error, self.a_posteriori) {
+            (false, false) => Regressor::OutputError,
+            (false, true) => Regressor::OutputErrorAPosteriori,
+            (true, false) => Regressor::EquationError,
+            (true, true) => {
+                return Err(bad(
+                    "a_posteriori",
+                    "has no meaning with equation_error=True (the regressor holds measurements)",
+                ))
+            }
+        };
+        let cfg = RpeConfig {
+            gain,
+            p0: self.initial_covariance,
+            max_trace: off_or(self.max_trace),
+            guard,
+            regressor,
+            clip: off_or(self.outlier_gate).map(|gate| Clip {
+                gate,
+                scale_time: self.scale_time,
+                sigma0: self.sigma0,
+            }),
+            max_step: off_or(self.max_step),
+        };
+        cfg.validate().map_err(err)?;
+        Ok(cfg)
+    }
+}
+
+/// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
+pub const TRACKER_FIELDS: [&str; 24] = [
+    "forgetting_factor",
+    "initial_covariance",
+    "reset_period_s",
+    "reset_keep_theta",
+    "readout_period_s",
+    "omega_min",
+    "omega_max",
+    "omega_rate_limit",
+    "method",
+    "noise_variance",
+    "drift_b",
+    "drift_f",
+    "max_trace",
+    "guard",
+    "rho",
+    "a_posteriori",
+    "prefilter_band",
+    "outlier_gate",
+    "scale_time",
+    "sigma0",
+    "max_step",
+    "equation_error",
+    "sensor_fault_threshold",
+    "sensor_max_hold_s",
+];
+
+/// A tracker's settings as the flat dictionary Python uses (None: off).
+pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let e = &s.estimator;
+    let (method, lambda, r, q_b, q_f) = match e.gain {
+        Gain::Forgetting { lambda } => ("forgetting", lambda, DEFAULT_NOISE_VARIANCE, 0.0, 0.0),
+        Gain::Kalman { r, q_b, q_f } => ("kalman", resotrack_core::rpe::PAPER_LAMBDA, r, q_b, q_f),
+    };
+    d.set_item("forgetting_factor", lambda)?;
+    d.set_item("initial_covariance", e.p0)?;
+    d.set_item("reset_period_s", s.reset.map(|r| r.0))?;
+    d.set_item("reset_keep_theta", s.reset.is_none_or(|r| r.1 == ResetTheta::Keep))?;
+    d.set_item("readout_period_s", s.readout_period_s)?;
+    d.set_item("omega_min", s.interval.map(|i| i.0))?;
+    d.set_item("omega_max", s.interval.map(|i| i.1))?;
+    d.set_item("omega_rate_limit", s.rate_limit)?;
+    d.set_item("method", method)?;
+    d.set_item("noise_variance", r)?;
+    d.set_item("drift_b", q_b)?;
+    d.set_item("drift_f", q_f)?;
+    d.set_item("max_trace", e.max_trace)?;
+    let (guard, rho) = match e.guard {
+        Guard::Reject => ("reject", DEFAULT_RHO),
+        Guard::Project { rho } => ("project", rho),
+    };
+    d.set_item("guard", guard)?;
+    d.set_item("rho", rho)?;
+    d.set_item("a_posteriori", e.regressor == Regressor::OutputErrorAPosteriori)?;
+    d.set_item(
+        "prefilter_band",
+        s.prefilter_band.map(|(lo, hi)| PyTuple::new(py, [lo, hi])).transpose()?,
+    )?;
+    let (gate, scale_time, sigma0) = match e.clip {
+        Some(c) => (Some(c.gate), c.scale_time, c.sigma0),
+        None => (None, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0),
+    };
+    d.set_item("outlier_gate", gate)?;
+    d.set_item("scale_time", scale_time)?;
+    d.set_item("sigma0", sigma0)?;
+    d.set_item("max_step", e.max_step)?;
+    d.set_item("equation_error", e.regressor == Regressor::EquationError)?;
+    d.set_item("sensor_fault_threshold", s.sensor_guard.map(|g| g.0))?;
+    d.set_item("sensor_max_hold_s", s.sensor_guard.and_then(|g| g.1))?;
+    Ok(d)
+}
+
+/// Refuses keys that are not in `known`, naming the first.
+fn check_keys(d: &Bound<'_, PyDict>, what: &str, known: &[&str]) -> PyResult<()> {
+    for k in d.keys() {
+        let k: String = k.extract().map_err(|_| bad(what, "keys must be strings"))?;
+        if !known.contains(&k.as_str()) {
+            return Err(bad(&k, format!("unknown {what} setting (known: {})", known.join(", "))));
+        }
+    }
+    Ok(())
+}
+
+/// d[key] as T, `default` if absent; a bad type names the key.
+fn get<'py, T>(d: &Bound<'py, PyDict>, key: &str, default: T) -> PyResult<T>
+where
+    T: FromPyObjectOwned<'py>,
+    for<'a> <T as FromPyObject<'a, 'py>>::Error: Into<PyErr>,
+{
+    match d.get_item(key)? {
+        None => Ok(default),
+        Some(v) => v.extract::<T>().map_err(|e| {
+            let e: PyErr = e.into();
+            bad(key, format!("wrong type ({e})"))
+        }),
+    }
+}
+
+/// A tracker's settings from the flat dictionary (missing keys: the paper's values).
+/// The key `name` is allowed and ignored (a label).
+pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
+    let mut known: Vec<&str> = TRACKER_FIELDS.to_vec();
+    known.push("name");
+    check_keys(d, "tracker", &known)?;
+    let paper = resotrack_core::presets::PAPER;
+    let method: String = get(d, "method", "forgetting".to_string())?;
+    let guard: String = get(d, "guard", "reject".to_string())?;
+    let knobs = RpeKnobs {
+        method: &method,
+        forgetting_factor: get(d, "forgetting_factor", resotrack_core::rpe::PAPER_LAMBDA)?,
+        initial_covariance: get(d, "initial_covariance", resotrack_core::rpe::PAPER_P0)?,
+        noise_variance: get(d, "noise_variance", DEFAULT_NOISE_VARIANCE)?,
+        drift_b: get(d, "drift_b", 0.0)?,
+        drift_f: get(d, "drift_f", 0.0)?,
+        max_trace: get(d, "max_trace", None)?,
+        guard: &guard,
+        rho: get(d, "rho", DEFAULT_RHO)?,
+        a_posteriori: get(d, "a_posteriori", false)?,
+        equation_error: get(d, "equation_error", false)?,
+        outlier_gate: get(d, "outlier_gate", None)?,
+        scale_time: get(d, "scale_time", DEFAULT_SCALE_TIME)?,
+        sigma0: get(d, "sigma0", DEFAULT_SIGMA0)?,
+        max_step: get(d, "max_step", None)?,
+    };
+    let estimator = knobs.config()?;
+    let reset_period: Option<f64> = get(d, "reset_period_s", paper.reset.map(|r| r.0))?;
+    let keep: bool = get(d, "reset_keep_theta", true)?;
+    let omega_min: Option<f64> = off_or(get(d, "omega_min", None)?);
+    let omega_max: Option<f64> = off_or(get(d, "omega_max", None)?);
+    let interval = match (omega_min, omega_max) {
+        (None, None) => None,
+        (lo, hi) => Some((lo.unwrap_or(0.0), hi.unwrap_or(f64::MAX))),
+    };
+    let threshold: Option<f64> = off_or(get(d, "sensor_fault_threshold", None)?);
+    let max_hold: Option<f64> = off_or(get(d, "sensor_max_hold_s", None)?);
+    let band: Option<(f64, f64)> = get(d, "prefilter_band", None)?;
+    Ok(TrackerSettings {
+        estimator,
+        prefilter_band: band,
+        readout_period_s: get(d, "readout_period_s", paper.readout_period_s)?,
+        reset: reset_period.map(|p| (p, if keep { ResetTheta::Keep } else { ResetTheta::Initial })),
+        interval,
+        rate_limit: off_or(get(d, "omega_rate_limit", None)?),
+        sensor_guard: threshold.map(|t| (t, max_hold)),
+    })
+}
+
+/// The bench's settings as a dictionary.
+pub fn bench_to_dict<'py>(py: Python<'py>, b: &BenchSettings) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("u_limit", b.u_limit)?;
+    d.set_item("amplitude", b.amplitude)?;
+    d.set_item("ramp_s", b.ramp_s)?;
+    d.set_item("ramp", ramp_name(b.ramp))?;
+    d.set_item("rbs_amplitude", b.rbs_amplitude)?;
+    d.set_item("peaks_from_s", b.peaks_from_s)?;
+    d.set_item("omega_err_from_s", b.omega_err_from_s)?;
+    Ok(d)
+}
+
+/// The ramp named `ramp`.
+pub fn parse_ramp(ramp: &str) -> PyResult<Ramp> {
+    match ramp {
+        "linear" => Ok(Ramp::Linear),
+        "raised-cosine" => Ok(Ramp::RaisedCosine),
+        other => Err(bad("ramp", format!("must be 'linear' or 'raised-cosine', got {other:?}"))),
+    }
+}
+
+/// The name of a ramp.
+pub fn ramp_name(r: Ramp) -> &'static str {
+    match r {
+        Ramp::Linear => "linear",
+        Ramp::RaisedCosine => "raised-cosine",
+    }
+}
+
+/// The reference mode named `mode`.
+pub fn parse_mode(mode: &str) -> PyResult<RefMode> {
+    match mode {
+        "fixed" => Ok(RefMode::Fixed),
+        "oracle" => Ok(RefMode::Oracle),
+        "adaptive" => Ok(RefMode::Adaptive),
+        other => Err(bad("mode", format!("must be 'fixed', 'oracle' or 'adaptive', got {other:?}"))),
+    }
+}
+
+/// The plant (eq. (1)) from {xi, omega_n, k, kf}.
+pub fn plant_from_dict(d: &Bound<'_, PyDict>) -> PyResult<PlantParams> {
+    check_keys(d, "plant", &["xi", "omega_n", "k", "kf"])?;
+    let need = |k: &str| -> PyResult<f64> {
+        d.get_item(k)?
+            .ok_or_else(|| bad(k, "missing plant setting"))?
+            .extract::<f64>()
+            .map_err(|e| bad(k, format!("wrong type ({e})")))
+    };
+    let p = PlantParams {
+        xi: need("xi")?,
+        omega_n: need("omega_n")?,
+        k: need("k")?,
+        kf: need("kf")?,
+    };
+    p.validate().map_err(err)?;
+    Ok(p)
+}
+
+/// The noise source from {lp_b, lp_a, lp_gain, floor_rms, warmup}
+/// (`resotrack.noise.NoiseModel.core_args()`).
+pub fn noise_from_dict(d: &Bound<'_, PyDict>) -> PyResult<NoiseConfig> {
+    check_keys(d, "noise", &["lp_b", "lp_a", "lp_gain", "floor_rms", "warmup"])?;
+    let item = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+        d.get_item(k)?.ok_or_else(|| bad(k, "missing noise setting"))
+    };
+    let lp_b: [f64; 3] = item("lp_b")?.extract().map_err(|e| bad("noise_lp_b", e))?;
+    let lp_a: [f64; 2] = item("lp_a")?.extract().map_err(|e| bad("noise_lp_a", e))?;
+    let lp_gain: f64 = item("lp_gain")?.extract().map_err(|e| bad("noise_lp_gain", e))?;
+    let floor_rms: f64 = item("floor_rms")?.extract().map_err(|e| bad("noise_floor", e))?;
+    let warmup: u32 = item("warmup")?.extract().map_err(|e| bad("noise_warmup", e))?;
+    noise_config(lp_b, lp_a, lp_gain, floor_rms, warmup)
+}
+
+/// Checks the noise source's coefficients, naming the field.
+pub fn noise_config(lp_b: [f64; 3], lp_a: [f64; 2], lp_gain: f64, floor_rms: f64, warmup: u32) -> PyResult<NoiseConfig> {
+    if !(lp_b.iter().chain(&lp_a).all(|v| v.is_finite())) {
+        return Err(bad("noise_lp", "filter coefficients must be finite"));
+    }
+    if !(lp_gain.is_finite() && lp_gain >= 0.0) {
+        return Err(bad("noise_lp_gain", "must be finite and >= 0"));
+    }
+    if !(floor_rms.is_finite() && floor_rms >= 0.0) {
+        return Err(bad("noise_floor", "must be finite and >= 0 V"));
+    }
+    Ok(NoiseConfig {
+        lp_b,
+        lp_a,
+        lp_gain,
+        floor_rms,
+        warmup,
+    })
+}
