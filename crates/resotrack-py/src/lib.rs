@@ -127,7 +127,9 @@ impl RpeOe {
         method="forgetting", noise_variance=presets::DEFAULT_NOISE_VARIANCE, drift_b=0.0, drift_f=0.0,
         max_trace=None, guard="reject", rho=presets::DEFAULT_RHO, a_posteriori=false, prefilter=None,
         outlier_gate=None, scale_time=presets::DEFAULT_SCALE_TIME, sigma0=presets::DEFAULT_SIGMA0,
-        max_step=None, equation_error=false))]
+        max_step=None, equation_error=false),
+        // The defaults spelt out for help() and inspect (tests/test_single_source.py checks them).
+        text_signature = "(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *, method='forgetting', noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None, guard='reject', rho=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None, scale_time=62500.0, sigma0=0.001, max_step=None, equation_error=False)")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         theta0: Vec<f64>,
@@ -613,7 +615,9 @@ struct Tracker {
 impl Tracker {
     #[new]
     #[pyo3(signature = (settings, theta0, *, ts=resotrack_core::TS, omega_start=resotrack_core::OMEGA_R_NOMINAL,
-        amplitude=BENCH.amplitude, ramp_s=BENCH.ramp_s, ramp=settings::ramp_name(BENCH.ramp)))]
+        amplitude=BENCH.amplitude, ramp_s=BENCH.ramp_s, ramp=settings::ramp_name(BENCH.ramp)),
+        // The defaults spelt out for help() and inspect (tests/test_single_source.py checks them).
+        text_signature = "(settings, theta0, *, ts=1.6e-05, omega_start=72788.728864, amplitude=0.5, ramp_s=4.0, ramp='raised-cosine')")]
     fn new(
         settings: &Bound<'_, PyDict>,
         theta0: Vec<f64>,

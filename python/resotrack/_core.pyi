@@ -1,0 +1,272 @@
+"""Type stubs of resotrack._core, the PyO3 layer over resotrack-core (Rust).
+
+Units: s, rad/s, V. Every refusal is a ValueError whose message starts with the
+field's name, and a refused call changes no state.
+"""
+
+from typing import Literal, Mapping, Sequence, TypedDict, overload
+
+import numpy as np
+import numpy.typing as npt
+
+ArrayLike = npt.ArrayLike
+Float1D = npt.NDArray[np.float64]
+
+Method = Literal["forgetting", "kalman"]
+GuardKind = Literal["reject", "project"]
+RampShape = Literal["linear", "raised-cosine"]
+Mode = Literal["fixed", "oracle", "adaptive"]
+FaultKind = Literal["dropout", "freeze", "spike", "saturate", "no-excitation", "freq-step"]
+PresetName = Literal[
+    "paper", "paper-restore", "forgetting-bp", "kalman", "robust", "robust-oe",
+    "robust-unguarded", "robust-project", "robust-oe-aposteriori",
+]
+
+TS: float
+"""Sampling time of the paper's card, 1.6e-5 s."""
+OMEGA_R_NOMINAL: float
+"""The nominal resonance at 30 °C, 72788.728864 rad/s."""
+DEFAULT_TRACKER: PresetName
+TRACKER_FIELDS: list[str]
+FAULT_KINDS: dict[FaultKind, int]
+PRESET_CONSTANTS: dict[Literal["band", "physical_interval"], tuple[float, float]]
+
+
+class TrackerDict(TypedDict, total=False):
+    """A tracker's flat settings (see resotrack.simulation.TrackerSettings); None: off."""
+
+    name: str
+    forgetting_factor: float
+    initial_covariance: float
+    reset_period_s: float | None
+    reset_keep_theta: bool
+    readout_period_s: float
+    omega_min: float | None
+    omega_max: float | None
+    omega_rate_limit: float | None
+    method: Method
+    noise_variance: float
+    drift_b: float
+    drift_f: float
+    max_trace: float | None
+    guard: GuardKind
+    rho: float
+    a_posteriori: bool
+    prefilter_band: tuple[float, float] | None
+    outlier_gate: float | None
+    scale_time: float
+    sigma0: float
+    max_step: float | None
+    equation_error: bool
+    sensor_fault_threshold: float | None
+    sensor_max_hold_s: float | None
+
+
+class BenchDict(TypedDict):
+    ts: float
+    u_limit: float
+    rbs_amplitude: float
+    mode: Mode
+    omega_nominal: float
+    amplitude: float
+    ramp_s: float
+    ramp: RampShape
+    peaks_from_s: float
+    omega_err_from_s: float
+
+
+class BenchDefaults(TypedDict):
+    u_limit: float
+    amplitude: float
+    ramp_s: float
+    ramp: RampShape
+    rbs_amplitude: float
+    peaks_from_s: float
+    omega_err_from_s: float
+
+
+BENCH_DEFAULTS: BenchDefaults
+
+
+class PlantDict(TypedDict):
+    xi: float
+    omega_n: float
+    k: float
+    kf: float
+
+
+class NoiseDict(TypedDict):
+    lp_b: Sequence[float]
+    lp_a: Sequence[float]
+    lp_gain: float
+    floor_rms: float
+    warmup: int
+
+
+class RpeOe:
+    """Recursive prediction-error estimator of the output-error model, eqs. (4)-(7);
+    the defaults are the paper's algorithm."""
+
+    def __init__(
+        self,
+        theta0: Sequence[float],
+        forgetting_factor: float = 0.99998,
+        initial_covariance: float = 100.0,
+        nb: Literal[2, 3] = 3,
+        *,
+        method: Method = "forgetting",
+        noise_variance: float = 1.0,
+        drift_b: float = 0.0,
+        drift_f: float = 0.0,
+        max_trace: float | None = None,
+        guard: GuardKind = "reject",
+        rho: float = 0.999999,
+        a_posteriori: bool = False,
+        prefilter: Sequence[Sequence[float]] | None = None,
+        outlier_gate: float | None = None,
+        scale_time: float = 62500.0,
+        sigma0: float = 0.001,
+        max_step: float | None = None,
+        equation_error: bool = False,
+    ) -> None: ...
+    @property
+    def theta(self) -> Float1D: ...
+    @property
+    def theta0(self) -> Float1D: ...
+    @property
+    def covariance(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def n(self) -> int: ...
+    @property
+    def forgetting_factor(self) -> float | None: ...
+    @property
+    def initial_covariance(self) -> float: ...
+    @property
+    def held(self) -> int: ...
+    @property
+    def gated(self) -> int: ...
+    @property
+    def clipped(self) -> int: ...
+    @property
+    def unstable(self) -> int: ...
+    @property
+    def degenerate(self) -> int: ...
+    @property
+    def refused(self) -> int: ...
+    @property
+    def rejected(self) -> int: ...
+    @property
+    def last_error(self) -> float: ...
+    def step(self, u_prev: float, x: float) -> float: ...
+    def step_hold(self, u_prev: float, x: float) -> float: ...
+    def run(self, u: ArrayLike, x: ArrayLike, every: int = 1) -> npt.NDArray[np.float64]: ...
+    def reset(self, keep_theta: bool = True) -> None: ...
+    def copy(self) -> "RpeOe": ...
+
+
+class Controller:
+    """A discrete controller's difference equation of order <= 8, one step(e) per sample."""
+
+    def __init__(self, num: Sequence[float], den: Sequence[float]) -> None: ...
+    @staticmethod
+    def from_ss(a: Sequence[Sequence[float]], b: Sequence[float], c: Sequence[float], d: float) -> "Controller": ...
+    @property
+    def order(self) -> int: ...
+    def step(self, e: float) -> float: ...
+    def run(self, e: ArrayLike) -> Float1D: ...
+    def reset(self) -> None: ...
+
+
+class Rbs:
+    """PRBS-31 of amplitude ±amplitude (V)."""
+
+    def __init__(self, amplitude: float = 0.02, seed: int = 0) -> None: ...
+    def take(self, n: int) -> Float1D: ...
+
+
+class TrackResult(TypedDict, total=False):
+    sample: npt.NDArray[np.uint64]
+    omega_hat: Float1D
+    omega_ref: Float1D
+    status: npt.NDArray[np.uint8]
+    x_ref: Float1D
+    omega: Float1D
+
+
+class Tracker:
+    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, guard, reference."""
+
+    def __init__(
+        self,
+        settings: TrackerDict | Mapping[str, object],
+        theta0: Sequence[float],
+        *,
+        ts: float = 1.6e-05,
+        omega_start: float = 72788.728864,
+        amplitude: float = 0.5,
+        ramp_s: float = 4.0,
+        ramp: RampShape = "raised-cosine",
+    ) -> None: ...
+    def step(self, u_prev: float, x: float) -> float: ...
+    def run(self, u: ArrayLike, x: ArrayLike, u_before: float = 0.0, traces: bool = False) -> TrackResult: ...
+    @property
+    def omega_ref(self) -> float: ...
+    @property
+    def omega_hat(self) -> float: ...
+    @property
+    def theta(self) -> Float1D: ...
+    @property
+    def samples(self) -> int: ...
+    def counts(self) -> dict[str, int]: ...
+    def copy(self) -> "Tracker": ...
+
+
+class BlockStats:
+    """One block's min/max of u and eps (V), and its reference frequency and omega_hat (rad/s)."""
+
+    u_min: float
+    u_max: float
+    eps_min: float
+    eps_max: float
+    omega_ref: float
+    omega_hat: float
+    def as_tuple(self) -> tuple[float, float, float, float, float, float]: ...
+
+
+class ClosedLoop:
+    """The simulated bench of Fig. 5, a block of samples per call."""
+
+    def __init__(
+        self,
+        *,
+        bench: BenchDict,
+        plant: PlantDict,
+        controller: Controller,
+        noise: NoiseDict,
+        tracker: TrackerDict | Mapping[str, object],
+        theta0: Sequence[float],
+        omega_start: float,
+        seed: int,
+    ) -> None: ...
+    @overload
+    def run_block(self, n: int, omega_r: float, traces: Literal[False] = False, faults: int = 0) -> BlockStats: ...
+    @overload
+    def run_block(self, n: int, omega_r: float, traces: Literal[True], faults: int = 0) -> tuple[BlockStats, dict[str, Float1D]]: ...
+    def metrics(self) -> dict[str, float]: ...
+    @property
+    def theta(self) -> Float1D: ...
+    @property
+    def omega_ref(self) -> float: ...
+    @property
+    def samples(self) -> int: ...
+
+
+def resonance_frequency(theta: Sequence[float], ts: float, z0: complex | None = None) -> float: ...
+def complex_pole(theta: Sequence[float], z0: complex | None = None) -> complex: ...
+def is_stable(theta: Sequence[float]) -> bool: ...
+def noise_sequence(n: int, seed: int, lp_b: Sequence[float], lp_a: Sequence[float], lp_gain: float,
+                   floor_rms: float, warmup: int) -> Float1D: ...
+def plant_zoh(xi: float, omega_n: float, k: float, kf: float, ts: float) -> tuple[npt.NDArray[np.float64], Float1D]: ...
+def tracker_presets() -> dict[PresetName, TrackerDict]: ...
+def normalize_tracker(settings: TrackerDict | Mapping[str, object]) -> TrackerDict: ...
+def butter_bandpass(low: float, high: float, ts: float) -> list[list[float]]: ...

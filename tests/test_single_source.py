@@ -1,0 +1,106 @@
+"""One source of truth: every setting, default and derived coefficient lives in one
+place (mostly the core's presets.rs and BENCH); the few copies that must exist (the
+NumPy oracle is independent by design, the Rust benches need numbers at compile
+time) are checked here against their source."""
+
+import dataclasses
+import inspect
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from resotrack import _core, oracle, scenarios
+from resotrack.noise import NoiseModel
+from resotrack.simulation import PAPER, SimConfig, TrackerSettings
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_python_trackers_are_the_core_presets():
+    presets = _core.tracker_presets()
+    assert list(scenarios.TRACKERS) == list(presets)
+    for name, tr in scenarios.TRACKERS.items():
+        assert tr.name == name
+        assert tr.settings() == presets[name]
+    assert scenarios.DEFAULT_TRACKER == _core.DEFAULT_TRACKER == "robust"
+
+
+def test_every_preset_round_trips_through_the_core():
+    for name, d in _core.tracker_presets().items():
+        assert _core.normalize_tracker(d) == d, name
+
+
+def test_tracker_fields_are_the_cores():
+    fields = [f.name for f in dataclasses.fields(TrackerSettings)]
+    assert fields == ["name", *_core.TRACKER_FIELDS]
+    # the dataclass's defaults are the paper's preset
+    assert PAPER.settings() == _core.tracker_presets()["paper"]
+
+
+def test_bench_defaults_are_the_cores():
+    cfg = SimConfig()
+    for k, v in _core.BENCH_DEFAULTS.items():
+        assert getattr(cfg, k) == v, k
+
+
+def test_oracle_and_rpeoe_defaults_are_the_papers():
+    """The oracle is written independently of the core; its defaults must still agree."""
+    paper = _core.tracker_presets()["paper"]
+    o = inspect.signature(oracle.OracleRpeOe.__init__).parameters
+    r = inspect.signature(_core.RpeOe).parameters
+    for k in ("forgetting_factor", "initial_covariance", "noise_variance", "rho", "scale_time", "sigma0",
+              "drift_b", "drift_f", "max_trace", "max_step", "outlier_gate", "a_posteriori", "equation_error",
+              "method", "guard"):
+        assert o[k].default == paper[k], k
+        assert r[k].default == paper[k], k
+
+
+def test_tracker_defaults_are_the_benchs():
+    t = inspect.signature(_core.Tracker).parameters
+    assert t["ts"].default == _core.TS
+    assert t["omega_start"].default == _core.OMEGA_R_NOMINAL
+    for k in ("amplitude", "ramp_s", "ramp"):
+        assert t[k].default == _core.BENCH_DEFAULTS[k], k
+
+
+def _rust_const(text: str, name: str) -> str:
+    m = re.search(rf"pub const {name}: \w+ = (\w+ )?\{{(.*?)\n\}};", text, re.S)
+    assert m, name
+    return m.group(2)
+
+
+def test_bench_fixture_noise_is_the_noise_model():
+    """benches/fixture.rs needs the noise filter at compile time; it must be NoiseModel's."""
+    body = _rust_const((ROOT / "benches" / "fixture.rs").read_text(), "NOISE")
+    nums = {k: [float(v) for v in re.findall(r"-?\d[\d.e+-]*", re.search(rf"{k}: (\[[^\]]*\]|[^,]*),", body).group(1))]
+            for k in ("lp_b", "lp_a", "lp_gain", "floor_rms", "warmup")}
+    want = NoiseModel().core_args()
+    assert nums["lp_b"] == want["lp_b"]
+    assert nums["lp_a"] == want["lp_a"]
+    assert nums["lp_gain"] == [want["lp_gain"]]
+    assert nums["floor_rms"] == [want["floor_rms"]]
+    assert nums["warmup"] == [want["warmup"]]
+
+
+def test_fault_kinds_are_the_cores():
+    from resotrack.simulation import FAULT_BITS
+
+    assert FAULT_BITS == dict(_core.FAULT_KINDS)
+    assert set(FAULT_BITS) == {"dropout", "freeze", "spike", "saturate", "no-excitation", "freq-step"}
+
+
+def test_prefilter_of_the_robust_trackers_is_designed_from_the_band():
+    lo, hi = scenarios.BAND
+    assert scenarios.ROBUST.prefilter_band == (lo, hi)
+    np.testing.assert_array_equal(np.array(scenarios.ROBUST.prefilter_sections()),
+                                  np.array(_core.butter_bandpass(lo, hi, _core.TS)))
+
+
+@pytest.mark.parametrize("stub", ["_core.pyi"])
+def test_the_stub_names_every_public_name_of_the_module(stub):
+    text = (ROOT / "python" / "resotrack" / stub).read_text()
+    public = [n for n in dir(_core) if not n.startswith("_")]
+    missing = [n for n in public if not re.search(rf"^(class |def )?{n}\b", text, re.M)]
+    assert not missing, missing
