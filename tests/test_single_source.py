@@ -104,3 +104,33 @@ def test_the_stub_names_every_public_name_of_the_module(stub):
     public = [n for n in dir(_core) if not n.startswith("_")]
     missing = [n for n in public if not re.search(rf"^(class |def )?{n}\b", text, re.M)]
     assert not missing, missing
+
+
+def test_readme_states_the_presets_numbers():
+    """The README's description of the trackers is prose, checked against the presets."""
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Trackers"):text.index("## Results")]
+    p, r = _core.tracker_presets()["paper"], _core.tracker_presets()["robust"]
+
+    def g(v):  # 1e-06 -> 1e-6, as prose writes it
+        return re.sub(r"e(-?)\+?0*(\d)", r"e\1\2", f"{v:g}")
+
+    lo, hi = r["prefilter_band"]
+    wants = [
+        f"lambda = {p['forgetting_factor']:g}, P(0) = {p['initial_covariance']:g} I",
+        f"every {p['reset_period_s']:g} s",
+        f"{p['readout_period_s']:g} s after each",
+        f"q/r = {g(r['drift_f'] / r['noise_variance'])} per sample",
+        f"{lo:.0f}-{hi:.0f} rad/s",
+        f"every {r['readout_period_s'] * 1000:g} ms",
+        f"[{r['omega_min']:.0f}, {r['omega_max']:.0f}] rad/s",
+        f"at most {r['omega_rate_limit']:g} rad/s per s",
+        f"above {r['sensor_fault_threshold']:g} V",
+        f"{r['sensor_max_hold_s']:g} s is taken",
+        f"beyond {r['outlier_gate']:g} times",
+        f"floor {g(r['sigma0'])} V",
+        f"time constant {r['scale_time'] * _core.TS:g} s",
+    ]
+    flat = " ".join(section.split())
+    missing = [w for w in wants if " ".join(w.split()) not in flat]
+    assert not missing, missing

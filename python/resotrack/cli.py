@@ -3,6 +3,7 @@
     resotrack simulate [--scenario nominal|thermal] [--profile FILE.csv] [--duration S]
                        [--no-adapt | --oracle] [--noise-floor V] [--seed N] [--json FILE]
     resotrack run [--out DIR]
+    resotrack trackers [NAME] [--json]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
 """
@@ -94,6 +95,10 @@ def _parser():
     e.add_argument("--duration", type=_positive, metavar="S", help="cut every profile to S seconds")
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
+
+    t = sub.add_parser("trackers", help="the named trackers' settings (the core's presets)")
+    t.add_argument("name", nargs="?", help="one tracker (default: all)")
+    t.add_argument("--json", action="store_true", help="as JSON")
 
     f = sub.add_parser("fig2", help="draw Fig. 2 (|G| and |K|) of the shipped controller")
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
@@ -219,6 +224,23 @@ def _evaluate(args):
     return 0
 
 
+def _trackers(args):
+    names = list(scenarios.TRACKERS) if args.name is None else [args.name]
+    for n in names:
+        if n not in scenarios.TRACKERS:
+            raise CliError(f"tracker: unknown {n!r} (known: {', '.join(scenarios.TRACKERS)})")
+    table = {n: scenarios.TRACKERS[n].settings() for n in names}
+    if args.json:
+        print(json.dumps(table, indent=2))
+        return 0
+    default = scenarios.DEFAULT_TRACKER
+    for n, d in table.items():
+        print(f"{n}{' (default)' if n == default else ''}:")
+        for k, v in d.items():
+            print(f"  {k:<24} {'off' if v is None else v}")
+    return 0
+
+
 def _fig2(args):
     from .design import plot_fig2
 
@@ -235,7 +257,8 @@ def main(argv=None) -> int:
 
     warnings.showwarning = show
     try:
-        return {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "fig2": _fig2}[args.command](args)
+        commands = {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "trackers": _trackers, "fig2": _fig2}
+        return commands[args.command](args)
     except BrokenPipeError:  # e.g. piped into head: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

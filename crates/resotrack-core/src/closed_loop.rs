@@ -326,11 +326,10 @@ impl ClosedLoop {
                 self.spike_sign = -self.spike_sign;
             }
             self.x_last = x;
+            // The tracker's sample in two halves: the reference now, the estimator
+            // once u is known (Tracker::observe).
             let (x_ref, omega) = match cfg.mode {
-                RefMode::Adaptive => {
-                    let o = self.tracker.step_skipping(self.u_prev, x);
-                    (o.x_ref, o.omega)
-                }
+                RefMode::Adaptive => self.tracker.reference_next(),
                 RefMode::Fixed => (
                     self.open_reference.next(cfg.omega_nominal, cfg.ts),
                     cfg.omega_nominal,
@@ -352,6 +351,9 @@ impl ClosedLoop {
             } else if u < -u_limit {
                 u = -u_limit;
                 m.saturated += 1;
+            }
+            if adaptive {
+                self.tracker.observe(self.u_prev, x, x_ref);
             }
             self.plant.advance(u);
             self.u_prev = u;

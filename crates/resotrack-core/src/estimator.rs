@@ -7,7 +7,7 @@
 //! is committed only once the recursion has accepted the filtered sample.
 
 use crate::error::{finite, Error};
-use crate::prefilter::{Cascade, CascadeState};
+use crate::prefilter::{Cascade, PairState};
 use crate::rpe::{Counts, ResetTheta, RpeConfig, RpeOe};
 
 /// Sections of the prefilter cascade: a second-order band-pass is two biquads.
@@ -20,8 +20,8 @@ pub type Prefilter = Cascade<PREFILTER_SECTIONS>;
 #[derive(Clone, Debug, PartialEq)]
 pub struct Estimator<const N: usize> {
     prefilter: Option<Prefilter>,
-    pre_u: CascadeState<PREFILTER_SECTIONS>,
-    pre_x: CascadeState<PREFILTER_SECTIONS>,
+    /// The prefilter's states for u (lane 0) and x (lane 1).
+    pre: PairState<PREFILTER_SECTIONS>,
     rpe: RpeOe<N>,
 }
 
@@ -36,8 +36,7 @@ impl<const N: usize> Estimator<N> {
         }
         Ok(Self {
             prefilter,
-            pre_u: CascadeState::default(),
-            pre_x: CascadeState::default(),
+            pre: PairState::default(),
             rpe: RpeOe::new(theta0, cfg)?,
         })
     }
@@ -82,22 +81,20 @@ impl<const N: usize> Estimator<N> {
 
     /// [`Self::step`] for finite inputs; `None`: refused, nothing changed (the caller
     /// that skips the sample counts it with [`Self::skipped`]).
-    #[inline]
+    #[inline(always)]
     pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64, learn: bool) -> Option<f64> {
         match &self.prefilter {
             None => self.rpe.step_inner(u_prev, x, learn),
             Some(pf) => {
-                let (uf, su) = pf.filter(&self.pre_u, u_prev);
-                let (xf, sx) = pf.filter(&self.pre_x, x);
+                let ([uf, xf], next) = pf.filter_pair(&self.pre, [u_prev, x]);
                 if !(uf.is_finite() && xf.is_finite()) {
                     return None;
                 }
-                let xhat = self.rpe.step_inner(uf, xf, learn)?;
-                // Committed only now: a sample the recursion refused leaves the
-                // prefilter as it was.
-                self.pre_u = su;
-                self.pre_x = sx;
-                Some(xhat)
+                let st = self.rpe.prepare(uf, xf)?;
+                // Committed only once the recursion has accepted the sample (and
+                // before its update, so the new states need not be held across it).
+                self.pre = next;
+                Some(self.rpe.apply(st, learn))
             }
         }
     }

@@ -113,6 +113,18 @@ impl<const M: usize> Default for CascadeState<M> {
     }
 }
 
+/// The states of a [`Cascade`] run on two signals at once (u and x through the same
+/// prefilter), interleaved per delay so that both lanes update in one vector
+/// operation: `0[k][j][lane]`, lane 0 and 1.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairState<const M: usize>(pub [[[f64; 2]; 2]; M]);
+
+impl<const M: usize> Default for PairState<M> {
+    fn default() -> Self {
+        Self([[[0.0; 2]; 2]; M])
+    }
+}
+
 impl<const M: usize> Cascade<M> {
     /// The cascade that passes its input through unchanged.
     pub const IDENTITY: Self = Self {
@@ -125,6 +137,27 @@ impl<const M: usize> Cascade<M> {
             all_finite(field, &s.to_array())?;
         }
         Ok(())
+    }
+
+    /// Two signals through the cascade, lane by lane with exactly the arithmetic of
+    /// [`Biquad::step`] (so each lane equals [`Cascade::filter`] bit for bit), WITHOUT
+    /// storing the new state: returns the outputs and the state after the sample.
+    #[inline(always)]
+    #[must_use]
+    pub fn filter_pair(&self, state: &PairState<M>, v: [f64; 2]) -> ([f64; 2], PairState<M>) {
+        let mut z = state.0;
+        let mut y = v;
+        for (c, zk) in self.sections.iter().zip(z.iter_mut()) {
+            let vin = y;
+            let out = [c.b0 * vin[0] + zk[0][0], c.b0 * vin[1] + zk[0][1]];
+            zk[0] = [
+                c.b1 * vin[0] - c.a1 * out[0] + zk[1][0],
+                c.b1 * vin[1] - c.a1 * out[1] + zk[1][1],
+            ];
+            zk[1] = [c.b2 * vin[0] - c.a2 * out[0], c.b2 * vin[1] - c.a2 * out[1]];
+            y = out;
+        }
+        (y, PairState(z))
     }
 
     /// Filters one sample `v` from `state` WITHOUT storing the new state: returns
@@ -442,6 +475,31 @@ pub fn butter_bandpass(low: f64, high: f64, ts: f64) -> Result<Cascade<2>, Error
         }
     }
     Ok(cascade)
+}
+
+#[cfg(test)]
+mod pair_tests {
+    use super::*;
+
+    #[test]
+    fn the_pair_filter_is_two_filters_bit_for_bit() {
+        let c = butter_bandpass(72000.0, 73600.0, 1.6e-5).unwrap();
+        let (mut su, mut sx, mut sp) = (CascadeState::ZERO, CascadeState::ZERO, PairState::default());
+        let mut s = 7u64;
+        for t in 0..5000 {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let u = (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            let x = libm::sin(t as f64 * 1.1646);
+            let (yu, nu) = c.filter(&su, u);
+            let (yx, nx) = c.filter(&sx, x);
+            let (yp, np) = c.filter_pair(&sp, [u, x]);
+            assert_eq!(yp[0].to_bits(), yu.to_bits());
+            assert_eq!(yp[1].to_bits(), yx.to_bits());
+            su = nu;
+            sx = nx;
+            sp = np;
+        }
+    }
 }
 
 #[cfg(test)]

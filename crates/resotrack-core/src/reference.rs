@@ -78,7 +78,7 @@ impl Reference {
     }
 
     /// Advances the phase by ω·Ts (ω in rad/s, Ts in s) and returns x_ref(t) in V.
-    #[inline]
+    #[inline(always)]
     pub fn next(&mut self, omega: f64, ts: f64) -> f64 {
         let mut ph = self.phase + omega * ts;
         if ph >= PI {

@@ -239,6 +239,19 @@ pub enum ResetTheta {
     Initial,
 }
 
+/// One sample's prediction, regressor and filter values, computed by
+/// `RpeOe::prepare` before anything is stored.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Prepared<const N: usize> {
+    x: f64,
+    u: [f64; 3],
+    uf: [f64; 3],
+    xf: [f64; 3],
+    psi: [f64; N],
+    xhat: f64,
+    eps: f64,
+}
+
 /// Filter histories of the state space (5): the last three values of u, x̂, u/F, x̂/F.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct History {
@@ -296,23 +309,24 @@ struct GainTerms {
     scale: f64,
     q_b: f64,
     q_f: f64,
+    /// The bounds as numbers, ∞ for "none", so the per-sample path tests a float.
+    max_trace: f64,
+    max_step: f64,
 }
 
 impl GainTerms {
-    fn of(gain: Gain) -> Self {
-        match gain {
-            Gain::Forgetting { lambda } => Self {
-                c: lambda,
-                scale: 1.0 / lambda,
-                q_b: 0.0,
-                q_f: 0.0,
-            },
-            Gain::Kalman { r, q_b, q_f } => Self {
-                c: r,
-                scale: 1.0,
-                q_b,
-                q_f,
-            },
+    fn of(cfg: &RpeConfig) -> Self {
+        let (c, scale, q_b, q_f) = match cfg.gain {
+            Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
+            Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),
+        };
+        Self {
+            c,
+            scale,
+            q_b,
+            q_f,
+            max_trace: cfg.max_trace.unwrap_or(f64::INFINITY),
+            max_step: cfg.max_step.unwrap_or(f64::INFINITY),
         }
     }
 }
@@ -343,7 +357,7 @@ impl<const N: usize> RpeOe<N> {
             theta: theta0,
             p: SMatrix::identity() * cfg.p0,
             hist: History::default(),
-            terms: GainTerms::of(cfg.gain),
+            terms: GainTerms::of(&cfg),
             last_error: 0.0,
             sigma2: {
                 let s0 = match cfg.clip {
@@ -422,52 +436,6 @@ impl<const N: usize> RpeOe<N> {
         self.step_inner(u_prev, x, true)
     }
 
-    /// Runs a block of samples: step t uses u(t−1) = `u[t−1]` (`u_before` for t = 0)
-    /// and x(t) = `x[t]`, and hands θ̂(t) to `sink` after each step.
-    ///
-    /// Every input is checked before the first step (equal lengths, all finite), so a
-    /// refused block changes nothing. A sample that would overflow the prediction is
-    /// skipped (state unchanged, counted in [`Counts::refused`]), as [`RpeOe::step`]
-    /// refuses it.
-    ///
-    /// ```
-    /// use resotrack_core::rpe::{RpeOe, RpeConfig};
-    /// let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
-    /// let mut est = RpeOe::<6>::new(theta0, RpeConfig::PAPER).unwrap();
-    /// let (u, x) = ([0.1, -0.1, 0.1], [0.0, 0.01, 0.02]);
-    /// let mut thetas = Vec::new();
-    /// est.run(0.0, &u, &x, |th| thetas.extend_from_slice(th)).unwrap();
-    /// assert_eq!(thetas.len(), 3 * 6);
-    /// assert!(est.run(0.0, &u, &[0.0, f64::NAN, 0.0], |_| ()).is_err()); // nothing run
-    /// ```
-    pub fn run(
-        &mut self,
-        u_before: f64,
-        u: &[f64],
-        x: &[f64],
-        mut sink: impl FnMut(&[f64; N]),
-    ) -> Result<(), Error> {
-        if u.len() != x.len() {
-            return Err(Error::Length {
-                field: "x",
-                expected: u.len(),
-                got: x.len(),
-            });
-        }
-        finite("u_before", u_before)?;
-        all_finite("u", u)?;
-        all_finite("x", x)?;
-        let mut up = u_before;
-        for (&ut, &xt) in u.iter().zip(x) {
-            if self.step_finite(up, xt).is_none() {
-                self.skipped();
-            }
-            sink(&self.theta.data.0[0]);
-            up = ut;
-        }
-        Ok(())
-    }
-
     /// Counts a sample refused by [`Self::step_inner`] and skipped by its caller.
     #[cold]
     pub(crate) fn skipped(&mut self) {
@@ -487,11 +455,22 @@ impl<const N: usize> RpeOe<N> {
     /// One sample, `learn` = false for a sample known to be corrupt. `None`: the
     /// prediction or a filter state would not be finite; the sample is refused
     /// with the state unchanged (a caller that skips it counts it: [`Self::skipped`]).
-    #[inline]
+    // Always inlined: its callers (the estimator stage, the tracker, the loop) are
+    // one per-sample path, and a call here cost 7 % of the loop's instructions.
+    #[inline(always)]
     pub(crate) fn step_inner(&mut self, u_prev: f64, x: f64, learn: bool) -> Option<f64> {
-        let th = self.theta;
+        let st = self.prepare(u_prev, x)?;
+        Some(self.apply(st, learn))
+    }
+
+    /// The first half of a step, which changes nothing: the prediction, the
+    /// regressor and the filters' next values from θ̂(t-1); `None` if the sample
+    /// must be refused (the prediction or a filter would overflow).
+    #[inline(always)]
+    pub(crate) fn prepare(&self, u_prev: f64, x: f64) -> Option<Prepared<N>> {
+        let th = &self.theta;
         let (f1, f2, f3) = (th[N - 3], th[N - 2], th[N - 1]);
-        let h = self.hist;
+        let h = &self.hist;
 
         // State space (5) with θ̂(t-1): shift in u(t-1), filter by 1/F.
         let u = [u_prev, h.u[0], h.u[1]];
@@ -527,7 +506,31 @@ impl<const N: usize> RpeOe<N> {
         if !((eps + uf0 + xf0).abs() < f64::INFINITY) {
             return None;
         }
+        Some(Prepared {
+            x,
+            u,
+            uf,
+            xf,
+            psi,
+            xhat,
+            eps,
+        })
+    }
 
+    /// The second half: the update (4), (7) (unless `learn` is false) and the new
+    /// filter histories. Returns x̂(t).
+    #[inline(always)]
+    pub(crate) fn apply(&mut self, st: Prepared<N>, learn: bool) -> f64 {
+        let Prepared {
+            x,
+            u,
+            uf,
+            xf,
+            psi,
+            xhat,
+            eps,
+        } = st;
+        let h = self.hist;
         if !learn {
             self.counts.held += 1;
         } else if let Some(clip) = self.cfg.clip {
@@ -575,13 +578,20 @@ impl<const N: usize> RpeOe<N> {
             xf,
         };
         self.last_error = eps;
-        Some(xhat)
+        xhat
     }
 
     /// Eqs. (4) and (7) with the matrix-inversion lemma, upper triangle mirrored.
     #[inline]
     fn update(&mut self, psi: &[f64; N], eps: f64) {
-        let GainTerms { c, scale, q_b, q_f } = self.terms;
+        let GainTerms {
+            c,
+            scale,
+            q_b,
+            q_f,
+            max_trace,
+            max_step,
+        } = self.terms;
         // P is exactly symmetric, so P ψ is a sum of P's columns (contiguous in
         // nalgebra's column-major storage).
         let p: &[[f64; N]; N] = &self.p.data.0; // p[j][i] = P(i, j), column-major
@@ -601,7 +611,7 @@ impl<const N: usize> RpeOe<N> {
         }
         let inv = 1.0 / denom;
         let mut step = inv * eps;
-        if let Some(max_step) = self.cfg.max_step {
+        if max_step.is_finite() {
             let mut big = 0.0f64;
             for i in Self::NB..N {
                 big = big.max((pp[i] * step).abs());
@@ -648,11 +658,9 @@ impl<const N: usize> RpeOe<N> {
             }
             p[j][j] = diag[j];
         }
-        if let Some(max_trace) = self.cfg.max_trace {
-            if trace > max_trace {
-                // The trace bound: scale the whole P down.
-                self.p *= max_trace / trace;
-            }
+        if trace > max_trace {
+            // The trace bound: scale the whole P down (rare, so out of the common path).
+            self.p *= max_trace / trace;
         }
         let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
         if is_stable(&f) {

@@ -59,7 +59,7 @@ fn reduce(x: f64) -> (f64, u32) {
 }
 
 /// sin x.
-#[inline]
+#[inline(always)]
 pub fn sin(x: f64) -> f64 {
     if !(x.abs() <= REDUCED_MAX) {
         return libm::sin(x);
