@@ -189,6 +189,8 @@ class TrackResult(TypedDict, total=False):
     omega_hat: Float1D
     omega_ref: Float1D
     status: npt.NDArray[np.uint8]
+    theta: npt.NDArray[np.float64]
+    error_rms: Float1D
     x_ref: Float1D
     omega: Float1D
 
@@ -261,7 +263,14 @@ class ClosedLoop:
     def samples(self) -> int: ...
 
 
+@overload
 def resonance_frequency(theta: Sequence[float], ts: float, z0: complex | None = None) -> float: ...
+@overload
+def resonance_frequency(theta: npt.NDArray[np.float64], ts: float, z0: complex | None = None) -> float | Float1D: ...
+@overload
+def damping(theta: Sequence[float], ts: float, z0: complex | None = None) -> float: ...
+@overload
+def damping(theta: npt.NDArray[np.float64], ts: float, z0: complex | None = None) -> float | Float1D: ...
 def complex_pole(theta: Sequence[float], z0: complex | None = None) -> complex: ...
 def is_stable(theta: Sequence[float]) -> bool: ...
 def noise_sequence(n: int, seed: int, lp_b: Sequence[float], lp_a: Sequence[float], lp_gain: float,

@@ -3,6 +3,7 @@
     resotrack simulate [--scenario nominal|thermal] [--profile FILE.csv] [--duration S]
                        [--no-adapt | --oracle] [--noise-floor V] [--seed N] [--json FILE]
     resotrack run [--out DIR]
+    resotrack track FILE [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
     resotrack trackers [NAME] [--json]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
@@ -20,7 +21,7 @@ import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from . import scenarios
+from . import _core, scenarios
 from .thermal import ProfileError
 
 
@@ -70,12 +71,16 @@ def _parser():
     s.add_argument("--tracker", choices=sorted(scenarios.TRACKERS), default=scenarios.DEFAULT_TRACKER,
                    help="estimation scheme of the adaptive loop")
     s.add_argument("--noise-floor", type=_nonneg, default=1e-4, metavar="V", help="white read-out floor, V rms (1e-4)")
-    s.add_argument("--u-limit", type=_positive, default=10.0, metavar="V", help="actuator saturation, V (10)")
+    u_limit = _core.BENCH_DEFAULTS["u_limit"]
+    s.add_argument("--u-limit", type=_positive, default=u_limit, metavar="V", help=f"actuator saturation, V ({u_limit:g})")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
     s.add_argument("--fault", action="append", default=[], metavar="KIND:START:DURATION",
                    help="inject a fault (repeatable): dropout, freeze, spike, saturate, freq-step, no-excitation")
     s.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     s.add_argument("--npz", metavar="FILE", help="write the per-block traces as .npz")
+    s.add_argument("--record", metavar="FILE.npz",
+                   help="write the per-sample u (applied, after saturation) and x (measured), V, with ts, "
+                        "for `resotrack track`")
     s.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -95,6 +100,15 @@ def _parser():
     e.add_argument("--duration", type=_positive, metavar="S", help="cut every profile to S seconds")
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
+
+    k = sub.add_parser("track", help="run a tracker on a recording of u and x")
+    k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x)")
+    k.add_argument("--tracker", default=scenarios.DEFAULT_TRACKER, choices=list(scenarios.TRACKERS))
+    k.add_argument("--scale", type=_positive, default=None, metavar="V", help="V per full scale of an integer WAV")
+    k.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    k.add_argument("--out", metavar="DIR", help="write the read-outs (readouts.csv) and the summary here")
+    k.add_argument("--figures", metavar="DIR", help="draw omega, damping and prediction error here")
+    k.add_argument("--quiet", action="store_true", help="no progress bar")
 
     t = sub.add_parser("trackers", help="the named trackers' settings (the core's presets)")
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
@@ -130,7 +144,7 @@ def _simulate(args):
     cfg = scenarios.make_config(args.scenario, args.profile, args.duration, mode, args.noise_floor, args.seed,
                                 args.tracker, u_limit=args.u_limit, faults=faults)
     cfg.profile.check()
-    res = simulate(cfg, progress=not args.quiet)
+    res = simulate(cfg, progress=not args.quiet, record=args.record)
     summary = res.summary()
     label = cfg.tracker.name if mode == "adaptive" else mode
     _print_table({label: summary})
@@ -224,6 +238,36 @@ def _evaluate(args):
     return 0
 
 
+def _track(args):
+    from .recording import RecordingError
+    from .track import track_file
+
+    try:
+        res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet)
+    except RecordingError:
+        raise
+    summary = res.summary()
+    summary["file"] = str(args.file)
+    used = res.status == 0
+    print(f"{args.file}: {res.samples} samples ({res.samples * res.ts:g} s), {len(res.sample)} read-outs "
+          f"({int(used.sum())} used), omega_ref_final {res.omega_ref_final:.4f} rad/s, "
+          f"{summary['ns_per_sample'] or 0:.0f} ns per sample")
+    if args.json:
+        _write(args.json, json.dumps(summary, indent=2) + "\n")
+    if args.out:
+        d = Path(args.out)
+        d.mkdir(parents=True, exist_ok=True)
+        res.save_csv(d / "readouts.csv")
+        _write(d / "summary.json", json.dumps(summary, indent=2) + "\n")
+        print(f"readouts.csv and summary.json in {d}/")
+    if args.figures:
+        from .figures import plot_track
+
+        p = plot_track(res, Path(args.figures) / f"track-{res.tracker}.png", title=f"{Path(args.file).name}, {res.tracker}")
+        print(p)
+    return 0
+
+
 def _trackers(args):
     names = list(scenarios.TRACKERS) if args.name is None else [args.name]
     for n in names:
@@ -257,12 +301,13 @@ def main(argv=None) -> int:
 
     warnings.showwarning = show
     try:
-        commands = {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "trackers": _trackers, "fig2": _fig2}
+        commands = {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "track": _track,
+                    "trackers": _trackers, "fig2": _fig2}
         return commands[args.command](args)
     except BrokenPipeError:  # e.g. piped into head: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (ValueError, ProfileError, OSError, CliError) as e:
+    except (ValueError, ProfileError, OSError, CliError) as e:  # RecordingError is a ValueError
         print(f"resotrack: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -90,3 +90,29 @@ def plot_faults(results: dict, path, title: str = ""):
     axes[0, 0].legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("t (s)")
     return _save(plt, fig, path, title)
+
+
+def plot_track(results, path, title: str = ""):
+    """Read-outs of one or more trackers on a recording: omega_hat and omega_ref
+    (rad/s), the model's damping ratio and its prediction error (V rms per read-out)
+    against time (s). ``results``: a TrackResult or {label: TrackResult}."""
+    plt = _plt()
+    if not isinstance(results, dict):
+        results = {results.tracker: results}
+    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for label, r in results.items():
+        used = r.status == 0
+        line, = ax[0].plot(r.t, r.omega_ref, lw=1.4, label=f"{label}: omega_ref")
+        ax[0].plot(r.t[used], r.omega_hat[used], ".", ms=1.5, alpha=0.4, color=line.get_color(),
+                   label=f"{label}: omega_hat (used)")
+        ax[1].plot(r.t, r.damping, lw=0.8, color=line.get_color(), label=label)
+        ax[2].semilogy(r.t, np.maximum(r.error_rms, 1e-12), lw=0.8, color=line.get_color(), label=label)
+    ax[0].set_ylabel("rad/s")
+    ax[0].legend(fontsize=7, markerscale=6)
+    ax[1].set_ylabel("damping xi of the model")
+    ax[1].legend(fontsize=7)
+    ax[2].set_ylabel("prediction error (V rms)")
+    ax[2].set_xlabel("time (s)")
+    for a in ax:
+        a.grid(alpha=0.3)
+    return _save(plt, fig, path, title)

@@ -883,3 +883,73 @@ def _open_hdf5(path: Path, fail: _Fail, scale):
                 yield _f64(du[s:e]), _f64(dx[s:e])
 
     return n, ts, None, blocks
+
+
+class RecordingWriter:
+    """Writes a recording of known length as an uncompressed .npz (u, x, ts), chunk
+    by chunk, in bounded memory: u streams into the archive, x into a temporary
+    .npy beside it that is copied in at ``close()``. Readable by ``open_recording``
+    and by ``np.load``; the same file as ``write_npz`` of the whole arrays.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination (.npz), written as given.
+    n : int
+        Number of samples that will be written, > 0.
+    ts : float
+        Sampling time, s.
+    """
+
+    def __init__(self, path, n: int, ts: float = TS):
+        import tempfile
+
+        if not (isinstance(n, (int, np.integer)) and n > 0):
+            raise ValueError(f"n: must be a positive number of samples, got {n!r}")
+        if not (np.isfinite(ts) and ts > 0):
+            raise ValueError(f"ts: must be finite and > 0 s, got {ts!r}")
+        self.path, self.n, self.ts, self.written = Path(path), int(n), float(ts), 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._zip = zipfile.ZipFile(self.path, "w", compression=zipfile.ZIP_STORED, allowZip64=True)
+        self._u = self._zip.open("u.npy", "w", force_zip64=True)
+        np.lib.format.write_array_header_1_0(self._u, {"descr": "<f8", "fortran_order": False, "shape": (self.n,)})
+        fd, tmp = tempfile.mkstemp(suffix=".x.npy", dir=self.path.parent)
+        self._xtmp = Path(tmp)
+        self._x = os.fdopen(fd, "wb")
+
+    def write(self, u, x):
+        """The next samples of u and x (V, same length); refused past ``n`` samples."""
+        u = np.ascontiguousarray(u, dtype="<f8")
+        x = np.ascontiguousarray(x, dtype="<f8")
+        if u.shape != x.shape or u.ndim != 1:
+            raise ValueError(f"u, x: must be 1-D of equal length, got {u.shape} and {x.shape}")
+        if self.written + len(u) > self.n:
+            raise ValueError(f"u, x: {self.written + len(u)} samples, more than the {self.n} announced")
+        self._u.write(u.tobytes())
+        self._x.write(x.tobytes())
+        self.written += len(u)
+
+    def close(self) -> Path:
+        """Completes the file (all ``n`` samples must have been written)."""
+        try:
+            if self.written != self.n:
+                raise ValueError(f"u, x: {self.written} samples written, {self.n} announced")
+            self._u.close()
+            self._x.close()
+            with self._zip.open("x.npy", "w", force_zip64=True) as out:
+                np.lib.format.write_array_header_1_0(out, {"descr": "<f8", "fortran_order": False,
+                                                          "shape": (self.n,)})
+                with open(self._xtmp, "rb") as src:
+                    while True:
+                        b = src.read(1 << 22)
+                        if not b:
+                            break
+                        out.write(b)
+            with self._zip.open("ts.npy", "w") as out:
+                np.lib.format.write_array(out, np.array(self.ts))
+        finally:
+            self._zip.close()
+            if not self._x.closed:
+                self._x.close()
+            self._xtmp.unlink(missing_ok=True)
+        return self.path

@@ -432,8 +432,15 @@ def recovery_time(res: "SimResult", fault: Fault, window_s: float = 1.0, omega_t
     return None
 
 
-def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None) -> SimResult:
-    """Runs ``cfg`` and returns its traces and metrics. Deterministic for a given seed."""
+def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None,
+             record=None) -> SimResult:
+    """Runs ``cfg`` and returns its traces and metrics. Deterministic for a given seed.
+
+    record : path, optional
+        Also write the per-sample u (the actuation applied, after saturation, V)
+        and x (the measurement, V) with ts to this .npz, streamed as the run goes
+        (``resotrack track`` replays it).
+    """
     loop = build_loop(cfg, controller)
     total = _samples(cfg.duration)
     block = max(1, _samples(cfg.block_s))
@@ -453,11 +460,32 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     stats = np.empty((len(t), 6))
     label = cfg.tracker.name if cfg.mode == "adaptive" else cfg.mode
     bar = Progress(cfg.duration, f"simulate {label}", enabled=progress)
+    writer = None
+    if record is not None:
+        from .recording import RecordingWriter
+
+        writer = RecordingWriter(record, total, TS)
     t0 = time.perf_counter()
-    for i in range(len(t)):
-        stats[i] = loop.run_block(int(lengths[i]), float(omega_r[i]), faults=int(bits[i])).as_tuple()
-        if i % 200 == 0 or i == len(t) - 1:
-            bar.update(edges[i + 1] * TS)
+    try:
+        for i in range(len(t)):
+            if writer is None:
+                st = loop.run_block(int(lengths[i]), float(omega_r[i]), faults=int(bits[i]))
+            else:
+                st, tr = loop.run_block(int(lengths[i]), float(omega_r[i]), traces=True, faults=int(bits[i]))
+                writer.write(tr["u"], tr["x"])
+            stats[i] = st.as_tuple()
+            if i % 200 == 0 or i == len(t) - 1:
+                bar.update(edges[i + 1] * TS)
+        if writer is not None:
+            writer.close()
+            writer = None
+    finally:
+        if writer is not None:  # interrupted: leave no half-written file
+            try:
+                writer.close()
+            except ValueError:
+                pass
+            writer.path.unlink(missing_ok=True)
     bar.close()
     wall = time.perf_counter() - t0
     m = dict(loop.metrics())

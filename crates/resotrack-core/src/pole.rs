@@ -136,6 +136,15 @@ pub fn real_root(f: &[f64; 3]) -> Option<f64> {
     Some(z)
 }
 
+/// Damping ratio ξ of a discrete pole `p` (|p| < 1): with s = ln(p)/Ts its
+/// continuous counterpart, ξ = −Re(s)/|s| = −ln|p| / √(ln²|p| + arg²(p)); Ts
+/// cancels. The paper's drive mode: ξ = 5.9e-6.
+pub fn damping(p: Complex<f64>) -> f64 {
+    let re = libm::log(libm::hypot(p.re, p.im));
+    let im = libm::atan2(p.im, p.re);
+    -re / libm::hypot(re, im)
+}
+
 /// Resonance frequency ω̂ = arg(p)/Ts of eq. (8) in rad/s, with the pole p used.
 ///
 /// `f` are the denominator coefficients (f1, f2, f3), `ts` the sampling time in s,
@@ -226,6 +235,18 @@ pub fn project_stable(f: &[f64; 3], rho: f64) -> Result<[f64; 3], Error> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn damping_of_a_sampled_continuous_pole_is_its_xi() {
+        for &(xi, wn) in &[(5.9e-6, 72788.728866), (1e-3, 1000.0), (0.3, 50000.0)] {
+            let ts = 1.6e-5;
+            let (re, im) = (-xi * wn * ts, wn * libm::sqrt(1.0 - xi * xi) * ts);
+            let m = libm::exp(re);
+            let p = Complex::new(m * libm::cos(im), m * libm::sin(im));
+            let got = damping(p);
+            assert!((got - xi).abs() <= 1e-9 * xi, "{got} vs {xi}");
+        }
+    }
+
     use super::*;
 
     fn poly_from_roots(r: f64, p: Complex<f64>) -> [f64; 3] {

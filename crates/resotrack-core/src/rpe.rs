@@ -582,7 +582,9 @@ impl<const N: usize> RpeOe<N> {
     }
 
     /// Eqs. (4) and (7) with the matrix-inversion lemma, upper triangle mirrored.
-    #[inline]
+    /// Always inlined: the step is one path, and a call here cost the RPE step
+    /// a quarter of its time in the benchmark (callgrind showed it out of line).
+    #[inline(always)]
     fn update(&mut self, psi: &[f64; N], eps: f64) {
         let GainTerms {
             c,

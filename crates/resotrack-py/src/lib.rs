@@ -370,19 +370,96 @@ fn f_of(theta: &[f64]) -> PyResult<[f64; 3]> {
     Ok([theta[k - 3], theta[k - 2], theta[k - 1]])
 }
 
+/// Rows of theta: a 1-D array (one model) or an (N, n) array (N models).
+fn theta_rows(theta: &Bound<'_, PyAny>) -> PyResult<(Vec<[f64; 3]>, bool)> {
+    if let Ok(a) = theta.extract::<numpy::PyArrayLike2<'_, f64, AllowTypeChange>>() {
+        let a = a.as_array();
+        if a.ncols() < 3 {
+            return Err(PyValueError::new_err(format!(
+                "theta: needs at least the three F coefficients per row, got {} columns",
+                a.ncols()
+            )));
+        }
+        let k = a.ncols();
+        let rows = a.rows().into_iter().map(|r| [r[k - 3], r[k - 2], r[k - 1]]).collect();
+        return Ok((rows, true));
+    }
+    let v = floats("theta", theta)?;
+    Ok((vec![f_of(&values(&v))?], false))
+}
+
+/// ω̂ and ξ of each row (NaN where F has no complex pole), Newton warm-started at
+/// the previous row's pole.
+fn poles_of(rows: &[[f64; 3]], ts: f64, z0: Complex<f64>) -> PyResult<Vec<(f64, f64)>> {
+    if !(ts.is_finite() && ts > 0.0) {
+        return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
+    }
+    let mut z = z0;
+    let mut out = Vec::with_capacity(rows.len());
+    for (i, f) in rows.iter().enumerate() {
+        if !f.iter().all(|v| v.is_finite()) {
+            return Err(PyValueError::new_err(format!("theta: must be finite (NaN or Inf in row {i})")));
+        }
+        match pole::complex_pole(f, z) {
+            Ok(p) => {
+                z = p;
+                out.push((p.im.atan2(p.re) / ts, pole::damping(p)));
+            }
+            Err(_) => out.push((f64::NAN, f64::NAN)),
+        }
+    }
+    Ok(out)
+}
+
 /// Resonance frequency ω̂ = arg(p)/Ts of eq. (8), in rad/s.
 ///
-/// theta: the model vector (its last three entries are f1, f2, f3). ts: sampling
-/// time in s. z0: warm start of Newton's iteration (complex); default the nominal
-/// pole e^{j ω_r Ts} at 72788.728864 rad/s.
+/// theta: the model vector (its last three entries are f1, f2, f3), or an (N, n)
+/// array of them (e.g. RpeOe.run's), giving an (N,) array with NaN where F has no
+/// complex pole. ts: sampling time in s. z0: warm start of Newton's iteration
+/// (complex); default the nominal pole e^{j ω_r Ts} at 72788.728864 rad/s (each
+/// row of an array starts from the previous row's pole).
 #[pyfunction]
 #[pyo3(signature = (theta, ts, z0=None))]
-fn resonance_frequency(theta: Vec<f64>, ts: f64, z0: Option<Complex<f64>>) -> PyResult<f64> {
-    let f = f_of(&theta)?;
+fn resonance_frequency<'py>(
+    py: Python<'py>,
+    theta: &Bound<'py, PyAny>,
+    ts: f64,
+    z0: Option<Complex<f64>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (rows, many) = theta_rows(theta)?;
     let z0 = z0.unwrap_or_else(|| pole::unit_pole(resotrack_core::OMEGA_R_NOMINAL, ts));
-    pole::resonance_frequency(&f, ts, z0)
-        .map(|r| r.0)
-        .map_err(err)
+    if !many {
+        let w = pole::resonance_frequency(&rows[0], ts, z0).map(|r| r.0).map_err(err)?;
+        return Ok(w.into_pyobject(py)?.into_any());
+    }
+    let v: Vec<f64> = poles_of(&rows, ts, z0)?.into_iter().map(|p| p.0).collect();
+    Ok(PyArray1::from_vec(py, v).into_any())
+}
+
+/// Damping ratio ξ of the model's complex pole p: with s = ln(p)/Ts the continuous
+/// pole, ξ = −Re(s)/|s| (dimensionless; the paper's device: 5.9e-6).
+///
+/// theta: one model or an (N, n) array (NaN where F has no complex pole for an
+/// array; an error for a single model). ts: sampling time in s.
+#[pyfunction]
+#[pyo3(signature = (theta, ts, z0=None))]
+fn damping<'py>(
+    py: Python<'py>,
+    theta: &Bound<'py, PyAny>,
+    ts: f64,
+    z0: Option<Complex<f64>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (rows, many) = theta_rows(theta)?;
+    let z0 = z0.unwrap_or_else(|| pole::unit_pole(resotrack_core::OMEGA_R_NOMINAL, ts));
+    if !many {
+        let p = pole::complex_pole(&rows[0], z0).map_err(err)?;
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
+        }
+        return Ok(pole::damping(p).into_pyobject(py)?.into_any());
+    }
+    let v: Vec<f64> = poles_of(&rows, ts, z0)?.into_iter().map(|p| p.1).collect();
+    Ok(PyArray1::from_vec(py, v).into_any())
 }
 
 /// The complex pole of F(z) with Im p > 0, by Newton from z0 with the closed-form fallback.
@@ -609,6 +686,8 @@ const READOUT_HELD: u8 = 2;
 #[derive(Clone)]
 struct Tracker {
     inner: CoreTracker,
+    /// Σ ε² and the samples in it since the last read-out (across run() calls).
+    err2: (f64, u64),
 }
 
 #[pymethods]
@@ -631,22 +710,34 @@ impl Tracker {
         let cfg = tracker_config(settings, theta0, ts, omega_start, r)?;
         Ok(Self {
             inner: CoreTracker::new(cfg).map_err(err)?,
+            err2: (0.0, 0),
         })
     }
 
     /// One sample: u_prev = u(t−1), the actuation applied (V), x = x(t), the
     /// measurement (V). Returns x_ref(t) (V). Refused input changes nothing.
     fn step(&mut self, u_prev: f64, x: f64) -> PyResult<f64> {
-        self.inner.step(u_prev, x).map(|o| o.x_ref).map_err(err)
+        let o = self.inner.step(u_prev, x).map_err(err)?;
+        let e = self.inner.estimator().rpe().last_error();
+        self.err2 = if o.status.readout.is_some() {
+            (0.0, 0)
+        } else {
+            (self.err2.0 + e * e, self.err2.1 + 1)
+        };
+        Ok(o.x_ref)
     }
 
-    /// Runs a recording: step t uses u[t−1] (u_before for t = 0) and x[t].
-    /// Returns a dict of the read-outs: "sample" (index t of the sample after which
-    /// it happened), "omega_hat" (rad/s, NaN if none), "omega_ref" (the reference
-    /// frequency after it, rad/s), "status" (0 used, 1 refused, 2 held); with
-    /// traces=True also per-sample "x_ref" (V) and "omega" (rad/s, the frequency
-    /// x_ref[t] was generated at). Inputs are checked before the first step; a
-    /// sample the estimator refuses (overflow) is skipped by it, the reference runs on.
+    /// Runs a recording, or the next chunk of one: step t uses u[t−1] (`u_before`
+    /// for the first sample: the last u of the previous chunk, 0 at the start) and
+    /// x[t]. Returns a dict of the read-outs: "sample" (the index, counted from the
+    /// tracker's first sample, of the sample after which it happened), "omega_hat"
+    /// (rad/s, NaN if none), "omega_ref" (the reference frequency after it, rad/s),
+    /// "status" (0 used, 1 refused, 2 held), "theta" (the model then, (K, 6)) and
+    /// "error_rms" (rms of the estimator's prediction error since the previous
+    /// read-out, V, of the prefiltered data); with traces=True also per-sample
+    /// "x_ref" (V) and "omega" (rad/s, the frequency x_ref[t] was generated at).
+    /// Inputs are checked before the first step; a sample the estimator refuses
+    /// (overflow) is skipped by it while the reference runs on.
     #[pyo3(signature = (u, x, u_before=0.0, traces=false))]
     fn run<'py>(
         &mut self,
@@ -672,7 +763,8 @@ impl Tracker {
         check_finite("x", &xs)?;
         let n = xs.len();
         let inner = &mut self.inner;
-        let (mut t_read, mut w_hat, mut w_ref, mut status) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let acc = &mut self.err2;
+        let mut r = Readouts::default();
         let (mut x_ref, mut omega) = if traces {
             (Vec::with_capacity(n), Vec::with_capacity(n))
         } else {
@@ -680,31 +772,26 @@ impl Tracker {
         };
         py.detach(|| {
             let mut up = u_before;
-            for (t, (&ut, &xt)) in us.iter().zip(xs.iter()).enumerate() {
+            let (mut e2, mut ne) = *acc;
+            for (&ut, &xt) in us.iter().zip(xs.iter()) {
                 let o = inner.step_skipping(up, xt);
+                let e = inner.estimator().rpe().last_error();
+                e2 += e * e;
+                ne += 1;
                 if traces {
                     x_ref.push(o.x_ref);
                     omega.push(o.omega);
                 }
                 if let Some(ev) = o.status.readout {
-                    t_read.push(t as u64);
-                    let (w, code) = match ev {
-                        ReadoutEvent::Used(w) => (w, READOUT_USED),
-                        ReadoutEvent::Refused(w) => (w, READOUT_REFUSED),
-                        ReadoutEvent::Held => (f64::NAN, READOUT_HELD),
-                    };
-                    w_hat.push(w);
-                    w_ref.push(inner.omega_ref());
-                    status.push(code);
+                    r.push(inner, ev, (e2 / ne as f64).sqrt());
+                    e2 = 0.0;
+                    ne = 0;
                 }
                 up = ut;
             }
+            *acc = (e2, ne);
         });
-        let d = PyDict::new(py);
-        d.set_item("sample", PyArray1::from_vec(py, t_read))?;
-        d.set_item("omega_hat", PyArray1::from_vec(py, w_hat))?;
-        d.set_item("omega_ref", PyArray1::from_vec(py, w_ref))?;
-        d.set_item("status", PyArray1::from_vec(py, status))?;
+        let d = r.into_dict(py)?;
         if traces {
             d.set_item("x_ref", PyArray1::from_vec(py, x_ref))?;
             d.set_item("omega", PyArray1::from_vec(py, omega))?;
@@ -744,6 +831,46 @@ impl Tracker {
 
     fn copy(&self) -> Self {
         self.clone()
+    }
+}
+
+/// The read-outs of a Tracker.run, column by column.
+#[derive(Default)]
+struct Readouts {
+    sample: Vec<u64>,
+    omega_hat: Vec<f64>,
+    omega_ref: Vec<f64>,
+    status: Vec<u8>,
+    theta: Vec<f64>,
+    error_rms: Vec<f64>,
+}
+
+impl Readouts {
+    fn push(&mut self, t: &CoreTracker, ev: ReadoutEvent, error_rms: f64) {
+        // The read-out follows the sample the tracker has just counted.
+        self.sample.push(t.samples() - 1);
+        let (w, code) = match ev {
+            ReadoutEvent::Used(w) => (w, READOUT_USED),
+            ReadoutEvent::Refused(w) => (w, READOUT_REFUSED),
+            ReadoutEvent::Held => (f64::NAN, READOUT_HELD),
+        };
+        self.omega_hat.push(w);
+        self.omega_ref.push(t.omega_ref());
+        self.status.push(code);
+        self.theta.extend(t.estimator().rpe().theta().iter());
+        self.error_rms.push(error_rms);
+    }
+
+    fn into_dict<'py>(self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let k = self.sample.len();
+        let d = PyDict::new(py);
+        d.set_item("sample", PyArray1::from_vec(py, self.sample))?;
+        d.set_item("omega_hat", PyArray1::from_vec(py, self.omega_hat))?;
+        d.set_item("omega_ref", PyArray1::from_vec(py, self.omega_ref))?;
+        d.set_item("status", PyArray1::from_vec(py, self.status))?;
+        d.set_item("theta", PyArray1::from_vec(py, self.theta).reshape([k, N_THETA])?)?;
+        d.set_item("error_rms", PyArray1::from_vec(py, self.error_rms))?;
+        Ok(d)
     }
 }
 
@@ -1033,6 +1160,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<BlockStats>()?;
     m.add_class::<ClosedLoop>()?;
     m.add_function(wrap_pyfunction!(resonance_frequency, m)?)?;
+    m.add_function(wrap_pyfunction!(damping, m)?)?;
     m.add_function(wrap_pyfunction!(complex_pole, m)?)?;
     m.add_function(wrap_pyfunction!(is_stable, m)?)?;
     m.add_function(wrap_pyfunction!(noise_sequence, m)?)?;
