@@ -105,7 +105,7 @@ def plot_track(results, path, title: str = ""):
         line, = ax[0].plot(r.t, r.omega_ref, lw=1.4, label=f"{label}: omega_ref")
         ax[0].plot(r.t[used], r.omega_hat[used], ".", ms=1.5, alpha=0.4, color=line.get_color(),
                    label=f"{label}: omega_hat (used)")
-        ax[1].plot(r.t, r.damping, lw=0.8, color=line.get_color(), label=label)
+        ax[1].semilogy(r.t, r.damping, lw=0.8, color=line.get_color(), label=label)
         ax[2].semilogy(r.t, np.maximum(r.error_rms, 1e-12), lw=0.8, color=line.get_color(), label=label)
     ax[0].set_ylabel("rad/s")
     ax[0].legend(fontsize=7, markerscale=6)
