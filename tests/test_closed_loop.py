@@ -88,3 +88,16 @@ def test_bad_configuration_is_refused():
         SimConfig(duration_s=float("nan"))
     with pytest.raises(ValueError, match="readout_period_s"):
         SimConfig(tracker=Tracker(readout_period_s=0.0))
+
+
+def test_lock_and_saturation_times_are_reported():
+    from resotrack.simulation import lock_time
+
+    t = np.arange(5) * 0.01
+    assert lock_time(t, [0, 0, 0, 0, 0], [0, 0, 0, 0, 0]) == 0.0
+    assert lock_time(t, [5, 5, 0, 0, 0], [0, 0, 0, 0, 0]) == 0.02
+    assert lock_time(t, [0, 0, 0, 0, 5], [0, 0, 0, 0, 0]) is None
+    from resotrack import scenarios
+
+    m = simulate(scenarios.make_config(duration_s=0.5), progress=False).metrics
+    assert m["lock_s"] == 0.0 and m["saturated_s"] == 0.0

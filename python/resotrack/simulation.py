@@ -432,6 +432,17 @@ def recovery_time(res: "SimResult", fault: Fault, window_s: float = 1.0, omega_t
     return None
 
 
+def lock_time(t, omega_ref, omega_r, tol: float = 1.0):
+    """The first block start (s) from which |omega_ref - omega_r| <= ``tol`` (rad/s)
+    holds in every block to the end of the run; None if the last block is off."""
+    off = np.flatnonzero(np.abs(np.asarray(omega_ref) - np.asarray(omega_r)) > tol)
+    if len(off) == 0:
+        return float(t[0]) if len(t) else None
+    if off[-1] == len(t) - 1:
+        return None
+    return float(t[off[-1] + 1])
+
+
 def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None,
              record=None) -> SimResult:
     """Runs ``cfg`` and returns its traces and metrics. Deterministic for a given seed.
@@ -494,6 +505,8 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     m["wall_s"] = wall
     for k in ("u_peak", "eps_peak", "omega_err_peak", "omega_err_rms"):
         m[k] = float(m[k])
+    m["saturated_s"] = m["saturated_samples"] * TS
+    m["lock_s"] = lock_time(t, stats[:, 4], omega_r)
     res = SimResult(cfg, t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
                     omega_r, temperature, m)
     if cfg.faults:

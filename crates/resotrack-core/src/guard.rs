@@ -9,8 +9,8 @@
 
 use crate::error::{finite, Error};
 
-/// Samples the estimator keeps not learning after a corrupt measurement (20 ms at
-/// 62.5 kHz), so the prefilter's ringing does not enter the criterion.
+/// How long the estimator keeps not learning after a corrupt measurement, s (1250
+/// samples at 62.5 kHz), so the prefilter's ringing does not enter the criterion.
 pub const SENSOR_HOLDOFF_S: f64 = 0.02;
 
 /// The guard's coefficients (times in samples).
