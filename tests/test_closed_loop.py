@@ -101,3 +101,13 @@ def test_lock_and_saturation_times_are_reported():
 
     m = simulate(scenarios.make_config(duration_s=0.5), progress=False).metrics
     assert m["lock_s"] == 0.0 and m["saturated_s"] == 0.0
+
+
+def test_a_controller_sampled_at_another_rate_is_refused():
+    import dataclasses
+
+    from resotrack.controller import shipped
+
+    k = dataclasses.replace(shipped(), dt=2 * TS)
+    with pytest.raises(ValueError, match="controller: sampled every"):
+        build_loop(SimConfig(), controller=k)

@@ -300,6 +300,8 @@ def _samples(seconds: float, ts: float = TS) -> int:
 def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> "_core.ClosedLoop":
     """The Rust closed loop for ``cfg`` (at rest, nothing run yet)."""
     k = controller or shipped()
+    if not math.isclose(k.dt, TS, rel_tol=1e-9):
+        raise ValueError(f"controller: sampled every {k.dt:g} s, but the loop runs at Ts = {TS:g} s")
     plant0 = cfg.plant.with_omega_r(float(cfg.profile.omega_r(0.0)))
     bench = dict(ts=TS, u_limit=cfg.u_limit, rbs_amplitude=cfg.rbs_amplitude, mode=cfg.mode,
                  omega_nominal=OMEGA_R_NOMINAL, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
