@@ -54,7 +54,7 @@ pub const NOISE: NoiseConfig = NoiseConfig {
 };
 
 fn samples(s: f64) -> u64 {
-    libm::round(s / TS) as u64
+    resotrack_core::tracker::samples("seconds", s, TS).unwrap()
 }
 
 /// The reference of the bench's defaults.

@@ -239,13 +239,9 @@ def _evaluate(args):
 
 
 def _track(args):
-    from .recording import RecordingError
     from .track import track_file
 
-    try:
-        res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet)
-    except RecordingError:
-        raise
+    res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet)
     summary = res.summary()
     summary["file"] = str(args.file)
     used = res.status == 0

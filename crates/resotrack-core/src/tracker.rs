@@ -45,8 +45,9 @@ pub struct TrackerSettings {
     pub sensor_guard: Option<(f64, Option<f64>)>,
 }
 
-/// Samples in `s` seconds at `ts`, rounded to the nearest.
-fn samples(field: &'static str, s: f64, ts: f64) -> Result<u64, Error> {
+/// Samples in `s` seconds at `ts` (> 0), rounded to the nearest: the one conversion
+/// of a physical time into a count, for the tracker, the bench and the bindings.
+pub fn samples(field: &'static str, s: f64, ts: f64) -> Result<u64, Error> {
     let n = finite(field, s)? / ts;
     if !(0.0..1.8e19).contains(&n) {
         return Err(Error::OutOfRange {
@@ -298,14 +299,27 @@ impl Tracker {
     /// read-out schedule, for the sample whose reference was `x_ref`.
     #[inline(always)]
     pub(crate) fn observe(&mut self, u_prev: f64, x: f64, x_ref: f64) -> Status {
-        let learn = match &self.cfg.guard {
-            None => true,
-            Some(g) => g.learn(&mut self.guard_state, self.t, x_ref - x),
-        };
+        let learn = self.guard(x, x_ref);
         let refused = self.estimator.step_finite(u_prev, x, learn).is_none();
         if refused {
             self.estimator.skipped();
         }
+        self.finish(learn, refused)
+    }
+
+    /// Whether the estimator may learn from this sample (the sensor guard, if any,
+    /// updates its state).
+    #[inline(always)]
+    fn guard(&mut self, x: f64, x_ref: f64) -> bool {
+        match &self.cfg.guard {
+            None => true,
+            Some(g) => g.learn(&mut self.guard_state, self.t, x_ref - x),
+        }
+    }
+
+    /// The end of every sample: count it, run the read-out schedule.
+    #[inline(always)]
+    fn finish(&mut self, learn: bool, refused: bool) -> Status {
         self.t += 1;
         let readout = self.readout.tick(&mut self.estimator);
         Status {
@@ -316,30 +330,20 @@ impl Tracker {
     }
 
     /// One sample; a refused sample returns None and changes nothing (the reference
-    /// and the guard are advanced on copies, committed once the estimator accepts).
+    /// and the guard, advanced before the estimator, are restored).
     #[inline]
     fn advance_strict(&mut self, u_prev: f64, x: f64) -> Option<Output> {
-        let omega = self.readout.omega_ref();
-        let mut reference = self.reference.clone();
-        let x_ref = reference.next(omega, self.cfg.ts);
-        let mut guard_state = self.guard_state;
-        let learn = match &self.cfg.guard {
-            None => true,
-            Some(g) => g.learn(&mut guard_state, self.t, x_ref - x),
-        };
-        self.estimator.step_finite(u_prev, x, learn)?;
-        self.reference = reference;
-        self.guard_state = guard_state;
-        self.t += 1;
-        let readout = self.readout.tick(&mut self.estimator);
+        let saved = (self.reference.clone(), self.guard_state);
+        let (x_ref, omega) = self.reference_next();
+        let learn = self.guard(x, x_ref);
+        if self.estimator.step_finite(u_prev, x, learn).is_none() {
+            (self.reference, self.guard_state) = saved;
+            return None;
+        }
         Some(Output {
             x_ref,
             omega,
-            status: Status {
-                learned: learn,
-                refused: false,
-                readout,
-            },
+            status: self.finish(learn, false),
         })
     }
 

@@ -21,7 +21,7 @@ use resotrack_core::rbs::Rbs as CoreRbs;
 use resotrack_core::readout::ReadoutEvent;
 use resotrack_core::reference::ReferenceConfig;
 use resotrack_core::rpe::{Gain, ResetTheta, PAPER_LAMBDA, PAPER_P0};
-use resotrack_core::tracker::{Tracker as CoreTracker, TrackerConfig, N_THETA};
+use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
 use settings::{err, RpeKnobs};
 use std::borrow::Cow;
 
@@ -616,12 +616,7 @@ fn plant_zoh<'py>(
     kf: f64,
     ts: f64,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
-    let d = PyDict::new(py);
-    d.set_item("xi", xi)?;
-    d.set_item("omega_n", omega_n)?;
-    d.set_item("k", k)?;
-    d.set_item("kf", kf)?;
-    let p = settings::plant_from_dict(&d)?;
+    let p = settings::plant_params(xi, omega_n, k, kf)?;
     if !(ts.is_finite() && ts > 0.0) {
         return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
     }
@@ -635,15 +630,12 @@ fn plant_zoh<'py>(
 
 /// Reference coefficients from the bench's physical settings.
 fn reference_config(amplitude: f64, ramp_s: f64, ramp: &str, ts: f64) -> PyResult<ReferenceConfig> {
-    if !(ramp_s.is_finite() && ramp_s >= 0.0) {
-        return Err(PyValueError::new_err("ramp_s: must be finite and >= 0 s"));
-    }
     if !(ts.is_finite() && ts > 0.0) {
         return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
     }
     let r = ReferenceConfig {
         amplitude,
-        ramp_samples: (ramp_s / ts).round() as u64,
+        ramp_samples: samples("ramp_s", ramp_s, ts).map_err(err)?,
         ramp: settings::parse_ramp(ramp)?,
     };
     r.validate().map_err(err)?;
@@ -957,15 +949,7 @@ impl ClosedLoop {
         omega_start: f64,
         seed: u64,
     ) -> PyResult<Self> {
-        for k in bench.keys() {
-            let k: String = k.extract()?;
-            if !BENCH_KEYS.contains(&k.as_str()) {
-                return Err(PyValueError::new_err(format!(
-                    "{k}: unknown bench setting (known: {})",
-                    BENCH_KEYS.join(", ")
-                )));
-            }
-        }
+        settings::check_keys(bench, "bench", &BENCH_KEYS)?;
         let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
             bench
                 .get_item(k)?
@@ -977,18 +961,12 @@ impl ClosedLoop {
                 .map_err(|e| PyValueError::new_err(format!("{k}: wrong type ({e})")))
         };
         let ts = num("ts")?;
-        let secs = |k: &str| -> PyResult<u64> {
-            let v = num(k)?;
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(PyValueError::new_err(format!("{k}: must be finite and >= 0 s")));
-            }
-            Ok((v / ts).round() as u64)
-        };
-        let mode: String = get("mode")?.extract()?;
-        let ramp: String = get("ramp")?.extract()?;
         if !(ts.is_finite() && ts > 0.0) {
             return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
         }
+        let secs = |k: &'static str| -> PyResult<u64> { samples(k, num(k)?, ts).map_err(err) };
+        let mode: String = get("mode")?.extract()?;
+        let ramp: String = get("ramp")?.extract()?;
         let cfg = LoopConfig {
             ts,
             rbs_amplitude: num("rbs_amplitude")?,

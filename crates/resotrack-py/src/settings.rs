@@ -171,7 +171,7 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
 }
 
 /// Refuses keys that are not in `known`, naming the first.
-fn check_keys(d: &Bound<'_, PyDict>, what: &str, known: &[&str]) -> PyResult<()> {
+pub fn check_keys(d: &Bound<'_, PyDict>, what: &str, known: &[&str]) -> PyResult<()> {
     for k in d.keys() {
         let k: String = k.extract().map_err(|_| bad(what, "keys must be strings"))?;
         if !known.contains(&k.as_str()) {
@@ -294,12 +294,12 @@ pub fn plant_from_dict(d: &Bound<'_, PyDict>) -> PyResult<PlantParams> {
             .extract::<f64>()
             .map_err(|e| bad(k, format!("wrong type ({e})")))
     };
-    let p = PlantParams {
-        xi: need("xi")?,
-        omega_n: need("omega_n")?,
-        k: need("k")?,
-        kf: need("kf")?,
-    };
+    plant_params(need("xi")?, need("omega_n")?, need("k")?, need("kf")?)
+}
+
+/// The plant (eq. (1)) from its parameters, validated.
+pub fn plant_params(xi: f64, omega_n: f64, k: f64, kf: f64) -> PyResult<PlantParams> {
+    let p = PlantParams { xi, omega_n, k, kf };
     p.validate().map_err(err)?;
     Ok(p)
 }
