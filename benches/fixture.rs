@@ -75,7 +75,6 @@ pub fn tracker(settings: &TrackerSettings) -> TrackerConfig {
 pub fn closed_loop(mode: RefMode, settings: &TrackerSettings) -> ClosedLoop {
     let cfg = LoopConfig {
         ts: TS,
-        rbs_amplitude: BENCH.rbs_amplitude,
         u_limit: BENCH.u_limit,
         mode,
         omega_nominal: OMEGA_R_NOMINAL,

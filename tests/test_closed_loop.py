@@ -20,7 +20,7 @@ def run_both(mode, tracker, n, seed, controller=TEST_K, ramp="raised-cosine"):
     loop = build_loop(cfg, controller)
     _, rust = loop.run_block(n, float(cfg.profile.omega_r(0.0)), traces=True)
     noise = cfg.noise.sample(n, seed)
-    rbs = oracle.prbs31(cfg.rbs_amplitude, seed ^ 0x5EED0F2B5, n) if mode == "adaptive" else np.zeros(n)
+    rbs = oracle.prbs31(cfg.effective_tracker().excitation_amplitude, seed ^ 0x5EED0F2B5, n) if mode == "adaptive" else np.zeros(n)
     Ad, Bd = NOMINAL.with_omega_r(float(cfg.profile.omega_r(0.0))).zoh(TS)
     est = None
     if mode == "adaptive":

@@ -60,12 +60,17 @@ class TrackerDict(TypedDict, total=False):
     equation_error: bool
     sensor_fault_threshold: float | None
     sensor_max_hold_s: float | None
+    lock: Literal["pole", "phase", "hybrid"]
+    phase_kp: float
+    phase_ki: float
+    excitation: Literal["rbs", "narrowband"] | None
+    excitation_amplitude: float
+    excitation_hold_s: float
 
 
 class BenchDict(TypedDict):
     ts: float
     u_limit: float
-    rbs_amplitude: float
     mode: Mode
     omega_nominal: float
     amplitude: float
@@ -80,7 +85,6 @@ class BenchDefaults(TypedDict):
     amplitude: float
     ramp_s: float
     ramp: RampShape
-    rbs_amplitude: float
     peaks_from_s: float
     omega_err_from_s: float
 

@@ -13,7 +13,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -83,6 +83,25 @@ class TrackerSettings:
     sensor_max_hold_s : float or None
         A tracking error that stays above the threshold longer than this (s) is
         taken for a loop off its resonance and learning resumes (None: no limit).
+    lock : {'pole', 'phase', 'hybrid'}
+        What the reference follows: the model's complex pole (eq. 8, the paper),
+        the phase of G = X/U from a lock-in at the reference's phase against the
+        initial model's phase at resonance (the industry's phase-locked loop; the
+        estimator does not run), or that phase loop aimed at the running model's
+        phase at its resonance (the hybrid).
+    phase_kp, phase_ki : float
+        The phase loop's PI gains: frequency steps of kp half-widths (xi omega_r)
+        per radian of phase error per read-out, and an integral growing by ki
+        half-widths per radian per read-out.
+    excitation : {'rbs', 'narrowband'} or None
+        The excitation the loop adds to u: the paper's RBS (white, a new level
+        each sample), a narrow band (an RBS level held ``excitation_hold_s`` s
+        modulating cos of the reference's phase: about ±2 pi / hold rad/s around
+        omega_ref) or none.
+    excitation_amplitude : float
+        Its amplitude, V (the paper: 0.02; 0 turns it off).
+    excitation_hold_s : float
+        The narrow band's level hold, s.
     """
 
     name: str = "paper"
@@ -110,6 +129,12 @@ class TrackerSettings:
     equation_error: bool = _PAPER["equation_error"]
     sensor_fault_threshold: float | None = _PAPER["sensor_fault_threshold"]
     sensor_max_hold_s: float | None = _PAPER["sensor_max_hold_s"]
+    lock: str = _PAPER["lock"]
+    phase_kp: float = _PAPER["phase_kp"]
+    phase_ki: float = _PAPER["phase_ki"]
+    excitation: str | None = _PAPER["excitation"]
+    excitation_amplitude: float = _PAPER["excitation_amplitude"]
+    excitation_hold_s: float = _PAPER["excitation_hold_s"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:
@@ -239,12 +264,14 @@ class SimConfig:
     mode : 'fixed' (reference at the nominal 72788.728864 rad/s, no RBS),
         'oracle' (reference at the true omega_r(t), no RBS) or 'adaptive' (Fig. 5).
     duration_s : simulated time, s (default: the profile's duration).
-    The defaults of u_limit, amplitude, ramp_s, ramp, rbs_amplitude, peaks_from_s
-    and omega_err_from_s are the core's (``_core.BENCH_DEFAULTS``).
+    The defaults of u_limit, amplitude, ramp_s, ramp, peaks_from_s and
+    omega_err_from_s are the core's (``_core.BENCH_DEFAULTS``).
 
     u_limit : actuator saturation, V. Default 10 V, a typical drive-electrode rail.
     amplitude : A_x, V (0.5). ramp_s : its ramp from 0, s (4). ramp : 'raised-cosine' or 'linear'.
-    rbs_amplitude : the excitation r(t), V (0.02).
+    rbs_amplitude : the excitation's amplitude, V (None: the tracker's; 0 turns it off).
+    excitation : 'rbs', 'narrowband' or 'none' (None: the tracker's). Both override
+        the tracker's ``excitation`` settings (``effective_tracker``).
     block_s : simulated time per core call, s (at most 0.01).
     peaks_from_s : u_peak and eps_peak count from here, s (4).
     omega_err_from_s : the frequency error counts from here, s (30).
@@ -260,7 +287,8 @@ class SimConfig:
     amplitude: float = _BENCH["amplitude"]
     ramp_s: float = _BENCH["ramp_s"]
     ramp: str = _BENCH["ramp"]
-    rbs_amplitude: float = _BENCH["rbs_amplitude"]
+    rbs_amplitude: float | None = None
+    excitation: str | None = None
     block_s: float = 0.01
     peaks_from_s: float = _BENCH["peaks_from_s"]
     omega_err_from_s: float = _BENCH["omega_err_from_s"]
@@ -279,6 +307,8 @@ class SimConfig:
             raise ValueError(f"block_s: must be in (0, 0.01] s, got {self.block_s!r}")
         for name in ("u_limit", "amplitude", "ramp_s", "rbs_amplitude", "peaks_from_s", "omega_err_from_s"):
             v = getattr(self, name)
+            if v is None and name == "rbs_amplitude":
+                continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
         if self.u_limit <= 0:
@@ -287,6 +317,19 @@ class SimConfig:
             raise ValueError("faults: must be a tuple of Fault")
         if not isinstance(self.tracker, TrackerSettings):
             raise ValueError("tracker: must be a TrackerSettings")
+        if self.excitation not in (None, "rbs", "narrowband", "none"):
+            raise ValueError(f"excitation: must be 'rbs', 'narrowband' or 'none', got {self.excitation!r}")
+
+    def effective_tracker(self) -> TrackerSettings:
+        """The tracker with the run's excitation overrides applied."""
+        t = self.tracker
+        kind = t.excitation if self.excitation is None else (None if self.excitation == "none" else self.excitation)
+        if kind is None and self.rbs_amplitude and self.excitation is None:
+            kind = "rbs"  # an amplitude asked of a tracker without excitation: the RBS
+        amp = t.excitation_amplitude if self.rbs_amplitude is None else float(self.rbs_amplitude)
+        if (kind, amp) == (t.excitation, t.excitation_amplitude):
+            return t
+        return replace(t, excitation=kind, excitation_amplitude=amp)
 
     @property
     def duration(self) -> float:
@@ -303,13 +346,13 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     if not math.isclose(k.dt, TS, rel_tol=1e-9):
         raise ValueError(f"controller: sampled every {k.dt:g} s, but the loop runs at Ts = {TS:g} s")
     plant0 = cfg.plant.with_omega_r(float(cfg.profile.omega_r(0.0)))
-    bench = dict(ts=TS, u_limit=cfg.u_limit, rbs_amplitude=cfg.rbs_amplitude, mode=cfg.mode,
+    bench = dict(ts=TS, u_limit=cfg.u_limit, mode=cfg.mode,
                  omega_nominal=OMEGA_R_NOMINAL, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
                  peaks_from_s=cfg.peaks_from_s, omega_err_from_s=cfg.omega_err_from_s)
     plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
     return _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(TS),
-        tracker=cfg.tracker.settings(), theta0=list(NOMINAL.theta(TS)), omega_start=OMEGA_R_NOMINAL, seed=cfg.seed,
+        tracker=cfg.effective_tracker().settings(), theta0=list(NOMINAL.theta(TS)), omega_start=OMEGA_R_NOMINAL, seed=cfg.seed,
     )
 
 

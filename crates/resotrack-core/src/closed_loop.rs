@@ -11,7 +11,7 @@ use crate::noise::{Noise, NoiseConfig};
 use crate::plant::{DrivePlant, PlantParams};
 use crate::rbs::Rbs;
 use crate::reference::Reference;
-use crate::tracker::{Tracker, TrackerConfig};
+use crate::tracker::{ExcitationConfig, Tracker, TrackerConfig};
 
 /// Order of the controller inside the closed loop (lower orders are zero-padded).
 pub const LOOP_CONTROLLER_ORDER: usize = 4;
@@ -38,8 +38,6 @@ pub struct BenchSettings {
     pub ramp_s: f64,
     /// The ramp's shape.
     pub ramp: crate::reference::Ramp,
-    /// The RBS excitation's amplitude, V (the paper: 0.02).
-    pub rbs_amplitude: f64,
     /// u_peak and eps_peak count from here, s.
     pub peaks_from_s: f64,
     /// The frequency error counts from here, s.
@@ -52,7 +50,6 @@ pub const BENCH: BenchSettings = BenchSettings {
     amplitude: 0.5,
     ramp_s: 4.0,
     ramp: crate::reference::Ramp::RaisedCosine,
-    rbs_amplitude: 0.02,
     peaks_from_s: 4.0,
     omega_err_from_s: 30.0,
 };
@@ -62,8 +59,6 @@ pub const BENCH: BenchSettings = BenchSettings {
 pub struct LoopConfig {
     /// Sampling time Ts in s.
     pub ts: f64,
-    /// RBS amplitude a in V (the paper: 0.02), added to u in the adaptive mode.
-    pub rbs_amplitude: f64,
     /// Actuator saturation |u| ≤ u_limit, in V.
     pub u_limit: f64,
     /// Reference mode.
@@ -89,12 +84,6 @@ impl LoopConfig {
         pos("ts", self.ts, "> 0 s")?;
         pos("u_limit", self.u_limit, "> 0 V")?;
         pos("omega_nominal", self.omega_nominal, "> 0 rad/s")?;
-        if finite("rbs_amplitude", self.rbs_amplitude)? < 0.0 {
-            return Err(Error::OutOfRange {
-                field: "rbs_amplitude",
-                expected: ">= 0 V",
-            });
-        }
         Ok(())
     }
 }
@@ -208,7 +197,11 @@ pub struct ClosedLoop {
     tracker: Tracker,
     /// The reference of the fixed and oracle modes (the tracker's coefficients).
     open_reference: Reference,
+    /// The excitation the tracker asks for (its RBS levels; a narrow band's level
+    /// and the samples it has left).
     rbs: Rbs,
+    level: f64,
+    level_left: u64,
     noise: Noise,
     u_prev: f64,
     t: u64,
@@ -236,6 +229,7 @@ impl ClosedLoop {
             });
         }
         let tracker = Tracker::new(tracker)?;
+        let rbs = Rbs::new(tracker.config().excitation.amplitude(), seed ^ 0x5eed_0f_2b5);
         let plant = DrivePlant::new(plant, cfg.ts)?;
         Ok(Self {
             cfg,
@@ -243,7 +237,9 @@ impl ClosedLoop {
             controller,
             open_reference: Reference::from_config(&tracker.config().reference),
             tracker,
-            rbs: Rbs::new(cfg.rbs_amplitude, seed ^ 0x5eed_0f_2b5),
+            rbs,
+            level: 0.0,
+            level_left: 0,
             noise: Noise::new(noise, seed),
             u_prev: 0.0,
             t: 0,
@@ -340,7 +336,18 @@ impl ClosedLoop {
             let mut u = self.controller.step_finite(e);
             if adaptive {
                 // The sequence runs on when switched off, so a fault does not shift it.
-                let r = self.rbs.next();
+                let r = match self.tracker.config().excitation {
+                    ExcitationConfig::None => 0.0,
+                    ExcitationConfig::Rbs(_) => self.rbs.next(),
+                    ExcitationConfig::NarrowBand(_, hold) => {
+                        if self.level_left == 0 {
+                            self.level = self.rbs.next();
+                            self.level_left = hold;
+                        }
+                        self.level_left -= 1;
+                        self.level * crate::trig::sincos(self.tracker.reference().phase()).1
+                    }
+                };
                 if excite {
                     u += r;
                 }

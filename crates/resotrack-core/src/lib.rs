@@ -30,6 +30,7 @@ pub mod error;
 pub mod estimator;
 pub mod guard;
 pub mod noise;
+pub mod phase_lock;
 pub mod plant;
 pub mod pole;
 pub mod prefilter;

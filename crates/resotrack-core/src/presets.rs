@@ -5,8 +5,15 @@
 //! Every preset is a [`TrackerSettings`] in physical units; the band, interval and
 //! guards are those of the paper's device (72788.73 rad/s at 30 °C, Ts = 1.6e-5 s).
 
+use crate::phase_lock::{PhaseLoop, Target};
 use crate::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
-use crate::tracker::TrackerSettings;
+use crate::tracker::{Excitation, Lock, TrackerSettings};
+
+/// The paper's excitation: an RBS of ±0.02 V added to u.
+pub const PAPER_RBS: Excitation = Excitation::Rbs { amplitude: 0.02 };
+/// The phase loop of `pll` and `hybrid`: a PI loop on the frequency, 0.1 half-widths
+/// per radian proportional, 0.002 integral, per 10 ms read-out.
+pub const PHASE_LOOP: PhaseLoop = PhaseLoop { kp: 0.1, ki: 0.002 };
 
 /// Pass band of the robust trackers' prefilter L(q), rad/s.
 pub const BAND: (f64, f64) = (72000.0, 73600.0);
@@ -45,6 +52,8 @@ pub const PAPER: TrackerSettings = TrackerSettings {
     interval: None,
     rate_limit: None,
     sensor_guard: None,
+    lock: Lock::Pole,
+    excitation: PAPER_RBS,
 };
 
 /// The paper's scheme with the re-initialisation restoring the nominal model.
@@ -153,8 +162,27 @@ pub const ROBUST_OE_APOSTERIORI: TrackerSettings = TrackerSettings {
     ..ROBUST_OE
 };
 
+/// The industry's drive loop: a lock-in at the reference's phase and a PI loop
+/// ([`PHASE_LOOP`]) on the phase of G = X/U against the initial model's phase at its
+/// resonance; read every 10 ms, inside the physical interval, at the rate limit,
+/// with the sensor guard; no excitation, no estimator.
+pub const PLL: TrackerSettings = TrackerSettings {
+    lock: Lock::Phase(PHASE_LOOP, Target::Nominal),
+    excitation: Excitation::None,
+    ..ROBUST
+};
+
+/// `pll` aiming at the running model's phase at its resonance: the `robust`
+/// estimator runs beside the phase loop (without excitation) and re-targets it at
+/// every read-out, so what moves the phase at resonance (an instrumentation pole,
+/// a feedthrough) does not bias the lock.
+pub const HYBRID: TrackerSettings = TrackerSettings {
+    lock: Lock::Phase(PHASE_LOOP, Target::Model),
+    ..PLL
+};
+
 /// Every named tracker, in the order the CLI lists them.
-pub const PRESETS: [(&str, TrackerSettings); 9] = [
+pub const PRESETS: [(&str, TrackerSettings); 11] = [
     ("paper", PAPER),
     ("paper-restore", PAPER_RESTORE),
     ("forgetting-bp", FORGETTING_BP),
@@ -164,6 +192,8 @@ pub const PRESETS: [(&str, TrackerSettings); 9] = [
     ("robust-unguarded", ROBUST_UNGUARDED),
     ("robust-project", ROBUST_PROJECT),
     ("robust-oe-aposteriori", ROBUST_OE_APOSTERIORI),
+    ("pll", PLL),
+    ("hybrid", HYBRID),
 ];
 
 /// The default tracker of `simulate`, `run` and `evaluate`.

@@ -171,34 +171,88 @@ impl Readout {
     /// periods (count-downs, not a division per sample).
     #[inline]
     pub fn tick<const N: usize>(&mut self, est: &mut Estimator<N>) -> Option<ReadoutEvent> {
-        let mut ev = None;
+        let (read, reset) = self.due();
+        let ev = read.then(|| self.read(est));
+        if let Some(theta) = reset {
+            est.reset(theta);
+        }
+        ev
+    }
+
+    /// Advances the schedule by one sample: whether to read now, and whether to
+    /// re-initialise now (and how), read first.
+    #[inline(always)]
+    pub fn due(&mut self) -> (bool, Option<ResetTheta>) {
+        let mut read = false;
         if self.to_readout > 0 {
             self.to_readout -= 1;
             if self.to_readout == 0 {
                 self.to_readout = self.cfg.period;
-                ev = Some(self.read(est));
+                read = true;
             }
         }
+        let mut reset = None;
         if self.to_reset > 0 {
             self.to_reset -= 1;
             if self.to_reset == 0 {
                 if let Some(r) = self.cfg.reinit {
                     self.to_reset = r.period;
-                    est.reset(r.theta);
+                    reset = Some(r.theta);
                 }
             }
         }
-        ev
+        (read, reset)
+    }
+
+    /// Largest step of the reference frequency per read-out, rad/s (∞: no rate limit).
+    pub fn max_step(&self) -> f64 {
+        self.max_step
+    }
+
+    /// True (and counted) when more than a tenth of the samples since the last
+    /// read-out were held; `held` is the running total of held samples.
+    fn too_much_held(&mut self, held: u64) -> bool {
+        let recent = held - self.held_at_read;
+        self.held_at_read = held;
+        if HELD_SHARE_DENOMINATOR * recent > self.cfg.period {
+            self.counts.held += 1;
+            return true;
+        }
+        false
+    }
+
+    /// A phase loop's read-out: `proposal` is (the next reference frequency it asks
+    /// for, the resonance its phase points at), both rad/s, or None (nothing
+    /// measured); `held` the running total of held samples. The proposal is used
+    /// inside the interval, at the rate limit.
+    #[cold]
+    pub fn offer(&mut self, held: u64, proposal: Option<(f64, f64)>) -> ReadoutEvent {
+        if self.too_much_held(held) {
+            return ReadoutEvent::Held;
+        }
+        match proposal {
+            Some((w, w_hat)) if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) => {
+                let d = w - self.omega_ref;
+                self.omega_ref += d.clamp(-self.max_step, self.max_step);
+                self.omega_hat = w_hat;
+                self.counts.used += 1;
+                ReadoutEvent::Used(w_hat)
+            }
+            Some((_, w_hat)) => {
+                self.counts.refused += 1;
+                ReadoutEvent::Refused(w_hat)
+            }
+            None => {
+                self.counts.refused += 1;
+                ReadoutEvent::Refused(f64::NAN)
+            }
+        }
     }
 
     /// Reads ω̂ from θ̂ (eq. (8)) and moves the reference frequency towards it.
     #[cold]
     fn read<const N: usize>(&mut self, est: &Estimator<N>) -> ReadoutEvent {
-        let held = est.counts().held;
-        let recent = held - self.held_at_read;
-        self.held_at_read = held;
-        if HELD_SHARE_DENOMINATOR * recent > self.cfg.period {
-            self.counts.held += 1;
+        if self.too_much_held(est.counts().held) {
             return ReadoutEvent::Held;
         }
         match resonance_frequency(&est.f(), self.cfg.ts, self.pole) {

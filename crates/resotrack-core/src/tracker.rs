@@ -4,7 +4,12 @@
 //! the estimator stage ([`Estimator`]: prefilter L(q) + the RPE recursion of eqs.
 //! (4)-(7)), the read-out policy ([`Readout`]: eq. (8) on schedule, interval, rate
 //! limit, re-initialisation), the sensor guard ([`SensorGuard`], optional) and the
-//! reference generator of eq. (9) ([`Reference`]).
+//! reference generator of eq. (9) ([`Reference`]). What the reference follows is
+//! the [`Lock`]: the model's pole (the paper), or the phase of G = X/U measured by
+//! a lock-in ([`crate::phase_lock`], the industry's drive loop), with a fixed
+//! target phase or the model's (the hybrid). The [`Excitation`] it asks the loop
+//! to add to u (the paper's RBS, a narrow band around the reference, or none) is a
+//! tracker setting too.
 //!
 //! One call per sample, [`Tracker::step`]: it takes u(t−1) and x(t) and returns
 //! x_ref(t) with a small status. It depends on nothing but u and x, so the same
@@ -16,6 +21,8 @@
 use crate::error::{all_finite, finite, Error};
 use crate::estimator::{Estimator, Prefilter};
 use crate::guard::{SensorGuard, SensorGuardState, SENSOR_HOLDOFF_S};
+use crate::phase_lock::{model_response, PhaseDetector, PhaseLock, PhaseLoop, Target};
+use crate::pole::unit_pole;
 use crate::pole::resonance_frequency;
 use crate::prefilter::butter_bandpass;
 use crate::readout::{ReadoutConfig, ReadoutEvent, Readout, Reinit};
@@ -43,6 +50,72 @@ pub struct TrackerSettings {
     pub rate_limit: Option<f64>,
     /// The sensor guard: threshold (V) and longest hold (s; None: no limit); None: off.
     pub sensor_guard: Option<(f64, Option<f64>)>,
+    /// What the reference follows.
+    pub lock: Lock,
+    /// The excitation the loop adds to u for this tracker (V).
+    pub excitation: Excitation,
+}
+
+/// What the reference frequency follows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Lock {
+    /// The complex pole of the identified model, eq. (8) (the paper).
+    Pole,
+    /// The phase of G = X/U from a lock-in at the reference's phase, against the
+    /// target phase; the loop's gains per read-out. With [`Target::Nominal`] the
+    /// estimator does not run (its settings are unused).
+    Phase(PhaseLoop, Target),
+}
+
+/// The excitation r(t) added to u in the adaptive loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Excitation {
+    /// None.
+    None,
+    /// The paper's RBS: ±amplitude V, a new level every sample (white).
+    Rbs {
+        /// V.
+        amplitude: f64,
+    },
+    /// A narrow band around the reference: an RBS level held for `hold_s` seconds
+    /// modulating cos of the reference's phase, r = ±amplitude cos φ(t) (a band of
+    /// about ±2π/hold_s rad/s around ω_ref).
+    NarrowBand {
+        /// V.
+        amplitude: f64,
+        /// The level's hold, s.
+        hold_s: f64,
+    },
+}
+
+/// The excitation in samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ExcitationConfig {
+    /// None.
+    None,
+    /// ±amplitude (V) every sample.
+    Rbs(f64),
+    /// ±amplitude (V) held for `hold` samples, times cos φ(t).
+    NarrowBand(f64, u64),
+}
+
+impl ExcitationConfig {
+    /// The amplitude, V (0 for none).
+    pub fn amplitude(&self) -> f64 {
+        match *self {
+            Self::None => 0.0,
+            Self::Rbs(a) | Self::NarrowBand(a, _) => a,
+        }
+    }
+}
+
+/// The lock in samples: the phase loop carries the initial model at resonance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LockConfig {
+    /// Eq. (8).
+    Pole,
+    /// The phase loop, its target and the initial model at resonance.
+    Phase(PhaseLoop, Target, crate::phase_lock::Resonance),
 }
 
 /// Samples in `s` seconds at `ts` (> 0), rounded to the nearest: the one conversion
@@ -77,6 +150,10 @@ pub struct TrackerConfig {
     pub guard: Option<SensorGuard>,
     /// The reference generator.
     pub reference: ReferenceConfig,
+    /// What the reference follows.
+    pub lock: LockConfig,
+    /// The excitation the loop adds to u.
+    pub excitation: ExcitationConfig,
 }
 
 impl TrackerConfig {
@@ -140,7 +217,31 @@ impl TrackerConfig {
                 },
             }),
         };
+        let lock = match s.lock {
+            Lock::Pole => LockConfig::Pole,
+            Lock::Phase(lp, target) => {
+                lp.validate()?;
+                let start = unit_pole(finite("omega_start", omega_start)?, ts);
+                LockConfig::Phase(lp, target, model_response(&theta0, ts, start)?)
+            }
+        };
+        let excitation = match s.excitation {
+            Excitation::None => ExcitationConfig::None,
+            Excitation::Rbs { amplitude } => ExcitationConfig::Rbs(amplitude),
+            Excitation::NarrowBand { amplitude, hold_s } => {
+                let hold = samples("excitation_hold_s", hold_s, ts)?;
+                if hold == 0 {
+                    return Err(Error::OutOfRange {
+                        field: "excitation_hold_s",
+                        expected: ">= one sample",
+                    });
+                }
+                ExcitationConfig::NarrowBand(amplitude, hold)
+            }
+        };
         let cfg = Self {
+            lock,
+            excitation,
             ts,
             theta0,
             omega_start,
@@ -170,6 +271,16 @@ impl TrackerConfig {
         self.readout.validate()?;
         if let Some(g) = &self.guard {
             g.validate()?;
+        }
+        if let LockConfig::Phase(lp, _, _) = &self.lock {
+            lp.validate()?;
+        }
+        let a = self.excitation.amplitude();
+        if !(finite("excitation_amplitude", a)? >= 0.0) {
+            return Err(Error::OutOfRange {
+                field: "excitation_amplitude",
+                expected: ">= 0 V",
+            });
         }
         self.reference.validate()
     }
@@ -206,6 +317,9 @@ pub struct Tracker {
     readout: Readout,
     guard_state: SensorGuardState,
     reference: Reference,
+    /// The lock-in and the phase loop (used by [`LockConfig::Phase`] only).
+    detector: PhaseDetector,
+    phase_lock: Option<PhaseLock>,
     t: u64,
 }
 
@@ -218,6 +332,11 @@ impl Tracker {
             readout: Readout::new(cfg.readout, cfg.omega_start)?,
             guard_state: SensorGuardState::default(),
             reference: Reference::from_config(&cfg.reference),
+            detector: PhaseDetector::default(),
+            phase_lock: match cfg.lock {
+                LockConfig::Pole => None,
+                LockConfig::Phase(lp, target, r) => Some(PhaseLock::new(lp, target, r)?),
+            },
             t: 0,
             cfg,
         })
@@ -239,6 +358,10 @@ impl Tracker {
     pub fn reference(&self) -> &Reference {
         &self.reference
     }
+    /// The phase loop (None for a pole-locked tracker).
+    pub fn phase_lock(&self) -> Option<&PhaseLock> {
+        self.phase_lock.as_ref()
+    }
     /// Samples run so far.
     pub fn samples(&self) -> u64 {
         self.t
@@ -251,6 +374,10 @@ impl Tracker {
     /// ω̂ of the current θ̂ (rad/s), warm-started at the last pole used; NaN if F has
     /// no complex pole. (Reads the model now; the reference follows read-outs only.)
     pub fn omega_hat_now(&self) -> f64 {
+        if self.phase_lock.is_some() {
+            // The resonance the last phase reading pointed at.
+            return self.readout.omega_hat();
+        }
         match resonance_frequency(&self.estimator.f(), self.cfg.ts, self.readout.pole()) {
             Ok((w, _)) => w,
             Err(_) => f64::NAN,
@@ -300,11 +427,26 @@ impl Tracker {
     #[inline(always)]
     pub(crate) fn observe(&mut self, u_prev: f64, x: f64, x_ref: f64) -> Status {
         let learn = self.guard(x, x_ref);
-        let refused = self.estimator.step_finite(u_prev, x, learn).is_none();
+        let refused = self.runs_estimator() && self.estimator.step_finite(u_prev, x, learn).is_none();
         if refused {
             self.estimator.skipped();
         }
+        self.demodulate(u_prev, x, learn && !refused);
         self.finish(learn, refused)
+    }
+
+    /// Whether the estimator runs (all but a phase loop with a fixed target).
+    #[inline(always)]
+    fn runs_estimator(&self) -> bool {
+        !matches!(self.cfg.lock, LockConfig::Phase(_, Target::Nominal, _))
+    }
+
+    /// The lock-in's sample (phase-locked trackers only).
+    #[inline(always)]
+    fn demodulate(&mut self, u_prev: f64, x: f64, learn: bool) {
+        if let LockConfig::Phase(..) = self.cfg.lock {
+            self.detector.add(u_prev, x, self.reference.phase(), learn);
+        }
     }
 
     /// Whether the estimator may learn from this sample (the sensor guard, if any,
@@ -321,7 +463,26 @@ impl Tracker {
     #[inline(always)]
     fn finish(&mut self, learn: bool, refused: bool) -> Status {
         self.t += 1;
-        let readout = self.readout.tick(&mut self.estimator);
+        let readout = match self.phase_lock.as_mut() {
+            None => self.readout.tick(&mut self.estimator),
+            Some(pl) => {
+                let (read, reset) = self.readout.due();
+                let ev = read.then(|| {
+                    if pl.target() == Target::Model {
+                        let theta: [f64; N_THETA] = (*self.estimator.rpe().theta()).into();
+                        pl.retarget(&theta, self.cfg.ts, self.readout.config().interval);
+                    }
+                    let omega = self.readout.omega_ref();
+                    let max_step = self.readout.max_step();
+                    let proposal = self.detector.take().map(|g| pl.update(g, omega, max_step));
+                    self.readout.offer(self.detector.held(), proposal)
+                });
+                if let Some(theta) = reset {
+                    self.estimator.reset(theta);
+                }
+                ev
+            }
+        };
         Status {
             learned: learn && !refused,
             refused,
@@ -336,10 +497,11 @@ impl Tracker {
         let saved = (self.reference.clone(), self.guard_state);
         let (x_ref, omega) = self.reference_next();
         let learn = self.guard(x, x_ref);
-        if self.estimator.step_finite(u_prev, x, learn).is_none() {
+        if self.runs_estimator() && self.estimator.step_finite(u_prev, x, learn).is_none() {
             (self.reference, self.guard_state) = saved;
             return None;
         }
+        self.demodulate(u_prev, x, learn);
         Some(Output {
             x_ref,
             omega,

@@ -236,7 +236,7 @@ mod loop_props {
                                     wr in any_f64(), lambda in any_f64(), p0 in any_f64(), bits in 0u32..32,
                                     mode in 0u8..3, n in 0usize..700) {
             let cfg = LoopConfig {
-                ts, rbs_amplitude: 0.02, u_limit: ulim,
+                ts, u_limit: ulim,
                 mode: [RefMode::Fixed, RefMode::Oracle, RefMode::Adaptive][mode as usize],
                 omega_nominal: 72788.7, peaks_from: 0, omega_err_from: 0,
             };

@@ -911,7 +911,7 @@ impl BlockStats {
 ///
 /// ClosedLoop(*, bench, plant, controller, noise, tracker, theta0, omega_start, seed)
 ///
-/// bench: {ts, u_limit, rbs_amplitude, mode, omega_nominal, amplitude, ramp_s, ramp,
+/// bench: {ts, u_limit, mode, omega_nominal, amplitude, ramp_s, ramp,
 /// peaks_from_s, omega_err_from_s} (s, V, rad/s); plant: {xi, omega_n, k, kf};
 /// controller: a Controller of order <= 4; noise: NoiseModel.core_args(); tracker:
 /// the tracker's flat settings; theta0: its initial model; omega_start: rad/s.
@@ -921,10 +921,9 @@ struct ClosedLoop {
     inner: CoreLoop,
 }
 
-const BENCH_KEYS: [&str; 10] = [
+const BENCH_KEYS: [&str; 9] = [
     "ts",
     "u_limit",
-    "rbs_amplitude",
     "mode",
     "omega_nominal",
     "amplitude",
@@ -969,7 +968,6 @@ impl ClosedLoop {
         let ramp: String = get("ramp")?.extract()?;
         let cfg = LoopConfig {
             ts,
-            rbs_amplitude: num("rbs_amplitude")?,
             u_limit: num("u_limit")?,
             mode: settings::parse_mode(&mode)?,
             omega_nominal: num("omega_nominal")?,
@@ -1113,7 +1111,10 @@ fn normalize_tracker<'py>(py: Python<'py>, settings: &Bound<'py, PyDict>) -> PyR
         ramp_samples: 0,
         ramp: BENCH.ramp,
     };
-    let theta0 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    // A stand-in model with a damped complex pole at the nominal resonance (a phase
+    // loop reads its target from theta0); only the settings are checked here.
+    let (r, c) = (0.99999, (resotrack_core::OMEGA_R_NOMINAL * resotrack_core::TS).cos());
+    let theta0 = [1.0, 0.0, 0.0, -2.0 * r * c, r * r, 0.0];
     TrackerConfig::from_settings(&s, resotrack_core::TS, theta0, resotrack_core::OMEGA_R_NOMINAL, reference)
         .map_err(err)?;
     settings::tracker_to_dict(py, &s)

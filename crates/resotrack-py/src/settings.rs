@@ -11,7 +11,8 @@ use resotrack_core::plant::PlantParams;
 use resotrack_core::presets::{DEFAULT_NOISE_VARIANCE, DEFAULT_RHO, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0};
 use resotrack_core::reference::Ramp;
 use resotrack_core::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
-use resotrack_core::tracker::TrackerSettings;
+use resotrack_core::phase_lock::{PhaseLoop, Target};
+use resotrack_core::tracker::{Excitation, Lock, TrackerSettings};
 use resotrack_core::Error;
 
 /// A core error as a ValueError (its text names the field).
@@ -97,7 +98,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 24] = [
+pub const TRACKER_FIELDS: [&str; 30] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -122,7 +123,16 @@ pub const TRACKER_FIELDS: [&str; 24] = [
     "equation_error",
     "sensor_fault_threshold",
     "sensor_max_hold_s",
+    "lock",
+    "phase_kp",
+    "phase_ki",
+    "excitation",
+    "excitation_amplitude",
+    "excitation_hold_s",
 ];
+
+/// A narrow band's default hold when a preset has none, s (±50 rad/s around ω_ref).
+pub const DEFAULT_EXCITATION_HOLD_S: f64 = 0.125;
 
 /// A tracker's settings as the flat dictionary Python uses (None: off).
 pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bound<'py, PyDict>> {
@@ -167,6 +177,22 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("equation_error", e.regressor == Regressor::EquationError)?;
     d.set_item("sensor_fault_threshold", s.sensor_guard.map(|g| g.0))?;
     d.set_item("sensor_max_hold_s", s.sensor_guard.and_then(|g| g.1))?;
+    let (lock, lp) = match s.lock {
+        Lock::Pole => ("pole", resotrack_core::presets::PHASE_LOOP),
+        Lock::Phase(lp, Target::Nominal) => ("phase", lp),
+        Lock::Phase(lp, Target::Model) => ("hybrid", lp),
+    };
+    d.set_item("lock", lock)?;
+    d.set_item("phase_kp", lp.kp)?;
+    d.set_item("phase_ki", lp.ki)?;
+    let (kind, a, hold) = match s.excitation {
+        Excitation::None => (None, 0.0, DEFAULT_EXCITATION_HOLD_S),
+        Excitation::Rbs { amplitude } => (Some("rbs"), amplitude, DEFAULT_EXCITATION_HOLD_S),
+        Excitation::NarrowBand { amplitude, hold_s } => (Some("narrowband"), amplitude, hold_s),
+    };
+    d.set_item("excitation", kind)?;
+    d.set_item("excitation_amplitude", a)?;
+    d.set_item("excitation_hold_s", hold)?;
     Ok(d)
 }
 
@@ -234,7 +260,50 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
     let threshold: Option<f64> = off_or(get(d, "sensor_fault_threshold", None)?);
     let max_hold: Option<f64> = off_or(get(d, "sensor_max_hold_s", None)?);
     let band: Option<(f64, f64)> = get(d, "prefilter_band", None)?;
+    let lp = PhaseLoop {
+        kp: get(d, "phase_kp", resotrack_core::presets::PHASE_LOOP.kp)?,
+        ki: get(d, "phase_ki", resotrack_core::presets::PHASE_LOOP.ki)?,
+    };
+    let lock_name: String = get(d, "lock", "pole".to_string())?;
+    let lock = match lock_name.as_str() {
+        "pole" => Lock::Pole,
+        "phase" => Lock::Phase(lp, Target::Nominal),
+        "hybrid" => Lock::Phase(lp, Target::Model),
+        other => return Err(bad("lock", format!("must be 'pole', 'phase' or 'hybrid', got {other:?}"))),
+    };
+    if !matches!(lock, Lock::Pole) {
+        lp.validate().map_err(err)?;
+    }
+    let (paper_kind, paper_a) = match paper.excitation {
+        Excitation::Rbs { amplitude } => (Some("rbs".to_string()), amplitude),
+        _ => (None, 0.0),
+    };
+    let kind: Option<String> = get(d, "excitation", paper_kind)?;
+    let amplitude: f64 = get(d, "excitation_amplitude", paper_a)?;
+    if !(amplitude.is_finite() && amplitude >= 0.0) {
+        return Err(bad("excitation_amplitude", format!("must be finite and >= 0 V, got {amplitude}")));
+    }
+    let hold_s: f64 = get(d, "excitation_hold_s", DEFAULT_EXCITATION_HOLD_S)?;
+    let excitation = match kind.as_deref() {
+        None | Some("none") => Excitation::None,
+        Some(_) if amplitude == 0.0 => Excitation::None,
+        Some("rbs") => Excitation::Rbs { amplitude },
+        Some("narrowband") => {
+            if !(hold_s.is_finite() && hold_s > 0.0) {
+                return Err(bad("excitation_hold_s", format!("must be finite and > 0 s, got {hold_s}")));
+            }
+            Excitation::NarrowBand { amplitude, hold_s }
+        }
+        Some(other) => {
+            return Err(bad(
+                "excitation",
+                format!("must be 'rbs', 'narrowband' or None, got {other:?}"),
+            ))
+        }
+    };
     Ok(TrackerSettings {
+        lock,
+        excitation,
         estimator,
         prefilter_band: band,
         readout_period_s: get(d, "readout_period_s", paper.readout_period_s)?,
@@ -252,7 +321,6 @@ pub fn bench_to_dict<'py>(py: Python<'py>, b: &BenchSettings) -> PyResult<Bound<
     d.set_item("amplitude", b.amplitude)?;
     d.set_item("ramp_s", b.ramp_s)?;
     d.set_item("ramp", ramp_name(b.ramp))?;
-    d.set_item("rbs_amplitude", b.rbs_amplitude)?;
     d.set_item("peaks_from_s", b.peaks_from_s)?;
     d.set_item("omega_err_from_s", b.omega_err_from_s)?;
     Ok(d)

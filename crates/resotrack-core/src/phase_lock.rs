@@ -1,0 +1,348 @@
+//! The phase-locked tracker, the industry's drive loop: a lock-in demodulates u and
+//! x at the reference's own phase, the phase of G = X/U says which way and how far
+//! the resonance is, and a PI loop moves the reference frequency. No excitation.
+//!
+//! At resonance a lightly damped mode's phase is its resonance phase φ_r (−90°
+//! for the continuous resonator; the zero-order hold, the sample delay and the
+//! instrumentation pole move it: φ_r is read from a model, [`model_response`]).
+//! Near it, tan(φ − φ_r) ≈ (ω_r − ω)/(ξ ω_r), so the frequency error is the
+//! half-power half-width σ = ξ ω_r times tan of the phase error:
+//! [`PhaseDetector::resonance`].
+//!
+//! Demodulation: with u(t−1) demodulated at the phase of t−1 and x(t) at the
+//! phase of t, X/U is G(e^{jωTs}) itself, the model's response including its
+//! delay (rotating once more by ωTs would bias the phase by 1.16 rad).
+//!
+//! Not in the paper (its tracker reads the pole of an identified model).
+
+use crate::error::{finite, Error};
+use crate::pole::resonance_frequency;
+use nalgebra::Complex;
+
+/// The phase loop's coefficients (dimensionless, per read-out).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseLoop {
+    /// Proportional gain: a frequency step of `kp` σ per radian of phase error, per read-out.
+    pub kp: f64,
+    /// Integral gain: the frequency rate grows by `ki` σ per radian, per read-out (0: an
+    /// integral-only loop on the frequency, which lags a ramp).
+    pub ki: f64,
+}
+
+impl PhaseLoop {
+    /// Refuses gains that are negative, non-finite, or an all-zero loop, naming the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        if !(finite("phase_kp", self.kp)? >= 0.0) {
+            return Err(Error::OutOfRange {
+                field: "phase_kp",
+                expected: ">= 0 (half-widths per radian per read-out)",
+            });
+        }
+        if !(finite("phase_ki", self.ki)? >= 0.0) {
+            return Err(Error::OutOfRange {
+                field: "phase_ki",
+                expected: ">= 0 (half-widths per radian per read-out)",
+            });
+        }
+        if self.kp == 0.0 && self.ki == 0.0 {
+            return Err(Error::OutOfRange {
+                field: "phase_kp",
+                expected: "> 0 or phase_ki > 0 (a loop that moves)",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Where the target phase comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Target {
+    /// The initial model's phase at its own resonance, fixed.
+    Nominal,
+    /// The running RPE model's phase at its own resonance, read at each read-out
+    /// (the hybrid: the model sees what moves the phase, the phase loop tracks).
+    Model,
+}
+
+/// The model θ = (b1, b2, b3, f1, f2, f3) at its own resonance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Resonance {
+    /// The resonance ω_r, rad/s (the complex pole's angle / Ts).
+    pub omega: f64,
+    /// The half-power half-width σ = ξ ω_r = −ln|p| / Ts, rad/s.
+    pub sigma: f64,
+    /// The phase of G(e^{jω_r Ts}), rad.
+    pub phase: f64,
+    /// |G(e^{jω_r Ts})|, V/V.
+    pub gain: f64,
+    /// The complex pole (a warm start for the next solve).
+    pub pole: Complex<f64>,
+}
+
+/// The model's frequency response B/F at `omega` (rad/s), with the z-domain
+/// model of eq. (6): B = b1 z⁻¹ + b2 z⁻² + b3 z⁻³, F = 1 + f1 z⁻¹ + f2 z⁻² + f3 z⁻³.
+pub fn frequency_response(theta: &[f64; 6], omega: f64, ts: f64) -> Complex<f64> {
+    let (s, c) = libm::sincos(omega * ts);
+    let zi = Complex::new(c, -s); // z⁻¹
+    let [b1, b2, b3, f1, f2, f3] = *theta;
+    let b = ((zi * b3 + b2) * zi + b1) * zi;
+    let f = ((zi * f3 + f2) * zi + f1) * zi + 1.0;
+    b / f
+}
+
+/// The model at its own resonance: pole (warm-started at `z0`), half-width, phase
+/// and gain. Refuses a model without a complex pole, or one outside the unit circle.
+pub fn model_response(theta: &[f64; 6], ts: f64, z0: Complex<f64>) -> Result<Resonance, Error> {
+    let f = [theta[3], theta[4], theta[5]];
+    let (omega, pole) = resonance_frequency(&f, ts, z0)?;
+    let r = libm::sqrt(pole.norm_sqr());
+    if !(r < 1.0) {
+        return Err(Error::OutOfRange {
+            field: "theta",
+            expected: "a complex pole inside the unit circle",
+        });
+    }
+    let g = frequency_response(theta, omega, ts);
+    Ok(Resonance {
+        omega,
+        sigma: -libm::log(r) / ts,
+        phase: libm::atan2(g.im, g.re),
+        gain: libm::sqrt(g.norm_sqr()),
+        pole,
+    })
+}
+
+/// Wraps an angle to [−π, π).
+#[inline]
+pub fn wrap(a: f64) -> f64 {
+    use core::f64::consts::PI;
+    let w = a - 2.0 * PI * libm::floor((a + PI) / (2.0 * PI));
+    if w >= PI {
+        w - 2.0 * PI
+    } else {
+        w
+    }
+}
+
+/// The lock-in: sums of x(t) e^{−jφ(t)} and u(t−1) e^{−jφ(t−1)} over one read-out
+/// period (a boxcar low-pass; 10 ms hold 116 periods of 11.6 kHz, so the 2ω
+/// residue is below 1e-3 of the tone).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PhaseDetector {
+    x: Complex<f64>,
+    u: Complex<f64>,
+    /// e^{−jφ(t−1)}: the previous sample's carrier, for u(t−1).
+    carrier_prev: Complex<f64>,
+    /// Samples summed and samples held (not summed) in this period.
+    summed: u64,
+    held_total: u64,
+}
+
+impl PhaseDetector {
+    /// Adds one sample: u(t−1) and x(t) in V, φ(t) the reference's phase at t in rad;
+    /// a held sample (`learn` false) is not summed but keeps the carrier current.
+    #[inline(always)]
+    pub fn add(&mut self, u_prev: f64, x: f64, phase: f64, learn: bool) {
+        let (s, c) = crate::trig::sincos(phase);
+        let carrier = Complex::new(c, -s);
+        if learn {
+            self.x += carrier * x;
+            self.u += self.carrier_prev * u_prev;
+            self.summed += 1;
+        } else {
+            self.held_total += 1;
+        }
+        self.carrier_prev = carrier;
+    }
+
+    /// Samples not summed so far (held by the sensor guard).
+    pub fn held(&self) -> u64 {
+        self.held_total
+    }
+
+    /// The measured G = X/U of this period, and starts the next. None when nothing
+    /// was summed or U is zero (no actuation at the reference's frequency).
+    pub fn take(&mut self) -> Option<Complex<f64>> {
+        let (x, u, n) = (self.x, self.u, self.summed);
+        self.x = Complex::new(0.0, 0.0);
+        self.u = Complex::new(0.0, 0.0);
+        self.summed = 0;
+        let g = x / u;
+        (n > 0 && g.re.is_finite() && g.im.is_finite() && g.norm_sqr() > 0.0).then_some(g)
+    }
+
+    /// The resonance the measured `g` at `omega` (rad/s) points at, for a mode of
+    /// half-width `sigma` (rad/s) and resonance phase `phase` (rad): ω + σ tan(φ − φ_r),
+    /// with the phase error (rad).
+    #[inline]
+    pub fn resonance(g: Complex<f64>, omega: f64, sigma: f64, phase: f64) -> (f64, f64) {
+        let e = wrap(libm::atan2(g.im, g.re) - phase);
+        // tan saturates beyond ±1.4 rad: far from resonance the loop moves at its rate limit.
+        let t = libm::tan(e.clamp(-1.4, 1.4));
+        (omega + sigma * t, e)
+    }
+}
+
+/// The phase loop's state: the integral (a frequency step per read-out, rad/s),
+/// the target (phase and half-width of the model at resonance), and the last
+/// phase error and gain seen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseLock {
+    cfg: PhaseLoop,
+    target: Target,
+    /// The model at its resonance the loop aims at.
+    resonance: Resonance,
+    integral: f64,
+    /// The last phase error, rad, and the last measured |G| (V/V).
+    error: f64,
+    gain: f64,
+}
+
+impl PhaseLock {
+    /// A loop at rest aiming at `resonance` (from the initial model).
+    pub fn new(cfg: PhaseLoop, target: Target, resonance: Resonance) -> Result<Self, Error> {
+        cfg.validate()?;
+        finite("phase_target", resonance.phase)?;
+        if !(finite("sigma", resonance.sigma)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "theta0",
+                expected: "a damped complex pole (half-width > 0)",
+            });
+        }
+        Ok(Self {
+            cfg,
+            target,
+            resonance,
+            integral: 0.0,
+            error: 0.0,
+            gain: resonance.gain,
+        })
+    }
+
+    /// Where the target comes from.
+    pub fn target(&self) -> Target {
+        self.target
+    }
+    /// The model at resonance the loop aims at (for the hybrid, the last good reading).
+    pub fn resonance(&self) -> &Resonance {
+        &self.resonance
+    }
+    /// The last phase error, rad.
+    pub fn error(&self) -> f64 {
+        self.error
+    }
+    /// The last measured |G| at the reference's frequency, V/V.
+    pub fn gain(&self) -> f64 {
+        self.gain
+    }
+
+    /// The hybrid's new target: the model's resonance when it is a usable reading
+    /// (a damped complex pole inside `interval`), else the last one is kept.
+    pub fn retarget(&mut self, theta: &[f64; 6], ts: f64, interval: Option<(f64, f64)>) {
+        if let Ok(r) = model_response(theta, ts, self.resonance.pole) {
+            let inside = interval.is_none_or(|(lo, hi)| r.omega >= lo && r.omega <= hi);
+            if inside && r.sigma > 0.0 && r.phase.is_finite() {
+                self.resonance = r;
+            }
+        }
+    }
+
+    /// One read-out: from the measured `g` at the reference's `omega` (rad/s), the
+    /// proposed next reference frequency (rad/s) and the resonance it points at
+    /// (rad/s). The integral is bounded by `max_step` (rad/s per read-out, the rate
+    /// limit), so it does not wind up while the reference is rate-limited.
+    #[inline]
+    pub fn update(&mut self, g: Complex<f64>, omega: f64, max_step: f64) -> (f64, f64) {
+        let Resonance { sigma, phase, .. } = self.resonance;
+        let (w_hat, e) = PhaseDetector::resonance(g, omega, sigma, phase);
+        self.error = e;
+        self.gain = libm::sqrt(g.norm_sqr());
+        self.integral = (self.integral + self.cfg.ki * sigma * e).clamp(-max_step, max_step);
+        (omega + self.cfg.kp * sigma * e + self.integral, w_hat)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{OMEGA_R_NOMINAL, TS};
+
+    /// A model with its complex pole at ω0 (rad/s) with half-width σ (rad/s), a real
+    /// pole at 0.4 and a few-sample numerator (the shape of the drive mass's ZOH).
+    fn model(omega0: f64, sigma: f64) -> [f64; 6] {
+        let r = libm::exp(-sigma * TS);
+        let c = libm::cos(omega0 * TS);
+        let q = 0.4;
+        [1e-4, 2e-4, 5e-5, -2.0 * r * c - q, r * r + 2.0 * q * r * c, -q * r * r]
+    }
+
+    #[test]
+    fn model_resonance_is_the_pole() {
+        let th = model(OMEGA_R_NOMINAL, 0.43);
+        let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
+        assert!((r.omega - OMEGA_R_NOMINAL).abs() < 1e-6, "{}", r.omega);
+        assert!((r.sigma - 0.43).abs() < 1e-6, "{}", r.sigma);
+        assert!(r.phase.is_finite() && r.gain > 0.0);
+        // Outside the unit circle: refused.
+        assert!(model_response(&model(OMEGA_R_NOMINAL, -0.43), TS, r.pole).is_err());
+    }
+
+    #[test]
+    fn detector_reads_the_resonance_of_a_pure_tone() {
+        // x = G u in steady state for a tone at ω near resonance: the detector
+        // demodulating u(t−1) at φ(t−1) and x(t) at φ(t) points back at ω_r.
+        let th = model(OMEGA_R_NOMINAL, 0.43);
+        let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
+        for dw in [-0.3, -0.05, 0.0, 0.1, 0.4] {
+            let w = r.omega + dw;
+            let g = frequency_response(&th, w, TS);
+            let mut d = PhaseDetector::default();
+            let mut u_prev = 0.0;
+            for t in 0..625u64 {
+                let ph = w * TS * t as f64;
+                let u = libm::cos(ph + 0.3);
+                let x = libm::sqrt(g.norm_sqr()) * libm::cos(ph + 0.3 + libm::atan2(g.im, g.re));
+                d.add(u_prev, x, wrap(ph), t > 0);
+                u_prev = u;
+            }
+            let gm = d.take().unwrap();
+            let (w_hat, e) = PhaseDetector::resonance(gm, w, r.sigma, r.phase);
+            assert!((w_hat - r.omega).abs() < 2e-3 + 0.02 * dw.abs(), "dw {dw}: {w_hat} vs {} (e {e})", r.omega);
+            assert_eq!(d.held(), 1);
+        }
+    }
+
+    #[test]
+    fn loop_moves_towards_the_resonance_and_bounds_its_integral() {
+        let th = model(OMEGA_R_NOMINAL, 0.43);
+        let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
+        let mut pl = PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.01 }, Target::Nominal, r).unwrap();
+        for dw in [-0.5, 0.5] {
+            let w = r.omega + dw;
+            let (next, w_hat) = pl.update(frequency_response(&th, w, TS), w, 0.01);
+            assert!((next - w) * dw < 0.0, "moves towards ω_r: {next} from {w}");
+            assert!((w_hat - r.omega).abs() < 0.01, "{w_hat}");
+        }
+        for _ in 0..1000 {
+            pl.update(frequency_response(&th, r.omega - 2.0, TS), r.omega - 2.0, 0.01);
+        }
+        assert!(pl.integral.abs() <= 0.01);
+    }
+
+    #[test]
+    fn wrap_is_in_range() {
+        for a in [-10.0, -3.2, -3.14159, 0.0, 3.14159, 3.2, 10.0, 100.0] {
+            let w = wrap(a);
+            assert!((-core::f64::consts::PI..core::f64::consts::PI).contains(&w));
+            assert!((libm::sin(w) - libm::sin(a)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn bad_gains_refused() {
+        assert!(PhaseLoop { kp: -1.0, ki: 0.0 }.validate().is_err());
+        assert!(PhaseLoop { kp: 0.0, ki: 0.0 }.validate().is_err());
+        assert!(PhaseLoop { kp: f64::NAN, ki: 0.0 }.validate().is_err());
+        assert!(PhaseLoop { kp: 0.1, ki: 0.0 }.validate().is_ok());
+    }
+}
