@@ -74,6 +74,12 @@ def _parser():
     u_limit = _core.BENCH_DEFAULTS["u_limit"]
     s.add_argument("--u-limit", type=_positive, default=u_limit, metavar="V", help=f"actuator saturation, V ({u_limit:g})")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
+    s.add_argument("--rbs-amplitude", type=_nonneg, default=None, metavar="V",
+                   help="the excitation's amplitude, V (default: the tracker's, 0.02 for the RPE trackers, "
+                        "none for pll and hybrid; 0 turns it off)")
+    s.add_argument("--excitation", choices=("rbs", "narrowband", "none"), default=None,
+                   help="the excitation added to u: the paper's white RBS, a narrow band around the reference "
+                        "(an RBS level held 0.125 s modulating the reference's cosine), or none (default: the tracker's)")
     s.add_argument("--fault", action="append", default=[], metavar="KIND:START:DURATION",
                    help="inject a fault (repeatable): dropout, freeze, spike, saturate, freq-step, no-excitation")
     s.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
@@ -142,7 +148,8 @@ def _simulate(args):
     mode = "fixed" if args.no_adapt else "oracle" if args.oracle else "adaptive"
     faults = tuple(Fault.parse(f) for f in args.fault)
     cfg = scenarios.make_config(args.scenario, args.profile, args.duration, mode, args.noise_floor, args.seed,
-                                args.tracker, u_limit=args.u_limit, faults=faults)
+                                args.tracker, u_limit=args.u_limit, faults=faults,
+                                rbs_amplitude=args.rbs_amplitude, excitation=args.excitation)
     cfg.profile.check()
     res = simulate(cfg, progress=not args.quiet, record=args.record)
     summary = res.summary()

@@ -249,3 +249,75 @@ def closed_loop(plant_ad, plant_bd, ctrl, noise, rbs, *, ts, amplitude, ramp_sam
             if reset_period and (t + 1) % reset_period == 0:
                 estimator.reset(keep_theta=reset_keep_theta)
     return out
+
+
+def model_resonance(theta, ts):
+    """(omega_r, sigma, phase) of the model B/F at its own resonance, from numpy.roots:
+    omega_r = arg(p)/ts, the half-width sigma = -ln|p|/ts, phase = arg G(e^{j omega_r ts})."""
+    theta = np.asarray(theta, dtype=float)
+    r = np.roots(np.r_[1.0, theta[3:]])
+    p = r[r.imag > 0][0]
+    w = float(np.angle(p) / ts)
+    zi = np.exp(-1j * w * ts)
+    g = (theta[0] * zi + theta[1] * zi**2 + theta[2] * zi**3) / (1 + theta[3] * zi + theta[4] * zi**2 + theta[5] * zi**3)
+    return w, float(-np.log(abs(p)) / ts), float(np.angle(g))
+
+
+def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, ramp, readout_period,
+                     kp, ki, omega_min, omega_max, rate_limit, threshold=None, holdoff=0, max_hold=None):
+    """The phase-locked tracker (lock='phase') on a recording, sample by sample.
+
+    Step t takes u[t-1] (0 before the first) and x[t]. The reference of eq. (9)
+    advances its phase by omega*ts; the sensor guard holds samples with
+    |x_ref - x| > threshold (and the next ``holdoff``) unless the episode is
+    longer than ``max_hold``; held samples are not demodulated. Every
+    ``readout_period`` samples: G = X/U with X = sum x(t) e^{-j phi(t)},
+    U = sum u(t-1) e^{-j phi(t-1)}; e = wrap(arg G - phase_r); the integral
+    I = clip(I + ki sigma e, +-max_step); the proposal omega + kp sigma e + I is
+    used inside [omega_min, omega_max] at most max_step = rate_limit * period * ts
+    away. A read-out is held when more than a tenth of its samples were held.
+    Returns dict(x_ref, omega): per sample, and the frequency x_ref was made at.
+    """
+    _, sigma, phase_r = model_resonance(theta0, ts)
+    max_step = rate_limit * readout_period * ts
+    n = len(x)
+    out = {"x_ref": np.empty(n), "omega": np.empty(n)}
+    omega, phase, integral = omega_start, 0.0, 0.0
+    X = U = 0j
+    carrier_prev = 1 + 0j
+    held_total = held_at_read = 0
+    hold_until = hold_since = 0
+    for t in range(n):
+        phase += omega * ts
+        if phase >= np.pi:
+            phase -= 2 * np.pi
+        elif phase < -np.pi:
+            phase += 2 * np.pi
+        x_ref = amplitude_ramp(t + 1, amplitude, ramp_samples, ramp) * np.sin(phase)
+        out["x_ref"][t], out["omega"][t] = x_ref, omega
+        learn = True
+        if threshold is not None:
+            if abs(x_ref - x[t]) > threshold:
+                if t >= hold_until:
+                    hold_since = t
+                hold_until = t + holdoff
+            learn = t >= hold_until or (max_hold is not None and t - hold_since >= max_hold)
+        carrier = np.exp(-1j * phase)
+        if learn:
+            X += x[t] * carrier
+            U += (u[t - 1] if t > 0 else 0.0) * carrier_prev
+        else:
+            held_total += 1
+        carrier_prev = carrier
+        if (t + 1) % readout_period == 0:
+            g = X / U if U != 0 else None
+            X = U = 0j
+            recent, held_at_read = held_total - held_at_read, held_total
+            if 10 * recent > readout_period or g is None:
+                continue
+            e = (np.angle(g) - phase_r + np.pi) % (2 * np.pi) - np.pi
+            integral = float(np.clip(integral + ki * sigma * e, -max_step, max_step))
+            w = omega + kp * sigma * e + integral
+            if omega_min <= w <= omega_max:
+                omega += float(np.clip(w - omega, -max_step, max_step))
+    return out

@@ -209,9 +209,9 @@ impl Readout {
         self.max_step
     }
 
-    /// True (and counted) when more than a tenth of the samples since the last
-    /// read-out were held; `held` is the running total of held samples.
-    fn too_much_held(&mut self, held: u64) -> bool {
+    /// True (and counted as a held read-out) when more than a tenth of the samples
+    /// since the last read-out were held; `held` is the running total of held samples.
+    pub fn too_much_held(&mut self, held: u64) -> bool {
         let recent = held - self.held_at_read;
         self.held_at_read = held;
         if HELD_SHARE_DENOMINATOR * recent > self.cfg.period {
@@ -221,15 +221,12 @@ impl Readout {
         false
     }
 
-    /// A phase loop's read-out: `proposal` is (the next reference frequency it asks
-    /// for, the resonance its phase points at), both rad/s, or None (nothing
-    /// measured); `held` the running total of held samples. The proposal is used
-    /// inside the interval, at the rate limit.
+    /// A phase loop's read-out (after [`Readout::too_much_held`] said no): `proposal`
+    /// is (the next reference frequency it asks for, the resonance its phase points
+    /// at), both rad/s, or None (nothing measured). The proposal is used inside the
+    /// interval, at the rate limit.
     #[cold]
-    pub fn offer(&mut self, held: u64, proposal: Option<(f64, f64)>) -> ReadoutEvent {
-        if self.too_much_held(held) {
-            return ReadoutEvent::Held;
-        }
+    pub fn offer(&mut self, proposal: Option<(f64, f64)>) -> ReadoutEvent {
         match proposal {
             Some((w, w_hat)) if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) => {
                 let d = w - self.omega_ref;

@@ -468,14 +468,18 @@ impl Tracker {
             Some(pl) => {
                 let (read, reset) = self.readout.due();
                 let ev = read.then(|| {
+                    let g = self.detector.take();
+                    if self.readout.too_much_held(self.detector.held()) {
+                        return ReadoutEvent::Held; // the loop learns nothing from it
+                    }
                     if pl.target() == Target::Model {
                         let theta: [f64; N_THETA] = (*self.estimator.rpe().theta()).into();
                         pl.retarget(&theta, self.cfg.ts, self.readout.config().interval);
                     }
                     let omega = self.readout.omega_ref();
                     let max_step = self.readout.max_step();
-                    let proposal = self.detector.take().map(|g| pl.update(g, omega, max_step));
-                    self.readout.offer(self.detector.held(), proposal)
+                    let proposal = g.map(|g| pl.update(g, omega, max_step));
+                    self.readout.offer(proposal)
                 });
                 if let Some(theta) = reset {
                     self.estimator.reset(theta);
