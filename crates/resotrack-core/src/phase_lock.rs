@@ -127,32 +127,62 @@ pub fn wrap(a: f64) -> f64 {
 /// The lock-in: sums of x(t) e^{−jφ(t)} and u(t−1) e^{−jφ(t−1)} over one read-out
 /// period (a boxcar low-pass; 10 ms hold 116 periods of 11.6 kHz, so the 2ω
 /// residue is below 1e-3 of the tone).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+///
+/// The carrier e^{−jφ(t)} is rotated by e^{−jωTs} each sample (one complex
+/// multiplication instead of a sine and a cosine) and re-synchronised to the
+/// reference's exact phase at every read-out ([`PhaseDetector::sync`]), so its
+/// rounding never builds up beyond one period.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PhaseDetector {
     x: Complex<f64>,
     u: Complex<f64>,
-    /// e^{−jφ(t−1)}: the previous sample's carrier, for u(t−1).
-    carrier_prev: Complex<f64>,
-    /// Samples summed and samples held (not summed) in this period.
+    /// e^{−jφ(t−1)}: the last sample's carrier (for u(t−1)), and e^{−jωTs}.
+    carrier: Complex<f64>,
+    rotation: Complex<f64>,
+    /// Samples summed in this period, and samples held (not summed) so far.
     summed: u64,
     held_total: u64,
 }
 
 impl PhaseDetector {
-    /// Adds one sample: u(t−1) and x(t) in V, φ(t) the reference's phase at t in rad;
-    /// a held sample (`learn` false) is not summed but keeps the carrier current.
+    /// A detector at rest for a reference starting at phase 0 and frequency
+    /// `omega` (rad/s), sampled every `ts` s.
+    pub fn new(omega: f64, ts: f64) -> Self {
+        let mut d = Self {
+            x: Complex::new(0.0, 0.0),
+            u: Complex::new(0.0, 0.0),
+            carrier: Complex::new(1.0, 0.0),
+            rotation: Complex::new(1.0, 0.0),
+            summed: 0,
+            held_total: 0,
+        };
+        d.sync(0.0, omega, ts);
+        d
+    }
+
+    /// Re-synchronises the carrier to the reference's `phase` now (rad) and its
+    /// frequency from the next sample on, `omega` (rad/s).
+    pub fn sync(&mut self, phase: f64, omega: f64, ts: f64) {
+        let (s, c) = libm::sincos(phase);
+        self.carrier = Complex::new(c, -s);
+        let (s, c) = libm::sincos(omega * ts);
+        self.rotation = Complex::new(c, -s);
+    }
+
+    /// Adds one sample: u(t−1) and x(t) in V; a held sample (`learn` false) is not
+    /// summed but the carrier moves on.
     #[inline(always)]
-    pub fn add(&mut self, u_prev: f64, x: f64, phase: f64, learn: bool) {
-        let (s, c) = crate::trig::sincos(phase);
-        let carrier = Complex::new(c, -s);
+    pub fn add(&mut self, u_prev: f64, x: f64, learn: bool) {
+        let prev = self.carrier;
+        let carrier = prev * self.rotation;
         if learn {
             self.x += carrier * x;
-            self.u += self.carrier_prev * u_prev;
+            self.u += prev * u_prev;
             self.summed += 1;
         } else {
             self.held_total += 1;
         }
-        self.carrier_prev = carrier;
+        self.carrier = carrier;
     }
 
     /// Samples not summed so far (held by the sensor guard).
@@ -296,13 +326,13 @@ mod tests {
         for dw in [-0.3, -0.05, 0.0, 0.1, 0.4] {
             let w = r.omega + dw;
             let g = frequency_response(&th, w, TS);
-            let mut d = PhaseDetector::default();
+            let mut d = PhaseDetector::new(w, TS);
             let mut u_prev = 0.0;
-            for t in 0..625u64 {
+            for t in 1..626u64 {
                 let ph = w * TS * t as f64;
                 let u = libm::cos(ph + 0.3);
                 let x = libm::sqrt(g.norm_sqr()) * libm::cos(ph + 0.3 + libm::atan2(g.im, g.re));
-                d.add(u_prev, x, wrap(ph), t > 0);
+                d.add(u_prev, x, t > 1);
                 u_prev = u;
             }
             let gm = d.take().unwrap();

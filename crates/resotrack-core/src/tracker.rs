@@ -332,7 +332,7 @@ impl Tracker {
             readout: Readout::new(cfg.readout, cfg.omega_start)?,
             guard_state: SensorGuardState::default(),
             reference: Reference::from_config(&cfg.reference),
-            detector: PhaseDetector::default(),
+            detector: PhaseDetector::new(cfg.omega_start, cfg.ts),
             phase_lock: match cfg.lock {
                 LockConfig::Pole => None,
                 LockConfig::Phase(lp, target, r) => Some(PhaseLock::new(lp, target, r)?),
@@ -445,7 +445,7 @@ impl Tracker {
     #[inline(always)]
     fn demodulate(&mut self, u_prev: f64, x: f64, learn: bool) {
         if let LockConfig::Phase(..) = self.cfg.lock {
-            self.detector.add(u_prev, x, self.reference.phase(), learn);
+            self.detector.add(u_prev, x, learn);
         }
     }
 
@@ -469,17 +469,10 @@ impl Tracker {
                 let (read, reset) = self.readout.due();
                 let ev = read.then(|| {
                     let g = self.detector.take();
-                    if self.readout.too_much_held(self.detector.held()) {
-                        return ReadoutEvent::Held; // the loop learns nothing from it
-                    }
-                    if pl.target() == Target::Model {
-                        let theta: [f64; N_THETA] = (*self.estimator.rpe().theta()).into();
-                        pl.retarget(&theta, self.cfg.ts, self.readout.config().interval);
-                    }
-                    let omega = self.readout.omega_ref();
-                    let max_step = self.readout.max_step();
-                    let proposal = g.map(|g| pl.update(g, omega, max_step));
-                    self.readout.offer(proposal)
+                    let ev = Self::read_phase(&mut self.readout, &self.estimator, &self.detector, pl, g, self.cfg.ts);
+                    let (phase, omega) = (self.reference.phase(), self.readout.omega_ref());
+                    self.detector.sync(phase, omega, self.cfg.ts);
+                    ev
                 });
                 if let Some(theta) = reset {
                     self.estimator.reset(theta);
@@ -492,6 +485,27 @@ impl Tracker {
             refused,
             readout,
         }
+    }
+
+    /// A phase-locked read-out of the measured `g` (None: nothing measured).
+    #[cold]
+    fn read_phase(
+        readout: &mut Readout,
+        estimator: &Estimator<N_THETA>,
+        detector: &PhaseDetector,
+        pl: &mut PhaseLock,
+        g: Option<nalgebra::Complex<f64>>,
+        ts: f64,
+    ) -> ReadoutEvent {
+        if readout.too_much_held(detector.held()) {
+            return ReadoutEvent::Held; // the loop learns nothing from it
+        }
+        if pl.target() == Target::Model {
+            let theta: [f64; N_THETA] = (*estimator.rpe().theta()).into();
+            pl.retarget(&theta, ts, readout.config().interval);
+        }
+        let (omega, max_step) = (readout.omega_ref(), readout.max_step());
+        readout.offer(g.map(|g| pl.update(g, omega, max_step)))
     }
 
     /// One sample; a refused sample returns None and changes nothing (the reference
