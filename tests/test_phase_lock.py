@@ -15,17 +15,22 @@ from test_tracker import _loop_run
 
 def _oracle_run(tr: TrackerSettings, u, x, amplitude, ramp_s, ramp):
     n = lambda s: int(round(s / TS))
+    acq = _core.PRESET_CONSTANTS["acquisition"]
+    acquisition = None if tr.acquisition_rate is None else {**acq, "rate": tr.acquisition_rate,
+                                                            "amplitude": tr.acquisition_amplitude}
     return oracle.phase_lock_track(
-        u, x, NOMINAL.theta(TS), ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=amplitude,
+        u, x, NOMINAL.theta(TS), acquisition=acquisition, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=amplitude,
         ramp_samples=n(ramp_s), ramp=ramp, readout_period=n(tr.readout_period_s), kp=tr.phase_kp, ki=tr.phase_ki,
         omega_min=tr.omega_min, omega_max=tr.omega_max, rate_limit=tr.omega_rate_limit,
         threshold=tr.sensor_fault_threshold, holdoff=n(0.02), max_hold=n(tr.sensor_max_hold_s))
 
 
-@pytest.mark.parametrize("kp, ki", [(0.1, 0.002), (0.3, 0.0), (2.0, 0.5)])
-def test_core_matches_the_numpy_oracle(kp, ki):
+@pytest.mark.parametrize("kp, ki, acquisition", [(0.1, 0.002, 20.0), (0.1, 0.002, None), (0.3, 0.0, None),
+                                                 (2.0, 0.5, 50.0)])
+def test_core_matches_the_numpy_oracle(kp, ki, acquisition):
     # A loop run through a ramp with a dropout (the guard holds), replayed by both.
-    tr = TrackerSettings(**{**TrackerSettings.preset("pll").__dict__, "phase_kp": kp, "phase_ki": ki})
+    tr = TrackerSettings(**{**TrackerSettings.preset("pll").__dict__, "phase_kp": kp, "phase_ki": ki,
+                            "acquisition_rate": acquisition})
     profile = through([30.0, 33.0], start_hold_s=0.3)
     faults = (Fault("dropout", 1.2, 0.05),)
     cfg = SimConfig(profile=profile, tracker=tr, seed=2, faults=faults, ramp_s=0.2)

@@ -66,6 +66,8 @@ class TrackerDict(TypedDict, total=False):
     excitation: Literal["rbs", "narrowband"] | None
     excitation_amplitude: float
     excitation_hold_s: float
+    acquisition_rate: float | None
+    acquisition_amplitude: float
 
 
 class BenchDict(TypedDict):

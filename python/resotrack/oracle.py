@@ -264,7 +264,8 @@ def model_resonance(theta, ts):
 
 
 def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, ramp, readout_period,
-                     kp, ki, omega_min, omega_max, rate_limit, threshold=None, holdoff=0, max_hold=None):
+                     kp, ki, omega_min, omega_max, rate_limit, threshold=None, holdoff=0, max_hold=None,
+                     acquisition=None):
     """The phase-locked tracker (lock='phase') on a recording, sample by sample.
 
     Step t takes u[t-1] (0 before the first) and x[t]. The reference of eq. (9)
@@ -276,10 +277,26 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
     I = clip(I + ki sigma e, +-max_step); the proposal omega + kp sigma e + I is
     used inside [omega_min, omega_max] at most max_step = rate_limit * period * ts
     away. A read-out is held when more than a tenth of its samples were held.
+
+    ``acquisition`` = dict(rate, amplitude, enter, leave, blocks): the loop starts
+    acquiring; it toggles after ``blocks`` read-outs in a row with |e| > enter
+    (locked) or |e| < leave (acquiring); while acquiring the proposal is the
+    Newton step omega + sigma tan(clip(e, +-1.4)) at most rate * period * ts away
+    and the integral is 0. The reference's ramp is then the tracker's: its
+    progress p moves by 1/ramp_samples per sample towards 1 when locked and
+    towards the acquisition amplitude's progress when acquiring; x_ref is
+    amplitude * ramp(p) * sin(phi).
     Returns dict(x_ref, omega): per sample, and the frequency x_ref was made at.
     """
     _, sigma, phase_r = model_resonance(theta0, ts)
     max_step = rate_limit * readout_period * ts
+    shape = (lambda s: s) if ramp == "linear" else (lambda s: 0.5 * (1 - np.cos(np.pi * s)))
+    acquiring, streak, level, progress = acquisition is not None, 0, 1.0, 0.0
+    if acquisition is not None:
+        level = 0.0
+        a = acquisition["amplitude"]
+        hold = a if ramp == "linear" else np.arccos(1 - 2 * a) / np.pi
+        acquire_step = acquisition["rate"] * readout_period * ts
     n = len(x)
     out = {"x_ref": np.empty(n), "omega": np.empty(n)}
     omega, phase, integral = omega_start, 0.0, 0.0
@@ -293,7 +310,10 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
             phase -= 2 * np.pi
         elif phase < -np.pi:
             phase += 2 * np.pi
-        x_ref = amplitude_ramp(t + 1, amplitude, ramp_samples, ramp) * np.sin(phase)
+        if acquisition is None:
+            x_ref = amplitude_ramp(t + 1, amplitude, ramp_samples, ramp) * np.sin(phase)
+        else:
+            x_ref = level * amplitude * np.sin(phase)
         out["x_ref"][t], out["omega"][t] = x_ref, omega
         learn = True
         if threshold is not None:
@@ -309,6 +329,12 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
         else:
             held_total += 1
         carrier_prev = carrier
+        if acquisition is not None:
+            target = hold if acquiring else 1.0
+            if progress != target:
+                step = 1.0 / max(ramp_samples, 1)
+                progress = min(progress + step, target) if progress < target else max(progress - step, target)
+                level = shape(progress)
         if (t + 1) % readout_period == 0:
             g = X / U if U != 0 else None
             X = U = 0j
@@ -316,8 +342,19 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
             if 10 * recent > readout_period or g is None:
                 continue
             e = (np.angle(g) - phase_r + np.pi) % (2 * np.pi) - np.pi
-            integral = float(np.clip(integral + ki * sigma * e, -max_step, max_step))
-            w = omega + kp * sigma * e + integral
+            step = max_step
+            if acquisition is not None:
+                switch = abs(e) < acquisition["leave"] if acquiring else abs(e) > acquisition["enter"]
+                streak = streak + 1 if switch else 0
+                if streak >= acquisition["blocks"]:
+                    acquiring, streak = not acquiring, 0
+            if acquiring:
+                integral = 0.0
+                w = omega + sigma * np.tan(np.clip(e, -1.4, 1.4))
+                step = acquire_step
+            else:
+                integral = float(np.clip(integral + ki * sigma * e, -max_step, max_step))
+                w = omega + kp * sigma * e + integral
             if omega_min <= w <= omega_max:
-                omega += float(np.clip(w - omega, -max_step, max_step))
+                omega += float(np.clip(w - omega, -step, step))
     return out

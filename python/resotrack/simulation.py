@@ -102,6 +102,15 @@ class TrackerSettings:
         Its amplitude, V (the paper: 0.02; 0 turns it off).
     excitation_hold_s : float
         The narrow band's level hold, s.
+    acquisition_rate : float or None
+        The phase loop's acquisition (lock 'phase' or 'hybrid' only): at power-on
+        and whenever the phase error stays beyond 1.2 rad, the reference moves by
+        Newton steps at up to this rate, rad/s per s, with its amplitude held at
+        ``acquisition_amplitude`` (a fraction of A_x), until the phase error stays
+        within 0.5 rad; then the normal loop, the amplitude ramping up (None: no
+        acquisition).
+    acquisition_amplitude : float
+        The reference's amplitude while acquiring, a fraction of A_x in (0, 1].
     """
 
     name: str = "paper"
@@ -135,6 +144,8 @@ class TrackerSettings:
     excitation: str | None = _PAPER["excitation"]
     excitation_amplitude: float = _PAPER["excitation_amplitude"]
     excitation_hold_s: float = _PAPER["excitation_hold_s"]
+    acquisition_rate: float | None = _PAPER["acquisition_rate"]
+    acquisition_amplitude: float = _PAPER["acquisition_amplitude"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:

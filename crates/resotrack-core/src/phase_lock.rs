@@ -54,6 +54,57 @@ impl PhaseLoop {
     }
 }
 
+/// The acquisition phase: at power-on, and whenever the phase error stays large
+/// (the loop found far from resonance), the reference moves at `rate` by Newton
+/// steps ω + σ tan(e) with the reference's amplitude held at a fraction, until the
+/// phase error stays small; then the normal loop, and the amplitude ramps up.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Acquisition {
+    /// The rate limit while acquiring, rad/s per s.
+    pub rate: f64,
+    /// The reference's amplitude while acquiring, a fraction of A_x in (0, 1].
+    pub amplitude: f64,
+    /// Acquire when |e| > `enter` rad for `blocks` read-outs in a row ...
+    pub enter: f64,
+    /// ... and lock again when |e| < `leave` rad for `blocks` read-outs in a row.
+    pub leave: f64,
+    /// Read-outs in a row that decide.
+    pub blocks: u32,
+}
+
+impl Acquisition {
+    /// Refuses settings that cannot run, naming the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        if !(finite("acquisition_rate", self.rate)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "acquisition_rate",
+                expected: "> 0 rad/s per s (or None: no acquisition)",
+            });
+        }
+        let a = finite("acquisition_amplitude", self.amplitude)?;
+        if !(a > 0.0 && a <= 1.0) {
+            return Err(Error::OutOfRange {
+                field: "acquisition_amplitude",
+                expected: "in (0, 1] (a fraction of the reference's amplitude)",
+            });
+        }
+        let (enter, leave) = (finite("acquisition_enter", self.enter)?, finite("acquisition_leave", self.leave)?);
+        if !(leave > 0.0 && leave < enter && enter < core::f64::consts::PI) {
+            return Err(Error::OutOfRange {
+                field: "acquisition_leave",
+                expected: "0 < leave < enter < pi rad",
+            });
+        }
+        if self.blocks == 0 {
+            return Err(Error::OutOfRange {
+                field: "acquisition_blocks",
+                expected: ">= 1 read-out",
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Where the target phase comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Target {
@@ -226,12 +277,24 @@ pub struct PhaseLock {
     /// The last phase error, rad, and the last measured |G| (V/V).
     error: f64,
     gain: f64,
+    acquisition: Option<Acquisition>,
+    acquiring: bool,
+    streak: u32,
 }
 
 impl PhaseLock {
     /// A loop at rest aiming at `resonance` (from the initial model).
-    pub fn new(cfg: PhaseLoop, target: Target, resonance: Resonance) -> Result<Self, Error> {
+    /// With an `acquisition`, the loop starts acquiring.
+    pub fn new(
+        cfg: PhaseLoop,
+        target: Target,
+        resonance: Resonance,
+        acquisition: Option<Acquisition>,
+    ) -> Result<Self, Error> {
         cfg.validate()?;
+        if let Some(a) = &acquisition {
+            a.validate()?;
+        }
         finite("phase_target", resonance.phase)?;
         if !(finite("sigma", resonance.sigma)? > 0.0) {
             return Err(Error::OutOfRange {
@@ -246,7 +309,20 @@ impl PhaseLock {
             integral: 0.0,
             error: 0.0,
             gain: resonance.gain,
+            acquisition,
+            acquiring: acquisition.is_some(),
+            streak: 0,
         })
+    }
+
+    /// True while acquiring.
+    #[inline]
+    pub fn acquiring(&self) -> bool {
+        self.acquiring
+    }
+    /// The acquisition's settings (None: none).
+    pub fn acquisition(&self) -> Option<&Acquisition> {
+        self.acquisition.as_ref()
     }
 
     /// Where the target comes from.
@@ -278,17 +354,31 @@ impl PhaseLock {
     }
 
     /// One read-out: from the measured `g` at the reference's `omega` (rad/s), the
-    /// proposed next reference frequency (rad/s) and the resonance it points at
-    /// (rad/s). The integral is bounded by `max_step` (rad/s per read-out, the rate
-    /// limit), so it does not wind up while the reference is rate-limited.
+    /// proposed next reference frequency (rad/s), the resonance it points at
+    /// (rad/s), and the largest step allowed now (rad/s): `max_step` (the rate
+    /// limit per read-out) while locked, the acquisition's `acquire_step` while
+    /// acquiring. The integral is bounded by `max_step`, so it does not wind up
+    /// while the reference is rate-limited, and is cleared while acquiring.
     #[inline]
-    pub fn update(&mut self, g: Complex<f64>, omega: f64, max_step: f64) -> (f64, f64) {
+    pub fn update(&mut self, g: Complex<f64>, omega: f64, max_step: f64, acquire_step: f64) -> (f64, f64, f64) {
         let Resonance { sigma, phase, .. } = self.resonance;
         let (w_hat, e) = PhaseDetector::resonance(g, omega, sigma, phase);
         self.error = e;
         self.gain = libm::sqrt(g.norm_sqr());
+        if let Some(a) = self.acquisition {
+            let switch = if self.acquiring { e.abs() < a.leave } else { e.abs() > a.enter };
+            self.streak = if switch { self.streak + 1 } else { 0 };
+            if self.streak >= a.blocks {
+                self.acquiring = !self.acquiring;
+                self.streak = 0;
+            }
+            if self.acquiring {
+                self.integral = 0.0;
+                return (w_hat, w_hat, acquire_step);
+            }
+        }
         self.integral = (self.integral + self.cfg.ki * sigma * e).clamp(-max_step, max_step);
-        (omega + self.cfg.kp * sigma * e + self.integral, w_hat)
+        (omega + self.cfg.kp * sigma * e + self.integral, w_hat, max_step)
     }
 }
 
@@ -346,17 +436,42 @@ mod tests {
     fn loop_moves_towards_the_resonance_and_bounds_its_integral() {
         let th = model(OMEGA_R_NOMINAL, 0.43);
         let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
-        let mut pl = PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.01 }, Target::Nominal, r).unwrap();
+        let mut pl = PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.01 }, Target::Nominal, r, None).unwrap();
         for dw in [-0.5, 0.5] {
             let w = r.omega + dw;
-            let (next, w_hat) = pl.update(frequency_response(&th, w, TS), w, 0.01);
+            let (next, w_hat, _) = pl.update(frequency_response(&th, w, TS), w, 0.01, 1.0);
             assert!((next - w) * dw < 0.0, "moves towards ω_r: {next} from {w}");
             assert!((w_hat - r.omega).abs() < 0.01, "{w_hat}");
         }
         for _ in 0..1000 {
-            pl.update(frequency_response(&th, r.omega - 2.0, TS), r.omega - 2.0, 0.01);
+            pl.update(frequency_response(&th, r.omega - 2.0, TS), r.omega - 2.0, 0.01, 1.0);
         }
         assert!(pl.integral.abs() <= 0.01);
+    }
+
+    #[test]
+    fn acquisition_enters_far_and_leaves_near() {
+        let th = model(OMEGA_R_NOMINAL, 0.43);
+        let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
+        let a = Acquisition { rate: 50.0, amplitude: 0.1, enter: 1.2, leave: 0.5, blocks: 3 };
+        let mut pl = PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.002 }, Target::Nominal, r, Some(a)).unwrap();
+        assert!(pl.acquiring());
+        // Near resonance for three read-outs: locked, the normal step.
+        for i in 0..3 {
+            let (_, _, step) = pl.update(frequency_response(&th, r.omega + 0.01, TS), r.omega + 0.01, 0.01, 0.5);
+            assert_eq!(step, if i < 2 { 0.5 } else { 0.01 });
+        }
+        assert!(!pl.acquiring());
+        // Far off (20 half-widths) for three read-outs: acquiring, Newton steps towards ω_r.
+        let w = r.omega - 20.0 * 0.43;
+        for _ in 0..3 {
+            pl.update(frequency_response(&th, w, TS), w, 0.01, 0.5);
+        }
+        assert!(pl.acquiring());
+        let (next, _, step) = pl.update(frequency_response(&th, w, TS), w, 0.01, 0.5);
+        assert!(next > w + 1.0 && step == 0.5, "{next}");
+        assert!(Acquisition { leave: 1.3, ..a }.validate().is_err());
+        assert!(Acquisition { amplitude: 0.0, ..a }.validate().is_err());
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! Every preset is a [`TrackerSettings`] in physical units; the band, interval and
 //! guards are those of the paper's device (72788.73 rad/s at 30 °C, Ts = 1.6e-5 s).
 
-use crate::phase_lock::{PhaseLoop, Target};
+use crate::phase_lock::{Acquisition, PhaseLoop, Target};
 use crate::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
 use crate::tracker::{Excitation, Lock, TrackerSettings};
 
@@ -14,6 +14,16 @@ pub const PAPER_RBS: Excitation = Excitation::Rbs { amplitude: 0.02 };
 /// The phase loop of `pll` and `hybrid`: a PI loop on the frequency, 0.1 half-widths
 /// per radian proportional, 0.002 integral, per 10 ms read-out.
 pub const PHASE_LOOP: PhaseLoop = PhaseLoop { kp: 0.1, ki: 0.002 };
+/// The phase loop's acquisition: 20 rad/s per s at a tenth of the reference's
+/// amplitude, entered after 5 read-outs (50 ms) beyond 1.2 rad of phase error
+/// (about 1.1 rad/s from resonance), left after 5 within 0.5 rad (0.24 rad/s).
+pub const ACQUISITION: Acquisition = Acquisition {
+    rate: 20.0,
+    amplitude: 0.1,
+    enter: 1.2,
+    leave: 0.5,
+    blocks: 5,
+};
 
 /// Pass band of the robust trackers' prefilter L(q), rad/s.
 pub const BAND: (f64, f64) = (72000.0, 73600.0);
@@ -54,6 +64,7 @@ pub const PAPER: TrackerSettings = TrackerSettings {
     sensor_guard: None,
     lock: Lock::Pole,
     excitation: PAPER_RBS,
+    acquisition: None,
 };
 
 /// The paper's scheme with the re-initialisation restoring the nominal model.
@@ -169,6 +180,7 @@ pub const ROBUST_OE_APOSTERIORI: TrackerSettings = TrackerSettings {
 pub const PLL: TrackerSettings = TrackerSettings {
     lock: Lock::Phase(PHASE_LOOP, Target::Nominal),
     excitation: Excitation::None,
+    acquisition: Some(ACQUISITION),
     ..ROBUST
 };
 

@@ -223,19 +223,19 @@ impl Readout {
 
     /// A phase loop's read-out (after [`Readout::too_much_held`] said no): `proposal`
     /// is (the next reference frequency it asks for, the resonance its phase points
-    /// at), both rad/s, or None (nothing measured). The proposal is used inside the
-    /// interval, at the rate limit.
+    /// at, the largest step now), all rad/s, or None (nothing measured). The
+    /// proposal is used inside the interval, at most that step away.
     #[cold]
-    pub fn offer(&mut self, proposal: Option<(f64, f64)>) -> ReadoutEvent {
+    pub fn offer(&mut self, proposal: Option<(f64, f64, f64)>) -> ReadoutEvent {
         match proposal {
-            Some((w, w_hat)) if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) => {
+            Some((w, w_hat, step)) if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) => {
                 let d = w - self.omega_ref;
-                self.omega_ref += d.clamp(-self.max_step, self.max_step);
+                self.omega_ref += d.clamp(-step, step);
                 self.omega_hat = w_hat;
                 self.counts.used += 1;
                 ReadoutEvent::Used(w_hat)
             }
-            Some((_, w_hat)) => {
+            Some((_, w_hat, _)) => {
                 self.counts.refused += 1;
                 ReadoutEvent::Refused(w_hat)
             }

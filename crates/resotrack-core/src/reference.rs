@@ -24,6 +24,25 @@ pub struct ReferenceConfig {
     pub ramp: Ramp,
 }
 
+impl Ramp {
+    /// The ramp's level at progress `s` in [0, 1] (0 to 1).
+    #[inline]
+    pub fn at(self, s: f64) -> f64 {
+        match self {
+            Ramp::Linear => s,
+            Ramp::RaisedCosine => 0.5 * (1.0 - libm::cos(PI * s)),
+        }
+    }
+
+    /// The progress at which the ramp's level is `level` in [0, 1].
+    pub fn progress_at(self, level: f64) -> f64 {
+        match self {
+            Ramp::Linear => level,
+            Ramp::RaisedCosine => libm::acos(1.0 - 2.0 * level) / PI,
+        }
+    }
+}
+
 impl ReferenceConfig {
     /// Refuses a negative or non-finite amplitude, naming the field.
     pub fn validate(&self) -> Result<(), crate::Error> {
@@ -65,11 +84,7 @@ impl Reference {
         if t >= self.ramp_samples {
             return self.amplitude;
         }
-        let s = t as f64 / self.ramp_samples as f64;
-        match self.ramp {
-            Ramp::Linear => self.amplitude * s,
-            Ramp::RaisedCosine => self.amplitude * 0.5 * (1.0 - libm::cos(PI * s)),
-        }
+        self.amplitude * self.ramp.at(t as f64 / self.ramp_samples as f64)
     }
 
     /// A reference at rest with the coefficients `cfg`.

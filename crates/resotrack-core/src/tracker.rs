@@ -21,7 +21,7 @@
 use crate::error::{all_finite, finite, Error};
 use crate::estimator::{Estimator, Prefilter};
 use crate::guard::{SensorGuard, SensorGuardState, SENSOR_HOLDOFF_S};
-use crate::phase_lock::{model_response, PhaseDetector, PhaseLock, PhaseLoop, Target};
+use crate::phase_lock::{model_response, Acquisition, PhaseDetector, PhaseLock, PhaseLoop, Target};
 use crate::pole::unit_pole;
 use crate::pole::resonance_frequency;
 use crate::prefilter::butter_bandpass;
@@ -54,6 +54,8 @@ pub struct TrackerSettings {
     pub lock: Lock,
     /// The excitation the loop adds to u for this tracker (V).
     pub excitation: Excitation,
+    /// The acquisition phase (phase lock only; None: none).
+    pub acquisition: Option<Acquisition>,
 }
 
 /// What the reference frequency follows.
@@ -118,6 +120,20 @@ pub enum LockConfig {
     Phase(PhaseLoop, Target, crate::phase_lock::Resonance),
 }
 
+/// The acquisition in samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AcquisitionConfig {
+    /// The settings.
+    pub settings: Acquisition,
+    /// The largest step of the reference frequency per read-out while acquiring, rad/s.
+    pub step: f64,
+    /// The progress per sample of the reference's ramp (1 / its length in samples),
+    /// and the progress at which its level is the acquisition's amplitude.
+    pub level_step: f64,
+    /// See `level_step`.
+    pub hold_progress: f64,
+}
+
 /// Samples in `s` seconds at `ts` (> 0), rounded to the nearest: the one conversion
 /// of a physical time into a count, for the tracker, the bench and the bindings.
 pub fn samples(field: &'static str, s: f64, ts: f64) -> Result<u64, Error> {
@@ -154,6 +170,8 @@ pub struct TrackerConfig {
     pub lock: LockConfig,
     /// The excitation the loop adds to u.
     pub excitation: ExcitationConfig,
+    /// The acquisition phase (None: none).
+    pub acquisition: Option<AcquisitionConfig>,
 }
 
 impl TrackerConfig {
@@ -239,9 +257,29 @@ impl TrackerConfig {
                 ExcitationConfig::NarrowBand(amplitude, hold)
             }
         };
+        let period = samples("readout_period_s", s.readout_period_s, ts)?;
+        let acquisition = match s.acquisition {
+            None => None,
+            Some(a) => {
+                if matches!(lock, LockConfig::Pole) {
+                    return Err(Error::OutOfRange {
+                        field: "acquisition_rate",
+                        expected: "None with lock='pole' (the acquisition is the phase loop's)",
+                    });
+                }
+                a.validate()?;
+                Some(AcquisitionConfig {
+                    settings: a,
+                    step: a.rate * period as f64 * ts,
+                    level_step: 1.0 / reference.ramp_samples.max(1) as f64,
+                    hold_progress: reference.ramp.progress_at(a.amplitude),
+                })
+            }
+        };
         let cfg = Self {
             lock,
             excitation,
+            acquisition,
             ts,
             theta0,
             omega_start,
@@ -296,6 +334,9 @@ pub struct Status {
     pub refused: bool,
     /// A read-out took place after this sample.
     pub readout: Option<ReadoutEvent>,
+    /// The phase loop is acquiring (far from resonance; the reference's amplitude
+    /// is held down).
+    pub acquiring: bool,
 }
 
 /// One sample's result.
@@ -320,6 +361,12 @@ pub struct Tracker {
     /// The lock-in and the phase loop (used by [`LockConfig::Phase`] only).
     detector: PhaseDetector,
     phase_lock: Option<PhaseLock>,
+    /// With an acquisition, the reference's ramp is the tracker's: its level (a
+    /// fraction of A_x) and its progress (0 to 1), which stops at the acquisition's
+    /// amplitude while acquiring and goes on once locked (the reference's own ramp
+    /// is not used). Without, the level is 1.
+    level: f64,
+    level_progress: f64,
     t: u64,
 }
 
@@ -331,12 +378,22 @@ impl Tracker {
             estimator: Estimator::new(cfg.theta0, cfg.estimator, cfg.prefilter)?,
             readout: Readout::new(cfg.readout, cfg.omega_start)?,
             guard_state: SensorGuardState::default(),
-            reference: Reference::from_config(&cfg.reference),
+            reference: Reference::from_config(&match cfg.acquisition {
+                None => cfg.reference,
+                Some(_) => ReferenceConfig {
+                    ramp_samples: 0,
+                    ..cfg.reference
+                },
+            }),
             detector: PhaseDetector::new(cfg.omega_start, cfg.ts),
             phase_lock: match cfg.lock {
                 LockConfig::Pole => None,
-                LockConfig::Phase(lp, target, r) => Some(PhaseLock::new(lp, target, r)?),
+                LockConfig::Phase(lp, target, r) => {
+                    Some(PhaseLock::new(lp, target, r, cfg.acquisition.map(|a| a.settings))?)
+                }
             },
+            level: if cfg.acquisition.is_some() { 0.0 } else { 1.0 },
+            level_progress: 0.0,
             t: 0,
             cfg,
         })
@@ -419,7 +476,12 @@ impl Tracker {
     #[inline(always)]
     pub(crate) fn reference_next(&mut self) -> (f64, f64) {
         let omega = self.readout.omega_ref();
-        (self.reference.next(omega, self.cfg.ts), omega)
+        (self.level * self.reference.next(omega, self.cfg.ts), omega)
+    }
+
+    /// The reference's level now (a fraction of A_x; below 1 while acquiring).
+    pub fn level(&self) -> f64 {
+        self.level
     }
 
     /// The second half: the guard, the estimator (a refused sample skipped) and the
@@ -463,13 +525,30 @@ impl Tracker {
     #[inline(always)]
     fn finish(&mut self, learn: bool, refused: bool) -> Status {
         self.t += 1;
+        if let Some(a) = &self.cfg.acquisition {
+            // The ramp goes on towards 1 once locked; while acquiring, towards the
+            // acquisition's amplitude (from either side), at the ramp's pace.
+            let acquiring = self.phase_lock.as_ref().is_some_and(|p| p.acquiring());
+            let p = self.level_progress;
+            let target = if acquiring { a.hold_progress } else { 1.0 };
+            if p != target {
+                let p = if p < target {
+                    (p + a.level_step).min(target)
+                } else {
+                    (p - a.level_step).max(target)
+                };
+                self.level_progress = p;
+                self.level = self.cfg.reference.ramp.at(p);
+            }
+        }
         let readout = match self.phase_lock.as_mut() {
             None => self.readout.tick(&mut self.estimator),
             Some(pl) => {
                 let (read, reset) = self.readout.due();
                 let ev = read.then(|| {
                     let g = self.detector.take();
-                    let ev = Self::read_phase(&mut self.readout, &self.estimator, &self.detector, pl, g, self.cfg.ts);
+                    let acquire_step = self.cfg.acquisition.map_or(0.0, |a| a.step);
+                    let ev = Self::read_phase(&mut self.readout, &self.estimator, &self.detector, pl, g, self.cfg.ts, acquire_step);
                     let (phase, omega) = (self.reference.phase(), self.readout.omega_ref());
                     self.detector.sync(phase, omega, self.cfg.ts);
                     ev
@@ -484,6 +563,7 @@ impl Tracker {
             learned: learn && !refused,
             refused,
             readout,
+            acquiring: self.phase_lock.as_ref().is_some_and(|p| p.acquiring()),
         }
     }
 
@@ -496,6 +576,7 @@ impl Tracker {
         pl: &mut PhaseLock,
         g: Option<nalgebra::Complex<f64>>,
         ts: f64,
+        acquire_step: f64,
     ) -> ReadoutEvent {
         if readout.too_much_held(detector.held()) {
             return ReadoutEvent::Held; // the loop learns nothing from it
@@ -505,7 +586,7 @@ impl Tracker {
             pl.retarget(&theta, ts, readout.config().interval);
         }
         let (omega, max_step) = (readout.omega_ref(), readout.max_step());
-        readout.offer(g.map(|g| pl.update(g, omega, max_step)))
+        readout.offer(g.map(|g| pl.update(g, omega, max_step, acquire_step)))
     }
 
     /// One sample; a refused sample returns None and changes nothing (the reference

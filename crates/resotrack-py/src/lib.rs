@@ -1160,6 +1160,14 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let lim = PyDict::new(py);
     lim.set_item("band", presets::BAND)?;
     lim.set_item("physical_interval", presets::PHYSICAL_INTERVAL)?;
+    let acq = PyDict::new(py);
+    let a = presets::ACQUISITION;
+    acq.set_item("rate", a.rate)?;
+    acq.set_item("amplitude", a.amplitude)?;
+    acq.set_item("enter", a.enter)?;
+    acq.set_item("leave", a.leave)?;
+    acq.set_item("blocks", a.blocks)?;
+    lim.set_item("acquisition", acq)?;
     m.add("PRESET_CONSTANTS", lim)?;
     Ok(())
 }

@@ -98,7 +98,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 30] = [
+pub const TRACKER_FIELDS: [&str; 32] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -129,6 +129,8 @@ pub const TRACKER_FIELDS: [&str; 30] = [
     "excitation",
     "excitation_amplitude",
     "excitation_hold_s",
+    "acquisition_rate",
+    "acquisition_amplitude",
 ];
 
 /// A narrow band's default hold when a preset has none, s (±50 rad/s around ω_ref).
@@ -193,6 +195,9 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("excitation", kind)?;
     d.set_item("excitation_amplitude", a)?;
     d.set_item("excitation_hold_s", hold)?;
+    let acq = s.acquisition.unwrap_or(resotrack_core::presets::ACQUISITION);
+    d.set_item("acquisition_rate", s.acquisition.map(|a| a.rate))?;
+    d.set_item("acquisition_amplitude", acq.amplitude)?;
     Ok(d)
 }
 
@@ -301,7 +306,14 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
             ))
         }
     };
+    let acquisition_amplitude: f64 = get(d, "acquisition_amplitude", resotrack_core::presets::ACQUISITION.amplitude)?;
+    let acquisition = off_or(get(d, "acquisition_rate", None)?).map(|rate| resotrack_core::phase_lock::Acquisition {
+        rate,
+        amplitude: acquisition_amplitude,
+        ..resotrack_core::presets::ACQUISITION
+    });
     Ok(TrackerSettings {
+        acquisition,
         lock,
         excitation,
         estimator,
