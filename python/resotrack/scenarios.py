@@ -95,6 +95,21 @@ FAULT_CASES = (
 5 rad/s step for good, the 60 s window without excitation."""
 
 
+LONG_FAULT_CASES = tuple(
+    (Fault(kind, 40, d), 40.0 + d + 20.0) for d in (60.0, 600.0) for kind in ("dropout", "freeze")
+)
+"""Sensor faults longer than the guard's 15 s window: a dead (dropout) and a frozen
+sensor for 60 s and for 10 minutes from t = 40 s, with the run's length in s (20 s
+after the fault)."""
+
+
+def long_fault_conditions() -> dict:
+    """The conditions of the long faults: a constant 30 °C, and a slow ramp of
+    0.005 °C/s from t = 30 s (3 °C, so 3 rad/s, in 10 minutes)."""
+    ramp = thermal.through([30.0, 34.0], rate=0.005, start_hold_s=30.0, name="ramp 0.005 °C/s")
+    return {"30 °C": thermal.constant(30.0, 700.0), "ramp 0.005 °C/s": ramp}
+
+
 def fault_conditions() -> dict:
     """The two conditions faults are tested in: a constant 30 °C, and a ramp
     30 -> 40 °C at 0.05 °C/s from t = 30 s (so every fault falls inside the ramp)."""
