@@ -25,7 +25,7 @@ from resotrack import oracle
 from resotrack.controller import shipped
 from resotrack.noise import NoiseModel
 from resotrack.plant import NOMINAL, OMEGA_R_NOMINAL, TS
-from resotrack.simulation import SimConfig, simulate
+from resotrack.simulation import PAPER, SimConfig, simulate
 from resotrack.thermal import constant
 
 
@@ -133,7 +133,7 @@ def main(argv=None):
     rows = {}
 
     # 3. resotrack
-    cfg = SimConfig(profile=constant(30.0, args.seconds), mode="adaptive")
+    cfg = SimConfig(profile=constant(30.0, args.seconds), mode="adaptive", tracker=PAPER)  # the numba loop's scheme
     t_rs = median_time(lambda: simulate(cfg, progress=False), args.repeats)
     rows["resotrack (Rust loop, 10 ms blocks)"] = t_rs / n * 1e9
 

@@ -45,7 +45,17 @@ __all__ = [
     "to_dlti",
 ]
 
-__version__ = "0.1.0"
+def _version() -> str:
+    # The installed distribution's version: pyproject.toml is the one place it is written.
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("resotrack")
+    except PackageNotFoundError:  # a source tree that was never installed
+        return "unknown"
+
+
+__version__ = _version()
 
 _LAZY = {"track": "track", "Tracking": "track", "TrackResult": "track", "TrackerSettings": "simulation"}
 

@@ -7,12 +7,15 @@
     resotrack trackers [NAME] [--json]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
+Every JSON file is strict JSON (a number that is not finite is ``null``, with a
+note). Output paths follow one rule (``_output``): a missing folder is created
+inside the working directory, or as the folder named by --out/--figures when its
+parent exists; anywhere else it is an error, before anything runs.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -21,8 +24,13 @@ import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from . import __version__ as resotrack_version
 from . import _core, scenarios
+from .jsonout import dumps as _dumps
 from .thermal import ProfileError
+
+NOISE_FLOOR_MAX = 1.0
+"""Largest --noise-floor accepted, V rms: twice the 0.5 V reference, beyond any read-out that still tracks."""
 
 
 class CliError(Exception):
@@ -39,25 +47,64 @@ def _seed(text):
     return v
 
 
-def _nonneg(text):
+def _number(text, ok, bound):
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
+    if not (math.isfinite(v) and ok(v)):
+        raise argparse.ArgumentTypeError(f"must be finite and {bound}, got {text!r}")
     return v
+
+
+def _nonneg(text):
+    return _number(text, lambda v: v >= 0, ">= 0")
 
 
 def _positive(text):
-    v = _nonneg(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return v
+    return _number(text, lambda v: v > 0, "> 0")
+
+
+def _noise_floor(text):
+    return _number(text, lambda v: 0 <= v <= NOISE_FLOOR_MAX, f"in [0, {NOISE_FLOOR_MAX:g}] V rms")
+
+
+def _output(flag, path, folder=False):
+    """The output path ``path`` of option ``flag`` as a Path, its folder ready.
+
+    The one rule for every output: a missing folder is created when it lies inside
+    the working directory; outside it, only the folder an option names itself
+    (``folder=True``: --out DIR, --figures DIR), and only when its parent exists.
+    Anything else is a CliError, raised before any work starts. A file option
+    refuses an existing directory, and an .npz option a name numpy would change.
+    """
+    p = Path(path)
+    if folder:
+        target = p
+        if p.exists() and not p.is_dir():
+            raise CliError(f"{flag}: {p} exists and is not a folder")
+    else:
+        if p.is_dir():
+            raise CliError(f"{flag}: {p} is a folder; give a file name inside it")
+        if flag in ("--npz", "--record") and p.suffix.lower() != ".npz":
+            raise CliError(f"{flag}: the file name must end in .npz, got {p}")
+        target = p.parent
+    if target.is_dir():
+        return p
+    if target.exists():
+        raise CliError(f"{flag}: {target} exists and is not a folder")
+    cwd = Path.cwd().resolve()
+    absolute = target.resolve()
+    if absolute == cwd or cwd in absolute.parents or (folder and absolute.parent.is_dir()):
+        target.mkdir(parents=True, exist_ok=True)
+        return p
+    raise CliError(f"{flag}: the folder {target} does not exist; resotrack creates folders only inside the "
+                   f"working directory ({cwd}), so create it first")
 
 
 def _parser():
     p = argparse.ArgumentParser(prog="resotrack", description="Resonance tracking for MEMS gyroscope drive loops.")
+    p.add_argument("--version", action="version", version=f"resotrack {resotrack_version}")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="simulate one run of the drive loop")
@@ -68,9 +115,11 @@ def _parser():
     g = s.add_mutually_exclusive_group()
     g.add_argument("--no-adapt", action="store_true", help="keep the reference at the nominal frequency")
     g.add_argument("--oracle", action="store_true", help="generate the reference at the true omega_r(t) (no RBS)")
-    s.add_argument("--tracker", choices=sorted(scenarios.TRACKERS), default=scenarios.DEFAULT_TRACKER,
-                   help="estimation scheme of the adaptive loop")
-    s.add_argument("--noise-floor", type=_nonneg, default=1e-4, metavar="V", help="white read-out floor, V rms (1e-4)")
+    s.add_argument("--tracker", choices=sorted(scenarios.TRACKERS), default=None,
+                   help=f"estimation scheme of the adaptive loop ({scenarios.DEFAULT_TRACKER}); "
+                        "refused with --no-adapt and --oracle, which use none")
+    s.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
+                   help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
     u_limit = _core.BENCH_DEFAULTS["u_limit"]
     s.add_argument("--u-limit", type=_positive, default=u_limit, metavar="V", help=f"actuator saturation, V ({u_limit:g})")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
@@ -87,17 +136,20 @@ def _parser():
     r = sub.add_parser("run", help="the thermal scenario with and without adaptation, side by side")
     r.add_argument("--out", default="out", metavar="DIR", help="folder for figures and JSON (out)")
     r.add_argument("--duration", type=_positive, metavar="S", help="simulated time, s (default: the profile's)")
-    r.add_argument("--noise-floor", type=_nonneg, default=1e-4, metavar="V")
+    r.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
+                   help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
     r.add_argument("--seed", type=_seed, default=0, metavar="N")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
 
     e = sub.add_parser("evaluate", help="every tracker against the oracle loop over profiles, floors and seeds")
     e.add_argument("--profiles", default="full-cycle,slow-cycle,range-ends",
                    help="comma-separated: full-cycle, slow-cycle, range-ends, or CSV files")
-    e.add_argument("--floors", default="0,1e-4,1e-3", help="comma-separated noise floors, V rms")
+    e.add_argument("--floors", default="0,1e-4,1e-3",
+                   help=f"comma-separated noise floors, V rms (each at most {NOISE_FLOOR_MAX:g})")
     e.add_argument("--seeds", type=int, default=5, metavar="N", help="seeds 0..N-1 (5)")
     e.add_argument("--trackers", default="fixed,paper,robust", help="comma-separated tracker names, 'fixed', 'oracle'")
-    e.add_argument("--duration", type=_positive, metavar="S", help="cut every profile to S seconds")
+    e.add_argument("--duration", type=_positive, metavar="S",
+                   help="cut every profile to S seconds (more than the 30 s before the frequency error counts)")
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
 
@@ -140,41 +192,50 @@ def _simulate(args):
     from .simulation import Fault
 
     mode = "fixed" if args.no_adapt else "oracle" if args.oracle else "adaptive"
+    if args.tracker is not None and mode != "adaptive":
+        raise CliError(f"--tracker {args.tracker}: has no effect with --{'no-adapt' if args.no_adapt else 'oracle'} "
+                       "(no tracker sets the reference); drop one of the two")
     faults = tuple(Fault.parse(f) for f in args.fault)
     cfg = scenarios.make_config(args.scenario, args.profile, args.duration, mode, args.noise_floor, args.seed,
-                                args.tracker, u_limit=args.u_limit, faults=faults)
-    cfg.profile.check()
-    res = simulate(cfg, progress=not args.quiet, record=args.record)
+                                args.tracker or scenarios.DEFAULT_TRACKER, u_limit=args.u_limit, faults=faults)
+    for f in faults:
+        if f.end_s > cfg.duration:
+            warnings.warn(f"--fault {f.kind}:{f.start_s:g}:{f.duration_s:g}: ends at {f.end_s:g} s, after the run "
+                          f"({cfg.duration:g} s), so its recovery cannot be seen")
+    paths = {flag: _output(flag, v) for flag, v in (("--json", args.json), ("--npz", args.npz),
+                                                     ("--record", args.record)) if v}
+    if args.figures:
+        _output("--figures", args.figures, folder=True)
+    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"))
     summary = res.summary()
+    for note in summary.get("notes", []):
+        warnings.warn(note)
     label = cfg.tracker.name if mode == "adaptive" else mode
     _print_table({label: summary})
     for f in summary.get("faults", []):
         rec = "never" if f["recovered_s"] is None else f"{f['recovered_s']:.2f} s"
         print(f"fault {f['kind']} at {f['start_s']:g} s for {f['duration_s']:g} s: recovered after {rec}")
     if args.json:
-        _write(args.json, json.dumps(summary, indent=2) + "\n")
+        _write(paths["--json"], _dumps(summary, indent=2) + "\n")
     if args.npz:
-        Path(args.npz).parent.mkdir(parents=True, exist_ok=True)
-        res.save_npz(args.npz)
+        res.save_npz(paths["--npz"])
     if args.figures:
         d = Path(args.figures)
-        plot_runs({mode: res}, d / f"{mode}.png", title=f"{cfg.profile.name}, {mode}")
-        plot_omega(res, d / f"{mode}-omega.png", title=f"{cfg.profile.name}, {mode}")
+        plot_runs({label: res}, d / f"{mode}.png", title=f"{cfg.profile.name}, {label}")
+        plot_omega(res, d / f"{mode}-omega.png", title=f"{cfg.profile.name}, {label}")
     return 0
 
 
 def _write(path, text):
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(text)
+    """Writes ``text`` to ``path``, whose folder ``_output`` has made ready."""
+    Path(path).write_text(text)
 
 
 def _run(args):
     from .figures import plot_omega, plot_runs
     from .simulation import simulate
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _output("--out", args.out, folder=True)
     runs = {
         "fixed": dict(mode="fixed"),
         "paper": dict(mode="adaptive", tracker="paper"),
@@ -193,7 +254,7 @@ def _run(args):
     summaries = {k: r.summary() for k, r in results.items()}
     _print_table(summaries)
     print(f"(paper's nominal performance: u_peak 0.2 V, eps_peak 0.015 V; wall time {time.perf_counter() - t0:.1f} s)")
-    _write(out / "run.json", json.dumps(summaries, indent=2) + "\n")
+    _write(out / "run.json", _dumps(summaries, indent=2) + "\n")
     plot_runs(results, out / "thermal.png", title="thermal scenario: " + ", ".join(results))
     for k in results:
         if k != "fixed":
@@ -209,28 +270,34 @@ def _evaluate(args):
     std = evaluation.standard_profiles()
     profiles = {}
     for name in filter(None, (p.strip() for p in args.profiles.split(","))):
-        prof = std[name] if name in std else thermal.read_csv(name)
-        prof.check()
+        if name not in std and not Path(name).is_file():
+            raise CliError(f"--profiles: unknown profile {name!r} (known: {', '.join(std)}; "
+                           "or the path of a CSV file time_s,temperature_c)")
+        prof = std[name] if name in std else thermal.read_csv(name)  # simulate() warns if out of spec
         profiles[name if name in std else Path(name).stem] = prof
     try:
         floors = [float(f) for f in args.floors.split(",") if f.strip()]
     except ValueError:
         raise CliError(f"--floors: must be comma-separated numbers, got {args.floors!r}") from None
-    if any(not (math.isfinite(f) and f >= 0) for f in floors):
-        raise CliError(f"--floors: must be finite and >= 0, got {args.floors!r}")
+    if any(not (math.isfinite(f) and 0 <= f <= NOISE_FLOOR_MAX) for f in floors):
+        raise CliError(f"--floors: each must be finite and in [0, {NOISE_FLOOR_MAX:g}] V rms, got {args.floors!r}")
+    err_from = _core.BENCH_DEFAULTS["omega_err_from_s"]
+    if args.duration is not None and args.duration <= err_from:
+        raise CliError(f"--duration: must be more than {err_from:g} s, when the frequency error starts to count "
+                       f"(omega_err_from_s), got {args.duration:g}")
     trackers = [t.strip() for t in args.trackers.split(",") if t.strip()]
     for t in trackers:
         if t not in scenarios.TRACKERS and t not in ("fixed", "oracle"):
             raise CliError(f"--trackers: unknown tracker {t!r} (known: fixed, oracle, {', '.join(scenarios.TRACKERS)})")
     if args.seeds < 1 or args.jobs < 1:
         raise CliError("--seeds and --jobs: must be >= 1")
-    out = Path(args.out)
+    out = _output("--out", args.out, folder=True)
     plot_key = lambda k: k.split("|")[2] == "0" and k.split("|")[3] != "fixed"
     runs, kept = evaluation.evaluate(profiles, floors, range(args.seeds), trackers, jobs=args.jobs, out=out,
                                      keep_traces=plot_key, duration_s=args.duration)
     rows = evaluation.summarise(runs)
     evaluation.print_table(rows)
-    _write(out / "summary.json", json.dumps(rows, indent=2) + "\n")
+    _write(out / "summary.json", _dumps(rows, indent=2) + "\n")
     for key, res in kept.items():
         p, floor, seed, t = key.split("|")
         plot_omega(res, out / f"omega-{p}-{floor}-{t}.png", title=f"{p}, floor {floor} V, {t}")
@@ -241,6 +308,8 @@ def _evaluate(args):
 def _track(args):
     from .track import track_file
 
+    paths = {flag: _output(flag, v, folder=flag != "--json")
+             for flag, v in (("--json", args.json), ("--out", args.out), ("--figures", args.figures)) if v}
     res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet)
     summary = res.summary()
     summary["file"] = str(args.file)
@@ -249,12 +318,11 @@ def _track(args):
           f"({int(used.sum())} used), omega_ref_final {res.omega_ref_final:.4f} rad/s, "
           f"{summary['ns_per_sample'] or 0:.0f} ns per sample")
     if args.json:
-        _write(args.json, json.dumps(summary, indent=2) + "\n")
+        _write(paths["--json"], _dumps(summary, indent=2) + "\n")
     if args.out:
-        d = Path(args.out)
-        d.mkdir(parents=True, exist_ok=True)
+        d = paths["--out"]
         res.save_csv(d / "readouts.csv")
-        _write(d / "summary.json", json.dumps(summary, indent=2) + "\n")
+        _write(d / "summary.json", _dumps(summary, indent=2) + "\n")
         print(f"readouts.csv and summary.json in {d}/")
     if args.figures:
         from .figures import plot_track
@@ -271,7 +339,7 @@ def _trackers(args):
             raise CliError(f"tracker: unknown {n!r} (known: {', '.join(scenarios.TRACKERS)})")
     table = {n: scenarios.TRACKERS[n].settings() for n in names}
     if args.json:
-        print(json.dumps(table, indent=2))
+        print(_dumps(table, indent=2))
         return 0
     default = scenarios.DEFAULT_TRACKER
     for n, d in table.items():
@@ -284,7 +352,7 @@ def _trackers(args):
 def _fig2(args):
     from .design import plot_fig2
 
-    plot_fig2(args.out)
+    plot_fig2(_output("--out", args.out))
     print(args.out)
     return 0
 

@@ -184,5 +184,10 @@ class Controller(_core.Controller):
         """Sampling time in s."""
         return self._dt
 
+    def __getnewargs_ex__(self):
+        # pickle and copy.deepcopy: made as an order-0 controller with this dt, then
+        # the core's __setstate__ restores the coefficients and the state bit for bit.
+        return (((0.0,),), {"den": (1.0,), "dt": self._dt})
+
     def __repr__(self) -> str:
         return f"Controller(order={self.order}, dt={self._dt!r})"

@@ -9,7 +9,6 @@ the first 30 s.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import scenarios, thermal
+from .jsonout import dumps
 from .noise import NoiseModel
 from .simulation import SimConfig, simulate
 
@@ -74,7 +74,7 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
                 kept[key] = res
             done_s += cfg.duration
             if sink:
-                sink.write(json.dumps({"key": key, **res.metrics}) + "\n")
+                sink.write(dumps({"key": key, **res.metrics}) + "\n")
                 sink.flush()
             el = time.perf_counter() - t0
             log.write(f"evaluate: {len(runs)}/{len(jobs_list)} runs, {100 * done_s / total_s:5.1f}% of simulated time, "

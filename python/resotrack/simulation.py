@@ -227,6 +227,10 @@ class Fault:
 PAPER = TrackerSettings()
 """Section III of the paper: lambda = 0.99998, P(0) = 100 I, re-initialised every 30 s, read every 15 s."""
 
+DEFAULT = TrackerSettings.preset(_core.DEFAULT_TRACKER)
+"""The default tracker of SimConfig, make_config and the CLI: the core's
+``DEFAULT_TRACKER`` (``robust``), the one place the default is named."""
+
 _BENCH = _core.BENCH_DEFAULTS
 """The bench's defaults, from the core."""
 
@@ -238,6 +242,8 @@ class SimConfig:
     profile : the chamber's temperature profile (°C against s).
     mode : 'fixed' (reference at the nominal 72788.728864 rad/s, no RBS),
         'oracle' (reference at the true omega_r(t), no RBS) or 'adaptive' (Fig. 5).
+    tracker : the adaptive loop's estimation scheme; default the core's
+        DEFAULT_TRACKER (``robust``), as make_config and the CLI.
     duration_s : simulated time, s (default: the profile's duration).
     The defaults of u_limit, amplitude, ramp_s, ramp, rbs_amplitude, peaks_from_s
     and omega_err_from_s are the core's (``_core.BENCH_DEFAULTS``).
@@ -252,7 +258,7 @@ class SimConfig:
 
     profile: Profile = field(default_factory=lambda: constant(30.0, 70.0))
     mode: str = "adaptive"
-    tracker: TrackerSettings = PAPER
+    tracker: TrackerSettings = DEFAULT
     noise: NoiseModel = NoiseModel()
     seed: int = 0
     duration_s: float | None = None
@@ -285,6 +291,10 @@ class SimConfig:
             raise ValueError(f"u_limit: must be > 0 V, got {self.u_limit!r}")
         if not all(isinstance(f, Fault) for f in self.faults):
             raise ValueError("faults: must be a tuple of Fault")
+        for f in self.faults:
+            if f.start_s >= d:
+                raise ValueError(f"faults: {f.kind} starts at {f.start_s:g} s, not before the run's end at {d:g} s "
+                                 f"(duration_s); it would never happen")
         if not isinstance(self.tracker, TrackerSettings):
             raise ValueError("tracker: must be a TrackerSettings")
 
@@ -380,8 +390,10 @@ class SimResult:
     TRACES = ("t", "u_min", "u_max", "eps_min", "eps_max", "omega_ref", "omega_hat", "omega_r", "temperature")
 
     def save_npz(self, path):
-        """Writes the traces and the metrics (as JSON text) to an .npz file."""
-        np.savez_compressed(path, **{k: getattr(self, k) for k in self.TRACES}, metrics=json.dumps(self.metrics))
+        """Writes the traces and the metrics (as strict JSON text) to an .npz file."""
+        from .jsonout import dumps
+
+        np.savez_compressed(path, **{k: getattr(self, k) for k in self.TRACES}, metrics=dumps(self.metrics))
 
     def summary(self) -> dict:
         """The JSON record: metrics plus the configuration that produced them."""
@@ -454,6 +466,7 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
         and x (the measurement, V) with ts to this .npz, streamed as the run goes
         (``resotrack track`` replays it).
     """
+    cfg.profile.check()  # warns (ProfileWarning) if the profile leaves the device's range or rate
     loop = build_loop(cfg, controller)
     total = _samples(cfg.duration)
     block = max(1, _samples(cfg.block_s))
@@ -507,6 +520,18 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     m["wall_s"] = wall
     for k in ("u_peak", "eps_peak", "omega_err_peak", "omega_err_rms"):
         m[k] = float(m[k])
+    # A figure of merit over a window that holds no sample is no number (NaN, written
+    # as null in JSON), not the 0 the empty maximum starts from; the notes say why.
+    notes = []
+    for keys, name, from_s in ((("u_peak", "eps_peak"), "peaks_from_s", cfg.peaks_from_s),
+                               (("omega_err_peak", "omega_err_rms"), "omega_err_from_s", cfg.omega_err_from_s)):
+        if total <= _samples(from_s):
+            for k in keys:
+                m[k] = float("nan")
+            notes.append(f"{' and '.join(keys)}: no value, they count from {name} = {from_s:g} s "
+                         f"and the run lasts {cfg.duration:g} s")
+    if notes:
+        m["notes"] = notes
     m["saturated_s"] = m["saturated_samples"] * TS
     m["lock_s"] = lock_time(t, stats[:, 4], omega_r)
     res = SimResult(cfg, t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],

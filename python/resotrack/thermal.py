@@ -91,7 +91,8 @@ class Profile:
         msgs = []
         lo, hi = min(self.temps_c), max(self.temps_c)
         if lo < T_MIN or hi > T_MAX:
-            msgs.append(f"profile {self.name!r}: temperature {lo:g}..{hi:g} °C leaves the range {T_MIN:g}..{T_MAX:g} °C")
+            msgs.append(f"profile {self.name!r}: temperature {lo:g}..{hi:g} °C leaves the range {T_MIN:g}..{T_MAX:g} °C "
+                        "the device and its resonance model are specified for")
         rate = self.max_rate()
         if rate > MAX_RATE * (1 + 1e-9):
             msgs.append(f"profile {self.name!r}: rate {rate:g} °C/s exceeds the specified {MAX_RATE:g} °C/s")

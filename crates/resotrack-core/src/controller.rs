@@ -197,3 +197,42 @@ impl<const N: usize> Controller<N> {
         &self.x
     }
 }
+
+/// Snapshots ([`crate::snapshot`]): N, A, B, C, D and the state x.
+impl<const N: usize> Controller<N> {
+    const TAG: u64 = crate::snapshot::tag(b"CTRL v1 ");
+
+    /// Writes the coefficients and the state as words; [`Controller::restore`] reads them back.
+    pub fn save(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::{put_f64, put_f64s};
+        let Self { a, b, c, d, x } = self;
+        out(Self::TAG);
+        out(N as u64);
+        put_f64s(out, a.iter());
+        put_f64s(out, b.iter());
+        put_f64s(out, c.iter());
+        put_f64(out, *d);
+        put_f64s(out, x.iter());
+    }
+
+    /// The controller [`Controller::save`] wrote (of the same N); refuses a
+    /// snapshot of another type or size, cut short, or with non-finite values.
+    pub fn restore(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
+        r.expect(Self::TAG)?;
+        r.expect(N as u64)?;
+        let mut k = Self::zero();
+        for v in k.a.iter_mut().chain(k.b.iter_mut()).chain(k.c.iter_mut()) {
+            *v = r.f64()?;
+        }
+        k.d = r.f64()?;
+        for v in k.x.iter_mut() {
+            *v = r.f64()?;
+        }
+        all_finite("state", k.a.as_slice())?;
+        all_finite("state", k.b.as_slice())?;
+        all_finite("state", k.c.as_slice())?;
+        all_finite("state", k.x.as_slice())?;
+        finite("state", k.d)?;
+        Ok(k)
+    }
+}

@@ -150,3 +150,51 @@ impl<const N: usize> Estimator<N> {
         Ok(())
     }
 }
+
+/// Snapshots ([`crate::snapshot`]): the prefilter's coefficients and states, then
+/// the recursion's.
+impl<const N: usize> Estimator<N> {
+    const TAG: u64 = crate::snapshot::tag(b"EST v1  ");
+
+    /// Writes the whole state as words; [`Estimator::restore`] reads it back.
+    pub fn save(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::put_f64s;
+        let Self { prefilter, pre, rpe } = self;
+        out(Self::TAG);
+        out(prefilter.is_some() as u64);
+        let pf = prefilter.unwrap_or(Prefilter::IDENTITY);
+        for s in &pf.sections {
+            put_f64s(out, s.to_array().iter());
+        }
+        for sec in &pre.0 {
+            for delay in sec {
+                put_f64s(out, delay.iter());
+            }
+        }
+        rpe.save(out);
+    }
+
+    /// The estimator [`Estimator::save`] wrote; refuses what [`Estimator::new`]
+    /// refuses and a snapshot of another type or cut short.
+    pub fn restore(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
+        use crate::prefilter::Biquad;
+        r.expect(Self::TAG)?;
+        let has_pf = r.bool()?;
+        let mut pf = Prefilter::IDENTITY;
+        for s in pf.sections.iter_mut() {
+            *s = Biquad::from_array(r.f64s()?);
+        }
+        let prefilter = has_pf.then_some(pf);
+        if let Some(p) = &prefilter {
+            p.validate("prefilter")?;
+        }
+        let mut pre = PairState::<PREFILTER_SECTIONS>::default();
+        for sec in pre.0.iter_mut() {
+            for delay in sec.iter_mut() {
+                *delay = r.f64s()?;
+            }
+        }
+        let rpe = RpeOe::restore(r)?;
+        Ok(Self { prefilter, pre, rpe })
+    }
+}

@@ -38,6 +38,7 @@ pub mod rbs;
 pub mod readout;
 pub mod reference;
 pub mod rpe;
+pub mod snapshot;
 pub mod tracker;
 pub mod trig;
 

@@ -131,10 +131,21 @@ impl<const M: usize> Cascade<M> {
         sections: [Biquad::IDENTITY; M],
     };
 
-    /// `Ok(())` if every coefficient is finite, else [`Error::NonFinite`] naming `field`.
+    /// `Ok(())` if every coefficient is finite and every section stable, else
+    /// [`Error::NonFinite`] or [`Error::OutOfRange`] naming `field`. A section is
+    /// stable when both roots of z² + a1 z + a2 lie strictly inside the unit
+    /// circle: |a2| < 1 and |a1| < 1 + a2 (an unstable prefilter's output grows
+    /// without bound).
     pub fn validate(&self, field: &'static str) -> Result<(), Error> {
         for s in &self.sections {
             all_finite(field, &s.to_array())?;
+            if !(libm::fabs(s.a2) < 1.0 && libm::fabs(s.a1) < 1.0 + s.a2) {
+                return Err(Error::OutOfRange {
+                    field,
+                    expected: "stable: the poles of every section (roots of z^2 + a1 z + a2) strictly \
+                               inside the unit circle, i.e. |a2| < 1 and |a1| < 1 + a2",
+                });
+            }
         }
         Ok(())
     }

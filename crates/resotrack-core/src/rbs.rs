@@ -43,6 +43,35 @@ impl Rbs {
     }
 }
 
+/// Snapshots ([`crate::snapshot`]): the shift register and the amplitude.
+impl Rbs {
+    const TAG: u64 = crate::snapshot::tag(b"RBS v1  ");
+
+    /// Writes the state as words; [`Rbs::restore`] reads it back.
+    pub fn save(&self, out: &mut impl FnMut(u64)) {
+        let Self { state, amplitude } = self;
+        out(Self::TAG);
+        out(u64::from(*state));
+        out(amplitude.to_bits());
+    }
+
+    /// The sequence [`Rbs::save`] wrote, continuing where it was; refuses a
+    /// snapshot of another type, a register outside 1..2^31 or a bad amplitude.
+    pub fn restore(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, crate::Error> {
+        use crate::snapshot::BAD_SNAPSHOT;
+        r.expect(Self::TAG)?;
+        let state = r.word()?;
+        if state == 0 || state > 0x7fff_ffff {
+            return Err(BAD_SNAPSHOT);
+        }
+        let amplitude = r.f64()?;
+        if !(amplitude.is_finite() && amplitude >= 0.0) {
+            return Err(BAD_SNAPSHOT);
+        }
+        Ok(Self { state: state as u32, amplitude })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

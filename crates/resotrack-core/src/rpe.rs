@@ -692,6 +692,136 @@ impl<const N: usize> RpeOe<N> {
     }
 }
 
+/// Snapshots ([`crate::snapshot`]): the configuration, θ̂(0), θ̂, P, the filter
+/// histories, ε, σ̂² and the counters. The gain terms are derived from the
+/// configuration again, so a restored estimator continues bit for bit.
+impl<const N: usize> RpeOe<N> {
+    const TAG: u64 = crate::snapshot::tag(if N == 6 { b"RPE6 v1 " } else { b"RPE5 v1 " });
+
+    /// Writes the whole state as words; [`RpeOe::restore`] reads it back.
+    pub fn save(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::{put_f64, put_f64s};
+        // Every field named, so a field added later cannot be forgotten here.
+        let Self { cfg, theta0, theta, p, hist, terms: _, last_error, sigma2, counts } = self;
+        out(Self::TAG);
+        save_config(cfg, out);
+        put_f64s(out, theta0.iter());
+        put_f64s(out, theta.iter());
+        put_f64s(out, p.iter());
+        let History { u, xhat, uf, xf } = hist;
+        for h in [u, xhat, uf, xf] {
+            put_f64s(out, h.iter());
+        }
+        put_f64(out, *last_error);
+        put_f64(out, *sigma2);
+        let Counts { held, clipped, unstable, degenerate, refused } = *counts;
+        for c in [held, clipped, unstable, degenerate, refused] {
+            out(c);
+        }
+    }
+
+    /// The estimator [`RpeOe::save`] wrote. Refuses a snapshot of another type, a
+    /// truncated one, and one whose configuration or θ̂(0) a new estimator refuses.
+    pub fn restore(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
+        r.expect(Self::TAG)?;
+        let cfg = load_config(r)?;
+        let theta0: [f64; N] = r.f64s()?;
+        let mut e = Self::new(theta0, cfg)?;
+        let theta: [f64; N] = r.f64s()?;
+        all_finite("state", &theta)?;
+        e.theta = SVector::from(theta);
+        for v in e.p.iter_mut() {
+            *v = r.f64()?;
+        }
+        e.hist = History { u: r.f64s()?, xhat: r.f64s()?, uf: r.f64s()?, xf: r.f64s()? };
+        e.last_error = r.f64()?;
+        e.sigma2 = r.f64()?;
+        e.counts = Counts {
+            held: r.word()?,
+            clipped: r.word()?,
+            unstable: r.word()?,
+            degenerate: r.word()?,
+            refused: r.word()?,
+        };
+        Ok(e)
+    }
+}
+
+fn save_config(cfg: &RpeConfig, out: &mut impl FnMut(u64)) {
+    use crate::snapshot::{put_f64, put_opt_f64};
+    let RpeConfig { gain, p0, max_trace, guard, regressor, clip, max_step } = *cfg;
+    match gain {
+        Gain::Forgetting { lambda } => {
+            out(0);
+            for v in [lambda, 0.0, 0.0] {
+                put_f64(out, v);
+            }
+        }
+        Gain::Kalman { r, q_b, q_f } => {
+            out(1);
+            for v in [r, q_b, q_f] {
+                put_f64(out, v);
+            }
+        }
+    }
+    put_f64(out, p0);
+    put_opt_f64(out, max_trace);
+    match guard {
+        Guard::Reject => {
+            out(0);
+            put_f64(out, 0.0);
+        }
+        Guard::Project { rho } => {
+            out(1);
+            put_f64(out, rho);
+        }
+    }
+    out(match regressor {
+        Regressor::OutputError => 0,
+        Regressor::OutputErrorAPosteriori => 1,
+        Regressor::EquationError => 2,
+    });
+    out(clip.is_some() as u64);
+    let c = clip.unwrap_or(Clip { gate: 0.0, scale_time: 0.0, sigma0: 0.0 });
+    for v in [c.gate, c.scale_time, c.sigma0] {
+        put_f64(out, v);
+    }
+    put_opt_f64(out, max_step);
+}
+
+fn load_config(r: &mut crate::snapshot::Reader<'_>) -> Result<RpeConfig, Error> {
+    use crate::snapshot::BAD_SNAPSHOT;
+    let gain_tag = r.word()?;
+    let [g0, g1, g2] = r.f64s()?;
+    let gain = match gain_tag {
+        0 => Gain::Forgetting { lambda: g0 },
+        1 => Gain::Kalman { r: g0, q_b: g1, q_f: g2 },
+        _ => return Err(BAD_SNAPSHOT),
+    };
+    let p0 = r.f64()?;
+    let max_trace = r.opt_f64()?;
+    let guard_tag = r.word()?;
+    let rho = r.f64()?;
+    let guard = match guard_tag {
+        0 => Guard::Reject,
+        1 => Guard::Project { rho },
+        _ => return Err(BAD_SNAPSHOT),
+    };
+    let regressor = match r.word()? {
+        0 => Regressor::OutputError,
+        1 => Regressor::OutputErrorAPosteriori,
+        2 => Regressor::EquationError,
+        _ => return Err(BAD_SNAPSHOT),
+    };
+    let has_clip = r.bool()?;
+    let [gate, scale_time, sigma0] = r.f64s()?;
+    let clip = has_clip.then_some(Clip { gate, scale_time, sigma0 });
+    let max_step = r.opt_f64()?;
+    let cfg = RpeConfig { gain, p0, max_trace, guard, regressor, clip, max_step };
+    cfg.validate()?;
+    Ok(cfg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,10 +5,14 @@
 mod settings;
 
 use nalgebra::Complex;
-use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLike1, PyArrayMethods, PyReadonlyArray1};
+use numpy::{
+    AllowTypeChange, PyArray1, PyArray2, PyArrayDescr, PyArrayDescrMethods, PyArrayLike1, PyArrayMethods,
+    PyReadonlyArray1, PyUntypedArray, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
+use pyo3::intern;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBool, PyBytes, PyComplex, PyDict, PyFloat, PyInt, PyTuple};
 use resotrack_core::closed_loop::{ClosedLoop as CoreLoop, Faults, LoopConfig, Traces, BENCH};
 use resotrack_core::controller::Controller as CoreController;
 use resotrack_core::estimator::{Estimator, Prefilter};
@@ -22,19 +26,104 @@ use resotrack_core::readout::ReadoutEvent;
 use resotrack_core::reference::ReferenceConfig;
 use resotrack_core::rpe::{Gain, ResetTheta, PAPER_LAMBDA, PAPER_P0};
 use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
+use resotrack_core::snapshot::{Reader, BAD_SNAPSHOT};
 use settings::{err, RpeKnobs};
 use std::borrow::Cow;
 
 /// `obj` as a 1-D float64 array: any array-like NumPy can cast to float64 (lists,
 /// integer arrays) is accepted; anything else is a ValueError naming `name`.
+/// Complex input is refused (NumPy would only warn and drop the imaginary part).
 fn floats<'py>(
     name: &str,
     obj: &Bound<'py, PyAny>,
 ) -> PyResult<PyArrayLike1<'py, f64, AllowTypeChange>> {
+    refuse_complex(name, obj)?;
     obj.extract::<PyArrayLike1<'py, f64, AllowTypeChange>>()
         .map_err(|e| {
-            PyValueError::new_err(format!("{name}: expected a 1-D array of numbers ({e})"))
+            PyValueError::new_err(format!("{name}: expected a 1-D array of real numbers ({e})"))
         })
+}
+
+/// A ValueError naming `name` if `obj` is complex: a Python complex, or a NumPy
+/// array or scalar of a complex dtype.
+fn refuse_complex(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<()> {
+    let complex = if let Ok(a) = obj.cast::<PyUntypedArray>() {
+        a.dtype().kind() == b'c'
+    } else if obj.is_instance_of::<PyComplex>() {
+        true
+    } else if obj.is_instance_of::<PyFloat>() || obj.is_instance_of::<PyInt>() {
+        false
+    } else {
+        // A NumPy scalar (np.complex64 is no Python complex) has a dtype.
+        match obj.getattr(intern!(obj.py(), "dtype")) {
+            Ok(d) => d.cast::<PyArrayDescr>().is_ok_and(|d| d.kind() == b'c'),
+            Err(_) => false,
+        }
+    };
+    if complex {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected real numbers, got complex values"
+        )));
+    }
+    Ok(())
+}
+
+/// `obj` as one real number, or a ValueError naming `name` (arrays, strings,
+/// None and complex numbers are refused; NaN passes, for the core to refuse).
+fn real(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<f64> {
+    if let Ok(f) = obj.cast::<PyFloat>() {
+        return Ok(f.value());
+    }
+    refuse_complex(name, obj)?;
+    if obj.cast::<PyUntypedArray>().is_ok() {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected one real number, got an array (one sample per call; run() takes arrays)"
+        )));
+    }
+    obj.extract::<f64>().map_err(|_| {
+        PyValueError::new_err(format!(
+            "{name}: expected a real number, got {}",
+            type_name(obj)
+        ))
+    })
+}
+
+/// `obj` as a count or seed in [0, 2**64), or a ValueError naming `name`.
+fn unsigned(name: &str, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u64> {
+    if obj.is_instance_of::<PyBool>() || !obj.is_instance_of::<PyInt>() && obj.getattr(intern!(obj.py(), "__index__")).is_err() {
+        return Err(PyValueError::new_err(format!(
+            "{name}: {what} must be an integer in [0, 2**64), got {}",
+            type_name(obj)
+        )));
+    }
+    obj.extract::<u64>().map_err(|_| {
+        let shown = obj.repr().map(|r| r.to_string()).unwrap_or_default();
+        PyValueError::new_err(format!("{name}: {what} must be an integer in [0, 2**64), got {shown}"))
+    })
+}
+
+/// Snapshot words as little-endian bytes (a pickle state).
+fn words_to_bytes<'py>(py: Python<'py>, words: &[u64]) -> Bound<'py, PyBytes> {
+    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+    PyBytes::new(py, &bytes)
+}
+
+/// The words of a pickle state from words_to_bytes; anything else is refused.
+fn bytes_to_words(state: &Bound<'_, PyAny>) -> PyResult<Vec<u64>> {
+    let b = state
+        .cast::<PyBytes>()
+        .map_err(|_| PyValueError::new_err("state: expected the bytes of __getstate__"))?
+        .as_bytes();
+    if b.len() % 8 != 0 {
+        return Err(err(BAD_SNAPSHOT));
+    }
+    Ok(b.chunks_exact(8)
+        .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+        .collect())
+}
+
+fn type_name(obj: &Bound<'_, PyAny>) -> String {
+    obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
 }
 
 /// The values of a 1-D array, borrowed when it is contiguous, copied otherwise.
@@ -132,7 +221,7 @@ impl RpeOe {
         text_signature = "(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *, method='forgetting', noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None, guard='reject', rho=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None, scale_time=62500.0, sigma0=0.001, max_step=None, equation_error=False)")]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        theta0: Vec<f64>,
+        theta0: &Bound<'_, PyAny>,
         forgetting_factor: f64,
         initial_covariance: f64,
         nb: usize,
@@ -170,6 +259,8 @@ impl RpeOe {
         }
         .config()?;
         let pf = parse_prefilter(prefilter)?;
+        let theta0 = floats("theta0", theta0)?;
+        let theta0: Vec<f64> = values(&theta0).into_owned();
         let n = nb + 3;
         if nb != 2 && nb != 3 {
             return Err(PyValueError::new_err(format!(
@@ -285,12 +376,14 @@ impl RpeOe {
 
     /// One sample without learning: the predictor and filters run, θ̂ and P stay
     /// (for a sample known to be corrupt). Returns x̂(t) (V).
-    fn step_hold(&mut self, u_prev: f64, x: f64) -> PyResult<f64> {
+    fn step_hold(&mut self, u_prev: &Bound<'_, PyAny>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let (u_prev, x) = (real("u_prev", u_prev)?, real("x", x)?);
         rpe_dispatch!(&mut self.inner, e => e.step(u_prev, x, false)).map_err(err)
     }
 
     /// One sample: u_prev = u(t−1) (V), x = x(t) (V). Returns x̂(t) (V).
-    fn step(&mut self, u_prev: f64, x: f64) -> PyResult<f64> {
+    fn step(&mut self, u_prev: &Bound<'_, PyAny>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let (u_prev, x) = (real("u_prev", u_prev)?, real("x", x)?);
         rpe_dispatch!(&mut self.inner, e => e.step(u_prev, x, true)).map_err(err)
     }
 
@@ -348,6 +441,36 @@ impl RpeOe {
         self.clone()
     }
 
+    /// The whole state (coefficients, θ̂, P, filter states, counters) as bytes, for
+    /// pickle and copy.deepcopy: a restored estimator continues bit for bit.
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        let mut words = vec![self.n() as u64];
+        rpe_dispatch!(&self.inner, e => e.save(&mut |w| words.push(w)));
+        words_to_bytes(py, &words)
+    }
+
+    /// Restores a state from __getstate__; a bad one is refused with nothing changed.
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let words = bytes_to_words(state)?;
+        let (&n, rest) = words.split_first().ok_or_else(|| err(BAD_SNAPSHOT))?;
+        let mut r = Reader::new(rest);
+        let inner = match n {
+            6 => Rpe::Nb3(Estimator::restore(&mut r).map_err(err)?),
+            5 => Rpe::Nb2(Estimator::restore(&mut r).map_err(err)?),
+            _ => return Err(err(BAD_SNAPSHOT)),
+        };
+        r.finish().map_err(err)?;
+        self.inner = inner;
+        Ok(())
+    }
+
+    /// (theta0, nb): the arguments pickle makes the object from before __setstate__.
+    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        let kw = PyDict::new(py);
+        kw.set_item("nb", self.n() - 3)?;
+        Ok((PyTuple::new(py, [self.theta0(py)])?, kw))
+    }
+
     fn __repr__(&self) -> String {
         let (n, cfg) = rpe_dispatch!(&self.inner, e => (e.rpe().theta().len(), e.rpe().config()));
         format!(
@@ -389,8 +512,8 @@ fn theta_rows(theta: &Bound<'_, PyAny>) -> PyResult<(Vec<[f64; 3]>, bool)> {
 }
 
 /// ω̂ and ξ of each row (NaN where F has no complex pole), Newton warm-started at
-/// the previous row's pole.
-fn poles_of(rows: &[[f64; 3]], ts: f64, z0: Complex<f64>) -> PyResult<Vec<(f64, f64)>> {
+/// the previous row's pole, and whether F is stable.
+fn poles_of(rows: &[[f64; 3]], ts: f64, z0: Complex<f64>) -> PyResult<Vec<(f64, f64, bool)>> {
     if !(ts.is_finite() && ts > 0.0) {
         return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
     }
@@ -403,9 +526,9 @@ fn poles_of(rows: &[[f64; 3]], ts: f64, z0: Complex<f64>) -> PyResult<Vec<(f64, 
         match pole::complex_pole(f, z) {
             Ok(p) => {
                 z = p;
-                out.push((p.im.atan2(p.re) / ts, pole::damping(p)));
+                out.push((p.im.atan2(p.re) / ts, pole::damping(p), pole::is_stable(f)));
             }
-            Err(_) => out.push((f64::NAN, f64::NAN)),
+            Err(_) => out.push((f64::NAN, f64::NAN, pole::is_stable(f))),
         }
     }
     Ok(out)
@@ -415,7 +538,9 @@ fn poles_of(rows: &[[f64; 3]], ts: f64, z0: Complex<f64>) -> PyResult<Vec<(f64, 
 ///
 /// theta: the model vector (its last three entries are f1, f2, f3), or an (N, n)
 /// array of them (e.g. RpeOe.run's), giving an (N,) array with NaN where F has no
-/// complex pole. ts: sampling time in s. z0: warm start of Newton's iteration
+/// complex pole or is unstable (a root on or outside the unit circle: no
+/// resonance of a damped resonator). A single unstable or pole-less model is a
+/// ValueError naming theta. ts: sampling time in s. z0: warm start of Newton's iteration
 /// (complex); default the nominal pole e^{j ω_r Ts} at 72788.728864 rad/s (each
 /// row of an array starts from the previous row's pole).
 #[pyfunction]
@@ -429,10 +554,17 @@ fn resonance_frequency<'py>(
     let (rows, many) = theta_rows(theta)?;
     let z0 = z0.unwrap_or_else(|| pole::unit_pole(resotrack_core::OMEGA_R_NOMINAL, ts));
     if !many {
+        check_finite("theta", &rows[0])?;
+        if !pole::is_stable(&rows[0]) {
+            return Err(err(resotrack_core::Error::Unstable("theta")));
+        }
         let w = pole::resonance_frequency(&rows[0], ts, z0).map(|r| r.0).map_err(err)?;
         return Ok(w.into_pyobject(py)?.into_any());
     }
-    let v: Vec<f64> = poles_of(&rows, ts, z0)?.into_iter().map(|p| p.0).collect();
+    let v: Vec<f64> = poles_of(&rows, ts, z0)?
+        .into_iter()
+        .map(|p| if p.2 { p.0 } else { f64::NAN })
+        .collect();
     Ok(PyArray1::from_vec(py, v).into_any())
 }
 
@@ -498,7 +630,16 @@ struct Controller {
 #[pymethods]
 impl Controller {
     #[new]
-    fn new(num: Vec<f64>, den: Vec<f64>) -> PyResult<Self> {
+    fn new(num: &Bound<'_, PyAny>, den: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let (num, den) = (floats("num", num)?, floats("den", den)?);
+        let (num, den) = (values(&num), values(&den));
+        if den.len() > MAX_ORDER + 1 {
+            return Err(PyValueError::new_err(format!(
+                "den: order {} exceeds the maximum controller order {MAX_ORDER} (at most {} coefficients)",
+                den.len() - 1,
+                MAX_ORDER + 1
+            )));
+        }
         let inner = CoreController::from_tf(&num, &den).map_err(err)?;
         Ok(Self {
             inner,
@@ -511,6 +652,11 @@ impl Controller {
     #[pyo3(name = "from_ss")]
     fn from_ss(a: Vec<Vec<f64>>, b: Vec<f64>, c: Vec<f64>, d: f64) -> PyResult<Self> {
         let order = a.len();
+        if order > MAX_ORDER {
+            return Err(PyValueError::new_err(format!(
+                "A: order {order} exceeds the maximum controller order {MAX_ORDER}"
+            )));
+        }
         if let Some(bad) = a.iter().position(|r| r.len() != order) {
             return Err(PyValueError::new_err(format!(
                 "A: row {bad} has not {order} entries (A must be square)"
@@ -528,8 +674,8 @@ impl Controller {
     }
 
     /// One sample: u(t) for e(t).
-    fn step(&mut self, e: f64) -> PyResult<f64> {
-        self.inner.step(e).map_err(err)
+    fn step(&mut self, e: &Bound<'_, PyAny>) -> PyResult<f64> {
+        self.inner.step(real("e", e)?).map_err(err)
     }
 
     /// u for a whole error sequence e (checked finite before the first step).
@@ -554,10 +700,44 @@ impl Controller {
     fn reset(&mut self) {
         self.inner.reset()
     }
+
+    /// A copy with the same coefficients and state.
+    fn copy(&self) -> Self {
+        self.clone()
+    }
+
+    /// The coefficients and the state as bytes, for pickle and copy.deepcopy: a
+    /// restored controller continues bit for bit.
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        let mut words = vec![self.order as u64];
+        self.inner.save(&mut |w| words.push(w));
+        words_to_bytes(py, &words)
+    }
+
+    /// Restores a state from __getstate__; a bad one is refused with nothing changed.
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let words = bytes_to_words(state)?;
+        let (&order, rest) = words.split_first().ok_or_else(|| err(BAD_SNAPSHOT))?;
+        let mut r = Reader::new(rest);
+        let inner = CoreController::restore(&mut r).map_err(err)?;
+        r.finish().map_err(err)?;
+        if order > MAX_ORDER as u64 {
+            return Err(err(BAD_SNAPSHOT));
+        }
+        self.inner = inner;
+        self.order = order as usize;
+        Ok(())
+    }
+
+    /// The arguments pickle makes the object from before __setstate__.
+    fn __getnewargs__(&self) -> (Vec<f64>, Vec<f64>) {
+        (vec![0.0], vec![1.0])
+    }
 }
 
 /// A maximal-length PRBS-31 random binary sequence of amplitude ±amplitude (V), seedable.
 #[pyclass(module = "resotrack._core", name = "Rbs")]
+#[derive(Clone)]
 struct Rbs {
     inner: CoreRbs,
 }
@@ -565,8 +745,12 @@ struct Rbs {
 #[pymethods]
 impl Rbs {
     #[new]
-    #[pyo3(signature = (amplitude=0.02, seed=0))]
-    fn new(amplitude: f64, seed: u64) -> PyResult<Self> {
+    #[pyo3(signature = (amplitude=0.02, seed=None), text_signature = "(amplitude=0.02, seed=0)")]
+    fn new(amplitude: f64, seed: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let seed = match seed {
+            None => 0,
+            Some(s) => unsigned("seed", s, "the seed")?,
+        };
         if !(amplitude.is_finite() && amplitude >= 0.0) {
             return Err(PyValueError::new_err(
                 "amplitude: must be finite and >= 0 V",
@@ -578,9 +762,33 @@ impl Rbs {
     }
 
     /// The next n levels.
-    fn take<'py>(&mut self, py: Python<'py>, n: usize) -> Bound<'py, PyArray1<f64>> {
+    fn take<'py>(&mut self, py: Python<'py>, n: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let n = usize::try_from(unsigned("n", n, "the number of levels")?)
+            .map_err(|_| PyValueError::new_err("n: too many levels for this machine"))?;
         let v: Vec<f64> = (0..n).map(|_| self.inner.next()).collect();
-        PyArray1::from_vec(py, v)
+        Ok(PyArray1::from_vec(py, v))
+    }
+
+    /// A copy that continues the same sequence.
+    fn copy(&self) -> Self {
+        self.clone()
+    }
+
+    /// The register and the amplitude as bytes, for pickle and copy.deepcopy.
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        let mut words = Vec::new();
+        self.inner.save(&mut |w| words.push(w));
+        words_to_bytes(py, &words)
+    }
+
+    /// Restores a state from __getstate__; a bad one is refused with nothing changed.
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let words = bytes_to_words(state)?;
+        let mut r = Reader::new(&words);
+        let inner = CoreRbs::restore(&mut r).map_err(err)?;
+        r.finish().map_err(err)?;
+        self.inner = inner;
+        Ok(())
     }
 }
 
@@ -708,8 +916,8 @@ impl Tracker {
 
     /// One sample: u_prev = u(t−1), the actuation applied (V), x = x(t), the
     /// measurement (V). Returns x_ref(t) (V). Refused input changes nothing.
-    fn step(&mut self, u_prev: f64, x: f64) -> PyResult<f64> {
-        let o = self.inner.step(u_prev, x).map_err(err)?;
+    fn step(&mut self, u_prev: &Bound<'_, PyAny>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let o = self.inner.step(real("u_prev", u_prev)?, real("x", x)?).map_err(err)?;
         let e = self.inner.estimator().rpe().last_error();
         self.err2 = if o.status.readout.is_some() {
             (0.0, 0)

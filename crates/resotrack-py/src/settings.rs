@@ -92,6 +92,31 @@ impl RpeKnobs<'_> {
             max_step: off_or(self.max_step),
         };
         cfg.validate().map_err(err)?;
+        // The knobs of an option that is off are checked too (drift_f=-1 with
+        // method='forgetting' is a mistake even though nothing reads it): the same
+        // configuration with every option on must validate.
+        let shadow = |gain| RpeConfig {
+            gain,
+            guard: Guard::Project { rho: self.rho },
+            clip: Some(Clip {
+                gate: 1.0,
+                scale_time: self.scale_time,
+                sigma0: self.sigma0,
+            }),
+            ..cfg
+        };
+        shadow(Gain::Forgetting {
+            lambda: self.forgetting_factor,
+        })
+        .validate()
+        .map_err(err)?;
+        shadow(Gain::Kalman {
+            r: self.noise_variance,
+            q_b: self.drift_b,
+            q_f: self.drift_f,
+        })
+        .validate()
+        .map_err(err)?;
         Ok(cfg)
     }
 }

@@ -1,0 +1,124 @@
+//! Snapshots: an object's whole state as a sequence of 64-bit words, from which
+//! [`Reader`] rebuilds an object that continues bit for bit (the Python layer
+//! pickles them). A snapshot starts with a tag naming its type and layout; a
+//! snapshot of another type or layout, or one cut short, is refused with
+//! [`Error::OutOfRange`] naming `state`, and every restored configuration is
+//! validated as a new one would be.
+//!
+//! Writing goes to any `FnMut(u64)` (no allocation, so the core stays `no_std`).
+
+use crate::error::Error;
+
+/// The error of a snapshot that cannot be read.
+pub const BAD_SNAPSHOT: Error = Error::OutOfRange {
+    field: "state",
+    expected: "a snapshot of this object's type and layout (from the same resotrack version)",
+};
+
+/// Reads the words of a snapshot in order.
+#[derive(Debug)]
+pub struct Reader<'a> {
+    words: &'a [u64],
+    pos: usize,
+}
+
+impl<'a> Reader<'a> {
+    /// A reader at the first word of `words`.
+    pub fn new(words: &'a [u64]) -> Self {
+        Self { words, pos: 0 }
+    }
+    /// The next word.
+    pub fn word(&mut self) -> Result<u64, Error> {
+        let w = *self.words.get(self.pos).ok_or(BAD_SNAPSHOT)?;
+        self.pos += 1;
+        Ok(w)
+    }
+    /// The next word as an f64 (its bits).
+    pub fn f64(&mut self) -> Result<f64, Error> {
+        Ok(f64::from_bits(self.word()?))
+    }
+    /// The next word as a bool (0 or 1).
+    pub fn bool(&mut self) -> Result<bool, Error> {
+        match self.word()? {
+            0 => Ok(false),
+            1 => Ok(true),
+            _ => Err(BAD_SNAPSHOT),
+        }
+    }
+    /// An optional f64: a presence word, then the value (0 if absent).
+    pub fn opt_f64(&mut self) -> Result<Option<f64>, Error> {
+        let some = self.bool()?;
+        let v = self.f64()?;
+        Ok(some.then_some(v))
+    }
+    /// `N` f64 words.
+    pub fn f64s<const N: usize>(&mut self) -> Result<[f64; N], Error> {
+        let mut out = [0.0; N];
+        for v in out.iter_mut() {
+            *v = self.f64()?;
+        }
+        Ok(out)
+    }
+    /// Refuses a tag other than `tag` (a snapshot of another type or layout).
+    pub fn expect(&mut self, tag: u64) -> Result<(), Error> {
+        if self.word()? == tag {
+            Ok(())
+        } else {
+            Err(BAD_SNAPSHOT)
+        }
+    }
+    /// Refuses words left over after the object.
+    pub fn finish(&self) -> Result<(), Error> {
+        if self.pos == self.words.len() {
+            Ok(())
+        } else {
+            Err(BAD_SNAPSHOT)
+        }
+    }
+}
+
+/// Writes an f64 (its bits).
+#[inline]
+pub fn put_f64(out: &mut impl FnMut(u64), v: f64) {
+    out(v.to_bits())
+}
+
+/// Writes f64 words.
+pub fn put_f64s<'a>(out: &mut impl FnMut(u64), vs: impl IntoIterator<Item = &'a f64>) {
+    for v in vs {
+        out(v.to_bits())
+    }
+}
+
+/// Writes an optional f64 as [`Reader::opt_f64`] reads it.
+pub fn put_opt_f64(out: &mut impl FnMut(u64), v: Option<f64>) {
+    out(v.is_some() as u64);
+    out(v.unwrap_or(0.0).to_bits());
+}
+
+/// A tag of eight ASCII bytes (type and layout version), e.g. `tag(b"RPE6 v1 ")`.
+pub const fn tag(name: &[u8; 8]) -> u64 {
+    u64::from_le_bytes(*name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_or_long_or_foreign_snapshots_are_refused() {
+        let words = [tag(b"ABCDEFGH"), 2, 1.5f64.to_bits()];
+        let mut r = Reader::new(&words);
+        assert_eq!(r.expect(tag(b"XXXXXXXX")), Err(BAD_SNAPSHOT));
+        let mut r = Reader::new(&words);
+        r.expect(tag(b"ABCDEFGH")).unwrap();
+        assert_eq!(r.bool(), Err(BAD_SNAPSHOT));
+        let mut r = Reader::new(&words[..2]);
+        r.word().unwrap();
+        r.word().unwrap();
+        assert_eq!(r.f64(), Err(BAD_SNAPSHOT));
+        let mut r = Reader::new(&words);
+        r.word().unwrap();
+        assert_eq!(r.finish(), Err(BAD_SNAPSHOT));
+    }
+}
