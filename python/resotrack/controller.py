@@ -184,6 +184,12 @@ class Controller(_core.Controller):
         """Sampling time in s."""
         return self._dt
 
+    def copy(self) -> "Controller":
+        """A copy with the same coefficients, state and dt."""
+        import copy
+
+        return copy.copy(self)
+
     def __getnewargs_ex__(self):
         # pickle and copy.deepcopy: made as an order-0 controller with this dt, then
         # the core's __setstate__ restores the coefficients and the state bit for bit.
