@@ -354,8 +354,16 @@ def plot_fig2(path, controller=None):
         K = controller
     else:
         K = as_controller(*controller)
-    w = np.unique(np.r_[np.logspace(1, math.log10(math.pi / TS), 2000), np.linspace(72000, 73600, 1500)])
-    wz = np.linspace(72600.0, 72980.0, 3001)
+    # The resonance is 2 xi omega_r ~ 0.9 rad/s wide (half power): sampled every 2 mrad/s
+    # within +-2 rad/s of each plant drawn and geometrically coarser away from it, so the
+    # peak drawn is the true one, not a sample beside it.
+    away = np.geomspace(2.0, 2000.0, 400)
+    near = lambda wr: wr + np.r_[np.linspace(-2.0, 2.0, 2001), away, -away]  # noqa: E731
+    dense = np.concatenate([near(wr) for wr in (OMEGA_R_NOMINAL, *OMEGA_R_INTERVAL)])
+    w = np.unique(np.r_[np.logspace(1, math.log10(math.pi / TS), 2000), np.linspace(72000, 73600, 1500), dense])
+    w = w[(w > 0) & (w < math.pi / TS)]
+    wz = np.unique(np.r_[np.linspace(72600.0, 72980.0, 3001), dense])
+    wz = wz[(wz >= 72600.0) & (wz <= 72980.0)]
     db = lambda h: 20.0 * np.log10(np.abs(h))  # noqa: E731
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     ax1.semilogx(w, db(plant_response(OMEGA_R_NOMINAL, w)), "b", label=r"$\hat G_x$")
@@ -370,8 +378,14 @@ def plot_fig2(path, controller=None):
     ax2.plot(wz, db(plant_response(OMEGA_R_NOMINAL, wz)), "b", label=r"$\hat G_x$")
     ax2.plot(wz, db(K.frequency_response(wz)), "r", label=r"$K_x$")
     ax2.set_xlabel(r"$\omega$ (rad/s)")
+    ax2.set_ylabel("magnitude (dB)")
+    ax2.ticklabel_format(axis="x", style="plain", useOffset=False)
+    ax2.legend(fontsize=8, loc="center left")
     ax2.grid(True, alpha=0.3)
-    ax2.set_title("resonance interval (dotted: plants at its ends)", fontsize=9)
+    ax1.set_title("10 rad/s to Nyquist", fontsize=9)
+    ax2.set_title(f"zoom: interval {OMEGA_R_INTERVAL[0]:.0f}-{OMEGA_R_INTERVAL[1]:.0f} rad/s (shaded), "
+                  "dotted: plants at its ends", fontsize=9)
+    fig.suptitle(r"Fig. 2: the plant $|\hat G_x(e^{j\omega T_s})|$ and the controller $|K_x(e^{j\omega T_s})|$")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
