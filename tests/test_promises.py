@@ -3,6 +3,7 @@ naming the field, exit 2, state unchanged, strict JSON), one table row per case,
 in the style of test_bad_input.py."""
 
 import copy
+import dataclasses
 import json
 import pickle
 import subprocess
@@ -408,3 +409,76 @@ def test_a_bad_state_is_refused_and_changes_nothing(warm, bad):
 def test_a_fault_after_the_run_is_refused_by_the_api_too():
     with pytest.raises(ValueError, match="faults: dropout starts at 100 s"):
         SimConfig(profile=constant(30.0, 5.0), faults=(Fault("dropout", 100.0, 2.0),))
+
+
+# -------------------------------------------------------------------- figures
+
+
+@pytest.fixture
+def drawn(monkeypatch):
+    """The figures the project draws, kept (not closed) as they are saved."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    figs = []
+    real = Figure.savefig
+
+    def keep(self, *a, **k):
+        figs.append(self)
+        self.canvas.draw()  # resolves tick labels and offset texts
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(plt, "close", lambda *a, **k: None)
+    return figs
+
+
+def _no_offset_text(ax):
+    return ax.yaxis.get_offset_text().get_text() == "" and ax.xaxis.get_offset_text().get_text() == ""
+
+
+def test_omega_panels_are_clipped_to_the_band_in_rad_s_with_faults_shaded(drawn, tmp_path):
+    from resotrack.figures import BAND, plot_omega, plot_runs
+
+    cfg = scenarios.make_config("nominal", duration_s=1.0, tracker="paper", faults=(Fault("dropout", 0.4, 0.2),))
+    res = simulate(cfg, progress=False)
+    res.omega_hat[10:15] = 2e5  # read-out spikes far outside the band
+    plot_omega(res, tmp_path / "o.png", title="paper")
+    plot_runs({"oracle": simulate(dataclasses.replace(cfg, mode="oracle"), progress=False), "paper": res},
+              tmp_path / "r.png")
+    fo, fr = drawn
+    top = fo.axes[0]
+    lo, hi = top.get_ylim()
+    assert BAND[0] - 30 < lo < BAND[0] and BAND[1] < hi < BAND[1] + 30
+    assert "rad/s" in top.get_ylabel() and "72788.73" in top.get_ylabel()
+    assert any("above the band: 5 blocks (clipped)" in t.get_text() for t in top.get_legend().get_texts())
+    assert all(_no_offset_text(a) for a in fo.axes + fr.axes)
+    assert any("fault window" in t.get_text() for t in top.get_legend().get_texts())
+    spans = [p for p in top.patches if p.get_facecolor()[:3] == pytest.approx((0.85, 0.85, 0.85))]
+    assert spans, "the fault window is shaded"
+    # the default tracker is never hidden: the oracle is drawn first, underneath
+    labels = [ln.get_label() for ln in fr.axes[0].get_lines()]
+    assert labels[0] == "oracle"
+    assert "omega_ref - omega_r" in fr.axes[3].get_ylabel()
+
+
+def test_fig2_resolves_the_resonance_peak_and_labels_both_panels(drawn, tmp_path):
+    from resotrack.design import plot_fig2
+    from resotrack.plant import OMEGA_R_NOMINAL
+    from resotrack.verification import plant_response
+
+    plot_fig2(tmp_path / "fig2.png")
+    (fig,) = drawn
+    left, right = fig.axes
+    assert left.get_ylabel() and right.get_ylabel() and fig._suptitle is not None
+    assert _no_offset_text(right)
+    w = OMEGA_R_NOMINAL + np.linspace(-1, 1, 20001)
+    true_peak = float(np.max(20 * np.log10(np.abs(plant_response(OMEGA_R_NOMINAL, w)))))
+    assert true_peak > 8.0  # the paper's ~9 dB
+    for ax in (left, right):
+        g = next(ln for ln in ax.get_lines() if ln.get_label() == r"$\hat G_x$")
+        assert max(g.get_ydata()) == pytest.approx(true_peak, abs=0.05)
