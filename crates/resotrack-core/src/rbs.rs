@@ -68,7 +68,10 @@ impl Rbs {
         if !(amplitude.is_finite() && amplitude >= 0.0) {
             return Err(BAD_SNAPSHOT);
         }
-        Ok(Self { state: state as u32, amplitude })
+        Ok(Self {
+            state: state as u32,
+            amplitude,
+        })
     }
 }
 

@@ -702,7 +702,17 @@ impl<const N: usize> RpeOe<N> {
     pub fn save(&self, out: &mut impl FnMut(u64)) {
         use crate::snapshot::{put_f64, put_f64s};
         // Every field named, so a field added later cannot be forgotten here.
-        let Self { cfg, theta0, theta, p, hist, terms: _, last_error, sigma2, counts } = self;
+        let Self {
+            cfg,
+            theta0,
+            theta,
+            p,
+            hist,
+            terms: _,
+            last_error,
+            sigma2,
+            counts,
+        } = self;
         out(Self::TAG);
         save_config(cfg, out);
         put_f64s(out, theta0.iter());
@@ -714,7 +724,13 @@ impl<const N: usize> RpeOe<N> {
         }
         put_f64(out, *last_error);
         put_f64(out, *sigma2);
-        let Counts { held, clipped, unstable, degenerate, refused } = *counts;
+        let Counts {
+            held,
+            clipped,
+            unstable,
+            degenerate,
+            refused,
+        } = *counts;
         for c in [held, clipped, unstable, degenerate, refused] {
             out(c);
         }
@@ -733,7 +749,12 @@ impl<const N: usize> RpeOe<N> {
         for v in e.p.iter_mut() {
             *v = r.f64()?;
         }
-        e.hist = History { u: r.f64s()?, xhat: r.f64s()?, uf: r.f64s()?, xf: r.f64s()? };
+        e.hist = History {
+            u: r.f64s()?,
+            xhat: r.f64s()?,
+            uf: r.f64s()?,
+            xf: r.f64s()?,
+        };
         e.last_error = r.f64()?;
         e.sigma2 = r.f64()?;
         e.counts = Counts {
@@ -749,7 +770,15 @@ impl<const N: usize> RpeOe<N> {
 
 fn save_config(cfg: &RpeConfig, out: &mut impl FnMut(u64)) {
     use crate::snapshot::{put_f64, put_opt_f64};
-    let RpeConfig { gain, p0, max_trace, guard, regressor, clip, max_step } = *cfg;
+    let RpeConfig {
+        gain,
+        p0,
+        max_trace,
+        guard,
+        regressor,
+        clip,
+        max_step,
+    } = *cfg;
     match gain {
         Gain::Forgetting { lambda } => {
             out(0);
@@ -782,7 +811,11 @@ fn save_config(cfg: &RpeConfig, out: &mut impl FnMut(u64)) {
         Regressor::EquationError => 2,
     });
     out(clip.is_some() as u64);
-    let c = clip.unwrap_or(Clip { gate: 0.0, scale_time: 0.0, sigma0: 0.0 });
+    let c = clip.unwrap_or(Clip {
+        gate: 0.0,
+        scale_time: 0.0,
+        sigma0: 0.0,
+    });
     for v in [c.gate, c.scale_time, c.sigma0] {
         put_f64(out, v);
     }
@@ -795,7 +828,11 @@ fn load_config(r: &mut crate::snapshot::Reader<'_>) -> Result<RpeConfig, Error> 
     let [g0, g1, g2] = r.f64s()?;
     let gain = match gain_tag {
         0 => Gain::Forgetting { lambda: g0 },
-        1 => Gain::Kalman { r: g0, q_b: g1, q_f: g2 },
+        1 => Gain::Kalman {
+            r: g0,
+            q_b: g1,
+            q_f: g2,
+        },
         _ => return Err(BAD_SNAPSHOT),
     };
     let p0 = r.f64()?;
@@ -815,9 +852,21 @@ fn load_config(r: &mut crate::snapshot::Reader<'_>) -> Result<RpeConfig, Error> 
     };
     let has_clip = r.bool()?;
     let [gate, scale_time, sigma0] = r.f64s()?;
-    let clip = has_clip.then_some(Clip { gate, scale_time, sigma0 });
+    let clip = has_clip.then_some(Clip {
+        gate,
+        scale_time,
+        sigma0,
+    });
     let max_step = r.opt_f64()?;
-    let cfg = RpeConfig { gain, p0, max_trace, guard, regressor, clip, max_step };
+    let cfg = RpeConfig {
+        gain,
+        p0,
+        max_trace,
+        guard,
+        regressor,
+        clip,
+        max_step,
+    };
     cfg.validate()?;
     Ok(cfg)
 }
