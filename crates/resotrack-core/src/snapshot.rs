@@ -104,6 +104,99 @@ pub const fn tag(name: &[u8; 8]) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::Controller;
+    use crate::estimator::Estimator;
+    use crate::prefilter::butter_bandpass;
+    use crate::rbs::Rbs;
+    use crate::rpe::{Clip, Gain, Guard, Regressor, RpeConfig};
+
+    const THETA0: [f64; 6] = [
+        -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
+    ];
+
+    fn words(save: impl FnOnce(&mut dyn FnMut(u64))) -> [u64; 256] {
+        let mut out = [0u64; 256];
+        let mut n = 0;
+        save(&mut |w| {
+            out[n] = w;
+            n += 1;
+        });
+        out[255] = n as u64;
+        out
+    }
+
+    #[test]
+    fn restored_objects_continue_bit_for_bit() {
+        let cfg = RpeConfig {
+            gain: Gain::Kalman {
+                r: 1.0,
+                q_b: 1e-12,
+                q_f: 1e-9,
+            },
+            p0: 100.0,
+            max_trace: Some(1e4),
+            guard: Guard::Project { rho: 0.9999 },
+            regressor: Regressor::EquationError,
+            clip: Some(Clip {
+                gate: 3.0,
+                scale_time: 100.0,
+                sigma0: 1e-3,
+            }),
+            max_step: Some(0.01),
+        };
+        let pf = butter_bandpass(72000.0, 73600.0, crate::TS).unwrap();
+        let mut e = Estimator::<6>::new(THETA0, cfg, Some(pf)).unwrap();
+        let mut k = Controller::<4>::from_tf(&[0.1, 0.2, 0.0], &[1.0, -0.5, 0.1]).unwrap();
+        let mut rbs = Rbs::new(0.02, 7);
+        for t in 0..500 {
+            let u = rbs.next();
+            let x = k.step(0.01 * (t as f64 * 0.3).sin()).unwrap();
+            let _ = e.step(u, x, t % 7 != 0);
+        }
+        let we = words(|out| e.save(&mut |w| out(w)));
+        let wk = words(|out| k.save(&mut |w| out(w)));
+        let wr = words(|out| rbs.save(&mut |w| out(w)));
+        let (ne, nk, nr) = (we[255] as usize, wk[255] as usize, wr[255] as usize);
+        let mut r = Reader::new(&we[..ne]);
+        let mut e2 = Estimator::<6>::restore(&mut r).unwrap();
+        r.finish().unwrap();
+        let mut r = Reader::new(&wk[..nk]);
+        let mut k2 = Controller::<4>::restore(&mut r).unwrap();
+        let mut r = Reader::new(&wr[..nr]);
+        let mut rbs2 = Rbs::restore(&mut r).unwrap();
+        assert_eq!(e2, e);
+        assert_eq!(k2, k);
+        assert_eq!(rbs2, rbs);
+        for t in 0..500 {
+            let u = rbs.next();
+            assert_eq!(u.to_bits(), rbs2.next().to_bits());
+            let x = k.step(0.01 * (t as f64 * 0.7).cos()).unwrap();
+            assert_eq!(
+                x.to_bits(),
+                k2.step(0.01 * (t as f64 * 0.7).cos()).unwrap().to_bits()
+            );
+            let a = e.step(u, x, true).map(f64::to_bits);
+            assert_eq!(a, e2.step(u, x, true).map(f64::to_bits));
+        }
+        assert_eq!(e2, e);
+        // another type's snapshot, a cut one, a controller of another size: refused
+        assert_eq!(
+            Estimator::<6>::restore(&mut Reader::new(&wk[..nk])),
+            Err(BAD_SNAPSHOT)
+        );
+        assert_eq!(
+            Estimator::<6>::restore(&mut Reader::new(&we[..ne - 1])),
+            Err(BAD_SNAPSHOT)
+        );
+        assert_eq!(
+            Estimator::<5>::restore(&mut Reader::new(&we[..ne])),
+            Err(BAD_SNAPSHOT)
+        );
+        assert_eq!(
+            Controller::<8>::restore(&mut Reader::new(&wk[..nk])),
+            Err(BAD_SNAPSHOT)
+        );
+    }
 
     #[test]
     fn short_or_long_or_foreign_snapshots_are_refused() {
