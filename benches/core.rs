@@ -137,6 +137,8 @@ fn bench_closed_loop(c: &mut Criterion) {
         ("paper", closed_loop(RefMode::Adaptive, &presets::PAPER)),
         ("robust", closed_loop(RefMode::Adaptive, &presets::ROBUST)),
         ("robust_oe", closed_loop(RefMode::Adaptive, &presets::ROBUST_OE)),
+        ("pll", closed_loop(RefMode::Adaptive, &presets::PLL)),
+        ("hybrid", closed_loop(RefMode::Adaptive, &presets::HYBRID)),
     ];
     for (name, mut lp) in cases {
         g.bench_function(name, |b| {
