@@ -265,7 +265,7 @@ def model_resonance(theta, ts):
 
 def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, ramp, readout_period,
                      kp, ki, omega_min, omega_max, rate_limit, threshold=None, holdoff=0, max_hold=None,
-                     acquisition=None):
+                     acquisition=None, min_gain_share=1e-3):
     """The phase-locked tracker (lock='phase') on a recording, sample by sample.
 
     Step t takes u[t-1] (0 before the first) and x[t]. The reference of eq. (9)
@@ -276,7 +276,8 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
     U = sum u(t-1) e^{-j phi(t-1)}; e = wrap(arg G - phase_r); the integral
     I = clip(I + ki sigma e, +-max_step); the proposal omega + kp sigma e + I is
     used inside [omega_min, omega_max] at most max_step = rate_limit * period * ts
-    away. A read-out is held when more than a tenth of its samples were held.
+    away. A read-out is held when more than a tenth of its samples were held, and
+    refused when |G| is below ``min_gain_share`` of the model's at resonance.
 
     ``acquisition`` = dict(rate, amplitude, enter, leave, blocks): the loop starts
     acquiring; it toggles after ``blocks`` read-outs in a row with |e| > enter
@@ -288,7 +289,11 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
     amplitude * ramp(p) * sin(phi).
     Returns dict(x_ref, omega): per sample, and the frequency x_ref was made at.
     """
-    _, sigma, phase_r = model_resonance(theta0, ts)
+    w_r, sigma, phase_r = model_resonance(theta0, ts)
+    theta0 = np.asarray(theta0, dtype=float)
+    zi = np.exp(-1j * w_r * ts)
+    gain_r = abs((theta0[0] * zi + theta0[1] * zi**2 + theta0[2] * zi**3)
+                 / (1 + theta0[3] * zi + theta0[4] * zi**2 + theta0[5] * zi**3))
     max_step = rate_limit * readout_period * ts
     shape = (lambda s: s) if ramp == "linear" else (lambda s: 0.5 * (1 - np.cos(np.pi * s)))
     acquiring, streak, level, progress = acquisition is not None, 0, 1.0, 0.0
@@ -339,7 +344,7 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
             g = X / U if U != 0 else None
             X = U = 0j
             recent, held_at_read = held_total - held_at_read, held_total
-            if 10 * recent > readout_period or g is None:
+            if 10 * recent > readout_period or g is None or abs(g) < min_gain_share * gain_r:
                 continue
             e = (np.angle(g) - phase_r + np.pi) % (2 * np.pi) - np.pi
             step = max_step

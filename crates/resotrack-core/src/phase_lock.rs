@@ -19,6 +19,11 @@ use crate::error::{finite, Error};
 use crate::pole::resonance_frequency;
 use nalgebra::Complex;
 
+/// A reading whose |G| is below this share of the model's |G| at resonance is not a
+/// measurement of the mode and is refused: 40 rad/s (93 half-widths) from resonance
+/// |G| is a hundredth of it, a frozen sensor's about 1e-4 (measured), a dead one's 0.
+pub const MIN_GAIN_SHARE: f64 = 1e-3;
+
 /// The phase loop's coefficients (dimensionless, per read-out).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PhaseLoop {
@@ -359,9 +364,14 @@ impl PhaseLock {
     /// limit per read-out) while locked, the acquisition's `acquire_step` while
     /// acquiring. The integral is bounded by `max_step`, so it does not wind up
     /// while the reference is rate-limited, and is cleared while acquiring.
+    /// A reading below [`MIN_GAIN_SHARE`] of the model's gain is refused (None) and
+    /// changes nothing.
     #[inline]
-    pub fn update(&mut self, g: Complex<f64>, omega: f64, max_step: f64, acquire_step: f64) -> (f64, f64, f64) {
-        let Resonance { sigma, phase, .. } = self.resonance;
+    pub fn update(&mut self, g: Complex<f64>, omega: f64, max_step: f64, acquire_step: f64) -> Option<(f64, f64, f64)> {
+        let Resonance { sigma, phase, gain, .. } = self.resonance;
+        if !(g.norm_sqr() >= (MIN_GAIN_SHARE * gain) * (MIN_GAIN_SHARE * gain)) {
+            return None;
+        }
         let (w_hat, e) = PhaseDetector::resonance(g, omega, sigma, phase);
         self.error = e;
         self.gain = libm::sqrt(g.norm_sqr());
@@ -374,11 +384,11 @@ impl PhaseLock {
             }
             if self.acquiring {
                 self.integral = 0.0;
-                return (w_hat, w_hat, acquire_step);
+                return Some((w_hat, w_hat, acquire_step));
             }
         }
         self.integral = (self.integral + self.cfg.ki * sigma * e).clamp(-max_step, max_step);
-        (omega + self.cfg.kp * sigma * e + self.integral, w_hat, max_step)
+        Some((omega + self.cfg.kp * sigma * e + self.integral, w_hat, max_step))
     }
 }
 
@@ -439,7 +449,7 @@ mod tests {
         let mut pl = PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.01 }, Target::Nominal, r, None).unwrap();
         for dw in [-0.5, 0.5] {
             let w = r.omega + dw;
-            let (next, w_hat, _) = pl.update(frequency_response(&th, w, TS), w, 0.01, 1.0);
+            let (next, w_hat, _) = pl.update(frequency_response(&th, w, TS), w, 0.01, 1.0).unwrap();
             assert!((next - w) * dw < 0.0, "moves towards ω_r: {next} from {w}");
             assert!((w_hat - r.omega).abs() < 0.01, "{w_hat}");
         }
@@ -458,7 +468,7 @@ mod tests {
         assert!(pl.acquiring());
         // Near resonance for three read-outs: locked, the normal step.
         for i in 0..3 {
-            let (_, _, step) = pl.update(frequency_response(&th, r.omega + 0.01, TS), r.omega + 0.01, 0.01, 0.5);
+            let (_, _, step) = pl.update(frequency_response(&th, r.omega + 0.01, TS), r.omega + 0.01, 0.01, 0.5).unwrap();
             assert_eq!(step, if i < 2 { 0.5 } else { 0.01 });
         }
         assert!(!pl.acquiring());
@@ -468,8 +478,13 @@ mod tests {
             pl.update(frequency_response(&th, w, TS), w, 0.01, 0.5);
         }
         assert!(pl.acquiring());
-        let (next, _, step) = pl.update(frequency_response(&th, w, TS), w, 0.01, 0.5);
+        let (next, _, step) = pl.update(frequency_response(&th, w, TS), w, 0.01, 0.5).unwrap();
         assert!(next > w + 1.0 && step == 0.5, "{next}");
+        // A reading with a thousandth of the model's gain (a frozen sensor) is refused.
+        let before = pl;
+        let g = frequency_response(&th, w, TS) * 1e-4;
+        assert!(pl.update(g, w, 0.01, 0.5).is_none());
+        assert_eq!(pl, before);
         assert!(Acquisition { leave: 1.3, ..a }.validate().is_err());
         assert!(Acquisition { amplitude: 0.0, ..a }.validate().is_err());
     }

@@ -586,7 +586,7 @@ impl Tracker {
             pl.retarget(&theta, ts, readout.config().interval);
         }
         let (omega, max_step) = (readout.omega_ref(), readout.max_step());
-        readout.offer(g.map(|g| pl.update(g, omega, max_step, acquire_step)))
+        readout.offer(g.and_then(|g| pl.update(g, omega, max_step, acquire_step)))
     }
 
     /// One sample; a refused sample returns None and changes nothing (the reference
