@@ -285,7 +285,8 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
     Newton step omega + sigma tan(clip(e, +-1.4)) at most rate * period * ts away
     and the integral is 0. The reference's ramp is then the tracker's: its
     progress p moves by 1/ramp_samples per sample towards 1 when locked and
-    towards the acquisition amplitude's progress when acquiring; x_ref is
+    towards the acquisition amplitude's progress when acquiring or when no
+    reading was used for ``quiet_s``; x_ref is
     amplitude * ramp(p) * sin(phi).
     Returns dict(x_ref, omega): per sample, and the frequency x_ref was made at.
     """
@@ -296,7 +297,7 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
                  / (1 + theta0[3] * zi + theta0[4] * zi**2 + theta0[5] * zi**3))
     max_step = rate_limit * readout_period * ts
     shape = (lambda s: s) if ramp == "linear" else (lambda s: 0.5 * (1 - np.cos(np.pi * s)))
-    acquiring, streak, level, progress = acquisition is not None, 0, 1.0, 0.0
+    acquiring, streak, level, progress, last_used = acquisition is not None, 0, 1.0, 0.0, 0
     if acquisition is not None:
         level = 0.0
         a = acquisition["amplitude"]
@@ -335,7 +336,8 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
             held_total += 1
         carrier_prev = carrier
         if acquisition is not None:
-            target = hold if acquiring else 1.0
+            quiet = (t + 1) - last_used > round(acquisition["quiet_s"] / ts)
+            target = hold if acquiring or quiet else 1.0
             if progress != target:
                 step = 1.0 / max(ramp_samples, 1)
                 progress = min(progress + step, target) if progress < target else max(progress - step, target)
@@ -362,4 +364,5 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
                 w = omega + kp * sigma * e + integral
             if omega_min <= w <= omega_max:
                 omega += float(np.clip(w - omega, -step, step))
+                last_used = t + 1
     return out

@@ -16,13 +16,15 @@ pub const PAPER_RBS: Excitation = Excitation::Rbs { amplitude: 0.02 };
 pub const PHASE_LOOP: PhaseLoop = PhaseLoop { kp: 0.1, ki: 0.002 };
 /// The phase loop's acquisition: 20 rad/s per s at a tenth of the reference's
 /// amplitude, entered after 5 read-outs (50 ms) beyond 1.2 rad of phase error
-/// (about 1.1 rad/s from resonance), left after 5 within 0.5 rad (0.24 rad/s).
+/// (about 1.1 rad/s from resonance), left after 5 within 0.5 rad (0.24 rad/s);
+/// after 2 s without a used reading (a failed sensor) the amplitude is held down too.
 pub const ACQUISITION: Acquisition = Acquisition {
     rate: 20.0,
     amplitude: 0.1,
     enter: 1.2,
     leave: 0.5,
     blocks: 5,
+    quiet_s: 2.0,
 };
 
 /// Pass band of the robust trackers' prefilter L(q), rad/s.

@@ -132,6 +132,8 @@ pub struct AcquisitionConfig {
     pub level_step: f64,
     /// See `level_step`.
     pub hold_progress: f64,
+    /// Samples without a used reading after which the level is held down.
+    pub quiet: u64,
 }
 
 /// Samples in `s` seconds at `ts` (> 0), rounded to the nearest: the one conversion
@@ -273,6 +275,7 @@ impl TrackerConfig {
                     step: a.rate * period as f64 * ts,
                     level_step: 1.0 / reference.ramp_samples.max(1) as f64,
                     hold_progress: reference.ramp.progress_at(a.amplitude),
+                    quiet: samples("acquisition_quiet_s", a.quiet_s, ts)?,
                 })
             }
         };
@@ -367,6 +370,8 @@ pub struct Tracker {
     /// is not used). Without, the level is 1.
     level: f64,
     level_progress: f64,
+    /// The sample of the last used reading (phase lock).
+    last_used: u64,
     t: u64,
 }
 
@@ -394,6 +399,7 @@ impl Tracker {
             },
             level: if cfg.acquisition.is_some() { 0.0 } else { 1.0 },
             level_progress: 0.0,
+            last_used: 0,
             t: 0,
             cfg,
         })
@@ -529,8 +535,9 @@ impl Tracker {
             // The ramp goes on towards 1 once locked; while acquiring, towards the
             // acquisition's amplitude (from either side), at the ramp's pace.
             let acquiring = self.phase_lock.as_ref().is_some_and(|p| p.acquiring());
+            let quiet = self.t - self.last_used > a.quiet;
             let p = self.level_progress;
-            let target = if acquiring { a.hold_progress } else { 1.0 };
+            let target = if acquiring || quiet { a.hold_progress } else { 1.0 };
             if p != target {
                 let p = if p < target {
                     (p + a.level_step).min(target)
@@ -551,6 +558,9 @@ impl Tracker {
                     let ev = Self::read_phase(&mut self.readout, &self.estimator, &self.detector, pl, g, self.cfg.ts, acquire_step);
                     let (phase, omega) = (self.reference.phase(), self.readout.omega_ref());
                     self.detector.sync(phase, omega, self.cfg.ts);
+                    if let ReadoutEvent::Used(_) = ev {
+                        self.last_used = self.t;
+                    }
                     ev
                 });
                 if let Some(theta) = reset {

@@ -1375,6 +1375,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     acq.set_item("enter", a.enter)?;
     acq.set_item("leave", a.leave)?;
     acq.set_item("blocks", a.blocks)?;
+    acq.set_item("quiet_s", a.quiet_s)?;
     lim.set_item("acquisition", acq)?;
     m.add("PRESET_CONSTANTS", lim)?;
     Ok(())
