@@ -109,3 +109,50 @@ def test_covariance_stays_spd_and_bounded_over_millions_of_samples(tracker, thet
     if tracker == "robust":
         # The random walk adds q to the diagonal; the data keep it from growing without bound.
         assert traces[-1] < 10 * max(traces[0], kw["initial_covariance"] * 6)
+
+
+@pytest.mark.parametrize("keep_states", [False, True])
+def test_reset_kinds_match_oracle(keep_states):
+    """A reset mid-run (the paper's full one, and P alone with the filter states kept)
+    leaves the core and the NumPy oracle on the same trajectory."""
+    rng = np.random.default_rng(12)
+    b, f = random_stable_system(rng)
+    n = 3000
+    u = np.sign(rng.standard_normal(n)) + 0.4 * np.sin(0.7 * np.arange(n))
+    x = signal.lfilter(np.r_[0, b], np.r_[1, f], u) + 0.05 * rng.standard_normal(n)
+    theta0 = np.r_[b * 0.8, f]
+    rust, orc = resotrack.RpeOe(theta0), OracleRpeOe(theta0)
+    a_r, a_o = rust.run(u[:1500], x[:1500]), orc.run(u[:1500], x[:1500])
+    rust.reset(keep_states=keep_states)
+    orc.reset(keep_states=keep_states)
+    np.testing.assert_array_equal(rust.covariance, orc.P)
+    # the step after the reset: the full reset predicts from zeroed states, P alone
+    # goes on predicting the signal
+    xr, xo = rust.step(u[1499], x[1500]), orc.step(u[1499], x[1500])
+    assert xr == pytest.approx(xo, rel=1e-9, abs=1e-12)
+    if keep_states:
+        assert abs(xo - x[1500]) < 0.5 * np.abs(x).max()
+    else:
+        assert xo == pytest.approx(a_o[-1, 0] * u[1499], rel=1e-12)   # x_hat = b1 u(t-1), states zero
+    th_r, th_o = [], []
+    for t in range(1501, n):
+        rust.step(u[t - 1], x[t])
+        orc.step(u[t - 1], x[t])
+        th_r.append(np.array(rust.theta))
+        th_o.append(orc.theta.copy())
+    th_r, th_o = np.array(th_r), np.array(th_o)
+    np.testing.assert_allclose(th_r, th_o, rtol=1e-8, atol=1e-8 * np.abs(th_o).max())
+    np.testing.assert_allclose(a_r, a_o, rtol=1e-9, atol=1e-9 * np.abs(a_o).max())
+
+
+def test_reset_kind_is_a_tracker_setting():
+    from resotrack.simulation import TrackerSettings
+
+    assert TrackerSettings.preset("paper").reset_kind == "all"
+    assert TrackerSettings(reset_kind="covariance").build() is not None
+    with pytest.raises(ValueError, match="reset_keep_theta"):
+        TrackerSettings(reset_kind="covariance", reset_keep_theta=False)
+    with pytest.raises(ValueError, match="reset_kind"):
+        TrackerSettings(reset_kind="p")
+    with pytest.raises(ValueError, match="reset_keep_theta"):
+        resotrack.RpeOe(NOMINAL.theta()).reset(keep_theta=False, keep_states=True)

@@ -80,8 +80,14 @@ class OracleRpeOe:
         self.uf_hist = np.zeros(3)     # (u/F)(t-1), (u/F)(t-2), (u/F)(t-3)
         self.xf_hist = np.zeros(3)     # (xhat/F)(t-1), ...
 
-    def reset(self, keep_theta=True):
+    def reset(self, keep_theta=True, keep_states=False):
+        """P = p0 I and the filter states zeroed (theta kept or restored); keep_states=True:
+        P alone (theta and the histories kept)."""
         self.P = self.p0 * np.eye(self.n)
+        if keep_states:
+            if not keep_theta:
+                raise ValueError("reset_keep_theta: must be True with keep_states")
+            return
         self.reset_histories()
         if not keep_theta:
             self.theta = self.theta0.copy()

@@ -49,6 +49,10 @@ class TrackerSettings:
         Re-initialise the estimator every so many s (the paper: 30 s).
     reset_keep_theta : bool
         A re-initialisation keeps theta (True) or restores the nominal model.
+    reset_kind : {'all', 'covariance'}
+        What a re-initialisation resets: 'all' (the paper's reading: P = p0 I and the
+        predictor, gradient and regressor states zeroed) or 'covariance' (P alone;
+        theta and the filter states kept; needs reset_keep_theta=True).
     readout_period_s : float
         Read omega_hat from theta every so many s (the paper: 15 s: a staircase).
     omega_min, omega_max : float or None
@@ -109,6 +113,7 @@ class TrackerSettings:
     initial_covariance: float = _PAPER["initial_covariance"]
     reset_period_s: float | None = _PAPER["reset_period_s"]
     reset_keep_theta: bool = _PAPER["reset_keep_theta"]
+    reset_kind: str = _PAPER["reset_kind"]
     readout_period_s: float = _PAPER["readout_period_s"]
     omega_min: float | None = _PAPER["omega_min"]
     omega_max: float | None = _PAPER["omega_max"]

@@ -22,7 +22,8 @@ pub const HELD_SHARE_DENOMINATOR: u64 = 10;
 pub struct Reinit {
     /// Every so many samples (> 0). The paper: 30 s.
     pub period: u64,
-    /// What it does with θ̂ (the paper: keeps it).
+    /// What it does with θ̂ (the paper: keeps it, and zeroes P and the filter
+    /// states); [`ResetTheta::CovarianceOnly`] resets P alone.
     pub theta: ResetTheta,
 }
 

@@ -230,13 +230,18 @@ impl RpeConfig {
     }
 }
 
-/// What [`RpeOe::reset`] does with θ̂.
+/// What [`RpeOe::reset`] does with θ̂ (and, for [`ResetTheta::CovarianceOnly`],
+/// with the filter states).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ResetTheta {
-    /// Keep the current estimate θ̂(t).
+    /// Keep the current estimate θ̂(t); P = p0·I and the filter states zeroed.
     Keep,
-    /// Restore the initial estimate θ̂(0).
+    /// Restore the initial estimate θ̂(0); P = p0·I and the filter states zeroed.
     Initial,
+    /// Reset P = p0·I alone: θ̂(t), the predictor, gradient and regressor states of
+    /// (5) and ε(t) are kept, so x̂ goes on predicting the oscillation it was
+    /// predicting (not one of the paper's readings: its "re-initialise" zeroes x̂ and ψ).
+    CovarianceOnly,
 }
 
 /// One sample's prediction, regressor and filter values, computed by
@@ -405,9 +410,13 @@ impl<const N: usize> RpeOe<N> {
     }
 
     /// Re-initialises P = p0·I and the filter states of (5) (x̂ = 0, ψ = 0); θ̂ as
-    /// `theta` says. (A prefilter in front, a data path outside the recursion, keeps running.)
+    /// `theta` says; [`ResetTheta::CovarianceOnly`] resets P alone. (A prefilter in
+    /// front, a data path outside the recursion, keeps running.)
     pub fn reset(&mut self, theta: ResetTheta) {
         self.p = SMatrix::identity() * self.cfg.p0;
+        if theta == ResetTheta::CovarianceOnly {
+            return;
+        }
         self.hist = History::default();
         self.last_error = 0.0;
         if theta == ResetTheta::Initial {
@@ -723,6 +732,32 @@ mod tests {
         assert_eq!(e.step(f64::INFINITY, 0.0), Err(Error::NonFinite("u_prev")));
         assert_eq!(e.step(0.0, f64::NAN), Err(Error::NonFinite("x")));
         assert_eq!(e, before);
+    }
+
+    #[test]
+    fn covariance_only_reset_keeps_the_filter_states() {
+        let mut e = RpeOe::<6>::new(THETA0, RpeConfig::PAPER).unwrap();
+        for t in 0..2000 {
+            let u = 0.5 * libm::sin(1.1647 * t as f64);
+            e.step(u, 0.3 * libm::sin(1.1647 * (t as f64) - 0.4)).unwrap();
+        }
+        let before = e.clone();
+        let mut full = e.clone();
+        e.reset(ResetTheta::CovarianceOnly);
+        full.reset(ResetTheta::Keep);
+        // P alone: P = p0 I, θ̂, the histories and ε exactly as they were.
+        assert_eq!(*e.covariance(), SMatrix::<f64, 6, 6>::identity() * PAPER_P0);
+        assert_eq!(e.theta(), before.theta());
+        assert_eq!(e.hist, before.hist);
+        assert_eq!(e.last_error(), before.last_error());
+        assert_eq!(full.covariance(), e.covariance());
+        assert_eq!(full.hist, History::default());
+        // So the next prediction is the one the estimator would have made without
+        // the reset, while the full reset predicts x̂ = 0 from zeroed states.
+        let mut twin = before.clone();
+        let (u, x) = (0.2, 0.1);
+        assert_eq!(e.step(u, x).unwrap(), twin.step(u, x).unwrap());
+        assert_eq!(full.step(u, x).unwrap(), before.theta()[0] * u);
     }
 
     #[test]

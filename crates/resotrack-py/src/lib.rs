@@ -20,7 +20,7 @@ use resotrack_core::presets;
 use resotrack_core::rbs::Rbs as CoreRbs;
 use resotrack_core::readout::ReadoutEvent;
 use resotrack_core::reference::ReferenceConfig;
-use resotrack_core::rpe::{Gain, ResetTheta, PAPER_LAMBDA, PAPER_P0};
+use resotrack_core::rpe::{Gain, PAPER_LAMBDA, PAPER_P0};
 use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
 use settings::{err, RpeKnobs};
 use std::borrow::Cow;
@@ -332,16 +332,14 @@ impl RpeOe {
         PyArray1::from_vec(py, out).reshape([rows, n])
     }
 
-    /// Re-initialises P = p0·I and the filter states; keep_theta=False restores θ̂(0).
-    /// The prefilter keeps running.
-    #[pyo3(signature = (keep_theta=true))]
-    fn reset(&mut self, keep_theta: bool) {
-        let how = if keep_theta {
-            ResetTheta::Keep
-        } else {
-            ResetTheta::Initial
-        };
-        rpe_dispatch!(&mut self.inner, e => e.reset(how))
+    /// Re-initialises P = p0·I and the filter states; keep_theta=False restores θ̂(0);
+    /// keep_states=True resets P alone (θ̂ and the filter states kept). The prefilter
+    /// keeps running.
+    #[pyo3(signature = (keep_theta=true, keep_states=false))]
+    fn reset(&mut self, keep_theta: bool, keep_states: bool) -> PyResult<()> {
+        let how = settings::reset_how(keep_theta, if keep_states { "covariance" } else { "all" })?;
+        rpe_dispatch!(&mut self.inner, e => e.reset(how));
+        Ok(())
     }
 
     fn copy(&self) -> Self {

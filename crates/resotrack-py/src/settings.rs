@@ -98,11 +98,12 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 30] = [
+pub const TRACKER_FIELDS: [&str; 31] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
     "reset_keep_theta",
+    "reset_kind",
     "readout_period_s",
     "omega_min",
     "omega_max",
@@ -145,7 +146,8 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("forgetting_factor", lambda)?;
     d.set_item("initial_covariance", e.p0)?;
     d.set_item("reset_period_s", s.reset.map(|r| r.0))?;
-    d.set_item("reset_keep_theta", s.reset.is_none_or(|r| r.1 == ResetTheta::Keep))?;
+    d.set_item("reset_keep_theta", s.reset.is_none_or(|r| r.1 != ResetTheta::Initial))?;
+    d.set_item("reset_kind", reset_kind_name(s.reset.map(|r| r.1)))?;
     d.set_item("readout_period_s", s.readout_period_s)?;
     d.set_item("omega_min", s.interval.map(|i| i.0))?;
     d.set_item("omega_max", s.interval.map(|i| i.1))?;
@@ -251,6 +253,8 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
     let estimator = knobs.config()?;
     let reset_period: Option<f64> = get(d, "reset_period_s", paper.reset.map(|r| r.0))?;
     let keep: bool = get(d, "reset_keep_theta", true)?;
+    let kind: String = get(d, "reset_kind", "all".to_string())?;
+    let how = reset_how(keep, &kind)?;
     let omega_min: Option<f64> = off_or(get(d, "omega_min", None)?);
     let omega_max: Option<f64> = off_or(get(d, "omega_max", None)?);
     let interval = match (omega_min, omega_max) {
@@ -307,11 +311,35 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         estimator,
         prefilter_band: band,
         readout_period_s: get(d, "readout_period_s", paper.readout_period_s)?,
-        reset: reset_period.map(|p| (p, if keep { ResetTheta::Keep } else { ResetTheta::Initial })),
+        reset: reset_period.map(|p| (p, how)),
         interval,
         rate_limit: off_or(get(d, "omega_rate_limit", None)?),
         sensor_guard: threshold.map(|t| (t, max_hold)),
     })
+}
+
+/// What a re-initialisation does, from `reset_keep_theta` and `reset_kind`
+/// ('all': P and the filter states, θ̂ kept or restored; 'covariance': P alone, θ̂
+/// and the filter states kept).
+pub fn reset_how(keep_theta: bool, kind: &str) -> PyResult<ResetTheta> {
+    match (kind, keep_theta) {
+        ("all", true) => Ok(ResetTheta::Keep),
+        ("all", false) => Ok(ResetTheta::Initial),
+        ("covariance", true) => Ok(ResetTheta::CovarianceOnly),
+        ("covariance", false) => Err(bad(
+            "reset_keep_theta",
+            "must be True with reset_kind='covariance' (a reset of P alone keeps theta and the filter states)",
+        )),
+        (other, _) => Err(bad("reset_kind", format!("must be 'all' or 'covariance', got {other:?}"))),
+    }
+}
+
+/// The name of a re-initialisation's kind ('all' when there is none).
+pub fn reset_kind_name(how: Option<ResetTheta>) -> &'static str {
+    match how {
+        Some(ResetTheta::CovarianceOnly) => "covariance",
+        _ => "all",
+    }
 }
 
 /// The bench's settings as a dictionary.
