@@ -199,6 +199,20 @@ def reinit_epoch(s, w, theta, reset_s, span_s):
                                                                  np.full(len(t) - seg.stop, np.nan)])
 
 
+def jump_survey(u, x, reset_times):
+    """The pole's jump within 10 ms (and its largest change within 50 ms) of a
+    re-initialisation at each of reset_times (s), full reset against P alone."""
+    out = {"all": [], "covariance": []}
+    for T in reset_times:
+        n = n_of(T + 0.06)
+        for kind in out:
+            s, w, _, _ = replay(u[:n], x[:n], reset_period_s=float(T), reset_kind=kind)
+            i = int(np.nonzero(s == n_of(T) - 1)[0][0])
+            out[kind].append(dict(reset_s=float(T), jump_10ms=float(w[i + 1] - w[i]),
+                                  max_abs_50ms=float(np.max(np.abs(w[i + 1:i + 6] - w[i])))))
+    return out
+
+
 def staircase(res):
     """The paper's read-outs in the loop: each used reading against the frequency the
     reference was at just before it, and against the truth."""
@@ -211,7 +225,7 @@ def staircase(res):
     return reads
 
 
-def part3(duration_s, floor=1e-4, seed=0, ramp=True, log=print):
+def part3(duration_s, floor=1e-4, seed=0, ramp=True, survey_times=tuple(range(5, 30, 3)), log=print):
     out, figs = {}, {}
     res, u, x = record_run(PAPER, thermal.constant(T_NOM, duration_s), floor, seed, duration_s)
     out["loop_30C"] = {k: res.metrics[k] for k in ("u_peak", "eps_peak", "omega_err_peak", "omega_err_rms",
@@ -228,6 +242,12 @@ def part3(duration_s, floor=1e-4, seed=0, ramp=True, log=print):
             f" off the truth within 10 ms (jump {ep['jump_10ms']:+.1f}); max |b|/|b0| {ep['b_ratio_max']:.3g};"
             f" damping 0 from +{ep['damping_zero_from_s']} s; third pole complex from +{ep['third_pole_complex_from_s']} s;"
             f" at +{span:.0f} s omega - truth {ep['omega_end'] - OMEGA_TRUE:+.2f} rad/s")
+    sv = jump_survey(u, x, survey_times)
+    out["jump_survey"] = sv
+    for kind, rows in sv.items():
+        j = np.abs([r["jump_10ms"] for r in rows])
+        log(f"  reset '{kind}' at {len(j)} instants: |pole jump in 10 ms| median {np.median(j):.3g}, range {j.min():.3g}"
+            f"-{j.max():.3g} rad/s")
     for r in out["staircase_30C"]:
         log(f"  staircase read at {r['t_s']:6.2f} s: read - reference before {r['read_minus_ref_before']:+8.3f},"
             f" read - truth {r['read_minus_truth']:+8.3f} rad/s")
@@ -339,6 +359,13 @@ def tables(res):
         out.append(table(["reset", "pole before - truth", "pole jump in 10 ms", "max |jump| in 100 ms", "max |b|/|b0| at 10 ms",
                           "max |b|/|b0|", "damping < 1e-8 from (s after)", "no real pole from (s after)",
                           "pole - truth at end"], rows))
+        rows = []
+        for kind, sv in z["jump_survey"].items():
+            j = np.abs([r["jump_10ms"] for r in sv])
+            rows.append([kind, len(j), f"{np.median(j):.3g}", f"{j.min():.3g}", f"{j.max():.3g}"])
+        out.append("\nPole jump within 10 ms of a re-initialisation at t = " +
+                   ", ".join(f"{r['reset_s']:g}" for r in z["jump_survey"]["all"]) + " s (same data)\n")
+        out.append(table(["reset", "instants", "median |jump| (rad/s)", "min", "max"], rows))
         out.append("\nThe staircase at 30 °C (read-outs that moved the reference)\n")
         out.append(table(["t (s)", "read - reference before (rad/s)", "read - truth (rad/s)"],
                          [[r["t_s"], f"{r['read_minus_ref_before']:+.3f}", f"{r['read_minus_truth']:+.3f}"]
@@ -420,6 +447,7 @@ def figures(res, figs, outdir: Path):
         axs[2].axhline(5.9e-6, color="k", lw=0.5, ls="--")
         for a in axs[:3]:
             a.axvline(30.0, color="k", lw=0.5, ls=":")
+            a.set_xlim(0, 60)
             a.set_xlabel("t (s)")
         axs[0].legend(fontsize=7)
         axs[0].set_title("The paper's loop at 30 °C, estimator read every 10 ms; re-initialisation at 30 s", fontsize=9)
@@ -491,7 +519,7 @@ def main(argv=None):
     parts = {int(p) for p in a.parts.split(",")}
     if a.quick:
         floors1, lengths, lambdas, end2 = [0.0], [15.0], [0.99998, 0.999998], 15.0
-        dur3, ramp3 = 45.0, False
+        dur3, ramp3 = 40.0, False
         rates, floors4, seeds, dur4 = [0.0, 0.05], [1e-4], [0], 60.0
     else:
         floors1, lengths, lambdas, end2 = [0.0, 1e-5, 1e-4], [15.0, 30.0], [0.99998, 0.999998, 1.0], 30.0
