@@ -112,3 +112,78 @@ def test_a_start_far_off_is_not_taken_for_a_failed_sensor():
     unlimited = dataclasses.replace(ROBUST, sensor_max_hold_s=math.inf)
     r = simulate(SimConfig(profile=constant(70.0, 40.0), tracker=unlimited), progress=False)
     assert np.abs(r.omega_ref - r.omega_r)[-1] > 35.0   # without the limit it never learns
+
+
+# The phase-locked default (issues 12 and 15): every fault recovered within 5 s;
+# sensor faults longer than the guard's window neither teach it nor walk the
+# reference, and do not hold the actuator at its rail; power-on anywhere locks.
+
+PLL = resotrack.scenarios.TRACKERS["pll"]
+
+
+def _pll_run(job):
+    (cname, prof), (fault, duration), seed = job
+    cfg = SimConfig(profile=prof, tracker=PLL, faults=(fault,), duration_s=duration, seed=seed,
+                    noise=resotrack.scenarios.NoiseModel(floor=3e-4))
+    return cname, fault, seed, simulate(cfg, progress=False)
+
+
+@pytest.fixture(scope="module")
+def pll_fault_runs():
+    """Every fault kind at 30 °C and in a 0.05 °C/s ramp, 3 seeds (36 runs)."""
+    jobs = [(c, case, seed) for c in fault_conditions().items() for case in FAULT_CASES for seed in range(3)]
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(_pll_run, jobs))
+
+
+@pytest.mark.parametrize("kind", [f.kind for f, _ in FAULT_CASES])
+def test_phase_lock_recovers_from_every_fault_within_5_s(kind, pll_fault_runs):
+    runs = [(c, s, r) for c, f, s, r in pll_fault_runs if f.kind == kind]
+    assert len(runs) == 6
+    for cname, seed, r in runs:
+        m = r.metrics
+        where = f"{kind}, {cname}, seed {seed}: {m['faults']}"
+        rec = m["faults"][0]["recovered_s"]
+        assert rec is not None and rec <= 5.0, where
+        assert abs(r.omega_ref[-1] - r.omega_r[-1]) < 0.1, where
+
+
+@pytest.fixture(scope="module")
+def long_fault_runs():
+    """Dead and frozen sensor for 60 s and 10 min, at 30 °C and in a 0.005 °C/s ramp (8 runs)."""
+    from resotrack.scenarios import LONG_FAULT_CASES, long_fault_conditions
+
+    jobs = [(c, case, 0) for c in long_fault_conditions().items() for case in LONG_FAULT_CASES]
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(_pll_run, jobs))
+
+
+def test_long_sensor_faults_hold_the_last_good_frequency(long_fault_runs):
+    assert len(long_fault_runs) == 8
+    for cname, f, _, r in long_fault_runs:
+        m = r.metrics
+        where = f"{f.kind} {f.duration_s:g} s, {cname}: {m['faults']}, saturated {m['saturated_s']:.2f} s"
+        during = (r.t >= f.start_s) & (r.t < f.end_s)
+        # nothing learnt: the reference holds the frequency it had when the sensor failed
+        assert np.ptp(r.omega_ref[during]) == 0.0, where
+        rec = m["faults"][0]["recovered_s"]
+        assert rec is not None and rec <= 5.0, where
+        after = r.t >= f.end_s + rec
+        assert np.abs(r.omega_ref[after] - r.omega_r[after]).max() <= 1.0, where
+        # the reference is held down without a measurement: seconds at the rail, not the fault's length
+        assert m["saturated_s"] <= 5.0, where
+
+
+@pytest.mark.parametrize("start", [-10.0, 0.0, 10.0, 50.0, 60.0, 70.0, "ramp from -10", "ramp from 70"])
+def test_power_on_anywhere_in_the_range_locks_within_10_s(start):
+    from resotrack.thermal import MAX_RATE, Profile
+
+    if isinstance(start, str):
+        end = float(start.split()[-1])
+        prof = Profile((0.0, 20.0), (end, end + (1 if end < 30 else -1) * MAX_RATE * 20.0), start)
+    else:
+        prof = constant(start, 20.0)
+    cfg = SimConfig(profile=prof, tracker=PLL, seed=1, noise=resotrack.scenarios.NoiseModel(floor=3e-4))
+    m = simulate(cfg, progress=False).metrics
+    assert m["lock_s"] is not None and m["lock_s"] <= 10.0, m["lock_s"]
+    assert m["saturated_s"] <= 1.0, m["saturated_s"]

@@ -24,7 +24,7 @@ def test_python_trackers_are_the_core_presets():
     for name, tr in scenarios.TRACKERS.items():
         assert tr.name == name
         assert tr.settings() == presets[name]
-    assert scenarios.DEFAULT_TRACKER == _core.DEFAULT_TRACKER == "robust"
+    assert scenarios.DEFAULT_TRACKER == _core.DEFAULT_TRACKER == "pll"
 
 
 def test_every_preset_round_trips_through_the_core():

@@ -137,7 +137,7 @@ def test_cli_simulate_record_then_track(tmp_path, capsys):
     assert tr["samples"] == sim["samples"] == 75_000
     assert tr["readouts"] == 120 and tr["wall_s"] > 0
     assert (tmp_path / "o" / "readouts.csv").read_text().startswith("t_s,sample,omega_hat")
-    assert (tmp_path / "f" / "track-robust.png").stat().st_size > 10_000
+    assert (tmp_path / "f" / f"track-{scenarios.DEFAULT_TRACKER}.png").stat().st_size > 10_000
 
 
 @pytest.mark.parametrize("content, suffix, needle", [

@@ -297,6 +297,8 @@ class SimConfig:
     block_s : simulated time per core call, s (at most 0.01).
     peaks_from_s : u_peak and eps_peak count from here, s (4).
     omega_err_from_s : the frequency error counts from here, s (30).
+    extra_pole_drift : relative change of the instrumentation pole k_f per °C from
+        30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts).
     """
 
     profile: Profile = field(default_factory=lambda: constant(30.0, 70.0))
@@ -316,6 +318,7 @@ class SimConfig:
     omega_err_from_s: float = _BENCH["omega_err_from_s"]
     plant: DriveMass = NOMINAL
     faults: tuple = ()
+    extra_pole_drift: float = 0.0
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -535,6 +538,9 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     mid = t + 0.5 * lengths * TS
     temperature = cfg.profile.temperature(mid)
     omega_r = cfg.profile.omega_r(mid)
+    kf = cfg.plant.kf * (1.0 + cfg.extra_pole_drift * (temperature - 30.0))
+    if not np.all(kf > 0):
+        raise ValueError(f"extra_pole_drift: k_f must stay > 0 rad/s over the profile, got down to {kf.min():g}")
     bits = np.zeros(len(t), dtype=np.int64)
     for f in cfg.faults:
         on = np.array([f.active(x) for x in t])
@@ -553,6 +559,8 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     t0 = time.perf_counter()
     try:
         for i in range(len(t)):
+            if cfg.extra_pole_drift and (i == 0 or kf[i] != kf[i - 1]):
+                loop.set_extra_pole(float(kf[i]))
             if writer is None:
                 st = loop.run_block(int(lengths[i]), float(omega_r[i]), faults=int(bits[i]))
             else:

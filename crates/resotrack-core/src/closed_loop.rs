@@ -266,6 +266,11 @@ impl ClosedLoop {
         &self.plant
     }
 
+    /// Moves the plant's instrumentation pole to `kf` (rad/s), e.g. with temperature.
+    pub fn set_extra_pole(&mut self, kf: f64) -> Result<(), Error> {
+        self.plant.set_extra_pole(kf)
+    }
+
     /// Runs `n` samples with the true resonance `omega_r` (rad/s) held over the
     /// block: the plant is re-discretised if it moved. Writes per-sample traces
     /// when given (each slice at least `n` long).

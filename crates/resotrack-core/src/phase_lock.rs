@@ -295,7 +295,16 @@ pub struct PhaseLock {
     acquisition: Option<Acquisition>,
     acquiring: bool,
     streak: u32,
+    /// The hybrid's state: the initial model's phase, the running model's first
+    /// phase and its low-passed change since, and the pole warm start.
+    nominal_phase: f64,
+    model_phase0: Option<f64>,
+    model_phase: f64,
+    model_pole: Complex<f64>,
 }
+
+/// The hybrid's low-pass of the model's phase per read-out (1/1000: 10 s at 10 ms).
+pub const HYBRID_SMOOTHING: f64 = 1e-3;
 
 impl PhaseLock {
     /// A loop at rest aiming at `resonance` (from the initial model).
@@ -327,6 +336,10 @@ impl PhaseLock {
             acquisition,
             acquiring: acquisition.is_some(),
             streak: 0,
+            nominal_phase: resonance.phase,
+            model_phase0: None,
+            model_phase: 0.0,
+            model_pole: resonance.pole,
         })
     }
 
@@ -360,10 +373,16 @@ impl PhaseLock {
     /// The hybrid's new target: the model's resonance when it is a usable reading
     /// (a damped complex pole inside `interval`), else the last one is kept.
     pub fn retarget(&mut self, theta: &[f64; 6], ts: f64, interval: Option<(f64, f64)>) {
-        if let Ok(r) = model_response(theta, ts, self.resonance.pole) {
+        if let Ok(r) = model_response(theta, ts, self.model_pole) {
             let inside = interval.is_none_or(|(lo, hi)| r.omega >= lo && r.omega <= hi);
             if inside && r.sigma > 0.0 && r.phase.is_finite() {
-                self.resonance = r;
+                self.model_pole = r.pole;
+                // The model's phase at its resonance, low-passed (its noise per read-out
+                // is far above the drift it is there to see); the target moves by its
+                // change since the first reading, so the model's own bias cancels.
+                let first = *self.model_phase0.get_or_insert(r.phase);
+                self.model_phase += HYBRID_SMOOTHING * (wrap(r.phase - first) - self.model_phase);
+                self.resonance.phase = self.nominal_phase + self.model_phase;
             }
         }
     }

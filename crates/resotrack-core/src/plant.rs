@@ -202,6 +202,18 @@ impl DrivePlant {
         Ok(())
     }
 
+    /// Moves the instrumentation pole to `kf` (rad/s) and re-discretises; the state
+    /// is kept.
+    pub fn set_extra_pole(&mut self, kf: f64) -> Result<(), Error> {
+        let new = PlantParams { kf, ..self.params };
+        new.validate()?;
+        self.params = new;
+        let (ad, bd) = zoh(&new, self.ts);
+        self.ad = ad;
+        self.bd = bd;
+        Ok(())
+    }
+
     /// The noise-free output x̆(t) in V (depends on u up to t−1 only).
     #[inline]
     pub fn output(&self) -> f64 {

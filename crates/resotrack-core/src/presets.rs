@@ -211,7 +211,7 @@ pub const PRESETS: [(&str, TrackerSettings); 11] = [
 ];
 
 /// The default tracker of `simulate`, `run` and `evaluate`.
-pub const DEFAULT: &str = "robust";
+pub const DEFAULT: &str = "pll";
 
 /// The preset called `name`.
 pub fn preset(name: &str) -> Option<TrackerSettings> {

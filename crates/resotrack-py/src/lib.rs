@@ -1197,6 +1197,11 @@ impl ClosedLoop {
         Ok(Self { inner })
     }
 
+    /// Moves the plant's instrumentation pole to kf (rad/s, > 0); the state is kept.
+    fn set_extra_pole(&mut self, kf: f64) -> PyResult<()> {
+        self.inner.set_extra_pole(kf).map_err(err)
+    }
+
     /// Runs n samples at the true resonance omega_r (rad/s) with the faults of the
     /// bit mask `faults` (FAULT_KINDS). Returns the block's BlockStats; with
     /// traces=True also a dict of per-sample arrays u, x, x_ref, omega_ref.
