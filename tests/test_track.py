@@ -188,3 +188,22 @@ def test_rpeoe_run_every_n_is_every_nth_row():
     assert np.array_equal(dec, full[99::100])
     with pytest.raises(ValueError, match="every"):
         b.run(u, x, every=0)
+
+
+def test_track_reports_acquisition_and_lock_of_a_cold_start(tmp_path):
+    # A power-on at -10 °C (40 rad/s from the initial model), recorded and replayed.
+    from dataclasses import replace
+
+    from resotrack import thermal
+    from resotrack.simulation import simulate
+    from resotrack.track import track_file
+
+    cfg = replace(scenarios.make_config(tracker="pll", noise_floor=3e-4, duration_s=8.0),
+                  profile=thermal.constant(-10.0, 8.0))
+    sim = simulate(cfg, progress=False, record=tmp_path / "cold.npz").metrics
+    s = track_file(tmp_path / "cold.npz", "pll", progress=False).summary()
+    assert 0.5 < s["acquisition_s"] < 5.0
+    assert s["lock_s"] is not None and abs(s["lock_s"] - sim["lock_s"]) < 0.5, (s["lock_s"], sim["lock_s"])
+    assert s["omega_ref_final"] == sim["omega_ref_final"]
+    # the pole-locked trackers have no acquisition to report
+    assert "lock_s" not in track_file(tmp_path / "cold.npz", "robust", progress=False).summary()

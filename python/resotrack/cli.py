@@ -324,6 +324,10 @@ def _track(args):
     print(f"{args.file}: {res.samples} samples ({res.samples * res.ts:g} s), {len(res.sample)} read-outs "
           f"({int(used.sum())} used), omega_ref_final {res.omega_ref_final:.4f} rad/s, "
           f"{summary['ns_per_sample'] or 0:.0f} ns per sample")
+    if "acquisition_s" in summary:
+        lock = summary["lock_s"]
+        print(f"acquiring for {summary['acquisition_s']:.2f} s in all; "
+              + ("still acquiring at the end" if lock is None else f"locked for good from {lock:.2f} s"))
     if args.json:
         _write(paths["--json"], _dumps(summary, indent=2) + "\n")
     if args.out:

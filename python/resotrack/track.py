@@ -57,6 +57,8 @@ class TrackResult:
     damping : its damping ratio xi (NaN without a complex pole).
     gain : its static gain B(1)/F(1).
     error_rms : rms of the estimator's prediction error since the previous read-out, V.
+    acquiring : the phase loop was acquiring after the read-out (False for the
+        pole-locked trackers).
     omega_ref_final : the frequency the tracker hands to the reference at the end, rad/s.
     """
 
@@ -72,6 +74,8 @@ class TrackResult:
     samples: int
     wall_s: float
     counts: dict = field(default_factory=dict)
+    acquiring: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    has_acquisition: bool = False
 
     @property
     def t(self) -> np.ndarray:
@@ -90,6 +94,13 @@ class TrackResult:
     def summary(self) -> dict:
         """The JSON record: the final frequency, counts and the run's size and time."""
         used = self.status == 0
+        acq = {}
+        if self.has_acquisition:
+            period = float(np.diff(self.t[:2])[0]) if len(self.t) > 1 else 0.0
+            locked = np.flatnonzero(self.acquiring)
+            # locked for good after the last read-out that found it acquiring
+            lock = 0.0 if len(locked) == 0 else (float(self.t[locked[-1] + 1]) if locked[-1] + 1 < len(self.t) else None)
+            acq = {"acquisition_s": float(self.acquiring.sum()) * period, "lock_s": lock}
         return {
             "tracker": self.tracker,
             "omega_ref_final": float(self.omega_ref_final),
@@ -99,6 +110,7 @@ class TrackResult:
             "duration_s": self.samples * self.ts,
             "wall_s": self.wall_s,
             "ns_per_sample": 1e9 * self.wall_s / self.samples if self.samples else None,
+            **acq,
             **{k: int(v) for k, v in self.counts.items()},
         }
 
@@ -136,7 +148,7 @@ class Tracking:
         Sampling time, s.
     """
 
-    def __init__(self, tracker="robust", *, theta0=None, omega_start: float = OMEGA_R_NOMINAL, ts: float = TS):
+    def __init__(self, tracker=_core.DEFAULT_TRACKER, *, theta0=None, omega_start: float = OMEGA_R_NOMINAL, ts: float = TS):
         self.settings = _settings(tracker)
         self.ts = ts
         self._tr = self.settings.build(NOMINAL.theta(ts) if theta0 is None else theta0, ts=ts,
@@ -169,12 +181,13 @@ class Tracking:
             omega_hat=cat("omega_hat", np.empty(0)), omega_ref=cat("omega_ref", np.empty(0)),
             status=cat("status", np.empty(0, np.uint8)),
             theta=cat("theta", np.empty((0, 6))), error_rms=cat("error_rms", np.empty(0)),
+            acquiring=cat("acquiring", np.zeros(0, bool)), has_acquisition=self.settings.acquisition_rate is not None,
             omega_ref_final=float(self._tr.omega_ref), samples=int(self._tr.samples), wall_s=self._wall,
             counts=dict(self._tr.counts()),
         )
 
 
-def track(u, x, tracker="robust", **kwargs) -> TrackResult:
+def track(u, x, tracker=_core.DEFAULT_TRACKER, **kwargs) -> TrackResult:
     """Runs ``tracker`` (a preset name or TrackerSettings) on a recording held in
     memory: u[t], the actuation applied, and x[t], the measurement, in V, sampled
     at ``ts`` (default 1.6e-5 s). See Tracking for the keyword arguments."""
@@ -183,7 +196,7 @@ def track(u, x, tracker="robust", **kwargs) -> TrackResult:
     return tr.result()
 
 
-def track_file(path, tracker="robust", *, scale=None, chunk: int = 1_000_000, progress: bool = True,
+def track_file(path, tracker=_core.DEFAULT_TRACKER, *, scale=None, chunk: int = 1_000_000, progress: bool = True,
                **kwargs) -> TrackResult:
     """Runs ``tracker`` on a recording file (.npz, .npy, .csv, .wav, .h5), streamed in
     chunks of ``chunk`` samples with a progress bar on stderr. ``scale``: V per full

@@ -930,7 +930,8 @@ impl Tracker {
     /// x[t]. Returns a dict of the read-outs: "sample" (the index, counted from the
     /// tracker's first sample, of the sample after which it happened), "omega_hat"
     /// (rad/s, NaN if none), "omega_ref" (the reference frequency after it, rad/s),
-    /// "status" (0 used, 1 refused, 2 held), "theta" (the model then, (K, 6)) and
+    /// "status" (0 used, 1 refused, 2 held), "acquiring" (the phase loop was acquiring
+    /// after it; False for the other locks), "theta" (the model then, (K, 6)) and
     /// "error_rms" (rms of the estimator's prediction error since the previous
     /// read-out, V, of the prefiltered data); with traces=True also per-sample
     /// "x_ref" (V) and "omega" (rad/s, the frequency x_ref[t] was generated at).
@@ -981,7 +982,7 @@ impl Tracker {
                     omega.push(o.omega);
                 }
                 if let Some(ev) = o.status.readout {
-                    r.push(inner, ev, (e2 / ne as f64).sqrt());
+                    r.push(inner, ev, o.status.acquiring, (e2 / ne as f64).sqrt());
                     e2 = 0.0;
                     ne = 0;
                 }
@@ -1041,10 +1042,12 @@ struct Readouts {
     status: Vec<u8>,
     theta: Vec<f64>,
     error_rms: Vec<f64>,
+    acquiring: Vec<bool>,
 }
 
 impl Readouts {
-    fn push(&mut self, t: &CoreTracker, ev: ReadoutEvent, error_rms: f64) {
+    fn push(&mut self, t: &CoreTracker, ev: ReadoutEvent, acquiring: bool, error_rms: f64) {
+        self.acquiring.push(acquiring);
         // The read-out follows the sample the tracker has just counted.
         self.sample.push(t.samples() - 1);
         let (w, code) = match ev {
@@ -1068,6 +1071,7 @@ impl Readouts {
         d.set_item("status", PyArray1::from_vec(py, self.status))?;
         d.set_item("theta", PyArray1::from_vec(py, self.theta).reshape([k, N_THETA])?)?;
         d.set_item("error_rms", PyArray1::from_vec(py, self.error_rms))?;
+        d.set_item("acquiring", PyArray1::from_vec(py, self.acquiring))?;
         Ok(d)
     }
 }
