@@ -7,6 +7,11 @@ window). Prints, per kind and condition, the worst recovered_s over the seeds
 the largest |omega_ref - omega_r| after it.
 
     python benches/faults.py [--seeds 5] [--tracker robust] [--figure faults.png]
+    python benches/faults.py --long [--floor 3e-4]   # dead/frozen sensor for 60 s and 10 min
+
+With --long: a dead (dropout) and a frozen sensor for 60 s and for 10 minutes at
+30 °C and inside a 0.005 °C/s ramp; prints also how far omega_ref moved during
+the fault and the time spent at the actuator's limit.
 """
 
 import argparse
@@ -27,17 +32,22 @@ def main(argv=None):
     ap.add_argument("--figure", default=None, metavar="PNG",
                     help="also plot omega_ref - omega_r through every fault in the ramp, seed 0, "
                          "for this tracker and robust-oe")
+    ap.add_argument("--long", action="store_true", help="the long sensor faults instead")
+    ap.add_argument("--floor", type=float, default=1e-4, help="noise floor, V rms (1e-4)")
     ap.add_argument("--set", default="", help="tracker overrides, e.g. 'equation_error=True,outlier_gate=None'")
     args = ap.parse_args(argv)
     tr = scenarios.TRACKERS[args.tracker]
     if args.set:
         # Literals only: numbers, strings, True/False/None and inf.
         tr = dataclasses.replace(tr, **eval(f"dict({args.set})", {"__builtins__": {}}, {"dict": dict, "inf": math.inf}))
+    if args.long:
+        return long_faults(tr, args)
     jobs = []
     for cname, prof in scenarios.fault_conditions().items():
         for f, dur in scenarios.FAULT_CASES:
             for seed in range(args.seeds):
-                jobs.append(((cname, f.kind, seed), SimConfig(profile=prof, tracker=tr, faults=(f,), duration_s=dur, seed=seed)))
+                jobs.append(((cname, f.kind, seed), SimConfig(profile=prof, tracker=tr, faults=(f,), duration_s=dur,
+                                                              seed=seed, noise=scenarios.NoiseModel(floor=args.floor))))
     with ThreadPoolExecutor(args.jobs) as pool:
         results = list(pool.map(lambda j: (j[0], simulate(j[1], progress=False)), jobs))
     rows = {}
@@ -68,6 +78,35 @@ def main(argv=None):
                 runs[f.kind]["robust-oe"] = simulate(SimConfig(profile=prof, tracker=scenarios.TRACKERS["robust-oe"],
                                                                faults=(f,), duration_s=dur), progress=False)
         print(plot_faults(runs, args.figure, title="faults inside a 0.05 °C/s ramp (seed 0)"))
+
+
+def long_faults(tr, args):
+    jobs = []
+    for cname, prof in scenarios.long_fault_conditions().items():
+        for f, dur in scenarios.LONG_FAULT_CASES:
+            for seed in range(args.seeds):
+                jobs.append(((cname, f, seed), SimConfig(profile=prof, tracker=tr, faults=(f,), duration_s=dur, seed=seed,
+                                                         noise=scenarios.NoiseModel(floor=args.floor))))
+    with ThreadPoolExecutor(args.jobs) as pool:
+        results = list(pool.map(lambda j: (j[0], simulate(j[1], progress=False)), jobs))
+    rows = {}
+    for (cname, f, _), r in results:
+        m = r.metrics
+        during = (r.t >= f.start_s) & (r.t < f.end_s)
+        rec = m["faults"][0]["recovered_s"]
+        after = r.t >= f.end_s + (rec if rec is not None else 0.0)
+        rows.setdefault((cname, f.kind, f.duration_s), []).append(
+            (rec, float(np.ptp(r.omega_ref[during])), float(np.abs(r.omega_ref - r.omega_r)[during].max()),
+             float(np.abs(r.omega_ref - r.omega_r)[after].max()), m["saturated_s"]))
+    print(f"tracker {args.tracker}, {args.seeds} seeds, floor {args.floor:g} V")
+    print("| condition | fault | duration (s) | worst recovered_s | omega_ref moved during (rad/s) | "
+          "max abs(omega_ref - omega_r) during | after recovery | saturated_s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for (cname, kind, d), items in rows.items():
+        recs = [i[0] for i in items]
+        worst = "never (" + str(sum(x is None for x in recs)) + " seeds)" if None in recs else f"{max(recs):.2f}"
+        print(f"| {cname} | {kind} | {d:g} | {worst} | {max(i[1] for i in items):.3f} | {max(i[2] for i in items):.2f} | "
+              f"{max(i[3] for i in items):.3f} | {max(i[4] for i in items):.2f} |")
 
 
 if __name__ == "__main__":

@@ -291,8 +291,8 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
     Newton step omega + sigma tan(clip(e, +-1.4)) at most rate * period * ts away
     and the integral is 0. The reference's ramp is then the tracker's: its
     progress p moves by 1/ramp_samples per sample towards 1 when locked and
-    towards the acquisition amplitude's progress when acquiring or when no
-    reading was used for ``quiet_s``; x_ref is
+    towards the acquisition amplitude's progress when acquiring, and towards the
+    ``probe``'s when no reading was used for ``quiet_s``; x_ref is
     amplitude * ramp(p) * sin(phi).
     Returns dict(x_ref, omega): per sample, and the frequency x_ref was made at.
     """
@@ -343,7 +343,8 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
         carrier_prev = carrier
         if acquisition is not None:
             quiet = (t + 1) - last_used > round(acquisition["quiet_s"] / ts)
-            target = hold if acquiring or quiet else 1.0
+            probe = acquisition["probe"] if ramp == "linear" else np.arccos(1 - 2 * acquisition["probe"]) / np.pi
+            target = probe if quiet else hold if acquiring else 1.0
             if progress != target:
                 step = 1.0 / max(ramp_samples, 1)
                 progress = min(progress + step, target) if progress < target else max(progress - step, target)

@@ -76,9 +76,12 @@ pub struct Acquisition {
     /// Read-outs in a row that decide.
     pub blocks: u32,
     /// After this long without a used reading (a dead or frozen sensor: read-outs
-    /// held or refused), s, the reference's ramp goes back to `amplitude` as while
-    /// acquiring, so a loop without a measurement does not sit at the actuator's rail.
+    /// held or refused), s, the reference's ramp goes down to `probe`, so a loop
+    /// without a measurement neither sits at the actuator's rail nor pumps the
+    /// (now open-loop) resonator, while a sensor that comes back is still seen.
     pub quiet_s: f64,
+    /// The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
+    pub probe: f64,
 }
 
 impl Acquisition {
@@ -108,6 +111,13 @@ impl Acquisition {
             return Err(Error::OutOfRange {
                 field: "acquisition_blocks",
                 expected: ">= 1 read-out",
+            });
+        }
+        let p = finite("acquisition_probe", self.probe)?;
+        if !(p > 0.0 && p <= 1.0) {
+            return Err(Error::OutOfRange {
+                field: "acquisition_probe",
+                expected: "in (0, 1] (a fraction of the reference's amplitude)",
             });
         }
         if !(finite("acquisition_quiet_s", self.quiet_s)? > 0.0) {
@@ -492,7 +502,7 @@ mod tests {
     fn acquisition_enters_far_and_leaves_near() {
         let th = model(OMEGA_R_NOMINAL, 0.43);
         let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
-        let a = Acquisition { rate: 50.0, amplitude: 0.1, enter: 1.2, leave: 0.5, blocks: 3, quiet_s: 2.0 };
+        let a = Acquisition { rate: 50.0, amplitude: 0.1, enter: 1.2, leave: 0.5, blocks: 3, quiet_s: 2.0, probe: 0.01 };
         let mut pl = PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.002 }, Target::Nominal, r, Some(a)).unwrap();
         assert!(pl.acquiring());
         // Near resonance for three read-outs: locked, the normal step.

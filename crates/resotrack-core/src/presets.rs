@@ -17,7 +17,9 @@ pub const PHASE_LOOP: PhaseLoop = PhaseLoop { kp: 0.1, ki: 0.002 };
 /// The phase loop's acquisition: 20 rad/s per s at a tenth of the reference's
 /// amplitude, entered after 5 read-outs (50 ms) beyond 1.2 rad of phase error
 /// (about 1.1 rad/s from resonance), left after 5 within 0.5 rad (0.24 rad/s);
-/// after 2 s without a used reading (a failed sensor) the amplitude is held down too.
+/// after 2 s without a used reading (a failed sensor) the amplitude goes down to a
+/// 1 % probe: the open-loop drive at resonance is then K·5 mV = 0.35 V, not the
+/// 3.5 V of the acquisition's tenth (which pumps the unobserved resonator to ~9 V).
 pub const ACQUISITION: Acquisition = Acquisition {
     rate: 20.0,
     amplitude: 0.1,
@@ -25,6 +27,7 @@ pub const ACQUISITION: Acquisition = Acquisition {
     leave: 0.5,
     blocks: 5,
     quiet_s: 2.0,
+    probe: 0.01,
 };
 
 /// Pass band of the robust trackers' prefilter L(q), rad/s.

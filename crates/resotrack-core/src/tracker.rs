@@ -132,8 +132,11 @@ pub struct AcquisitionConfig {
     pub level_step: f64,
     /// See `level_step`.
     pub hold_progress: f64,
-    /// Samples without a used reading after which the level is held down.
+    /// Samples without a used reading after which the level goes to the probe's,
+    /// and the progress at which the level is the probe's.
     pub quiet: u64,
+    /// See `quiet`.
+    pub probe_progress: f64,
 }
 
 /// Samples in `s` seconds at `ts` (> 0), rounded to the nearest: the one conversion
@@ -276,6 +279,7 @@ impl TrackerConfig {
                     level_step: 1.0 / reference.ramp_samples.max(1) as f64,
                     hold_progress: reference.ramp.progress_at(a.amplitude),
                     quiet: samples("acquisition_quiet_s", a.quiet_s, ts)?,
+                    probe_progress: reference.ramp.progress_at(a.probe),
                 })
             }
         };
@@ -537,7 +541,13 @@ impl Tracker {
             let acquiring = self.phase_lock.as_ref().is_some_and(|p| p.acquiring());
             let quiet = self.t - self.last_used > a.quiet;
             let p = self.level_progress;
-            let target = if acquiring || quiet { a.hold_progress } else { 1.0 };
+            let target = if quiet {
+                a.probe_progress
+            } else if acquiring {
+                a.hold_progress
+            } else {
+                1.0
+            };
             if p != target {
                 let p = if p < target {
                     (p + a.level_step).min(target)

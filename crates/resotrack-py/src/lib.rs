@@ -1383,6 +1383,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     acq.set_item("leave", a.leave)?;
     acq.set_item("blocks", a.blocks)?;
     acq.set_item("quiet_s", a.quiet_s)?;
+    acq.set_item("probe", a.probe)?;
     lim.set_item("acquisition", acq)?;
     m.add("PRESET_CONSTANTS", lim)?;
     Ok(())
