@@ -1,0 +1,1 @@
+//! The float32 phase lock (placeholder until implemented).

@@ -1,0 +1,82 @@
+//! The checked-in header equals a fresh cbindgen generation, and compiles as C99.
+//!
+//! Regenerate after changing the ABI: `RESOTRACK_BLESS=1 cargo test -p resotrack-ffi --test header`.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn crate_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn generate() -> String {
+    let dir = crate_dir();
+    let config = cbindgen::Config::from_file(dir.join("cbindgen.toml")).expect("cbindgen.toml");
+    let mut out = Vec::new();
+    cbindgen::Builder::new()
+        .with_config(config)
+        .with_src(dir.join("src/lib.rs"))
+        .with_src(dir.join("src/f32lock.rs"))
+        .generate()
+        .expect("cbindgen generates the header")
+        .write(&mut out);
+    String::from_utf8(out).expect("utf-8 header")
+}
+
+#[test]
+fn header_is_fresh() {
+    let path = crate_dir().join("include/resotrack.h");
+    let fresh = generate();
+    if std::env::var_os("RESOTRACK_BLESS").is_some() {
+        std::fs::write(&path, &fresh).unwrap();
+    }
+    let checked_in = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        checked_in == fresh,
+        "include/resotrack.h is stale: regenerate with RESOTRACK_BLESS=1 cargo test -p resotrack-ffi --test header"
+    );
+}
+
+#[test]
+fn header_compiles_as_c99() {
+    let gcc = std::env::var("CC").unwrap_or_else(|_| "gcc".into());
+    if Command::new(&gcc).arg("--version").output().is_err() {
+        eprintln!("skipped: no C compiler ({gcc})");
+        return;
+    }
+    let tmp = std::env::temp_dir().join(format!("resotrack-h-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let src = tmp.join("use.c");
+    // Every declaration used once, with sizeof and the constants.
+    std::fs::write(
+        &src,
+        "#include \"resotrack.h\"\n\
+         static resotrack_tracker t;\n\
+         int main(void) {\n\
+           double th[6] = {0}; double xr = 0.0; resotrack_settings s;\n\
+           int c = resotrack_tracker_init_preset(&t, \"robust\", 1.6e-5, 72788.7, th, 0.5, 4.0);\n\
+           c |= resotrack_settings_from_preset(\"robust\", &s);\n\
+           c |= resotrack_tracker_init(&t, &s, 1.6e-5, 72788.7, th, 0.5, 4.0);\n\
+           c |= resotrack_tracker_step(&t, 0.0, 0.0, &xr);\n\
+           (void)resotrack_error_message(c); (void)resotrack_tracker_error_field(&t);\n\
+           return (int)(sizeof t + resotrack_tracker_size() + resotrack_tracker_align()\n\
+             + (size_t)resotrack_tracker_omega_ref(&t) + (size_t)resotrack_tracker_damping(&t)) & RESOTRACK_STEP_READOUT;\n\
+         }\n",
+    )
+    .unwrap();
+    for std_flag in ["-std=c99", "-std=c11"] {
+        let out = Command::new(&gcc)
+            .args([std_flag, "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", "-o"])
+            .arg(tmp.join("use.o"))
+            .arg("-I")
+            .arg(crate_dir().join("include"))
+            .arg(&src)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "gcc {std_flag} failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
