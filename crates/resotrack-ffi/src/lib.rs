@@ -125,7 +125,7 @@ pub extern "C" fn resotrack_error_message(code: c_int) -> *const c_char {
     m.as_ptr()
 }
 
-fn code_of(e: &Error) -> c_int {
+pub(crate) fn code_of(e: &Error) -> c_int {
     match e {
         Error::NonFinite(_) => RESOTRACK_ERR_NON_FINITE,
         Error::OutOfRange { .. } => RESOTRACK_ERR_OUT_OF_RANGE,
@@ -279,7 +279,7 @@ pub unsafe extern "C" fn resotrack_tracker_error_field(state: *const resotrack_t
     }
 }
 
-unsafe fn read_name<'a>(name: *const c_char) -> Result<&'a str, c_int> {
+pub(crate) unsafe fn read_name<'a>(name: *const c_char) -> Result<&'a str, c_int> {
     if name.is_null() {
         return Err(RESOTRACK_ERR_NULL);
     }
@@ -287,7 +287,7 @@ unsafe fn read_name<'a>(name: *const c_char) -> Result<&'a str, c_int> {
     unsafe { CStr::from_ptr(name) }.to_str().map_err(|_| RESOTRACK_ERR_BAD_NAME)
 }
 
-unsafe fn read_theta(theta0: *const f64) -> Result<[f64; N_THETA], c_int> {
+pub(crate) unsafe fn read_theta(theta0: *const f64) -> Result<[f64; N_THETA], c_int> {
     if theta0.is_null() {
         return Err(RESOTRACK_ERR_NULL);
     }
@@ -297,7 +297,7 @@ unsafe fn read_theta(theta0: *const f64) -> Result<[f64; N_THETA], c_int> {
 
 /// The reference of eq. (9): amplitude `amplitude` V reached after a raised-cosine
 /// ramp of `ramp_s` s (the bench's shape).
-fn reference(amplitude: f64, ramp_s: f64, ts: f64) -> Result<ReferenceConfig, Error> {
+pub(crate) fn reference(amplitude: f64, ramp_s: f64, ts: f64) -> Result<ReferenceConfig, Error> {
     if !(resotrack_core::error::finite("ts", ts)? > 0.0) {
         return Err(Error::OutOfRange {
             field: "ts",
@@ -431,7 +431,7 @@ fn opt(a: f64) -> Option<f64> {
 }
 
 /// The core's settings from the C struct (None: unknown lock kind).
-fn settings_of(c: &resotrack_settings) -> Option<TrackerSettings> {
+pub(crate) fn settings_of(c: &resotrack_settings) -> Option<TrackerSettings> {
     let base = base_of(c.lock)?;
     let lp = PhaseLoop {
         kp: c.phase_kp,
