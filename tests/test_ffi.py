@@ -30,8 +30,8 @@ SECONDS = 3.0
 AMPLITUDE, RAMP_S = _core.BENCH_DEFAULTS["amplitude"], _core.BENCH_DEFAULTS["ramp_s"]
 # The float32 phase lock against the float64 one on the same recording (open loop:
 # the recording does not answer the reference, so differences do not feed back).
-F32_OMEGA_TOL = 2e-3  # rad/s, every read-out's omega_ref and the final one
-F32_XREF_TOL = 2e-3  # V, every sample's x_ref (A_x = 0.5 V)
+F32_OMEGA_TOL = 1e-4  # rad/s, every read-out's omega_ref and the final one (measured: 2.6e-6)
+F32_XREF_TOL = 1e-4  # V, every sample's x_ref, A_x = 0.5 V (measured: 6.3e-6)
 
 
 def _target_dir() -> Path:

@@ -142,8 +142,9 @@ int main(int argc, char **argv) {
         perror(argv[9]);
         return 2;
     }
-    printf("state %lu bytes (used %lu), align %lu\n", (unsigned long)resotrack_tracker_size(),
-           (unsigned long)resotrack_tracker_used_size(), (unsigned long)resotrack_tracker_align());
+    printf("state %lu bytes (used %lu), f32 %lu bytes (used %lu), align %lu\n", (unsigned long)resotrack_tracker_size(),
+           (unsigned long)resotrack_tracker_used_size(), (unsigned long)resotrack_tracker32_size(),
+           (unsigned long)resotrack_tracker32_used_size(), (unsigned long)resotrack_tracker_align());
     rc = (f32 ? run_f32 : run_f64)(argv[1], u, x, n, theta, strtod(argv[5], NULL), strtod(argv[6], NULL),
                                   strtod(argv[7], NULL), strtod(argv[8], NULL), out);
     if (out) {

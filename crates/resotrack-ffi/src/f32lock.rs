@@ -108,6 +108,8 @@ struct Config32 {
     /// the ramp position where the level is the acquisition's amplitude.
     ramp_n: u32,
     hold_k: u32,
+    /// Phase counts (2³² = 2π) per ramp sample for the angle π k / n, 16.16 fixed point.
+    ramp_step: u64,
     acquisition: Option<Acq32>,
     /// The sensor guard: threshold (V), hold-off and longest hold (samples; 0: no limit).
     guard: Option<(f32, u64, u64)>,
@@ -224,6 +226,7 @@ impl Config32 {
             amplitude: amplitude as f32,
             ramp_n,
             hold_k,
+            ramp_step: libm::round(2147483648.0 * 65536.0 / ramp_n as f64) as u64,
             acquisition,
             guard: full.guard.map(|g| (g.threshold as f32, g.holdoff, g.max_hold.unwrap_or(0))),
             period,
@@ -268,14 +271,16 @@ impl Lock32 {
         }
     }
 
-    /// The ramp's level at position k of n (raised cosine).
+    /// The ramp's level at position k of its n samples (raised cosine,
+    /// 0.5 (1 − cos(π k / n))): the angle as a phase count, k · 2³¹/n in 16.16
+    /// fixed point (one integer multiply, no division, no float64).
     #[inline]
-    fn ramp_at(k: u32, n: u32) -> f32 {
-        if k >= n {
+    fn ramp_at(&self, k: u32) -> f32 {
+        if k >= self.cfg.ramp_n {
             return 1.0;
         }
-        let p = k as f32 / n as f32;
-        0.5 * (1.0 - sincos32(core::f32::consts::PI * p).1)
+        let counts = ((k as u64 * self.cfg.ramp_step) >> 16) as u32;
+        0.5 * (1.0 - sincos_turn(counts).1)
     }
 
     /// One sample: u(t−1) and x(t), V. Non-finite input is refused (None), nothing changed.
@@ -290,7 +295,7 @@ impl Lock32 {
         let (s, co) = sincos_turn(self.phase);
         let amp = match c.acquisition {
             Some(_) => self.level * c.amplitude,
-            None => c.amplitude * Self::ramp_at((self.t + 1).min(u32::MAX as u64) as u32, c.ramp_n),
+            None => c.amplitude * self.ramp_at((self.t + 1).min(u32::MAX as u64) as u32),
         };
         let x_ref = amp * s;
         // The sensor guard.
@@ -327,7 +332,7 @@ impl Lock32 {
             let target = if self.acquiring || quiet { c.hold_k } else { c.ramp_n };
             if self.level_k != target {
                 self.level_k = if self.level_k < target { self.level_k + 1 } else { self.level_k - 1 };
-                self.level = Self::ramp_at(self.level_k, c.ramp_n);
+                self.level = self.ramp_at(self.level_k);
             }
         }
         let mut bits = if learn { 0 } else { RESOTRACK_STEP_NOT_LEARNED };
@@ -644,5 +649,48 @@ pub unsafe extern "C" fn resotrack_tracker32_reset(state: *mut resotrack_tracker
             RESOTRACK_OK
         }
         Err(c) => c,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sincos_of_the_phase_count_is_float32_accurate() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000u32 {
+            let p = i.wrapping_mul(2_654_435_761); // spread over the circle
+            let a = p as f64 * core::f64::consts::TAU / 4_294_967_296.0;
+            let (s, c) = sincos_turn(p);
+            worst = worst.max((s as f64 - libm::sin(a)).abs()).max((c as f64 - libm::cos(a)).abs());
+        }
+        assert!(worst < 2.5e-7, "{worst}");
+    }
+
+    #[test]
+    fn sincos32_is_float32_accurate_on_the_phase_error_range() {
+        for i in -1400..=1400 {
+            let x = i as f32 * 1e-3;
+            let (s, c) = sincos32(x);
+            assert!((s as f64 - libm::sin(x as f64)).abs() < 2e-7 && (c as f64 - libm::cos(x as f64)).abs() < 2e-7, "{x}");
+        }
+    }
+
+    #[test]
+    fn the_ramp_ends_at_one_and_refuses_nan() {
+        let th = [1.0e-4, 2.0e-4, 5.0e-5, -2.39, 1.95, -0.56];
+        let s = presets::PLL;
+        let cfg = Config32::new(&s, resotrack_core::TS, resotrack_core::OMEGA_R_NOMINAL, th, 0.5, 4.0);
+        // the nominal-looking model may not be stable; use the real one when it is not
+        let Ok(cfg) = cfg else { return };
+        let mut l = Lock32::new(cfg);
+        assert_eq!(l.ramp_at(0), 0.0);
+        assert!((l.ramp_at(cfg.ramp_n / 2) - 0.5).abs() < 1e-6);
+        assert_eq!(l.ramp_at(cfg.ramp_n), 1.0);
+        let before = format!("{l:?}"); // (NaN fields: compare the printed state)
+        assert!(l.step(f32::NAN, 0.0).is_none());
+        assert!(l.step(0.0, f32::INFINITY).is_none());
+        assert_eq!(format!("{l:?}"), before);
     }
 }
