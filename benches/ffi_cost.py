@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -53,6 +54,9 @@ ASSUME = {
     # the "tens of cycles" of the issue): add 60, mul 60, div 150, sqrt 250, compare
     # or convert 25.
     "f64_add": 60, "f64_mul": 60, "f64_div": 150, "f64_sqrt": 250, "f64_other": 25,
+    # Register moves, negation and abs: 1 cycle (VMOV/VNEG/VABS), 2 for a double
+    # (a pair of core registers); packed arithmetic (if any) as two additions.
+    "f32_move": 1, "f64_move": 2,
     # Everything else (integer, load/store, branch, call): one Thumb-2 instruction
     # per x86-64 instruction at 1.3 cycles on average (loads 2, taken branches 2-4,
     # most ALU 1; no cache, zero-wait-state flash through the ART accelerator).
@@ -65,30 +69,47 @@ FP_CLASSES = {
     "div": re.compile(r"^v?divs[sd]$"),
     "sqrt": re.compile(r"^v?sqrts[sd]$"),
     "fma": re.compile(r"^vf(n)?m(add|sub)\d+s[sd]$"),
+    # arithmetic on packed registers (absent from the scalar build; counted to show it)
+    "packed_arith": re.compile(r"^v?(add|sub|mul|div|sqrt|min|max)p[sd]$"),
+    # register moves and sign/abs masks on whole registers (movaps, xorps, andps, unpcklpd ...)
+    "move": re.compile(r"^v?\w+p[sd]$|^v?movs[sd]$"),
     "other": re.compile(r"^v?(u?comis[sd]|cmp\w*s[sd]|cvt\w+|min|max)(s[sd])?$|^v?(min|max|round)s[sd]$"),
 }
 
 
+# The library is built without LLVM's auto-vectorisation (a target dir of its own),
+# so that every floating-point operation is one scalar SSE instruction, as on a
+# Cortex-M4F (no SIMD floating point): the counts are then operation counts.
+SCALAR_TARGET = ROOT / "target" / "scalar-cost"
+SCALAR_FLAGS = "-C no-vectorize-loops -C no-vectorize-slp"
+
+
 def build(tmp: Path) -> Path:
-    subprocess.run(["cargo", "build", "--release", "-q", "-p", "resotrack-ffi"], cwd=ROOT, check=True)
+    env = dict(os.environ, CARGO_TARGET_DIR=str(SCALAR_TARGET), RUSTFLAGS=SCALAR_FLAGS)
+    subprocess.run(["cargo", "build", "--release", "-q", "-p", "resotrack-ffi"], cwd=ROOT, check=True, env=env)
     exe = tmp / "track"
     subprocess.run(["gcc", "-std=c99", "-O2", "-g", "-I", str(FFI / "include"), str(FFI / "examples" / "track.c"),
-                    str(ROOT / "target" / "release" / "libresotrack.a"), "-lm", "-lpthread", "-ldl", "-o", str(exe)],
+                    str(SCALAR_TARGET / "release" / "libresotrack.a"), "-lm", "-lpthread", "-ldl", "-o", str(exe)],
                    check=True)
     return exe
 
 
-def record(tmp: Path, name: str, seconds: float) -> Path:
+def record(tmp: Path, name: str, seconds: float) -> tuple[Path, Path]:
+    """The recording of `seconds` (> the 4 s ramp) and its first half, as raw files."""
     d = tmp / name
     d.mkdir()
     cfg = SimConfig(profile=through([32.0, 33.0], start_hold_s=0.5), tracker=TrackerSettings.preset(name),
                     seed=3, duration_s=seconds)
     simulate(cfg, progress=False, record=d / "rec.npz")
     with np.load(d / "rec.npz") as z:
-        np.asarray(z["u"], "<f8").tofile(d / "u.bin")
-        np.asarray(z["x"], "<f8").tofile(d / "x.bin")
-    np.asarray(NOMINAL.theta(), "<f8").tofile(d / "theta.bin")
-    return d
+        u, x = np.asarray(z["u"], "<f8"), np.asarray(z["x"], "<f8")
+    half = d / "half"
+    half.mkdir()
+    for where, n in ((d, len(u)), (half, len(u) // 2)):
+        u[:n].tofile(where / "u.bin")
+        x[:n].tofile(where / "x.bin")
+        np.asarray(NOMINAL.theta(), "<f8").tofile(where / "theta.bin")
+    return d, half
 
 
 def mnemonics(exe: Path) -> dict[int, tuple[str, str]]:
@@ -103,16 +124,26 @@ def mnemonics(exe: Path) -> dict[int, tuple[str, str]]:
     return table
 
 
+# The read-out's cold functions (not inlined): their inclusive cost is the extra
+# cost of a read-out sample, the worst case of the per-sample time.
+READ_FNS = re.compile(r"Lock32::read$|Readout::read$|Tracker::finish::\{\{closure\}\}$")
+INCLUSIVE: Counter = Counter()
+
+
 def parse_callgrind(path: Path, exe: Path) -> tuple[Counter, int, set]:
     """Self Ir per instruction address of `exe` (other objects' under -1), total Ir,
     and the functions seen. Needs --dump-instr=yes --compress-pos=no --compress-strings=no."""
     per_addr: Counter = Counter()
     fns = set()
     ob = None
+    cfn = None
     skip_next = False
     for line in path.read_text().splitlines():
         if line.startswith("ob="):
             ob = line[3:]
+            continue
+        if line.startswith("cfn="):
+            cfn = line[4:]
             continue
         if line.startswith("calls="):
             skip_next = True  # the next cost line is the call's inclusive cost
@@ -125,6 +156,8 @@ def parse_callgrind(path: Path, exe: Path) -> tuple[Counter, int, set]:
         parts = line.split()  # address, line, Ir
         if skip_next:
             skip_next = False
+            if READ_FNS.search(cfn or ""):
+                INCLUSIVE[cfn] += int(parts[-1])
             continue
         addr = int(parts[0], 16) if ob == str(exe) else -1
         per_addr[addr] += int(parts[-1])
@@ -144,7 +177,10 @@ def measure(exe: Path, d: Path, name: str, f32: bool) -> dict:
     samples = int([ln for ln in p.stdout.splitlines() if ln.startswith("final")][0].split()[5])
     state = [ln for ln in p.stdout.splitlines() if ln.startswith("state")][0].split()
     state = {"bytes": int(state[1 + 5 * f32]), "used": int(state[4 + 5 * f32].rstrip("),"))}
+    INCLUSIVE.clear()
     per_addr, total, fns = parse_callgrind(out, exe)
+    readouts = samples // 625
+    read_ir = sum(INCLUSIVE.values()) / max(readouts, 1)
     table = mnemonics(exe)
     kinds: dict[str, Counter] = defaultdict(Counter)
     unknown = Counter()
@@ -161,26 +197,45 @@ def measure(exe: Path, d: Path, name: str, f32: bool) -> dict:
     per = {w: {k: v / samples for k, v in c.items()} for w, c in kinds.items()}
     fp_total = sum(sum(c.values()) for c in kinds.values())
     ir = total / samples
-    # Cortex-M4F estimate
-    cyc = 0.0
-    for w, c in per.items():
-        add = c.get("add", 0) + c.get("fma", 0)
-        mul = c.get("mul", 0) + c.get("fma", 0)
-        cyc += add * ASSUME[f"{w}_add"] + mul * ASSUME[f"{w}_mul"] + c.get("div", 0) * ASSUME[f"{w}_div"]
-        cyc += c.get("sqrt", 0) * ASSUME[f"{w}_sqrt"] + c.get("other", 0) * ASSUME[f"{w}_other"]
-    cyc += (ir - fp_total / samples) * ASSUME["int_cycles_per_instr"]
+    cyc = cycles(ir, per)
     libm_calls = sorted(f for f in fns if re.search(r"libm|sin|cos|atan|tan|log|exp|hypot|sqrt", f))
     return {
         "preset": name, "precision": "f32" if f32 else "f64", "samples": samples, "state": state,
         "ir_per_sample": round(ir, 1), "fp_per_sample": {w: {k: round(v, 2) for k, v in c.items()} for w, c in per.items()},
         "m4f_cycles_per_sample": round(cyc), "budget": BUDGET, "share_of_budget": round(cyc / BUDGET, 3),
+        "readout_extra_ir": round(read_ir, 1), "readout_fns": sorted(INCLUSIVE),
         "functions_called": libm_calls, "unmapped_ir": unknown.get("?", 0),
+        "_raw": {"samples": samples, "ir": total, "kinds": {w: dict(c) for w, c in kinds.items()}},
     }
+
+
+def cycles(ir: float, per: dict) -> float:
+    """The Cortex-M4F estimate from per-sample Ir and FP counts (ASSUME)."""
+    cyc, fp = 0.0, 0.0
+    for w, c in per.items():
+        add = c.get("add", 0) + c.get("fma", 0)
+        mul = c.get("mul", 0) + c.get("fma", 0)
+        cyc += add * ASSUME[f"{w}_add"] + mul * ASSUME[f"{w}_mul"] + c.get("div", 0) * ASSUME[f"{w}_div"]
+        cyc += c.get("sqrt", 0) * ASSUME[f"{w}_sqrt"] + c.get("other", 0) * ASSUME[f"{w}_other"]
+        cyc += c.get("move", 0) * ASSUME[f"{w}_move"] + c.get("packed_arith", 0) * 2 * ASSUME[f"{w}_add"]
+        fp += sum(c.values())
+    return cyc + (ir - fp) * ASSUME["int_cycles_per_instr"]
+
+
+def steady(full: dict, half: dict) -> dict:
+    """Per-sample cost of the second half of the recording alone (after the ramp)."""
+    a, b = full["_raw"], half["_raw"]
+    n = a["samples"] - b["samples"]
+    per = {w: {k: (v - b["kinds"].get(w, {}).get(k, 0)) / n for k, v in c.items()} for w, c in a["kinds"].items()}
+    ir = (a["ir"] - b["ir"]) / n
+    cyc = cycles(ir, per)
+    return {"ir_per_sample": round(ir, 1), "fp_per_sample": {w: {k: round(v, 2) for k, v in c.items()} for w, c in per.items()},
+            "m4f_cycles_per_sample": round(cyc), "share_of_budget": round(cyc / BUDGET, 3)}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--seconds", type=float, default=8.0, help="recording length, s (> 2 x the 4 s ramp)")
     ap.add_argument("--out", default=str(ROOT / "benches" / "results" / "ffi_cost.json"))
     a = ap.parse_args()
     for tool in ("cargo", "gcc", "valgrind", "objdump"):
@@ -190,11 +245,15 @@ def main():
         tmp = Path(t)
         exe = build(tmp)
         rows = []
+        recs = {}
         for name, f32 in (("robust", False), ("hybrid", False), ("pll", False), ("pll", True)):
-            d = tmp / name
-            if not d.exists():
-                record(tmp, name, a.seconds)
-            r = measure(exe, d, name, f32)
+            if name not in recs:
+                recs[name] = record(tmp, name, a.seconds)
+            d, half = recs[name]
+            full, first = measure(exe, d, name, f32), measure(exe, half, name, f32)
+            r = {k: v for k, v in first.items() if k != "_raw"}
+            r["window"] = f"first {a.seconds / 2:g} s (the reference's 4 s ramp)"
+            r["steady"] = dict(steady(full, first), window=f"{a.seconds / 2:g}-{a.seconds:g} s (after the ramp)")
             rows.append(r)
             print(json.dumps(r))
     res = {"assumptions": ASSUME, "seconds": a.seconds, "rows": rows}
