@@ -242,6 +242,21 @@ impl Config32 {
 }
 
 impl Lock32 {
+    /// The float32 phase lock for `settings` (a phase lock at the nominal target)
+    /// at `ts` (s), the reference from `omega_start` (rad/s) with amplitude
+    /// `amplitude` (V) after a raised-cosine ramp of `ramp_s` (s), the initial model
+    /// `theta0`. Refuses what the float64 tracker refuses, and other locks.
+    pub fn from_settings(
+        settings: &TrackerSettings,
+        ts: f64,
+        omega_start: f64,
+        theta0: [f64; N_THETA],
+        amplitude: f64,
+        ramp_s: f64,
+    ) -> Result<Self, Error> {
+        Config32::new(settings, ts, omega_start, theta0, amplitude, ramp_s).map(Self::new)
+    }
+
     fn new(cfg: Config32) -> Self {
         Self {
             phase: 0,
