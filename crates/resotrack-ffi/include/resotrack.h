@@ -291,8 +291,8 @@ int resotrack_tracker_init_preset(resotrack_tracker *state,
 
 /**
  * Fills `out` from the preset `name` when `resotrack_settings` can express it (the
- * preset is its lock kind's base with only these fields changed: `robust`, `pll`,
- * `hybrid`, `robust-project`... are; `paper`, `robust-oe`, `robust-unguarded` are
+ * preset is its lock kind's base with only these fields changed: `robust`, `pll`
+ * and `hybrid` are; `paper`, `robust-oe`, `robust-unguarded`, `robust-project` are
  * not: RESOTRACK_ERR_UNSUPPORTED). `init` with the result is then the preset.
  */
 int resotrack_settings_from_preset(const char *name, resotrack_settings *out);

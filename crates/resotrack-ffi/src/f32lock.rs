@@ -494,21 +494,27 @@ fn raw32(state: *mut resotrack_tracker32) -> Result<*mut State32, c_int> {
     if state.is_null() {
         return Err(RESOTRACK_ERR_NULL);
     }
-    if (state as usize) % align_of::<resotrack_tracker32>() != 0 {
+    if !(state as usize).is_multiple_of(align_of::<resotrack_tracker32>()) {
         return Err(RESOTRACK_ERR_ALIGN);
     }
     Ok(state.cast())
 }
 
-unsafe fn get32<'a>(state: *const resotrack_tracker32) -> Result<&'a mut Lock32, c_int> {
+unsafe fn get32<'a>(state: *const resotrack_tracker32) -> Result<&'a Lock32, c_int> {
     let s = raw32(state as *mut resotrack_tracker32)?;
     // SAFETY: non-null, aligned, the caller's memory; the magic is written after the lock.
     unsafe {
         if ptr::addr_of!((*s).magic).read() != MAGIC32 {
             return Err(RESOTRACK_ERR_UNINIT);
         }
-        Ok((*s).lock.assume_init_mut())
+        Ok((*s).lock.assume_init_ref())
     }
+}
+
+unsafe fn get32_mut<'a>(state: *mut resotrack_tracker32) -> Result<&'a mut Lock32, c_int> {
+    unsafe { get32(state) }?;
+    // SAFETY: as `get32`; the caller passed a mutable state.
+    Ok(unsafe { (*state.cast::<State32>()).lock.assume_init_mut() })
 }
 
 unsafe fn install32(state: *mut resotrack_tracker32, cfg: Result<Config32, c_int>) -> c_int {
@@ -604,7 +610,7 @@ pub unsafe extern "C" fn resotrack_tracker32_init(
 /// (NaN/Inf input: RESOTRACK_ERR_NON_FINITE, nothing changed).
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker32_step(state: *mut resotrack_tracker32, u_prev: f32, x: f32, x_ref: *mut f32) -> c_int {
-    let l = match unsafe { get32(state) } {
+    let l = match unsafe { get32_mut(state) } {
         Ok(l) => l,
         Err(c) => return c,
     };
@@ -658,7 +664,7 @@ pub unsafe extern "C" fn resotrack_tracker32_samples(state: *const resotrack_tra
 /// Back to the state right after its `init`.
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker32_reset(state: *mut resotrack_tracker32) -> c_int {
-    match unsafe { get32(state) } {
+    match unsafe { get32_mut(state) } {
         Ok(l) => {
             *l = Lock32::new(l.cfg);
             RESOTRACK_OK

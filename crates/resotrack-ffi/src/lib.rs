@@ -25,6 +25,8 @@
 #![allow(non_camel_case_types)]
 #![deny(missing_docs)]
 #![allow(clippy::missing_safety_doc)]
+// `!(x > 0.0)` refuses NaN as well (as in the core).
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use core::ffi::{c_char, c_int, CStr};
 use core::mem::{align_of, size_of, MaybeUninit};
@@ -216,21 +218,28 @@ fn raw(state: *mut resotrack_tracker) -> Result<*mut State, c_int> {
     if state.is_null() {
         return Err(RESOTRACK_ERR_NULL);
     }
-    if (state as usize) % align_of::<resotrack_tracker>() != 0 {
+    if !(state as usize).is_multiple_of(align_of::<resotrack_tracker>()) {
         return Err(RESOTRACK_ERR_ALIGN);
     }
     Ok(state.cast())
 }
 
-/// An initialised state.
-unsafe fn get<'a>(state: *const resotrack_tracker) -> Result<&'a mut State, c_int> {
+/// An initialised state, to read.
+unsafe fn get<'a>(state: *const resotrack_tracker) -> Result<&'a State, c_int> {
     let s = raw(state as *mut resotrack_tracker)?;
     // SAFETY: non-null and aligned; the caller's memory of sizeof(resotrack_tracker).
     if unsafe { ptr::addr_of!((*s).magic).read() } != MAGIC {
         return Err(RESOTRACK_ERR_UNINIT);
     }
     // SAFETY: the magic is written only after the tracker was.
-    Ok(unsafe { &mut *s })
+    Ok(unsafe { &*s })
+}
+
+/// An initialised state, to change.
+unsafe fn get_mut<'a>(state: *mut resotrack_tracker) -> Result<&'a mut State, c_int> {
+    unsafe { get(state) }?;
+    // SAFETY: as `get`; the caller passed a mutable state.
+    Ok(unsafe { &mut *state.cast::<State>() })
 }
 
 fn tracker(s: &State) -> &Tracker {
@@ -461,8 +470,8 @@ pub(crate) fn settings_of(c: &resotrack_settings) -> Option<TrackerSettings> {
 }
 
 /// Fills `out` from the preset `name` when `resotrack_settings` can express it (the
-/// preset is its lock kind's base with only these fields changed: `robust`, `pll`,
-/// `hybrid`, `robust-project`... are; `paper`, `robust-oe`, `robust-unguarded` are
+/// preset is its lock kind's base with only these fields changed: `robust`, `pll`
+/// and `hybrid` are; `paper`, `robust-oe`, `robust-unguarded`, `robust-project` are
 /// not: RESOTRACK_ERR_UNSUPPORTED). `init` with the result is then the preset.
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_settings_from_preset(name: *const c_char, out: *mut resotrack_settings) -> c_int {
@@ -564,7 +573,7 @@ pub unsafe extern "C" fn resotrack_tracker_init(
 /// sample, a bad state).
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker_step(state: *mut resotrack_tracker, u_prev: f64, x: f64, x_ref: *mut f64) -> c_int {
-    let s = match unsafe { get(state) } {
+    let s = match unsafe { get_mut(state) } {
         Ok(s) => s,
         Err(c) => return c,
     };
@@ -704,7 +713,7 @@ pub unsafe extern "C" fn resotrack_tracker_samples(state: *const resotrack_track
 /// phase 0 and omega_start, the model at theta0, every filter and counter at rest.
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker_reset(state: *mut resotrack_tracker) -> c_int {
-    let s = match unsafe { get(state) } {
+    let s = match unsafe { get_mut(state) } {
         Ok(s) => s,
         Err(c) => return c,
     };
