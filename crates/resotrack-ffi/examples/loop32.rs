@@ -4,6 +4,10 @@
 //! 0.05 °C/s (30 s at 30 °C first), at two noise floors and several seeds.
 //!
 //!     cargo run --release -p resotrack-ffi --example loop32 [-- SECONDS [SEEDS]]
+//!     cargo run --release -p resotrack-ffi --example loop32 -- faults [SEEDS]
+//!
+//! `faults`: the faults matrix (`resotrack.scenarios.FAULT_CASES` in both
+//! `fault_conditions`: 30 °C and the 30 -> 40 °C ramp at 0.05 °C/s).
 //!
 //! The loop is the core's `ClosedLoop` sample for sample (checked below against it
 //! for the float64 tracker: the same omega_ref, bit for bit), without faults and
@@ -13,7 +17,7 @@
 mod fixture;
 
 use resotrack::f32lock::Lock32;
-use resotrack_core::closed_loop::{Faults, RefMode, BENCH};
+use resotrack_core::closed_loop::{Faults, RefMode, BENCH, SPIKE_PERIOD, SPIKE_V};
 use resotrack_core::controller::Controller;
 use resotrack_core::noise::{Noise, NoiseConfig};
 use resotrack_core::plant::{DrivePlant, PlantParams};
@@ -24,18 +28,51 @@ use resotrack_core::{OMEGA_R_NOMINAL, TS};
 const BLOCK: u64 = 625; // 10 ms: omega_r is held over a block, at the block's middle
 const PEAKS_FROM: u64 = 250_000; // 4 s
 const OMEGA_ERR_FROM: u64 = 1_875_000; // 30 s
+const FREQ_STEP: f64 = 5.0; // rad/s (resotrack.simulation.FREQ_STEP)
 
-/// The full cycle: temperature (°C) at t (s).
-fn temperature(t: f64) -> f64 {
-    let pts = [(0.0, 30.0), (30.0, 30.0), (830.0, 70.0), (2430.0, -10.0), (3230.0, 30.0)];
+/// The full cycle 30 -> 70 -> -10 -> 30 °C at 0.05 °C/s after 30 s at 30 °C.
+const FULL_CYCLE: &[(f64, f64)] = &[(0.0, 30.0), (30.0, 30.0), (830.0, 70.0), (2430.0, -10.0), (3230.0, 30.0)];
+/// The faults' conditions (`resotrack.scenarios.fault_conditions`).
+const CONSTANT_30: &[(f64, f64)] = &[(0.0, 30.0), (200.0, 30.0)];
+const RAMP_30_40: &[(f64, f64)] = &[(0.0, 30.0), (30.0, 30.0), (230.0, 40.0), (400.0, 40.0)];
+
+/// A piecewise-linear profile's temperature (°C) at t (s).
+fn temperature(pts: &[(f64, f64)], t: f64) -> f64 {
     for w in pts.windows(2) {
         let ((t0, a), (t1, b)) = (w[0], w[1]);
         if t <= t1 {
             return a + (b - a) * (t - t0) / (t1 - t0);
         }
     }
-    30.0
+    pts.last().map_or(30.0, |p| p.1)
 }
+
+/// One fault of `resotrack.scenarios.FAULT_CASES`: kind, from `start` s for `len` s
+/// (a freq-step of length 0: for good).
+#[derive(Clone, Copy)]
+struct Fault {
+    kind: &'static str,
+    start: f64,
+    len: f64,
+}
+
+impl Fault {
+    fn active(&self, t: f64) -> bool {
+        if self.kind == "freq-step" && self.len == 0.0 {
+            return t >= self.start;
+        }
+        self.start <= t && t < self.start + self.len
+    }
+}
+
+const FAULT_CASES: [(Fault, f64); 6] = [
+    (Fault { kind: "dropout", start: 40.0, len: 10.0 }, 75.0),
+    (Fault { kind: "freeze", start: 40.0, len: 10.0 }, 75.0),
+    (Fault { kind: "spike", start: 40.0, len: 10.0 }, 75.0),
+    (Fault { kind: "saturate", start: 40.0, len: 10.0 }, 75.0),
+    (Fault { kind: "freq-step", start: 40.0, len: 0.0 }, 75.0),
+    (Fault { kind: "no-excitation", start: 40.0, len: 60.0 }, 110.0),
+];
 
 enum Trk {
     F64(Box<Tracker>),
@@ -74,7 +111,7 @@ struct Metrics {
     omega_ref_final: f64,
 }
 
-fn run(f32: bool, floor: f64, seed: u64, seconds: f64) -> Metrics {
+fn run(f32: bool, floor: f64, seed: u64, seconds: f64, profile: &[(f64, f64)], fault: Option<Fault>) -> Metrics {
     let s = presets::PLL;
     let theta0 = fixture::THETA0;
     let mut trk = if f32 {
@@ -96,19 +133,33 @@ fn run(f32: bool, floor: f64, seed: u64, seconds: f64) -> Metrics {
     let mut m = Metrics::default();
     let mut u_prev = 0.0;
     let mut t = 0u64;
+    let (mut x_last, mut spike_sign) = (0.0, 1.0);
     while t < total {
         let n = BLOCK.min(total - t);
         let mid = (t as f64 + 0.5 * n as f64) * TS;
-        let omega_r = OMEGA_R_NOMINAL - (temperature(mid) - 30.0);
+        let on = fault.filter(|f| f.active(t as f64 * TS)).map(|f| f.kind);
+        let step = if on == Some("freq-step") { FREQ_STEP } else { 0.0 };
+        let omega_r = OMEGA_R_NOMINAL - (temperature(profile, mid) - 30.0) + step;
         if omega_r != plant.params().omega_r() {
             plant.set_omega_r(omega_r).unwrap();
         }
+        let u_limit = if on == Some("saturate") { 0.1 * BENCH.u_limit } else { BENCH.u_limit };
         for _ in 0..n {
-            let x = plant.output() + noise.next();
+            let mut x = plant.output() + noise.next();
+            match on {
+                Some("dropout") => x = 0.0,
+                Some("freeze") => x = x_last,
+                _ => {}
+            }
+            if on == Some("spike") && t % SPIKE_PERIOD == 0 {
+                x += spike_sign * SPIKE_V;
+                spike_sign = -spike_sign;
+            }
+            x_last = x;
             let (x_ref, omega) = trk.step(u_prev, x);
             let mut u = k.step(x_ref - x).unwrap();
-            if u.abs() > BENCH.u_limit {
-                u = u.clamp(-BENCH.u_limit, BENCH.u_limit);
+            if u.abs() > u_limit {
+                u = u.clamp(-u_limit, u_limit);
                 m.saturated += 1;
             }
             plant.advance(u);
@@ -158,31 +209,61 @@ fn check_against_core() {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    check_against_core();
+    if args.get(1).map(String::as_str) == Some("faults") {
+        let seeds: u64 = args.get(2).map_or(5, |s| s.parse().unwrap());
+        return matrix(seeds);
+    }
     let seconds: f64 = args.get(1).map_or(3230.0, |s| s.parse().unwrap());
     let seeds: u64 = args.get(2).map_or(5, |s| s.parse().unwrap());
-    check_against_core();
+    let cases: Vec<(String, &'static [(f64, f64)], Option<Fault>, f64)> =
+        vec![("full cycle".into(), FULL_CYCLE, None, seconds)];
+    report(&cases, seeds);
+}
+
+/// The faults matrix: every fault case in both conditions.
+fn matrix(seeds: u64) {
+    let mut cases = Vec::new();
+    for (cond, prof) in [("30 C", CONSTANT_30), ("ramp 0.05 C/s", RAMP_30_40)] {
+        for (f, len) in FAULT_CASES {
+            cases.push((format!("{} / {cond}", f.kind), prof, Some(f), len));
+        }
+    }
+    report(&cases, seeds);
+}
+
+type Case = (String, &'static [(f64, f64)], Option<Fault>, f64);
+
+fn report(cases: &[Case], seeds: u64) {
     let mut worst_dw: f64 = 0.0;
     let mut worst_du: f64 = 0.0;
-    // One thread per floor (two cores), the seeds in turn.
+    // One thread per floor (two cores), the cases and seeds in turn.
     let handles: Vec<_> = [1e-4, 3e-4]
         .into_iter()
         .map(|floor| {
+            let cases = cases.to_vec();
             std::thread::spawn(move || {
-                (0..seeds)
-                    .map(|seed| (floor, seed, run(false, floor, seed, seconds), run(true, floor, seed, seconds)))
-                    .collect::<Vec<_>>()
+                let mut out = Vec::new();
+                for (name, prof, fault, seconds) in cases {
+                    for seed in 0..seeds {
+                        let a = run(false, floor, seed, seconds, prof, fault);
+                        let b = run(true, floor, seed, seconds, prof, fault);
+                        out.push((name.clone(), floor, seed, seconds, a, b));
+                    }
+                }
+                out
             })
         })
         .collect();
     for h in handles {
-        for (floor, seed, a, b) in h.join().unwrap() {
+        for (name, floor, seed, seconds, a, b) in h.join().unwrap() {
             let rms = |m: &Metrics| (m.omega_err_sumsq / m.n_err.max(1) as f64).sqrt();
             let dw = (b.omega_err_peak - a.omega_err_peak).abs();
             let du = (b.u_peak - a.u_peak).abs() / a.u_peak;
             worst_dw = worst_dw.max(dw);
             worst_du = worst_du.max(du);
             println!(
-                "{{\"floor_mV\": {}, \"seed\": {seed}, \"seconds\": {seconds}, \
+                "{{\"case\": \"{name}\", \"floor_mV\": {}, \"seed\": {seed}, \"seconds\": {seconds}, \
                  \"f64\": {{\"omega_err_peak\": {:.6}, \"omega_err_rms\": {:.6}, \"u_peak\": {:.6}, \"saturated\": {}, \"omega_ref_final\": {:.6}}}, \
                  \"f32\": {{\"omega_err_peak\": {:.6}, \"omega_err_rms\": {:.6}, \"u_peak\": {:.6}, \"saturated\": {}, \"omega_ref_final\": {:.6}}}, \
                  \"d_omega_err_peak\": {dw:.6}, \"d_u_peak_rel\": {du:.5}}}",
