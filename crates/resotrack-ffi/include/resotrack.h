@@ -118,12 +118,12 @@
  * Bytes of a `resotrack_tracker` (room for the core's `Tracker` to grow without
  * changing the ABI; checked at compile time).
  */
-#define RESOTRACK_TRACKER_SIZE 2048
+#define RESOTRACK_TRACKER_SIZE 2304
 
 /**
  * `RESOTRACK_TRACKER_SIZE` in 8-byte words.
  */
-#define RESOTRACK_TRACKER_WORDS 256
+#define RESOTRACK_TRACKER_WORDS (RESOTRACK_TRACKER_SIZE / 8)
 
 /**
  * Bytes of a `resotrack_tracker32`.

@@ -152,9 +152,9 @@ fn field_of(e: &Error) -> &'static str {
 
 /// Bytes of a `resotrack_tracker` (room for the core's `Tracker` to grow without
 /// changing the ABI; checked at compile time).
-pub const RESOTRACK_TRACKER_SIZE: usize = 2048;
+pub const RESOTRACK_TRACKER_SIZE: usize = 2304;
 /// `RESOTRACK_TRACKER_SIZE` in 8-byte words.
-pub const RESOTRACK_TRACKER_WORDS: usize = 256;
+pub const RESOTRACK_TRACKER_WORDS: usize = RESOTRACK_TRACKER_SIZE / 8;
 /// Bytes of the field-name buffer in a state.
 const FIELD_LEN: usize = 40;
 const MAGIC: u64 = 0x7265_736f_7472_6b31; // "resotrk1"
