@@ -537,7 +537,8 @@ impl Tracker {
         self.t += 1;
         if let Some(a) = &self.cfg.acquisition {
             // The ramp goes on towards 1 once locked; while acquiring, towards the
-            // acquisition's amplitude (from either side), at the ramp's pace.
+            // acquisition's amplitude, and without a used reading for `quiet`
+            // samples, towards the probe's (from either side), at the ramp's pace.
             let acquiring = self.phase_lock.as_ref().is_some_and(|p| p.acquiring());
             let quiet = self.t - self.last_used > a.quiet;
             let p = self.level_progress;
