@@ -56,6 +56,39 @@ def _positive(text):
     return v
 
 
+def _finite(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return v
+
+
+def _add_device_options(s):
+    """--damping, --resonance, --temp-coeff, --gain, --extra-pole: the device (defaults: the paper's,
+    from resotrack.device.NOMINAL_DEVICE)."""
+    from .device import NOMINAL_DEVICE as d
+
+    g = s.add_argument_group("device (defaults: the paper's drive mode)")
+    g.add_argument("--damping", type=_positive, default=d.damping, metavar="XI", help=f"damping ratio xi ({d.damping:g})")
+    g.add_argument("--resonance", type=_positive, default=d.resonance, metavar="RAD_S",
+                   help=f"resonance omega_r at 30 °C, rad/s ({d.resonance:.6f})")
+    g.add_argument("--temp-coeff", type=_finite, default=d.temp_coeff, metavar="RAD_S_PER_C",
+                   help=f"d omega_r / dT, rad/s per °C ({d.temp_coeff:g})")
+    g.add_argument("--gain", type=_finite, default=d.gain, metavar="K", help=f"static gain k, V/V ({d.gain:g})")
+    g.add_argument("--extra-pole", type=_positive, default=d.extra_pole, metavar="RAD_S",
+                   help=f"instrumentation pole k_f, rad/s ({d.extra_pole:g})")
+
+
+def _device(args):
+    from .device import Device
+
+    return Device(damping=args.damping, resonance=args.resonance, temp_coeff=args.temp_coeff, gain=args.gain,
+                  extra_pole=args.extra_pole)
+
+
 def _parser():
     p = argparse.ArgumentParser(prog="resotrack", description="Resonance tracking for MEMS gyroscope drive loops.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -83,6 +116,7 @@ def _parser():
                         "for `resotrack track`")
     s.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_device_options(s)
 
     r = sub.add_parser("run", help="the thermal scenario with and without adaptation, side by side")
     r.add_argument("--out", default="out", metavar="DIR", help="folder for figures and JSON (out)")
@@ -142,7 +176,7 @@ def _simulate(args):
     mode = "fixed" if args.no_adapt else "oracle" if args.oracle else "adaptive"
     faults = tuple(Fault.parse(f) for f in args.fault)
     cfg = scenarios.make_config(args.scenario, args.profile, args.duration, mode, args.noise_floor, args.seed,
-                                args.tracker, u_limit=args.u_limit, faults=faults)
+                                args.tracker, u_limit=args.u_limit, faults=faults, device=_device(args))
     cfg.profile.check()
     res = simulate(cfg, progress=not args.quiet, record=args.record)
     summary = res.summary()

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 from . import thermal
+from .device import NOMINAL_DEVICE, Device
 from .noise import NoiseModel  # noqa: F401 (re-exported for scripts)
 from . import _core
 from .simulation import PAPER, Fault, SimConfig, TrackerSettings
@@ -55,13 +56,22 @@ def make_config(
     noise_floor: float = 1e-4,
     seed: int = 0,
     tracker: str | TrackerSettings = DEFAULT_TRACKER,
+    device: Device | None = None,
     **overrides,
 ) -> SimConfig:
     """A SimConfig for a named scenario, or for a CSV profile (``profile_path``) instead.
 
     ``duration_s`` (s) overrides the profile's length; ``noise_floor`` is the white
-    floor's rms (V); ``tracker`` names an entry of TRACKERS or is a TrackerSettings.
+    floor's rms (V); ``tracker`` names an entry of TRACKERS (its preset for the
+    device: band-pass and window moved with the device's resonance) or is a
+    TrackerSettings (used as given); ``device`` is the drive mode (default the
+    paper's). ``plant=DriveMass(...)`` (at 30 °C) is accepted for ``device`` too.
     """
+    if "plant" in overrides:
+        if device is not None:
+            raise ValueError("plant: give a device or a plant, not both")
+        device = Device.from_plant(overrides.pop("plant"))
+    device = NOMINAL_DEVICE if device is None else device
     if profile_path is not None:
         profile = thermal.read_csv(profile_path)
     else:
@@ -71,7 +81,7 @@ def make_config(
     if isinstance(tracker, str):
         if tracker not in TRACKERS:
             raise ValueError(f"tracker: must be one of {', '.join(TRACKERS)}, got {tracker!r}")
-        tracker = TRACKERS[tracker]
+        tracker = TRACKERS[tracker] if device == NOMINAL_DEVICE else TrackerSettings.preset(tracker, device)
     return SimConfig(
         profile=profile,
         mode=mode,
@@ -79,6 +89,7 @@ def make_config(
         noise=NoiseModel(floor=noise_floor),
         seed=seed,
         duration_s=duration_s,
+        device=device,
         **overrides,
     )
 

@@ -20,6 +20,8 @@ import numpy as np
 from . import _core
 from .controller import DiscreteController, shipped
 from .noise import NoiseModel
+from .device import NOMINAL_DEVICE, Device
+from .device import warn as _warn_device
 from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
 from .thermal import Profile, constant
 
@@ -123,9 +125,10 @@ class TrackerSettings:
         return d
 
     @classmethod
-    def preset(cls, name: str) -> "TrackerSettings":
-        """The named tracker of the core's presets."""
-        presets = _core.tracker_presets()
+    def preset(cls, name: str, device: "Device | None" = None) -> "TrackerSettings":
+        """The named tracker of the core's presets, for ``device`` (default: the paper's):
+        its band-pass and window keep their offsets from the device's resonance."""
+        presets = _core.tracker_presets(NOMINAL_DEVICE.resonance if device is None else device.resonance)
         if name not in presets:
             raise ValueError(f"tracker: must be one of {', '.join(presets)}, got {name!r}")
         return cls(name=name, **presets[name])
@@ -241,6 +244,11 @@ class SimConfig:
     duration_s : simulated time, s (default: the profile's duration).
     The defaults of u_limit, amplitude, ramp_s, ramp, rbs_amplitude, peaks_from_s
     and omega_err_from_s are the core's (``_core.BENCH_DEFAULTS``).
+    device : the drive mode (``resotrack.device.Device``, default the paper's): the
+        plant, its thermal law, the tracker's starting model and where the
+        reference starts. The tracker is used as given (absolute rad/s): a preset
+        for the device is ``TrackerSettings.preset(name, device)``
+        (``scenarios.make_config`` does that for a tracker named).
 
     u_limit : actuator saturation, V. Default 10 V, a typical drive-electrode rail.
     amplitude : A_x, V (0.5). ramp_s : its ramp from 0, s (4). ramp : 'raised-cosine' or 'linear'.
@@ -264,7 +272,7 @@ class SimConfig:
     block_s: float = 0.01
     peaks_from_s: float = _BENCH["peaks_from_s"]
     omega_err_from_s: float = _BENCH["omega_err_from_s"]
-    plant: DriveMass = NOMINAL
+    device: Device = NOMINAL_DEVICE
     faults: tuple = ()
 
     def __post_init__(self):
@@ -287,6 +295,13 @@ class SimConfig:
             raise ValueError("faults: must be a tuple of Fault")
         if not isinstance(self.tracker, TrackerSettings):
             raise ValueError("tracker: must be a TrackerSettings")
+        if not isinstance(self.device, Device):
+            raise ValueError("device: must be a resotrack.device.Device")
+
+    @property
+    def plant(self) -> DriveMass:
+        """The device's drive mass at 30 °C."""
+        return self.device.model()
 
     @property
     def duration(self) -> float:
@@ -302,14 +317,15 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     k = controller or shipped()
     if not math.isclose(k.dt, TS, rel_tol=1e-9):
         raise ValueError(f"controller: sampled every {k.dt:g} s, but the loop runs at Ts = {TS:g} s")
-    plant0 = cfg.plant.with_omega_r(float(cfg.profile.omega_r(0.0)))
+    dev = cfg.device
+    plant0 = dev.plant_at(float(dev.omega_r_at(cfg.profile.temperature(0.0))))
     bench = dict(ts=TS, u_limit=cfg.u_limit, rbs_amplitude=cfg.rbs_amplitude, mode=cfg.mode,
-                 omega_nominal=OMEGA_R_NOMINAL, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
+                 omega_nominal=dev.resonance, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
                  peaks_from_s=cfg.peaks_from_s, omega_err_from_s=cfg.omega_err_from_s)
     plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
     return _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(TS),
-        tracker=cfg.tracker.settings(), theta0=list(NOMINAL.theta(TS)), omega_start=OMEGA_R_NOMINAL, seed=cfg.seed,
+        tracker=cfg.tracker.settings(), theta0=list(dev.theta(TS)), omega_start=dev.resonance, seed=cfg.seed,
     )
 
 
@@ -362,7 +378,8 @@ class SimResult:
     omega_ref : frequency the reference was generated at, rad/s. omega_hat : the
     estimate of the current theta (rad/s, NaN if none). omega_r : true resonance, rad/s.
     temperature : °C. metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
-    omega_err_rms (rad/s, t >= 30 s), samples, wall_s and counters.
+    omega_err_rms (rad/s, t >= 30 s), samples, wall_s, counters and warnings (a
+    device outside the shipped controller's band, see ``resotrack.device``).
     """
 
     config: SimConfig
@@ -395,6 +412,7 @@ class SimResult:
             "seed": c.seed,
             "noise": asdict(c.noise),
             "u_limit": c.u_limit,
+            "device": c.device.asdict(),
             "faults_injected": [asdict(f) for f in c.faults],
         }
 
@@ -462,7 +480,9 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     t = edges[:-1] * TS
     mid = t + 0.5 * lengths * TS
     temperature = cfg.profile.temperature(mid)
-    omega_r = cfg.profile.omega_r(mid)
+    omega_r = cfg.device.omega_r_at(temperature)
+    device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max())) if len(omega_r) else []
+    _warn_device(device_warnings)
     bits = np.zeros(len(t), dtype=np.int64)
     for f in cfg.faults:
         on = np.array([f.active(x) for x in t])
@@ -509,6 +529,7 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
         m[k] = float(m[k])
     m["saturated_s"] = m["saturated_samples"] * TS
     m["lock_s"] = lock_time(t, stats[:, 4], omega_r)
+    m["warnings"] = device_warnings
     res = SimResult(cfg, t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
                     omega_r, temperature, m)
     if cfg.faults:

@@ -37,9 +37,11 @@ class ProfileWarning(UserWarning):
     """A usable profile that leaves the device's specification (range or rate)."""
 
 
-def omega_r_at(temperature_c):
-    """Resonance frequency (rad/s) at a temperature (°C): 72788.728864 - (T - 30)."""
-    return OMEGA_R_NOMINAL + SENSITIVITY * (np.asarray(temperature_c, dtype=float) - T_NOMINAL)
+def omega_r_at(temperature_c, resonance: float = OMEGA_R_NOMINAL, temp_coeff: float = SENSITIVITY):
+    """Resonance frequency (rad/s) at a temperature (°C): ``resonance`` at 30 °C moved by
+    ``temp_coeff`` rad/s per °C (the paper's device: 72788.728864 - (T - 30)).
+    The one thermal law; ``resotrack.device.Device`` passes its own numbers."""
+    return resonance + temp_coeff * (np.asarray(temperature_c, dtype=float) - T_NOMINAL)
 
 
 @dataclass(frozen=True)
@@ -77,7 +79,8 @@ class Profile:
         return np.interp(t_s, self.times_s, self.temps_c)
 
     def omega_r(self, t_s):
-        """True resonance (rad/s) at time(s) ``t_s``."""
+        """True resonance (rad/s) of the paper's device at time(s) ``t_s`` (another
+        device: ``Device.omega_r_at(profile.temperature(t_s))``)."""
         return omega_r_at(self.temperature(t_s))
 
     def max_rate(self) -> float:

@@ -2,8 +2,10 @@
 //! NumPy oracle's defaults, the Rust benches and the property tests all read them
 //! from here; nothing else writes a setting out by hand.
 //!
-//! Every preset is a [`TrackerSettings`] in physical units; the band, interval and
-//! guards are those of the paper's device (72788.73 rad/s at 30 °C, Ts = 1.6e-5 s).
+//! Every preset is a [`TrackerSettings`] in physical units, written for the paper's
+//! device (72788.73 rad/s at 30 °C, Ts = 1.6e-5 s). Its band-pass and its window
+//! are relative to the device's nominal resonance: [`for_resonance`] moves them to
+//! another device's (for the paper's device, exactly the numbers below).
 
 use crate::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
 use crate::tracker::TrackerSettings;
@@ -172,4 +174,43 @@ pub const DEFAULT: &str = "robust";
 /// The preset called `name`.
 pub fn preset(name: &str) -> Option<TrackerSettings> {
     PRESETS.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
+}
+
+/// A preset for a device whose nominal resonance (at 30 °C) is `omega_nominal`
+/// rad/s: the prefilter band and the interval of used read-outs keep their offsets
+/// from the nominal resonance ([`crate::OMEGA_R_NOMINAL`] for the numbers above);
+/// everything else is unchanged. The paper's device gets the preset to the bit
+/// (the offset is 0). A non-finite `omega_nominal` gives a band that
+/// [`crate::tracker::TrackerConfig::from_settings`] refuses.
+pub fn for_resonance(s: TrackerSettings, omega_nominal: f64) -> TrackerSettings {
+    let d = omega_nominal - crate::OMEGA_R_NOMINAL;
+    let shift = |(lo, hi): (f64, f64)| (lo + d, hi + d);
+    TrackerSettings {
+        prefilter_band: s.prefilter_band.map(shift),
+        interval: s.interval.map(shift),
+        ..s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_nominal_device_gets_every_preset_to_the_bit() {
+        for (name, s) in PRESETS {
+            assert_eq!(for_resonance(s, crate::OMEGA_R_NOMINAL), s, "{name}");
+        }
+    }
+
+    #[test]
+    fn another_device_moves_band_and_window_only() {
+        let s = for_resonance(ROBUST, crate::OMEGA_R_NOMINAL + 20.0);
+        let (lo, hi) = s.prefilter_band.unwrap();
+        assert!((lo - (BAND.0 + 20.0)).abs() < 1e-9 && (hi - (BAND.1 + 20.0)).abs() < 1e-9);
+        let (a, b) = s.interval.unwrap();
+        assert!((a - (PHYSICAL_INTERVAL.0 + 20.0)).abs() < 1e-9 && (b - (PHYSICAL_INTERVAL.1 + 20.0)).abs() < 1e-9);
+        assert_eq!(TrackerSettings { prefilter_band: ROBUST.prefilter_band, interval: ROBUST.interval, ..s }, ROBUST);
+        assert_eq!(for_resonance(PAPER, 1e5), PAPER);
+    }
 }

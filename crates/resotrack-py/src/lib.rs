@@ -1092,12 +1092,20 @@ impl ClosedLoop {
     }
 }
 
-/// Every named tracker's settings as flat dicts (None: off), from the core's presets.
+/// Every named tracker's settings as flat dicts (None: off), from the core's presets,
+/// for a device whose nominal resonance (30 °C) is omega_nominal rad/s (default: the
+/// paper's): the band-pass and the window keep their offsets from it.
 #[pyfunction]
-fn tracker_presets<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (omega_nominal=resotrack_core::OMEGA_R_NOMINAL))]
+fn tracker_presets<'py>(py: Python<'py>, omega_nominal: f64) -> PyResult<Bound<'py, PyDict>> {
+    if !(omega_nominal.is_finite() && omega_nominal > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "omega_nominal: must be finite and > 0 rad/s, got {omega_nominal}"
+        )));
+    }
     let d = PyDict::new(py);
     for (name, s) in presets::PRESETS.iter() {
-        d.set_item(*name, settings::tracker_to_dict(py, s)?)?;
+        d.set_item(*name, settings::tracker_to_dict(py, &presets::for_resonance(*s, omega_nominal))?)?;
     }
     Ok(d)
 }
