@@ -5,6 +5,7 @@
     resotrack run [--out DIR]
     resotrack track FILE [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
     resotrack trackers [NAME] [--json]
+    resotrack sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS [--security FILE.toml]]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
 """
@@ -135,6 +136,20 @@ def _parser():
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
 
+    w = sub.add_parser("sweep", help="many runs from a TOML spec on Dask; results in DIR/results.parquet",
+                       description="Runs the cross product of the spec's [grid] (times its [random] samples) on "
+                                   "Dask distributed: a LocalCluster on 127.0.0.1 with one worker process per core, "
+                                   "or --scheduler. Re-running resumes (rows present are not run again).")
+    w.add_argument("spec", metavar="SPEC.toml", help="[base] settings, [grid] lists, [random] distributions")
+    w.add_argument("--out", required=True, metavar="DIR", help="results.parquet, parts/, figures/, summary.json")
+    w.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (one per core)")
+    w.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler, tcp://HOST:PORT or tls://HOST:PORT (instead of a local cluster)")
+    w.add_argument("--security", metavar="FILE.toml",
+                   help="TLS for a tls:// scheduler: ca_file, cert, key (PEM paths, relative to the file)")
+    w.add_argument("--no-figures", action="store_true", help="no figures")
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+
     k = sub.add_parser("track", help="run a tracker on a recording of u and x")
     k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x)")
     k.add_argument("--tracker", default=scenarios.DEFAULT_TRACKER, choices=list(scenarios.TRACKERS))
@@ -245,7 +260,7 @@ def _evaluate(args):
     for name in filter(None, (p.strip() for p in args.profiles.split(","))):
         prof = std[name] if name in std else thermal.read_csv(name)
         prof.check()
-        profiles[name if name in std else Path(name).stem] = prof
+        profiles[name if name in std else Path(name).stem] = name
     try:
         floors = [float(f) for f in args.floors.split(",") if f.strip()]
     except ValueError:
@@ -269,6 +284,46 @@ def _evaluate(args):
         p, floor, seed, t = key.split("|")
         plot_omega(res, out / f"omega-{p}-{floor}-{t}.png", title=f"{p}, floor {floor} V, {t}")
     print(f"summary.json, runs.jsonl and figures in {out}/")
+    return 0
+
+
+def _sweep(args):
+    from . import sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise CliError("--workers: must be >= 1")
+    if args.scheduler is not None and args.workers is not None:
+        raise CliError("--workers: only for the local cluster (not with --scheduler)")
+    if args.security is not None and args.scheduler is None:
+        raise CliError("--security: only with --scheduler tls://...")
+    spec = sweep.load_spec(args.spec)
+    runs = sweep.expand(spec)
+    out = Path(args.out)
+    if args.scheduler is not None and args.scheduler.startswith("tcp://") \
+            and not args.scheduler.startswith(("tcp://127.", "tcp://localhost", "tcp://[::1]")):
+        print("resotrack: warning: a tcp:// scheduler runs what any client that reaches it sends: "
+              "keep it off untrusted networks (use tls://)", file=sys.stderr)
+    cluster = None
+    if args.scheduler is not None:
+        cluster = sweep.Cluster(scheduler=args.scheduler, security=args.security)
+    try:
+        res = sweep.run_sweep(runs, out, cluster=cluster, workers=args.workers, progress=not args.quiet)
+    finally:
+        if cluster is not None:
+            cluster.close()
+    summary = sweep.summarise(res.rows)
+    print(f"{spec.path}: {len(res.rows)} of {len(runs)} runs in {out}/results.parquet "
+          f"({res.ran} run now, {len(res.rows) - res.ran} present; {res.wall_s:.1f} s)")
+    sweep.print_summary(summary)
+    _write(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if not args.no_figures and res.rows:
+        for p in sweep.plot_sweep(res.rows, spec.swept, out / "figures"):
+            print(p)
+    if res.failed:
+        k, e = next(iter(res.failed.items()))
+        print(f"resotrack: error: {len(res.failed)} run(s) did not finish (first: {k}: {e}); "
+              f"the finished rows are kept: re-run the same command to run the rest", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -332,7 +387,8 @@ def main(argv=None) -> int:
     warnings.showwarning = show
     try:
         commands = {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "track": _track,
-                    "trackers": _trackers, "fig2": _fig2}
+                    "trackers": _trackers, "fig2": _fig2,
+                    "sweep": _sweep}
         return commands[args.command](args)
     except BrokenPipeError:  # e.g. piped into head: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

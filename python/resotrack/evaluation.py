@@ -12,15 +12,12 @@ from __future__ import annotations
 import json
 import math
 import sys
-import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from . import scenarios, thermal
-from .noise import NoiseModel
-from .simulation import SimConfig, simulate
 
 DIVERGENCE_RAD_S = 1.0
 
@@ -39,49 +36,51 @@ def _key(profile, floor, seed, tracker):
 
 
 def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path | None = None,
-             keep_traces=lambda key: False, log=sys.stderr, duration_s: float | None = None):
-    """Runs the matrix; returns ({key: metrics}, {key: SimResult kept for plots}).
+             keep_traces=lambda key: False, log=sys.stderr, duration_s: float | None = None, cluster=None):
+    """Runs the matrix as a preset sweep on the sweep engine (``resotrack.sweep``, Dask);
+    returns ({key: metrics}, {key: traces kept for plots}).
 
+    profiles: {label: a name of ``standard_profiles()`` or a scenario, or a CSV path}.
     trackers: names of scenarios.TRACKERS, or 'fixed' / 'oracle'. The oracle is
-    always run. Results are appended to ``out``/runs.jsonl as they finish.
+    always run. Keys are 'profile|floor|seed|tracker'. Every run is kept in
+    ``out``/results.parquet (and its parts, so an interrupted evaluation resumes);
+    ``out``/runs.jsonl lists each run's key and metrics. ``jobs``: worker processes.
     """
+    from types import SimpleNamespace
+
+    from . import sweep
+
+    std = standard_profiles()
     names = list(dict.fromkeys(["oracle", *trackers]))
-    jobs_list = []
-    for pname, prof in profiles.items():
+    raws, ekeys = [], {}
+    for pname, ref in profiles.items():
+        src = {"scenario": str(ref)} if str(ref) in std or str(ref) in scenarios.SCENARIOS else {"profile": str(ref)}
         for floor in floors:
             for seed in seeds:
                 for t in names:
                     mode = t if t in ("fixed", "oracle") else "adaptive"
-                    tr = scenarios.TRACKERS[t] if mode == "adaptive" else scenarios.TRACKERS["paper"]
-                    cfg = SimConfig(profile=prof, mode=mode, tracker=tr, noise=NoiseModel(floor=floor), seed=seed,
-                                    duration_s=duration_s)
-                    jobs_list.append((_key(pname, floor, seed, t), cfg))
+                    raw = {**src, "mode": mode, "tracker": t if mode == "adaptive" else "paper",
+                           "noise_floor": float(floor), "seed": int(seed)}
+                    if duration_s is not None:
+                        raw["duration"] = float(duration_s)
+                    raws.append(raw)
+                    ekeys[sweep.key_of(sweep.resolve(raw)[0])] = _key(pname, floor, seed, t)
+    out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="resotrack-evaluate-"))
+    res = sweep.run_sweep(raws, out, cluster=cluster, workers=jobs, log=log,
+                          keep=lambda inputs: keep_traces(ekeys[sweep.key_of(inputs)]))
+    if res.failed:
+        k, e = next(iter(res.failed.items()))
+        raise sweep.RunsFailed(f"evaluate: {len(res.failed)} run(s) failed ({ekeys[k]}: {e}); re-run to retry them")
     runs, kept = {}, {}
-    sink = None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        sink = open(out / "runs.jsonl", "a")
-    t0 = time.perf_counter()
-    total_s = sum(c.duration for _, c in jobs_list)
-    done_s = 0.0
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futs = {pool.submit(simulate, cfg, False): (key, cfg) for key, cfg in jobs_list}
-        for fut in as_completed(futs):
-            key, cfg = futs[fut]
-            res = fut.result()
-            runs[key] = res.metrics
-            if keep_traces(key):
-                kept[key] = res
-            done_s += cfg.duration
-            if sink:
-                sink.write(json.dumps({"key": key, **res.metrics}) + "\n")
-                sink.flush()
-            el = time.perf_counter() - t0
-            log.write(f"evaluate: {len(runs)}/{len(jobs_list)} runs, {100 * done_s / total_s:5.1f}% of simulated time, "
-                      f"{el:6.0f} s, ~{el * (total_s / done_s - 1):5.0f} s left  ({key})\n")
-            log.flush()
-    if sink:
-        sink.close()
+    skip = set(sweep.SIM_KEYS) | set(sweep.TRACKER_KEYS) | {"key"}
+    for row in res.rows:
+        runs[ekeys[row["key"]]] = {k: v for k, v in row.items() if k not in skip}
+    for k, tr in res.traces.items():
+        kept[ekeys[k]] = SimpleNamespace(**tr)
+    with open(out / "runs.jsonl", "w") as sink:
+        for key in sorted(runs):
+            sink.write(json.dumps({"key": key, **runs[key]}) + "\n")
+    log.write(f"evaluate: {len(runs)} runs ({res.ran} run now), {res.wall_s:.0f} s\n")
     return runs, kept
 
 

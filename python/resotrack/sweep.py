@@ -1,0 +1,729 @@
+"""Sweeps: many simulated runs on Dask distributed, results in Parquet.
+
+    resotrack sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS [--security FILE.toml]]
+
+The spec (TOML) has a ``[base]`` table of settings, a ``[grid]`` table of lists
+(their cross product is run) and optionally a ``[random]`` table of seeded
+distributions with a sample count (device populations); every random sample is
+run at every grid point::
+
+    [base]
+    scenario = "thermal"
+    tracker = "robust"
+
+    [grid]
+    seed = [0, 1]
+
+    [random]
+    count = 64
+    random_seed = 1
+    resonance = { dist = "uniform", low = 72790.0, high = 72828.0 }
+    damping = { dist = "lognormal", median = 5.9e-6, sigma = 0.2 }
+
+Keys are ``resotrack simulate``'s options with ``_`` for ``-`` (``SIM_KEYS``:
+scenario, profile, duration, mode, tracker, noise_floor, u_limit, rbs_amplitude,
+seed, faults, damping, resonance, temp_coeff, gain, extra_pole) and the tracker
+presets' field names (``resotrack trackers``), which override the named tracker's
+preset for the run's device (``inf`` switches an optional field off).
+Distributions: ``normal`` (mean, std), ``uniform`` (low, high), ``lognormal``
+(median, sigma of the logarithm).
+
+Every run is keyed by a stable hash of its inputs after defaults (the tracker's
+settings included). Each finished run is written at once to ``DIR/parts/KEY.parquet``
+by the client, and ``DIR/results.parquet`` holds this spec's rows sorted by key:
+a re-run skips the rows present, a killed worker or sweep loses no finished row,
+and the rows are the same whatever the number of workers and the order they
+finish in (except ``wall_s``). Dask and pyarrow are the ``sweep`` extra, imported
+only here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import itertools
+import json
+import math
+import os
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from . import _core
+
+FORMAT = "resotrack-sweep-1"
+"""Goes into every key: a change of what a row means changes it."""
+
+YIELD = {"u_peak": 0.25, "eps_peak": 0.02, "omega_err_peak": 0.05}
+"""A run meets the specification when each of these metrics is at most this (V, V, rad/s)."""
+
+METRICS = ("u_peak", "eps_peak", "omega_err_peak", "omega_err_rms")
+"""The metrics the summary and the figures show."""
+
+RANDOM_RESERVED = ("count", "random_seed")
+DISTRIBUTIONS = {"normal": ("mean", "std"), "uniform": ("low", "high"), "lognormal": ("median", "sigma")}
+
+
+class SpecError(ValueError):
+    """A spec that cannot be run; the message (one line) names the file, the table and the key."""
+
+
+class RunsFailed(ValueError):
+    """Some runs did not finish (the finished ones are kept; a re-run retries the rest)."""
+
+
+def _need_extra(what):
+    return SpecError(f"{what} is not installed: the sweep needs the 'sweep' extra (pip install 'resotrack[sweep]')")
+
+
+# ---------------------------------------------------------------- inputs
+
+def _defaults() -> dict:
+    """Every simulate input and its default, read from where each lives (make_config,
+    SimConfig, Device): no number is written here."""
+    from .device import NOMINAL_DEVICE
+    from .scenarios import make_config
+    from .simulation import SimConfig
+
+    p = inspect.signature(make_config).parameters
+    sim = {f.name: f.default for f in fields(SimConfig)}
+    d = {
+        "scenario": p["scenario"].default,
+        "profile": p["profile_path"].default,
+        "duration": p["duration_s"].default,
+        "mode": p["mode"].default,
+        "tracker": p["tracker"].default,
+        "noise_floor": p["noise_floor"].default,
+        "u_limit": sim["u_limit"],
+        "rbs_amplitude": sim["rbs_amplitude"],
+        "seed": p["seed"].default,
+        "faults": [],
+    }
+    d.update(NOMINAL_DEVICE.asdict())
+    return d
+
+
+SIM_KEYS = tuple(_defaults())
+"""The simulate inputs a spec may set, in the order of a row's columns."""
+TRACKER_KEYS = tuple(_core.TRACKER_FIELDS)
+"""The tracker settings a spec may set (the presets' field names)."""
+
+_STR = ("scenario", "mode", "tracker")
+_OPT_STR = ("profile",)
+_OPT_NUM = ("duration",)
+_INT = ("seed",)
+
+
+def _profiles() -> dict:
+    from . import evaluation, scenarios
+
+    return {**{k: f for k, f in scenarios.SCENARIOS.items()},
+            **{k: (lambda p=p: p) for k, p in evaluation.standard_profiles().items()}}
+
+
+def _check_type(where: str, key: str, v):
+    """Refuses a value of the wrong type for ``key``, naming it."""
+    def num(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+    if key in _STR or key in _OPT_STR:
+        if not isinstance(v, str):
+            raise SpecError(f"{where} {key}: must be a string, got {v!r}")
+    elif key in _INT:
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise SpecError(f"{where} {key}: must be an integer, got {v!r}")
+    elif key == "faults":
+        if not (isinstance(v, list) and all(isinstance(f, str) for f in v)):
+            raise SpecError(f"{where} {key}: must be a list of 'KIND:START:DURATION' strings, got {v!r}")
+    elif key in SIM_KEYS:
+        if not num(v):
+            raise SpecError(f"{where} {key}: must be a number, got {v!r}")
+    elif key in TRACKER_KEYS:
+        paper = _core.tracker_presets()["paper"]
+        ref = paper[key]
+        if key == "prefilter_band":
+            if not (isinstance(v, list) and len(v) == 2 and all(num(x) for x in v)):
+                raise SpecError(f"{where} {key}: must be [low, high] in rad/s, got {v!r}")
+        elif isinstance(ref, bool):
+            if not isinstance(v, bool):
+                raise SpecError(f"{where} {key}: must be true or false, got {v!r}")
+        elif isinstance(ref, str):
+            if not isinstance(v, str):
+                raise SpecError(f"{where} {key}: must be a string, got {v!r}")
+        elif not num(v):
+            raise SpecError(f"{where} {key}: must be a number (inf: off), got {v!r}")
+    else:
+        known = ", ".join(SIM_KEYS + TRACKER_KEYS)
+        raise SpecError(f"{where} {key}: unknown key (known: {known})")
+
+
+@dataclass
+class Spec:
+    """A parsed spec: base settings, grid lists, random distributions."""
+
+    base: dict = field(default_factory=dict)
+    grid: dict = field(default_factory=dict)
+    random: dict = field(default_factory=dict)
+    count: int = 0
+    random_seed: int = 0
+    path: str = "spec"
+
+    @property
+    def swept(self) -> list:
+        """The keys that vary from run to run."""
+        return [k for k, v in self.grid.items() if len(v) > 1] + list(self.random)
+
+
+def parse_spec(data: dict, path: str = "spec") -> Spec:
+    """A Spec from a TOML document's dict; SpecError names the table and the key."""
+    unknown = [k for k in data if k not in ("base", "grid", "random")]
+    if unknown:
+        raise SpecError(f"{path}: [{unknown[0]}]: unknown table (known: base, grid, random)")
+    for t in ("base", "grid", "random"):
+        if t in data and not isinstance(data[t], dict):
+            raise SpecError(f"{path}: {t}: must be a table ([{t}])")
+    spec = Spec(path=path)
+    for k, v in data.get("base", {}).items():
+        _check_type(f"{path}: [base]", k, v)
+        spec.base[k] = v
+    if "grid" in data:
+        if not data["grid"]:
+            raise SpecError(f"{path}: [grid]: empty table (give each swept key a list of values)")
+        for k, v in data["grid"].items():
+            if not isinstance(v, list):
+                raise SpecError(f"{path}: [grid] {k}: must be a list of values, got {v!r}")
+            if not v:
+                raise SpecError(f"{path}: [grid] {k}: empty list (nothing to run)")
+            for x in v:
+                _check_type(f"{path}: [grid]", k, x)
+            spec.grid[k] = list(v)
+    if "random" in data:
+        r = dict(data["random"])
+        count = r.pop("count", None)
+        if not (isinstance(count, int) and not isinstance(count, bool) and count >= 1):
+            raise SpecError(f"{path}: [random] count: must be an integer >= 1, got {count!r}")
+        rs = r.pop("random_seed", 0)
+        if not (isinstance(rs, int) and not isinstance(rs, bool) and rs >= 0):
+            raise SpecError(f"{path}: [random] random_seed: must be an integer >= 0, got {rs!r}")
+        if not r:
+            raise SpecError(f"{path}: [random]: no distribution (give a key = {{ dist = ..., ... }})")
+        for k, d in r.items():
+            _check_type(f"{path}: [random]", k, 0.0 if k not in _INT else 0)
+            if k in _STR or k in _OPT_STR or k in ("faults", "prefilter_band") or k in _INT:
+                raise SpecError(f"{path}: [random] {k}: only numeric settings can be drawn")
+            if not isinstance(d, dict) or "dist" not in d:
+                raise SpecError(f"{path}: [random] {k}: must be a table {{ dist = \"normal\"|\"uniform\"|\"lognormal\", ... }}")
+            dist = d["dist"]
+            if dist not in DISTRIBUTIONS:
+                raise SpecError(f"{path}: [random] {k}.dist: must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+            want = DISTRIBUTIONS[dist]
+            for p in d:
+                if p != "dist" and p not in want:
+                    raise SpecError(f"{path}: [random] {k}.{p}: unknown parameter of {dist} (known: {', '.join(want)})")
+            for p in want:
+                v = d.get(p)
+                if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+                    raise SpecError(f"{path}: [random] {k}.{p}: must be a finite number, got {v!r}")
+            if (dist == "normal" and d["std"] < 0) or (dist == "lognormal" and (d["sigma"] < 0 or d["median"] <= 0)) \
+                    or (dist == "uniform" and d["high"] < d["low"]):
+                raise SpecError(f"{path}: [random] {k}: bad parameters for {dist}: {d!r}")
+            spec.random[k] = d
+        spec.count, spec.random_seed = count, rs
+    both = set(spec.grid) & set(spec.random)
+    if both:
+        raise SpecError(f"{path}: {sorted(both)[0]}: in both [grid] and [random]")
+    if not spec.grid and not spec.random:
+        raise SpecError(f"{path}: needs a [grid] or a [random] table (nothing is swept)")
+    return spec
+
+
+def load_spec(path) -> Spec:
+    """Reads a TOML spec; SpecError (one line) names the file and what is wrong."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python < 3.11
+        try:
+            import tomli as tomllib
+        except ModuleNotFoundError:
+            raise _need_extra("tomli") from None
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as e:
+        raise SpecError(f"{p}: cannot read the spec: {e.strerror or e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SpecError(f"{p}: not valid TOML: {e}") from None
+    return parse_spec(data, str(p))
+
+
+def expand(spec: Spec) -> list:
+    """The runs' raw settings (base, then a grid point, then a random sample), in a fixed order."""
+    samples = [{}]
+    if spec.random:
+        rng = np.random.default_rng(spec.random_seed)
+        drawn = {}
+        for k in sorted(spec.random):  # draw order fixed by name
+            d = spec.random[k]
+            if d["dist"] == "normal":
+                drawn[k] = rng.normal(d["mean"], d["std"], spec.count)
+            elif d["dist"] == "uniform":
+                drawn[k] = rng.uniform(d["low"], d["high"], spec.count)
+            else:
+                drawn[k] = d["median"] * np.exp(rng.normal(0.0, d["sigma"], spec.count))
+        samples = [{k: float(v[i]) for k, v in drawn.items()} for i in range(spec.count)]
+    keys = list(spec.grid)
+    runs = []
+    for point in itertools.product(*(spec.grid[k] for k in keys)):
+        for s in samples:
+            runs.append({**spec.base, **dict(zip(keys, point)), **s})
+    return runs
+
+
+def _jsonable(v):
+    if isinstance(v, tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, list):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (np.floating,)):
+        return float(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    return v
+
+
+def resolve(raw: dict):
+    """(inputs, SimConfig) of one run's raw settings: every input after defaults, the
+    tracker's settings resolved for the run's device. ValueError names the key."""
+    from .device import Device
+    from .scenarios import make_config
+    from .simulation import Fault, TrackerSettings
+    from . import thermal
+
+    d = {**_defaults(), **{k: v for k, v in raw.items() if k in SIM_KEYS}}
+    over = {k: v for k, v in raw.items() if k in TRACKER_KEYS}
+    for k in raw:
+        if k not in SIM_KEYS and k not in TRACKER_KEYS:
+            raise ValueError(f"{k}: unknown key")
+    if d["mode"] not in ("adaptive", "fixed", "oracle"):
+        raise ValueError(f"mode: must be one of adaptive, fixed, oracle, got {d['mode']!r}")
+    dev = Device(**{k: d[k] for k in Device.FIELDS})
+    from . import scenarios
+
+    if d["tracker"] not in scenarios.TRACKERS:
+        raise ValueError(f"tracker: must be one of {', '.join(scenarios.TRACKERS)}, got {d['tracker']!r}")
+    base = TrackerSettings.preset(d["tracker"], dev)
+    ts = base.settings()
+    for k, v in over.items():
+        ts[k] = tuple(v) if k == "prefilter_band" else (None if v == math.inf else v)
+    tracker = TrackerSettings(name=d["tracker"], **ts)
+    profiles = _profiles()
+    if d["profile"] is not None:
+        prof = thermal.read_csv(d["profile"])
+    elif d["scenario"] in profiles:
+        prof = profiles[d["scenario"]]()
+    else:
+        raise ValueError(f"scenario: must be one of {', '.join(profiles)}, got {d['scenario']!r}")
+    faults = tuple(Fault.parse(f) for f in d["faults"])
+    cfg = make_config(d["scenario"] if d["scenario"] in scenarios.SCENARIOS else "nominal", None, d["duration"],
+                      d["mode"], d["noise_floor"], d["seed"], tracker, device=dev, u_limit=d["u_limit"],
+                      rbs_amplitude=d["rbs_amplitude"], faults=faults)
+    cfg = type(cfg)(**{**cfg.__dict__, "profile": prof})
+    d["duration"] = cfg.duration
+    inputs = {k: _jsonable(d[k]) for k in SIM_KEYS}
+    inputs.update({k: _jsonable(v) for k, v in tracker.settings().items()})
+    return inputs, cfg
+
+
+def key_of(inputs: dict) -> str:
+    """A stable hash of a run's inputs (after defaults)."""
+    text = json.dumps({"format": FORMAT, **inputs}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+# ---------------------------------------------------------------- one run (on a worker)
+
+def _metric_value(v):
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, list) and all(isinstance(x, str) for x in v):
+        return list(v)
+    return json.dumps(v)
+
+
+def run_one(raw: dict, keep_traces: bool = False):
+    """Runs one raw setting; returns (row, traces or None). The row: key, every input
+    after defaults, every metric of simulate's JSON (wall_s: the run's wall time)."""
+    from .simulation import simulate
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        inputs, cfg = resolve(raw)
+        profile_msgs = cfg.profile.check()
+        res = simulate(cfg, progress=False)
+    del caught  # the messages are in the row
+    m = dict(res.metrics)
+    m["warnings"] = list(profile_msgs) + list(m.get("warnings", []))
+    m["wall_s"] = time.perf_counter() - t0
+    row = {"key": key_of(inputs), **inputs, **{k: _metric_value(v) for k, v in m.items()}}
+    traces = None
+    if keep_traces:
+        traces = {k: np.asarray(getattr(res, k)) for k in res.TRACES}
+    return row, traces
+
+
+# ---------------------------------------------------------------- storage
+
+def _pa():
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ModuleNotFoundError:
+        raise _need_extra("pyarrow") from None
+    return pa, pq
+
+
+def _table(rows: list):
+    pa, _ = _pa()
+    cols = []
+    for r in rows:
+        for k in r:
+            if k not in cols:
+                cols.append(k)
+    return pa.table({c: [r.get(c) for r in rows] for c in cols})
+
+
+def write_part(out: Path, row: dict):
+    """One finished run, atomically: DIR/parts/KEY.parquet."""
+    _, pq = _pa()
+    parts = out / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    tmp = parts / f".{row['key']}.{os.getpid()}.tmp"
+    pq.write_table(_table([row]), tmp)
+    os.replace(tmp, parts / f"{row['key']}.parquet")
+
+
+def read_rows(out: Path) -> dict:
+    """{key: row} of every finished run in DIR (its parts, and results.parquet)."""
+    _, pq = _pa()
+    rows = {}
+    res = out / "results.parquet"
+    if res.exists():
+        for r in pq.read_table(res).to_pylist():
+            rows[r["key"]] = r
+    parts = out / "parts"
+    if parts.is_dir():
+        for p in sorted(parts.glob("*.parquet")):
+            if p.stem not in rows:
+                rows[p.stem] = pq.read_table(p).to_pylist()[0]
+    return rows
+
+
+def write_results(out: Path, rows: list):
+    """DIR/results.parquet: the rows sorted by key (atomically)."""
+    _, pq = _pa()
+    rows = sorted(rows, key=lambda r: r["key"])
+    tmp = out / f".results.{os.getpid()}.tmp"
+    pq.write_table(_table(rows), tmp)
+    os.replace(tmp, out / "results.parquet")
+
+
+# ---------------------------------------------------------------- the engine
+
+@dataclass
+class SweepResult:
+    rows: list
+    """This spec's finished rows, sorted by key."""
+    ran: int
+    """Runs made now (the others were present)."""
+    failed: dict
+    """{key: error text} of the runs that did not finish."""
+    wall_s: float
+    traces: dict = field(default_factory=dict)
+    """{key: {trace: array}} of the runs asked for by ``keep``."""
+
+
+def _security(path):
+    """Dask Security from a TOML file: ca_file, cert, key (paths relative to the file)."""
+    from distributed.security import Security
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:
+        import tomli as tomllib
+    p = Path(path)
+    try:
+        d = tomllib.loads(p.read_text())
+    except OSError as e:
+        raise SpecError(f"{p}: cannot read the security settings: {e.strerror or e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SpecError(f"{p}: not valid TOML: {e}") from None
+    for k in d:
+        if k not in ("ca_file", "cert", "key"):
+            raise SpecError(f"{p}: {k}: unknown key (known: ca_file, cert, key)")
+    for k in ("ca_file", "cert", "key"):
+        if not isinstance(d.get(k), str):
+            raise SpecError(f"{p}: {k}: missing (a path to a PEM file)")
+    f = {k: str((p.parent / d[k]).resolve()) for k in d}
+    for k, v in f.items():
+        if not Path(v).is_file():
+            raise SpecError(f"{p}: {k}: no such file {v}")
+    return Security(tls_ca_file=f["ca_file"], tls_client_cert=f["cert"], tls_client_key=f["key"],
+                    require_encryption=True)
+
+
+def _warm():
+    import resotrack.simulation  # noqa: F401 (import once per worker, before the clock of the first run)
+
+    return os.getpid()
+
+
+class Cluster:
+    """A Dask client: a LocalCluster on the loopback interface (one single-threaded worker
+    process per core by default), or an existing scheduler (tcp:// or tls://)."""
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None, security=None):
+        try:
+            import dask
+            from distributed import Client, LocalCluster
+        except ModuleNotFoundError:
+            raise _need_extra("dask distributed") from None
+        import logging
+
+        self.cluster = None
+        # one task per worker thread at a time: a worker that dies takes only its own run with it
+        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+            if scheduler is None:
+                n = workers or os.cpu_count() or 1
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                            dashboard_address=None, silence_logs=logging.ERROR)
+                self.client = Client(self.cluster)
+            else:
+                if scheduler.startswith("tls://"):
+                    if security is None:
+                        raise SpecError("--scheduler: a tls:// address needs --security FILE.toml (ca_file, cert, key)")
+                    self.client = Client(scheduler, security=_security(security))
+                elif scheduler.startswith("tcp://"):
+                    if security is not None:
+                        raise SpecError("--security: only for a tls:// scheduler")
+                    self.client = Client(scheduler)
+                else:
+                    raise SpecError(f"--scheduler: must be a tcp:// or tls:// address, got {scheduler!r}")
+        self.client.run(_warm)
+
+    @property
+    def slots(self) -> int:
+        return max(1, sum(self.client.nthreads().values()))
+
+    def close(self):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def run_sweep(runs: list, out, cluster: Cluster | None = None, workers: int | None = None, progress: bool = True,
+              task=run_one, keep=lambda inputs: False, log=sys.stderr) -> SweepResult:
+    """Runs every raw setting of ``runs`` not yet in ``out`` on the cluster.
+
+    Each input is resolved (and refused, naming the key) before anything starts.
+    Rows are written to ``out``/parts as they finish and consolidated into
+    ``out``/results.parquet (this sweep's rows, sorted by key), also when a run
+    fails or the sweep is interrupted. ``keep(inputs)``: return that run's
+    traces too (saved in ``out``/traces/KEY.npz).
+    """
+    from .simulation import Progress
+
+    out = Path(out)
+    resolved = {}
+    for i, raw in enumerate(runs):
+        try:
+            inputs, _ = resolve(raw)
+        except (ValueError, OSError) as e:
+            raise SpecError(f"run {i + 1} ({_label(raw)}): {e}") from None
+        resolved.setdefault(key_of(inputs), (raw, inputs))
+    out.mkdir(parents=True, exist_ok=True)
+    have = read_rows(out)
+    traces = {}
+    tdir = out / "traces"
+    for k, (raw, inputs) in resolved.items():
+        if k in have and keep(inputs) and (tdir / f"{k}.npz").exists():
+            with np.load(tdir / f"{k}.npz") as z:
+                traces[k] = {n: z[n] for n in z.files}
+    todo = [(k, raw, inputs) for k, (raw, inputs) in sorted(resolved.items())
+            if k not in have or (keep(inputs) and k not in traces)]
+    failed = {}
+    t0 = time.perf_counter()
+    if todo:
+        own = cluster is None
+        cl = Cluster(workers) if own else cluster
+        try:
+            _drive(cl, todo, out, have, traces, failed, task, keep, progress, log)
+        finally:
+            if own:
+                cl.close()
+            rows = [have[k] for k in sorted(resolved) if k in have]
+            write_results(out, rows)
+    else:
+        write_results(out, [have[k] for k in sorted(resolved)])
+    rows = [have[k] for k in sorted(resolved) if k in have]
+    return SweepResult(rows=rows, ran=len(todo) - len(failed), failed=failed, wall_s=time.perf_counter() - t0,
+                       traces=traces)
+
+
+def _label(raw):
+    return ", ".join(f"{k}={v}" for k, v in raw.items())
+
+
+def _drive(cl, todo, out, have, traces, failed, task, keep, progress, log):
+    from distributed import as_completed
+
+    from .simulation import Progress
+
+    bar = Progress(len(todo), f"sweep {len(todo)} runs", enabled=progress, stream=log)
+    pending = list(reversed(todo))
+    info = {}
+    ac = as_completed()
+
+    def submit():
+        k, raw, inputs = pending.pop()
+        f = cl.client.submit(task, raw, keep(inputs), key=f"run-{k}", pure=False)
+        info[f.key] = k
+        ac.add(f)
+
+    for _ in range(min(cl.slots, len(pending))):
+        submit()
+    done = 0
+    for f in ac:
+        k = info.pop(f.key)
+        try:
+            row, tr = f.result()
+        except Exception as e:  # a failed or killed run: the others go on, the re-run retries it
+            failed[k] = f"{type(e).__name__}: {e}"
+        else:
+            write_part(out, row)
+            have[k] = row
+            if tr is not None:
+                (out / "traces").mkdir(parents=True, exist_ok=True)
+                tmp = out / "traces" / f".{k}.tmp.npz"
+                np.savez_compressed(tmp, **tr)
+                os.replace(tmp, out / "traces" / f"{k}.npz")
+                traces[k] = tr
+        f.release()
+        done += 1
+        bar.update(done)
+        if pending:
+            submit()
+    bar.close()
+
+
+# ---------------------------------------------------------------- summary and figures
+
+def label_of(row) -> str:
+    return row["tracker"] if row["mode"] == "adaptive" else row["mode"]
+
+
+def meets(row) -> bool:
+    """The run meets the specification (YIELD)."""
+    for k, lim in YIELD.items():
+        v = row.get(k)
+        if v is None or not (v <= lim):
+            return False
+    return True
+
+
+def summarise(rows: list) -> dict:
+    """Per tracker: runs, yield, and the worst case and median of each metric."""
+    groups = {}
+    for r in rows:
+        groups.setdefault(label_of(r), []).append(r)
+    out = {}
+    for name, rs in groups.items():
+        s = {"runs": len(rs), "yield": sum(meets(r) for r in rs) / len(rs),
+             "warnings": sum(1 for r in rs if r.get("warnings"))}
+        for m in METRICS:
+            v = np.array([np.nan if r.get(m) is None else r[m] for r in rs], dtype=float)
+            s[f"{m}_worst"] = float(np.nanmax(v)) if np.isfinite(v).any() else float("nan")
+            s[f"{m}_median"] = float(np.nanmedian(v)) if np.isfinite(v).any() else float("nan")
+        worst = max(rs, key=lambda r: max((r.get(k) or 0) / lim for k, lim in YIELD.items()))
+        s["worst_key"] = worst["key"]
+        out[name] = s
+    return out
+
+
+def print_summary(summary: dict, file=sys.stdout):
+    crit = ", ".join(f"{k} <= {v:g}" for k, v in YIELD.items())
+    print(f"yield: the fraction of runs with {crit} (V, V, rad/s)", file=file)
+    hdr = ["tracker", "runs", "yield"] + [f"{m} worst/median" for m in METRICS] + ["warned"]
+    print("| " + " | ".join(hdr) + " |", file=file)
+    print("|" + "---|" * len(hdr), file=file)
+    for name, s in summary.items():
+        cells = [name, str(s["runs"]), f"{100 * s['yield']:.1f} %"]
+        cells += [f"{s[m + '_worst']:.4g} / {s[m + '_median']:.4g}" for m in METRICS]
+        cells.append(str(s["warnings"]))
+        print("| " + " | ".join(cells) + " |", file=file)
+
+
+def plot_sweep(rows: list, swept: list, figdir) -> list:
+    """Histograms of each metric, and each metric against each swept parameter, per tracker."""
+    from .figures import _plt
+
+    plt = _plt()
+    figdir = Path(figdir)
+    figdir.mkdir(parents=True, exist_ok=True)
+    groups = {}
+    for r in rows:
+        groups.setdefault(label_of(r), []).append(r)
+    paths = []
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    for ax, m in zip(axes.flat, METRICS):
+        for name, rs in groups.items():
+            v = np.array([np.nan if r.get(m) is None else r[m] for r in rs], dtype=float)
+            v = v[np.isfinite(v)]
+            if len(v):
+                ax.hist(v, bins=min(30, max(5, len(v) // 2)), alpha=0.6, label=name)
+        if m in YIELD:
+            ax.axvline(YIELD[m], color="r", ls="--", lw=1, label="limit")
+        ax.set_xlabel(m)
+        ax.set_ylabel("runs")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    fig.suptitle(f"{len(rows)} runs")
+    fig.tight_layout()
+    p = figdir / "histograms.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    for param in swept:
+        vals = [r.get(param) for r in rows]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals if v is not None):
+            continue
+        fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+        for ax, m in zip(axes.flat, METRICS):
+            for name, rs in groups.items():
+                ax.plot([r.get(param) for r in rs], [np.nan if r.get(m) is None else r[m] for r in rs], "o",
+                        ms=4, alpha=0.7, label=name)
+            if m in YIELD:
+                ax.axhline(YIELD[m], color="r", ls="--", lw=1, label="limit")
+            ax.set_xlabel(param)
+            ax.set_ylabel(m)
+            ax.grid(alpha=0.3)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=8)
+        fig.suptitle(f"{len(rows)} runs: metrics against {param}")
+        fig.tight_layout()
+        p = figdir / f"vs-{param}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
