@@ -134,3 +134,43 @@ def test_readme_states_the_presets_numbers():
     flat = " ".join(section.split())
     missing = [w for w in wants if " ".join(w.split()) not in flat]
     assert not missing, missing
+
+
+def test_device_defaults_are_the_plant_and_thermal_constants():
+    """The device's defaults (simulate's --damping ... --extra-pole, a sweep's keys) are
+    read from plant.NOMINAL, the core's OMEGA_R_NOMINAL and thermal.SENSITIVITY; the
+    CLI's defaults are the device's; the nominal device is NOMINAL to the bit."""
+    from resotrack import cli, thermal
+    from resotrack.device import NOMINAL_DEVICE, Device
+    from resotrack.plant import NOMINAL
+
+    d = Device()
+    assert (d.damping, d.gain, d.extra_pole) == (NOMINAL.xi, NOMINAL.k, NOMINAL.kf)
+    assert d.resonance == _core.OMEGA_R_NOMINAL and d.temp_coeff == thermal.SENSITIVITY
+    assert d.model() == NOMINAL
+    np.testing.assert_array_equal(d.theta(), NOMINAL.theta())
+    args = cli._parser().parse_args(["simulate"])
+    assert cli._device(args) == NOMINAL_DEVICE
+    assert SimConfig().device == NOMINAL_DEVICE
+    src = (ROOT / "python" / "resotrack" / "device.py").read_text()
+    copied = re.findall(r"^\s+\w+: float = [-+.\d]", src, re.M)
+    assert not copied, copied  # no field default written as a number
+
+
+def test_presets_for_the_nominal_device_are_todays():
+    for name, d in _core.tracker_presets(_core.OMEGA_R_NOMINAL).items():
+        assert d == _core.tracker_presets()[name], name
+    moved = _core.tracker_presets(_core.OMEGA_R_NOMINAL + 10.0)["robust"]
+    lo, hi = scenarios.BAND
+    assert moved["prefilter_band"] == pytest.approx((lo + 10.0, hi + 10.0), abs=1e-9)
+    assert moved["omega_min"] == pytest.approx(scenarios.PHYSICAL_INTERVAL[0] + 10.0, abs=1e-9)
+
+
+def test_sweep_defaults_are_read_not_copied():
+    pytest.importorskip("distributed")
+    from resotrack import sweep
+    from resotrack.device import NOMINAL_DEVICE
+
+    d = sweep._defaults()
+    assert {k: d[k] for k in NOMINAL_DEVICE.FIELDS} == NOMINAL_DEVICE.asdict()
+    assert d["u_limit"] == _core.BENCH_DEFAULTS["u_limit"] and d["tracker"] == _core.DEFAULT_TRACKER

@@ -1,0 +1,175 @@
+"""The sweep engine on a real Dask LocalCluster (2 worker processes): the rows equal
+the same runs made one by one with `resotrack simulate`, a re-run runs nothing new,
+1 and 2 workers give the same Parquet content, a malformed spec is refused in one
+line naming the key with nothing lost, and a worker killed mid-sweep loses no
+finished row. Runs are 1-2 s of simulated time; nothing here depends on timing."""
+
+import functools
+import json
+import math
+import os
+import sys
+
+import pytest
+
+pytest.importorskip("distributed")
+pq = pytest.importorskip("pyarrow.parquet")
+
+import dask  # noqa: E402
+
+from resotrack import cli, sweep  # noqa: E402
+
+SPEC = """
+[base]
+duration = 1.5
+tracker = "robust"
+
+[grid]
+seed = [0, 1]
+resonance = [72788.728864, 72800.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def cluster2():
+    with sweep.Cluster(workers=2) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def grid_run(tmp_path_factory, cluster2):
+    d = tmp_path_factory.mktemp("sweep")
+    spec_path = d / "spec.toml"
+    spec_path.write_text(SPEC)
+    spec = sweep.load_spec(spec_path)
+    runs = sweep.expand(spec)
+    res = sweep.run_sweep(runs, d / "out", cluster=cluster2, progress=False)
+    return d, runs, res
+
+
+def _content(path):
+    """results.parquet without the wall time, as comparable text (NaN included)."""
+    t = pq.read_table(path)
+    t = t.drop_columns(["wall_s"])
+    return str(t.schema), json.dumps(t.to_pylist(), sort_keys=True)
+
+
+def test_a_small_grid_gives_the_runs_of_simulate_one_by_one(grid_run, tmp_path):
+    d, runs, res = grid_run
+    assert len(runs) == 4 and res.ran == 4 and not res.failed
+    table = pq.read_table(d / "out" / "results.parquet").to_pylist()
+    assert [r["key"] for r in table] == sorted(r["key"] for r in table)
+    by_input = {(r["seed"], r["resonance"]): r for r in table}
+    for raw in runs:
+        out = tmp_path / f"{raw['seed']}-{raw['resonance']}.json"
+        rc = cli.main(["simulate", "--duration", str(raw["duration"]), "--seed", str(raw["seed"]),
+                       "--resonance", repr(raw["resonance"]), "--tracker", "robust", "--quiet", "--json", str(out)])
+        assert rc == 0
+        js = json.loads(out.read_text())
+        row = by_input[(raw["seed"], raw["resonance"])]
+        metrics = [k for k in js if k in row and k not in sweep.SIM_KEYS and k != "wall_s"]
+        assert {"u_peak", "eps_peak", "omega_err_peak", "omega_ref_final", "samples", "warnings"} <= set(metrics)
+        for k in metrics:
+            a, b = js[k], row[k]
+            assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), k
+        assert row["duration"] == 1.5 and row["damping"] == js["device"]["damping"]
+        assert row["prefilter_band"][0] == pytest.approx(72000.0 + raw["resonance"] - 72788.728864, abs=1e-9)
+
+
+def test_a_rerun_runs_nothing_new(grid_run, cluster2):
+    d, runs, res = grid_run
+    before = _content(d / "out" / "results.parquet")
+    again = sweep.run_sweep(runs, d / "out", cluster=cluster2, progress=False)
+    assert again.ran == 0 and len(again.rows) == 4
+    assert _content(d / "out" / "results.parquet") == before
+
+
+def test_one_and_two_workers_give_the_same_parquet(grid_run, tmp_path):
+    d, runs, res = grid_run
+    with sweep.Cluster(workers=1) as c1:
+        one = sweep.run_sweep(list(reversed(runs)), tmp_path / "one", cluster=c1, progress=False)
+    assert one.ran == 4
+    assert _content(tmp_path / "one" / "results.parquet") == _content(d / "out" / "results.parquet")
+
+
+@pytest.mark.parametrize("body, names", [
+    ('[grid]\nsed = [0, 1]\n', "sed: unknown key"),
+    ('[base]\nseed = "zero"\n[grid]\nresonance = [72790.0]\n', "[base] seed: must be an integer"),
+    ('[grid]\nseed = []\n', "[grid] seed: empty list"),
+    ('[grid]\n', "[grid]: empty table"),
+    ('[grid]\ndamping = [-1.0]\n', "damping: must be in"),
+    ('[random]\ncount = 4\nresonance = { dist = "uniform", low = 1.0 }\n', "resonance.high: must be a finite"),
+    ('[grid\nseed = [0]\n', "not valid TOML"),
+])
+def test_a_malformed_spec_is_one_line_naming_the_key_and_loses_nothing(grid_run, body, names, capsys):
+    d, _, _ = grid_run
+    out = d / "out"
+    before = {p.name: p.read_bytes() for p in [out / "results.parquet", *sorted((out / "parts").iterdir())]}
+    bad = d / "bad.toml"
+    bad.write_text(body)
+    rc = cli.main(["sweep", str(bad), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and err[0].startswith("resotrack: error: ") and names in err[0], err
+    after = {p.name: p.read_bytes() for p in [out / "results.parquet", *sorted((out / "parts").iterdir())]}
+    assert after == before
+
+
+def _dies_on(raw, keep_traces=False, *, kill_key):
+    """The sweep's task, except that the run ``kill_key`` kills its worker process."""
+    inputs, _ = sweep.resolve(raw)
+    if sweep.key_of(inputs) == kill_key:
+        os._exit(1)
+    return sweep.run_one(raw, keep_traces)
+
+
+def test_a_killed_worker_loses_no_finished_row_and_a_rerun_completes(tmp_path):
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    runs = [{"duration": 1.0, "seed": s} for s in range(4)]
+    keys = sorted(sweep.key_of(sweep.resolve(r)[0]) for r in runs)
+    victim = keys[-1]  # submitted last: alone on its worker when it kills it
+    out = tmp_path / "out"
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with sweep.Cluster(workers=2) as c:
+            res = sweep.run_sweep(runs, out, cluster=c, progress=False,
+                                  task=functools.partial(_dies_on, kill_key=victim))
+    assert list(res.failed) == [victim]
+    assert "KilledWorker" in res.failed[victim]
+    done = sorted(p.stem for p in (out / "parts").glob("*.parquet"))
+    assert done == keys[:-1]
+    assert [r["key"] for r in pq.read_table(out / "results.parquet").to_pylist()] == keys[:-1]
+    with sweep.Cluster(workers=2) as c:
+        again = sweep.run_sweep(runs, out, cluster=c, progress=False)
+    assert again.ran == 1 and not again.failed
+    assert [r["key"] for r in pq.read_table(out / "results.parquet").to_pylist()] == keys
+
+
+def test_random_samples_are_seeded_and_within_their_distribution():
+    spec = sweep.parse_spec({"grid": {"seed": [0, 1]},
+                             "random": {"count": 8, "random_seed": 3,
+                                        "resonance": {"dist": "uniform", "low": 72790.0, "high": 72820.0},
+                                        "damping": {"dist": "lognormal", "median": 5.9e-6, "sigma": 0.2}}})
+    a, b = sweep.expand(spec), sweep.expand(spec)
+    assert a == b and len(a) == 16
+    assert all(72790.0 <= r["resonance"] <= 72820.0 and r["damping"] > 0 for r in a)
+    assert spec.swept == ["seed", "damping", "resonance"] or set(spec.swept) == {"seed", "damping", "resonance"}
+
+
+def test_tracker_fields_sweep_by_the_presets_names():
+    inputs, cfg = sweep.resolve({"tracker": "robust", "drift_f": 3e-6, "omega_rate_limit": math.inf,
+                                 "prefilter_band": [72100.0, 73500.0]})
+    assert cfg.tracker.drift_f == 3e-6 and cfg.tracker.omega_rate_limit is None
+    assert cfg.tracker.prefilter_band == (72100.0, 73500.0)
+    assert inputs["drift_f"] == 3e-6
+    with pytest.raises(ValueError, match="^drift_f"):
+        sweep.resolve({"tracker": "robust", "drift_f": -1.0})
+
+
+def test_the_local_cluster_listens_on_the_loopback_interface_only(cluster2):
+    info = cluster2.client.scheduler_info()
+    addrs = [info["address"], *info["workers"]]
+    assert len(info["workers"]) == 2
+    assert all(a.startswith("tcp://127.0.0.1:") for a in addrs), addrs
+    assert all(w["nthreads"] == 1 for w in info["workers"].values())
