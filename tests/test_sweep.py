@@ -127,7 +127,7 @@ def test_a_killed_worker_loses_no_finished_row_and_a_rerun_completes(tmp_path):
     import cloudpickle
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    runs = [{"duration": 1.0, "seed": s} for s in range(4)]
+    runs = [{"duration": 1.0, "seed": s} for s in range(6)]
     keys = sorted(sweep.key_of(sweep.resolve(r)[0]) for r in runs)
     victim = keys[-1]  # submitted last: alone on its worker when it kills it
     out = tmp_path / "out"

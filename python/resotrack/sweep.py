@@ -477,8 +477,11 @@ def _security(path):
 
 
 def _warm():
-    import resotrack.simulation  # noqa: F401 (import once per worker, before the clock of the first run)
+    """Imports and loads, once per worker, what every run needs (before the first run's clock)."""
+    from resotrack import controller, sweep
 
+    controller.shipped()
+    sweep.resolve({})
     return os.getpid()
 
 
@@ -496,7 +499,10 @@ class Cluster:
 
         self.cluster = None
         # one task per worker thread at a time: a worker that dies takes only its own run with it
-        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        # The worker's statistical profiler samples every thread's stack every 10 ms, holding
+        # the GIL the simulation's block loop needs: measured 11 % slower runs with it.
+        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0,
+                              "distributed.worker.profile.enabled": False}):
             if scheduler is None:
                 n = workers or os.cpu_count() or 1
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -590,39 +596,33 @@ def _drive(cl, todo, out, have, traces, failed, task, keep, progress, log):
     from .simulation import Progress
 
     bar = Progress(len(todo), f"sweep {len(todo)} runs", enabled=progress, stream=log)
-    pending = list(reversed(todo))
-    info = {}
-    ac = as_completed()
-
-    def submit():
-        k, raw, inputs = pending.pop()
-        f = cl.client.submit(task, raw, keep(inputs), key=f"run-{k}", pure=False)
-        info[f.key] = k
-        ac.add(f)
-
-    for _ in range(min(cl.slots, len(pending))):
-        submit()
+    # All at once, in key order: the scheduler queues them and hands each worker thread
+    # one at a time (worker-saturation 1.0), so a worker that dies takes only its own run.
+    futs = {cl.client.submit(task, raw, keep(inputs), key=f"run-{k}", pure=False): k for k, raw, inputs in todo}
     done = 0
-    for f in ac:
-        k = info.pop(f.key)
-        try:
-            row, tr = f.result()
-        except Exception as e:  # a failed or killed run: the others go on, the re-run retries it
-            failed[k] = f"{type(e).__name__}: {e}"
-        else:
-            write_part(out, row)
-            have[k] = row
-            if tr is not None:
-                (out / "traces").mkdir(parents=True, exist_ok=True)
-                tmp = out / "traces" / f".{k}.tmp.npz"
-                np.savez_compressed(tmp, **tr)
-                os.replace(tmp, out / "traces" / f"{k}.npz")
-                traces[k] = tr
-        f.release()
-        done += 1
-        bar.update(done)
-        if pending:
-            submit()
+    try:
+        for f in as_completed(futs):
+            k = futs[f]
+            try:
+                row, tr = f.result()
+            except Exception as e:  # a failed or killed run: the others go on, the re-run retries it
+                failed[k] = f"{type(e).__name__}: {e}"
+            else:
+                write_part(out, row)
+                have[k] = row
+                if tr is not None:
+                    (out / "traces").mkdir(parents=True, exist_ok=True)
+                    tmp = out / "traces" / f".{k}.tmp.npz"
+                    np.savez_compressed(tmp, **tr)
+                    os.replace(tmp, out / "traces" / f"{k}.npz")
+                    traces[k] = tr
+            f.release()
+            done += 1
+            bar.update(done)
+    finally:
+        for f in futs:
+            if not f.done():
+                f.cancel()
     bar.close()
 
 

@@ -1,0 +1,74 @@
+"""The sweep engine's scaling and overhead (a benchmark, not a test).
+
+    python benches/sweep.py [--runs 16] [--duration 60] [--repeat 3] [--json FILE]
+
+16 runs of 60 s simulated time (the thermal scenario's first minute, the default
+tracker, seeds 0..15): called directly in this process one after the other, then
+as a sweep on a LocalCluster of 1 worker and of 2 workers (a fresh output folder
+each time, the cluster started beforehand and timed apart). Reports the 1 -> 2
+workers speed-up and the engine's overhead per run against the direct calls
+(resolve, ship, write a Parquet part, consolidate). Each figure is the best of
+--repeat rounds. Run it on an idle machine: `uptime` is printed beside it.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=16)
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    from resotrack import sweep
+    from resotrack.simulation import simulate
+
+    runs = [{"scenario": "thermal", "duration": args.duration, "seed": s} for s in range(args.runs)]
+    cfgs = [sweep.resolve(r)[1] for r in runs]
+    direct, one, two, start = [], [], [], {}
+    for rep in range(args.repeat):
+        t0 = time.perf_counter()
+        for c in cfgs:
+            simulate(c, progress=False)
+        direct.append(time.perf_counter() - t0)
+        for n, sink in ((1, one), (2, two)):
+            t0 = time.perf_counter()
+            with sweep.Cluster(workers=n) as cl:
+                start.setdefault(n, []).append(time.perf_counter() - t0)
+                with tempfile.TemporaryDirectory() as d:
+                    t0 = time.perf_counter()
+                    res = sweep.run_sweep(runs, Path(d) / "out", cluster=cl, progress=False)
+                    sink.append(time.perf_counter() - t0)
+                    assert res.ran == len(runs) and not res.failed
+        print(f"round {rep + 1}: direct {direct[-1]:.2f} s, 1 worker {one[-1]:.2f} s, 2 workers {two[-1]:.2f} s")
+    d, t1, t2 = min(direct), min(one), min(two)
+    n = len(runs)
+    out = {
+        "runs": n, "simulated_s_per_run": args.duration, "repeat": args.repeat,
+        "direct_s": d, "direct_s_per_run": d / n,
+        "one_worker_s": t1, "two_workers_s": t2, "speedup_1_to_2": t1 / t2,
+        "overhead_s_per_run": (t1 - d) / n, "overhead_pct": 100 * (t1 - d) / d,
+        "cluster_start_s": {k: statistics.median(v) for k, v in start.items()},
+        "uptime": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(),
+        "cpus": os.cpu_count(),
+    }
+    print(f"{n} runs of {args.duration:g} s: direct {d:.2f} s ({d / n * 1000:.0f} ms per run); "
+          f"1 worker {t1:.2f} s, 2 workers {t2:.2f} s: speed-up {t1 / t2:.2f}x; "
+          f"overhead per run {(t1 - d) / n * 1000:.1f} ms ({out['overhead_pct']:.2f} %); "
+          f"cluster start {out['cluster_start_s'][1]:.1f} s (1 worker), {out['cluster_start_s'][2]:.1f} s (2)")
+    print(f"load: {out['uptime']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
