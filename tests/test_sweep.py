@@ -173,3 +173,52 @@ def test_the_local_cluster_listens_on_the_loopback_interface_only(cluster2):
     assert len(info["workers"]) == 2
     assert all(a.startswith("tcp://127.0.0.1:") for a in addrs), addrs
     assert all(w["nthreads"] == 1 for w in info["workers"].values())
+
+
+def test_the_command_prints_the_summary_and_draws_the_figures(grid_run, capsys):
+    d, _, _ = grid_run
+    rc = cli.main(["sweep", str(d / "spec.toml"), "--out", str(d / "out"), "--quiet"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "4 of 4 runs" in out and "(0 run now, 4 present" in out and "| robust | 4 | " in out
+    assert (d / "out" / "figures" / "histograms.png").exists()
+    assert (d / "out" / "figures" / "vs-resonance.png").exists() and (d / "out" / "figures" / "vs-seed.png").exists()
+    assert json.loads((d / "out" / "summary.json").read_text())["robust"]["runs"] == 4
+
+
+def _openssl_certs(d):
+    """A CA and a certificate it signed for 127.0.0.1 (PEM files in d)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl not found")
+    run = functools.partial(subprocess.run, check=True, capture_output=True, cwd=d)
+    run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem",
+         "-days", "2", "-subj", "/CN=resotrack test CA"])
+    run(["openssl", "req", "-newkey", "rsa:2048", "-nodes", "-keyout", "key.pem", "-out", "req.csr",
+         "-subj", "/CN=127.0.0.1"])
+    (d / "ext.cnf").write_text("subjectAltName = IP:127.0.0.1\n")
+    run(["openssl", "x509", "-req", "-in", "req.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+         "-out", "cert.pem", "-days", "2", "-extfile", "ext.cnf"])
+
+
+def test_a_tls_scheduler_is_used_with_the_security_file_and_refused_without(tmp_path):
+    from distributed import LocalCluster
+    from distributed.security import Security
+
+    _openssl_certs(tmp_path)
+    pem = {k: str(tmp_path / v) for k, v in (("ca", "ca.pem"), ("cert", "cert.pem"), ("key", "key.pem"))}
+    sec = Security(tls_ca_file=pem["ca"], tls_scheduler_cert=pem["cert"], tls_scheduler_key=pem["key"],
+                   tls_worker_cert=pem["cert"], tls_worker_key=pem["key"], tls_client_cert=pem["cert"],
+                   tls_client_key=pem["key"], require_encryption=True)
+    (tmp_path / "tls.toml").write_text('ca_file = "ca.pem"\ncert = "cert.pem"\nkey = "key.pem"\n')
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, protocol="tls", host="127.0.0.1",
+                      security=sec, dashboard_address="127.0.0.1:0") as lc:
+        addr = lc.scheduler_address
+        assert addr.startswith("tls://127.0.0.1:")
+        with pytest.raises(sweep.SpecError, match="needs --security"):
+            sweep.Cluster(scheduler=addr)
+        with sweep.Cluster(scheduler=addr, security=tmp_path / "tls.toml") as c:
+            res = sweep.run_sweep([{"duration": 0.5}], tmp_path / "out", cluster=c, progress=False)
+    assert res.ran == 1 and res.rows[0]["samples"] == 31250

@@ -80,6 +80,7 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
     with open(out / "runs.jsonl", "w") as sink:
         for key in sorted(runs):
             sink.write(json.dumps({"key": key, **runs[key]}) + "\n")
+    log = log or sys.stderr
     log.write(f"evaluate: {len(runs)} runs ({res.ran} run now), {res.wall_s:.0f} s\n")
     return runs, kept
 

@@ -538,7 +538,7 @@ class Cluster:
 
 
 def run_sweep(runs: list, out, cluster: Cluster | None = None, workers: int | None = None, progress: bool = True,
-              task=run_one, keep=lambda inputs: False, log=sys.stderr) -> SweepResult:
+              task=run_one, keep=lambda inputs: False, log=None) -> SweepResult:
     """Runs every raw setting of ``runs`` not yet in ``out`` on the cluster.
 
     Each input is resolved (and refused, naming the key) before anything starts.
@@ -595,7 +595,7 @@ def _drive(cl, todo, out, have, traces, failed, task, keep, progress, log):
 
     from .simulation import Progress
 
-    bar = Progress(len(todo), f"sweep {len(todo)} runs", enabled=progress, stream=log)
+    bar = Progress(len(todo), f"sweep {len(todo)} runs", enabled=progress, stream=log or sys.stderr)
     # All at once, in key order: the scheduler queues them and hands each worker thread
     # one at a time (worker-saturation 1.0), so a worker that dies takes only its own run.
     futs = {cl.client.submit(task, raw, keep(inputs), key=f"run-{k}", pure=False): k for k, raw, inputs in todo}
@@ -660,7 +660,8 @@ def summarise(rows: list) -> dict:
     return out
 
 
-def print_summary(summary: dict, file=sys.stdout):
+def print_summary(summary: dict, file=None):
+    file = sys.stdout if file is None else file
     crit = ", ".join(f"{k} <= {v:g}" for k, v in YIELD.items())
     print(f"yield: the fraction of runs with {crit} (V, V, rad/s)", file=file)
     hdr = ["tracker", "runs", "yield"] + [f"{m} worst/median" for m in METRICS] + ["warned"]
