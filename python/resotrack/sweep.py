@@ -369,7 +369,9 @@ def run_one(raw: dict, keep_traces: bool = False):
     m = dict(res.metrics)
     m["warnings"] = list(profile_msgs) + list(m.get("warnings", []))
     m["wall_s"] = time.perf_counter() - t0
-    row = {"key": key_of(inputs), **inputs, **{k: _metric_value(v) for k, v in m.items()}}
+    # a metric named like an input (faults: the recovery of each) gets the suffix _result
+    row = {"key": key_of(inputs), **inputs,
+           **{(f"{k}_result" if k in inputs else k): _metric_value(v) for k, v in m.items()}}
     traces = None
     if keep_traces:
         traces = {k: np.asarray(getattr(res, k)) for k in res.TRACES}
