@@ -521,7 +521,11 @@ class Cluster:
                     self.client = Client(scheduler)
                 else:
                     raise SpecError(f"--scheduler: must be a tcp:// or tls:// address, got {scheduler!r}")
-        self.client.run(_warm)
+        try:
+            self.client.run(_warm)
+        except Exception as e:  # e.g. a remote worker without resotrack
+            self.close()
+            raise SpecError(f"the cluster's workers cannot run resotrack's sweep: {type(e).__name__}: {e}") from None
 
     @property
     def slots(self) -> int:
