@@ -34,7 +34,7 @@ def main():
 
     runs = [{"scenario": "thermal", "duration": args.duration, "seed": s} for s in range(args.runs)]
     cfgs = [sweep.resolve(r)[1] for r in runs]
-    direct, one, two, start = [], [], [], {}
+    direct, one, two, start, inworker = [], [], [], {}, []
     for rep in range(args.repeat):
         t0 = time.perf_counter()
         for c in cfgs:
@@ -49,6 +49,8 @@ def main():
                     res = sweep.run_sweep(runs, Path(d) / "out", cluster=cl, progress=False)
                     sink.append(time.perf_counter() - t0)
                     assert res.ran == len(runs) and not res.failed
+                    if n == 1:
+                        inworker.append(sum(r["wall_s"] for r in res.rows))
         print(f"round {rep + 1}: direct {direct[-1]:.2f} s, 1 worker {one[-1]:.2f} s, 2 workers {two[-1]:.2f} s")
     d, t1, t2 = min(direct), min(one), min(two)
     n = len(runs)
@@ -57,13 +59,17 @@ def main():
         "direct_s": d, "direct_s_per_run": d / n,
         "one_worker_s": t1, "two_workers_s": t2, "speedup_1_to_2": t1 / t2,
         "overhead_s_per_run": (t1 - d) / n, "overhead_pct": 100 * (t1 - d) / d,
+        "one_worker_run_s": inworker[one.index(t1)],
+        "engine_s_per_run": (t1 - inworker[one.index(t1)]) / n,
         "cluster_start_s": {k: statistics.median(v) for k, v in start.items()},
         "uptime": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(),
         "cpus": os.cpu_count(),
     }
     print(f"{n} runs of {args.duration:g} s: direct {d:.2f} s ({d / n * 1000:.0f} ms per run); "
           f"1 worker {t1:.2f} s, 2 workers {t2:.2f} s: speed-up {t1 / t2:.2f}x; "
-          f"overhead per run {(t1 - d) / n * 1000:.1f} ms ({out['overhead_pct']:.2f} %); "
+          f"overhead per run {(t1 - d) / n * 1000:.1f} ms ({out['overhead_pct']:.2f} %: the runs themselves "
+          f"{(out['one_worker_run_s'] - d) / n * 1000:.1f} ms slower in the worker, the engine "
+          f"{out['engine_s_per_run'] * 1000:.1f} ms); "
           f"cluster start {out['cluster_start_s'][1]:.1f} s (1 worker), {out['cluster_start_s'][2]:.1f} s (2)")
     print(f"load: {out['uptime']}")
     if args.json:

@@ -500,10 +500,11 @@ class Cluster:
         import logging
 
         self.cluster = None
-        # one task per worker thread at a time: a worker that dies takes only its own run with it
+        # Two runs per worker thread (one running, one waiting), so that no worker idles for the
+        # scheduler's round trip between runs; a worker that dies sends both back to be retried.
         # The worker's statistical profiler samples every thread's stack every 10 ms, holding
         # the GIL the simulation's block loop needs: measured 11 % slower runs with it.
-        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0,
+        with dask.config.set({"distributed.scheduler.worker-saturation": 2.0,
                               "distributed.worker.profile.enabled": False}):
             if scheduler is None:
                 n = workers or os.cpu_count() or 1
@@ -603,7 +604,7 @@ def _drive(cl, todo, out, have, traces, failed, task, keep, progress, log):
 
     bar = Progress(len(todo), f"sweep {len(todo)} runs", enabled=progress, stream=log or sys.stderr)
     # All at once, in key order: the scheduler queues them and hands each worker thread
-    # one at a time (worker-saturation 1.0), so a worker that dies takes only its own run.
+    # one to run and one to wait (worker-saturation 2.0).
     futs = {cl.client.submit(task, raw, keep(inputs), key=f"run-{k}", pure=False): k for k, raw, inputs in todo}
     done = 0
     try:
