@@ -188,7 +188,7 @@ def _parser():
     e.add_argument("--floors", default="0,1e-4,1e-3",
                    help=f"comma-separated noise floors, V rms (each at most {NOISE_FLOOR_MAX:g})")
     e.add_argument("--seeds", type=int, default=5, metavar="N", help="seeds 0..N-1 (5)")
-    e.add_argument("--trackers", default="fixed,paper,robust", help="comma-separated tracker names, 'fixed', 'oracle'")
+    e.add_argument("--trackers", default=f"fixed,paper,robust,{scenarios.DEFAULT_TRACKER}", help="comma-separated tracker names, 'fixed', 'oracle'")
     e.add_argument("--duration", type=_positive, metavar="S",
                    help="cut every profile to S seconds (more than the 30 s before the frequency error counts)")
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
