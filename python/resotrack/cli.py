@@ -16,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import time
 import warnings
@@ -72,6 +73,9 @@ def _add_device_options(s):
     from resotrack.device.NOMINAL_DEVICE)."""
     from .device import NOMINAL_DEVICE as d
 
+    # The default gain is negative and written in e-notation: let "--gain -5.46e-5" be a value
+    # (argparse's own pattern for negative numbers has no exponent).
+    s._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
     g = s.add_argument_group("device (defaults: the paper's drive mode)")
     g.add_argument("--damping", type=_positive, default=d.damping, metavar="XI", help=f"damping ratio xi ({d.damping:g})")
     g.add_argument("--resonance", type=_positive, default=d.resonance, metavar="RAD_S",

@@ -503,7 +503,7 @@ class Cluster:
         # Two runs per worker thread (one running, one waiting), so that no worker idles for the
         # scheduler's round trip between runs; a worker that dies sends both back to be retried.
         # The worker's statistical profiler samples every thread's stack every 10 ms, holding
-        # the GIL the simulation's block loop needs: measured 11 % slower runs with it.
+        # the GIL the block loop needs (one measurement: runs 11 % slower with it, 3 % without).
         with dask.config.set({"distributed.scheduler.worker-saturation": 2.0,
                               "distributed.worker.profile.enabled": False}):
             if scheduler is None:
