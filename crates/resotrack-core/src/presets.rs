@@ -209,8 +209,18 @@ mod tests {
         let (lo, hi) = s.prefilter_band.unwrap();
         assert!((lo - (BAND.0 + 20.0)).abs() < 1e-9 && (hi - (BAND.1 + 20.0)).abs() < 1e-9);
         let (a, b) = s.interval.unwrap();
-        assert!((a - (PHYSICAL_INTERVAL.0 + 20.0)).abs() < 1e-9 && (b - (PHYSICAL_INTERVAL.1 + 20.0)).abs() < 1e-9);
-        assert_eq!(TrackerSettings { prefilter_band: ROBUST.prefilter_band, interval: ROBUST.interval, ..s }, ROBUST);
+        assert!(
+            (a - (PHYSICAL_INTERVAL.0 + 20.0)).abs() < 1e-9
+                && (b - (PHYSICAL_INTERVAL.1 + 20.0)).abs() < 1e-9
+        );
+        assert_eq!(
+            TrackerSettings {
+                prefilter_band: ROBUST.prefilter_band,
+                interval: ROBUST.interval,
+                ..s
+            },
+            ROBUST
+        );
         assert_eq!(for_resonance(PAPER, 1e5), PAPER);
     }
 }
