@@ -136,7 +136,10 @@ fn bench_closed_loop(c: &mut Criterion) {
         ("fixed", closed_loop(RefMode::Fixed, &presets::PAPER)),
         ("paper", closed_loop(RefMode::Adaptive, &presets::PAPER)),
         ("robust", closed_loop(RefMode::Adaptive, &presets::ROBUST)),
-        ("robust_oe", closed_loop(RefMode::Adaptive, &presets::ROBUST_OE)),
+        (
+            "robust_oe",
+            closed_loop(RefMode::Adaptive, &presets::ROBUST_OE),
+        ),
         ("pll", closed_loop(RefMode::Adaptive, &presets::PLL)),
         ("hybrid", closed_loop(RefMode::Adaptive, &presets::HYBRID)),
     ];

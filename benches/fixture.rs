@@ -23,7 +23,9 @@ pub fn shipped_controller() -> (Vec<f64>, Vec<f64>, Vec<f64>, f64) {
             serde_json::Value::Array(rows) => rows
                 .iter()
                 .flat_map(|r| match r {
-                    serde_json::Value::Array(xs) => xs.iter().map(|x| x.as_f64().unwrap()).collect(),
+                    serde_json::Value::Array(xs) => {
+                        xs.iter().map(|x| x.as_f64().unwrap()).collect()
+                    }
                     x => vec![x.as_f64().unwrap()],
                 })
                 .collect(),

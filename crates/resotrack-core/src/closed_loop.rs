@@ -229,7 +229,10 @@ impl ClosedLoop {
             });
         }
         let tracker = Tracker::new(tracker)?;
-        let rbs = Rbs::new(tracker.config().excitation.amplitude(), seed ^ 0x5eed_0f_2b5);
+        let rbs = Rbs::new(
+            tracker.config().excitation.amplitude(),
+            seed ^ 0x5eed_0f_2b5,
+        );
         let plant = DrivePlant::new(plant, cfg.ts)?;
         Ok(Self {
             cfg,

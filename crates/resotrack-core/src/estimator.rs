@@ -30,7 +30,11 @@ impl<const N: usize> Estimator<N> {
     ///
     /// Refuses a bad configuration, a non-finite θ0, an unstable F(θ0) and a
     /// non-finite prefilter, naming the field.
-    pub fn new(theta0: [f64; N], cfg: RpeConfig, prefilter: Option<Prefilter>) -> Result<Self, Error> {
+    pub fn new(
+        theta0: [f64; N],
+        cfg: RpeConfig,
+        prefilter: Option<Prefilter>,
+    ) -> Result<Self, Error> {
         if let Some(pf) = &prefilter {
             pf.validate("prefilter")?;
         }
@@ -159,7 +163,11 @@ impl<const N: usize> Estimator<N> {
     /// Writes the whole state as words; [`Estimator::restore`] reads it back.
     pub fn save(&self, out: &mut impl FnMut(u64)) {
         use crate::snapshot::put_f64s;
-        let Self { prefilter, pre, rpe } = self;
+        let Self {
+            prefilter,
+            pre,
+            rpe,
+        } = self;
         out(Self::TAG);
         out(prefilter.is_some() as u64);
         let pf = prefilter.unwrap_or(Prefilter::IDENTITY);
@@ -195,6 +203,10 @@ impl<const N: usize> Estimator<N> {
             }
         }
         let rpe = RpeOe::restore(r)?;
-        Ok(Self { prefilter, pre, rpe })
+        Ok(Self {
+            prefilter,
+            pre,
+            rpe,
+        })
     }
 }

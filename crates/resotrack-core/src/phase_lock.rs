@@ -100,7 +100,10 @@ impl Acquisition {
                 expected: "in (0, 1] (a fraction of the reference's amplitude)",
             });
         }
-        let (enter, leave) = (finite("acquisition_enter", self.enter)?, finite("acquisition_leave", self.leave)?);
+        let (enter, leave) = (
+            finite("acquisition_enter", self.enter)?,
+            finite("acquisition_leave", self.leave)?,
+        );
         if !(leave > 0.0 && leave < enter && enter < core::f64::consts::PI) {
             return Err(Error::OutOfRange {
                 field: "acquisition_leave",
@@ -406,8 +409,16 @@ impl PhaseLock {
     /// A reading below [`MIN_GAIN_SHARE`] of the model's gain is refused (None) and
     /// changes nothing.
     #[inline]
-    pub fn update(&mut self, g: Complex<f64>, omega: f64, max_step: f64, acquire_step: f64) -> Option<(f64, f64, f64)> {
-        let Resonance { sigma, phase, gain, .. } = self.resonance;
+    pub fn update(
+        &mut self,
+        g: Complex<f64>,
+        omega: f64,
+        max_step: f64,
+        acquire_step: f64,
+    ) -> Option<(f64, f64, f64)> {
+        let Resonance {
+            sigma, phase, gain, ..
+        } = self.resonance;
         if !(g.norm_sqr() >= (MIN_GAIN_SHARE * gain) * (MIN_GAIN_SHARE * gain)) {
             return None;
         }
@@ -415,7 +426,11 @@ impl PhaseLock {
         self.error = e;
         self.gain = libm::sqrt(g.norm_sqr());
         if let Some(a) = self.acquisition {
-            let switch = if self.acquiring { e.abs() < a.leave } else { e.abs() > a.enter };
+            let switch = if self.acquiring {
+                e.abs() < a.leave
+            } else {
+                e.abs() > a.enter
+            };
             self.streak = if switch { self.streak + 1 } else { 0 };
             if self.streak >= a.blocks {
                 self.acquiring = !self.acquiring;
@@ -427,7 +442,11 @@ impl PhaseLock {
             }
         }
         self.integral = (self.integral + self.cfg.ki * sigma * e).clamp(-max_step, max_step);
-        Some((omega + self.cfg.kp * sigma * e + self.integral, w_hat, max_step))
+        Some((
+            omega + self.cfg.kp * sigma * e + self.integral,
+            w_hat,
+            max_step,
+        ))
     }
 }
 
@@ -442,7 +461,14 @@ mod tests {
         let r = libm::exp(-sigma * TS);
         let c = libm::cos(omega0 * TS);
         let q = 0.4;
-        [1e-4, 2e-4, 5e-5, -2.0 * r * c - q, r * r + 2.0 * q * r * c, -q * r * r]
+        [
+            1e-4,
+            2e-4,
+            5e-5,
+            -2.0 * r * c - q,
+            r * r + 2.0 * q * r * c,
+            -q * r * r,
+        ]
     }
 
     #[test]
@@ -476,7 +502,11 @@ mod tests {
             }
             let gm = d.take().unwrap();
             let (w_hat, e) = PhaseDetector::resonance(gm, w, r.sigma, r.phase);
-            assert!((w_hat - r.omega).abs() < 2e-3 + 0.02 * dw.abs(), "dw {dw}: {w_hat} vs {} (e {e})", r.omega);
+            assert!(
+                (w_hat - r.omega).abs() < 2e-3 + 0.02 * dw.abs(),
+                "dw {dw}: {w_hat} vs {} (e {e})",
+                r.omega
+            );
             assert_eq!(d.held(), 1);
         }
     }
@@ -485,15 +515,23 @@ mod tests {
     fn loop_moves_towards_the_resonance_and_bounds_its_integral() {
         let th = model(OMEGA_R_NOMINAL, 0.43);
         let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
-        let mut pl = PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.01 }, Target::Nominal, r, None).unwrap();
+        let mut pl =
+            PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.01 }, Target::Nominal, r, None).unwrap();
         for dw in [-0.5, 0.5] {
             let w = r.omega + dw;
-            let (next, w_hat, _) = pl.update(frequency_response(&th, w, TS), w, 0.01, 1.0).unwrap();
+            let (next, w_hat, _) = pl
+                .update(frequency_response(&th, w, TS), w, 0.01, 1.0)
+                .unwrap();
             assert!((next - w) * dw < 0.0, "moves towards ω_r: {next} from {w}");
             assert!((w_hat - r.omega).abs() < 0.01, "{w_hat}");
         }
         for _ in 0..1000 {
-            pl.update(frequency_response(&th, r.omega - 2.0, TS), r.omega - 2.0, 0.01, 1.0);
+            pl.update(
+                frequency_response(&th, r.omega - 2.0, TS),
+                r.omega - 2.0,
+                0.01,
+                1.0,
+            );
         }
         assert!(pl.integral.abs() <= 0.01);
     }
@@ -502,12 +540,33 @@ mod tests {
     fn acquisition_enters_far_and_leaves_near() {
         let th = model(OMEGA_R_NOMINAL, 0.43);
         let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
-        let a = Acquisition { rate: 50.0, amplitude: 0.1, enter: 1.2, leave: 0.5, blocks: 3, quiet_s: 2.0, probe: 0.01 };
-        let mut pl = PhaseLock::new(PhaseLoop { kp: 0.1, ki: 0.002 }, Target::Nominal, r, Some(a)).unwrap();
+        let a = Acquisition {
+            rate: 50.0,
+            amplitude: 0.1,
+            enter: 1.2,
+            leave: 0.5,
+            blocks: 3,
+            quiet_s: 2.0,
+            probe: 0.01,
+        };
+        let mut pl = PhaseLock::new(
+            PhaseLoop { kp: 0.1, ki: 0.002 },
+            Target::Nominal,
+            r,
+            Some(a),
+        )
+        .unwrap();
         assert!(pl.acquiring());
         // Near resonance for three read-outs: locked, the normal step.
         for i in 0..3 {
-            let (_, _, step) = pl.update(frequency_response(&th, r.omega + 0.01, TS), r.omega + 0.01, 0.01, 0.5).unwrap();
+            let (_, _, step) = pl
+                .update(
+                    frequency_response(&th, r.omega + 0.01, TS),
+                    r.omega + 0.01,
+                    0.01,
+                    0.5,
+                )
+                .unwrap();
             assert_eq!(step, if i < 2 { 0.5 } else { 0.01 });
         }
         assert!(!pl.acquiring());
@@ -517,7 +576,9 @@ mod tests {
             pl.update(frequency_response(&th, w, TS), w, 0.01, 0.5);
         }
         assert!(pl.acquiring());
-        let (next, _, step) = pl.update(frequency_response(&th, w, TS), w, 0.01, 0.5).unwrap();
+        let (next, _, step) = pl
+            .update(frequency_response(&th, w, TS), w, 0.01, 0.5)
+            .unwrap();
         assert!(next > w + 1.0 && step == 0.5, "{next}");
         // A reading with a thousandth of the model's gain (a frozen sensor) is refused.
         let before = pl;
@@ -525,7 +586,12 @@ mod tests {
         assert!(pl.update(g, w, 0.01, 0.5).is_none());
         assert_eq!(pl, before);
         assert!(Acquisition { leave: 1.3, ..a }.validate().is_err());
-        assert!(Acquisition { amplitude: 0.0, ..a }.validate().is_err());
+        assert!(Acquisition {
+            amplitude: 0.0,
+            ..a
+        }
+        .validate()
+        .is_err());
     }
 
     #[test]
@@ -541,7 +607,12 @@ mod tests {
     fn bad_gains_refused() {
         assert!(PhaseLoop { kp: -1.0, ki: 0.0 }.validate().is_err());
         assert!(PhaseLoop { kp: 0.0, ki: 0.0 }.validate().is_err());
-        assert!(PhaseLoop { kp: f64::NAN, ki: 0.0 }.validate().is_err());
+        assert!(PhaseLoop {
+            kp: f64::NAN,
+            ki: 0.0
+        }
+        .validate()
+        .is_err());
         assert!(PhaseLoop { kp: 0.1, ki: 0.0 }.validate().is_ok());
     }
 }

@@ -142,7 +142,8 @@ impl<const M: usize> Cascade<M> {
             if !(libm::fabs(s.a2) < 1.0 && libm::fabs(s.a1) < 1.0 + s.a2) {
                 return Err(Error::OutOfRange {
                     field,
-                    expected: "stable: the poles of every section (roots of z^2 + a1 z + a2) strictly \
+                    expected:
+                        "stable: the poles of every section (roots of z^2 + a1 z + a2) strictly \
                                inside the unit circle, i.e. |a2| < 1 and |a1| < 1 + a2",
                 });
             }
@@ -495,10 +496,13 @@ mod pair_tests {
     #[test]
     fn the_pair_filter_is_two_filters_bit_for_bit() {
         let c = butter_bandpass(72000.0, 73600.0, 1.6e-5).unwrap();
-        let (mut su, mut sx, mut sp) = (CascadeState::ZERO, CascadeState::ZERO, PairState::default());
+        let (mut su, mut sx, mut sp) =
+            (CascadeState::ZERO, CascadeState::ZERO, PairState::default());
         let mut s = 7u64;
         for t in 0..5000 {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             let u = (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
             let x = libm::sin(t as f64 * 1.1646);
             let (yu, nu) = c.filter(&su, u);

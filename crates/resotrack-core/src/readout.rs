@@ -229,7 +229,9 @@ impl Readout {
     #[cold]
     pub fn offer(&mut self, proposal: Option<(f64, f64, f64)>) -> ReadoutEvent {
         match proposal {
-            Some((w, w_hat, step)) if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) => {
+            Some((w, w_hat, step))
+                if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) =>
+            {
                 let d = w - self.omega_ref;
                 self.omega_ref += d.clamp(-step, step);
                 self.omega_hat = w_hat;

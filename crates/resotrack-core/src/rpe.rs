@@ -918,7 +918,8 @@ mod tests {
         let mut e = RpeOe::<6>::new(THETA0, RpeConfig::PAPER).unwrap();
         for t in 0..2000 {
             let u = 0.5 * libm::sin(1.1647 * t as f64);
-            e.step(u, 0.3 * libm::sin(1.1647 * (t as f64) - 0.4)).unwrap();
+            e.step(u, 0.3 * libm::sin(1.1647 * (t as f64) - 0.4))
+                .unwrap();
         }
         let before = e.clone();
         let mut full = e.clone();

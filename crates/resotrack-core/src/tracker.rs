@@ -22,10 +22,10 @@ use crate::error::{all_finite, finite, Error};
 use crate::estimator::{Estimator, Prefilter};
 use crate::guard::{SensorGuard, SensorGuardState, SENSOR_HOLDOFF_S};
 use crate::phase_lock::{model_response, Acquisition, PhaseDetector, PhaseLock, PhaseLoop, Target};
-use crate::pole::unit_pole;
 use crate::pole::resonance_frequency;
+use crate::pole::unit_pole;
 use crate::prefilter::butter_bandpass;
-use crate::readout::{ReadoutConfig, ReadoutEvent, Readout, Reinit};
+use crate::readout::{Readout, ReadoutConfig, ReadoutEvent, Reinit};
 use crate::reference::{Reference, ReferenceConfig};
 use crate::rpe::{ResetTheta, RpeConfig};
 
@@ -397,9 +397,12 @@ impl Tracker {
             detector: PhaseDetector::new(cfg.omega_start, cfg.ts),
             phase_lock: match cfg.lock {
                 LockConfig::Pole => None,
-                LockConfig::Phase(lp, target, r) => {
-                    Some(PhaseLock::new(lp, target, r, cfg.acquisition.map(|a| a.settings))?)
-                }
+                LockConfig::Phase(lp, target, r) => Some(PhaseLock::new(
+                    lp,
+                    target,
+                    r,
+                    cfg.acquisition.map(|a| a.settings),
+                )?),
             },
             level: if cfg.acquisition.is_some() { 0.0 } else { 1.0 },
             level_progress: 0.0,
@@ -499,7 +502,8 @@ impl Tracker {
     #[inline(always)]
     pub(crate) fn observe(&mut self, u_prev: f64, x: f64, x_ref: f64) -> Status {
         let learn = self.guard(x, x_ref);
-        let refused = self.runs_estimator() && self.estimator.step_finite(u_prev, x, learn).is_none();
+        let refused =
+            self.runs_estimator() && self.estimator.step_finite(u_prev, x, learn).is_none();
         if refused {
             self.estimator.skipped();
         }
@@ -566,7 +570,15 @@ impl Tracker {
                 let ev = read.then(|| {
                     let g = self.detector.take();
                     let acquire_step = self.cfg.acquisition.map_or(0.0, |a| a.step);
-                    let ev = Self::read_phase(&mut self.readout, &self.estimator, &self.detector, pl, g, self.cfg.ts, acquire_step);
+                    let ev = Self::read_phase(
+                        &mut self.readout,
+                        &self.estimator,
+                        &self.detector,
+                        pl,
+                        g,
+                        self.cfg.ts,
+                        acquire_step,
+                    );
                     let (phase, omega) = (self.reference.phase(), self.readout.omega_ref());
                     self.detector.sync(phase, omega, self.cfg.ts);
                     if let ReadoutEvent::Used(_) = ev {

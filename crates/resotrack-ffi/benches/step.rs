@@ -19,8 +19,14 @@ fn recording(preset: &resotrack_core::tracker::TrackerSettings) -> (Vec<f64>, Ve
     let (mut u, mut x, mut xr, mut w) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     for b in 0..1500 {
         let r = b * 625..(b + 1) * 625;
-        let tr = Traces { u: &mut u[r.clone()], x: &mut x[r.clone()], x_ref: &mut xr[r.clone()], omega_ref: &mut w[r] };
-        l.run_block(625, OMEGA_R_NOMINAL, Faults::default(), Some(tr)).unwrap();
+        let tr = Traces {
+            u: &mut u[r.clone()],
+            x: &mut x[r.clone()],
+            x_ref: &mut xr[r.clone()],
+            omega_ref: &mut w[r],
+        };
+        l.run_block(625, OMEGA_R_NOMINAL, Faults::default(), Some(tr))
+            .unwrap();
     }
     (u, x)
 }
@@ -31,12 +37,28 @@ const WARM: usize = 312_500;
 
 fn bench(c: &mut Criterion) {
     let th = fixture::THETA0;
-    for (name, preset) in [(c"robust", resotrack_core::presets::ROBUST), (c"pll", resotrack_core::presets::PLL)] {
+    for (name, preset) in [
+        (c"robust", resotrack_core::presets::ROBUST),
+        (c"pll", resotrack_core::presets::PLL),
+    ] {
         let (u, x) = recording(&preset);
-        let mut t = Box::new(resotrack_tracker { opaque: [0; RESOTRACK_TRACKER_WORDS] });
+        let mut t = Box::new(resotrack_tracker {
+            opaque: [0; RESOTRACK_TRACKER_WORDS],
+        });
         let mut xr = 0.0;
         unsafe {
-            assert_eq!(resotrack_tracker_init_preset(&mut *t, name.as_ptr(), TS, OMEGA_R_NOMINAL, th.as_ptr(), 0.5, 4.0), 0);
+            assert_eq!(
+                resotrack_tracker_init_preset(
+                    &mut *t,
+                    name.as_ptr(),
+                    TS,
+                    OMEGA_R_NOMINAL,
+                    th.as_ptr(),
+                    0.5,
+                    4.0
+                ),
+                0
+            );
             for i in 1..WARM {
                 assert!(resotrack_tracker_step(&mut *t, u[i - 1], x[i], &mut xr) >= 0);
             }
@@ -45,18 +67,37 @@ fn bench(c: &mut Criterion) {
         c.bench_function(&format!("ffi step {} f64", name.to_str().unwrap()), |b| {
             b.iter(|| {
                 i = if i + 1 == u.len() { WARM } else { i + 1 };
-                unsafe { resotrack_tracker_step(&mut *t, black_box(u[i - 1]), black_box(x[i]), &mut xr) };
+                unsafe {
+                    resotrack_tracker_step(&mut *t, black_box(u[i - 1]), black_box(x[i]), &mut xr)
+                };
                 xr
             })
         });
         if name != c"pll" {
             continue;
         }
-        let (u32s, x32s): (Vec<f32>, Vec<f32>) = u.iter().zip(&x).map(|(&a, &b)| (a as f32, b as f32)).unzip();
-        let mut t = Box::new(resotrack_tracker32 { opaque: [0; RESOTRACK_TRACKER32_WORDS] });
+        let (u32s, x32s): (Vec<f32>, Vec<f32>) = u
+            .iter()
+            .zip(&x)
+            .map(|(&a, &b)| (a as f32, b as f32))
+            .unzip();
+        let mut t = Box::new(resotrack_tracker32 {
+            opaque: [0; RESOTRACK_TRACKER32_WORDS],
+        });
         let mut xr = 0.0f32;
         unsafe {
-            assert_eq!(resotrack_tracker32_init_preset(&mut *t, c"pll".as_ptr(), TS, OMEGA_R_NOMINAL, th.as_ptr(), 0.5, 4.0), 0);
+            assert_eq!(
+                resotrack_tracker32_init_preset(
+                    &mut *t,
+                    c"pll".as_ptr(),
+                    TS,
+                    OMEGA_R_NOMINAL,
+                    th.as_ptr(),
+                    0.5,
+                    4.0
+                ),
+                0
+            );
             for i in 1..WARM {
                 assert!(resotrack_tracker32_step(&mut *t, u32s[i - 1], x32s[i], &mut xr) >= 0);
             }
@@ -65,7 +106,14 @@ fn bench(c: &mut Criterion) {
         c.bench_function("ffi step pll f32", |b| {
             b.iter(|| {
                 i = if i + 1 == u32s.len() { WARM } else { i + 1 };
-                unsafe { resotrack_tracker32_step(&mut *t, black_box(u32s[i - 1]), black_box(x32s[i]), &mut xr) };
+                unsafe {
+                    resotrack_tracker32_step(
+                        &mut *t,
+                        black_box(u32s[i - 1]),
+                        black_box(x32s[i]),
+                        &mut xr,
+                    )
+                };
                 xr
             })
         });

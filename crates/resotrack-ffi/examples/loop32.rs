@@ -31,7 +31,13 @@ const OMEGA_ERR_FROM: u64 = 1_875_000; // 30 s
 const FREQ_STEP: f64 = 5.0; // rad/s (resotrack.simulation.FREQ_STEP)
 
 /// The full cycle 30 -> 70 -> -10 -> 30 °C at 0.05 °C/s after 30 s at 30 °C.
-const FULL_CYCLE: &[(f64, f64)] = &[(0.0, 30.0), (30.0, 30.0), (830.0, 70.0), (2430.0, -10.0), (3230.0, 30.0)];
+const FULL_CYCLE: &[(f64, f64)] = &[
+    (0.0, 30.0),
+    (30.0, 30.0),
+    (830.0, 70.0),
+    (2430.0, -10.0),
+    (3230.0, 30.0),
+];
 /// The faults' conditions (`resotrack.scenarios.fault_conditions`).
 const CONSTANT_30: &[(f64, f64)] = &[(0.0, 30.0), (200.0, 30.0)];
 const RAMP_30_40: &[(f64, f64)] = &[(0.0, 30.0), (30.0, 30.0), (230.0, 40.0), (400.0, 40.0)];
@@ -66,12 +72,54 @@ impl Fault {
 }
 
 const FAULT_CASES: [(Fault, f64); 6] = [
-    (Fault { kind: "dropout", start: 40.0, len: 10.0 }, 75.0),
-    (Fault { kind: "freeze", start: 40.0, len: 10.0 }, 75.0),
-    (Fault { kind: "spike", start: 40.0, len: 10.0 }, 75.0),
-    (Fault { kind: "saturate", start: 40.0, len: 10.0 }, 75.0),
-    (Fault { kind: "freq-step", start: 40.0, len: 0.0 }, 75.0),
-    (Fault { kind: "no-excitation", start: 40.0, len: 60.0 }, 110.0),
+    (
+        Fault {
+            kind: "dropout",
+            start: 40.0,
+            len: 10.0,
+        },
+        75.0,
+    ),
+    (
+        Fault {
+            kind: "freeze",
+            start: 40.0,
+            len: 10.0,
+        },
+        75.0,
+    ),
+    (
+        Fault {
+            kind: "spike",
+            start: 40.0,
+            len: 10.0,
+        },
+        75.0,
+    ),
+    (
+        Fault {
+            kind: "saturate",
+            start: 40.0,
+            len: 10.0,
+        },
+        75.0,
+    ),
+    (
+        Fault {
+            kind: "freq-step",
+            start: 40.0,
+            len: 0.0,
+        },
+        75.0,
+    ),
+    (
+        Fault {
+            kind: "no-excitation",
+            start: 40.0,
+            len: 60.0,
+        },
+        110.0,
+    ),
 ];
 
 enum Trk {
@@ -111,12 +159,27 @@ struct Metrics {
     omega_ref_final: f64,
 }
 
-fn run(f32: bool, floor: f64, seed: u64, seconds: f64, profile: &[(f64, f64)], fault: Option<Fault>) -> Metrics {
+fn run(
+    f32: bool,
+    floor: f64,
+    seed: u64,
+    seconds: f64,
+    profile: &[(f64, f64)],
+    fault: Option<Fault>,
+) -> Metrics {
     let s = presets::PLL;
     let theta0 = fixture::THETA0;
     let mut trk = if f32 {
         Trk::F32(Box::new(
-            Lock32::from_settings(&s, TS, OMEGA_R_NOMINAL, theta0, BENCH.amplitude, BENCH.ramp_s).unwrap(),
+            Lock32::from_settings(
+                &s,
+                TS,
+                OMEGA_R_NOMINAL,
+                theta0,
+                BENCH.amplitude,
+                BENCH.ramp_s,
+            )
+            .unwrap(),
         ))
     } else {
         Trk::F64(Box::new(Tracker::new(fixture::tracker(&s)).unwrap()))
@@ -138,12 +201,20 @@ fn run(f32: bool, floor: f64, seed: u64, seconds: f64, profile: &[(f64, f64)], f
         let n = BLOCK.min(total - t);
         let mid = (t as f64 + 0.5 * n as f64) * TS;
         let on = fault.filter(|f| f.active(t as f64 * TS)).map(|f| f.kind);
-        let step = if on == Some("freq-step") { FREQ_STEP } else { 0.0 };
+        let step = if on == Some("freq-step") {
+            FREQ_STEP
+        } else {
+            0.0
+        };
         let omega_r = OMEGA_R_NOMINAL - (temperature(profile, mid) - 30.0) + step;
         if omega_r != plant.params().omega_r() {
             plant.set_omega_r(omega_r).unwrap();
         }
-        let u_limit = if on == Some("saturate") { 0.1 * BENCH.u_limit } else { BENCH.u_limit };
+        let u_limit = if on == Some("saturate") {
+            0.1 * BENCH.u_limit
+        } else {
+            BENCH.u_limit
+        };
         for _ in 0..n {
             let mut x = plant.output() + noise.next();
             match on {
@@ -185,7 +256,8 @@ fn run(f32: bool, floor: f64, seed: u64, seconds: f64, profile: &[(f64, f64)], f
 fn check_against_core() {
     let mut core = fixture::closed_loop(RefMode::Adaptive, &presets::PLL);
     for _ in 0..1000 {
-        core.run_block(625, OMEGA_R_NOMINAL, Faults::default(), None).unwrap();
+        core.run_block(625, OMEGA_R_NOMINAL, Faults::default(), None)
+            .unwrap();
     }
     let mut trk = Tracker::new(fixture::tracker(&presets::PLL)).unwrap();
     let (a, b, c, d) = fixture::shipped_controller();
@@ -199,12 +271,22 @@ fn check_against_core() {
     for _ in 0..625_000 {
         let x = plant.output() + noise.next();
         let o = trk.step_skipping(u_prev, x);
-        let u = k.step(o.x_ref - x).unwrap().clamp(-BENCH.u_limit, BENCH.u_limit);
+        let u = k
+            .step(o.x_ref - x)
+            .unwrap()
+            .clamp(-BENCH.u_limit, BENCH.u_limit);
         plant.advance(u);
         u_prev = u;
     }
-    assert_eq!(trk.omega_ref(), core.tracker().omega_ref(), "the loop here is not the core's");
-    eprintln!("loop == core ClosedLoop (pll, 10 s): omega_ref {}", trk.omega_ref());
+    assert_eq!(
+        trk.omega_ref(),
+        core.tracker().omega_ref(),
+        "the loop here is not the core's"
+    );
+    eprintln!(
+        "loop == core ClosedLoop (pll, 10 s): omega_ref {}",
+        trk.omega_ref()
+    );
 }
 
 fn main() {
@@ -273,5 +355,7 @@ fn report(cases: &[Case], seeds: u64) {
             );
         }
     }
-    println!("{{\"worst_d_omega_err_peak\": {worst_dw:.6}, \"worst_d_u_peak_rel\": {worst_du:.5}}}");
+    println!(
+        "{{\"worst_d_omega_err_peak\": {worst_dw:.6}, \"worst_d_u_peak_rel\": {worst_du:.5}}}"
+    );
 }

@@ -37,9 +37,10 @@ use resotrack_core::tracker::{Lock, TrackerSettings, N_THETA};
 use resotrack_core::Error;
 
 use crate::{
-    code_of, read_name, read_theta, resotrack_settings, settings_of, RESOTRACK_ERR_ALIGN, RESOTRACK_ERR_NULL,
-    RESOTRACK_ERR_UNINIT, RESOTRACK_ERR_UNKNOWN_PRESET, RESOTRACK_ERR_UNSUPPORTED, RESOTRACK_OK, RESOTRACK_STEP_ACQUIRING,
-    RESOTRACK_STEP_HELD, RESOTRACK_STEP_NOT_LEARNED, RESOTRACK_STEP_READOUT, RESOTRACK_STEP_USED,
+    code_of, read_name, read_theta, resotrack_settings, settings_of, RESOTRACK_ERR_ALIGN,
+    RESOTRACK_ERR_NULL, RESOTRACK_ERR_UNINIT, RESOTRACK_ERR_UNKNOWN_PRESET,
+    RESOTRACK_ERR_UNSUPPORTED, RESOTRACK_OK, RESOTRACK_STEP_ACQUIRING, RESOTRACK_STEP_HELD,
+    RESOTRACK_STEP_NOT_LEARNED, RESOTRACK_STEP_READOUT, RESOTRACK_STEP_USED,
 };
 
 const TAU32: f32 = core::f32::consts::TAU;
@@ -55,7 +56,9 @@ const RAD_PER_COUNT: f32 = TAU32 / 4_294_967_296.0;
 #[inline(always)]
 fn kernel(r: f32) -> (f32, f32) {
     let z = r * r;
-    let s = r + r * z * (-1.666_666_7e-1 + z * (8.333_333e-3 + z * (-1.984_127e-4 + z * 2.755_731_4e-6)));
+    let s = r + r
+        * z
+        * (-1.666_666_7e-1 + z * (8.333_333e-3 + z * (-1.984_127e-4 + z * 2.755_731_4e-6)));
     let c = 1.0 + z * (-0.5 + z * (4.166_666_8e-2 + z * (-1.388_888_9e-3 + z * 2.480_158_7e-5)));
     (s, c)
 }
@@ -189,22 +192,38 @@ impl Config32 {
     ) -> Result<Self, Error> {
         // Validates everything the float64 tracker would (the same refusals).
         let reference = crate::reference(amplitude, ramp_s, ts)?;
-        let full = resotrack_core::tracker::TrackerConfig::from_settings(s, ts, theta0, omega_start, reference)?;
+        let full = resotrack_core::tracker::TrackerConfig::from_settings(
+            s,
+            ts,
+            theta0,
+            omega_start,
+            reference,
+        )?;
         let lp = match s.lock {
             Lock::Phase(lp, Target::Nominal) => lp,
             _ => {
                 return Err(Error::OutOfRange {
                     field: "lock",
-                    expected: "'phase' (the float32 tracker is the phase lock at the nominal target)",
+                    expected:
+                        "'phase' (the float32 tracker is the phase lock at the nominal target)",
                 })
             }
         };
         let r = model_response(&theta0, ts, unit_pole(omega_start, ts))?;
         let counts_per_rad_s = 4_294_967_296.0 * ts / core::f64::consts::TAU;
-        let inc0 = libm::round(libm::fmod(omega_start * counts_per_rad_s, 4_294_967_296.0)) as u64 as u32;
+        let inc0 =
+            libm::round(libm::fmod(omega_start * counts_per_rad_s, 4_294_967_296.0)) as u64 as u32;
         let ramp_n = reference.ramp_samples.clamp(1, u32::MAX as u64) as u32;
         let acquisition = match (&full.acquisition, s.acquisition) {
-            (Some(a), Some(Acquisition { enter, leave, blocks, .. })) => Some(Acq32 {
+            (
+                Some(a),
+                Some(Acquisition {
+                    enter,
+                    leave,
+                    blocks,
+                    ..
+                }),
+            ) => Some(Acq32 {
                 step: a.step as f32,
                 enter: enter as f32,
                 leave: leave as f32,
@@ -228,10 +247,16 @@ impl Config32 {
             hold_k,
             ramp_step: libm::round(2147483648.0 * 65536.0 / ramp_n as f64) as u64,
             acquisition,
-            guard: full.guard.map(|g| (g.threshold as f32, g.holdoff, g.max_hold.unwrap_or(0))),
+            guard: full
+                .guard
+                .map(|g| (g.threshold as f32, g.holdoff, g.max_hold.unwrap_or(0))),
             period,
-            interval: s.interval.map(|(lo, hi)| ((lo - omega_start) as f32, (hi - omega_start) as f32)),
-            max_step: s.rate_limit.map_or(f32::INFINITY, |r| (r * period as f64 * ts) as f32),
+            interval: s
+                .interval
+                .map(|(lo, hi)| ((lo - omega_start) as f32, (hi - omega_start) as f32)),
+            max_step: s
+                .rate_limit
+                .map_or(f32::INFINITY, |r| (r * period as f64 * ts) as f32),
             kp: lp.kp as f32,
             ki: lp.ki as f32,
             sigma: r.sigma as f32,
@@ -344,9 +369,17 @@ impl Lock32 {
         // The ramp (with an acquisition, the tracker's own).
         if let Some(a) = c.acquisition {
             let quiet = self.t - self.last_used > a.quiet;
-            let target = if self.acquiring || quiet { c.hold_k } else { c.ramp_n };
+            let target = if self.acquiring || quiet {
+                c.hold_k
+            } else {
+                c.ramp_n
+            };
             if self.level_k != target {
-                self.level_k = if self.level_k < target { self.level_k + 1 } else { self.level_k - 1 };
+                self.level_k = if self.level_k < target {
+                    self.level_k + 1
+                } else {
+                    self.level_k - 1
+                };
                 self.level = self.ramp_at(self.level_k);
             }
         }
@@ -398,7 +431,11 @@ impl Lock32 {
             self.gain = libm::sqrtf(g2);
             let mut out = None;
             if let Some(a) = c.acquisition {
-                let switch = if self.acquiring { e.abs() < a.leave } else { e.abs() > a.enter };
+                let switch = if self.acquiring {
+                    e.abs() < a.leave
+                } else {
+                    e.abs() > a.enter
+                };
                 self.streak = if switch { self.streak + 1 } else { 0 };
                 if self.streak >= a.blocks {
                     self.acquiring = !self.acquiring;
@@ -411,7 +448,11 @@ impl Lock32 {
             }
             out.or_else(|| {
                 self.integral = (self.integral + c.ki * c.sigma * e).clamp(-c.max_step, c.max_step);
-                Some((self.d_ref + c.kp * c.sigma * e + self.integral, d_hat, c.max_step))
+                Some((
+                    self.d_ref + c.kp * c.sigma * e + self.integral,
+                    d_hat,
+                    c.max_step,
+                ))
             })
         } else {
             None
@@ -422,7 +463,9 @@ impl Lock32 {
                 self.d_hat = w_hat;
                 self.last_reading = w_hat;
                 self.last_used = self.t;
-                self.inc = c.inc0.wrapping_add(libm::roundf(self.d_ref * c.counts_per_rad_s) as i32 as u32);
+                self.inc = c
+                    .inc0
+                    .wrapping_add(libm::roundf(self.d_ref * c.counts_per_rad_s) as i32 as u32);
                 RESOTRACK_STEP_READOUT | RESOTRACK_STEP_USED
             }
             Some((_, w_hat, _)) => {
@@ -609,7 +652,12 @@ pub unsafe extern "C" fn resotrack_tracker32_init(
 /// `*x_ref` (if not NULL). Returns the RESOTRACK_STEP_* bits, or a negative code
 /// (NaN/Inf input: RESOTRACK_ERR_NON_FINITE, nothing changed).
 #[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker32_step(state: *mut resotrack_tracker32, u_prev: f32, x: f32, x_ref: *mut f32) -> c_int {
+pub unsafe extern "C" fn resotrack_tracker32_step(
+    state: *mut resotrack_tracker32,
+    u_prev: f32,
+    x: f32,
+    x_ref: *mut f32,
+) -> c_int {
     let l = match unsafe { get32_mut(state) } {
         Ok(l) => l,
         Err(c) => return c,
@@ -632,7 +680,9 @@ pub unsafe extern "C" fn resotrack_tracker32_omega_ref(state: *const resotrack_t
 }
 /// The reference frequency's offset from omega_start, rad/s, float32 (NaN: bad state).
 #[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker32_omega_ref_offset(state: *const resotrack_tracker32) -> f32 {
+pub unsafe extern "C" fn resotrack_tracker32_omega_ref_offset(
+    state: *const resotrack_tracker32,
+) -> f32 {
     unsafe { get32(state) }.map_or(f32::NAN, |l| l.omega_ref_offset())
 }
 /// The last resonance reading used, rad/s (NaN: bad state).
@@ -642,7 +692,9 @@ pub unsafe extern "C" fn resotrack_tracker32_omega_hat(state: *const resotrack_t
 }
 /// The last read-out's reading, rad/s (NaN: held, nothing measured, or bad state).
 #[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker32_last_reading(state: *const resotrack_tracker32) -> f64 {
+pub unsafe extern "C" fn resotrack_tracker32_last_reading(
+    state: *const resotrack_tracker32,
+) -> f64 {
     unsafe { get32(state) }.map_or(f64::NAN, |l| l.last_reading())
 }
 /// Always NaN: a pure phase lock has no model to read a damping from.
@@ -684,7 +736,9 @@ mod tests {
             let p = i.wrapping_mul(2_654_435_761); // spread over the circle
             let a = p as f64 * core::f64::consts::TAU / 4_294_967_296.0;
             let (s, c) = sincos_turn(p);
-            worst = worst.max((s as f64 - libm::sin(a)).abs()).max((c as f64 - libm::cos(a)).abs());
+            worst = worst
+                .max((s as f64 - libm::sin(a)).abs())
+                .max((c as f64 - libm::cos(a)).abs());
         }
         assert!(worst < 2.5e-7, "{worst}");
     }
@@ -694,7 +748,11 @@ mod tests {
         for i in -1400..=1400 {
             let x = i as f32 * 1e-3;
             let (s, c) = sincos32(x);
-            assert!((s as f64 - libm::sin(x as f64)).abs() < 2e-7 && (c as f64 - libm::cos(x as f64)).abs() < 2e-7, "{x}");
+            assert!(
+                (s as f64 - libm::sin(x as f64)).abs() < 2e-7
+                    && (c as f64 - libm::cos(x as f64)).abs() < 2e-7,
+                "{x}"
+            );
         }
     }
 
@@ -702,7 +760,14 @@ mod tests {
     fn the_ramp_ends_at_one_and_refuses_nan() {
         let th = [1.0e-4, 2.0e-4, 5.0e-5, -2.39, 1.95, -0.56];
         let s = presets::PLL;
-        let cfg = Config32::new(&s, resotrack_core::TS, resotrack_core::OMEGA_R_NOMINAL, th, 0.5, 4.0);
+        let cfg = Config32::new(
+            &s,
+            resotrack_core::TS,
+            resotrack_core::OMEGA_R_NOMINAL,
+            th,
+            0.5,
+            4.0,
+        );
         // the nominal-looking model may not be stable; use the real one when it is not
         let Ok(cfg) = cfg else { return };
         let mut l = Lock32::new(cfg);

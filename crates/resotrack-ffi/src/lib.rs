@@ -113,14 +113,26 @@ pub extern "C" fn resotrack_error_message(code: c_int) -> *const c_char {
         RESOTRACK_ERR_NULL => c"a required pointer argument is NULL",
         RESOTRACK_ERR_ALIGN => c"the state is not aligned to resotrack_tracker_align() bytes",
         RESOTRACK_ERR_UNINIT => c"the state was not initialised by a successful init",
-        RESOTRACK_ERR_NON_FINITE => c"an argument or setting is NaN or infinite (see resotrack_tracker_error_field)",
-        RESOTRACK_ERR_OUT_OF_RANGE => c"an argument or setting is out of range (see resotrack_tracker_error_field)",
-        RESOTRACK_ERR_UNSTABLE => c"theta0: F(z) must be stable (all roots strictly inside the unit circle)",
-        RESOTRACK_ERR_NO_COMPLEX_POLE => c"theta0: F(z) has no complex pole, so no resonance can be read",
-        RESOTRACK_ERR_OVERFLOW => c"the sample would overflow the estimator (input too large); refused",
+        RESOTRACK_ERR_NON_FINITE => {
+            c"an argument or setting is NaN or infinite (see resotrack_tracker_error_field)"
+        }
+        RESOTRACK_ERR_OUT_OF_RANGE => {
+            c"an argument or setting is out of range (see resotrack_tracker_error_field)"
+        }
+        RESOTRACK_ERR_UNSTABLE => {
+            c"theta0: F(z) must be stable (all roots strictly inside the unit circle)"
+        }
+        RESOTRACK_ERR_NO_COMPLEX_POLE => {
+            c"theta0: F(z) has no complex pole, so no resonance can be read"
+        }
+        RESOTRACK_ERR_OVERFLOW => {
+            c"the sample would overflow the estimator (input too large); refused"
+        }
         RESOTRACK_ERR_UNKNOWN_PRESET => c"no preset of that name",
         RESOTRACK_ERR_BAD_NAME => c"the name is not valid UTF-8",
-        RESOTRACK_ERR_UNSUPPORTED => c"not expressible by resotrack_settings (use init_preset), or unknown lock kind",
+        RESOTRACK_ERR_UNSUPPORTED => {
+            c"not expressible by resotrack_settings (use init_preset), or unknown lock kind"
+        }
         RESOTRACK_ERR_LENGTH => c"internal length mismatch",
         _ => c"unknown error code",
     };
@@ -280,7 +292,9 @@ unsafe fn install(state: *mut resotrack_tracker, cfg: Result<TrackerConfig, Erro
 /// this state named ("" if none; "state" when `state` itself was refused). The
 /// pointer is into the state and valid while it is.
 #[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_error_field(state: *const resotrack_tracker) -> *const c_char {
+pub unsafe extern "C" fn resotrack_tracker_error_field(
+    state: *const resotrack_tracker,
+) -> *const c_char {
     match raw(state as *mut resotrack_tracker) {
         // SAFETY: aligned and non-null; the buffer is NUL-terminated by set_field.
         Ok(s) => unsafe { ptr::addr_of!((*s).field).cast::<c_char>() },
@@ -293,7 +307,9 @@ pub(crate) unsafe fn read_name<'a>(name: *const c_char) -> Result<&'a str, c_int
         return Err(RESOTRACK_ERR_NULL);
     }
     // SAFETY: the caller passes a NUL-terminated string.
-    unsafe { CStr::from_ptr(name) }.to_str().map_err(|_| RESOTRACK_ERR_BAD_NAME)
+    unsafe { CStr::from_ptr(name) }
+        .to_str()
+        .map_err(|_| RESOTRACK_ERR_BAD_NAME)
 }
 
 pub(crate) unsafe fn read_theta(theta0: *const f64) -> Result<[f64; N_THETA], c_int> {
@@ -362,11 +378,20 @@ pub unsafe extern "C" fn resotrack_tracker_init_preset(
         Ok((p, unsafe { read_theta(theta0) }?))
     });
     match args {
-        Ok((p, th)) => unsafe { install(state, config(&p, ts, omega_start, th, amplitude, ramp_s)) },
+        Ok((p, th)) => unsafe {
+            install(state, config(&p, ts, omega_start, th, amplitude, ramp_s))
+        },
         Err(c) => {
             if let Ok(s) = raw(state) {
                 unsafe { ptr::addr_of_mut!((*s).magic).write(0) };
-                set_field(s, if c == RESOTRACK_ERR_UNKNOWN_PRESET || c == RESOTRACK_ERR_BAD_NAME { "name" } else { "theta0" });
+                set_field(
+                    s,
+                    if c == RESOTRACK_ERR_UNKNOWN_PRESET || c == RESOTRACK_ERR_BAD_NAME {
+                        "name"
+                    } else {
+                        "theta0"
+                    },
+                );
             }
             c
         }
@@ -474,7 +499,10 @@ pub(crate) fn settings_of(c: &resotrack_settings) -> Option<TrackerSettings> {
 /// and `hybrid` are; `paper`, `robust-oe`, `robust-unguarded`, `robust-project` are
 /// not: RESOTRACK_ERR_UNSUPPORTED). `init` with the result is then the preset.
 #[no_mangle]
-pub unsafe extern "C" fn resotrack_settings_from_preset(name: *const c_char, out: *mut resotrack_settings) -> c_int {
+pub unsafe extern "C" fn resotrack_settings_from_preset(
+    name: *const c_char,
+    out: *mut resotrack_settings,
+) -> c_int {
     if out.is_null() {
         return RESOTRACK_ERR_NULL;
     }
@@ -572,7 +600,12 @@ pub unsafe extern "C" fn resotrack_tracker_init(
 /// bits, or a negative code with nothing changed (NaN/Inf input, an overflowing
 /// sample, a bad state).
 #[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_step(state: *mut resotrack_tracker, u_prev: f64, x: f64, x_ref: *mut f64) -> c_int {
+pub unsafe extern "C" fn resotrack_tracker_step(
+    state: *mut resotrack_tracker,
+    u_prev: f64,
+    x: f64,
+    x_ref: *mut f64,
+) -> c_int {
     let s = match unsafe { get_mut(state) } {
         Ok(s) => s,
         Err(c) => return c,
@@ -642,7 +675,10 @@ pub unsafe extern "C" fn resotrack_tracker_last_reading(state: *const resotrack_
 
 /// Whether the tracker runs the RPE estimator (every lock but a pure phase lock).
 fn runs_model(t: &Tracker) -> bool {
-    !matches!(t.config().lock, resotrack_core::tracker::LockConfig::Phase(_, Target::Nominal, _))
+    !matches!(
+        t.config().lock,
+        resotrack_core::tracker::LockConfig::Phase(_, Target::Nominal, _)
+    )
 }
 
 /// The damping ratio of the model's complex pole now (warm-started at the last one used).
@@ -651,7 +687,9 @@ fn model_damping(t: &Tracker) -> Option<f64> {
         Some(pl) => pl.resonance().pole,
         None => t.readout().pole(),
     };
-    resonance_frequency(&t.estimator().f(), t.config().ts, z0).ok().map(|(_, p)| damping(p))
+    resonance_frequency(&t.estimator().f(), t.config().ts, z0)
+        .ok()
+        .map(|(_, p)| damping(p))
 }
 
 /// Damping ratio ξ of the current model's complex pole (RPE trackers: pole locks
@@ -685,12 +723,16 @@ pub unsafe extern "C" fn resotrack_tracker_gain(state: *const resotrack_tracker)
     }
     let theta: [f64; N_THETA] = (*t.estimator().rpe().theta()).into();
     let z0 = t.readout().pole();
-    resotrack_core::phase_lock::model_response(&theta, t.config().ts, z0).map_or(f64::NAN, |r| r.gain)
+    resotrack_core::phase_lock::model_response(&theta, t.config().ts, z0)
+        .map_or(f64::NAN, |r| r.gain)
 }
 
 /// The current model θ̂ = (b1, b2, b3, f1, f2, f3), written to `theta` (6 doubles).
 #[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_theta(state: *const resotrack_tracker, theta: *mut f64) -> c_int {
+pub unsafe extern "C" fn resotrack_tracker_theta(
+    state: *const resotrack_tracker,
+    theta: *mut f64,
+) -> c_int {
     let s = match unsafe { get(state) } {
         Ok(s) => s,
         Err(c) => return c,

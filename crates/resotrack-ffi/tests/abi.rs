@@ -11,15 +11,23 @@ mod fixture;
 use fixture::THETA0;
 
 fn zeroed() -> Box<resotrack_tracker> {
-    Box::new(resotrack_tracker { opaque: [0; RESOTRACK_TRACKER_WORDS] })
+    Box::new(resotrack_tracker {
+        opaque: [0; RESOTRACK_TRACKER_WORDS],
+    })
 }
 
 fn msg(code: i32) -> String {
-    unsafe { CStr::from_ptr(resotrack_error_message(code)) }.to_str().unwrap().to_owned()
+    unsafe { CStr::from_ptr(resotrack_error_message(code)) }
+        .to_str()
+        .unwrap()
+        .to_owned()
 }
 
 fn field(t: &resotrack_tracker) -> String {
-    unsafe { CStr::from_ptr(resotrack_tracker_error_field(t)) }.to_str().unwrap().to_owned()
+    unsafe { CStr::from_ptr(resotrack_tracker_error_field(t)) }
+        .to_str()
+        .unwrap()
+        .to_owned()
 }
 
 #[test]
@@ -27,23 +35,64 @@ fn refusals_are_codes_and_change_nothing() {
     unsafe {
         let mut t = zeroed();
         // never initialised, NULL
-        assert_eq!(resotrack_tracker_step(&mut *t, 0.0, 0.0, core::ptr::null_mut()), RESOTRACK_ERR_UNINIT);
-        assert_eq!(resotrack_tracker_step(core::ptr::null_mut(), 0.0, 0.0, core::ptr::null_mut()), RESOTRACK_ERR_NULL);
+        assert_eq!(
+            resotrack_tracker_step(&mut *t, 0.0, 0.0, core::ptr::null_mut()),
+            RESOTRACK_ERR_UNINIT
+        );
+        assert_eq!(
+            resotrack_tracker_step(core::ptr::null_mut(), 0.0, 0.0, core::ptr::null_mut()),
+            RESOTRACK_ERR_NULL
+        );
         assert!(resotrack_tracker_omega_ref(&*t).is_nan());
         // unknown preset, bad theta0 (unstable F), NaN ts: refused, naming the field
-        let c = resotrack_tracker_init_preset(&mut *t, c"nope".as_ptr(), TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 4.0);
+        let c = resotrack_tracker_init_preset(
+            &mut *t,
+            c"nope".as_ptr(),
+            TS,
+            OMEGA_R_NOMINAL,
+            THETA0.as_ptr(),
+            0.5,
+            4.0,
+        );
         assert_eq!(c, RESOTRACK_ERR_UNKNOWN_PRESET);
         assert_eq!(field(&t), "name");
         let bad = [0.0, 0.0, 0.0, -3.0, 3.0, -1.0];
-        let c = resotrack_tracker_init_preset(&mut *t, c"robust".as_ptr(), TS, OMEGA_R_NOMINAL, bad.as_ptr(), 0.5, 4.0);
+        let c = resotrack_tracker_init_preset(
+            &mut *t,
+            c"robust".as_ptr(),
+            TS,
+            OMEGA_R_NOMINAL,
+            bad.as_ptr(),
+            0.5,
+            4.0,
+        );
         assert!(c < 0, "{c}");
-        assert_eq!(resotrack_tracker_step(&mut *t, 0.0, 0.0, core::ptr::null_mut()), RESOTRACK_ERR_UNINIT);
-        let c = resotrack_tracker_init_preset(&mut *t, c"robust".as_ptr(), f64::NAN, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 4.0);
+        assert_eq!(
+            resotrack_tracker_step(&mut *t, 0.0, 0.0, core::ptr::null_mut()),
+            RESOTRACK_ERR_UNINIT
+        );
+        let c = resotrack_tracker_init_preset(
+            &mut *t,
+            c"robust".as_ptr(),
+            f64::NAN,
+            OMEGA_R_NOMINAL,
+            THETA0.as_ptr(),
+            0.5,
+            4.0,
+        );
         assert_eq!(c, RESOTRACK_ERR_NON_FINITE);
         assert_eq!(field(&t), "ts");
         assert!(msg(c).contains("NaN"));
         // a good one
-        let c = resotrack_tracker_init_preset(&mut *t, c"robust".as_ptr(), TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 4.0);
+        let c = resotrack_tracker_init_preset(
+            &mut *t,
+            c"robust".as_ptr(),
+            TS,
+            OMEGA_R_NOMINAL,
+            THETA0.as_ptr(),
+            0.5,
+            4.0,
+        );
         assert_eq!(c, RESOTRACK_OK, "{}", msg(c));
         let mut xr = 0.0;
         for i in 0..2000 {
@@ -51,8 +100,14 @@ fn refusals_are_codes_and_change_nothing() {
             assert!(resotrack_tracker_step(&mut *t, 0.1 * ph.sin(), 0.01 * ph.cos(), &mut xr) >= 0);
         }
         let before = t.opaque;
-        assert_eq!(resotrack_tracker_step(&mut *t, f64::NAN, 0.0, &mut xr), RESOTRACK_ERR_NON_FINITE);
-        assert_eq!(resotrack_tracker_step(&mut *t, 0.0, f64::INFINITY, &mut xr), RESOTRACK_ERR_NON_FINITE);
+        assert_eq!(
+            resotrack_tracker_step(&mut *t, f64::NAN, 0.0, &mut xr),
+            RESOTRACK_ERR_NON_FINITE
+        );
+        assert_eq!(
+            resotrack_tracker_step(&mut *t, 0.0, f64::INFINITY, &mut xr),
+            RESOTRACK_ERR_NON_FINITE
+        );
         // nothing changed but the error field
         let (s0, s1) = (&before[6..], &t.opaque[6..]);
         assert_eq!(s0, s1);
@@ -63,8 +118,14 @@ fn refusals_are_codes_and_change_nothing() {
         assert_eq!(resotrack_tracker_samples(&*t), 0);
         assert_eq!(resotrack_tracker_omega_ref(&*t), OMEGA_R_NOMINAL);
         // misaligned
-        let mis = (&mut *t as *mut resotrack_tracker).cast::<u8>().add(4).cast::<resotrack_tracker>();
-        assert_eq!(resotrack_tracker_step(mis, 0.0, 0.0, core::ptr::null_mut()), RESOTRACK_ERR_ALIGN);
+        let mis = (&mut *t as *mut resotrack_tracker)
+            .cast::<u8>()
+            .add(4)
+            .cast::<resotrack_tracker>();
+        assert_eq!(
+            resotrack_tracker_step(mis, 0.0, 0.0, core::ptr::null_mut()),
+            RESOTRACK_ERR_ALIGN
+        );
         assert_eq!(msg(-999), "unknown error code");
         assert_eq!(msg(RESOTRACK_STEP_READOUT), "ok");
     }
@@ -73,8 +134,15 @@ fn refusals_are_codes_and_change_nothing() {
 #[test]
 fn settings_from_a_preset_give_that_preset() {
     unsafe {
-        for (name, ok) in [(c"robust", true), (c"pll", true), (c"hybrid", true), (c"robust-project", false),
-                           (c"paper", false), (c"robust-oe", false), (c"robust-unguarded", false)] {
+        for (name, ok) in [
+            (c"robust", true),
+            (c"pll", true),
+            (c"hybrid", true),
+            (c"robust-project", false),
+            (c"paper", false),
+            (c"robust-oe", false),
+            (c"robust-unguarded", false),
+        ] {
             let mut s = core::mem::zeroed::<resotrack_settings>();
             let c = resotrack_settings_from_preset(name.as_ptr(), &mut s);
             assert_eq!(c == RESOTRACK_OK, ok, "{name:?}: {}", msg(c));
@@ -84,26 +152,71 @@ fn settings_from_a_preset_give_that_preset() {
             }
             // the same tracker, sample for sample
             let (mut a, mut b) = (zeroed(), zeroed());
-            assert_eq!(resotrack_tracker_init_preset(&mut *a, name.as_ptr(), TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 0.1), 0);
-            assert_eq!(resotrack_tracker_init(&mut *b, &s, TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 0.1), 0);
+            assert_eq!(
+                resotrack_tracker_init_preset(
+                    &mut *a,
+                    name.as_ptr(),
+                    TS,
+                    OMEGA_R_NOMINAL,
+                    THETA0.as_ptr(),
+                    0.5,
+                    0.1
+                ),
+                0
+            );
+            assert_eq!(
+                resotrack_tracker_init(&mut *b, &s, TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 0.1),
+                0
+            );
             let (mut xa, mut xb, mut up) = (0.0, 0.0, 0.0);
             for i in 0..20_000 {
                 let ph = i as f64 * (OMEGA_R_NOMINAL - 0.3) * TS;
                 let x = 0.2 * (ph - 1.5).sin();
-                assert_eq!(resotrack_tracker_step(&mut *a, up, x, &mut xa), resotrack_tracker_step(&mut *b, up, x, &mut xb));
+                assert_eq!(
+                    resotrack_tracker_step(&mut *a, up, x, &mut xa),
+                    resotrack_tracker_step(&mut *b, up, x, &mut xb)
+                );
                 assert_eq!(xa, xb);
                 up = xa - x;
             }
-            assert_eq!(resotrack_tracker_omega_ref(&*a), resotrack_tracker_omega_ref(&*b));
+            assert_eq!(
+                resotrack_tracker_omega_ref(&*a),
+                resotrack_tracker_omega_ref(&*b)
+            );
         }
         // an unknown lock kind, a bad field
         let mut s = core::mem::zeroed::<resotrack_settings>();
         resotrack_settings_from_preset(c"robust".as_ptr(), &mut s);
         let mut t = zeroed();
         let bad = resotrack_settings { lock: 7, ..s };
-        assert_eq!(resotrack_tracker_init(&mut *t, &bad, TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 4.0), RESOTRACK_ERR_UNSUPPORTED);
-        let bad = resotrack_settings { readout_period_s: -1.0, ..s };
-        assert_eq!(resotrack_tracker_init(&mut *t, &bad, TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 4.0), RESOTRACK_ERR_OUT_OF_RANGE);
+        assert_eq!(
+            resotrack_tracker_init(
+                &mut *t,
+                &bad,
+                TS,
+                OMEGA_R_NOMINAL,
+                THETA0.as_ptr(),
+                0.5,
+                4.0
+            ),
+            RESOTRACK_ERR_UNSUPPORTED
+        );
+        let bad = resotrack_settings {
+            readout_period_s: -1.0,
+            ..s
+        };
+        assert_eq!(
+            resotrack_tracker_init(
+                &mut *t,
+                &bad,
+                TS,
+                OMEGA_R_NOMINAL,
+                THETA0.as_ptr(),
+                0.5,
+                4.0
+            ),
+            RESOTRACK_ERR_OUT_OF_RANGE
+        );
         assert_eq!(field(&t), "readout_period_s");
     }
 }
@@ -111,13 +224,34 @@ fn settings_from_a_preset_give_that_preset() {
 #[test]
 fn float32_lock_is_the_phase_lock_only() {
     unsafe {
-        let mut t = Box::new(resotrack_tracker32 { opaque: [0; RESOTRACK_TRACKER32_WORDS] });
-        let c = resotrack_tracker32_init_preset(&mut *t, c"robust".as_ptr(), TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 4.0);
+        let mut t = Box::new(resotrack_tracker32 {
+            opaque: [0; RESOTRACK_TRACKER32_WORDS],
+        });
+        let c = resotrack_tracker32_init_preset(
+            &mut *t,
+            c"robust".as_ptr(),
+            TS,
+            OMEGA_R_NOMINAL,
+            THETA0.as_ptr(),
+            0.5,
+            4.0,
+        );
         assert_eq!(c, RESOTRACK_ERR_OUT_OF_RANGE);
-        let c = resotrack_tracker32_init_preset(&mut *t, c"pll".as_ptr(), TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 4.0);
+        let c = resotrack_tracker32_init_preset(
+            &mut *t,
+            c"pll".as_ptr(),
+            TS,
+            OMEGA_R_NOMINAL,
+            THETA0.as_ptr(),
+            0.5,
+            4.0,
+        );
         assert_eq!(c, RESOTRACK_OK);
         let mut xr = 0.0f32;
-        assert_eq!(resotrack_tracker32_step(&mut *t, f32::NAN, 0.0, &mut xr), RESOTRACK_ERR_NON_FINITE);
+        assert_eq!(
+            resotrack_tracker32_step(&mut *t, f32::NAN, 0.0, &mut xr),
+            RESOTRACK_ERR_NON_FINITE
+        );
         assert!(resotrack_tracker32_step(&mut *t, 0.0, 0.0, &mut xr) >= 0);
         assert_eq!(resotrack_tracker32_samples(&*t), 1);
         assert!(resotrack_tracker32_damping(&*t).is_nan());

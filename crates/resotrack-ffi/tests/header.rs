@@ -66,7 +66,15 @@ fn header_compiles_as_c99() {
     .unwrap();
     for std_flag in ["-std=c99", "-std=c11"] {
         let out = Command::new(&gcc)
-            .args([std_flag, "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", "-o"])
+            .args([
+                std_flag,
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-pedantic",
+                "-c",
+                "-o",
+            ])
             .arg(tmp.join("use.o"))
             .arg("-I")
             .arg(crate_dir().join("include"))

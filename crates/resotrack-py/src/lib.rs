@@ -6,8 +6,8 @@ mod settings;
 
 use nalgebra::Complex;
 use numpy::{
-    AllowTypeChange, PyArray1, PyArray2, PyArrayDescr, PyArrayDescrMethods, PyArrayLike1, PyArrayMethods,
-    PyReadonlyArray1, PyUntypedArray, PyUntypedArrayMethods,
+    AllowTypeChange, PyArray1, PyArray2, PyArrayDescr, PyArrayDescrMethods, PyArrayLike1,
+    PyArrayMethods, PyReadonlyArray1, PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::PyValueError;
 use pyo3::intern;
@@ -25,8 +25,8 @@ use resotrack_core::rbs::Rbs as CoreRbs;
 use resotrack_core::readout::ReadoutEvent;
 use resotrack_core::reference::ReferenceConfig;
 use resotrack_core::rpe::{Gain, PAPER_LAMBDA, PAPER_P0};
-use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
 use resotrack_core::snapshot::{Reader, BAD_SNAPSHOT};
+use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
 use settings::{err, RpeKnobs};
 use std::borrow::Cow;
 
@@ -40,7 +40,9 @@ fn floats<'py>(
     refuse_complex(name, obj)?;
     obj.extract::<PyArrayLike1<'py, f64, AllowTypeChange>>()
         .map_err(|e| {
-            PyValueError::new_err(format!("{name}: expected a 1-D array of real numbers ({e})"))
+            PyValueError::new_err(format!(
+                "{name}: expected a 1-D array of real numbers ({e})"
+            ))
         })
 }
 
@@ -90,7 +92,9 @@ fn real(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<f64> {
 
 /// `obj` as a count or seed in [0, 2**64), or a ValueError naming `name`.
 fn unsigned(name: &str, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u64> {
-    if obj.is_instance_of::<PyBool>() || !obj.is_instance_of::<PyInt>() && obj.getattr(intern!(obj.py(), "__index__")).is_err() {
+    if obj.is_instance_of::<PyBool>()
+        || !obj.is_instance_of::<PyInt>() && obj.getattr(intern!(obj.py(), "__index__")).is_err()
+    {
         return Err(PyValueError::new_err(format!(
             "{name}: {what} must be an integer in [0, 2**64), got {}",
             type_name(obj)
@@ -98,7 +102,9 @@ fn unsigned(name: &str, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u64> {
     }
     obj.extract::<u64>().map_err(|_| {
         let shown = obj.repr().map(|r| r.to_string()).unwrap_or_default();
-        PyValueError::new_err(format!("{name}: {what} must be an integer in [0, 2**64), got {shown}"))
+        PyValueError::new_err(format!(
+            "{name}: {what} must be an integer in [0, 2**64), got {shown}"
+        ))
     })
 }
 
@@ -123,7 +129,10 @@ fn bytes_to_words(state: &Bound<'_, PyAny>) -> PyResult<Vec<u64>> {
 }
 
 fn type_name(obj: &Bound<'_, PyAny>) -> String {
-    obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+    obj.get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "?".into())
 }
 
 /// The values of a 1-D array, borrowed when it is contiguous, copied otherwise.
@@ -284,14 +293,16 @@ impl RpeOe {
     /// θ̂(t) as a new float64 array of length nb + 3.
     #[getter]
     fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let v: Vec<f64> = rpe_dispatch!(&self.inner, e => e.rpe().theta().iter().copied().collect());
+        let v: Vec<f64> =
+            rpe_dispatch!(&self.inner, e => e.rpe().theta().iter().copied().collect());
         PyArray1::from_vec(py, v)
     }
 
     /// θ̂(0), the initial estimate.
     #[getter]
     fn theta0<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let v: Vec<f64> = rpe_dispatch!(&self.inner, e => e.rpe().theta0().iter().copied().collect());
+        let v: Vec<f64> =
+            rpe_dispatch!(&self.inner, e => e.rpe().theta0().iter().copied().collect());
         PyArray1::from_vec(py, v)
     }
 
@@ -463,7 +474,10 @@ impl RpeOe {
     }
 
     /// (theta0, nb): the arguments pickle makes the object from before __setstate__.
-    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+    fn __getnewargs_ex__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
         let kw = PyDict::new(py);
         kw.set_item("nb", self.n() - 3)?;
         Ok((PyTuple::new(py, [self.theta0(py)])?, kw))
@@ -502,7 +516,11 @@ fn theta_rows(theta: &Bound<'_, PyAny>) -> PyResult<(Vec<[f64; 3]>, bool)> {
             )));
         }
         let k = a.ncols();
-        let rows = a.rows().into_iter().map(|r| [r[k - 3], r[k - 2], r[k - 1]]).collect();
+        let rows = a
+            .rows()
+            .into_iter()
+            .map(|r| [r[k - 3], r[k - 2], r[k - 1]])
+            .collect();
         return Ok((rows, true));
     }
     let v = floats("theta", theta)?;
@@ -519,7 +537,9 @@ fn poles_of(rows: &[[f64; 3]], ts: f64, z0: Complex<f64>) -> PyResult<Vec<(f64, 
     let mut out = Vec::with_capacity(rows.len());
     for (i, f) in rows.iter().enumerate() {
         if !f.iter().all(|v| v.is_finite()) {
-            return Err(PyValueError::new_err(format!("theta: must be finite (NaN or Inf in row {i})")));
+            return Err(PyValueError::new_err(format!(
+                "theta: must be finite (NaN or Inf in row {i})"
+            )));
         }
         match pole::complex_pole(f, z) {
             Ok(p) => {
@@ -556,7 +576,9 @@ fn resonance_frequency<'py>(
         if !pole::is_stable(&rows[0]) {
             return Err(err(resotrack_core::Error::Unstable("theta")));
         }
-        let w = pole::resonance_frequency(&rows[0], ts, z0).map(|r| r.0).map_err(err)?;
+        let w = pole::resonance_frequency(&rows[0], ts, z0)
+            .map(|r| r.0)
+            .map_err(err)?;
         return Ok(w.into_pyobject(py)?.into_any());
     }
     let v: Vec<f64> = poles_of(&rows, ts, z0)?
@@ -760,7 +782,11 @@ impl Rbs {
     }
 
     /// The next n levels.
-    fn take<'py>(&mut self, py: Python<'py>, n: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn take<'py>(
+        &mut self,
+        py: Python<'py>,
+        n: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let n = usize::try_from(unsigned("n", n, "the number of levels")?)
             .map_err(|_| PyValueError::new_err("n: too many levels for this machine"))?;
         let v: Vec<f64> = (0..n).map(|_| self.inner.next()).collect();
@@ -808,7 +834,6 @@ fn noise_sequence<'py>(
     let v: Vec<f64> = py.detach(|| (0..n).map(|_| src.next()).collect());
     Ok(PyArray1::from_vec(py, v))
 }
-
 
 /// Exact zero-order hold of eq. (1) at ts (s): returns (Ad (3, 3), Bd (3,)) in the
 /// coordinates (q, q̇/ωn, x); C = (0, 0, 1), D = 0.
@@ -915,7 +940,10 @@ impl Tracker {
     /// One sample: u_prev = u(t−1), the actuation applied (V), x = x(t), the
     /// measurement (V). Returns x_ref(t) (V). Refused input changes nothing.
     fn step(&mut self, u_prev: &Bound<'_, PyAny>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
-        let o = self.inner.step(real("u_prev", u_prev)?, real("x", x)?).map_err(err)?;
+        let o = self
+            .inner
+            .step(real("u_prev", u_prev)?, real("x", x)?)
+            .map_err(err)?;
         let e = self.inner.estimator().rpe().last_error();
         self.err2 = if o.status.readout.is_some() {
             (0.0, 0)
@@ -1013,7 +1041,16 @@ impl Tracker {
     /// θ̂ of the estimator now.
     #[getter]
     fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_vec(py, self.inner.estimator().rpe().theta().iter().copied().collect())
+        PyArray1::from_vec(
+            py,
+            self.inner
+                .estimator()
+                .rpe()
+                .theta()
+                .iter()
+                .copied()
+                .collect(),
+        )
     }
 
     /// Samples run so far.
@@ -1069,7 +1106,10 @@ impl Readouts {
         d.set_item("omega_hat", PyArray1::from_vec(py, self.omega_hat))?;
         d.set_item("omega_ref", PyArray1::from_vec(py, self.omega_ref))?;
         d.set_item("status", PyArray1::from_vec(py, self.status))?;
-        d.set_item("theta", PyArray1::from_vec(py, self.theta).reshape([k, N_THETA])?)?;
+        d.set_item(
+            "theta",
+            PyArray1::from_vec(py, self.theta).reshape([k, N_THETA])?,
+        )?;
         d.set_item("error_rms", PyArray1::from_vec(py, self.error_rms))?;
         d.set_item("acquiring", PyArray1::from_vec(py, self.acquiring))?;
         Ok(d)
@@ -1107,7 +1147,14 @@ struct BlockStats {
 impl BlockStats {
     /// (u_min, u_max, eps_min, eps_max, omega_ref, omega_hat).
     fn as_tuple(&self) -> (f64, f64, f64, f64, f64, f64) {
-        (self.u_min, self.u_max, self.eps_min, self.eps_max, self.omega_ref, self.omega_hat)
+        (
+            self.u_min,
+            self.u_max,
+            self.eps_min,
+            self.eps_max,
+            self.omega_ref,
+            self.omega_hat,
+        )
     }
     fn __repr__(&self) -> String {
         format!(
@@ -1192,7 +1239,10 @@ impl ClosedLoop {
                 controller.order
             )));
         }
-        let k = controller.inner.resized::<{ resotrack_core::closed_loop::LOOP_CONTROLLER_ORDER }>().map_err(err)?;
+        let k = controller
+            .inner
+            .resized::<{ resotrack_core::closed_loop::LOOP_CONTROLLER_ORDER }>()
+            .map_err(err)?;
         let reference = reference_config(num("amplitude")?, num("ramp_s")?, &ramp, ts)?;
         let tr = tracker_config(tracker, theta0, ts, omega_start, reference)?;
         let noise = settings::noise_from_dict(noise)?;
@@ -1256,7 +1306,9 @@ impl ClosedLoop {
             d.set_item("x", PyArray1::from_vec(py, x))?;
             d.set_item("x_ref", PyArray1::from_vec(py, xr))?;
             d.set_item("omega_ref", PyArray1::from_vec(py, w))?;
-            Ok((Bound::new(py, stats(st))?, d).into_pyobject(py)?.into_any())
+            Ok((Bound::new(py, stats(st))?, d)
+                .into_pyobject(py)?
+                .into_any())
         } else {
             let st = py
                 .detach(|| inner.run_block(n, omega_r, faults, None))
@@ -1288,7 +1340,14 @@ impl ClosedLoop {
     fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_vec(
             py,
-            self.inner.tracker().estimator().rpe().theta().iter().copied().collect(),
+            self.inner
+                .tracker()
+                .estimator()
+                .rpe()
+                .theta()
+                .iter()
+                .copied()
+                .collect(),
         )
     }
 
@@ -1318,7 +1377,10 @@ fn tracker_presets<'py>(py: Python<'py>, omega_nominal: f64) -> PyResult<Bound<'
     }
     let d = PyDict::new(py);
     for (name, s) in presets::PRESETS.iter() {
-        d.set_item(*name, settings::tracker_to_dict(py, &presets::for_resonance(*s, omega_nominal))?)?;
+        d.set_item(
+            *name,
+            settings::tracker_to_dict(py, &presets::for_resonance(*s, omega_nominal))?,
+        )?;
     }
     Ok(d)
 }
@@ -1326,7 +1388,10 @@ fn tracker_presets<'py>(py: Python<'py>, omega_nominal: f64) -> PyResult<Bound<'
 /// The flat settings dict normalised by the core (unknown keys and bad values
 /// refused, naming the field): what the core will run.
 #[pyfunction]
-fn normalize_tracker<'py>(py: Python<'py>, settings: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+fn normalize_tracker<'py>(
+    py: Python<'py>,
+    settings: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyDict>> {
     let s = settings::tracker_from_dict(settings)?;
     // Everything the coefficients need is checked too (band, periods, guard), at Ts.
     let reference = ReferenceConfig {
@@ -1336,10 +1401,19 @@ fn normalize_tracker<'py>(py: Python<'py>, settings: &Bound<'py, PyDict>) -> PyR
     };
     // A stand-in model with a damped complex pole at the nominal resonance (a phase
     // loop reads its target from theta0); only the settings are checked here.
-    let (r, c) = (0.99999, (resotrack_core::OMEGA_R_NOMINAL * resotrack_core::TS).cos());
+    let (r, c) = (
+        0.99999,
+        (resotrack_core::OMEGA_R_NOMINAL * resotrack_core::TS).cos(),
+    );
     let theta0 = [1.0, 0.0, 0.0, -2.0 * r * c, r * r, 0.0];
-    TrackerConfig::from_settings(&s, resotrack_core::TS, theta0, resotrack_core::OMEGA_R_NOMINAL, reference)
-        .map_err(err)?;
+    TrackerConfig::from_settings(
+        &s,
+        resotrack_core::TS,
+        theta0,
+        resotrack_core::OMEGA_R_NOMINAL,
+        reference,
+    )
+    .map_err(err)?;
     settings::tracker_to_dict(py, &s)
 }
 

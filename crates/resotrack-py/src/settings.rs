@@ -7,11 +7,13 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use resotrack_core::closed_loop::{BenchSettings, RefMode};
 use resotrack_core::noise::NoiseConfig;
+use resotrack_core::phase_lock::{PhaseLoop, Target};
 use resotrack_core::plant::PlantParams;
-use resotrack_core::presets::{DEFAULT_NOISE_VARIANCE, DEFAULT_RHO, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0};
+use resotrack_core::presets::{
+    DEFAULT_NOISE_VARIANCE, DEFAULT_RHO, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0,
+};
 use resotrack_core::reference::Ramp;
 use resotrack_core::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
-use resotrack_core::phase_lock::{PhaseLoop, Target};
 use resotrack_core::tracker::{Excitation, Lock, TrackerSettings};
 use resotrack_core::Error;
 
@@ -61,24 +63,33 @@ impl RpeKnobs<'_> {
                 q_b: self.drift_b,
                 q_f: self.drift_f,
             },
-            other => return Err(bad("method", format!("must be 'forgetting' or 'kalman', got {other:?}"))),
+            other => {
+                return Err(bad(
+                    "method",
+                    format!("must be 'forgetting' or 'kalman', got {other:?}"),
+                ))
+            }
         };
         let guard = match self.guard {
             "reject" => Guard::Reject,
             "project" => Guard::Project { rho: self.rho },
-            other => return Err(bad("guard", format!("must be 'reject' or 'project', got {other:?}"))),
-        };
-        let regressor = match (self.equation_error, self.a_posteriori) {
-            (false, false) => Regressor::OutputError,
-            (false, true) => Regressor::OutputErrorAPosteriori,
-            (true, false) => Regressor::EquationError,
-            (true, true) => {
+            other => {
                 return Err(bad(
-                    "a_posteriori",
-                    "has no meaning with equation_error=True (the regressor holds measurements)",
+                    "guard",
+                    format!("must be 'reject' or 'project', got {other:?}"),
                 ))
             }
         };
+        let regressor =
+            match (self.equation_error, self.a_posteriori) {
+                (false, false) => Regressor::OutputError,
+                (false, true) => Regressor::OutputErrorAPosteriori,
+                (true, false) => Regressor::EquationError,
+                (true, true) => return Err(bad(
+                    "a_posteriori",
+                    "has no meaning with equation_error=True (the regressor holds measurements)",
+                )),
+            };
         let cfg = RpeConfig {
             gain,
             p0: self.initial_covariance,
@@ -173,7 +184,10 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("forgetting_factor", lambda)?;
     d.set_item("initial_covariance", e.p0)?;
     d.set_item("reset_period_s", s.reset.map(|r| r.0))?;
-    d.set_item("reset_keep_theta", s.reset.is_none_or(|r| r.1 != ResetTheta::Initial))?;
+    d.set_item(
+        "reset_keep_theta",
+        s.reset.is_none_or(|r| r.1 != ResetTheta::Initial),
+    )?;
     d.set_item("reset_kind", reset_kind_name(s.reset.map(|r| r.1)))?;
     d.set_item("readout_period_s", s.readout_period_s)?;
     d.set_item("omega_min", s.interval.map(|i| i.0))?;
@@ -190,10 +204,15 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     };
     d.set_item("guard", guard)?;
     d.set_item("rho", rho)?;
-    d.set_item("a_posteriori", e.regressor == Regressor::OutputErrorAPosteriori)?;
+    d.set_item(
+        "a_posteriori",
+        e.regressor == Regressor::OutputErrorAPosteriori,
+    )?;
     d.set_item(
         "prefilter_band",
-        s.prefilter_band.map(|(lo, hi)| PyTuple::new(py, [lo, hi])).transpose()?,
+        s.prefilter_band
+            .map(|(lo, hi)| PyTuple::new(py, [lo, hi]))
+            .transpose()?,
     )?;
     let (gate, scale_time, sigma0) = match e.clip {
         Some(c) => (Some(c.gate), c.scale_time, c.sigma0),
@@ -222,7 +241,9 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("excitation", kind)?;
     d.set_item("excitation_amplitude", a)?;
     d.set_item("excitation_hold_s", hold)?;
-    let acq = s.acquisition.unwrap_or(resotrack_core::presets::ACQUISITION);
+    let acq = s
+        .acquisition
+        .unwrap_or(resotrack_core::presets::ACQUISITION);
     d.set_item("acquisition_rate", s.acquisition.map(|a| a.rate))?;
     d.set_item("acquisition_amplitude", acq.amplitude)?;
     Ok(d)
@@ -233,7 +254,10 @@ pub fn check_keys(d: &Bound<'_, PyDict>, what: &str, known: &[&str]) -> PyResult
     for k in d.keys() {
         let k: String = k.extract().map_err(|_| bad(what, "keys must be strings"))?;
         if !known.contains(&k.as_str()) {
-            return Err(bad(&k, format!("unknown {what} setting (known: {})", known.join(", "))));
+            return Err(bad(
+                &k,
+                format!("unknown {what} setting (known: {})", known.join(", ")),
+            ));
         }
     }
     Ok(())
@@ -303,7 +327,12 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         "pole" => Lock::Pole,
         "phase" => Lock::Phase(lp, Target::Nominal),
         "hybrid" => Lock::Phase(lp, Target::Model),
-        other => return Err(bad("lock", format!("must be 'pole', 'phase' or 'hybrid', got {other:?}"))),
+        other => {
+            return Err(bad(
+                "lock",
+                format!("must be 'pole', 'phase' or 'hybrid', got {other:?}"),
+            ))
+        }
     };
     if !matches!(lock, Lock::Pole) {
         lp.validate().map_err(err)?;
@@ -315,7 +344,10 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
     let kind: Option<String> = get(d, "excitation", paper_kind)?;
     let amplitude: f64 = get(d, "excitation_amplitude", paper_a)?;
     if !(amplitude.is_finite() && amplitude >= 0.0) {
-        return Err(bad("excitation_amplitude", format!("must be finite and >= 0 V, got {amplitude}")));
+        return Err(bad(
+            "excitation_amplitude",
+            format!("must be finite and >= 0 V, got {amplitude}"),
+        ));
     }
     let hold_s: f64 = get(d, "excitation_hold_s", DEFAULT_EXCITATION_HOLD_S)?;
     let excitation = match kind.as_deref() {
@@ -324,7 +356,10 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         Some("rbs") => Excitation::Rbs { amplitude },
         Some("narrowband") => {
             if !(hold_s.is_finite() && hold_s > 0.0) {
-                return Err(bad("excitation_hold_s", format!("must be finite and > 0 s, got {hold_s}")));
+                return Err(bad(
+                    "excitation_hold_s",
+                    format!("must be finite and > 0 s, got {hold_s}"),
+                ));
             }
             Excitation::NarrowBand { amplitude, hold_s }
         }
@@ -335,11 +370,17 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
             ))
         }
     };
-    let acquisition_amplitude: f64 = get(d, "acquisition_amplitude", resotrack_core::presets::ACQUISITION.amplitude)?;
-    let acquisition = off_or(get(d, "acquisition_rate", None)?).map(|rate| resotrack_core::phase_lock::Acquisition {
-        rate,
-        amplitude: acquisition_amplitude,
-        ..resotrack_core::presets::ACQUISITION
+    let acquisition_amplitude: f64 = get(
+        d,
+        "acquisition_amplitude",
+        resotrack_core::presets::ACQUISITION.amplitude,
+    )?;
+    let acquisition = off_or(get(d, "acquisition_rate", None)?).map(|rate| {
+        resotrack_core::phase_lock::Acquisition {
+            rate,
+            amplitude: acquisition_amplitude,
+            ..resotrack_core::presets::ACQUISITION
+        }
     });
     Ok(TrackerSettings {
         acquisition,
@@ -396,7 +437,10 @@ pub fn parse_ramp(ramp: &str) -> PyResult<Ramp> {
     match ramp {
         "linear" => Ok(Ramp::Linear),
         "raised-cosine" => Ok(Ramp::RaisedCosine),
-        other => Err(bad("ramp", format!("must be 'linear' or 'raised-cosine', got {other:?}"))),
+        other => Err(bad(
+            "ramp",
+            format!("must be 'linear' or 'raised-cosine', got {other:?}"),
+        )),
     }
 }
 
@@ -414,7 +458,10 @@ pub fn parse_mode(mode: &str) -> PyResult<RefMode> {
         "fixed" => Ok(RefMode::Fixed),
         "oracle" => Ok(RefMode::Oracle),
         "adaptive" => Ok(RefMode::Adaptive),
-        other => Err(bad("mode", format!("must be 'fixed', 'oracle' or 'adaptive', got {other:?}"))),
+        other => Err(bad(
+            "mode",
+            format!("must be 'fixed', 'oracle' or 'adaptive', got {other:?}"),
+        )),
     }
 }
 
@@ -440,20 +487,37 @@ pub fn plant_params(xi: f64, omega_n: f64, k: f64, kf: f64) -> PyResult<PlantPar
 /// The noise source from {lp_b, lp_a, lp_gain, floor_rms, warmup}
 /// (`resotrack.noise.NoiseModel.core_args()`).
 pub fn noise_from_dict(d: &Bound<'_, PyDict>) -> PyResult<NoiseConfig> {
-    check_keys(d, "noise", &["lp_b", "lp_a", "lp_gain", "floor_rms", "warmup"])?;
+    check_keys(
+        d,
+        "noise",
+        &["lp_b", "lp_a", "lp_gain", "floor_rms", "warmup"],
+    )?;
     let item = |k: &str| -> PyResult<Bound<'_, PyAny>> {
-        d.get_item(k)?.ok_or_else(|| bad(k, "missing noise setting"))
+        d.get_item(k)?
+            .ok_or_else(|| bad(k, "missing noise setting"))
     };
     let lp_b: [f64; 3] = item("lp_b")?.extract().map_err(|e| bad("noise_lp_b", e))?;
     let lp_a: [f64; 2] = item("lp_a")?.extract().map_err(|e| bad("noise_lp_a", e))?;
-    let lp_gain: f64 = item("lp_gain")?.extract().map_err(|e| bad("noise_lp_gain", e))?;
-    let floor_rms: f64 = item("floor_rms")?.extract().map_err(|e| bad("noise_floor", e))?;
-    let warmup: u32 = item("warmup")?.extract().map_err(|e| bad("noise_warmup", e))?;
+    let lp_gain: f64 = item("lp_gain")?
+        .extract()
+        .map_err(|e| bad("noise_lp_gain", e))?;
+    let floor_rms: f64 = item("floor_rms")?
+        .extract()
+        .map_err(|e| bad("noise_floor", e))?;
+    let warmup: u32 = item("warmup")?
+        .extract()
+        .map_err(|e| bad("noise_warmup", e))?;
     noise_config(lp_b, lp_a, lp_gain, floor_rms, warmup)
 }
 
 /// Checks the noise source's coefficients, naming the field.
-pub fn noise_config(lp_b: [f64; 3], lp_a: [f64; 2], lp_gain: f64, floor_rms: f64, warmup: u32) -> PyResult<NoiseConfig> {
+pub fn noise_config(
+    lp_b: [f64; 3],
+    lp_a: [f64; 2],
+    lp_gain: f64,
+    floor_rms: f64,
+    warmup: u32,
+) -> PyResult<NoiseConfig> {
     if !(lp_b.iter().chain(&lp_a).all(|v| v.is_finite())) {
         return Err(bad("noise_lp", "filter coefficients must be finite"));
     }
