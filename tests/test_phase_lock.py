@@ -63,10 +63,35 @@ def test_recovers_from_a_frequency_step():
     assert r.summary()["faults"][0]["recovered_s"] <= 7.0
 
 
-@pytest.mark.parametrize("field, value", [("phase_kp", -0.1), ("phase_ki", float("nan")), ("lock", "pll")])
+@pytest.mark.parametrize("field, value", [
+    ("phase_kp", -0.1), ("phase_ki", float("nan")), ("lock", "pll"), ("acquisition_rate", -5.0),
+    ("acquisition_rate", 0.0), ("acquisition_amplitude", 0.0), ("acquisition_amplitude", 1.5),
+    ("excitation", "white"), ("excitation_amplitude", -0.01), ("excitation_amplitude", float("inf")),
+])
 def test_bad_settings_refused_naming_the_field(field, value):
     base = TrackerSettings.preset("pll")
     with pytest.raises(ValueError, match=field):
         TrackerSettings(**{**base.__dict__, field: value})
     with pytest.raises(ValueError, match="phase_kp"):
         TrackerSettings(**{**base.__dict__, "phase_kp": 0.0, "phase_ki": 0.0})
+
+
+@pytest.mark.parametrize("changes, field", [
+    (dict(lock="pole"), "acquisition_rate"),                       # the acquisition is the phase loop's
+    (dict(excitation="narrowband", excitation_amplitude=0.01, excitation_hold_s=0.0), "excitation_hold_s"),
+])
+def test_conflicting_settings_are_refused_naming_the_field(changes, field):
+    base = TrackerSettings.preset("pll")
+    with pytest.raises(ValueError, match=field):
+        TrackerSettings(**{**base.__dict__, **changes})
+
+
+def test_a_refused_sample_changes_nothing():
+    tr = TrackerSettings.preset("pll").build()
+    for _ in range(700):
+        tr.step(0.01, 0.02)
+    before = (tr.omega_ref, tr.samples, tr.counts())
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="x"):
+            tr.step(0.01, bad)
+    assert (tr.omega_ref, tr.samples, tr.counts()) == before

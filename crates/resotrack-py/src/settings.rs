@@ -352,7 +352,7 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
     let hold_s: f64 = get(d, "excitation_hold_s", DEFAULT_EXCITATION_HOLD_S)?;
     let excitation = match kind.as_deref() {
         None | Some("none") => Excitation::None,
-        Some(_) if amplitude == 0.0 => Excitation::None,
+        Some("rbs" | "narrowband") if amplitude == 0.0 => Excitation::None,
         Some("rbs") => Excitation::Rbs { amplitude },
         Some("narrowband") => {
             if !(hold_s.is_finite() && hold_s > 0.0) {
