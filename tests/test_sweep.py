@@ -137,14 +137,21 @@ def test_a_killed_worker_loses_no_finished_row_and_a_rerun_completes(tmp_path):
         with sweep.Cluster(workers=2) as c:
             res = sweep.run_sweep(runs, out, cluster=c, progress=False,
                                   task=functools.partial(_dies_on, kill_key=victim))
-    assert list(res.failed) == [victim]
-    assert "KilledWorker" in res.failed[victim]
+    # The victim fails; a run queued behind it on the same worker (each worker
+    # thread holds two, one waiting) may die with it, depending on the
+    # scheduler's timing. What must hold whatever the timing: every run that
+    # finished is on disk, every run that failed is reported, and a re-run
+    # runs exactly the failed ones.
+    assert victim in res.failed and "KilledWorker" in res.failed[victim]
+    failed = sorted(res.failed)
+    finished = [k for k in keys if k not in res.failed]
+    assert len(failed) <= 2 and len(finished) + len(failed) == len(keys)
     done = sorted(p.stem for p in (out / "parts").glob("*.parquet"))
-    assert done == keys[:-1]
-    assert [r["key"] for r in pq.read_table(out / "results.parquet").to_pylist()] == keys[:-1]
+    assert done == finished
+    assert [r["key"] for r in pq.read_table(out / "results.parquet").to_pylist()] == finished
     with sweep.Cluster(workers=2) as c:
         again = sweep.run_sweep(runs, out, cluster=c, progress=False)
-    assert again.ran == 1 and not again.failed
+    assert again.ran == len(failed) and not again.failed
     assert [r["key"] for r in pq.read_table(out / "results.parquet").to_pylist()] == keys
 
 
