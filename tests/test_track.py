@@ -207,3 +207,16 @@ def test_track_reports_acquisition_and_lock_of_a_cold_start(tmp_path):
     assert s["omega_ref_final"] == sim["omega_ref_final"]
     # the pole-locked trackers have no acquisition to report
     assert "lock_s" not in track_file(tmp_path / "cold.npz", "robust", progress=False).summary()
+
+
+def test_a_phase_lock_reports_no_identified_model():
+    # lock='phase' runs no estimator: its damping, gain and prediction error are NaN, not the initial model's.
+    from resotrack.track import track
+
+    rng = np.random.default_rng(3)
+    u, x = 0.01 * rng.standard_normal(20_000), 0.01 * rng.standard_normal(20_000)
+    r = track(u, x, "pll")
+    assert len(r.sample) == 32 and np.all(np.isnan(r.damping)) and np.all(np.isnan(r.gain))
+    assert np.all(np.isnan(r.error_rms))
+    h = track(u, x, "robust")
+    assert np.all(np.isfinite(h.gain))

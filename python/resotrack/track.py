@@ -59,6 +59,9 @@ class TrackResult:
     error_rms : rms of the estimator's prediction error since the previous read-out, V.
     acquiring : the phase loop was acquiring after the read-out (False for the
         pole-locked trackers).
+    identifies : False for a phase lock with a fixed target (``lock='phase'``):
+        it runs no estimator, so theta stays the initial model and damping,
+        gain and error_rms are NaN (nothing was identified).
     omega_ref_final : the frequency the tracker hands to the reference at the end, rad/s.
     """
 
@@ -76,6 +79,7 @@ class TrackResult:
     counts: dict = field(default_factory=dict)
     acquiring: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     has_acquisition: bool = False
+    identifies: bool = True
 
     @property
     def t(self) -> np.ndarray:
@@ -85,10 +89,14 @@ class TrackResult:
     def damping(self) -> np.ndarray:
         if len(self.theta) == 0:
             return np.empty(0)
+        if not self.identifies:
+            return np.full(len(self.theta), np.nan)
         return _core.damping(self.theta, self.ts)
 
     @property
     def gain(self) -> np.ndarray:
+        if not self.identifies:
+            return np.full(len(self.theta), np.nan)
         return static_gain(self.theta)
 
     def summary(self) -> dict:
@@ -180,8 +188,10 @@ class Tracking:
             sample=cat("sample", np.empty(0, np.uint64)).astype(np.int64),
             omega_hat=cat("omega_hat", np.empty(0)), omega_ref=cat("omega_ref", np.empty(0)),
             status=cat("status", np.empty(0, np.uint8)),
-            theta=cat("theta", np.empty((0, 6))), error_rms=cat("error_rms", np.empty(0)),
+            theta=cat("theta", np.empty((0, 6))),
+            error_rms=cat("error_rms", np.empty(0)) * (1.0 if self.settings.lock != "phase" else np.nan),
             acquiring=cat("acquiring", np.zeros(0, bool)), has_acquisition=self.settings.acquisition_rate is not None,
+            identifies=self.settings.lock != "phase",
             omega_ref_final=float(self._tr.omega_ref), samples=int(self._tr.samples), wall_s=self._wall,
             counts=dict(self._tr.counts()),
         )
