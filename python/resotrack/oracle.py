@@ -258,15 +258,16 @@ def closed_loop(plant_ad, plant_bd, ctrl, noise, rbs, *, ts, amplitude, ramp_sam
 
 
 def model_resonance(theta, ts):
-    """(omega_r, sigma, phase) of the model B/F at its own resonance, from numpy.roots:
-    omega_r = arg(p)/ts, the half-width sigma = -ln|p|/ts, phase = arg G(e^{j omega_r ts})."""
+    """(omega_r, sigma, phase, gain) of the model B/F at its own resonance, from
+    numpy.roots: omega_r = arg(p)/ts, the half-width sigma = -ln|p|/ts, phase and
+    gain = arg and |G(e^{j omega_r ts})|."""
     theta = np.asarray(theta, dtype=float)
     r = np.roots(np.r_[1.0, theta[3:]])
     p = r[r.imag > 0][0]
     w = float(np.angle(p) / ts)
     zi = np.exp(-1j * w * ts)
     g = (theta[0] * zi + theta[1] * zi**2 + theta[2] * zi**3) / (1 + theta[3] * zi + theta[4] * zi**2 + theta[5] * zi**3)
-    return w, float(-np.log(abs(p)) / ts), float(np.angle(g))
+    return w, float(-np.log(abs(p)) / ts), float(np.angle(g)), float(abs(g))
 
 
 def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, ramp, readout_period,
@@ -296,11 +297,7 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
     amplitude * ramp(p) * sin(phi).
     Returns dict(x_ref, omega): per sample, and the frequency x_ref was made at.
     """
-    w_r, sigma, phase_r = model_resonance(theta0, ts)
-    theta0 = np.asarray(theta0, dtype=float)
-    zi = np.exp(-1j * w_r * ts)
-    gain_r = abs((theta0[0] * zi + theta0[1] * zi**2 + theta0[2] * zi**3)
-                 / (1 + theta0[3] * zi + theta0[4] * zi**2 + theta0[5] * zi**3))
+    _, sigma, phase_r, gain_r = model_resonance(theta0, ts)
     max_step = rate_limit * readout_period * ts
     shape = (lambda s: s) if ramp == "linear" else (lambda s: 0.5 * (1 - np.cos(np.pi * s)))
     acquiring, streak, level, progress, last_used = acquisition is not None, 0, 1.0, 0.0, 0

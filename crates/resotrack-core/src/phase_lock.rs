@@ -133,6 +133,27 @@ impl Acquisition {
     }
 }
 
+/// The acquisition's mode after one read-out, for any float type: `far` is
+/// |e| > enter, `near` is |e| < leave. The mode toggles once the read-outs that ask
+/// for it (far while locked, near while acquiring) reach `blocks` in a row; returns
+/// (acquiring, streak).
+#[inline]
+pub fn acquisition_mode(
+    acquiring: bool,
+    streak: u32,
+    blocks: u32,
+    far: bool,
+    near: bool,
+) -> (bool, u32) {
+    let switch = if acquiring { near } else { far };
+    let streak = if switch { streak + 1 } else { 0 };
+    if streak >= blocks {
+        (!acquiring, 0)
+    } else {
+        (acquiring, streak)
+    }
+}
+
 /// Where the target phase comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Target {
@@ -426,16 +447,13 @@ impl PhaseLock {
         self.error = e;
         self.gain = libm::sqrt(g.norm_sqr());
         if let Some(a) = self.acquisition {
-            let switch = if self.acquiring {
-                e.abs() < a.leave
-            } else {
-                e.abs() > a.enter
-            };
-            self.streak = if switch { self.streak + 1 } else { 0 };
-            if self.streak >= a.blocks {
-                self.acquiring = !self.acquiring;
-                self.streak = 0;
-            }
+            (self.acquiring, self.streak) = acquisition_mode(
+                self.acquiring,
+                self.streak,
+                a.blocks,
+                e.abs() > a.enter,
+                e.abs() < a.leave,
+            );
             if self.acquiring {
                 self.integral = 0.0;
                 return Some((w_hat, w_hat, acquire_step));

@@ -222,10 +222,11 @@ impl Readout {
         false
     }
 
-    /// A phase loop's read-out (after [`Readout::too_much_held`] said no): `proposal`
-    /// is (the next reference frequency it asks for, the resonance its phase points
-    /// at, the largest step now), all rad/s, or None (nothing measured). The
-    /// proposal is used inside the interval, at most that step away.
+    /// A read-out's decision (after [`Readout::too_much_held`] said no): `proposal` is
+    /// (the next reference frequency asked for, the resonance read, the largest step
+    /// now), all rad/s, or None (nothing measured). The proposal is used inside the
+    /// interval, at most that step away. The pole read-out of eq. (8) proposes ω̂
+    /// itself at the rate limit; a phase loop its PI step.
     #[cold]
     pub fn offer(&mut self, proposal: Option<(f64, f64, f64)>) -> ReadoutEvent {
         match proposal {
@@ -255,23 +256,17 @@ impl Readout {
         if self.too_much_held(est.counts().held) {
             return ReadoutEvent::Held;
         }
+        // The reading is a proposal like a phase loop's: used inside the interval at
+        // the rate limit; its pole warm-starts the next solve once used.
         match resonance_frequency(&est.f(), self.cfg.ts, self.pole) {
-            Ok((w, p)) if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) => {
-                let d = w - self.omega_ref;
-                self.omega_ref += d.clamp(-self.max_step, self.max_step);
-                self.omega_hat = w;
-                self.pole = p;
-                self.counts.used += 1;
-                ReadoutEvent::Used(w)
+            Ok((w, p)) => {
+                let ev = self.offer(Some((w, w, self.max_step)));
+                if let ReadoutEvent::Used(_) = ev {
+                    self.pole = p;
+                }
+                ev
             }
-            Ok((w, _)) => {
-                self.counts.refused += 1;
-                ReadoutEvent::Refused(w)
-            }
-            Err(_) => {
-                self.counts.refused += 1;
-                ReadoutEvent::Refused(f64::NAN)
-            }
+            Err(_) => self.offer(None),
         }
     }
 }

@@ -29,7 +29,9 @@ use core::ffi::{c_char, c_int};
 use core::mem::{align_of, size_of, MaybeUninit};
 use core::ptr;
 
-use resotrack_core::phase_lock::{model_response, Acquisition, Target, MIN_GAIN_SHARE};
+use resotrack_core::phase_lock::{
+    acquisition_mode, model_response, Acquisition, Target, MIN_GAIN_SHARE,
+};
 use resotrack_core::pole::unit_pole;
 use resotrack_core::presets;
 use resotrack_core::readout::HELD_SHARE_DENOMINATOR;
@@ -431,16 +433,13 @@ impl Lock32 {
             self.gain = libm::sqrtf(g2);
             let mut out = None;
             if let Some(a) = c.acquisition {
-                let switch = if self.acquiring {
-                    e.abs() < a.leave
-                } else {
-                    e.abs() > a.enter
-                };
-                self.streak = if switch { self.streak + 1 } else { 0 };
-                if self.streak >= a.blocks {
-                    self.acquiring = !self.acquiring;
-                    self.streak = 0;
-                }
+                (self.acquiring, self.streak) = acquisition_mode(
+                    self.acquiring,
+                    self.streak,
+                    a.blocks,
+                    e.abs() > a.enter,
+                    e.abs() < a.leave,
+                );
                 if self.acquiring {
                     self.integral = 0.0;
                     out = Some((d_hat, d_hat, a.step));
