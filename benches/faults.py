@@ -27,7 +27,7 @@ from resotrack.simulation import SimConfig, simulate
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--tracker", default="robust", choices=sorted(scenarios.TRACKERS))
+    ap.add_argument("--tracker", default=scenarios.DEFAULT_TRACKER, choices=sorted(scenarios.TRACKERS))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--figure", default=None, metavar="PNG",
                     help="also plot omega_ref - omega_r through every fault in the ramp, seed 0, "

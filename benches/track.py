@@ -22,7 +22,7 @@ from pathlib import Path
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
-    ap.add_argument("--tracker", default="robust")
+    ap.add_argument("--tracker", default=None, help="a preset (default: the command's default tracker)")
     ap.add_argument("--keep", metavar="DIR", help="keep the recording here (reused if present)")
     args = ap.parse_args()
     d = Path(args.keep) if args.keep else Path(tempfile.mkdtemp())
@@ -38,13 +38,14 @@ def main():
     out = d / "track.json"
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     t0 = time.perf_counter()
-    subprocess.run(cli + ["track", str(rec), "--tracker", args.tracker, "--json", str(out), "--quiet"], check=True,
+    chosen = [] if args.tracker is None else ["--tracker", args.tracker]
+    subprocess.run(cli + ["track", str(rec), *chosen, "--json", str(out), "--quiet"], check=True,
                    stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     s = json.loads(out.read_text())
     n = s["samples"]
-    print(f"track {args.tracker}: {n} samples ({n * 1.6e-5 / 60:g} min) in {wall:.2f} s of process time: "
+    print(f"track {s['tracker']}: {n} samples ({n * 1.6e-5 / 60:g} min) in {wall:.2f} s of process time: "
           f"{1e9 * wall / n:.1f} ns per sample end to end (start-up, reading, tracking; "
           f"{s['ns_per_sample']:.1f} ns of it in the tracker); peak resident {peak_mb:.0f} MB"
           + ("" if before == 0 else " (a child ran before: the peak may be the recorder's)"))
