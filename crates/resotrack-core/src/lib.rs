@@ -39,6 +39,7 @@ pub mod rbs;
 pub mod readout;
 pub mod reference;
 pub mod rpe;
+pub mod rpe32;
 pub mod snapshot;
 pub mod tracker;
 pub mod trig;

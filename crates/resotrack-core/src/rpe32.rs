@@ -1,0 +1,1075 @@
+//! The estimator stage (prefilter L(q) + the RPE recursion of eqs. (4)-(7)) in
+//! float32, for a card whose FPU has single precision only.
+//!
+//! The trap (issue #14): in the z-domain model (6) the complex pole sits at radius
+//! 0.999993 and f1, f2, f3 are near −1.19, 1.32, −0.40, where one float32 step is
+//! 1.2e-7 (0.004 rad/s of ω̂ on f1); the per-sample increments of a slowly tracking
+//! estimator are orders of magnitude below that, so a float32 θ̂ rounds them away
+//! and freezes. How θ̂ is held is therefore a setting here ([`Accumulation`]):
+//!
+//! - [`Accumulation::Plain`]: θ̂ in float32, as a generic port would hold it
+//!   (the baseline the issue predicts to fail);
+//! - [`Accumulation::Delta`]: θ̂ = θ₀ + δ, θ₀ a float32 pair (hi + lo, 48 bits)
+//!   fixed at construction and δ in float32: δ is small, so its float32 step is too
+//!   (1e-10 at 40 rad/s from θ₀ instead of 1.2e-7);
+//! - [`Accumulation::Compensated`]: as `Delta`, and each increment of δ is added
+//!   by an error-free TwoSum into δ + c (c the rounding error carried to the next
+//!   sample), so nothing is lost however small the increment.
+//!
+//! Everything per sample is float32; the float64 arithmetic is in the constructor
+//! only (splitting θ₀, the nominal pole and the stability margins of θ₀). The
+//! stability guard (Jury's test) and the pole read-out of eq. (8) are written as
+//! deviations from θ₀ too ([`Stability32`], [`Pole32`]), for the same reason: the
+//! complex pair's stability margin 1 − f3² − |f2 − f1 f3| ≈ 1e-5 and the pole's
+//! angle ω Ts = 1.16 rad (one float32 step = 0.0075 rad/s) are not resolved in
+//! float32 from θ̂ directly.
+//!
+//! The forms: both gains ([`Gain`]), the equation-error and output-error
+//! regressors, the Huber clip, the trace and step bounds and the rejecting guard
+//! of [`RpeConfig`]; the a-posteriori regressor and the projecting guard are
+//! refused (not written in float32).
+
+use nalgebra::{Complex, SMatrix};
+
+use crate::error::{all_finite, Error};
+use crate::pole::{complex_pole, is_stable, unit_pole};
+use crate::prefilter::Cascade;
+use crate::rpe::{Counts, Gain, Guard, Regressor, ResetTheta, RpeConfig};
+use crate::tracker::N_THETA;
+
+const N: usize = N_THETA;
+const NB: usize = N - 3;
+
+/// How θ̂ is held in float32 (see the module's text).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Accumulation {
+    /// θ̂ in float32.
+    Plain,
+    /// θ̂ = θ₀ + δ, δ in float32.
+    Delta,
+    /// θ̂ = θ₀ + δ + c, δ updated by TwoSum with the rounding error c carried.
+    Compensated,
+}
+
+/// How the covariance P is held in float32.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Factor {
+    /// P itself, updated as in float64 (eq. (7) on one triangle, mirrored).
+    Dense,
+    /// P = U D Uᵀ (U unit upper triangular, D diagonal): Bierman's measurement
+    /// update and, for the random walk, Agee-Turner's rank-one updates. Written for
+    /// the single-precision computers of the 1970s: P's excited directions (~1e-3)
+    /// and its unexcited ones (~10) are kept apart in D instead of being differences
+    /// of entries of P, which float32 does not resolve.
+    Ud,
+}
+
+/// P in float32 as [`Factor`] says.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Cov32 {
+    Dense(SMatrix<f32, N, N>),
+    /// u[j][i] = U(i, j) for i < j (column j above the unit diagonal), D.
+    Ud { u: [[f32; N]; N], d: [f32; N] },
+}
+
+impl Cov32 {
+    /// trace(P) (for the UD form Σ_j d_j (1 + Σ_{i<j} U(i, j)²)): one sum that is
+    /// finite only if every diagonal entry is.
+    #[inline(always)]
+    fn trace(&self) -> f32 {
+        match self {
+            Self::Dense(p) => p.trace(),
+            Self::Ud { u, d } => {
+                let mut t = 0.0;
+                for j in 0..N {
+                    let mut s = 1.0;
+                    for i in 0..j {
+                        s += u[j][i] * u[j][i];
+                    }
+                    t += d[j] * s;
+                }
+                t
+            }
+        }
+    }
+
+    fn scale(&mut self, k: f32) {
+        match self {
+            Self::Dense(p) => *p *= k,
+            Self::Ud { d, .. } => {
+                for v in d.iter_mut() {
+                    *v *= k;
+                }
+            }
+        }
+    }
+
+    fn identity(f: Factor, p0: f32) -> Self {
+        match f {
+            Factor::Dense => Self::Dense(SMatrix::identity() * p0),
+            Factor::Ud => Self::Ud {
+                u: [[0.0; N]; N],
+                d: [p0; N],
+            },
+        }
+    }
+
+    fn matrix(&self) -> SMatrix<f32, N, N> {
+        match self {
+            Self::Dense(p) => *p,
+            Self::Ud { u, d } => {
+                let mut m = SMatrix::<f32, N, N>::zeros();
+                for i in 0..N {
+                    for j in 0..N {
+                        // P(i, j) = Σ_k U(i, k) d_k U(j, k), k ≥ max(i, j).
+                        let mut v = 0.0;
+                        for k in i.max(j)..N {
+                            let uik = if i == k { 1.0 } else { u[k][i] };
+                            let ujk = if j == k { 1.0 } else { u[k][j] };
+                            v += uik * d[k] * ujk;
+                        }
+                        m[(i, j)] = v;
+                    }
+                }
+                m
+            }
+        }
+    }
+}
+
+/// Bierman's measurement update of P = U D Uᵀ with regressor ψ and noise weight
+/// `c`: the new U and D (for P − PψψᵀP/(c + ψᵀPψ)), P(t−1)ψ and c + ψᵀPψ.
+/// One reciprocal per parameter.
+#[inline(always)]
+fn bierman(
+    u: &[[f32; N]; N],
+    d: &[f32; N],
+    psi: &[f32; N],
+    c: f32,
+) -> ([[f32; N]; N], [f32; N], [f32; N], f32) {
+    let mut u = *u;
+    let mut d = *d;
+    // f = Uᵀψ, v = D f.
+    let mut f = *psi;
+    for j in 1..N {
+        for i in 0..j {
+            f[j] += u[j][i] * psi[i];
+        }
+    }
+    let mut v = [0.0f32; N];
+    for j in 0..N {
+        v[j] = d[j] * f[j];
+    }
+    let mut k = [0.0f32; N];
+    let mut alpha = c + v[0] * f[0];
+    let mut inv_prev = 1.0 / alpha;
+    d[0] *= c * inv_prev;
+    k[0] = v[0];
+    for j in 1..N {
+        let a_new = alpha + v[j] * f[j];
+        let inv = 1.0 / a_new;
+        let lambda = -f[j] * inv_prev;
+        d[j] *= alpha * inv;
+        for i in 0..j {
+            let uij = u[j][i];
+            u[j][i] = uij + lambda * k[i];
+            k[i] += v[j] * uij;
+        }
+        k[j] = v[j];
+        alpha = a_new;
+        inv_prev = inv;
+    }
+    (u, d, k, alpha)
+}
+
+/// Agee-Turner's rank-one update U D Uᵀ + q e_j e_jᵀ (q > 0), in place.
+#[inline(always)]
+fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], j: usize, q: f32) {
+    let mut a = [0.0f32; N];
+    a[j] = 1.0;
+    let mut c = q;
+    for k in (1..=j).rev() {
+        let s = a[k];
+        let dk = d[k] + c * s * s;
+        let b = c / dk;
+        let beta = s * b;
+        c = b * d[k];
+        d[k] = dk;
+        for i in 0..k {
+            a[i] -= s * u[k][i];
+            u[k][i] += beta * a[i];
+        }
+    }
+    d[0] += c * a[0] * a[0];
+}
+
+/// A float64 value as the sum of two float32 (hi + lo, about 48 bits).
+#[inline]
+fn split(v: f64) -> (f32, f32) {
+    let hi = v as f32;
+    (hi, (v - hi as f64) as f32)
+}
+
+/// Error-free sum: s + e = a + b exactly (Knuth's TwoSum, 6 operations).
+#[inline(always)]
+fn two_sum(a: f32, b: f32) -> (f32, f32) {
+    let s = a + b;
+    let bp = s - a;
+    let e = (a - (s - bp)) + (b - bp);
+    (s, e)
+}
+
+// ---------------------------------------------------------------------------
+// Stability
+// ---------------------------------------------------------------------------
+
+/// Jury's test of [`is_stable`] on F = F₀ + δ, evaluated as the margins of F₀
+/// (computed once in float64) plus their changes with δ (small numbers, so float32
+/// resolves them): F(1) > 0, −F(−1) > 0, |f3| < 1, 1 − f3² > |f2 − f1 f3|.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stability32 {
+    /// F₀ (f1, f2, f3).
+    f: [f32; 3],
+    /// F₀(1), −F₀(−1), 1 − f3₀², f2₀ − f1₀ f3₀.
+    margins: [f32; 4],
+    /// (1 − f3₀²) − |f2₀ − f1₀ f3₀|, the complex pair's margin (≈ 1e-5 for the drive mode).
+    pair: f32,
+}
+
+impl Stability32 {
+    /// The test around F₀ = `f0` (float64).
+    pub fn around(f0: [f64; 3]) -> Self {
+        let [f1, f2, f3] = f0;
+        let a = 1.0 - f3 * f3;
+        let b = f2 - f1 * f3;
+        Self {
+            f: [f1 as f32, f2 as f32, f3 as f32],
+            margins: [
+                (1.0 + f1 + f2 + f3) as f32,
+                (1.0 - f1 + f2 - f3) as f32,
+                a as f32,
+                b as f32,
+            ],
+            pair: (a - libm::fabs(b)) as f32,
+        }
+    }
+
+    /// `true` if F₀ + `d` is stable (`d` the change of (f1, f2, f3)).
+    #[inline]
+    pub fn is_stable(&self, d: [f32; 3]) -> bool {
+        let [d1, d2, d3] = d;
+        let [f1, _, f3] = self.f;
+        let [p1, m1, a0, b0] = self.margins;
+        let da = -d3 * (2.0 * f3 + d3);
+        let db = d2 - d1 * f3 - f1 * d3 - d1 * d3;
+        let b = b0 + db;
+        // |B| = sign(B₀)·B while B keeps its sign; otherwise F is far from F₀ and the
+        // margin is computed from A and B directly.
+        let pair = if (b >= 0.0) == (b0 >= 0.0) {
+            let s = if b0 >= 0.0 { 1.0 } else { -1.0 };
+            self.pair + da - s * db
+        } else {
+            (a0 + da) - b.abs()
+        };
+        (p1 + (d1 + d2 + d3) > 0.0)
+            & (m1 + (-d1 + d2 - d3) > 0.0)
+            & ((f3 + d3).abs() < 1.0)
+            & (pair > 0.0)
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Pole read-out
+// ---------------------------------------------------------------------------
+
+/// The complex pole of eq. (8) for F = F₀ + δ, as z = z₀ + w around F₀'s pole z₀
+/// (found once in float64): Newton on w of
+/// F(z₀ + w) = F₀(z₀) + F₀'(z₀) w + (3 z₀ + f1₀) w² + w³ + D(z₀ + w),
+/// D(z) = δ1 z² + δ2 z + δ3, all in float32; ω̂ = ω₀ + arg(1 + w/z₀)/Ts. w is
+/// small, so float32 resolves it to ~1e-7 of itself (1e-5 rad/s at 40 rad/s from ω₀).
+/// Around F₀ = 0 (the plain form) it is the plain float32 solver.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pole32 {
+    /// ω₀ = arg(z₀)/Ts, rad/s (float64: reported, never used per sample).
+    omega0: f64,
+    ts: f32,
+    z0: Complex<f32>,
+    z0sq: Complex<f32>,
+    /// F₀(z₀), F₀'(z₀), 3 z₀ + f1₀.
+    c: [Complex<f32>; 3],
+    ln_r0: f32,
+    arg0: f32,
+    /// The last w (Newton's warm start).
+    w: Complex<f32>,
+}
+
+/// Newton iterations of [`Pole32::read`] at most.
+pub const NEWTON32_MAX_ITER: usize = 8;
+
+/// A reading of [`Pole32::read`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reading32 {
+    /// ω̂ − ω₀, rad/s.
+    pub offset: f32,
+    /// The damping ratio ξ of the pole.
+    pub damping: f32,
+}
+
+impl Pole32 {
+    /// The read-out around F₀ = `f0` (its complex pole found from e^{jω Ts} at
+    /// `omega_start`, rad/s), at `ts` (s); for F₀ = 0 (`f0` all zero) the centre
+    /// is e^{jω_start Ts} itself.
+    pub fn around(f0: [f64; 3], ts: f64, omega_start: f64) -> Result<Self, Error> {
+        let zs = unit_pole(omega_start, ts);
+        let z0 = if f0 == [0.0; 3] {
+            zs
+        } else {
+            complex_pole(&f0, zs)?
+        };
+        let [f1, f2, f3] = f0;
+        let val = ((z0 + f1) * z0 + f2) * z0 + f3;
+        let der = (z0 * 3.0 + 2.0 * f1) * z0 + f2;
+        let c2 = z0 * 3.0 + f1;
+        let c32 = |z: Complex<f64>| Complex::new(z.re as f32, z.im as f32);
+        let arg0 = libm::atan2(z0.im, z0.re);
+        Ok(Self {
+            omega0: arg0 / ts,
+            ts: ts as f32,
+            z0: c32(z0),
+            z0sq: c32(z0 * z0),
+            c: [c32(val), c32(der), c32(c2)],
+            ln_r0: (0.5 * libm::log(z0.norm_sqr())) as f32,
+            arg0: arg0 as f32,
+            w: Complex::new(0.0, 0.0),
+        })
+    }
+
+    /// ω₀, rad/s.
+    pub fn omega0(&self) -> f64 {
+        self.omega0
+    }
+
+    /// The pole of F₀ + `d` (`d` the change of (f1, f2, f3)); Newton warm-started
+    /// at the last reading. [`Error::NoComplexPole`] when Newton does not converge
+    /// to a pole in the upper half plane (the warm start is then kept).
+    pub fn read(&mut self, d: [f32; 3]) -> Result<Reading32, Error> {
+        let [d1, d2, d3] = d;
+        let z0 = self.z0;
+        // P(w) = ((w + k2) w + k1) w + k0.
+        let k0 = self.c[0] + self.z0sq * d1 + z0 * d2 + Complex::new(d3, 0.0);
+        let k1 = self.c[1] + z0 * (2.0 * d1) + Complex::new(d2, 0.0);
+        let k2 = self.c[2] + Complex::new(d1, 0.0);
+        let mut w = self.w;
+        let mut converged = false;
+        for _ in 0..NEWTON32_MAX_ITER {
+            let val = ((w + k2) * w + k1) * w + k0;
+            let der = (w * 3.0 + k2 * 2.0) * w + k1;
+            let dn = der.norm_sqr();
+            if !(dn > 0.0) {
+                break;
+            }
+            let dw = val * der.conj() / dn;
+            w -= dw;
+            if !(w.re.is_finite() && w.im.is_finite()) {
+                break;
+            }
+            // Converged when the step is within float32's rounding of w, or below
+            // 1e-10 (6e-6 rad/s at 62.5 kHz) when w itself is that small.
+            if dw.norm_sqr() <= 1e-13 * w.norm_sqr() + 1e-20 {
+                converged = true;
+                break;
+            }
+        }
+        let v = w / z0;
+        let one_v = Complex::new(1.0 + v.re, v.im);
+        if !(converged && (z0.im + w.im) > 0.0) {
+            return Err(Error::NoComplexPole);
+        }
+        self.w = w;
+        let angle = libm::atan2f(one_v.im, one_v.re);
+        let ln_r = self.ln_r0 + 0.5 * libm::log1pf(2.0 * v.re + v.norm_sqr());
+        let arg = self.arg0 + angle;
+        Ok(Reading32 {
+            offset: angle / self.ts,
+            damping: -ln_r / libm::hypotf(ln_r, arg),
+        })
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The recursion
+// ---------------------------------------------------------------------------
+
+/// Filter histories of (5) in float32: the last three u, x̂ (or x), u/F, x̂/F.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct History32 {
+    u: [f32; 3],
+    xhat: [f32; 3],
+    uf: [f32; 3],
+    xf: [f32; 3],
+}
+
+/// The gain terms and options of [`RpeConfig`] in float32.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Terms32 {
+    c: f32,
+    scale: f32,
+    q_b: f32,
+    q_f: f32,
+    p0: f32,
+    max_trace: f32,
+    max_step: f32,
+    equation_error: bool,
+    /// gate², floor σ0², 1/scale_time (the clip), or None.
+    clip: Option<(f32, f32, f32)>,
+}
+
+/// The RPE recursion of [`crate::rpe::RpeOe`] (6 parameters) in float32.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rpe32 {
+    terms: Terms32,
+    acc: Accumulation,
+    factor: Factor,
+    /// θ₀ (hi, lo): the fixed part of θ̂ (zero for [`Accumulation::Plain`]).
+    hi: [f32; N],
+    lo: [f32; N],
+    /// The value δ a reset to θ̂(0) restores (θ₀ rounded to float32 for the plain form, else 0).
+    d0: [f32; N],
+    /// δ and its carried rounding error c.
+    d: [f32; N],
+    c: [f32; N],
+    /// lo + δ + c, what the predictor multiplies beside hi.
+    tail: [f32; N],
+    p: Cov32,
+    hist: History32,
+    stability: Stability32,
+    last_error: f32,
+    sigma2: f32,
+    counts: Counts,
+}
+
+impl Rpe32 {
+    /// The recursion at θ̂(0) = `theta0` (float64, split as [`Accumulation`] says).
+    /// Refuses what [`crate::rpe::RpeOe::new`] refuses, and the forms not written in
+    /// float32 (the a-posteriori regressor, the projecting guard), naming the field.
+    pub fn new(
+        theta0: [f64; N],
+        cfg: RpeConfig,
+        acc: Accumulation,
+        factor: Factor,
+    ) -> Result<Self, Error> {
+        cfg.validate()?;
+        all_finite("theta0", &theta0)?;
+        let f0 = [theta0[N - 3], theta0[N - 2], theta0[N - 1]];
+        if !is_stable(&f0) {
+            return Err(Error::Unstable("theta0"));
+        }
+        if cfg.regressor == Regressor::OutputErrorAPosteriori {
+            return Err(Error::OutOfRange {
+                field: "regressor",
+                expected: "'output_error' or 'equation_error' in float32 (the a-posteriori form is float64 only)",
+            });
+        }
+        if let Guard::Project { .. } = cfg.guard {
+            return Err(Error::OutOfRange {
+                field: "guard",
+                expected: "'reject' in float32 (the projecting guard is float64 only)",
+            });
+        }
+        let (c, scale, q_b, q_f) = match cfg.gain {
+            Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
+            Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),
+        };
+        let terms = Terms32 {
+            c: c as f32,
+            scale: scale as f32,
+            q_b: q_b as f32,
+            q_f: q_f as f32,
+            p0: cfg.p0 as f32,
+            max_trace: cfg.max_trace.map_or(f32::INFINITY, |m| m as f32),
+            max_step: cfg.max_step.map_or(f32::INFINITY, |m| m as f32),
+            equation_error: cfg.equation_error(),
+            clip: cfg.clip.map(|k| {
+                (
+                    (k.gate * k.gate) as f32,
+                    (k.sigma0 * k.sigma0) as f32,
+                    (1.0 / k.scale_time) as f32,
+                )
+            }),
+        };
+        let mut hi = [0.0f32; N];
+        let mut lo = [0.0f32; N];
+        let mut d0 = [0.0f32; N];
+        for i in 0..N {
+            match acc {
+                Accumulation::Plain => d0[i] = theta0[i] as f32,
+                _ => (hi[i], lo[i]) = split(theta0[i]),
+            }
+        }
+        let base_f = match acc {
+            Accumulation::Plain => [0.0; 3],
+            _ => f0,
+        };
+        let s0 = cfg.clip.map_or(crate::rpe::SIGMA0_DEFAULT, |k| k.sigma0);
+        let mut me = Self {
+            terms,
+            acc,
+            factor,
+            hi,
+            lo,
+            d0,
+            d: d0,
+            c: [0.0; N],
+            tail: [0.0; N],
+            p: Cov32::identity(factor, terms.p0),
+            hist: History32::default(),
+            stability: Stability32::around(base_f),
+            last_error: 0.0,
+            sigma2: (s0 * s0) as f32,
+            counts: Counts::default(),
+        };
+        me.refresh_tail();
+        Ok(me)
+    }
+
+    #[inline(always)]
+    fn refresh_tail(&mut self) {
+        for i in 0..N {
+            self.tail[i] = self.lo[i] + (self.d[i] + self.c[i]);
+        }
+    }
+
+    /// How θ̂ is held.
+    pub fn accumulation(&self) -> Accumulation {
+        self.acc
+    }
+    /// F₀ of the read-out and the stability test: θ₀'s (f1, f2, f3), or zero for the
+    /// plain form.
+    pub fn base_f(&self) -> [f64; 3] {
+        let mut f = [0.0; 3];
+        for (j, v) in f.iter_mut().enumerate() {
+            *v = self.hi[NB + j] as f64 + self.lo[NB + j] as f64;
+        }
+        f
+    }
+    /// The change of (f1, f2, f3) from [`Self::base_f`] (δ + c).
+    #[inline]
+    pub fn delta_f(&self) -> [f32; 3] {
+        [
+            self.d[NB] + self.c[NB],
+            self.d[NB + 1] + self.c[NB + 1],
+            self.d[NB + 2] + self.c[NB + 2],
+        ]
+    }
+    /// θ̂(t) in float64 (hi + lo + δ + c summed in float64; for reports).
+    pub fn theta(&self) -> [f64; N] {
+        let mut t = [0.0; N];
+        for (i, v) in t.iter_mut().enumerate() {
+            *v = self.hi[i] as f64 + self.lo[i] as f64 + self.d[i] as f64 + self.c[i] as f64;
+        }
+        t
+    }
+    /// The covariance P(t) (multiplied out of its factors for the UD form).
+    pub fn covariance(&self) -> SMatrix<f32, N, N> {
+        self.p.matrix()
+    }
+    /// How P is held.
+    pub fn factor(&self) -> Factor {
+        self.factor
+    }
+    /// The last prediction error ε(t), V.
+    pub fn last_error(&self) -> f32 {
+        self.last_error
+    }
+    /// The clip's running scale σ̂, V.
+    pub fn error_scale(&self) -> f32 {
+        libm::sqrtf(self.sigma2)
+    }
+    /// What happened to the samples so far.
+    pub fn counts(&self) -> &Counts {
+        &self.counts
+    }
+
+    /// Re-initialises as [`crate::rpe::RpeOe::reset`] does.
+    pub fn reset(&mut self, theta: ResetTheta) {
+        self.p = Cov32::identity(self.factor, self.terms.p0);
+        if theta == ResetTheta::CovarianceOnly {
+            return;
+        }
+        self.hist = History32::default();
+        self.last_error = 0.0;
+        if theta == ResetTheta::Initial {
+            self.d = self.d0;
+            self.c = [0.0; N];
+            self.refresh_tail();
+        }
+    }
+
+    /// One sample, `u_prev` = u(t−1) and `x` = x(t) in V, `learn` = false for a
+    /// sample known to be corrupt. Returns x̂(t), or None with nothing changed if
+    /// the input or the prediction is not finite.
+    #[inline]
+    pub fn step(&mut self, u_prev: f32, x: f32, learn: bool) -> Option<f32> {
+        let h = self.hist;
+        let (hi, tail) = (&self.hi, &self.tail);
+        let u = [u_prev, h.u[0], h.u[1]];
+        // θ̂ᵀ(·) as hiᵀ(·) + tailᵀ(·): the large fixed part and the small moving one.
+        let fdot = |v: &[f32; 3]| {
+            (hi[NB] * v[0] + hi[NB + 1] * v[1] + hi[NB + 2] * v[2])
+                + (tail[NB] * v[0] + tail[NB + 1] * v[1] + tail[NB + 2] * v[2])
+        };
+        let mut bu = 0.0f32;
+        for i in 0..NB {
+            bu += (hi[i] + tail[i]) * u[i];
+        }
+        let xhat = bu - fdot(&h.xhat);
+        let t = &self.terms;
+        let mut psi = [0.0f32; N];
+        let (uf, xf) = if t.equation_error {
+            for i in 0..NB {
+                psi[i] = u[i];
+                psi[NB + i] = -h.xhat[i];
+            }
+            (h.uf, h.xf)
+        } else {
+            let uf0 = u_prev - fdot(&h.uf);
+            let xf0 = h.xhat[0] - fdot(&h.xf);
+            let uf = [uf0, h.uf[0], h.uf[1]];
+            let xf = [xf0, h.xf[0], h.xf[1]];
+            for i in 0..NB {
+                psi[i] = uf[i];
+                psi[NB + i] = -xf[i];
+            }
+            (uf, xf)
+        };
+        let eps = x - xhat;
+        if !((eps + uf[0] + xf[0] + u_prev).abs() < f32::INFINITY) {
+            return None;
+        }
+        if !learn {
+            self.counts.held += 1;
+        } else {
+            let e_in = match t.clip {
+                None => eps,
+                Some((gate2, floor2, a)) => {
+                    let lim2 = gate2 * self.sigma2.max(floor2);
+                    let e2 = eps * eps;
+                    let (e_in, s_new) = if e2 > lim2 {
+                        self.counts.clipped += 1;
+                        (
+                            libm::copysignf(libm::sqrtf(lim2), eps),
+                            self.sigma2 + a * (lim2 - self.sigma2),
+                        )
+                    } else {
+                        (eps, self.sigma2 + a * (e2 - self.sigma2))
+                    };
+                    if s_new < f32::INFINITY {
+                        self.sigma2 = s_new;
+                    }
+                    e_in
+                }
+            };
+            self.update(&psi, e_in);
+        }
+        let fed = if self.terms.equation_error { x } else { xhat };
+        self.hist = History32 {
+            u,
+            xhat: [fed, h.xhat[0], h.xhat[1]],
+            uf,
+            xf,
+        };
+        self.last_error = eps;
+        Some(xhat)
+    }
+
+    /// Eqs. (4) and (7): P ψ, the gain, θ̂ (held as [`Accumulation`] says), P (as
+    /// [`Factor`] says). A non-finite or unstable result is refused as in float64.
+    #[inline(always)]
+    fn update(&mut self, psi: &[f32; N], eps: f32) {
+        let Terms32 {
+            c,
+            scale,
+            q_b,
+            q_f,
+            max_trace,
+            max_step,
+            ..
+        } = self.terms;
+        // P(t−1)ψ, c + ψᵀPψ and the new P (not stored yet).
+        let (pp, denom, next) = match &self.p {
+            Cov32::Dense(pm) => {
+                let p: &[[f32; N]; N] = &pm.data.0;
+                let mut pp = p[0].map(|v| v * psi[0]);
+                for j in 1..N {
+                    for i in 0..N {
+                        pp[i] += p[j][i] * psi[j];
+                    }
+                }
+                let mut denom = c;
+                for i in 0..N {
+                    denom += psi[i] * pp[i];
+                }
+                if !((denom > 0.0) & (denom < f32::INFINITY)) {
+                    self.counts.degenerate += 1;
+                    return;
+                }
+                let inv = 1.0 / denom;
+                let mut m = *pm;
+                let q = &mut m.data.0;
+                for j in 0..N {
+                    for i in 0..j {
+                        let v = (p[j][i] - pp[i] * inv * pp[j]) * scale;
+                        q[j][i] = v;
+                        q[i][j] = v;
+                    }
+                    q[j][j] = (p[j][j] - pp[j] * inv * pp[j]) * scale + if j < NB { q_b } else { q_f };
+                }
+                (pp, denom, Cov32::Dense(m))
+            }
+            Cov32::Ud { u, d } => {
+                let (mut u, mut d, pp, denom) = bierman(u, d, psi, c);
+                if !((denom > 0.0) & (denom < f32::INFINITY)) {
+                    self.counts.degenerate += 1;
+                    return;
+                }
+                if scale != 1.0 {
+                    for v in d.iter_mut() {
+                        *v *= scale;
+                    }
+                }
+                for j in 0..N {
+                    let q = if j < NB { q_b } else { q_f };
+                    if q > 0.0 {
+                        add_diagonal(&mut u, &mut d, j, q);
+                    }
+                }
+                (pp, denom, Cov32::Ud { u, d })
+            }
+        };
+        if !(eps.abs() < f32::INFINITY) {
+            self.counts.degenerate += 1;
+            return;
+        }
+        let mut step = eps / denom;
+        if max_step.is_finite() {
+            let mut big = 0.0f32;
+            for v in &pp[NB..] {
+                big = big.max((v * step).abs());
+            }
+            if big > max_step {
+                step *= max_step / big;
+            }
+        }
+        let mut d = self.d;
+        let mut cc = self.c;
+        for i in 0..N {
+            let inc = pp[i] * step;
+            match self.acc {
+                Accumulation::Compensated => (d[i], cc[i]) = two_sum(d[i], inc + cc[i]),
+                _ => d[i] += inc,
+            }
+        }
+        let mut next = next;
+        let trace = next.trace();
+        let mut sum = trace;
+        for i in 0..N {
+            sum += d[i] + cc[i];
+        }
+        if !(sum.abs() < f32::INFINITY) {
+            self.counts.degenerate += 1;
+            return;
+        }
+        if trace > max_trace {
+            next.scale(max_trace / trace);
+        }
+        self.p = next;
+        let df = [d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]];
+        if self.stability.is_stable(df) {
+            self.d = d;
+            self.c = cc;
+            self.refresh_tail();
+        } else {
+            self.counts.unstable += 1;
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The stage: prefilter + recursion
+// ---------------------------------------------------------------------------
+
+/// The second-order band-pass L(q) of [`crate::estimator`] in float32 (transposed
+/// direct form II, the float64 coefficients rounded), run on u and x.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prefilter32 {
+    /// [b0, b1, b2, a1, a2] per section.
+    sections: [[f32; 5]; 2],
+}
+
+impl Prefilter32 {
+    /// The float64 cascade's coefficients in float32.
+    pub fn of(pf: &Cascade<2>) -> Self {
+        let mut sections = [[0.0f32; 5]; 2];
+        for (s, c) in sections.iter_mut().zip(pf.sections.iter()) {
+            for (v, w) in s.iter_mut().zip(c.to_array()) {
+                *v = w as f32;
+            }
+        }
+        Self { sections }
+    }
+
+    /// One sample of both lanes from `z` (not stored): outputs and the next state.
+    #[inline(always)]
+    fn filter_pair(&self, z: &[[[f32; 2]; 2]; 2], v: [f32; 2]) -> ([f32; 2], [[[f32; 2]; 2]; 2]) {
+        let mut z = *z;
+        let mut y = v;
+        for (c, zk) in self.sections.iter().zip(z.iter_mut()) {
+            let [b0, b1, b2, a1, a2] = *c;
+            let vin = y;
+            for l in 0..2 {
+                let out = b0 * vin[l] + zk[l][0];
+                zk[l][0] = b1 * vin[l] - a1 * out + zk[l][1];
+                zk[l][1] = b2 * vin[l] - a2 * out;
+                y[l] = out;
+            }
+        }
+        (y, z)
+    }
+}
+
+/// The float32 estimator stage: optional [`Prefilter32`] + [`Rpe32`] + the read-out
+/// [`Pole32`] around the same F₀.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimator32 {
+    prefilter: Option<Prefilter32>,
+    /// Lane states [section][lane][delay].
+    pre: [[[f32; 2]; 2]; 2],
+    rpe: Rpe32,
+    pole: Pole32,
+}
+
+impl Estimator32 {
+    /// The stage at θ̂(0) = `theta0` behind `prefilter`, its read-out warm-started at
+    /// `omega_start` (rad/s) with sampling time `ts` (s).
+    pub fn new(
+        theta0: [f64; N],
+        cfg: RpeConfig,
+        acc: Accumulation,
+        factor: Factor,
+        prefilter: Option<&Cascade<2>>,
+        ts: f64,
+        omega_start: f64,
+    ) -> Result<Self, Error> {
+        if let Some(pf) = prefilter {
+            pf.validate("prefilter")?;
+        }
+        let rpe = Rpe32::new(theta0, cfg, acc, factor)?;
+        let pole = Pole32::around(rpe.base_f(), ts, omega_start)?;
+        Ok(Self {
+            prefilter: prefilter.map(Prefilter32::of),
+            pre: [[[0.0; 2]; 2]; 2],
+            rpe,
+            pole,
+        })
+    }
+
+    /// The recursion.
+    pub fn rpe(&self) -> &Rpe32 {
+        &self.rpe
+    }
+    /// ω₀ of the read-out, rad/s.
+    pub fn omega0(&self) -> f64 {
+        self.pole.omega0()
+    }
+
+    /// One sample (V); None: refused (non-finite input, prediction or filter), nothing changed.
+    #[inline]
+    pub fn step(&mut self, u_prev: f32, x: f32, learn: bool) -> Option<f32> {
+        if !(u_prev.is_finite() && x.is_finite()) {
+            return None;
+        }
+        match &self.prefilter {
+            None => self.rpe.step(u_prev, x, learn),
+            Some(pf) => {
+                let ([uf, xf], next) = pf.filter_pair(&self.pre, [u_prev, x]);
+                if !(uf.is_finite() && xf.is_finite()) {
+                    return None;
+                }
+                let r = self.rpe.step(uf, xf, learn)?;
+                self.pre = next;
+                Some(r)
+            }
+        }
+    }
+
+    /// Eq. (8) on θ̂(t): ω̂ − ω₀ (rad/s) and the damping.
+    pub fn read(&mut self) -> Result<Reading32, Error> {
+        let d = self.rpe.delta_f();
+        self.pole.read(d)
+    }
+
+    /// Re-initialises the recursion; the prefilter runs on.
+    pub fn reset(&mut self, theta: ResetTheta) {
+        self.rpe.reset(theta);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pole::resonance_frequency;
+    use crate::presets;
+
+    const THETA0: [f64; 6] = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+
+    #[test]
+    fn stability_in_delta_form_agrees_with_jury() {
+        let s = Stability32::around([THETA0[3], THETA0[4], THETA0[5]]);
+        let s_plain = Stability32::around([0.0; 3]);
+        let mut seed = 1u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let mut checked = 0;
+        for k in 0..20000 {
+            let scale = [1e-6, 1e-5, 1e-4, 1e-2][k % 4];
+            let d = [rnd() * scale, rnd() * scale, rnd() * scale];
+            let f = [THETA0[3] + d[0], THETA0[4] + d[1], THETA0[5] + d[2]];
+            let d32 = [d[0] as f32, d[1] as f32, d[2] as f32];
+            let f_of32 = [
+                s.f[0] as f64 + d32[0] as f64,
+                s.f[1] as f64 + d32[1] as f64,
+                s.f[2] as f64 + d32[2] as f64,
+            ];
+            // Compare where the float64 test's margin is clear of float32's rounding.
+            let a = 1.0 - f[2] * f[2] - (f[1] - f[0] * f[2]).abs();
+            if a.abs() > 1e-8 {
+                assert_eq!(s.is_stable(d32), is_stable(&f), "d = {d:?}");
+                checked += 1;
+            }
+            let _ = f_of32;
+            let fp = [f[0] as f32, f[1] as f32, f[2] as f32];
+            if a.abs() > 1e-5 {
+                assert_eq!(s_plain.is_stable(fp), is_stable(&f));
+            }
+        }
+        assert!(checked > 19000);
+    }
+
+    #[test]
+    fn pole_in_delta_form_equals_float64() {
+        let f0 = [THETA0[3], THETA0[4], THETA0[5]];
+        let mut p = Pole32::around(f0, crate::TS, crate::OMEGA_R_NOMINAL).unwrap();
+        let (w0, _) = resonance_frequency(&f0, crate::TS, unit_pole(crate::OMEGA_R_NOMINAL, crate::TS)).unwrap();
+        assert!((p.omega0() - w0).abs() < 1e-9);
+        // Move the pole by up to 60 rad/s: f of the moved model in float64, its
+        // change from f0 in float32.
+        let p3 = crate::pole::real_root(&f0).unwrap();
+        for dw in [-60.0, -10.0, -0.01, 0.0, 0.003, 1.0, 40.0, 60.0] {
+            // (z - p3)(z² - 2 r cos(ω Ts) z + r²): the pole moved to ω0 + dw, radius r.
+            let r = 0.999993;
+            let a1 = -2.0 * r * libm::cos((w0 + dw) * crate::TS);
+            let a0 = r * r;
+            let f = [a1 - p3, a0 - p3 * a1, -p3 * a0];
+            let (w, pz) = resonance_frequency(&f, crate::TS, unit_pole(w0, crate::TS)).unwrap();
+            let d = [(f[0] - f0[0]) as f32, (f[1] - f0[1]) as f32, (f[2] - f0[2]) as f32];
+            let got = p.read(d).unwrap();
+            let err = p.omega0() + got.offset as f64 - w;
+            assert!(err.abs() < 1e-5, "dw {dw}: {err}");
+            let zeta = crate::pole::damping(pz);
+            assert!(((got.damping as f64) - zeta).abs() < 1e-3 * zeta + 1e-9, "{} {}", got.damping, zeta);
+        }
+    }
+
+    #[test]
+    fn refuses_what_float32_does_not_write() {
+        let mut cfg = presets::ROBUST.estimator;
+        cfg.regressor = Regressor::OutputErrorAPosteriori;
+        assert!(matches!(
+            Rpe32::new(THETA0, cfg, Accumulation::Delta, Factor::Ud),
+            Err(Error::OutOfRange { field: "regressor", .. })
+        ));
+        let mut cfg = presets::ROBUST.estimator;
+        cfg.guard = Guard::Project { rho: 0.9999 };
+        assert!(matches!(
+            Rpe32::new(THETA0, cfg, Accumulation::Delta, Factor::Ud),
+            Err(Error::OutOfRange { field: "guard", .. })
+        ));
+    }
+
+    /// U D Uᵀ in float64.
+    fn ud64(u: &[[f32; N]; N], d: &[f32; N]) -> [[f64; N]; N] {
+        let mut m = [[0.0; N]; N];
+        for i in 0..N {
+            for j in 0..N {
+                for k in i.max(j)..N {
+                    let uik = if i == k { 1.0 } else { u[k][i] as f64 };
+                    let ujk = if j == k { 1.0 } else { u[k][j] as f64 };
+                    m[i][j] += uik * d[k] as f64 * ujk;
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn ud_updates_equal_the_dense_ones() {
+        // A random positive definite P as U D Uᵀ, one measurement update and one
+        // rank-one update, against the dense formulas in float64.
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for _ in 0..50 {
+            let mut u = [[0.0f32; N]; N];
+            let mut d = [0.0f32; N];
+            for j in 0..N {
+                d[j] = (0.1 + rnd().abs()) as f32;
+                for i in 0..j {
+                    u[j][i] = rnd() as f32;
+                }
+            }
+            let psi: [f32; N] = core::array::from_fn(|_| rnd() as f32);
+            let p = ud64(&u, &d);
+            let c = 0.7f32;
+            let (u2, d2, pp, denom) = bierman(&u, &d, &psi, c);
+            let mut pp64 = [0.0; N];
+            for i in 0..N {
+                for j in 0..N {
+                    pp64[i] += p[i][j] * psi[j] as f64;
+                }
+            }
+            let den64 = c as f64 + (0..N).map(|i| psi[i] as f64 * pp64[i]).sum::<f64>();
+            assert!(((denom as f64) - den64).abs() < 1e-5 * den64);
+            for i in 0..N {
+                assert!(((pp[i] as f64) - pp64[i]).abs() < 1e-5 * (1.0 + pp64[i].abs()));
+            }
+            let p2 = ud64(&u2, &d2);
+            for i in 0..N {
+                for j in 0..N {
+                    let want = p[i][j] - pp64[i] * pp64[j] / den64;
+                    assert!((p2[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()), "{i} {j}");
+                }
+            }
+            let (mut u3, mut d3) = (u2, d2);
+            let k = (rnd().abs() * 5.99) as usize;
+            add_diagonal(&mut u3, &mut d3, k, 0.3);
+            let p3 = ud64(&u3, &d3);
+            for i in 0..N {
+                for j in 0..N {
+                    let want = p2[i][j] + if i == k && j == k { 0.3 } else { 0.0 };
+                    assert!((p3[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()), "{i} {j} k {k}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn two_sum_is_exact() {
+        let (s, e) = two_sum(1.0, 1e-9);
+        assert_eq!(s, 1.0);
+        assert_eq!(e as f64, 1e-9f32 as f64);
+    }
+}
