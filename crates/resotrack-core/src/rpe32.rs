@@ -57,7 +57,8 @@ pub enum Factor {
     /// P itself, updated as in float64 (eq. (7) on one triangle, mirrored).
     Dense,
     /// P = U D Uᵀ (U unit upper triangular, D diagonal): Bierman's measurement
-    /// update and, for the random walk, Agee-Turner's rank-one updates. Written for
+    /// update and, for the random walk, Agee-Turner's rank-one updates (every
+    /// [`Q_LUMP`] samples). Written for
     /// the single-precision computers of the 1970s: P's excited directions (~1e-3)
     /// and its unexcited ones (~10) are kept apart in D instead of being differences
     /// of entries of P, which float32 does not resolve.
@@ -202,6 +203,13 @@ fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], j: usize, q: f32) {
     }
     d[0] += c * a[0] * a[0];
 }
+
+/// The UD form adds the random walk Q every this many updates, as Q_LUMP·Q: added
+/// every sample, q_f = 1e-6 is 1e-7 of P's unexcited eigenvalue (~10-50), below a
+/// float32 step, and the sum rounds to 0 or 2q. Measured on the 860 s thermal
+/// recording (examples/replay32): |ω̂32 − ω̂64| at most 4.2e-3 rad/s adding Q every
+/// sample, 2.2e-3 every 16, 2.5e-3 every 256. The float64 form adds it every sample.
+pub const Q_LUMP: u32 = 16;
 
 /// A float64 value as the sum of two float32 (hi + lo, about 48 bits).
 #[inline]
@@ -442,6 +450,7 @@ pub struct Rpe32 {
     tail: [f32; N],
     p: Cov32,
     hist: History32,
+    q_left: u32,
     stability: Stability32,
     last_error: f32,
     sigma2: f32,
@@ -523,6 +532,7 @@ impl Rpe32 {
             tail: [0.0; N],
             p: Cov32::identity(factor, terms.p0),
             hist: History32::default(),
+            q_left: 1,
             stability: Stability32::around(base_f),
             last_error: 0.0,
             sigma2: (s0 * s0) as f32,
@@ -737,11 +747,16 @@ impl Rpe32 {
                         *v *= scale;
                     }
                 }
-                for j in 0..N {
-                    let q = if j < NB { q_b } else { q_f };
-                    if q > 0.0 {
-                        add_diagonal(&mut u, &mut d, j, q);
+                if self.q_left <= 1 {
+                    for j in 0..N {
+                        let q = if j < NB { q_b } else { q_f };
+                        if q > 0.0 {
+                            add_diagonal(&mut u, &mut d, j, q * Q_LUMP as f32);
+                        }
                     }
+                    self.q_left = Q_LUMP;
+                } else {
+                    self.q_left -= 1;
                 }
                 (pp, denom, Cov32::Ud { u, d })
             }
