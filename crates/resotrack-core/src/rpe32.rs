@@ -74,8 +74,7 @@ enum Cov32 {
 }
 
 impl Cov32 {
-    /// trace(P) (for the UD form Σ_j d_j (1 + Σ_{i<j} U(i, j)²)): one sum that is
-    /// finite only if every diagonal entry is.
+    /// trace(P) (for the UD form Σ_j d_j (1 + Σ_{i<j} U(i, j)²)).
     #[inline(always)]
     fn trace(&self) -> f32 {
         match self {
@@ -88,6 +87,25 @@ impl Cov32 {
                         s += u[j][i] * u[j][i];
                     }
                     t += d[j] * s;
+                }
+                t
+            }
+        }
+    }
+
+    /// A sum that is finite only if every number P is held in is (P's diagonal
+    /// bounds its entries; U and D for the UD form).
+    #[inline(always)]
+    fn finite_sum(&self) -> f32 {
+        match self {
+            Self::Dense(p) => p.trace(),
+            Self::Ud { u, d } => {
+                let mut t = 0.0;
+                for j in 0..N {
+                    t += d[j];
+                    for i in 0..j {
+                        t += u[j][i];
+                    }
                 }
                 t
             }
@@ -785,8 +803,7 @@ impl Rpe32 {
             }
         }
         let mut next = next;
-        let trace = next.trace();
-        let mut sum = trace;
+        let mut sum = next.finite_sum();
         for i in 0..N {
             sum += d[i] + cc[i];
         }
@@ -794,8 +811,11 @@ impl Rpe32 {
             self.counts.degenerate += 1;
             return;
         }
-        if trace > max_trace {
-            next.scale(max_trace / trace);
+        if max_trace.is_finite() {
+            let trace = next.trace();
+            if trace > max_trace {
+                next.scale(max_trace / trace);
+            }
         }
         self.p = next;
         let df = [d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]];
