@@ -70,7 +70,12 @@ pub enum Factor {
 enum Cov32 {
     Dense(SMatrix<f32, N, N>),
     /// u[j][i] = U(i, j) for i < j (column j above the unit diagonal), D.
-    Ud { u: [[f32; N]; N], d: [f32; N] },
+    Ud {
+        u: [[f32; N]; N],
+        d: [f32; N],
+        /// D's carried rounding error (D = d + dlo).
+        dlo: [f32; N],
+    },
 }
 
 impl Cov32 {
@@ -79,7 +84,7 @@ impl Cov32 {
     fn trace(&self) -> f32 {
         match self {
             Self::Dense(p) => p.trace(),
-            Self::Ud { u, d } => {
+            Self::Ud { u, d, .. } => {
                 let mut t = 0.0;
                 for j in 0..N {
                     let mut s = 1.0;
@@ -99,7 +104,7 @@ impl Cov32 {
     fn finite_sum(&self) -> f32 {
         match self {
             Self::Dense(p) => p.trace(),
-            Self::Ud { u, d } => {
+            Self::Ud { u, d, .. } => {
                 let mut t = 0.0;
                 for j in 0..N {
                     t += d[j];
@@ -129,6 +134,7 @@ impl Cov32 {
             Factor::Ud => Self::Ud {
                 u: [[0.0; N]; N],
                 d: [p0; N],
+                dlo: [0.0; N],
             },
         }
     }
@@ -136,7 +142,7 @@ impl Cov32 {
     fn matrix(&self) -> SMatrix<f32, N, N> {
         match self {
             Self::Dense(p) => *p,
-            Self::Ud { u, d } => {
+            Self::Ud { u, d, .. } => {
                 let mut m = SMatrix::<f32, N, N>::zeros();
                 for i in 0..N {
                     for j in 0..N {
@@ -158,11 +164,15 @@ impl Cov32 {
 
 /// Bierman's measurement update of P = U D Uᵀ with regressor ψ and noise weight
 /// `c`: the new U and D (for P − PψψᵀP/(c + ψᵀPψ)), P(t−1)ψ and c + ψᵀPψ.
-/// One reciprocal per parameter.
+/// One reciprocal per parameter. D is held as d + dlo (TwoSum), since its
+/// per-sample changes in P's poorly excited directions are below a float32 step
+/// of d: measured on the thermal recording, |ω̂32 − ω̂64| at most 2.2e-3 rad/s with
+/// d alone, 2.1e-4 with d + dlo (as with P in float64: 2.3e-4).
 #[inline(always)]
 fn bierman(
     u: &[[f32; N]; N],
     d: &[f32; N],
+    dlo: &mut [f32; N],
     psi: &[f32; N],
     c: f32,
 ) -> ([[f32; N]; N], [f32; N], [f32; N], f32) {
@@ -182,13 +192,17 @@ fn bierman(
     let mut k = [0.0f32; N];
     let mut alpha = c + v[0] * f[0];
     let mut inv_prev = 1.0 / alpha;
-    d[0] *= c * inv_prev;
+    let dec = d[0] * (v[0] * f[0]) * inv_prev;
+    (d[0], dlo[0]) = two_sum(d[0], dlo[0] - dec);
     k[0] = v[0];
     for j in 1..N {
         let a_new = alpha + v[j] * f[j];
         let inv = 1.0 / a_new;
         let lambda = -f[j] * inv_prev;
-        d[j] *= alpha * inv;
+        // d_j α_{j−1}/α_j = d_j − d_j v_j f_j/α_j: the decrement (1e-7 of d_j and
+        // less in P's poorly excited directions) added by TwoSum into d + dlo.
+        let dec = d[j] * (v[j] * f[j]) * inv;
+        (d[j], dlo[j]) = two_sum(d[j], dlo[j] - dec);
         for i in 0..j {
             let uij = u[j][i];
             u[j][i] = uij + lambda * k[i];
@@ -203,30 +217,34 @@ fn bierman(
 
 /// Agee-Turner's rank-one update U D Uᵀ + q e_j e_jᵀ (q > 0), in place.
 #[inline(always)]
-fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], j: usize, q: f32) {
+fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], dlo: &mut [f32; N], j: usize, q: f32) {
     let mut a = [0.0f32; N];
     a[j] = 1.0;
     let mut c = q;
     for k in (1..=j).rev() {
         let s = a[k];
-        let dk = d[k] + c * s * s;
+        let inc = c * s * s;
+        let dk = d[k] + inc;
         let b = c / dk;
         let beta = s * b;
         c = b * d[k];
-        d[k] = dk;
+        (d[k], dlo[k]) = two_sum(d[k], dlo[k] + inc);
         for i in 0..k {
             a[i] -= s * u[k][i];
             u[k][i] += beta * a[i];
         }
     }
-    d[0] += c * a[0] * a[0];
+    let inc = c * a[0] * a[0];
+    (d[0], dlo[0]) = two_sum(d[0], dlo[0] + inc);
 }
 
 /// The UD form adds the random walk Q every this many updates, as Q_LUMP·Q: added
 /// every sample, q_f = 1e-6 is 1e-7 of P's unexcited eigenvalue (~10-50), below a
-/// float32 step, and the sum rounds to 0 or 2q. Measured on the 860 s thermal
-/// recording (examples/replay32): |ω̂32 − ω̂64| at most 4.2e-3 rad/s adding Q every
-/// sample, 2.2e-3 every 16, 2.5e-3 every 256. The float64 form adds it every sample.
+/// float32 step of it, and Agee-Turner's changes of U are as small. Measured on the
+/// 860 s thermal recording (examples/replay32, `robust`, D without its dlo):
+/// |ω̂32 − ω̂64| at most 4.2e-3 rad/s adding Q every sample, 2.2e-3 every 16, 2.5e-3
+/// every 256; with dlo, 2.2e-3 every sample and 2.1e-4 every 16. The float64 form
+/// adds it every sample.
 pub const Q_LUMP: u32 = 16;
 
 /// A float64 value as the sum of two float32 (hi + lo, about 48 bits).
@@ -754,8 +772,9 @@ impl Rpe32 {
                 }
                 (pp, denom, Cov32::Dense(m))
             }
-            Cov32::Ud { u, d } => {
-                let (mut u, mut d, pp, denom) = bierman(u, d, psi, c);
+            Cov32::Ud { u, d, dlo } => {
+                let mut dlo = *dlo;
+                let (mut u, mut d, pp, denom) = bierman(u, d, &mut dlo, psi, c);
                 if !((denom > 0.0) & (denom < f32::INFINITY)) {
                     self.counts.degenerate += 1;
                     return;
@@ -769,14 +788,14 @@ impl Rpe32 {
                     for j in 0..N {
                         let q = if j < NB { q_b } else { q_f };
                         if q > 0.0 {
-                            add_diagonal(&mut u, &mut d, j, q * Q_LUMP as f32);
+                            add_diagonal(&mut u, &mut d, &mut dlo, j, q * Q_LUMP as f32);
                         }
                     }
                     self.q_left = Q_LUMP;
                 } else {
                     self.q_left -= 1;
                 }
-                (pp, denom, Cov32::Ud { u, d })
+                (pp, denom, Cov32::Ud { u, d, dlo })
             }
         };
         if !(eps.abs() < f32::INFINITY) {
@@ -1069,7 +1088,7 @@ mod tests {
             let psi: [f32; N] = core::array::from_fn(|_| rnd() as f32);
             let p = ud64(&u, &d);
             let c = 0.7f32;
-            let (u2, d2, pp, denom) = bierman(&u, &d, &psi, c);
+            let (u2, d2, pp, denom) = bierman(&u, &d, &mut [0.0; N], &psi, c);
             let mut pp64 = [0.0; N];
             for i in 0..N {
                 for j in 0..N {
@@ -1090,7 +1109,7 @@ mod tests {
             }
             let (mut u3, mut d3) = (u2, d2);
             let k = (rnd().abs() * 5.99) as usize;
-            add_diagonal(&mut u3, &mut d3, k, 0.3);
+            add_diagonal(&mut u3, &mut d3, &mut [0.0; N], k, 0.3);
             let p3 = ud64(&u3, &d3);
             for i in 0..N {
                 for j in 0..N {

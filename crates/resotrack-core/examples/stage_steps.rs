@@ -1,0 +1,49 @@
+//! Runs the `robust` estimator stage (band-pass + RPE) a fixed number of samples in
+//! float64 or in float32 (delta + UD), for instruction counting:
+//! `valgrind --tool=callgrind target/release/examples/stage_steps 200000 f32`.
+#[path = "../../../benches/fixture.rs"]
+mod fixture;
+
+use resotrack_core::estimator::Estimator;
+use resotrack_core::prefilter::butter_bandpass;
+use resotrack_core::presets;
+use resotrack_core::rpe32::{Accumulation, Estimator32, Factor};
+use resotrack_core::{OMEGA_R_NOMINAL, TS};
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let n: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(200_000);
+    let form = args.next().unwrap_or_else(|| "f64".into());
+    let s = presets::ROBUST;
+    let pf = s.prefilter_band.map(|(lo, hi)| butter_bandpass(lo, hi, TS).unwrap());
+    let mut st = 1u32;
+    let (u, x): (Vec<f64>, Vec<f64>) = (0..4096)
+        .map(|t| {
+            st = st.wrapping_mul(1664525).wrapping_add(1013904223);
+            let r = 1e-4 * ((st >> 8) as f64 / (1u32 << 24) as f64 - 0.5);
+            let ph = t as f64 * OMEGA_R_NOMINAL * TS;
+            (0.02 * ph.sin(), 0.5 * ph.cos() + r)
+        })
+        .unzip();
+    let mut acc = 0.0f64;
+    match form.as_str() {
+        "f64" => {
+            let mut e = Estimator::<6>::new(fixture::THETA0, s.estimator, pf).unwrap();
+            for t in 0..n {
+                acc += e.step(u[t & 4095], x[t & 4095], true).unwrap();
+            }
+        }
+        _ => {
+            let acc32 = match form.as_str() {
+                "f32-compensated" => Accumulation::Compensated,
+                _ => Accumulation::Delta,
+            };
+            let mut e = Estimator32::new(fixture::THETA0, s.estimator, acc32, Factor::Ud, pf.as_ref(), TS, OMEGA_R_NOMINAL).unwrap();
+            let (u32s, x32s): (Vec<f32>, Vec<f32>) = u.iter().zip(&x).map(|(&a, &b)| (a as f32, b as f32)).unzip();
+            for t in 0..n {
+                acc += e.step(u32s[t & 4095], x32s[t & 4095], true).unwrap() as f64;
+            }
+        }
+    }
+    println!("{acc}");
+}
