@@ -8,16 +8,18 @@
 //! Not in the paper (its scheme has no guard).
 
 use crate::error::{finite, Error};
+use crate::real::Real;
 
 /// How long the estimator keeps not learning after a corrupt measurement, s (1250
 /// samples at 62.5 kHz), so the prefilter's ringing does not enter the criterion.
 pub const SENSOR_HOLDOFF_S: f64 = 0.02;
 
-/// The guard's coefficients (times in samples).
+/// The guard's coefficients (times in samples), with the threshold in the tracker's
+/// float type (f64; f32 for [`crate::tracker32`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SensorGuard {
+pub struct SensorGuard<F = f64> {
     /// A tracking error |x_ref − x| above this marks the measurement corrupt, V (> 0).
-    pub threshold: f64,
+    pub threshold: F,
     /// Samples not learnt from after the last corrupt one.
     pub holdoff: u64,
     /// Longest hold, samples (None: no limit).
@@ -25,6 +27,15 @@ pub struct SensorGuard {
 }
 
 impl SensorGuard {
+    /// The same guard with its threshold in float32.
+    pub fn to_f32(&self) -> SensorGuard<f32> {
+        SensorGuard {
+            threshold: self.threshold as f32,
+            holdoff: self.holdoff,
+            max_hold: self.max_hold,
+        }
+    }
+
     /// Refuses a threshold that is not > 0 (NaN included), naming the field.
     pub fn validate(&self) -> Result<(), Error> {
         if !(finite("sensor_fault_threshold", self.threshold)? > 0.0) {
@@ -41,11 +52,13 @@ impl SensorGuard {
         }
         Ok(())
     }
+}
 
+impl<F: Real> SensorGuard<F> {
     /// Whether the estimator may learn from sample `t` whose tracking error is `e` (V);
     /// updates the guard's state.
     #[inline]
-    pub fn learn(&self, st: &mut SensorGuardState, t: u64, e: f64) -> bool {
+    pub fn learn(&self, st: &mut SensorGuardState, t: u64, e: F) -> bool {
         if e.abs() > self.threshold {
             if t >= st.hold_until {
                 st.hold_since = t; // a new episode of corrupt data

@@ -37,10 +37,12 @@ pub mod prefilter;
 pub mod presets;
 pub mod rbs;
 pub mod readout;
+pub mod real;
 pub mod reference;
 pub mod rpe;
 pub mod snapshot;
 pub mod tracker;
+pub mod tracker32;
 pub mod trig;
 
 pub use error::Error;

@@ -17,6 +17,7 @@
 
 use crate::error::{finite, Error};
 use crate::pole::resonance_frequency;
+use crate::real::Real;
 use nalgebra::Complex;
 
 /// A reading whose |G| is below this share of the model's |G| at resonance is not a
@@ -306,11 +307,118 @@ impl PhaseDetector {
     /// with the phase error (rad).
     #[inline]
     pub fn resonance(g: Complex<f64>, omega: f64, sigma: f64, phase: f64) -> (f64, f64) {
-        let e = wrap(libm::atan2(g.im, g.re) - phase);
-        // tan saturates beyond ±1.4 rad: far from resonance the loop moves at its rate limit.
-        let t = libm::tan(e.clamp(-1.4, 1.4));
-        (omega + sigma * t, e)
+        resonance_of((g.re, g.im), omega, sigma, phase)
     }
+}
+
+/// [`PhaseDetector::resonance`] for any float type, `g` as (re, im): the phase
+/// error e = φ − φ_r wrapped to [−π, π) and ω + σ tan(e), tan saturated beyond
+/// ±1.4 rad (far from resonance the loop moves at its rate limit).
+#[inline]
+pub fn resonance_of<F: Real>(g: (F, F), omega: F, sigma: F, phase: F) -> (F, F) {
+    let e = (F::atan2(g.1, g.0) - phase).wrap_phase();
+    (omega + sigma * e.tan_saturated(), e)
+}
+
+/// The phase loop's running state, in the tracker's float type: the integral (a
+/// frequency step per read-out, rad/s), the last phase error (rad) and measured
+/// |G| (V/V), and the acquisition's mode and streak ([`acquisition_mode`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopState<F> {
+    /// rad/s per read-out.
+    pub integral: F,
+    /// rad.
+    pub error: F,
+    /// V/V.
+    pub gain: F,
+    /// True while acquiring.
+    pub acquiring: bool,
+    /// Read-outs in a row that ask for the other mode.
+    pub streak: u32,
+}
+
+impl<F: Real> LoopState<F> {
+    /// At rest: no integral, no error, the model's `gain`; acquiring if `acquiring`.
+    pub fn new(gain: F, acquiring: bool) -> Self {
+        Self {
+            integral: F::ZERO,
+            error: F::ZERO,
+            gain,
+            acquiring,
+            streak: 0,
+        }
+    }
+}
+
+/// The acquisition's thresholds in the tracker's float type: |e| above `enter`
+/// rad, below `leave` rad, for `blocks` read-outs in a row ([`Acquisition`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Thresholds<F> {
+    /// rad.
+    pub enter: F,
+    /// rad.
+    pub leave: F,
+    /// Read-outs.
+    pub blocks: u32,
+}
+
+/// The phase loop's coefficients at one read-out, in the tracker's float type.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopCoefficients<F> {
+    /// Gains per read-out ([`PhaseLoop`]).
+    pub kp: F,
+    /// See `kp`.
+    pub ki: F,
+    /// The target: half-width (rad/s), resonance phase (rad) and |G| (V/V) of the
+    /// model at resonance.
+    pub sigma: F,
+    /// See `sigma`.
+    pub phase: F,
+    /// See `sigma`.
+    pub gain: F,
+    /// The acquisition (None: none).
+    pub acquisition: Option<Thresholds<F>>,
+}
+
+/// One read-out of the phase loop, for the float64 and the float32 trackers alike
+/// ([`PhaseLock::update`]): from the measured `g` = X/U as (re, im) at the reference's
+/// `omega` (rad/s; the float32 tracker passes offsets from its omega_start), the
+/// proposed next reference frequency, the resonance it points at and the largest
+/// step allowed now: `max_step` while locked, `acquire_step` while acquiring. The
+/// integral is bounded by `max_step` and cleared while acquiring. A reading below
+/// [`MIN_GAIN_SHARE`] of the model's gain is refused (None) and changes nothing.
+#[inline]
+pub fn loop_update<F: Real>(
+    st: &mut LoopState<F>,
+    c: &LoopCoefficients<F>,
+    g: (F, F),
+    omega: F,
+    max_step: F,
+    acquire_step: F,
+) -> Option<(F, F, F)> {
+    let floor = F::of(MIN_GAIN_SHARE) * c.gain;
+    let g2 = g.0 * g.0 + g.1 * g.1;
+    if !(g2 >= floor * floor) {
+        return None;
+    }
+    let (w_hat, e) = resonance_of(g, omega, c.sigma, c.phase);
+    st.error = e;
+    st.gain = g2.sqrt();
+    if let Some(a) = c.acquisition {
+        (st.acquiring, st.streak) = acquisition_mode(
+            st.acquiring,
+            st.streak,
+            a.blocks,
+            e.abs() > a.enter,
+            e.abs() < a.leave,
+        );
+        if st.acquiring {
+            st.integral = F::ZERO;
+            return Some((w_hat, w_hat, acquire_step));
+        }
+    }
+    st.integral = (st.integral + c.ki * c.sigma * e).bound(-max_step, max_step);
+    Some((omega + c.kp * c.sigma * e + st.integral, w_hat, max_step))
 }
 
 /// The phase loop's state: the integral (a frequency step per read-out, rad/s),
@@ -322,13 +430,9 @@ pub struct PhaseLock {
     target: Target,
     /// The model at its resonance the loop aims at.
     resonance: Resonance,
-    integral: f64,
-    /// The last phase error, rad, and the last measured |G| (V/V).
-    error: f64,
-    gain: f64,
+    /// The integral, the last phase error and |G|, the acquisition's mode.
+    state: LoopState<f64>,
     acquisition: Option<Acquisition>,
-    acquiring: bool,
-    streak: u32,
     /// The hybrid's state: the initial model's phase, the running model's first
     /// phase and its low-passed change since, and the pole warm start.
     nominal_phase: f64,
@@ -364,12 +468,8 @@ impl PhaseLock {
             cfg,
             target,
             resonance,
-            integral: 0.0,
-            error: 0.0,
-            gain: resonance.gain,
+            state: LoopState::new(resonance.gain, acquisition.is_some()),
             acquisition,
-            acquiring: acquisition.is_some(),
-            streak: 0,
             nominal_phase: resonance.phase,
             model_phase0: None,
             model_phase: 0.0,
@@ -380,7 +480,7 @@ impl PhaseLock {
     /// True while acquiring.
     #[inline]
     pub fn acquiring(&self) -> bool {
-        self.acquiring
+        self.state.acquiring
     }
     /// The acquisition's settings (None: none).
     pub fn acquisition(&self) -> Option<&Acquisition> {
@@ -397,11 +497,11 @@ impl PhaseLock {
     }
     /// The last phase error, rad.
     pub fn error(&self) -> f64 {
-        self.error
+        self.state.error
     }
     /// The last measured |G| at the reference's frequency, V/V.
     pub fn gain(&self) -> f64 {
-        self.gain
+        self.state.gain
     }
 
     /// The hybrid's new target: the model's resonance when it is a usable reading
@@ -440,31 +540,26 @@ impl PhaseLock {
         let Resonance {
             sigma, phase, gain, ..
         } = self.resonance;
-        if !(g.norm_sqr() >= (MIN_GAIN_SHARE * gain) * (MIN_GAIN_SHARE * gain)) {
-            return None;
-        }
-        let (w_hat, e) = PhaseDetector::resonance(g, omega, sigma, phase);
-        self.error = e;
-        self.gain = libm::sqrt(g.norm_sqr());
-        if let Some(a) = self.acquisition {
-            (self.acquiring, self.streak) = acquisition_mode(
-                self.acquiring,
-                self.streak,
-                a.blocks,
-                e.abs() > a.enter,
-                e.abs() < a.leave,
-            );
-            if self.acquiring {
-                self.integral = 0.0;
-                return Some((w_hat, w_hat, acquire_step));
-            }
-        }
-        self.integral = (self.integral + self.cfg.ki * sigma * e).clamp(-max_step, max_step);
-        Some((
-            omega + self.cfg.kp * sigma * e + self.integral,
-            w_hat,
+        let c = LoopCoefficients {
+            kp: self.cfg.kp,
+            ki: self.cfg.ki,
+            sigma,
+            phase,
+            gain,
+            acquisition: self.acquisition.map(|a| Thresholds {
+                enter: a.enter,
+                leave: a.leave,
+                blocks: a.blocks,
+            }),
+        };
+        loop_update(
+            &mut self.state,
+            &c,
+            (g.re, g.im),
+            omega,
             max_step,
-        ))
+            acquire_step,
+        )
     }
 }
 
@@ -551,7 +646,7 @@ mod tests {
                 1.0,
             );
         }
-        assert!(pl.integral.abs() <= 0.01);
+        assert!(pl.state.integral.abs() <= 0.01);
     }
 
     #[test]

@@ -9,6 +9,7 @@
 use crate::error::{finite, Error};
 use crate::estimator::Estimator;
 use crate::pole::{resonance_frequency, unit_pole};
+use crate::real::Real;
 use crate::rpe::ResetTheta;
 use nalgebra::Complex;
 
@@ -81,13 +82,14 @@ impl ReadoutConfig {
     }
 }
 
-/// What one read-out did.
+/// What one read-out did (the reading in the tracker's float type: f64, or for
+/// [`crate::tracker32`] f32 as an offset from its omega_start).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum ReadoutEvent {
+pub enum ReadoutEvent<F = f64> {
     /// ω̂ (rad/s) was read and the reference moved towards it.
-    Used(f64),
+    Used(F),
     /// No complex pole, or ω̂ (rad/s, NaN without a pole) outside the interval.
-    Refused(f64),
+    Refused(F),
     /// Not read: too much of the data since the last read-out was held.
     Held,
 }
@@ -101,6 +103,58 @@ pub struct ReadoutCounts {
     pub refused: u64,
     /// Read-outs skipped because too much data was held ([`HELD_SHARE_DENOMINATOR`]).
     pub held: u64,
+}
+
+/// True (and counted as a held read-out in `counts`) when more than
+/// 1 / [`HELD_SHARE_DENOMINATOR`] of the `period` samples since the last read-out
+/// were held; `held` is the running total of held samples, `held_at_read` its value
+/// at the last read-out (updated). For every tracker and float type.
+#[inline]
+pub fn too_much_held(
+    held: u64,
+    held_at_read: &mut u64,
+    period: u64,
+    counts: &mut ReadoutCounts,
+) -> bool {
+    let recent = held - *held_at_read;
+    *held_at_read = held;
+    if HELD_SHARE_DENOMINATOR * recent > period {
+        counts.held += 1;
+        return true;
+    }
+    false
+}
+
+/// A read-out's decision, for every tracker and float type: `proposal` is (the
+/// next reference frequency asked for, the resonance read, the largest step now),
+/// or None (nothing measured). The proposal is used inside `interval` (None: any),
+/// at most that step away from `omega_ref`, which moves; `omega_hat` becomes the
+/// reading used. Frequencies in one unit and origin (rad/s; offsets for float32).
+#[inline]
+pub fn decide<F: Real>(
+    proposal: Option<(F, F, F)>,
+    interval: Option<(F, F)>,
+    omega_ref: &mut F,
+    omega_hat: &mut F,
+    counts: &mut ReadoutCounts,
+) -> ReadoutEvent<F> {
+    match proposal {
+        Some((w, w_hat, step)) if interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) => {
+            let d = w - *omega_ref;
+            *omega_ref += d.bound(-step, step);
+            *omega_hat = w_hat;
+            counts.used += 1;
+            ReadoutEvent::Used(w_hat)
+        }
+        Some((_, w_hat, _)) => {
+            counts.refused += 1;
+            ReadoutEvent::Refused(w_hat)
+        }
+        None => {
+            counts.refused += 1;
+            ReadoutEvent::Refused(F::NAN)
+        }
+    }
 }
 
 /// The policy's state: the schedule, the frequency handed to the reference, the
@@ -213,13 +267,12 @@ impl Readout {
     /// True (and counted as a held read-out) when more than a tenth of the samples
     /// since the last read-out were held; `held` is the running total of held samples.
     pub fn too_much_held(&mut self, held: u64) -> bool {
-        let recent = held - self.held_at_read;
-        self.held_at_read = held;
-        if HELD_SHARE_DENOMINATOR * recent > self.cfg.period {
-            self.counts.held += 1;
-            return true;
-        }
-        false
+        too_much_held(
+            held,
+            &mut self.held_at_read,
+            self.cfg.period,
+            &mut self.counts,
+        )
     }
 
     /// A read-out's decision (after [`Readout::too_much_held`] said no): `proposal` is
@@ -229,25 +282,13 @@ impl Readout {
     /// itself at the rate limit; a phase loop its PI step.
     #[cold]
     pub fn offer(&mut self, proposal: Option<(f64, f64, f64)>) -> ReadoutEvent {
-        match proposal {
-            Some((w, w_hat, step))
-                if self.cfg.interval.is_none_or(|(lo, hi)| w >= lo && w <= hi) =>
-            {
-                let d = w - self.omega_ref;
-                self.omega_ref += d.clamp(-step, step);
-                self.omega_hat = w_hat;
-                self.counts.used += 1;
-                ReadoutEvent::Used(w_hat)
-            }
-            Some((_, w_hat, _)) => {
-                self.counts.refused += 1;
-                ReadoutEvent::Refused(w_hat)
-            }
-            None => {
-                self.counts.refused += 1;
-                ReadoutEvent::Refused(f64::NAN)
-            }
-        }
+        decide(
+            proposal,
+            self.cfg.interval,
+            &mut self.omega_ref,
+            &mut self.omega_hat,
+            &mut self.counts,
+        )
     }
 
     /// Reads ω̂ from θ̂ (eq. (8)) and moves the reference frequency towards it.

@@ -331,16 +331,17 @@ impl TrackerConfig {
     }
 }
 
-/// What happened in one sample.
+/// What happened in one sample (the read-out's reading in the tracker's float
+/// type: f64, or for [`crate::tracker32::Tracker32`] an f32 offset from omega_start).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Status {
+pub struct Status<F = f64> {
     /// The estimator learnt from the sample (false: held by the sensor guard, or refused).
     pub learned: bool,
     /// The estimator refused the sample (a filter or the prediction would overflow);
     /// the reference ran on.
     pub refused: bool,
     /// A read-out took place after this sample.
-    pub readout: Option<ReadoutEvent>,
+    pub readout: Option<ReadoutEvent<F>>,
     /// The phase loop is acquiring (far from resonance; the reference's amplitude
     /// is held down).
     pub acquiring: bool,

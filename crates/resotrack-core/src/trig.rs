@@ -6,6 +6,10 @@
 //! then fdlibm's minimax kernels on [−π/4, π/4] (the same polynomials as `libm`).
 //! No table, no branch but the quadrant's; the absolute error is below 2⁻⁵³
 //! (tested against `libm` over the range). Larger arguments go to `libm`.
+//!
+//! The float32 tracker's kernels ([`sincos_turn`], [`sincos32`]): sin and cos of a
+//! 32-bit phase count (2³² counts = 2π: the quadrant from the top bits, exact) and
+//! of a small float32 angle, by a float32 Taylor polynomial on ±π/4; no float64.
 
 use core::f64::consts::FRAC_2_PI;
 
@@ -89,6 +93,56 @@ pub fn sincos(x: f64) -> (f64, f64) {
     }
 }
 
+// ---------------------------------------------------------------------------
+// float32
+// ---------------------------------------------------------------------------
+
+/// Radians per count of a 32-bit phase accumulator (2³² counts = 2π).
+pub const RAD_PER_COUNT: f32 = core::f32::consts::TAU / 4_294_967_296.0;
+
+/// sin and cos of r, |r| ≤ π/4 (Taylor to r⁹ and r⁸: truncation below 6e-10 and
+/// 2.5e-8, under a float32 step).
+#[inline(always)]
+fn kernel32(r: f32) -> (f32, f32) {
+    let z = r * r;
+    let s = r + r
+        * z
+        * (-1.666_666_7e-1 + z * (8.333_333e-3 + z * (-1.984_127e-4 + z * 2.755_731_4e-6)));
+    let c = 1.0 + z * (-0.5 + z * (4.166_666_8e-2 + z * (-1.388_888_9e-3 + z * 2.480_158_7e-5)));
+    (s, c)
+}
+
+/// sin and cos of the phase `p` (2³² counts = 2π): the quadrant from the top bits
+/// (exact), the rest as a float32 angle in [−π/4, π/4). Error below 2.5e-7.
+#[inline(always)]
+pub fn sincos_turn(p: u32) -> (f32, f32) {
+    let q = p.wrapping_add(1 << 29) >> 30;
+    let r = (p.wrapping_sub(q << 30) as i32) as f32 * RAD_PER_COUNT;
+    let (s, c) = kernel32(r);
+    match q {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
+/// sin and cos of `x` (|x| ≤ 4 rad), float32 (Cody-Waite reduction by π/2 in two parts).
+#[inline]
+pub fn sincos32(x: f32) -> (f32, f32) {
+    const PIO2_HI: f32 = 1.570_785_5; // 1.5707855224609375, 17 significant bits
+    const PIO2_LO: f32 = 1.080_433_4e-5; // π/2 − PIO2_HI
+    let n = libm::roundf(x * core::f32::consts::FRAC_2_PI);
+    let r = (x - n * PIO2_HI) - n * PIO2_LO;
+    let (s, c) = kernel32(r);
+    match (n as i32) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -114,5 +168,32 @@ mod tests {
         }
         assert_eq!(sin(1e6), libm::sin(1e6));
         assert!(sin(f64::NAN).is_nan() && sincos(f64::INFINITY).0.is_nan());
+    }
+
+    #[test]
+    fn sincos_of_the_phase_count_is_float32_accurate() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000u32 {
+            let p = i.wrapping_mul(2_654_435_761); // spread over the circle
+            let a = p as f64 * core::f64::consts::TAU / 4_294_967_296.0;
+            let (s, c) = sincos_turn(p);
+            worst = worst
+                .max((s as f64 - libm::sin(a)).abs())
+                .max((c as f64 - libm::cos(a)).abs());
+        }
+        assert!(worst < 2.5e-7, "{worst}");
+    }
+
+    #[test]
+    fn sincos32_is_float32_accurate_on_the_phase_error_range() {
+        for i in -1400..=1400 {
+            let x = i as f32 * 1e-3;
+            let (s, c) = sincos32(x);
+            assert!(
+                (s as f64 - libm::sin(x as f64)).abs() < 2e-7
+                    && (c as f64 - libm::cos(x as f64)).abs() < 2e-7,
+                "{x}"
+            );
+        }
     }
 }

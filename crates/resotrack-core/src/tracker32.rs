@@ -1,0 +1,791 @@
+//! The tracker in float32, for a card with a single-precision FPU (a Cortex-M4F):
+//! [`Tracker32`], one call per sample with u(t−1) and x(t) as the float64
+//! [`Tracker`](crate::tracker::Tracker), built from the same [`TrackerConfig`].
+//!
+//! Composed like the float64 tracker, with the state laid out so that float32 does
+//! not lose what float64 keeps. Shared by every lock:
+//!
+//! - **The reference ([`Nco32`]): the phase is a 32-bit integer accumulator** (a
+//!   numerically controlled oscillator: 2³² counts = 2π). Adding the per-sample
+//!   increment is exact and wraps by itself, so hours of running lose nothing; the
+//!   frequency resolution is 2π / 2³² / Ts = 9.1e-5 rad/s at 62.5 kHz. A float32
+//!   phase accumulator would round ω·Ts ≈ 1.16 rad to 1.2e-7 rad every sample: a
+//!   frequency error of up to 3.7e-3 rad/s, and the increments of a slowly moving
+//!   frequency would vanish. sin and cos come from the integer phase
+//!   ([`crate::trig::sincos_turn`]), once per sample, for the reference and for a
+//!   lock that demodulates at its phase.
+//! - **Frequencies are float32 offsets from omega_start** (|d| ≤ ~100 rad/s: a
+//!   float32 step of 7.6e-6 rad/s there), turned into the integer increment at each
+//!   used read-out ([`Readout32`]: the interval and the rate limit, the decision of
+//!   [`crate::readout::decide`] that the float64 read-out makes too).
+//! - The sensor guard ([`SensorGuard<f32>`], the float64 tracker's logic), the
+//!   reference's level and its ramp ([`Level32`]: the ramp's progress is an integer
+//!   sample count, its raised cosine a phase count: no division, no float64).
+//!   Schedules are integers.
+//!
+//! What the reference follows is the lock ([`Lock32State`]); today the phase lock
+//! at the nominal target ([`PhaseLock32`]: the lock-in at the NCO's phase, the PI
+//! loop and the acquisition of [`crate::phase_lock::loop_update`], which the
+//! float64 phase lock runs too). Other locks are refused with
+//! `Error::OutOfRange { field: "lock", .. }` ([`runs_in_float32`]).
+//!
+//! Initialisation (the model at resonance, the increment of omega_start) runs once
+//! in float64; nothing per sample does.
+
+use crate::error::Error;
+use crate::guard::{SensorGuard, SensorGuardState};
+use crate::phase_lock::{loop_update, LoopCoefficients, LoopState, Target, Thresholds};
+use crate::readout::{decide, too_much_held, ReadoutCounts, ReadoutEvent};
+use crate::reference::{Ramp, ReferenceConfig};
+use crate::tracker::{Lock, LockConfig, Status, TrackerConfig, TrackerSettings, N_THETA};
+use crate::trig::sincos_turn;
+
+/// Phase counts in one turn (2³²), as float64.
+const TURN: f64 = 4_294_967_296.0;
+
+/// The error of a lock the float32 tracker does not run.
+pub const UNSUPPORTED_LOCK: Error = Error::OutOfRange {
+    field: "lock",
+    expected: "'phase' (the float32 tracker is the phase lock at the nominal target, \
+               as the preset pll; the model's pole and the hybrid run in float64 only)",
+};
+
+/// Whether the float32 tracker runs `lock` (the one rule, for the bindings too).
+pub fn runs_in_float32(lock: &Lock) -> bool {
+    matches!(lock, Lock::Phase(_, Target::Nominal))
+}
+
+/// What one float32 sample returned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Output32 {
+    /// The reference x_ref(t), V.
+    pub x_ref: f32,
+    /// What happened (readings as offsets from omega_start, rad/s).
+    pub status: Status<f32>,
+}
+
+/// The reference's level while the lock holds it down (with an acquisition).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hold32 {
+    /// The ramp position (samples) where the level is the acquisition's amplitude.
+    pub hold_k: u32,
+    /// Samples without a used reading after which the level goes down to it too.
+    pub quiet: u64,
+}
+
+/// The float32 tracker's shared coefficients (computed once, in float64).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Config32 {
+    /// Sampling time, s.
+    pub ts: f64,
+    /// Where the reference starts, rad/s: the origin of every float32 frequency.
+    pub omega_start: f64,
+    /// Phase counts per sample at omega_start, and counts per sample per rad/s.
+    pub inc0: u32,
+    /// See `inc0`.
+    pub counts_per_rad_s: f32,
+    /// A_x, V.
+    pub amplitude: f32,
+    /// The ramp's shape and length (samples, ≥ 1).
+    pub ramp: Ramp,
+    /// See `ramp`.
+    pub ramp_n: u32,
+    /// Phase counts (2³² = 2π) per ramp sample for the angle π k / n, 16.16 fixed point.
+    pub ramp_step: u64,
+    /// With an acquisition, the reference's ramp is the tracker's (None: the
+    /// reference's own ramp).
+    pub hold: Option<Hold32>,
+    /// The sensor guard (None: off).
+    pub guard: Option<SensorGuard<f32>>,
+    /// Samples per read-out (0: never).
+    pub period: u32,
+    /// The interval of used readings as offsets from omega_start, rad/s (None: any).
+    pub interval: Option<(f32, f32)>,
+    /// The rate limit per read-out, rad/s (∞: none).
+    pub max_step: f32,
+}
+
+/// The reference: a 32-bit phase accumulator and the carrier e^{−jφ} of this
+/// sample and of the last.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Nco32 {
+    /// φ(t), counts (2³² = 2π).
+    pub phase: u32,
+    /// Counts per sample.
+    pub inc: u32,
+    /// e^{−jφ(t)} and e^{−jφ(t−1)} as (re, im).
+    pub carrier: (f32, f32),
+    /// See `carrier`.
+    pub carrier_prev: (f32, f32),
+}
+
+/// The reference's level (a fraction of A_x) and its ramp position, samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Level32 {
+    /// Ramp position, samples.
+    pub k: u32,
+    /// The level at `k`.
+    pub value: f32,
+}
+
+/// The read-out's state: schedule, frequencies (offsets from omega_start, rad/s),
+/// the last used reading's sample and the counts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Readout32 {
+    /// Samples to the next read-out.
+    pub to_readout: u32,
+    /// Held samples at the last read-out.
+    pub held_at_read: u64,
+    /// The reference frequency asked for, and the last reading used.
+    pub d_ref: f32,
+    /// See `d_ref`.
+    pub d_hat: f32,
+    /// The sample of the last used reading.
+    pub last_used: u64,
+    /// Read-outs so far.
+    pub counts: ReadoutCounts,
+}
+
+/// The phase lock's coefficients (float32).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseConfig32 {
+    /// Gains, target and acquisition thresholds.
+    pub loop_: LoopCoefficients<f32>,
+    /// The largest step per read-out while acquiring, rad/s.
+    pub acquire_step: f32,
+}
+
+/// The phase lock at the nominal target: the lock-in (sums of x(t) e^{−jφ(t)} and
+/// u(t−1) e^{−jφ(t−1)} over a read-out period) and the phase loop's state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseLock32 {
+    cfg: PhaseConfig32,
+    xs: (f32, f32),
+    us: (f32, f32),
+    summed: u32,
+    state: LoopState<f32>,
+}
+
+impl PhaseLock32 {
+    /// At rest (acquiring if it has an acquisition).
+    pub fn new(cfg: PhaseConfig32) -> Self {
+        Self {
+            xs: (0.0, 0.0),
+            us: (0.0, 0.0),
+            summed: 0,
+            state: LoopState::new(cfg.loop_.gain, cfg.loop_.acquisition.is_some()),
+            cfg,
+        }
+    }
+
+    /// The coefficients.
+    pub fn config(&self) -> &PhaseConfig32 {
+        &self.cfg
+    }
+    /// The loop's state (integral, last phase error and |G|, acquisition).
+    pub fn state(&self) -> &LoopState<f32> {
+        &self.state
+    }
+
+    /// Sums one learnt sample: x(t) at the carrier of t, u(t−1) at that of t−1.
+    #[inline(always)]
+    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32) {
+        let (c, p) = (nco.carrier, nco.carrier_prev);
+        self.xs.0 += x * c.0;
+        self.xs.1 += x * c.1;
+        self.us.0 += u_prev * p.0;
+        self.us.1 += u_prev * p.1;
+        self.summed += 1;
+    }
+
+    /// The period's G = X/U as (re, im) (None: nothing summed, U zero or not
+    /// finite), and starts the next period.
+    fn take(&mut self) -> Option<(f32, f32)> {
+        let (x, u, n) = (self.xs, self.us, self.summed);
+        self.xs = (0.0, 0.0);
+        self.us = (0.0, 0.0);
+        self.summed = 0;
+        let den = u.0 * u.0 + u.1 * u.1;
+        let g = ((x.0 * u.0 + x.1 * u.1) / den, (x.1 * u.0 - x.0 * u.1) / den);
+        let g2 = g.0 * g.0 + g.1 * g.1;
+        (n > 0 && g.0.is_finite() && g.1.is_finite() && g2 > 0.0).then_some(g)
+    }
+}
+
+/// What the float32 reference follows, with its state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Lock32State {
+    /// The phase lock at the nominal target.
+    Phase(PhaseLock32),
+}
+
+impl Lock32State {
+    /// True while the lock holds the reference down (acquiring).
+    #[inline(always)]
+    pub fn acquiring(&self) -> bool {
+        match self {
+            Self::Phase(p) => p.state.acquiring,
+        }
+    }
+
+    /// The lock's learnt sample (the sensor guard let it through).
+    #[inline(always)]
+    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32) {
+        match self {
+            Self::Phase(p) => p.add(u_prev, x, nco),
+        }
+    }
+
+    /// A read-out: ends the lock's period and, unless `held` (too much of it held by
+    /// the guard: the lock learns nothing from it), proposes (the next reference
+    /// frequency, the resonance read, the largest step now) as offsets from
+    /// omega_start, from the reference's `d_ref` and the rate limit `max_step`.
+    #[inline]
+    fn propose(&mut self, held: bool, d_ref: f32, max_step: f32) -> Option<(f32, f32, f32)> {
+        match self {
+            Self::Phase(p) => {
+                let g = p.take();
+                if held {
+                    return None;
+                }
+                let (c, step) = (p.cfg.loop_, p.cfg.acquire_step);
+                g.and_then(|g| loop_update(&mut p.state, &c, g, d_ref, max_step, step))
+            }
+        }
+    }
+
+    /// Back to rest.
+    fn reset(&self) -> Self {
+        match self {
+            Self::Phase(p) => Self::Phase(PhaseLock32::new(p.cfg)),
+        }
+    }
+}
+
+/// The tracker in float32 (see the module).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tracker32 {
+    cfg: Config32,
+    nco: Nco32,
+    level: Level32,
+    guard: SensorGuardState,
+    /// Samples not learnt from (held by the guard), since the start.
+    held_total: u64,
+    readout: Readout32,
+    lock: Lock32State,
+    t: u64,
+}
+
+impl Tracker32 {
+    /// The float32 tracker of `cfg` (the float64 tracker's coefficients: the same
+    /// validation). Refuses a lock it does not run ([`UNSUPPORTED_LOCK`]).
+    pub fn new(cfg: &TrackerConfig) -> Result<Self, Error> {
+        cfg.validate()?;
+        let (lp, r) = match cfg.lock {
+            LockConfig::Phase(lp, Target::Nominal, r) => (lp, r),
+            _ => return Err(UNSUPPORTED_LOCK),
+        };
+        let (ts, omega_start) = (cfg.ts, cfg.omega_start);
+        let counts_per_rad_s = TURN * ts / core::f64::consts::TAU;
+        let inc0 = libm::round(libm::fmod(omega_start * counts_per_rad_s, TURN)) as u64 as u32;
+        let ramp_n = cfg.reference.ramp_samples.clamp(1, u32::MAX as u64) as u32;
+        let period = cfg.readout.period.min(u32::MAX as u64) as u32;
+        let c = Config32 {
+            ts,
+            omega_start,
+            inc0,
+            counts_per_rad_s: counts_per_rad_s as f32,
+            amplitude: cfg.reference.amplitude as f32,
+            ramp: cfg.reference.ramp,
+            ramp_n,
+            ramp_step: libm::round(2147483648.0 * 65536.0 / ramp_n as f64) as u64,
+            hold: cfg.acquisition.map(|a| Hold32 {
+                hold_k: libm::round(a.hold_progress * ramp_n as f64) as u32,
+                quiet: a.quiet,
+            }),
+            guard: cfg.guard.map(|g| g.to_f32()),
+            period,
+            interval: cfg
+                .readout
+                .interval
+                .map(|(lo, hi)| ((lo - omega_start) as f32, (hi - omega_start) as f32)),
+            max_step: cfg
+                .readout
+                .rate_limit
+                .map_or(f32::INFINITY, |r| (r * period as f64 * ts) as f32),
+        };
+        let phase = PhaseConfig32 {
+            loop_: LoopCoefficients {
+                kp: lp.kp as f32,
+                ki: lp.ki as f32,
+                sigma: r.sigma as f32,
+                phase: r.phase as f32,
+                gain: r.gain as f32,
+                acquisition: cfg.acquisition.map(|a| Thresholds {
+                    enter: a.settings.enter as f32,
+                    leave: a.settings.leave as f32,
+                    blocks: a.settings.blocks,
+                }),
+            },
+            acquire_step: cfg.acquisition.map_or(0.0, |a| a.step as f32),
+        };
+        Ok(Self::at_rest(
+            c,
+            Lock32State::Phase(PhaseLock32::new(phase)),
+        ))
+    }
+
+    /// The float32 tracker for `settings` at `ts` (s), the reference from
+    /// `omega_start` (rad/s) with amplitude `amplitude` (V) after a raised-cosine
+    /// ramp of `ramp_s` (s) (the bench's), the initial model `theta0`. Refuses what
+    /// the float64 tracker refuses, and the locks it does not run.
+    pub fn from_settings(
+        settings: &TrackerSettings,
+        ts: f64,
+        omega_start: f64,
+        theta0: [f64; N_THETA],
+        amplitude: f64,
+        ramp_s: f64,
+    ) -> Result<Self, Error> {
+        if !(crate::error::finite("ts", ts)? > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "ts",
+                expected: "> 0 s",
+            });
+        }
+        let reference = ReferenceConfig {
+            amplitude,
+            ramp_samples: crate::tracker::samples("ramp_s", ramp_s, ts)?,
+            ramp: Ramp::RaisedCosine,
+        };
+        reference.validate()?;
+        let cfg = TrackerConfig::from_settings(settings, ts, theta0, omega_start, reference)?;
+        Self::new(&cfg)
+    }
+
+    fn at_rest(cfg: Config32, lock: Lock32State) -> Self {
+        Self {
+            nco: Nco32 {
+                phase: 0,
+                inc: cfg.inc0,
+                carrier: (1.0, 0.0),
+                carrier_prev: (1.0, 0.0),
+            },
+            level: Level32 {
+                k: 0,
+                value: if cfg.hold.is_some() { 0.0 } else { 1.0 },
+            },
+            guard: SensorGuardState::default(),
+            held_total: 0,
+            readout: Readout32 {
+                to_readout: cfg.period,
+                held_at_read: 0,
+                d_ref: 0.0,
+                d_hat: 0.0,
+                last_used: 0,
+                counts: ReadoutCounts::default(),
+            },
+            lock,
+            t: 0,
+            cfg,
+        }
+    }
+
+    /// Back to the state right after construction.
+    pub fn reset(&mut self) {
+        *self = Self::at_rest(self.cfg, self.lock.reset());
+    }
+
+    /// The coefficients.
+    pub fn config(&self) -> &Config32 {
+        &self.cfg
+    }
+    /// The lock and its state.
+    pub fn lock(&self) -> &Lock32State {
+        &self.lock
+    }
+    /// The reference (NCO).
+    pub fn nco(&self) -> &Nco32 {
+        &self.nco
+    }
+    /// The read-out's state.
+    pub fn readout(&self) -> &Readout32 {
+        &self.readout
+    }
+    /// Samples run.
+    pub fn samples(&self) -> u64 {
+        self.t
+    }
+    /// The reference frequency asked for, rad/s (omega_start + the float32 offset, in float64).
+    pub fn omega_ref(&self) -> f64 {
+        self.cfg.omega_start + self.readout.d_ref as f64
+    }
+    /// The reference frequency's offset from omega_start, rad/s.
+    pub fn omega_ref_offset(&self) -> f32 {
+        self.readout.d_ref
+    }
+    /// The frequency the NCO generates, rad/s: its increment's (within 4.6e-5 rad/s,
+    /// half a count, of [`Tracker32::omega_ref`]), computed in float64.
+    #[inline]
+    pub fn omega_generated(&self) -> f64 {
+        self.nco.inc as f64 * (core::f64::consts::TAU / TURN) / self.cfg.ts
+    }
+    /// The reference's phase φ(t), rad in [−π, π) (float64, from the count).
+    #[inline]
+    pub fn phase(&self) -> f64 {
+        (self.nco.phase as i32) as f64 * (core::f64::consts::TAU / TURN)
+    }
+    /// The last reading used, rad/s.
+    pub fn omega_hat(&self) -> f64 {
+        self.cfg.omega_start + self.readout.d_hat as f64
+    }
+    /// The last measured |X/U| (the model's at resonance before the first), V/V.
+    pub fn gain(&self) -> f32 {
+        match &self.lock {
+            Lock32State::Phase(p) => p.state.gain,
+        }
+    }
+    /// True while acquiring.
+    pub fn acquiring(&self) -> bool {
+        self.lock.acquiring()
+    }
+    /// The reference's level now (a fraction of A_x).
+    pub fn level(&self) -> f32 {
+        self.level.value
+    }
+
+    /// The ramp's level at position k of its n samples: raised cosine
+    /// 0.5 (1 − cos(π k / n)) with the angle as a phase count, k · 2³¹/n in 16.16
+    /// fixed point (one integer multiply, no division, no float64); or linear k / n.
+    #[inline]
+    fn ramp_at(&self, k: u32) -> f32 {
+        let c = &self.cfg;
+        if k >= c.ramp_n {
+            return 1.0;
+        }
+        match c.ramp {
+            Ramp::RaisedCosine => {
+                let counts = ((k as u64 * c.ramp_step) >> 16) as u32;
+                0.5 * (1.0 - sincos_turn(counts).1)
+            }
+            Ramp::Linear => k as f32 / c.ramp_n as f32,
+        }
+    }
+
+    /// One sample: `u_prev` = u(t−1) and `x` = x(t), V. Returns x_ref(t). Non-finite
+    /// input is refused (naming it) with nothing changed.
+    #[inline]
+    pub fn step(&mut self, u_prev: f32, x: f32) -> Result<Output32, Error> {
+        if !u_prev.is_finite() {
+            return Err(Error::NonFinite("u_prev"));
+        }
+        if !x.is_finite() {
+            return Err(Error::NonFinite("x"));
+        }
+        let x_ref = self.reference_next();
+        let status = self.observe(u_prev, x, x_ref);
+        Ok(Output32 { x_ref, status })
+    }
+
+    /// The first half of [`Tracker32::step`]: advances the NCO and returns x_ref(t), V.
+    #[inline(always)]
+    pub(crate) fn reference_next(&mut self) -> f32 {
+        let nco = &mut self.nco;
+        nco.phase = nco.phase.wrapping_add(nco.inc);
+        let (s, co) = sincos_turn(nco.phase);
+        nco.carrier_prev = nco.carrier;
+        nco.carrier = (co, -s);
+        let c = &self.cfg;
+        let amp = match c.hold {
+            Some(_) => self.level.value * c.amplitude,
+            None => c.amplitude * self.ramp_at((self.t + 1).min(u32::MAX as u64) as u32),
+        };
+        amp * s
+    }
+
+    /// The second half: the guard, the lock's sample, the level and the read-out
+    /// schedule, for the sample whose reference was `x_ref`. A non-finite input (a
+    /// float64 value beyond float32's range) is not learnt from (`refused`).
+    #[inline(always)]
+    pub(crate) fn observe(&mut self, u_prev: f32, x: f32, x_ref: f32) -> Status<f32> {
+        let t = self.t;
+        let refused = !(u_prev.is_finite() && x.is_finite());
+        let learn = match &self.cfg.guard {
+            None => true,
+            Some(g) => g.learn(&mut self.guard, t, x_ref - x),
+        } && !refused;
+        if learn {
+            self.lock.add(u_prev, x, &self.nco);
+        } else {
+            self.held_total += 1;
+        }
+        self.t += 1;
+        let c = &self.cfg;
+        if let Some(h) = c.hold {
+            // Towards the acquisition's level while acquiring or without a used
+            // reading for `quiet` samples, else towards 1, a ramp sample at a time.
+            let quiet = self.t - self.readout.last_used > h.quiet;
+            let target = if self.lock.acquiring() || quiet {
+                h.hold_k
+            } else {
+                c.ramp_n
+            };
+            if self.level.k != target {
+                self.level.k = if self.level.k < target {
+                    self.level.k + 1
+                } else {
+                    self.level.k - 1
+                };
+                self.level.value = self.ramp_at(self.level.k);
+            }
+        }
+        let mut readout = None;
+        if c.period > 0 {
+            self.readout.to_readout -= 1;
+            if self.readout.to_readout == 0 {
+                self.readout.to_readout = c.period;
+                readout = Some(self.read());
+            }
+        }
+        Status {
+            learned: learn,
+            refused,
+            readout,
+            acquiring: self.lock.acquiring(),
+        }
+    }
+
+    /// A read-out: the lock's proposal, the interval and the step; a used reading
+    /// moves the NCO's increment.
+    #[cold]
+    fn read(&mut self) -> ReadoutEvent<f32> {
+        let c = self.cfg;
+        let r = &mut self.readout;
+        let held = too_much_held(
+            self.held_total,
+            &mut r.held_at_read,
+            c.period as u64,
+            &mut r.counts,
+        );
+        let proposal = self.lock.propose(held, r.d_ref, c.max_step);
+        if held {
+            return ReadoutEvent::Held;
+        }
+        let ev = decide(
+            proposal,
+            c.interval,
+            &mut r.d_ref,
+            &mut r.d_hat,
+            &mut r.counts,
+        );
+        if let ReadoutEvent::Used(_) = ev {
+            r.last_used = self.t;
+            self.nco.inc = c
+                .inc0
+                .wrapping_add(libm::roundf(r.d_ref * c.counts_per_rad_s) as i32 as u32);
+        }
+        ev
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::presets;
+    use crate::tracker::Tracker;
+    use crate::{OMEGA_R_NOMINAL, TS};
+
+    /// The bench's rounded nominal model (benches/fixture.rs).
+    const THETA0: [f64; 6] = [
+        -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
+    ];
+
+    fn pll() -> Tracker32 {
+        Tracker32::from_settings(&presets::PLL, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0).unwrap()
+    }
+
+    /// x of a resonator at `omega_r` driven by a tone at the tracker's frequency:
+    /// the model's response, the phase from the tracker's own reference.
+    fn drive(tr: &mut Tracker32, omega_r: f64, n: usize) -> (u32, u32) {
+        // A plant at resonance omega_r: the tracker's own read-out converges there.
+        let th = model(omega_r);
+        let mut u_prev = 0.0f32;
+        let (mut used, mut reads) = (0, 0);
+        let mut phase = 0.0f64;
+        for _ in 0..n {
+            let w = tr.omega_generated();
+            phase += w * TS;
+            let g = crate::phase_lock::frequency_response(&th, w, TS);
+            let x = (libm::sqrt(g.norm_sqr()) * libm::sin(phase + libm::atan2(g.im, g.re))) as f32;
+            let o = tr.step(u_prev, x).unwrap();
+            u_prev = libm::sin(phase) as f32;
+            if let Some(ev) = o.status.readout {
+                reads += 1;
+                if let ReadoutEvent::Used(_) = ev {
+                    used += 1;
+                }
+            }
+        }
+        (used, reads)
+    }
+
+    /// THETA0 with its resonance moved to `omega_r` (the complex pole rotated).
+    fn model(omega_r: f64) -> [f64; 6] {
+        let r0 = crate::phase_lock::model_response(
+            &THETA0,
+            TS,
+            crate::pole::unit_pole(OMEGA_R_NOMINAL, TS),
+        )
+        .unwrap();
+        let rad = libm::sqrt(r0.pole.norm_sqr());
+        let c = libm::cos(omega_r * TS);
+        // F = (1 - 2 rad c z^-1 + rad^2 z^-2)(1 - q z^-1) with THETA0's real pole q.
+        let q = -(THETA0[5]) / (rad * rad);
+        let mut th = THETA0;
+        th[3] = -2.0 * rad * c - q;
+        th[4] = rad * rad + 2.0 * q * rad * c;
+        th[5] = -q * rad * rad;
+        th
+    }
+
+    #[test]
+    fn refuses_the_locks_it_does_not_run_naming_the_field() {
+        for s in [presets::ROBUST, presets::HYBRID, presets::PAPER] {
+            let e = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
+            assert_eq!(e, Err(UNSUPPORTED_LOCK));
+            assert!(!runs_in_float32(&s.lock));
+        }
+        assert!(runs_in_float32(&presets::PLL.lock));
+        // What the float64 tracker refuses, it refuses too (first).
+        let bad = TrackerSettings {
+            readout_period_s: -1.0,
+            ..presets::PLL
+        };
+        assert!(matches!(
+            Tracker32::from_settings(&bad, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0),
+            Err(Error::OutOfRange {
+                field: "readout_period_s",
+                ..
+            })
+        ));
+        assert!(Tracker32::from_settings(&presets::PLL, TS, f64::NAN, THETA0, 0.5, 4.0).is_err());
+    }
+
+    #[test]
+    fn the_ramp_ends_at_one_and_non_finite_input_changes_nothing() {
+        let mut l = pll();
+        assert_eq!(l.ramp_at(0), 0.0);
+        assert!((l.ramp_at(l.cfg.ramp_n / 2) - 0.5).abs() < 1e-6);
+        assert_eq!(l.ramp_at(l.cfg.ramp_n), 1.0);
+        let before = l;
+        assert_eq!(l.step(f32::NAN, 0.0), Err(Error::NonFinite("u_prev")));
+        assert_eq!(l.step(0.0, f32::INFINITY), Err(Error::NonFinite("x")));
+        assert_eq!(format!("{l:?}"), format!("{before:?}")); // (NaN fields: as printed)
+        let o = l.step(0.0, 0.0).unwrap();
+        assert_eq!(o.x_ref, 0.0); // level 0 at the start of the acquisition
+        assert!(o.status.acquiring && o.status.learned && o.status.readout.is_none());
+        assert_eq!(l.samples(), 1);
+        l.reset();
+        assert_eq!(format!("{l:?}"), format!("{before:?}"));
+        // A linear ramp is linear.
+        let cfg = TrackerConfig::from_settings(
+            &TrackerSettings {
+                acquisition: None,
+                ..presets::PLL
+            },
+            TS,
+            THETA0,
+            OMEGA_R_NOMINAL,
+            ReferenceConfig {
+                amplitude: 0.5,
+                ramp_samples: 1000,
+                ramp: Ramp::Linear,
+            },
+        )
+        .unwrap();
+        let l = Tracker32::new(&cfg).unwrap();
+        assert_eq!(l.ramp_at(250), 0.25);
+    }
+
+    #[test]
+    fn the_nco_is_the_float64_reference_to_a_count() {
+        let l = pll();
+        assert!((l.omega_generated() - OMEGA_R_NOMINAL).abs() <= 0.5 * 9.2e-5);
+        assert!((l.omega_ref() - OMEGA_R_NOMINAL).abs() == 0.0);
+        // The phase after n samples is n increments, wrapped (exact, no drift).
+        let mut l = pll();
+        let mut r = crate::reference::Reference::new(0.5, 0, Ramp::Linear);
+        for _ in 0..100_000 {
+            l.reference_next();
+            r.next(l.omega_generated(), TS);
+        }
+        let d = crate::phase_lock::wrap(l.phase() - r.phase());
+        assert!(d.abs() < 1e-6, "{d}");
+    }
+
+    #[test]
+    fn locks_on_a_resonance_off_the_model_like_the_float64_tracker() {
+        // 3 rad/s above the model's resonance: the acquisition then the PI loop (no
+        // sensor guard: the tone here is not the closed loop's x ≈ x_ref).
+        let target = OMEGA_R_NOMINAL + 3.0;
+        let s = TrackerSettings {
+            sensor_guard: None,
+            ..presets::PLL
+        };
+        let mut l = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0).unwrap();
+        let (used, reads) = drive(&mut l, target, 625 * 600);
+        assert_eq!(reads, 600);
+        assert!(used > 550, "{used}");
+        assert!(!l.acquiring());
+        assert!((l.omega_ref() - target).abs() < 0.02, "{}", l.omega_ref());
+        assert!((l.omega_hat() - target).abs() < 0.05, "{}", l.omega_hat());
+        assert_eq!(l.readout().counts.used as u32, used);
+        // The float64 tracker on the same tone ends at the same place.
+        let mut f = Tracker::new(
+            TrackerConfig::from_settings(
+                &s,
+                TS,
+                THETA0,
+                OMEGA_R_NOMINAL,
+                ReferenceConfig {
+                    amplitude: 0.5,
+                    ramp_samples: 250_000,
+                    ramp: Ramp::RaisedCosine,
+                },
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        let th = model(target);
+        let (mut u_prev, mut phase) = (0.0, 0.0);
+        for _ in 0..625 * 600 {
+            let w = f.omega_ref();
+            phase += w * TS;
+            let g = crate::phase_lock::frequency_response(&th, w, TS);
+            let x = libm::sqrt(g.norm_sqr()) * libm::sin(phase + libm::atan2(g.im, g.re));
+            f.step(u_prev, x).unwrap();
+            u_prev = libm::sin(phase);
+        }
+        assert!((f.omega_ref() - l.omega_ref()).abs() < 0.01);
+    }
+
+    #[test]
+    fn a_held_read_out_learns_nothing_and_a_guard_holds_large_errors() {
+        let mut l = pll();
+        // x far from x_ref for a whole period: every sample held, the read-out held.
+        for _ in 0..625 {
+            let o = l.step(0.1, 5.0).unwrap();
+            assert!(!o.status.learned);
+            if let Some(ev) = o.status.readout {
+                assert_eq!(ev, ReadoutEvent::Held);
+            }
+        }
+        assert_eq!(l.readout().counts.held, 1);
+        assert_eq!(l.readout().d_ref, 0.0);
+        // Non-finite input in the loop's half (a float64 beyond float32's range):
+        // refused, not learnt from.
+        let x_ref = l.reference_next();
+        let s = l.observe(0.0, f32::INFINITY, x_ref);
+        assert!(s.refused && !s.learned);
+    }
+}
