@@ -37,11 +37,13 @@ pub mod prefilter;
 pub mod presets;
 pub mod rbs;
 pub mod readout;
+pub mod real;
 pub mod reference;
 pub mod rpe;
 pub mod rpe32;
 pub mod snapshot;
 pub mod tracker;
+pub mod tracker32;
 pub mod trig;
 
 pub use error::Error;
