@@ -116,14 +116,25 @@ def test_c_example_equals_the_python_tracker_exactly(track_exe, recordings, name
         assert gain > 0
 
 
-def test_float32_phase_lock_within_tolerance_of_float64(track_exe, recordings):
-    d, u, x = recordings["pll"]
-    r64, f64, x64 = _run_c(track_exe, d, "pll")
-    r32, f32, x32 = _run_c(track_exe, d, "pll", "--f32")
+# The float32 pole lock (robust: theta as a compensated deviation from theta0, P as UD
+# factors; crates/resotrack-core/src/rpe32.rs) against float64 on the same recording.
+F32_POLE_OMEGA_TOL = 2e-3  # rad/s (the aim for the loop: 0.01)
+
+
+@pytest.mark.parametrize("name", ["pll", "robust"])
+def test_float32_tracker_within_tolerance_of_float64(track_exe, recordings, name):
+    d, u, x = recordings[name]
+    tol = F32_OMEGA_TOL if name == "pll" else F32_POLE_OMEGA_TOL
+    r64, f64, x64 = _run_c(track_exe, d, name)
+    r32, f32, x32 = _run_c(track_exe, d, name, "--f32")
     assert len(r32) == len(r64)
     assert np.array_equal(r32[:, 0], r64[:, 0])
     assert np.array_equal(r32[:, 1], r64[:, 1])  # the same decisions: used / refused / held
-    assert np.max(np.abs(r32[:, 3] - r64[:, 3])) < F32_OMEGA_TOL
-    assert abs(f32[0] - f64[0]) < F32_OMEGA_TOL
+    assert np.max(np.abs(r32[:, 3] - r64[:, 3])) < tol
+    assert abs(f32[0] - f64[0]) < tol
     assert np.max(np.abs(x32 - x64)) < F32_XREF_TOL
     assert f32[4] == f64[4] == len(u)
+    if name == "robust":
+        # damping and gain of the float32 model near the float64 one's
+        assert f32[2] == pytest.approx(f64[2], rel=1e-2)
+        assert f32[3] == pytest.approx(f64[3], rel=1e-3)

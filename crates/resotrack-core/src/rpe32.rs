@@ -397,6 +397,14 @@ impl Pole32 {
     /// at the last reading. [`Error::NoComplexPole`] when Newton does not converge
     /// to a pole in the upper half plane (the warm start is then kept).
     pub fn read(&mut self, d: [f32; 3]) -> Result<Reading32, Error> {
+        let (r, w) = self.solve(d)?;
+        self.accept(w);
+        Ok(r)
+    }
+
+    /// [`Pole32::read`] without moving the warm start: the reading and its w
+    /// (hand it to [`Pole32::accept`] once the reading is used).
+    pub fn solve(&self, d: [f32; 3]) -> Result<(Reading32, Complex<f32>), Error> {
         let [d1, d2, d3] = d;
         let z0 = self.z0;
         // P(w) = ((w + k2) w + k1) w + k0.
@@ -424,19 +432,30 @@ impl Pole32 {
                 break;
             }
         }
-        let v = w / z0;
-        let one_v = Complex::new(1.0 + v.re, v.im);
         if !(converged && (z0.im + w.im) > 0.0) {
             return Err(Error::NoComplexPole);
         }
-        self.w = w;
-        let angle = libm::atan2f(one_v.im, one_v.re);
+        let v = w / z0;
+        let angle = libm::atan2f(v.im, 1.0 + v.re);
         let ln_r = self.ln_r0 + 0.5 * libm::log1pf(2.0 * v.re + v.norm_sqr());
         let arg = self.arg0 + angle;
-        Ok(Reading32 {
-            offset: angle / self.ts,
-            damping: -ln_r / libm::hypotf(ln_r, arg),
-        })
+        Ok((
+            Reading32 {
+                offset: angle / self.ts,
+                damping: -ln_r / libm::hypotf(ln_r, arg),
+            },
+            w,
+        ))
+    }
+
+    /// Warm-starts the next solve at `w` (a used reading's).
+    pub fn accept(&mut self, w: Complex<f32>) {
+        self.w = w;
+    }
+
+    /// Forgets the warm start (back to F₀'s pole).
+    pub fn restart(&mut self) {
+        self.w = Complex::new(0.0, 0.0);
     }
 }
 
@@ -466,10 +485,12 @@ struct Terms32 {
     equation_error: bool,
     /// gate², floor σ0², 1/scale_time (the clip), or None.
     clip: Option<(f32, f32, f32)>,
+    /// σ̂² at the start, V².
+    sigma2_0: f32,
 }
 
 /// The RPE recursion of [`crate::rpe::RpeOe`] (6 parameters) in float32.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Rpe32 {
     terms: Terms32,
     acc: Accumulation,
@@ -525,7 +546,9 @@ impl Rpe32 {
             Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
             Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),
         };
+        let s0 = cfg.clip.map_or(crate::rpe::SIGMA0_DEFAULT, |k| k.sigma0);
         let terms = Terms32 {
+            sigma2_0: (s0 * s0) as f32,
             c: c as f32,
             scale: scale as f32,
             q_b: q_b as f32,
@@ -555,7 +578,6 @@ impl Rpe32 {
             Accumulation::Plain => [0.0; 3],
             _ => f0,
         };
-        let s0 = cfg.clip.map_or(crate::rpe::SIGMA0_DEFAULT, |k| k.sigma0);
         let mut me = Self {
             terms,
             acc,
@@ -571,7 +593,7 @@ impl Rpe32 {
             q_left: 1,
             stability: Stability32::around(base_f),
             last_error: 0.0,
-            sigma2: (s0 * s0) as f32,
+            sigma2: terms.sigma2_0,
             counts: Counts::default(),
         };
         me.refresh_tail();
@@ -634,6 +656,14 @@ impl Rpe32 {
     /// What happened to the samples so far.
     pub fn counts(&self) -> &Counts {
         &self.counts
+    }
+
+    /// Back to the state right after construction (θ̂(0), P(0), histories, σ̂, counts).
+    pub fn restart(&mut self) {
+        self.reset(ResetTheta::Initial);
+        self.q_left = 1;
+        self.sigma2 = self.terms.sigma2_0;
+        self.counts = Counts::default();
     }
 
     /// Re-initialises as [`crate::rpe::RpeOe::reset`] does.
@@ -893,7 +923,7 @@ impl Prefilter32 {
 
 /// The float32 estimator stage: optional [`Prefilter32`] + [`Rpe32`] + the read-out
 /// [`Pole32`] around the same F₀.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimator32 {
     prefilter: Option<Prefilter32>,
     /// Lane states [section][lane][delay].
@@ -956,10 +986,38 @@ impl Estimator32 {
         }
     }
 
-    /// Eq. (8) on θ̂(t): ω̂ − ω₀ (rad/s) and the damping.
+    /// Eq. (8) on θ̂(t): ω̂ − ω₀ (rad/s) and the damping; the next solve starts there.
     pub fn read(&mut self) -> Result<Reading32, Error> {
         let d = self.rpe.delta_f();
         self.pole.read(d)
+    }
+
+    /// Eq. (8) on θ̂(t) without moving the warm start (see [`Pole32::solve`]).
+    pub fn solve(&self) -> Result<(Reading32, Complex<f32>), Error> {
+        self.pole.solve(self.rpe.delta_f())
+    }
+
+    /// Warm-starts the next solve at a used reading's w.
+    pub fn accept(&mut self, w: Complex<f32>) {
+        self.pole.accept(w);
+    }
+
+    /// What happened to the samples so far.
+    pub fn counts(&self) -> &Counts {
+        self.rpe.counts()
+    }
+
+    /// Counts a sample [`Estimator32::step`] refused and its caller skipped.
+    #[cold]
+    pub fn skipped(&mut self) {
+        self.rpe.counts.refused += 1;
+    }
+
+    /// Back to the state right after construction (the prefilter at rest too).
+    pub fn restart(&mut self) {
+        self.pre = [[[0.0; 2]; 2]; 2];
+        self.rpe.restart();
+        self.pole.restart();
     }
 
     /// Re-initialises the recursion; the prefilter runs on.

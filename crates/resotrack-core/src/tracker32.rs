@@ -32,11 +32,15 @@
 //! Initialisation (the model at resonance, the increment of omega_start) runs once
 //! in float64; nothing per sample does.
 
+use nalgebra::Complex;
+
 use crate::error::Error;
 use crate::guard::{SensorGuard, SensorGuardState};
 use crate::phase_lock::{loop_update, LoopCoefficients, LoopState, Target, Thresholds};
 use crate::readout::{decide, too_much_held, ReadoutCounts, ReadoutEvent};
+use crate::readout::Reinit;
 use crate::reference::{Ramp, ReferenceConfig};
+use crate::rpe32::{Accumulation, Estimator32, Factor};
 use crate::tracker::{Lock, LockConfig, Status, TrackerConfig, TrackerSettings, N_THETA};
 use crate::trig::sincos_turn;
 
@@ -46,13 +50,47 @@ const TURN: f64 = 4_294_967_296.0;
 /// The error of a lock the float32 tracker does not run.
 pub const UNSUPPORTED_LOCK: Error = Error::OutOfRange {
     field: "lock",
-    expected: "'phase' (the float32 tracker is the phase lock at the nominal target, \
-               as the preset pll; the model's pole and the hybrid run in float64 only)",
+    expected: "'pole' or 'phase' (the float32 tracker runs the model's pole, as robust, \
+               and the phase lock at the nominal target, as pll; the hybrid runs in \
+               float64 only)",
 };
 
 /// Whether the float32 tracker runs `lock` (the one rule, for the bindings too).
 pub fn runs_in_float32(lock: &Lock) -> bool {
-    matches!(lock, Lock::Phase(_, Target::Nominal))
+    matches!(lock, Lock::Pole | Lock::Phase(_, Target::Nominal))
+}
+
+/// How the float32 pole lock holds θ̂ and P: the forms that follow float64 on the
+/// thermal recording (`examples/replay32`, `benches/results/replay32.txt`).
+pub const POLE_ACCUMULATION: (Accumulation, Factor) = (Accumulation::Compensated, Factor::Ud);
+
+/// The pole lock of eq. (8) in float32: the estimator stage of [`crate::rpe32`]
+/// (θ̂ as a compensated deviation from θ₀, P as UD factors) and the paper's
+/// re-initialisation schedule.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoleLock32 {
+    est: Estimator32,
+    /// ω₀ of the read-out − omega_start, rad/s.
+    origin: f32,
+    reinit: Option<Reinit>,
+    to_reset: u64,
+    /// The last solved pole's w, handed to the read-out's warm start once used.
+    pending: Option<Complex<f32>>,
+}
+
+impl PoleLock32 {
+    /// The estimator stage.
+    pub fn estimator(&self) -> &Estimator32 {
+        &self.est
+    }
+
+    fn restart(&self) -> Self {
+        let mut p = *self;
+        p.est.restart();
+        p.to_reset = p.reinit.map_or(0, |r| r.period);
+        p.pending = None;
+        p
+    }
 }
 
 /// What one float32 sample returned.
@@ -214,9 +252,12 @@ impl PhaseLock32 {
 
 /// What the float32 reference follows, with its state.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[allow(clippy::large_enum_variant)] // one per tracker, never moved per sample
 pub enum Lock32State {
     /// The phase lock at the nominal target.
     Phase(PhaseLock32),
+    /// The model's pole (eq. (8)).
+    Pole(PoleLock32),
 }
 
 impl Lock32State {
@@ -225,14 +266,55 @@ impl Lock32State {
     pub fn acquiring(&self) -> bool {
         match self {
             Self::Phase(p) => p.state.acquiring,
+            Self::Pole(_) => false,
         }
     }
 
-    /// The lock's learnt sample (the sensor guard let it through).
+    /// The lock's sample: `learn` false when the sensor guard holds it (the phase
+    /// lock skips it, the estimator runs its filters without learning). Returns
+    /// false if the estimator refused the sample (its prediction or a filter would
+    /// not be finite: skipped and counted, nothing else changed).
     #[inline(always)]
-    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32) {
+    fn sample(&mut self, u_prev: f32, x: f32, learn: bool, nco: &Nco32) -> bool {
         match self {
-            Self::Phase(p) => p.add(u_prev, x, nco),
+            Self::Phase(p) => {
+                if learn {
+                    p.add(u_prev, x, nco);
+                }
+                true
+            }
+            Self::Pole(p) => {
+                let ok = p.est.step(u_prev, x, learn).is_some();
+                if !ok {
+                    p.est.skipped();
+                }
+                ok
+            }
+        }
+    }
+
+    /// After each sample's read-out: the re-initialisation schedule (pole lock).
+    #[inline(always)]
+    fn tick(&mut self) {
+        if let Self::Pole(p) = self {
+            if p.to_reset > 0 {
+                p.to_reset -= 1;
+                if p.to_reset == 0 {
+                    if let Some(r) = p.reinit {
+                        p.to_reset = r.period;
+                        p.est.reset(r.theta);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The proposal was used: the pole lock's next solve starts from its pole.
+    fn used(&mut self) {
+        if let Self::Pole(p) = self {
+            if let Some(w) = p.pending.take() {
+                p.est.accept(w);
+            }
         }
     }
 
@@ -251,6 +333,18 @@ impl Lock32State {
                 let (c, step) = (p.cfg.loop_, p.cfg.acquire_step);
                 g.and_then(|g| loop_update(&mut p.state, &c, g, d_ref, max_step, step))
             }
+            Self::Pole(p) => {
+                p.pending = None;
+                if held {
+                    return None;
+                }
+                // The reading is a proposal like the phase loop's: ω̂ itself, at the
+                // rate limit (the float64 read-out's rule).
+                let (r, w) = p.est.solve().ok()?;
+                p.pending = Some(w);
+                let w_hat = p.origin + r.offset;
+                Some((w_hat, w_hat, max_step))
+            }
         }
     }
 
@@ -258,6 +352,7 @@ impl Lock32State {
     fn reset(&self) -> Self {
         match self {
             Self::Phase(p) => Self::Phase(PhaseLock32::new(p.cfg)),
+            Self::Pole(p) => Self::Pole(p.restart()),
         }
     }
 }
@@ -281,10 +376,9 @@ impl Tracker32 {
     /// validation). Refuses a lock it does not run ([`UNSUPPORTED_LOCK`]).
     pub fn new(cfg: &TrackerConfig) -> Result<Self, Error> {
         cfg.validate()?;
-        let (lp, r) = match cfg.lock {
-            LockConfig::Phase(lp, Target::Nominal, r) => (lp, r),
-            _ => return Err(UNSUPPORTED_LOCK),
-        };
+        if let LockConfig::Phase(_, Target::Model, _) = cfg.lock {
+            return Err(UNSUPPORTED_LOCK);
+        }
         let (ts, omega_start) = (cfg.ts, cfg.omega_start);
         let counts_per_rad_s = TURN * ts / core::f64::consts::TAU;
         let inc0 = libm::round(libm::fmod(omega_start * counts_per_rad_s, TURN)) as u64 as u32;
@@ -314,8 +408,9 @@ impl Tracker32 {
                 .rate_limit
                 .map_or(f32::INFINITY, |r| (r * period as f64 * ts) as f32),
         };
-        let phase = PhaseConfig32 {
-            loop_: LoopCoefficients {
+        let lock = match cfg.lock {
+            LockConfig::Phase(lp, _, r) => Lock32State::Phase(PhaseLock32::new(PhaseConfig32 {
+                loop_: LoopCoefficients {
                 kp: lp.kp as f32,
                 ki: lp.ki as f32,
                 sigma: r.sigma as f32,
@@ -328,11 +423,28 @@ impl Tracker32 {
                 }),
             },
             acquire_step: cfg.acquisition.map_or(0.0, |a| a.step as f32),
+            })),
+            LockConfig::Pole => {
+                let (acc, factor) = POLE_ACCUMULATION;
+                let est = Estimator32::new(
+                    cfg.theta0,
+                    cfg.estimator,
+                    acc,
+                    factor,
+                    cfg.prefilter.as_ref(),
+                    ts,
+                    omega_start,
+                )?;
+                Lock32State::Pole(PoleLock32 {
+                    origin: (est.omega0() - omega_start) as f32,
+                    est,
+                    reinit: cfg.readout.reinit,
+                    to_reset: cfg.readout.reinit.map_or(0, |r| r.period),
+                    pending: None,
+                })
+            }
         };
-        Ok(Self::at_rest(
-            c,
-            Lock32State::Phase(PhaseLock32::new(phase)),
-        ))
+        Ok(Self::at_rest(c, lock))
     }
 
     /// The float32 tracker for `settings` at `ts` (s), the reference from
@@ -439,10 +551,27 @@ impl Tracker32 {
     pub fn omega_hat(&self) -> f64 {
         self.cfg.omega_start + self.readout.d_hat as f64
     }
-    /// The last measured |X/U| (the model's at resonance before the first), V/V.
+    /// The phase lock: the last measured |X/U| (the model's at resonance before the
+    /// first); the pole lock: the model's |B/F| at its resonance; V/V.
     pub fn gain(&self) -> f32 {
         match &self.lock {
             Lock32State::Phase(p) => p.state.gain,
+            // The model's |B/F| at its resonance (computed in float64 when asked:
+            // a report, not a per-sample quantity).
+            Lock32State::Pole(p) => crate::phase_lock::model_response(
+                &p.est.rpe().theta(),
+                self.cfg.ts,
+                crate::pole::unit_pole(self.omega_hat(), self.cfg.ts),
+            )
+            .map_or(f32::NAN, |r| r.gain as f32),
+        }
+    }
+    /// The damping ratio of the model's pole now (pole lock; NaN for the phase
+    /// lock, which has no model, or when F has no complex pole).
+    pub fn damping(&self) -> f32 {
+        match &self.lock {
+            Lock32State::Phase(_) => f32::NAN,
+            Lock32State::Pole(p) => p.est.solve().map_or(f32::NAN, |(r, _)| r.damping),
         }
     }
     /// True while acquiring.
@@ -514,9 +643,10 @@ impl Tracker32 {
             None => true,
             Some(g) => g.learn(&mut self.guard, t, x_ref - x),
         } && !refused;
-        if learn {
-            self.lock.add(u_prev, x, &self.nco);
-        } else {
+        // A sample the estimator refuses (pole lock) is skipped like a non-finite one.
+        let refused = refused || !self.lock.sample(u_prev, x, learn, &self.nco);
+        let learn = learn && !refused;
+        if !learn {
             self.held_total += 1;
         }
         self.t += 1;
@@ -547,6 +677,7 @@ impl Tracker32 {
                 readout = Some(self.read());
             }
         }
+        self.lock.tick();
         Status {
             learned: learn,
             refused,
@@ -579,6 +710,7 @@ impl Tracker32 {
             &mut r.counts,
         );
         if let ReadoutEvent::Used(_) = ev {
+            self.lock.used();
             r.last_used = self.t;
             self.nco.inc = c
                 .inc0
@@ -650,12 +782,16 @@ mod tests {
 
     #[test]
     fn refuses_the_locks_it_does_not_run_naming_the_field() {
-        for s in [presets::ROBUST, presets::HYBRID, presets::PAPER] {
-            let e = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
-            assert_eq!(e, Err(UNSUPPORTED_LOCK));
-            assert!(!runs_in_float32(&s.lock));
+        let e = Tracker32::from_settings(&presets::HYBRID, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
+        assert_eq!(e, Err(UNSUPPORTED_LOCK));
+        assert!(!runs_in_float32(&presets::HYBRID.lock));
+        for s in [presets::PLL, presets::ROBUST, presets::PAPER] {
+            assert!(runs_in_float32(&s.lock));
+            assert!(Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0).is_ok());
         }
-        assert!(runs_in_float32(&presets::PLL.lock));
+        // The estimator forms not written in float32, by their field.
+        let e = Tracker32::from_settings(&presets::ROBUST_PROJECT, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
+        assert!(matches!(e, Err(Error::OutOfRange { field: "guard", .. })));
         // What the float64 tracker refuses, it refuses too (first).
         let bad = TrackerSettings {
             readout_period_s: -1.0,

@@ -12,6 +12,9 @@ use resotrack_core::pole::{resonance_frequency, unit_pole};
 use resotrack_core::prefilter::butter_bandpass;
 use resotrack_core::presets;
 use resotrack_core::rpe32::{Accumulation, Estimator32, Factor};
+use resotrack_core::readout::ReadoutEvent;
+use resotrack_core::tracker::Tracker;
+use resotrack_core::tracker32::Tracker32;
 use resotrack_core::{OMEGA_R_NOMINAL, TS};
 
 const BLOCK: usize = 625;
@@ -19,6 +22,11 @@ const BLOCK: usize = 625;
 /// u and x of 40 s of the robust loop: 10 s at the nominal resonance, then a drift
 /// of −0.05 rad/s per s.
 fn recording() -> (Vec<f64>, Vec<f64>) {
+    static REC: std::sync::OnceLock<(Vec<f64>, Vec<f64>)> = std::sync::OnceLock::new();
+    REC.get_or_init(record).clone()
+}
+
+fn record() -> (Vec<f64>, Vec<f64>) {
     let mut lp = fixture::closed_loop(RefMode::Adaptive, &presets::ROBUST);
     let blocks = 4000;
     let (mut u, mut x) = (vec![0.0; blocks * BLOCK], vec![0.0; blocks * BLOCK]);
@@ -70,6 +78,41 @@ fn worst_difference(forms: &[(Accumulation, Factor)]) -> Vec<f64> {
         }
     }
     worst
+}
+
+#[test]
+fn the_float32_robust_tracker_replays_like_the_float64_one() {
+    // The recording replayed into the loop's own tracker (float64: it reproduces the
+    // loop's x_ref) and into the float32 tracker of the same configuration.
+    let (u, x) = recording();
+    let cfg = fixture::tracker(&presets::ROBUST);
+    let mut f64t = Tracker::new(cfg).unwrap();
+    let mut f32t = Tracker32::new(&cfg).unwrap();
+    let (mut up, mut worst, mut worst_x, mut reads, mut same) = (0.0, 0.0f64, 0.0f64, 0, 0);
+    for (&ut, &xt) in u.iter().zip(&x) {
+        let a = f64t.step(up, xt).unwrap();
+        let b = f32t.step(up as f32, xt as f32).unwrap();
+        worst_x = worst_x.max((a.x_ref - b.x_ref as f64).abs());
+        if let (Some(ea), Some(eb)) = (a.status.readout, b.status.readout) {
+            reads += 1;
+            let kind = |e: ReadoutEvent<f64>| core::mem::discriminant(&e);
+            let eb64 = match eb {
+                ReadoutEvent::Used(w) => ReadoutEvent::Used(w as f64),
+                ReadoutEvent::Refused(w) => ReadoutEvent::Refused(w as f64),
+                ReadoutEvent::Held => ReadoutEvent::Held,
+            };
+            same += (kind(ea) == kind(eb64)) as u32;
+            worst = worst.max((f64t.omega_ref() - f32t.omega_ref()).abs());
+        }
+        up = ut;
+    }
+    eprintln!("read-outs {reads}, same decision {same}, worst |omega_ref32 - omega_ref64| {worst:.3e} rad/s, |x_ref32 - x_ref64| {worst_x:.3e} V");
+    assert_eq!(reads, 4000);
+    assert!(same >= 3990, "{same}");
+    assert!(worst < 2e-3, "{worst}");
+    assert!(worst_x < 1e-4, "{worst_x}");
+    // The pole lock has no |X/U| and no acquisition.
+    assert!(f32t.gain().is_nan() && !f32t.acquiring());
 }
 
 #[test]

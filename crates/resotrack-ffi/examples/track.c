@@ -14,7 +14,7 @@
  * (STATUS 0 used, 1 refused, 2 held; as Tracker.run's "status"), then
  * "final OMEGA_REF OMEGA_HAT DAMPING GAIN SAMPLES", all with %.17g (exact
  * float64 round trip). With xref.bin, writes the per-sample x_ref there.
- * With --f32 (preset pll only) runs the float32 phase lock instead and writes
+ * With --f32 (presets robust and pll) runs the float32 tracker instead and writes
  * x_ref as float64 values of its float32 outputs.
  *
  * Build: gcc -std=c99 -O2 -I include examples/track.c target/release/libresotrack.a -lm -lpthread -ldl

@@ -128,12 +128,12 @@
 /**
  * Bytes of a `resotrack_tracker32`.
  */
-#define RESOTRACK_TRACKER32_SIZE 384
+#define RESOTRACK_TRACKER32_SIZE 1152
 
 /**
  * `RESOTRACK_TRACKER32_SIZE` in 8-byte words.
  */
-#define RESOTRACK_TRACKER32_WORDS 48
+#define RESOTRACK_TRACKER32_WORDS 144
 
 /**
  * A float64 tracker's state, allocated by the caller (static, stack or heap) and
@@ -403,8 +403,8 @@ int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
                                     double ramp_s);
 
 /**
- * Initialises a float32 phase lock from `settings` (lock must be
- * `RESOTRACK_LOCK_PHASE`: RESOTRACK_ERR_UNSUPPORTED otherwise).
+ * Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or
+ * `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_UNSUPPORTED).
  */
 int resotrack_tracker32_init(resotrack_tracker32 *state,
                              const resotrack_settings *settings,
@@ -442,13 +442,15 @@ double resotrack_tracker32_omega_hat(const resotrack_tracker32 *state);
 double resotrack_tracker32_last_reading(const resotrack_tracker32 *state);
 
 /**
- * Always NaN: a pure phase lock has no model to read a damping from.
+ * The damping ratio of the model's pole (pole lock); NaN for the phase lock, which
+ * has no model, and for a bad state.
  */
-float resotrack_tracker32_damping(const resotrack_tracker32 *_state);
+float resotrack_tracker32_damping(const resotrack_tracker32 *state);
 
 /**
- * The last |X/U| measured at the reference frequency (the initial model's at
- * resonance before the first reading), V/V (NaN: bad state).
+ * Phase lock: the last |X/U| measured at the reference frequency (the initial
+ * model's at resonance before the first reading); pole lock: the model's |B/F| at
+ * its resonance; V/V (NaN: bad state).
  */
 float resotrack_tracker32_gain(const resotrack_tracker32 *state);
 
@@ -491,8 +493,8 @@ int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
                                     double ramp_s);
 
 /**
- * Initialises a float32 phase lock from `settings` (lock must be
- * `RESOTRACK_LOCK_PHASE`: RESOTRACK_ERR_UNSUPPORTED otherwise).
+ * Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or
+ * `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_UNSUPPORTED).
  */
 int resotrack_tracker32_init(resotrack_tracker32 *state,
                              const resotrack_settings *settings,
@@ -530,13 +532,15 @@ double resotrack_tracker32_omega_hat(const resotrack_tracker32 *state);
 double resotrack_tracker32_last_reading(const resotrack_tracker32 *state);
 
 /**
- * Always NaN: a pure phase lock has no model to read a damping from.
+ * The damping ratio of the model's pole (pole lock); NaN for the phase lock, which
+ * has no model, and for a bad state.
  */
-float resotrack_tracker32_damping(const resotrack_tracker32 *_state);
+float resotrack_tracker32_damping(const resotrack_tracker32 *state);
 
 /**
- * The last |X/U| measured at the reference frequency (the initial model's at
- * resonance before the first reading), V/V (NaN: bad state).
+ * Phase lock: the last |X/U| measured at the reference frequency (the initial
+ * model's at resonance before the first reading); pole lock: the model's |B/F| at
+ * its resonance; V/V (NaN: bad state).
  */
 float resotrack_tracker32_gain(const resotrack_tracker32 *state);
 

@@ -1,5 +1,5 @@
-//! The phase-locked tracker (`lock = 'phase'`, the preset `pll`) in float32, for a
-//! card with a single-precision FPU: `resotrack_tracker32_*`, over the core's
+//! The tracker in float32 (the pole lock as `robust`, the phase lock as `pll`), for
+//! a card with a single-precision FPU: `resotrack_tracker32_*`, over the core's
 //! [`Tracker32`](resotrack_core::tracker32::Tracker32) (its module says how the
 //! state is laid out so that float32 loses nothing: the integer phase accumulator,
 //! frequencies as float32 offsets from omega_start, sin/cos from the integer phase,
@@ -32,7 +32,7 @@ use crate::{
 // The tracker
 // ---------------------------------------------------------------------------
 
-/// The float32 phase-locked tracker as the C ABI holds it: the core's tracker and
+/// The float32 tracker as the C ABI holds it: the core's tracker and
 /// the last read-out's reading.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Lock32 {
@@ -51,7 +51,7 @@ pub struct Step32 {
 }
 
 impl Lock32 {
-    /// The float32 phase lock for `settings` (a phase lock at the nominal target)
+    /// The float32 tracker for `settings` (a pole lock or a phase lock at the nominal target)
     /// at `ts` (s), the reference from `omega_start` (rad/s) with amplitude
     /// `amplitude` (V) after a raised-cosine ramp of `ramp_s` (s), the initial model
     /// `theta0`. Refuses what the float64 tracker refuses, and other locks.
@@ -128,9 +128,13 @@ impl Lock32 {
     pub fn last_reading(&self) -> f64 {
         self.tracker.config().omega_start + self.last_reading as f64
     }
-    /// The last measured |X/U| (the model's at resonance before the first).
+    /// See [`Tracker32::gain`].
     pub fn gain(&self) -> f32 {
         self.tracker.gain()
+    }
+    /// See [`Tracker32::damping`].
+    pub fn damping(&self) -> f32 {
+        self.tracker.damping()
     }
     /// Samples run.
     pub fn samples(&self) -> u64 {
@@ -148,9 +152,9 @@ impl Lock32 {
 // ---------------------------------------------------------------------------
 
 /// Bytes of a `resotrack_tracker32`.
-pub const RESOTRACK_TRACKER32_SIZE: usize = 384;
+pub const RESOTRACK_TRACKER32_SIZE: usize = 1152;
 /// `RESOTRACK_TRACKER32_SIZE` in 8-byte words.
-pub const RESOTRACK_TRACKER32_WORDS: usize = 48;
+pub const RESOTRACK_TRACKER32_WORDS: usize = 144;
 const MAGIC32: u64 = 0x7265_736f_7472_6b32; // "resotrk2"
 
 /// A float32 phase-lock tracker's state (preset `pll`, or settings with
@@ -257,8 +261,8 @@ pub unsafe extern "C" fn resotrack_tracker32_init_preset(
     unsafe { install32(state, cfg) }
 }
 
-/// Initialises a float32 phase lock from `settings` (lock must be
-/// `RESOTRACK_LOCK_PHASE`: RESOTRACK_ERR_UNSUPPORTED otherwise).
+/// Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or
+/// `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_UNSUPPORTED).
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker32_init(
     state: *mut resotrack_tracker32,
@@ -277,7 +281,7 @@ pub unsafe extern "C" fn resotrack_tracker32_init(
             return Err(RESOTRACK_ERR_NULL);
         }
         let c = unsafe { &*settings };
-        if c.lock != crate::RESOTRACK_LOCK_PHASE {
+        if c.lock == crate::RESOTRACK_LOCK_HYBRID {
             return Err(RESOTRACK_ERR_UNSUPPORTED);
         }
         let s = settings_of(c).ok_or(RESOTRACK_ERR_UNSUPPORTED)?;
@@ -337,13 +341,15 @@ pub unsafe extern "C" fn resotrack_tracker32_last_reading(
 ) -> f64 {
     unsafe { get32(state) }.map_or(f64::NAN, |l| l.last_reading())
 }
-/// Always NaN: a pure phase lock has no model to read a damping from.
+/// The damping ratio of the model's pole (pole lock); NaN for the phase lock, which
+/// has no model, and for a bad state.
 #[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker32_damping(_state: *const resotrack_tracker32) -> f32 {
-    f32::NAN
+pub unsafe extern "C" fn resotrack_tracker32_damping(state: *const resotrack_tracker32) -> f32 {
+    unsafe { get32(state) }.map_or(f32::NAN, |l| l.damping())
 }
-/// The last |X/U| measured at the reference frequency (the initial model's at
-/// resonance before the first reading), V/V (NaN: bad state).
+/// Phase lock: the last |X/U| measured at the reference frequency (the initial
+/// model's at resonance before the first reading); pole lock: the model's |B/F| at
+/// its resonance; V/V (NaN: bad state).
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker32_gain(state: *const resotrack_tracker32) -> f32 {
     unsafe { get32(state) }.map_or(f32::NAN, |l| l.gain())

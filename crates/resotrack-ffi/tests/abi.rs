@@ -222,11 +222,21 @@ fn settings_from_a_preset_give_that_preset() {
 }
 
 #[test]
-fn float32_lock_is_the_phase_lock_only() {
+fn float32_runs_the_pole_and_the_phase_lock_not_the_hybrid() {
     unsafe {
         let mut t = Box::new(resotrack_tracker32 {
             opaque: [0; RESOTRACK_TRACKER32_WORDS],
         });
+        let c = resotrack_tracker32_init_preset(
+            &mut *t,
+            c"hybrid".as_ptr(),
+            TS,
+            OMEGA_R_NOMINAL,
+            THETA0.as_ptr(),
+            0.5,
+            4.0,
+        );
+        assert_eq!(c, RESOTRACK_ERR_OUT_OF_RANGE);
         let c = resotrack_tracker32_init_preset(
             &mut *t,
             c"robust".as_ptr(),
@@ -236,7 +246,13 @@ fn float32_lock_is_the_phase_lock_only() {
             0.5,
             4.0,
         );
-        assert_eq!(c, RESOTRACK_ERR_OUT_OF_RANGE);
+        assert_eq!(c, RESOTRACK_OK);
+        let mut xr = 0.0f32;
+        assert!(resotrack_tracker32_step(&mut *t, 0.0, 0.0, &mut xr) >= 0);
+        // The model's damping, θ̂(0)'s after one sample at rest: about 5.9e-6.
+        let z = resotrack_tracker32_damping(&*t);
+        assert!(z > 4e-6 && z < 8e-6, "{z}");
+        assert!(resotrack_tracker32_gain(&*t) > 0.0);
         let c = resotrack_tracker32_init_preset(
             &mut *t,
             c"pll".as_ptr(),
