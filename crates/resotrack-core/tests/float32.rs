@@ -111,8 +111,14 @@ fn the_float32_robust_tracker_replays_like_the_float64_one() {
     assert!(same >= 3990, "{same}");
     assert!(worst < 2e-3, "{worst}");
     assert!(worst_x < 1e-4, "{worst_x}");
-    // The pole lock has no |X/U| and no acquisition.
-    assert!(f32t.gain().is_nan() && !f32t.acquiring());
+    // The model's damping and gain as float64's, no acquisition.
+    let th: [f64; 6] = (*f64t.estimator().rpe().theta()).into();
+    let pole = resotrack_core::pole::unit_pole(f64t.omega_ref(), TS);
+    let r64 = resotrack_core::phase_lock::model_response(&th, TS, pole).unwrap();
+    let z64 = resotrack_core::pole::damping(r64.pole);
+    assert!((f32t.damping() as f64 / z64 - 1.0).abs() < 1e-2, "{} {z64}", f32t.damping());
+    assert!((f32t.gain() as f64 / r64.gain - 1.0).abs() < 1e-3, "{} {}", f32t.gain(), r64.gain);
+    assert!(!f32t.acquiring());
 }
 
 #[test]
