@@ -4,14 +4,21 @@
 //! reference (9)), which sees nothing but u(t−1) and x(t).
 //!
 //! u(t) = sat(K_x(z)(x_ref(t) − x(t)) + r(t)), x(t) = x̆(t) + v_x(t).
+//!
+//! The tracker runs in float64 or in float32 ([`Precision`]: the [`Tracker32`] of a
+//! drive card); the plant, the noise, the controller and the metrics stay float64,
+//! as the physical world would: u(t−1) and x(t) are rounded to float32 going in,
+//! x_ref(t) comes back exactly.
 
 use crate::controller::Controller;
 use crate::error::{finite, Error};
 use crate::noise::{Noise, NoiseConfig};
 use crate::plant::{DrivePlant, PlantParams};
 use crate::rbs::Rbs;
+use crate::readout::ReadoutCounts;
 use crate::reference::Reference;
 use crate::tracker::{ExcitationConfig, Tracker, TrackerConfig};
+use crate::tracker32::Tracker32;
 
 /// Order of the controller inside the closed loop (lower orders are zero-padded).
 pub const LOOP_CONTROLLER_ORDER: usize = 4;
@@ -188,17 +195,144 @@ pub struct Traces<'a> {
     pub omega_ref: &'a mut [f64],
 }
 
+/// The float type the loop's tracker runs in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Precision {
+    /// float64: [`Tracker`].
+    #[default]
+    F64,
+    /// float32: [`Tracker32`] (the phase lock at the nominal target, today).
+    F32,
+}
+
+/// The tracker inside the loop, in its precision.
+#[derive(Clone, Copy, Debug)]
+pub enum LoopTracker<'a> {
+    /// float64.
+    F64(&'a Tracker),
+    /// float32.
+    F32(&'a Tracker32),
+}
+
+impl<'a> LoopTracker<'a> {
+    /// The precision it runs in.
+    pub fn precision(self) -> Precision {
+        match self {
+            Self::F64(_) => Precision::F64,
+            Self::F32(_) => Precision::F32,
+        }
+    }
+    /// The float64 tracker (None: float32).
+    pub fn as_f64(self) -> Option<&'a Tracker> {
+        match self {
+            Self::F64(t) => Some(t),
+            Self::F32(_) => None,
+        }
+    }
+    /// The float32 tracker (None: float64).
+    pub fn as_f32(self) -> Option<&'a Tracker32> {
+        match self {
+            Self::F64(_) => None,
+            Self::F32(t) => Some(t),
+        }
+    }
+    /// The frequency the next reference sample is generated at, rad/s (float32:
+    /// its NCO's, [`Tracker32::omega_generated`]).
+    pub fn omega_ref(self) -> f64 {
+        match self {
+            Self::F64(t) => t.omega_ref(),
+            Self::F32(t) => t.omega_generated(),
+        }
+    }
+    /// The resonance read now, rad/s ([`Tracker::omega_hat_now`]; float32: the
+    /// last reading used).
+    pub fn omega_hat_now(self) -> f64 {
+        match self {
+            Self::F64(t) => t.omega_hat_now(),
+            Self::F32(t) => t.omega_hat(),
+        }
+    }
+    /// Read-outs so far, by outcome.
+    pub fn readout_counts(self) -> ReadoutCounts {
+        match self {
+            Self::F64(t) => *t.readout().counts(),
+            Self::F32(t) => t.readout().counts,
+        }
+    }
+}
+
+/// One sample of a tracker inside the loop, in float64 at its boundary: the
+/// loop's sample is written once over it, and each precision runs its own copy
+/// (no branch on the precision per sample).
+trait InLoop {
+    /// x_ref(t) (V) and the frequency it was generated at (rad/s).
+    fn reference_next(&mut self) -> (f64, f64);
+    /// The tracker's second half for the sample whose reference was `x_ref`.
+    fn observe(&mut self, u_prev: f64, x: f64, x_ref: f64);
+    /// The reference's phase now, rad (the narrow-band excitation's carrier).
+    fn phase(&self) -> f64;
+}
+
+impl InLoop for Tracker {
+    #[inline(always)]
+    fn reference_next(&mut self) -> (f64, f64) {
+        Tracker::reference_next(self)
+    }
+    #[inline(always)]
+    fn observe(&mut self, u_prev: f64, x: f64, x_ref: f64) {
+        Tracker::observe(self, u_prev, x, x_ref);
+    }
+    #[inline(always)]
+    fn phase(&self) -> f64 {
+        self.reference().phase()
+    }
+}
+
+impl InLoop for Tracker32 {
+    #[inline(always)]
+    fn reference_next(&mut self) -> (f64, f64) {
+        let omega = self.omega_generated();
+        (Tracker32::reference_next(self) as f64, omega)
+    }
+    #[inline(always)]
+    fn observe(&mut self, u_prev: f64, x: f64, x_ref: f64) {
+        // x_ref came from float32: exact.
+        Tracker32::observe(self, u_prev as f32, x as f32, x_ref as f32);
+    }
+    #[inline(always)]
+    fn phase(&self) -> f64 {
+        Tracker32::phase(self)
+    }
+}
+
 /// The closed loop of Fig. 5.
 #[derive(Clone, Debug)]
 pub struct ClosedLoop {
+    inner: Inner,
+}
+
+/// The loop around the tracker of its precision: one copy of the sample loop per
+/// precision (no branch on it per sample), the tracker inside the loop's struct as
+/// before float32 joined (the float64 sample's instruction count: pll 452.9, fixed
+/// 357.0, robust 986.0, against 455.8, 354.0 and 990.0 before).
+#[derive(Clone, Debug)]
+enum Inner {
+    F64(Loop<Tracker>),
+    F32(Loop<Tracker32>),
+}
+
+/// The loop around a tracker `T`.
+#[derive(Clone, Debug)]
+struct Loop<T> {
     cfg: LoopConfig,
     plant: DrivePlant,
     controller: Controller<LOOP_CONTROLLER_ORDER>,
-    tracker: Tracker,
+    tracker: T,
     /// The reference of the fixed and oracle modes (the tracker's coefficients).
     open_reference: Reference,
-    /// The excitation the tracker asks for (its RBS levels; a narrow band's level
-    /// and the samples it has left).
+    /// The excitation the tracker asks for, and its RBS levels (a narrow band's
+    /// level and the samples it has left).
+    excitation: ExcitationConfig,
     rbs: Rbs,
     level: f64,
     level_left: u64,
@@ -212,7 +346,7 @@ pub struct ClosedLoop {
 
 impl ClosedLoop {
     /// A loop at rest around the tracker `tracker` (used in the adaptive mode; the
-    /// others take its reference coefficients only).
+    /// others take its reference coefficients only), in float64.
     pub fn new(
         cfg: LoopConfig,
         plant: PlantParams,
@@ -221,6 +355,21 @@ impl ClosedLoop {
         tracker: TrackerConfig,
         seed: u64,
     ) -> Result<Self, Error> {
+        Self::with_precision(cfg, plant, controller, noise, tracker, seed, Precision::F64)
+    }
+
+    /// [`ClosedLoop::new`] with the tracker in `precision`. float32 runs in the
+    /// adaptive mode only (the others have no tracker), and refuses a lock the
+    /// float32 tracker does not run (field `lock`).
+    pub fn with_precision(
+        cfg: LoopConfig,
+        plant: PlantParams,
+        controller: Controller<LOOP_CONTROLLER_ORDER>,
+        noise: &NoiseConfig,
+        tracker: TrackerConfig,
+        seed: u64,
+        precision: Precision,
+    ) -> Result<Self, Error> {
         cfg.validate()?;
         if tracker.ts != cfg.ts {
             return Err(Error::OutOfRange {
@@ -228,17 +377,103 @@ impl ClosedLoop {
                 expected: "equal to the loop's ts",
             });
         }
-        let tracker = Tracker::new(tracker)?;
-        let rbs = Rbs::new(
-            tracker.config().excitation.amplitude(),
-            seed ^ 0x5eed_0f_2b5,
-        );
+        let inner = match precision {
+            Precision::F64 => {
+                let t = Tracker::new(tracker)?;
+                Inner::F64(Loop::new(cfg, plant, controller, noise, &tracker, t, seed)?)
+            }
+            Precision::F32 => {
+                if cfg.mode != RefMode::Adaptive {
+                    return Err(Error::OutOfRange {
+                        field: "precision",
+                        expected: "'f64' in the fixed and oracle modes (no tracker runs there)",
+                    });
+                }
+                let t = Tracker32::new(&tracker)?;
+                Inner::F32(Loop::new(cfg, plant, controller, noise, &tracker, t, seed)?)
+            }
+        };
+        Ok(Self { inner })
+    }
+
+    /// Samples run so far.
+    pub fn samples(&self) -> u64 {
+        match &self.inner {
+            Inner::F64(l) => l.t,
+            Inner::F32(l) => l.t,
+        }
+    }
+    /// The figures of merit so far.
+    pub fn metrics(&self) -> &Metrics {
+        match &self.inner {
+            Inner::F64(l) => &l.metrics,
+            Inner::F32(l) => &l.metrics,
+        }
+    }
+    /// The tracker inside the loop.
+    pub fn tracker(&self) -> LoopTracker<'_> {
+        match &self.inner {
+            Inner::F64(l) => LoopTracker::F64(&l.tracker),
+            Inner::F32(l) => LoopTracker::F32(&l.tracker),
+        }
+    }
+    /// The precision the tracker runs in.
+    pub fn precision(&self) -> Precision {
+        self.tracker().precision()
+    }
+    /// The plant inside the loop.
+    pub fn plant(&self) -> &DrivePlant {
+        match &self.inner {
+            Inner::F64(l) => &l.plant,
+            Inner::F32(l) => &l.plant,
+        }
+    }
+
+    /// Moves the plant's instrumentation pole to `kf` (rad/s), e.g. with temperature.
+    pub fn set_extra_pole(&mut self, kf: f64) -> Result<(), Error> {
+        match &mut self.inner {
+            Inner::F64(l) => l.plant.set_extra_pole(kf),
+            Inner::F32(l) => l.plant.set_extra_pole(kf),
+        }
+    }
+
+    /// Runs `n` samples with the true resonance `omega_r` (rad/s) held over the
+    /// block: the plant is re-discretised if it moved. Writes per-sample traces
+    /// when given (each slice at least `n` long).
+    pub fn run_block(
+        &mut self,
+        n: usize,
+        omega_r: f64,
+        faults: Faults,
+        traces: Option<Traces<'_>>,
+    ) -> Result<BlockStats, Error> {
+        let mut st = match &mut self.inner {
+            Inner::F64(l) => l.run_block(n, omega_r, faults, traces)?,
+            Inner::F32(l) => l.run_block(n, omega_r, faults, traces)?,
+        };
+        st.omega_hat = self.tracker().omega_hat_now();
+        Ok(st)
+    }
+}
+
+impl<T: InLoop> Loop<T> {
+    fn new(
+        cfg: LoopConfig,
+        plant: PlantParams,
+        controller: Controller<LOOP_CONTROLLER_ORDER>,
+        noise: &NoiseConfig,
+        tc: &TrackerConfig,
+        tracker: T,
+        seed: u64,
+    ) -> Result<Self, Error> {
+        let rbs = Rbs::new(tc.excitation.amplitude(), seed ^ 0x5eed_0f_2b5);
         let plant = DrivePlant::new(plant, cfg.ts)?;
         Ok(Self {
             cfg,
             plant,
             controller,
-            open_reference: Reference::from_config(&tracker.config().reference),
+            open_reference: Reference::from_config(&tc.reference),
+            excitation: tc.excitation,
             tracker,
             rbs,
             level: 0.0,
@@ -252,32 +487,9 @@ impl ClosedLoop {
         })
     }
 
-    /// Samples run so far.
-    pub fn samples(&self) -> u64 {
-        self.t
-    }
-    /// The figures of merit so far.
-    pub fn metrics(&self) -> &Metrics {
-        &self.metrics
-    }
-    /// The tracker inside the loop.
-    pub fn tracker(&self) -> &Tracker {
-        &self.tracker
-    }
-    /// The plant inside the loop.
-    pub fn plant(&self) -> &DrivePlant {
-        &self.plant
-    }
-
-    /// Moves the plant's instrumentation pole to `kf` (rad/s), e.g. with temperature.
-    pub fn set_extra_pole(&mut self, kf: f64) -> Result<(), Error> {
-        self.plant.set_extra_pole(kf)
-    }
-
-    /// Runs `n` samples with the true resonance `omega_r` (rad/s) held over the
-    /// block: the plant is re-discretised if it moved. Writes per-sample traces
-    /// when given (each slice at least `n` long).
-    pub fn run_block(
+    /// [`ClosedLoop::run_block`].
+    #[inline(always)]
+    fn run_block(
         &mut self,
         n: usize,
         omega_r: f64,
@@ -344,7 +556,7 @@ impl ClosedLoop {
             let mut u = self.controller.step_finite(e);
             if adaptive {
                 // The sequence runs on when switched off, so a fault does not shift it.
-                let r = match self.tracker.config().excitation {
+                let r = match self.excitation {
                     ExcitationConfig::None => 0.0,
                     ExcitationConfig::Rbs(_) => self.rbs.next(),
                     ExcitationConfig::NarrowBand(_, hold) => {
@@ -353,7 +565,7 @@ impl ClosedLoop {
                             self.level_left = hold;
                         }
                         self.level_left -= 1;
-                        self.level * crate::trig::sincos(self.tracker.reference().phase()).1
+                        self.level * crate::trig::sincos(self.tracker.phase()).1
                     }
                 };
                 if excite {
@@ -397,7 +609,6 @@ impl ClosedLoop {
             self.t += 1;
         }
         self.metrics = m;
-        st.omega_hat = self.tracker.omega_hat_now();
         Ok(st)
     }
 }

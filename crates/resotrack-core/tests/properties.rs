@@ -257,7 +257,7 @@ mod loop_props {
                     Ok(_) => prop_assert_eq!(lp.samples(), before + n as u64),
                     Err(_) => prop_assert_eq!(lp.samples(), before),
                 }
-                let est = lp.tracker().estimator().rpe();
+                let est = lp.tracker().as_f64().unwrap().estimator().rpe();
                 prop_assert!(est.theta().iter().all(|v| v.is_finite()));
                 prop_assert!(est.covariance().iter().all(|v| v.is_finite()));
             }

@@ -22,9 +22,9 @@ use resotrack_core::pole;
 use resotrack_core::prefilter::{butter_bandpass as core_butter_bandpass, Biquad};
 use resotrack_core::presets;
 use resotrack_core::rbs::Rbs as CoreRbs;
-use resotrack_core::readout::ReadoutEvent;
+use resotrack_core::readout::{ReadoutCounts, ReadoutEvent};
 use resotrack_core::reference::ReferenceConfig;
-use resotrack_core::rpe::{Gain, PAPER_LAMBDA, PAPER_P0};
+use resotrack_core::rpe::{Counts as EstimatorCounts, Gain, PAPER_LAMBDA, PAPER_P0};
 use resotrack_core::snapshot::{Reader, BAD_SNAPSHOT};
 use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
 use settings::{err, RpeKnobs};
@@ -1062,7 +1062,11 @@ impl Tracker {
     /// The tracker's counters: read-outs used/refused/held and the estimator's
     /// held/clipped/unstable/degenerate/refused samples.
     fn counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        counts_dict(py, &self.inner)
+        counts_dict(
+            py,
+            self.inner.readout().counts(),
+            self.inner.estimator().counts(),
+        )
     }
 
     fn copy(&self) -> Self {
@@ -1116,13 +1120,17 @@ impl Readouts {
     }
 }
 
-fn counts_dict<'py>(py: Python<'py>, t: &CoreTracker) -> PyResult<Bound<'py, PyDict>> {
+/// The read-out's and the estimator's counters as a dict (an estimator that does
+/// not run, or a float32 phase lock's, counts nothing).
+fn counts_dict<'py>(
+    py: Python<'py>,
+    r: &ReadoutCounts,
+    c: &EstimatorCounts,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let r = t.readout().counts();
     d.set_item("readouts_used", r.used)?;
     d.set_item("readouts_refused", r.refused)?;
     d.set_item("readouts_held", r.held)?;
-    let c = t.estimator().counts();
     d.set_item("estimator_held", c.held)?;
     d.set_item("estimator_clipped", c.clipped)?;
     d.set_item("estimator_unstable", c.unstable)?;
@@ -1166,16 +1174,21 @@ impl BlockStats {
 
 /// The simulated bench of Fig. 5 run inside the core, a block of samples per call.
 ///
-/// ClosedLoop(*, bench, plant, controller, noise, tracker, theta0, omega_start, seed)
+/// ClosedLoop(*, bench, plant, controller, noise, tracker, theta0, omega_start, seed,
+/// precision="f64")
 ///
 /// bench: {ts, u_limit, mode, omega_nominal, amplitude, ramp_s, ramp,
 /// peaks_from_s, omega_err_from_s} (s, V, rad/s); plant: {xi, omega_n, k, kf};
 /// controller: a Controller of order <= 4; noise: NoiseModel.core_args(); tracker:
-/// the tracker's flat settings; theta0: its initial model; omega_start: rad/s.
-/// Built by resotrack.simulation.build_loop.
+/// the tracker's flat settings; theta0: its initial model; omega_start: rad/s;
+/// precision: the tracker's float type, "f64" or "f32" (the float32 tracker of a
+/// drive card: the phase lock, lock="phase", in the adaptive mode; the plant, noise,
+/// controller and metrics stay float64). Built by resotrack.simulation.build_loop.
 #[pyclass(module = "resotrack._core", name = "ClosedLoop")]
 struct ClosedLoop {
     inner: CoreLoop,
+    /// The initial model (θ̂ of a tracker without a running estimator).
+    theta0: [f64; N_THETA],
 }
 
 const BENCH_KEYS: [&str; 9] = [
@@ -1194,7 +1207,7 @@ const BENCH_KEYS: [&str; 9] = [
 impl ClosedLoop {
     #[new]
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (*, bench, plant, controller, noise, tracker, theta0, omega_start, seed))]
+    #[pyo3(signature = (*, bench, plant, controller, noise, tracker, theta0, omega_start, seed, precision="f64"))]
     fn new(
         bench: &Bound<'_, PyDict>,
         plant: &Bound<'_, PyDict>,
@@ -1204,7 +1217,9 @@ impl ClosedLoop {
         theta0: Vec<f64>,
         omega_start: f64,
         seed: u64,
+        precision: &str,
     ) -> PyResult<Self> {
+        let precision = settings::parse_precision(precision)?;
         settings::check_keys(bench, "bench", &BENCH_KEYS)?;
         let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
             bench
@@ -1247,8 +1262,16 @@ impl ClosedLoop {
         let tr = tracker_config(tracker, theta0, ts, omega_start, reference)?;
         let noise = settings::noise_from_dict(noise)?;
         let plant = settings::plant_from_dict(plant)?;
-        let inner = CoreLoop::new(cfg, plant, k, &noise, tr, seed).map_err(err)?;
-        Ok(Self { inner })
+        let theta0 = tr.theta0;
+        let inner =
+            CoreLoop::with_precision(cfg, plant, k, &noise, tr, seed, precision).map_err(err)?;
+        Ok(Self { inner, theta0 })
+    }
+
+    /// The tracker's float type: "f64" or "f32".
+    #[getter]
+    fn precision(&self) -> &'static str {
+        settings::precision_name(self.inner.precision())
     }
 
     /// Moves the plant's instrumentation pole to kf (rad/s, > 0); the state is kept.
@@ -1320,7 +1343,11 @@ impl ClosedLoop {
     /// The run's figures of merit so far, as a dict (V, rad/s, counts).
     fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let m = self.inner.metrics();
-        let d = counts_dict(py, self.inner.tracker())?;
+        let t = self.inner.tracker();
+        let est = t
+            .as_f64()
+            .map_or_else(EstimatorCounts::default, |t| *t.estimator().counts());
+        let d = counts_dict(py, &t.readout_counts(), &est)?;
         d.set_item("u_peak", m.u_peak)?;
         d.set_item("eps_peak", m.eps_peak)?;
         d.set_item("omega_err_peak", m.omega_err_peak)?;
@@ -1335,23 +1362,19 @@ impl ClosedLoop {
         Ok(d)
     }
 
-    /// θ̂ of the estimator in the loop.
+    /// θ̂ of the estimator in the loop (the float32 phase lock has none: its
+    /// initial model).
     #[getter]
     fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_vec(
-            py,
-            self.inner
-                .tracker()
-                .estimator()
-                .rpe()
-                .theta()
-                .iter()
-                .copied()
-                .collect(),
-        )
+        let theta = match self.inner.tracker().as_f64() {
+            Some(t) => t.estimator().rpe().theta().iter().copied().collect(),
+            None => self.theta0.to_vec(),
+        };
+        PyArray1::from_vec(py, theta)
     }
 
-    /// The frequency the tracker hands to the reference now, rad/s.
+    /// The frequency the tracker hands to the reference now, rad/s (float32: the
+    /// frequency its phase accumulator generates).
     #[getter]
     fn omega_ref(&self) -> f64 {
         self.inner.tracker().omega_ref()
@@ -1426,6 +1449,14 @@ fn butter_bandpass(low: f64, high: f64, ts: f64) -> PyResult<Vec<[f64; 5]>> {
     Ok(c.sections.iter().map(|s| s.to_array()).collect())
 }
 
+/// Whether the tracker of the flat settings `tracker` runs in float32
+/// (precision="f32"): today the phase lock at the nominal target (lock="phase").
+#[pyfunction]
+fn runs_in_float32(tracker: &Bound<'_, PyDict>) -> PyResult<bool> {
+    let s = settings::tracker_from_dict(tracker)?;
+    Ok(resotrack_core::tracker32::runs_in_float32(&s.lock))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -1444,10 +1475,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(tracker_presets, m)?)?;
     m.add_function(wrap_pyfunction!(normalize_tracker, m)?)?;
     m.add_function(wrap_pyfunction!(butter_bandpass, m)?)?;
+    m.add_function(wrap_pyfunction!(runs_in_float32, m)?)?;
     m.add("TS", resotrack_core::TS)?;
     m.add("OMEGA_R_NOMINAL", resotrack_core::OMEGA_R_NOMINAL)?;
     m.add("DEFAULT_TRACKER", presets::DEFAULT)?;
     m.add("TRACKER_FIELDS", settings::TRACKER_FIELDS.to_vec())?;
+    m.add("PRECISIONS", settings::PRECISIONS.to_vec())?;
     m.add("BENCH_DEFAULTS", settings::bench_to_dict(py, &BENCH)?)?;
     let kinds = PyDict::new(py);
     for (name, bits) in Faults::KINDS {

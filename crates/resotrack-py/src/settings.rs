@@ -5,7 +5,7 @@
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use resotrack_core::closed_loop::{BenchSettings, RefMode};
+use resotrack_core::closed_loop::{BenchSettings, Precision, RefMode};
 use resotrack_core::noise::NoiseConfig;
 use resotrack_core::phase_lock::{PhaseLoop, Target};
 use resotrack_core::plant::PlantParams;
@@ -462,6 +462,29 @@ pub fn parse_mode(mode: &str) -> PyResult<RefMode> {
             "mode",
             format!("must be 'fixed', 'oracle' or 'adaptive', got {other:?}"),
         )),
+    }
+}
+
+/// The precisions the loop's tracker runs in, by name (the default first).
+pub const PRECISIONS: [&str; 2] = ["f64", "f32"];
+
+/// The precision named `precision` ('f64' or 'f32').
+pub fn parse_precision(precision: &str) -> PyResult<Precision> {
+    match precision {
+        "f64" => Ok(Precision::F64),
+        "f32" => Ok(Precision::F32),
+        other => Err(bad(
+            "precision",
+            format!("must be 'f64' or 'f32', got {other:?}"),
+        )),
+    }
+}
+
+/// The name of a precision.
+pub fn precision_name(p: Precision) -> &'static str {
+    match p {
+        Precision::F64 => "f64",
+        Precision::F32 => "f32",
     }
 }
 
