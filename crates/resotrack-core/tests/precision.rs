@@ -1,6 +1,7 @@
 //! The closed loop with its tracker in float32: it is the float32 tracker stepped
 //! sample by sample (bit for bit), it stays within the aim of the float64
-//! loop on a short ramp, and it refuses what float32 does not run, naming the field.
+//! loop on a short ramp (phase lock and pole lock), and it refuses what float32 does
+//! not run, naming the field.
 
 use resotrack_core::closed_loop::{
     ClosedLoop, Faults, LoopConfig, Precision, RefMode, BENCH, SPIKE_PERIOD, SPIKE_V,
@@ -108,30 +109,40 @@ fn the_float32_loop_is_the_float32_tracker_sample_for_sample() {
 
 #[test]
 fn the_float32_loop_keeps_to_the_float64_loop_on_a_ramp() {
-    // 40 s, 30 -> 30.5 °C (-0.5 rad/s) from 10 s: the aim per run.
-    let run = |p| {
-        let mut l = lp(RefMode::Adaptive, &presets::PLL, p, 2).unwrap();
-        for b in 0..4000 {
-            let t = (b as f64 + 0.5) * 0.01;
-            let w = OMEGA_R_NOMINAL - ((t - 10.0) / 60.0).clamp(0.0, 0.5);
-            l.run_block(625, w, Faults::NONE, None).unwrap();
-        }
-        (*l.metrics(), l.tracker().omega_ref())
-    };
-    let ((m64, w64), (m32, w32)) = (run(Precision::F64), run(Precision::F32));
-    assert!((m32.omega_err_peak - m64.omega_err_peak).abs() < 0.01);
-    assert!((m32.u_peak / m64.u_peak - 1.0).abs() < 0.02);
-    assert!(m64.omega_err_peak < 0.05 && m32.saturated == 0);
-    assert!((w32 - w64).abs() < 0.01, "{w32} {w64}");
+    // 40 s, 30 -> 30.5 °C (-0.5 rad/s) from 10 s: the aim per run, for the
+    // phase lock (pll) and the pole lock (robust, with its RBS).
+    for s in [presets::PLL, presets::ROBUST] {
+        let run = |p| {
+            let mut l = lp(RefMode::Adaptive, &s, p, 2).unwrap();
+            for b in 0..4000 {
+                let t = (b as f64 + 0.5) * 0.01;
+                let w = OMEGA_R_NOMINAL - ((t - 10.0) / 60.0).clamp(0.0, 0.5);
+                l.run_block(625, w, Faults::NONE, None).unwrap();
+            }
+            (*l.metrics(), l.tracker().omega_ref())
+        };
+        let ((m64, w64), (m32, w32)) = (run(Precision::F64), run(Precision::F32));
+        eprintln!(
+            "omega_err_peak f64 {:.4e} f32 {:.4e}, u_peak f64 {:.5} f32 {:.5}, omega_ref f64 {w64:.5} f32 {w32:.5}",
+            m64.omega_err_peak, m32.omega_err_peak, m64.u_peak, m32.u_peak
+        );
+        assert!((m32.omega_err_peak - m64.omega_err_peak).abs() < 0.01);
+        assert!((m32.u_peak / m64.u_peak - 1.0).abs() < 0.02);
+        assert!(m64.omega_err_peak < 0.05 && m32.saturated == 0);
+        assert!((w32 - w64).abs() < 0.01, "{w32} {w64}");
+    }
 }
 
 #[test]
 fn float32_refuses_what_it_does_not_run_naming_the_field() {
-    for s in [presets::ROBUST, presets::HYBRID] {
-        match lp(RefMode::Adaptive, &s, Precision::F32, 0) {
-            Err(Error::OutOfRange { field, .. }) => assert_eq!(field, "lock"),
-            other => panic!("{:?}", other.map(|_| ())),
-        }
+    match lp(RefMode::Adaptive, &presets::HYBRID, Precision::F32, 0) {
+        Err(Error::OutOfRange { field, .. }) => assert_eq!(field, "lock"),
+        other => panic!("{:?}", other.map(|_| ())),
+    }
+    // An estimator form float32 does not write, by its field.
+    match lp(RefMode::Adaptive, &presets::ROBUST_PROJECT, Precision::F32, 0) {
+        Err(Error::OutOfRange { field, .. }) => assert_eq!(field, "guard"),
+        other => panic!("{:?}", other.map(|_| ())),
     }
     for mode in [RefMode::Fixed, RefMode::Oracle] {
         match lp(mode, &presets::PLL, Precision::F32, 0) {
