@@ -246,7 +246,7 @@ def main():
         exe = build(tmp)
         rows = []
         recs = {}
-        for name, f32 in (("robust", False), ("hybrid", False), ("pll", False), ("pll", True)):
+        for name, f32 in (("robust", False), ("robust", True), ("hybrid", False), ("pll", False), ("pll", True)):
             if name not in recs:
                 recs[name] = record(tmp, name, a.seconds)
             d, half = recs[name]

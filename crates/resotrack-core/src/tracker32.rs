@@ -73,7 +73,6 @@ pub struct PoleLock32 {
     /// ω₀ of the read-out − omega_start, rad/s.
     origin: f32,
     reinit: Option<Reinit>,
-    to_reset: u64,
     /// The last solved pole's w, handed to the read-out's warm start once used.
     pending: Option<Complex<f32>>,
 }
@@ -84,10 +83,21 @@ impl PoleLock32 {
         &self.est
     }
 
+    /// The estimator's sample (see [`Lock32State::sample`]). Out of line: inlined,
+    /// its ~1,000 instructions made the phase lock's path 23 instructions longer
+    /// per sample (callgrind, register spills of the larger function).
+    #[inline(always)]
+    fn sample(&mut self, u_prev: f32, x: f32, learn: bool) -> bool {
+        let ok = self.est.step(u_prev, x, learn).is_some();
+        if !ok {
+            self.est.skipped();
+        }
+        ok
+    }
+
     fn restart(&self) -> Self {
         let mut p = *self;
         p.est.restart();
-        p.to_reset = p.reinit.map_or(0, |r| r.period);
         p.pending = None;
         p
     }
@@ -141,6 +151,8 @@ pub struct Config32 {
     pub interval: Option<(f32, f32)>,
     /// The rate limit per read-out, rad/s (∞: none).
     pub max_step: f32,
+    /// Samples between re-initialisations of the pole lock's estimator (0: never).
+    pub reset_period: u64,
 }
 
 /// The reference: a 32-bit phase accumulator and the carrier e^{−jφ} of this
@@ -270,41 +282,12 @@ impl Lock32State {
         }
     }
 
-    /// The lock's sample: `learn` false when the sensor guard holds it (the phase
-    /// lock skips it, the estimator runs its filters without learning). Returns
-    /// false if the estimator refused the sample (its prediction or a filter would
-    /// not be finite: skipped and counted, nothing else changed).
-    #[inline(always)]
-    fn sample(&mut self, u_prev: f32, x: f32, learn: bool, nco: &Nco32) -> bool {
-        match self {
-            Self::Phase(p) => {
-                if learn {
-                    p.add(u_prev, x, nco);
-                }
-                true
-            }
-            Self::Pole(p) => {
-                let ok = p.est.step(u_prev, x, learn).is_some();
-                if !ok {
-                    p.est.skipped();
-                }
-                ok
-            }
-        }
-    }
-
-    /// After each sample's read-out: the re-initialisation schedule (pole lock).
-    #[inline(always)]
-    fn tick(&mut self) {
+    /// The re-initialisation the schedule asks for now (pole lock).
+    #[cold]
+    fn reinit(&mut self) {
         if let Self::Pole(p) = self {
-            if p.to_reset > 0 {
-                p.to_reset -= 1;
-                if p.to_reset == 0 {
-                    if let Some(r) = p.reinit {
-                        p.to_reset = r.period;
-                        p.est.reset(r.theta);
-                    }
-                }
+            if let Some(r) = p.reinit {
+                p.est.reset(r.theta);
             }
         }
     }
@@ -367,6 +350,8 @@ pub struct Tracker32 {
     /// Samples not learnt from (held by the guard), since the start.
     held_total: u64,
     readout: Readout32,
+    /// Samples to the next re-initialisation (0: none).
+    to_reset: u64,
     lock: Lock32State,
     t: u64,
 }
@@ -407,6 +392,10 @@ impl Tracker32 {
                 .readout
                 .rate_limit
                 .map_or(f32::INFINITY, |r| (r * period as f64 * ts) as f32),
+            reset_period: match cfg.lock {
+                LockConfig::Pole => cfg.readout.reinit.map_or(0, |r| r.period),
+                _ => 0,
+            },
         };
         let lock = match cfg.lock {
             LockConfig::Phase(lp, _, r) => Lock32State::Phase(PhaseLock32::new(PhaseConfig32 {
@@ -439,7 +428,6 @@ impl Tracker32 {
                     origin: (est.omega0() - omega_start) as f32,
                     est,
                     reinit: cfg.readout.reinit,
-                    to_reset: cfg.readout.reinit.map_or(0, |r| r.period),
                     pending: None,
                 })
             }
@@ -497,6 +485,7 @@ impl Tracker32 {
                 last_used: 0,
                 counts: ReadoutCounts::default(),
             },
+            to_reset: cfg.reset_period,
             lock,
             t: 0,
             cfg,
@@ -637,6 +626,19 @@ impl Tracker32 {
     /// float64 value beyond float32's range) is not learnt from (`refused`).
     #[inline(always)]
     pub(crate) fn observe(&mut self, u_prev: f32, x: f32, x_ref: f32) -> Status<f32> {
+        // One branch on the lock, then a body with that lock's code only: the pole
+        // lock's estimator inlined beside the phase lock's path cost the phase lock
+        // 18 instructions per sample (callgrind: 158 instead of 140), its matches
+        // and the larger function's register spills.
+        match self.lock {
+            Lock32State::Phase(_) => self.observe_as::<false>(u_prev, x, x_ref),
+            Lock32State::Pole(_) => self.observe_as::<true>(u_prev, x, x_ref),
+        }
+    }
+
+    /// [`Tracker32::observe`] for the phase lock (`POLE` false) or the pole lock.
+    #[inline(always)]
+    fn observe_as<const POLE: bool>(&mut self, u_prev: f32, x: f32, x_ref: f32) -> Status<f32> {
         let t = self.t;
         let refused = !(u_prev.is_finite() && x.is_finite());
         let learn = match &self.cfg.guard {
@@ -644,7 +646,17 @@ impl Tracker32 {
             Some(g) => g.learn(&mut self.guard, t, x_ref - x),
         } && !refused;
         // A sample the estimator refuses (pole lock) is skipped like a non-finite one.
-        let refused = refused || !self.lock.sample(u_prev, x, learn, &self.nco);
+        let refused = refused
+            || !match &mut self.lock {
+                Lock32State::Pole(p) if POLE => p.sample(u_prev, x, learn),
+                Lock32State::Phase(p) if !POLE => {
+                    if learn {
+                        p.add(u_prev, x, &self.nco);
+                    }
+                    true
+                }
+                _ => true,
+            };
         let learn = learn && !refused;
         if !learn {
             self.held_total += 1;
@@ -655,7 +667,7 @@ impl Tracker32 {
             // Towards the acquisition's level while acquiring or without a used
             // reading for `quiet` samples, else towards 1, a ramp sample at a time.
             let quiet = self.t - self.readout.last_used > h.quiet;
-            let target = if self.lock.acquiring() || quiet {
+            let target = if (!POLE && self.lock.acquiring()) || quiet {
                 h.hold_k
             } else {
                 c.ramp_n
@@ -677,12 +689,19 @@ impl Tracker32 {
                 readout = Some(self.read());
             }
         }
-        self.lock.tick();
+        // The re-initialisation schedule (pole lock; 0: none), after the read-out.
+        if POLE && self.to_reset > 0 {
+            self.to_reset -= 1;
+            if self.to_reset == 0 {
+                self.to_reset = self.cfg.reset_period;
+                self.lock.reinit();
+            }
+        }
         Status {
             learned: learn,
             refused,
             readout,
-            acquiring: self.lock.acquiring(),
+            acquiring: !POLE && self.lock.acquiring(),
         }
     }
 
