@@ -1,6 +1,7 @@
 //! Runs the `robust` estimator stage (band-pass + RPE) a fixed number of samples in
 //! float64 or in float32 (delta + UD), for instruction counting:
-//! `valgrind --tool=callgrind target/release/examples/stage_steps 200000 f32`.
+//! `valgrind --tool=callgrind target/release/examples/stage_steps 200000 f32`
+//! (`f64`, `f32`, `f32-compensated`; `solve32`: the float32 read-out n times).
 #[path = "../../../benches/fixture.rs"]
 mod fixture;
 
@@ -27,6 +28,18 @@ fn main() {
         .unzip();
     let mut acc = 0.0f64;
     match form.as_str() {
+        "solve32" => {
+            // The float32 read-out alone (Newton in delta form, atan2f, log1pf), n
+            // times on the state after 20,000 samples.
+            let mut e = Estimator32::new(fixture::THETA0, s.estimator, Accumulation::Compensated, Factor::Ud, pf.as_ref(), TS, OMEGA_R_NOMINAL).unwrap();
+            for t in 0..20_000 {
+                e.step(u[t & 4095] as f32, x[t & 4095] as f32, true);
+            }
+            for _ in 0..n {
+                let (r, _) = std::hint::black_box(&e).solve().unwrap();
+                acc += r.offset as f64;
+            }
+        }
         "f64" => {
             let mut e = Estimator::<6>::new(fixture::THETA0, s.estimator, pf).unwrap();
             for t in 0..n {
