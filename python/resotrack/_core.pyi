@@ -17,6 +17,7 @@ GuardKind = Literal["reject", "project"]
 RampShape = Literal["linear", "raised-cosine"]
 Mode = Literal["fixed", "oracle", "adaptive"]
 FaultKind = Literal["dropout", "freeze", "spike", "saturate", "no-excitation", "freq-step"]
+Precision = Literal["f64", "f32"]
 PresetName = Literal[
     "paper", "paper-restore", "forgetting-bp", "kalman", "robust", "robust-oe",
     "robust-unguarded", "robust-project", "robust-oe-aposteriori",
@@ -28,6 +29,8 @@ OMEGA_R_NOMINAL: float
 """The nominal resonance at 30 °C, 72788.728864 rad/s."""
 DEFAULT_TRACKER: PresetName
 TRACKER_FIELDS: list[str]
+PRECISIONS: list[Precision]
+"""The float types the loop's tracker runs in, the default ("f64") first."""
 FAULT_KINDS: dict[FaultKind, int]
 PRESET_CONSTANTS: dict[Literal["band", "physical_interval"], tuple[float, float]]
 
@@ -269,7 +272,14 @@ class ClosedLoop:
         theta0: Sequence[float],
         omega_start: float,
         seed: int,
-    ) -> None: ...
+        precision: Precision = "f64",
+    ) -> None:
+        """precision: the tracker's float type ("f32": the drive card's float32
+        tracker, lock="phase" in the adaptive mode only; anything else is a
+        ValueError naming precision or lock). Plant, noise, controller and metrics
+        are float64."""
+    @property
+    def precision(self) -> Precision: ...
     def set_extra_pole(self, kf: float) -> None: ...
     @overload
     def run_block(self, n: int, omega_r: float, traces: Literal[False] = False, faults: int = 0) -> BlockStats: ...
@@ -305,3 +315,5 @@ def tracker_presets(omega_nominal: float = ...) -> dict[PresetName, TrackerDict]
     ...
 def normalize_tracker(settings: TrackerDict | Mapping[str, object]) -> TrackerDict: ...
 def butter_bandpass(low: float, high: float, ts: float) -> list[list[float]]: ...
+def runs_in_float32(tracker: TrackerDict | Mapping[str, object]) -> bool:
+    """Whether the tracker of these flat settings runs in float32 (precision="f32")."""

@@ -2,6 +2,7 @@
 
     resotrack simulate [--scenario nominal|thermal] [--profile FILE.csv] [--duration S]
                        [--no-adapt | --oracle] [--noise-floor V] [--seed N] [--json FILE]
+                       [--precision f64|f32]
     resotrack run [--out DIR]
     resotrack track FILE [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
     resotrack trackers [NAME] [--json]
@@ -156,6 +157,9 @@ def _parser():
     s.add_argument("--tracker", choices=sorted(scenarios.TRACKERS), default=None,
                    help=f"estimation scheme of the adaptive loop ({scenarios.DEFAULT_TRACKER}); "
                         "refused with --no-adapt and --oracle, which use none")
+    s.add_argument("--precision", choices=_core.PRECISIONS, default=_core.PRECISIONS[0],
+                   help="the float type the tracker runs in (f64): f32 is the drive card's float32 tracker "
+                        "(the phase lock: pll); the plant, noise, controller and metrics stay float64")
     s.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
                    help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
     u_limit = _core.BENCH_DEFAULTS["u_limit"]
@@ -254,10 +258,14 @@ def _simulate(args):
     if args.tracker is not None and mode != "adaptive":
         raise CliError(f"--tracker {args.tracker}: has no effect with --{'no-adapt' if args.no_adapt else 'oracle'} "
                        "(no tracker sets the reference); drop one of the two")
+    if args.precision != _core.PRECISIONS[0] and mode != "adaptive":
+        raise CliError(f"--precision {args.precision}: has no effect with --{'no-adapt' if args.no_adapt else 'oracle'} "
+                       "(no tracker runs); drop one of the two")
     faults = tuple(Fault.parse(f) for f in args.fault)
     cfg = scenarios.make_config(args.scenario, args.profile, args.duration, mode, args.noise_floor, args.seed,
                                 args.tracker or scenarios.DEFAULT_TRACKER, u_limit=args.u_limit, faults=faults,
-                                rbs_amplitude=args.rbs_amplitude, excitation=args.excitation, device=_device(args))
+                                rbs_amplitude=args.rbs_amplitude, excitation=args.excitation, device=_device(args),
+                                precision=args.precision)
     for f in faults:
         if f.end_s > cfg.duration:
             warnings.warn(f"--fault {f.kind}:{f.start_s:g}:{f.duration_s:g}: ends at {f.end_s:g} s, after the run "
@@ -271,6 +279,8 @@ def _simulate(args):
     for note in summary.get("notes", []):
         warnings.warn(note)
     label = cfg.tracker.name if mode == "adaptive" else mode
+    if cfg.precision != _core.PRECISIONS[0]:
+        label = f"{label} ({cfg.precision})"
     _print_table({label: summary})
     for f in summary.get("faults", []):
         rec = "never" if f["recovered_s"] is None else f"{f['recovered_s']:.2f} s"

@@ -307,6 +307,14 @@ class SimConfig:
     omega_err_from_s : the frequency error counts from here, s (30).
     extra_pole_drift : relative change of the instrumentation pole k_f per °C from
         30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts).
+    precision : the float type the loop's tracker runs in, 'f64' (default) or 'f32'
+        (the float32 tracker of a drive card, the core's ``Tracker32``: today the
+        phase lock, ``lock='phase'``, e.g. ``pll``; adaptive mode only). The plant,
+        the noise, the controller and the metrics stay float64, as the physical
+        world would: u(t-1) and x(t) (V) are rounded to float32 going into the
+        tracker, x_ref (V) comes back exactly, and omega_ref (rad/s) is the
+        frequency its phase accumulator generates (2^32 counts per turn: steps of
+        9.1e-5 rad/s).
     """
 
     profile: Profile = field(default_factory=lambda: constant(30.0, 70.0))
@@ -327,6 +335,7 @@ class SimConfig:
     device: Device = NOMINAL_DEVICE
     faults: tuple = ()
     extra_pole_drift: float = 0.0
+    precision: str = "f64"
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -356,6 +365,17 @@ class SimConfig:
             raise ValueError("tracker: must be a TrackerSettings")
         if self.excitation not in (None, "rbs", "narrowband", "none"):
             raise ValueError(f"excitation: must be 'rbs', 'narrowband' or 'none', got {self.excitation!r}")
+        if self.precision not in _core.PRECISIONS:
+            raise ValueError(f"precision: must be one of {', '.join(map(repr, _core.PRECISIONS))}, "
+                             f"got {self.precision!r}")
+        if self.precision != "f64":
+            if self.mode != "adaptive":
+                raise ValueError(f"precision: {self.precision!r} runs the adaptive loop's tracker; "
+                                 f"mode {self.mode!r} has none (use 'f64')")
+            if not _core.runs_in_float32(self.effective_tracker().settings()):
+                raise ValueError(f"precision: the tracker {self.tracker.name!r} (lock={self.tracker.lock!r}) "
+                                 f"cannot run in float32 yet; the trackers that can: "
+                                 f"{', '.join(float32_trackers())}")
 
     def effective_tracker(self) -> TrackerSettings:
         """The tracker with the run's excitation overrides applied."""
@@ -380,6 +400,12 @@ class SimConfig:
         return float(self.duration_s if self.duration_s is not None else self.profile.duration_s)
 
 
+def float32_trackers() -> list:
+    """The named trackers that run in float32 (``SimConfig(precision='f32')``), by the
+    core's rule (``_core.runs_in_float32``)."""
+    return [name for name, s in _core.tracker_presets().items() if _core.runs_in_float32(s)]
+
+
 def _samples(seconds: float, ts: float = TS) -> int:
     return int(round(seconds / ts))
 
@@ -398,7 +424,7 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     return _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(TS),
         tracker=cfg.effective_tracker().settings(), theta0=list(dev.theta(TS)), omega_start=dev.resonance,
-        seed=cfg.seed,
+        seed=cfg.seed, precision=cfg.precision,
     )
 
 
@@ -482,6 +508,7 @@ class SimResult:
             **self.metrics,
             "mode": c.mode,
             "tracker": asdict(c.tracker) if c.mode == "adaptive" else None,
+            "precision": c.precision,
             "profile": c.profile.name,
             "duration_s": c.duration,
             "seed": c.seed,

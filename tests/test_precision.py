@@ -1,0 +1,155 @@
+"""The loop's tracker in float32 (issue 14): SimConfig(precision='f32'), the core's
+ClosedLoop(precision=...) and `resotrack simulate --precision f32`.
+
+The plant, the noise, the controller and the metrics stay float64; the float32
+tracker (the drive card's phase lock) against the float64 one on the same run: the
+issue's aim per run is omega_err_peak within 0.01 rad/s and u_peak within 2 %.
+Deterministic (fixed seeds), no timing.
+"""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import pytest
+
+from resotrack import _core, scenarios
+from resotrack.cli import main
+from resotrack.simulation import SimConfig, build_loop, float32_trackers, simulate
+from resotrack.thermal import through
+
+OMEGA_TOL = 0.01
+"""rad/s: |omega_err_peak f32 - f64| (the issue's aim)."""
+U_TOL = 0.02
+"""relative: |u_peak f32 / f64 - 1| (the issue's aim)."""
+
+
+def _ramp_40s(precision, seed=1, floor=1e-4):
+    # 40 s: 5 s at 30 °C, then 0.05 °C/s (the thermal scenario's rate) to 31.75 °C.
+    prof = through([30.0, 31.75], start_hold_s=5.0)
+    cfg = scenarios.make_config(tracker="pll", duration_s=40.0, noise_floor=floor, seed=seed, precision=precision)
+    return simulate(dataclasses.replace(cfg, profile=prof), progress=False)
+
+
+@pytest.fixture(scope="module")
+def ramp_runs():
+    return {p: _ramp_40s(p) for p in ("f64", "f32")}
+
+
+def test_float32_pll_keeps_to_float64_on_a_ramp(ramp_runs):
+    a, b = ramp_runs["f64"].metrics, ramp_runs["f32"].metrics
+    assert abs(b["omega_err_peak"] - a["omega_err_peak"]) < OMEGA_TOL
+    assert abs(b["u_peak"] / a["u_peak"] - 1.0) < U_TOL
+    # Both lock: no saturation, the reference on the resonance, the same read-out decisions' count.
+    for m in (a, b):
+        assert m["saturated_samples"] == 0 and m["omega_err_peak"] < 0.05
+    assert b["readouts_used"] + b["readouts_refused"] + b["readouts_held"] == 4000
+    assert abs(b["omega_ref_final"] - a["omega_ref_final"]) < OMEGA_TOL
+    # The runs are not the same run: float32 is not float64 rounded at the end.
+    assert b["omega_err_peak"] != a["omega_err_peak"]
+
+
+def test_precision_is_recorded_and_float32_is_deterministic(ramp_runs):
+    assert ramp_runs["f32"].summary()["precision"] == "f32"
+    assert ramp_runs["f64"].summary()["precision"] == "f64"
+    again = _ramp_40s("f32").metrics
+    first = dict(ramp_runs["f32"].metrics)
+    again.pop("wall_s"), first.pop("wall_s")
+    assert json.dumps(again, sort_keys=True) == json.dumps(first, sort_keys=True)
+
+
+def test_the_default_is_float64_and_unchanged():
+    cfg = scenarios.make_config(tracker="pll", duration_s=1.0)
+    assert cfg.precision == "f64" == _core.PRECISIONS[0]
+    loop = build_loop(cfg)
+    assert loop.precision == "f64"
+    f32 = build_loop(dataclasses.replace(cfg, precision="f32"))
+    assert f32.precision == "f32"
+    # A float32 phase lock has no estimator: theta is the initial model, as float64 pll's.
+    assert list(f32.theta) == list(loop.theta)
+
+
+def test_float32_trackers_are_the_phase_locks():
+    assert float32_trackers() == ["pll"]
+    assert _core.runs_in_float32(scenarios.TRACKERS["pll"].settings())
+    assert not _core.runs_in_float32(scenarios.TRACKERS["robust"].settings())
+
+
+@pytest.mark.parametrize("bad", ["f16", "F32", "float32", "", None, 32])
+def test_bad_precision_is_refused_naming_the_field(bad):
+    cfg = scenarios.make_config(tracker="pll", duration_s=1.0)
+    before = dataclasses.asdict(cfg)
+    with pytest.raises(ValueError, match="precision"):
+        dataclasses.replace(cfg, precision=bad)
+    assert dataclasses.asdict(cfg) == before  # the config it came from is unchanged
+
+
+def test_the_core_refuses_a_bad_precision_and_what_float32_cannot_run():
+    cfg = scenarios.make_config(tracker="pll", duration_s=1.0)
+    loop = build_loop(cfg)
+    loop.run_block(625, 72788.0)
+    before = (loop.samples, loop.omega_ref, loop.metrics()["u_peak"])
+    kwargs = _loop_kwargs(cfg)
+    with pytest.raises(ValueError, match=r"^precision: must be 'f64' or 'f32', got \"f16\""):
+        _core.ClosedLoop(**kwargs, precision="f16")
+    with pytest.raises(ValueError, match="^lock: must be 'phase'"):
+        _core.ClosedLoop(**{**kwargs, "tracker": scenarios.TRACKERS["robust"].settings()}, precision="f32")
+    with pytest.raises(ValueError, match="^precision: must be 'f64' in the fixed and oracle modes"):
+        _core.ClosedLoop(**{**kwargs, "bench": {**kwargs["bench"], "mode": "fixed"}}, precision="f32")
+    # Nothing else changed.
+    assert (loop.samples, loop.omega_ref, loop.metrics()["u_peak"]) == before
+
+
+def _loop_kwargs(cfg):
+    from resotrack.controller import shipped
+    from resotrack.simulation import TS
+
+    dev = cfg.device
+    p0 = dev.plant_at(dev.resonance)
+    return dict(
+        bench=dict(ts=TS, u_limit=cfg.u_limit, mode=cfg.mode, omega_nominal=dev.resonance, amplitude=cfg.amplitude,
+                   ramp_s=cfg.ramp_s, ramp=cfg.ramp, peaks_from_s=cfg.peaks_from_s,
+                   omega_err_from_s=cfg.omega_err_from_s),
+        plant=dict(xi=p0.xi, omega_n=p0.omega_n, k=p0.k, kf=p0.kf), controller=shipped().core(),
+        noise=cfg.noise.core_args(TS), tracker=cfg.tracker.settings(), theta0=list(dev.theta(TS)),
+        omega_start=dev.resonance, seed=0)
+
+
+def test_simconfig_refuses_float32_where_no_float32_tracker_runs():
+    with pytest.raises(ValueError, match=r"precision: the tracker 'robust' .*cannot run in float32.*: pll$"):
+        scenarios.make_config(tracker="robust", duration_s=1.0, precision="f32")
+    with pytest.raises(ValueError, match="precision: 'f32' runs the adaptive loop's tracker; mode 'oracle'"):
+        SimConfig(mode="oracle", duration_s=1.0, precision="f32")
+
+
+def run_cli(*args):
+    p = subprocess.run([sys.executable, "-m", "resotrack.cli", *args], capture_output=True, text=True)
+    return p.returncode, p.stdout, p.stderr
+
+
+def test_cli_simulate_precision_f32(tmp_path):
+    out = tmp_path / "r.json"
+    assert main(["simulate", "--duration", "35", "--seed", "3", "--precision", "f32", "--json", str(out),
+                 "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    assert d["precision"] == "f32" and d["tracker"]["name"] == "pll"
+    assert d["samples"] == 35 * 62500 and d["u_peak"] < 0.3 and d["omega_err_peak"] < 1.0
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--tracker", "robust", "--precision", "f32"], "cannot run in float32 yet; the trackers that can: pll"),
+        (["--tracker", "hybrid", "--precision", "f32"], "the trackers that can: pll"),
+        (["--no-adapt", "--precision", "f32"], "--precision f32: has no effect with --no-adapt"),
+        (["--precision", "f16"], "argument --precision: invalid choice: 'f16'"),
+    ],
+)
+def test_cli_refuses_what_float32_cannot_run_cleanly(tmp_path, args, needle):
+    out = tmp_path / "r.json"
+    code, stdout, err = run_cli("simulate", "--duration", "5", "--quiet", "--json", str(out), *args)
+    assert code == 2
+    last = err.strip().splitlines()[-1]  # the error is one line (argparse's comes after its usage)
+    assert needle in last and last.startswith("resotrack") and "Traceback" not in err
+    assert not out.exists()
