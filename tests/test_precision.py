@@ -70,10 +70,14 @@ def test_the_default_is_float64_and_unchanged():
     assert list(f32.theta) == list(loop.theta)
 
 
-def test_float32_trackers_are_the_phase_locks():
-    assert float32_trackers() == ["pll"]
-    assert _core.runs_in_float32(scenarios.TRACKERS["pll"].settings())
-    assert not _core.runs_in_float32(scenarios.TRACKERS["robust"].settings())
+def test_float32_trackers_are_the_pole_and_phase_locks_but_the_hybrid():
+    names = float32_trackers()
+    assert "pll" in names and "robust" in names and "paper" in names and "robust-oe" in names
+    # the hybrid, and the estimator forms float32 does not write
+    assert not {"hybrid", "robust-project", "robust-oe-aposteriori"} & set(names)
+    assert set(names) | {"hybrid", "robust-project", "robust-oe-aposteriori"} == set(scenarios.TRACKERS)
+    assert _core.runs_in_float32(scenarios.TRACKERS["robust"].settings())
+    assert not _core.runs_in_float32(scenarios.TRACKERS["hybrid"].settings())
 
 
 @pytest.mark.parametrize("bad", ["f16", "F32", "float32", "", None, 32])
@@ -93,8 +97,10 @@ def test_the_core_refuses_a_bad_precision_and_what_float32_cannot_run():
     kwargs = _loop_kwargs(cfg)
     with pytest.raises(ValueError, match=r"^precision: must be 'f64' or 'f32', got \"f16\""):
         _core.ClosedLoop(**kwargs, precision="f16")
-    with pytest.raises(ValueError, match="^lock: must be 'phase'"):
-        _core.ClosedLoop(**{**kwargs, "tracker": scenarios.TRACKERS["robust"].settings()}, precision="f32")
+    with pytest.raises(ValueError, match="^lock: must be 'pole' or 'phase'"):
+        _core.ClosedLoop(**{**kwargs, "tracker": scenarios.TRACKERS["hybrid"].settings()}, precision="f32")
+    with pytest.raises(ValueError, match="^guard: must be 'reject' in float32"):
+        _core.ClosedLoop(**{**kwargs, "tracker": scenarios.TRACKERS["robust-project"].settings()}, precision="f32")
     with pytest.raises(ValueError, match="^precision: must be 'f64' in the fixed and oracle modes"):
         _core.ClosedLoop(**{**kwargs, "bench": {**kwargs["bench"], "mode": "fixed"}}, precision="f32")
     # Nothing else changed.
@@ -117,8 +123,8 @@ def _loop_kwargs(cfg):
 
 
 def test_simconfig_refuses_float32_where_no_float32_tracker_runs():
-    with pytest.raises(ValueError, match=r"precision: the tracker 'robust' .*cannot run in float32.*: pll$"):
-        scenarios.make_config(tracker="robust", duration_s=1.0, precision="f32")
+    with pytest.raises(ValueError, match=r"precision: the tracker 'hybrid' .*cannot run in float32; .*robust.*pll$"):
+        scenarios.make_config(tracker="hybrid", duration_s=1.0, precision="f32")
     with pytest.raises(ValueError, match="precision: 'f32' runs the adaptive loop's tracker; mode 'oracle'"):
         SimConfig(mode="oracle", duration_s=1.0, precision="f32")
 
@@ -137,11 +143,27 @@ def test_cli_simulate_precision_f32(tmp_path):
     assert d["samples"] == 35 * 62500 and d["u_peak"] < 0.3 and d["omega_err_peak"] < 1.0
 
 
+def test_cli_simulate_robust_in_float32_keeps_to_float64(tmp_path):
+    # The pole lock (RPE, eq. (8)) in float32 on the 70 s nominal scenario: the
+    # issue's aim (omega_err_peak within 0.01 rad/s, u_peak within 2 %).
+    res = {}
+    for p in ("f64", "f32"):
+        out = tmp_path / f"{p}.json"
+        assert main(["simulate", "--tracker", "robust", "--seed", "4", "--precision", p, "--json", str(out),
+                     "--quiet"]) == 0
+        res[p] = json.loads(out.read_text())
+    a, b = res["f64"], res["f32"]
+    assert b["precision"] == "f32" and b["tracker"]["name"] == "robust"
+    assert abs(a["omega_err_peak"] - b["omega_err_peak"]) < 0.01
+    assert abs(b["u_peak"] / a["u_peak"] - 1) < 0.02
+    assert b["omega_err_peak"] < 0.05
+
+
 @pytest.mark.parametrize(
     "args, needle",
     [
-        (["--tracker", "robust", "--precision", "f32"], "cannot run in float32 yet; the trackers that can: pll"),
-        (["--tracker", "hybrid", "--precision", "f32"], "the trackers that can: pll"),
+        (["--tracker", "hybrid", "--precision", "f32"], "cannot run in float32; the trackers that can: "),
+        (["--tracker", "robust-project", "--precision", "f32"], "(lock='pole') cannot run in float32"),
         (["--no-adapt", "--precision", "f32"], "--precision f32: has no effect with --no-adapt"),
         (["--precision", "f16"], "argument --precision: invalid choice: 'f16'"),
     ],

@@ -159,7 +159,8 @@ def _parser():
                         "refused with --no-adapt and --oracle, which use none")
     s.add_argument("--precision", choices=_core.PRECISIONS, default=_core.PRECISIONS[0],
                    help="the float type the tracker runs in (f64): f32 is the drive card's float32 tracker "
-                        "(the phase lock: pll); the plant, noise, controller and metrics stay float64")
+                        "(pll, robust and the other pole locks but the hybrid; see resotrack.simulation.float32_trackers); "
+                        "the plant, noise, controller and metrics stay float64")
     s.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
                    help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
     u_limit = _core.BENCH_DEFAULTS["u_limit"]

@@ -365,6 +365,8 @@ class SimConfig:
             raise ValueError("tracker: must be a TrackerSettings")
         if self.excitation not in (None, "rbs", "narrowband", "none"):
             raise ValueError(f"excitation: must be 'rbs', 'narrowband' or 'none', got {self.excitation!r}")
+        if not isinstance(self.device, Device):
+            raise ValueError("device: must be a resotrack.device.Device")
         if self.precision not in _core.PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(map(repr, _core.PRECISIONS))}, "
                              f"got {self.precision!r}")
@@ -374,7 +376,7 @@ class SimConfig:
                                  f"mode {self.mode!r} has none (use 'f64')")
             if not _core.runs_in_float32(self.effective_tracker().settings()):
                 raise ValueError(f"precision: the tracker {self.tracker.name!r} (lock={self.tracker.lock!r}) "
-                                 f"cannot run in float32 yet; the trackers that can: "
+                                 f"cannot run in float32; the trackers that can: "
                                  f"{', '.join(float32_trackers())}")
 
     def effective_tracker(self) -> TrackerSettings:
@@ -387,8 +389,6 @@ class SimConfig:
         if (kind, amp) == (t.excitation, t.excitation_amplitude):
             return t
         return replace(t, excitation=kind, excitation_amplitude=amp)
-        if not isinstance(self.device, Device):
-            raise ValueError("device: must be a resotrack.device.Device")
 
     @property
     def plant(self) -> DriveMass:

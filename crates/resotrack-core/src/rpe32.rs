@@ -40,6 +40,24 @@ use crate::tracker::N_THETA;
 const N: usize = N_THETA;
 const NB: usize = N - 3;
 
+/// `Ok` if float32 writes the estimator form `cfg`; else the field it does not
+/// (the a-posteriori regressor, the projecting guard: float64 only).
+pub fn written_in_float32(cfg: &RpeConfig) -> Result<(), Error> {
+    if cfg.regressor == Regressor::OutputErrorAPosteriori {
+        return Err(Error::OutOfRange {
+            field: "regressor",
+            expected: "'output_error' or 'equation_error' in float32 (the a-posteriori form is float64 only)",
+        });
+    }
+    if let Guard::Project { .. } = cfg.guard {
+        return Err(Error::OutOfRange {
+            field: "guard",
+            expected: "'reject' in float32 (the projecting guard is float64 only)",
+        });
+    }
+    Ok(())
+}
+
 /// How θ̂ is held in float32 (see the module's text).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Accumulation {
@@ -530,18 +548,7 @@ impl Rpe32 {
         if !is_stable(&f0) {
             return Err(Error::Unstable("theta0"));
         }
-        if cfg.regressor == Regressor::OutputErrorAPosteriori {
-            return Err(Error::OutOfRange {
-                field: "regressor",
-                expected: "'output_error' or 'equation_error' in float32 (the a-posteriori form is float64 only)",
-            });
-        }
-        if let Guard::Project { .. } = cfg.guard {
-            return Err(Error::OutOfRange {
-                field: "guard",
-                expected: "'reject' in float32 (the projecting guard is float64 only)",
-            });
-        }
+        written_in_float32(&cfg)?;
         let (c, scale, q_b, q_f) = match cfg.gain {
             Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
             Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),

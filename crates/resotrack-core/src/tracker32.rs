@@ -55,9 +55,15 @@ pub const UNSUPPORTED_LOCK: Error = Error::OutOfRange {
                float64 only)",
 };
 
-/// Whether the float32 tracker runs `lock` (the one rule, for the bindings too).
-pub fn runs_in_float32(lock: &Lock) -> bool {
-    matches!(lock, Lock::Pole | Lock::Phase(_, Target::Nominal))
+/// Whether the float32 tracker runs `settings` (the one rule, for the bindings
+/// too): the phase lock at the nominal target, or the pole lock with an estimator
+/// form float32 writes ([`crate::rpe32::written_in_float32`]).
+pub fn runs_in_float32(settings: &TrackerSettings) -> bool {
+    match settings.lock {
+        Lock::Phase(_, Target::Nominal) => true,
+        Lock::Pole => crate::rpe32::written_in_float32(&settings.estimator).is_ok(),
+        Lock::Phase(_, Target::Model) => false,
+    }
 }
 
 /// How the float32 pole lock holds θ̂ and P: the forms that follow float64 on the
@@ -803,9 +809,10 @@ mod tests {
     fn refuses_the_locks_it_does_not_run_naming_the_field() {
         let e = Tracker32::from_settings(&presets::HYBRID, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
         assert_eq!(e, Err(UNSUPPORTED_LOCK));
-        assert!(!runs_in_float32(&presets::HYBRID.lock));
+        assert!(!runs_in_float32(&presets::HYBRID));
+        assert!(!runs_in_float32(&presets::ROBUST_PROJECT));
         for s in [presets::PLL, presets::ROBUST, presets::PAPER] {
-            assert!(runs_in_float32(&s.lock));
+            assert!(runs_in_float32(&s));
             assert!(Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0).is_ok());
         }
         // The estimator forms not written in float32, by their field.

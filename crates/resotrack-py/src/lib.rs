@@ -1450,11 +1450,13 @@ fn butter_bandpass(low: f64, high: f64, ts: f64) -> PyResult<Vec<[f64; 5]>> {
 }
 
 /// Whether the tracker of the flat settings `tracker` runs in float32
-/// (precision="f32"): today the phase lock at the nominal target (lock="phase").
+/// (precision="f32"): the phase lock at the nominal target (lock="phase") and the
+/// pole lock (lock="pole") with an estimator form float32 writes (not the
+/// a-posteriori regressor, not the projecting guard).
 #[pyfunction]
 fn runs_in_float32(tracker: &Bound<'_, PyDict>) -> PyResult<bool> {
     let s = settings::tracker_from_dict(tracker)?;
-    Ok(resotrack_core::tracker32::runs_in_float32(&s.lock))
+    Ok(resotrack_core::tracker32::runs_in_float32(&s))
 }
 
 #[pymodule]
