@@ -1,5 +1,5 @@
 //! One tracker sample through the C ABI: `cargo bench -p resotrack-ffi --bench step`.
-//! The float32 phase lock beside the float64 one and the default tracker; each
+//! Each tracker (robust, pll) in float64 and in float32 through the C ABI; each
 //! iteration is one sample of a closed-loop recording (the median is ns/sample).
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -73,9 +73,6 @@ fn bench(c: &mut Criterion) {
                 xr
             })
         });
-        if name != c"pll" {
-            continue;
-        }
         let (u32s, x32s): (Vec<f32>, Vec<f32>) = u
             .iter()
             .zip(&x)
@@ -89,7 +86,7 @@ fn bench(c: &mut Criterion) {
             assert_eq!(
                 resotrack_tracker32_init_preset(
                     &mut *t,
-                    c"pll".as_ptr(),
+                    name.as_ptr(),
                     TS,
                     OMEGA_R_NOMINAL,
                     th.as_ptr(),
@@ -103,7 +100,7 @@ fn bench(c: &mut Criterion) {
             }
         }
         let mut i = WARM;
-        c.bench_function("ffi step pll f32", |b| {
+        c.bench_function(&format!("ffi step {} f32", name.to_str().unwrap()), |b| {
             b.iter(|| {
                 i = if i + 1 == u32s.len() { WARM } else { i + 1 };
                 unsafe {
