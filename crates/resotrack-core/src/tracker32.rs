@@ -870,6 +870,41 @@ mod tests {
     }
 
     #[test]
+    fn the_pole_lock_refuses_bad_input_with_nothing_changed_and_resets() {
+        let mut l =
+            Tracker32::from_settings(&presets::ROBUST, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0).unwrap();
+        let fresh = l;
+        for k in 0..2000 {
+            let ph = k as f32 * 1.1646;
+            l.step(0.02 * libm::sinf(ph), 0.5 * libm::cosf(ph)).unwrap();
+        }
+        let before = l;
+        for (u, x) in [(f32::NAN, 0.0), (0.0, f32::INFINITY), (f32::NEG_INFINITY, 1.0)] {
+            assert!(matches!(l.step(u, x), Err(Error::NonFinite(_))));
+            assert_eq!(format!("{l:?}"), format!("{before:?}"));
+        }
+        // A finite sample at float32's limit: the guard holds it (not learnt), the
+        // filters run on it, nothing becomes NaN or infinite.
+        let held = |l: &Tracker32| match l.lock() {
+            Lock32State::Pole(p) => p.estimator().counts().held,
+            _ => unreachable!(),
+        };
+        let h0 = held(&l);
+        let o = l.step(0.0, 3e38).unwrap();
+        assert!(!o.status.learned);
+        assert_eq!(held(&l), h0 + 1);
+        match l.lock() {
+            Lock32State::Pole(p) => {
+                assert!(p.estimator().rpe().theta().iter().all(|v| v.is_finite()));
+            }
+            _ => unreachable!(),
+        }
+        assert!(l.damping().is_finite() && l.gain().is_finite());
+        l.reset();
+        assert_eq!(format!("{l:?}"), format!("{fresh:?}"));
+    }
+
+    #[test]
     fn the_nco_is_the_float64_reference_to_a_count() {
         let l = pll();
         assert!((l.omega_generated() - OMEGA_R_NOMINAL).abs() <= 0.5 * 9.2e-5);
