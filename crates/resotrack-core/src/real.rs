@@ -1,6 +1,7 @@
 //! The float types the tracker runs in: float64 ([`crate::tracker`]) and float32
 //! ([`crate::tracker32`]). The logic both share (the phase loop's read-out, the
-//! read-out's decision, the sensor guard) is written once over [`Real`], which
+//! read-out's decision, the sensor guard, the Huber clip of the RPE recursion) is
+//! written once over [`Real`], which
 //! names the few operations it needs; each type supplies its own math for them
 //! (`libm`'s float64 functions, the float32 kernels of [`crate::trig`]), so the
 //! float64 path computes exactly what it did before it was shared.
@@ -24,6 +25,8 @@ pub trait Real:
     const ZERO: Self;
     /// NaN.
     const NAN: Self;
+    /// +∞.
+    const INFINITY: Self;
     /// The nearest value of a float64 constant.
     fn of(v: f64) -> Self;
     /// |self|.
@@ -32,6 +35,10 @@ pub trait Real:
     fn bound(self, lo: Self, hi: Self) -> Self;
     /// The square root.
     fn sqrt(self) -> Self;
+    /// |self| with the sign of `sign`.
+    fn copysign(self, sign: Self) -> Self;
+    /// The larger of self and `other` (IEEE maxNum: a NaN operand loses).
+    fn max(self, other: Self) -> Self;
     /// atan2(y, x), rad.
     fn atan2(y: Self, x: Self) -> Self;
     /// A phase difference (of two angles in [−π, π]) wrapped to [−π, π), rad.
@@ -47,6 +54,7 @@ pub const TAN_SATURATION: f64 = 1.4;
 impl Real for f64 {
     const ZERO: Self = 0.0;
     const NAN: Self = f64::NAN;
+    const INFINITY: Self = f64::INFINITY;
     #[inline(always)]
     fn of(v: f64) -> Self {
         v
@@ -62,6 +70,14 @@ impl Real for f64 {
     #[inline(always)]
     fn sqrt(self) -> Self {
         libm::sqrt(self)
+    }
+    #[inline(always)]
+    fn copysign(self, sign: Self) -> Self {
+        libm::copysign(self, sign)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        f64::max(self, other)
     }
     #[inline(always)]
     fn atan2(y: Self, x: Self) -> Self {
@@ -80,6 +96,7 @@ impl Real for f64 {
 impl Real for f32 {
     const ZERO: Self = 0.0;
     const NAN: Self = f32::NAN;
+    const INFINITY: Self = f32::INFINITY;
     #[inline(always)]
     fn of(v: f64) -> Self {
         v as f32
@@ -95,6 +112,14 @@ impl Real for f32 {
     #[inline(always)]
     fn sqrt(self) -> Self {
         libm::sqrtf(self)
+    }
+    #[inline(always)]
+    fn copysign(self, sign: Self) -> Self {
+        libm::copysignf(self, sign)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        f32::max(self, other)
     }
     #[inline(always)]
     fn atan2(y: Self, x: Self) -> Self {

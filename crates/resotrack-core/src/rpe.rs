@@ -22,6 +22,7 @@
 
 use crate::error::{all_finite, finite, Error};
 use crate::pole::{is_stable, project_stable};
+use crate::real::Real;
 use nalgebra::{SMatrix, SVector};
 
 /// How the gain and the covariance P are updated.
@@ -543,22 +544,12 @@ impl<const N: usize> RpeOe<N> {
         if !learn {
             self.counts.held += 1;
         } else if let Some(clip) = self.cfg.clip {
-            let s2 = self.sigma2.max(clip.sigma0 * clip.sigma0);
-            let lim2 = clip.gate * clip.gate * s2;
-            let a = 1.0 / clip.scale_time;
-            let e2 = eps * eps;
-            let (e_in, s_new) = if e2 > lim2 {
-                self.counts.clipped += 1;
-                (
-                    libm::copysign(libm::sqrt(lim2), eps),
-                    self.sigma2 + a * (lim2 - self.sigma2),
-                )
-            } else {
-                (eps, self.sigma2 + a * (e2 - self.sigma2))
-            };
-            if s_new < f64::INFINITY {
-                self.sigma2 = s_new; // (an overflowing scale is not stored)
-            }
+            let (gate2, floor2, a) = (
+                clip.gate * clip.gate,
+                clip.sigma0 * clip.sigma0,
+                1.0 / clip.scale_time,
+            );
+            let e_in = huber(eps, &mut self.sigma2, gate2, floor2, a, &mut self.counts);
             self.update(&psi, e_in);
         } else {
             self.update(&psi, eps);
@@ -699,6 +690,26 @@ impl<const N: usize> RpeOe<N> {
             }
         }
     }
+}
+
+/// The Huber clip of [`Clip`], for both float types: ε beyond √(gate²·max(σ̂², σ0²))
+/// enters clipped to that (counted in `counts.clipped`), and σ̂² (`sigma2`) moves
+/// towards the clipped ε² by `a` = 1/scale_time (an overflowing σ̂² is not stored).
+/// Returns the error the update uses.
+#[inline(always)]
+pub(crate) fn huber<F: Real>(eps: F, sigma2: &mut F, gate2: F, floor2: F, a: F, counts: &mut Counts) -> F {
+    let lim2 = gate2 * sigma2.max(floor2);
+    let e2 = eps * eps;
+    let (e_in, s_new) = if e2 > lim2 {
+        counts.clipped += 1;
+        (lim2.sqrt().copysign(eps), *sigma2 + a * (lim2 - *sigma2))
+    } else {
+        (eps, *sigma2 + a * (e2 - *sigma2))
+    };
+    if s_new < F::INFINITY {
+        *sigma2 = s_new;
+    }
+    e_in
 }
 
 /// Snapshots ([`crate::snapshot`]): the configuration, θ̂(0), θ̂, P, the filter

@@ -735,21 +735,7 @@ impl Rpe32 {
             let e_in = match t.clip {
                 None => eps,
                 Some((gate2, floor2, a)) => {
-                    let lim2 = gate2 * self.sigma2.max(floor2);
-                    let e2 = eps * eps;
-                    let (e_in, s_new) = if e2 > lim2 {
-                        self.counts.clipped += 1;
-                        (
-                            libm::copysignf(libm::sqrtf(lim2), eps),
-                            self.sigma2 + a * (lim2 - self.sigma2),
-                        )
-                    } else {
-                        (eps, self.sigma2 + a * (e2 - self.sigma2))
-                    };
-                    if s_new < f32::INFINITY {
-                        self.sigma2 = s_new;
-                    }
-                    e_in
+                    crate::rpe::huber(eps, &mut self.sigma2, gate2, floor2, a, &mut self.counts)
                 }
             };
             self.update(&psi, e_in);
