@@ -64,12 +64,15 @@ pub struct Output32 {
     pub status: Status<f32>,
 }
 
-/// The reference's level while the lock holds it down (with an acquisition).
+/// The reference's level while the lock holds it down (with an acquisition), as
+/// the float64 tracker's ([`crate::tracker::AcquisitionConfig`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hold32 {
     /// The ramp position (samples) where the level is the acquisition's amplitude.
     pub hold_k: u32,
-    /// Samples without a used reading after which the level goes down to it too.
+    /// The ramp position where the level is the probe's (no measurement).
+    pub probe_k: u32,
+    /// Samples without a used reading after which the level goes to the probe's.
     pub quiet: u64,
 }
 
@@ -301,6 +304,7 @@ impl Tracker32 {
             ramp_step: libm::round(2147483648.0 * 65536.0 / ramp_n as f64) as u64,
             hold: cfg.acquisition.map(|a| Hold32 {
                 hold_k: libm::round(a.hold_progress * ramp_n as f64) as u32,
+                probe_k: libm::round(a.probe_progress * ramp_n as f64) as u32,
                 quiet: a.quiet,
             }),
             guard: cfg.guard.map(|g| g.to_f32()),
@@ -522,10 +526,13 @@ impl Tracker32 {
         self.t += 1;
         let c = &self.cfg;
         if let Some(h) = c.hold {
-            // Towards the acquisition's level while acquiring or without a used
-            // reading for `quiet` samples, else towards 1, a ramp sample at a time.
+            // Without a used reading for `quiet` samples towards the probe's level,
+            // while acquiring towards the acquisition's, else towards 1, a ramp
+            // sample at a time (the float64 tracker's rule).
             let quiet = self.t - self.readout.last_used > h.quiet;
-            let target = if self.lock.acquiring() || quiet {
+            let target = if quiet {
+                h.probe_k
+            } else if self.lock.acquiring() {
                 h.hold_k
             } else {
                 c.ramp_n
@@ -767,6 +774,39 @@ mod tests {
             u_prev = libm::sin(phase);
         }
         assert!((f.omega_ref() - l.omega_ref()).abs() < 0.01);
+    }
+
+    #[test]
+    fn the_level_follows_the_float64_trackers_through_a_dead_sensor() {
+        // No measurement at all: acquiring (the level ramps to the acquisition's 0.1),
+        // then no used reading for 2 s (down to the probe's 0.01), as float64.
+        let mut l = pll();
+        let mut f = Tracker::new(
+            TrackerConfig::from_settings(
+                &presets::PLL,
+                TS,
+                THETA0,
+                OMEGA_R_NOMINAL,
+                ReferenceConfig {
+                    amplitude: 0.5,
+                    ramp_samples: 250_000,
+                    ramp: Ramp::RaisedCosine,
+                },
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        let mut worst = 0.0f64;
+        for t in 1..=300_000u32 {
+            l.step(0.0, 0.0).unwrap();
+            f.step(0.0, 0.0).unwrap();
+            worst = worst.max((l.level() as f64 - f.level()).abs());
+            if t == 100_000 {
+                assert!((l.level() - 0.1).abs() < 1e-5, "{}", l.level());
+            }
+        }
+        assert!((l.level() - 0.01).abs() < 1e-5, "{}", l.level());
+        assert!(worst < 2e-5, "{worst}");
     }
 
     #[test]
