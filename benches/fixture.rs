@@ -3,7 +3,7 @@
 //! shipped controller's JSON, the core's presets and bench defaults); nothing pasted.
 #![allow(dead_code)]
 
-use resotrack_core::closed_loop::{ClosedLoop, LoopConfig, RefMode, BENCH};
+use resotrack_core::closed_loop::{ClosedLoop, LoopConfig, Precision, RefMode, BENCH};
 use resotrack_core::controller::Controller;
 use resotrack_core::noise::NoiseConfig;
 use resotrack_core::plant::PlantParams;
@@ -75,6 +75,15 @@ pub fn tracker(settings: &TrackerSettings) -> TrackerConfig {
 
 /// The bench's closed loop around the tracker `settings` (seed 1).
 pub fn closed_loop(mode: RefMode, settings: &TrackerSettings) -> ClosedLoop {
+    closed_loop_in(mode, settings, Precision::F64)
+}
+
+/// [`closed_loop`] with the tracker in `precision`.
+pub fn closed_loop_in(
+    mode: RefMode,
+    settings: &TrackerSettings,
+    precision: Precision,
+) -> ClosedLoop {
     let cfg = LoopConfig {
         ts: TS,
         u_limit: BENCH.u_limit,
@@ -85,5 +94,14 @@ pub fn closed_loop(mode: RefMode, settings: &TrackerSettings) -> ClosedLoop {
     };
     let (a, b, c, d) = shipped_controller();
     let k = Controller::<4>::from_ss(&a, &b, &c, d, 4).unwrap();
-    ClosedLoop::new(cfg, PlantParams::PAPER, k, &NOISE, tracker(settings), 1).unwrap()
+    ClosedLoop::with_precision(
+        cfg,
+        PlantParams::PAPER,
+        k,
+        &NOISE,
+        tracker(settings),
+        1,
+        precision,
+    )
+    .unwrap()
 }

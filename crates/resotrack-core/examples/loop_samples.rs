@@ -1,10 +1,11 @@
-//! Runs the bench's closed loop (robust tracker, or `paper` / `fixed` as the second
-//! argument) for a number of 10 ms blocks after the amplitude ramp, for instruction counting:
+//! Runs the bench's closed loop (robust tracker, or `paper` / `fixed` / a preset as the
+//! second argument; a preset with `-f32` appended runs its tracker in float32) for a
+//! number of 10 ms blocks after the amplitude ramp, for instruction counting:
 //! `valgrind --tool=callgrind target/release/examples/loop_samples 200 robust`.
 #[path = "../../../benches/fixture.rs"]
 mod fixture;
 
-use resotrack_core::closed_loop::{Faults, RefMode};
+use resotrack_core::closed_loop::{Faults, Precision, RefMode};
 use resotrack_core::presets;
 use resotrack_core::OMEGA_R_NOMINAL;
 
@@ -14,9 +15,12 @@ fn main() {
     let mut lp = match args.next().as_deref().unwrap_or("robust") {
         "fixed" => fixture::closed_loop(RefMode::Fixed, &presets::PAPER),
         "paper" => fixture::closed_loop(RefMode::Adaptive, &presets::PAPER),
-        name => match presets::preset(name) {
-            Some(s) => fixture::closed_loop(RefMode::Adaptive, &s),
-            None => fixture::closed_loop(RefMode::Adaptive, &presets::ROBUST),
+        name => match name.strip_suffix("-f32").and_then(presets::preset) {
+            Some(s) => fixture::closed_loop_in(RefMode::Adaptive, &s, Precision::F32),
+            None => match presets::preset(name) {
+                Some(s) => fixture::closed_loop(RefMode::Adaptive, &s),
+                None => fixture::closed_loop(RefMode::Adaptive, &presets::ROBUST),
+            },
         },
     };
     // Past the 4 s amplitude ramp first, so the count is the steady state's.
