@@ -126,7 +126,7 @@ def mnemonics(exe: Path) -> dict[int, tuple[str, str]]:
 
 # The read-out's cold functions (not inlined): their inclusive cost is the extra
 # cost of a read-out sample, the worst case of the per-sample time.
-READ_FNS = re.compile(r"Lock32::read$|Readout::read$|Tracker::finish::\{\{closure\}\}$")
+READ_FNS = re.compile(r"Tracker32::read$|Lock32::read$|Readout::read$|Tracker::finish::\{\{closure\}\}$")
 INCLUSIVE: Counter = Counter()
 
 

@@ -296,8 +296,13 @@ impl InLoop for Tracker32 {
     }
     #[inline(always)]
     fn observe(&mut self, u_prev: f64, x: f64, x_ref: f64) {
-        // x_ref came from float32: exact.
-        Tracker32::observe(self, u_prev as f32, x as f32, x_ref as f32);
+        // x_ref came from float32: exact. A value beyond float32's range is skipped.
+        let (u, x) = (u_prev as f32, x as f32);
+        if u.is_finite() && x.is_finite() {
+            Tracker32::observe(self, u, x, x_ref as f32);
+        } else {
+            self.skip();
+        }
     }
     #[inline(always)]
     fn phase(&self) -> f64 {

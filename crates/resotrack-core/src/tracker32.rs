@@ -108,18 +108,16 @@ pub struct Config32 {
     pub max_step: f32,
 }
 
-/// The reference: a 32-bit phase accumulator and the carrier e^{−jφ} of this
-/// sample and of the last.
+/// The reference: a 32-bit phase accumulator and the carrier e^{−jφ(t)} of this
+/// sample (for a lock that demodulates at the reference's phase).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Nco32 {
     /// φ(t), counts (2³² = 2π).
     pub phase: u32,
     /// Counts per sample.
     pub inc: u32,
-    /// e^{−jφ(t)} and e^{−jφ(t−1)} as (re, im).
+    /// e^{−jφ(t)} as (re, im).
     pub carrier: (f32, f32),
-    /// See `carrier`.
-    pub carrier_prev: (f32, f32),
 }
 
 /// The reference's level (a fraction of A_x) and its ramp position, samples.
@@ -159,12 +157,14 @@ pub struct PhaseConfig32 {
 }
 
 /// The phase lock at the nominal target: the lock-in (sums of x(t) e^{−jφ(t)} and
-/// u(t−1) e^{−jφ(t−1)} over a read-out period) and the phase loop's state.
+/// u(t−1) e^{−jφ(t−1)} over a read-out period, and the last sample's carrier) and
+/// the phase loop's state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PhaseLock32 {
     cfg: PhaseConfig32,
     xs: (f32, f32),
     us: (f32, f32),
+    carrier_prev: (f32, f32),
     summed: u32,
     state: LoopState<f32>,
 }
@@ -175,6 +175,7 @@ impl PhaseLock32 {
         Self {
             xs: (0.0, 0.0),
             us: (0.0, 0.0),
+            carrier_prev: (1.0, 0.0),
             summed: 0,
             state: LoopState::new(cfg.loop_.gain, cfg.loop_.acquisition.is_some()),
             cfg,
@@ -190,15 +191,19 @@ impl PhaseLock32 {
         &self.state
     }
 
-    /// Sums one learnt sample: x(t) at the carrier of t, u(t−1) at that of t−1.
+    /// One sample: if `learn`, sums x(t) at the carrier of t and u(t−1) at that
+    /// of t−1; the carrier moves on either way.
     #[inline(always)]
-    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32) {
-        let (c, p) = (nco.carrier, nco.carrier_prev);
-        self.xs.0 += x * c.0;
-        self.xs.1 += x * c.1;
-        self.us.0 += u_prev * p.0;
-        self.us.1 += u_prev * p.1;
-        self.summed += 1;
+    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32, learn: bool) {
+        let (c, p) = (nco.carrier, self.carrier_prev);
+        if learn {
+            self.xs.0 += x * c.0;
+            self.xs.1 += x * c.1;
+            self.us.0 += u_prev * p.0;
+            self.us.1 += u_prev * p.1;
+            self.summed += 1;
+        }
+        self.carrier_prev = c;
     }
 
     /// The period's G = X/U as (re, im) (None: nothing summed, U zero or not
@@ -231,11 +236,11 @@ impl Lock32State {
         }
     }
 
-    /// The lock's learnt sample (the sensor guard let it through).
+    /// The lock's sample, learnt from if `learn` (the sensor guard let it through).
     #[inline(always)]
-    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32) {
+    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32, learn: bool) {
         match self {
-            Self::Phase(p) => p.add(u_prev, x, nco),
+            Self::Phase(p) => p.add(u_prev, x, nco, learn),
         }
     }
 
@@ -373,7 +378,6 @@ impl Tracker32 {
                 phase: 0,
                 inc: cfg.inc0,
                 carrier: (1.0, 0.0),
-                carrier_prev: (1.0, 0.0),
             },
             level: Level32 {
                 k: 0,
@@ -497,7 +501,6 @@ impl Tracker32 {
         let nco = &mut self.nco;
         nco.phase = nco.phase.wrapping_add(nco.inc);
         let (s, co) = sincos_turn(nco.phase);
-        nco.carrier_prev = nco.carrier;
         nco.carrier = (co, -s);
         let c = &self.cfg;
         let amp = match c.hold {
@@ -508,21 +511,32 @@ impl Tracker32 {
     }
 
     /// The second half: the guard, the lock's sample, the level and the read-out
-    /// schedule, for the sample whose reference was `x_ref`. A non-finite input (a
-    /// float64 value beyond float32's range) is not learnt from (`refused`).
+    /// schedule, for the sample whose reference was `x_ref`; finite input.
     #[inline(always)]
     pub(crate) fn observe(&mut self, u_prev: f32, x: f32, x_ref: f32) -> Status<f32> {
-        let t = self.t;
-        let refused = !(u_prev.is_finite() && x.is_finite());
         let learn = match &self.cfg.guard {
             None => true,
-            Some(g) => g.learn(&mut self.guard, t, x_ref - x),
-        } && !refused;
-        if learn {
-            self.lock.add(u_prev, x, &self.nco);
-        } else {
+            Some(g) => g.learn(&mut self.guard, self.t, x_ref - x),
+        };
+        self.lock.add(u_prev, x, &self.nco, learn);
+        if !learn {
             self.held_total += 1;
         }
+        self.finish(learn, false)
+    }
+
+    /// The second half for a sample whose input cannot be used (a float64 value
+    /// beyond float32's range, in the simulated loop): not learnt from (counted as
+    /// held), the reference and the schedule run on.
+    pub(crate) fn skip(&mut self) -> Status<f32> {
+        self.lock.add(0.0, 0.0, &self.nco, false);
+        self.held_total += 1;
+        self.finish(false, true)
+    }
+
+    /// The end of every sample: count it, the level, the read-out schedule.
+    #[inline(always)]
+    fn finish(&mut self, learn: bool, refused: bool) -> Status<f32> {
         self.t += 1;
         let c = &self.cfg;
         if let Some(h) = c.hold {
@@ -822,10 +836,12 @@ mod tests {
         }
         assert_eq!(l.readout().counts.held, 1);
         assert_eq!(l.readout().d_ref, 0.0);
-        // Non-finite input in the loop's half (a float64 beyond float32's range):
-        // refused, not learnt from.
-        let x_ref = l.reference_next();
-        let s = l.observe(0.0, f32::INFINITY, x_ref);
+        // A sample the loop cannot hand over (a float64 beyond float32's range):
+        // refused, not learnt from, counted.
+        l.reference_next();
+        let (t, held) = (l.samples(), l.held_total);
+        let s = l.skip();
         assert!(s.refused && !s.learned);
+        assert_eq!((l.samples(), l.held_total), (t + 1, held + 1));
     }
 }
