@@ -321,6 +321,7 @@ pub struct ClosedLoop {
 /// before float32 joined (the float64 sample's instruction count: pll 452.9, fixed
 /// 357.0, robust 986.0, against 455.8, 354.0 and 990.0 before).
 #[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)] // no heap (no_std); built once, never moved per sample
 enum Inner {
     F64(Loop<Tracker>),
     F32(Loop<Tracker32>),

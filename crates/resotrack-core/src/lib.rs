@@ -9,12 +9,15 @@
 //! (4)-(7), behind the prefilter in [`estimator`]), the read-out policy
 //! ([`readout`]: the complex-pole read-out of [`pole`], eq. (8), on schedule), the
 //! sensor [`guard`] and the sinusoidal reference ([`reference`](mod@reference), eq. (9)).
-//! The named trackers are defined once in [`presets`].
+//! The named trackers are defined once in [`presets`]. [`tracker32`] is the
+//! tracker in float32 for a card with a single-precision FPU (the phase lock, for
+//! now); what both float types share is written once over [`real::Real`].
 //!
 //! Around it, for simulation: the controller's difference equation
 //! ([`controller`]), the excitation ([`rbs`]), the drive-mass plant ([`plant`]),
-//! the noise model ([`noise`]) and the bench of Fig. 5 ([`closed_loop`]); [`trig`]
-//! holds the small-argument sine and cosine the reference and the noise use.
+//! the noise model ([`noise`]) and the bench of Fig. 5 ([`closed_loop`], its tracker
+//! in either float type); [`trig`] holds the small-argument sine and cosine the
+//! reference and the noise use, and the float32 tracker's kernels.
 //!
 //! `no_std`, no heap, fixed-size `nalgebra` matrices, `libm` for the math. Every
 //! public per-sample function refuses non-finite input with a [`Error`] and leaves
