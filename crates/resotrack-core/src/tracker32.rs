@@ -118,12 +118,15 @@ pub struct Output32 {
     pub status: Status<f32>,
 }
 
-/// The reference's level while the lock holds it down (with an acquisition).
+/// The reference's level while the lock holds it down (with an acquisition), as
+/// the float64 tracker's ([`crate::tracker::AcquisitionConfig`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hold32 {
     /// The ramp position (samples) where the level is the acquisition's amplitude.
     pub hold_k: u32,
-    /// Samples without a used reading after which the level goes down to it too.
+    /// The ramp position where the level is the probe's (no measurement).
+    pub probe_k: u32,
+    /// Samples without a used reading after which the level goes to the probe's.
     pub quiet: u64,
 }
 
@@ -161,18 +164,16 @@ pub struct Config32 {
     pub reset_period: u64,
 }
 
-/// The reference: a 32-bit phase accumulator and the carrier e^{−jφ} of this
-/// sample and of the last.
+/// The reference: a 32-bit phase accumulator and the carrier e^{−jφ(t)} of this
+/// sample (for a lock that demodulates at the reference's phase).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Nco32 {
     /// φ(t), counts (2³² = 2π).
     pub phase: u32,
     /// Counts per sample.
     pub inc: u32,
-    /// e^{−jφ(t)} and e^{−jφ(t−1)} as (re, im).
+    /// e^{−jφ(t)} as (re, im).
     pub carrier: (f32, f32),
-    /// See `carrier`.
-    pub carrier_prev: (f32, f32),
 }
 
 /// The reference's level (a fraction of A_x) and its ramp position, samples.
@@ -212,12 +213,14 @@ pub struct PhaseConfig32 {
 }
 
 /// The phase lock at the nominal target: the lock-in (sums of x(t) e^{−jφ(t)} and
-/// u(t−1) e^{−jφ(t−1)} over a read-out period) and the phase loop's state.
+/// u(t−1) e^{−jφ(t−1)} over a read-out period, and the last sample's carrier) and
+/// the phase loop's state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PhaseLock32 {
     cfg: PhaseConfig32,
     xs: (f32, f32),
     us: (f32, f32),
+    carrier_prev: (f32, f32),
     summed: u32,
     state: LoopState<f32>,
 }
@@ -228,6 +231,7 @@ impl PhaseLock32 {
         Self {
             xs: (0.0, 0.0),
             us: (0.0, 0.0),
+            carrier_prev: (1.0, 0.0),
             summed: 0,
             state: LoopState::new(cfg.loop_.gain, cfg.loop_.acquisition.is_some()),
             cfg,
@@ -243,15 +247,19 @@ impl PhaseLock32 {
         &self.state
     }
 
-    /// Sums one learnt sample: x(t) at the carrier of t, u(t−1) at that of t−1.
+    /// One sample: if `learn`, sums x(t) at the carrier of t and u(t−1) at that
+    /// of t−1; the carrier moves on either way.
     #[inline(always)]
-    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32) {
-        let (c, p) = (nco.carrier, nco.carrier_prev);
-        self.xs.0 += x * c.0;
-        self.xs.1 += x * c.1;
-        self.us.0 += u_prev * p.0;
-        self.us.1 += u_prev * p.1;
-        self.summed += 1;
+    fn add(&mut self, u_prev: f32, x: f32, nco: &Nco32, learn: bool) {
+        let (c, p) = (nco.carrier, self.carrier_prev);
+        if learn {
+            self.xs.0 += x * c.0;
+            self.xs.1 += x * c.1;
+            self.us.0 += u_prev * p.0;
+            self.us.1 += u_prev * p.1;
+            self.summed += 1;
+        }
+        self.carrier_prev = c;
     }
 
     /// The period's G = X/U as (re, im) (None: nothing summed, U zero or not
@@ -386,6 +394,7 @@ impl Tracker32 {
             ramp_step: libm::round(2147483648.0 * 65536.0 / ramp_n as f64) as u64,
             hold: cfg.acquisition.map(|a| Hold32 {
                 hold_k: libm::round(a.hold_progress * ramp_n as f64) as u32,
+                probe_k: libm::round(a.probe_progress * ramp_n as f64) as u32,
                 quiet: a.quiet,
             }),
             guard: cfg.guard.map(|g| g.to_f32()),
@@ -475,7 +484,6 @@ impl Tracker32 {
                 phase: 0,
                 inc: cfg.inc0,
                 carrier: (1.0, 0.0),
-                carrier_prev: (1.0, 0.0),
             },
             level: Level32 {
                 k: 0,
@@ -617,7 +625,6 @@ impl Tracker32 {
         let nco = &mut self.nco;
         nco.phase = nco.phase.wrapping_add(nco.inc);
         let (s, co) = sincos_turn(nco.phase);
-        nco.carrier_prev = nco.carrier;
         nco.carrier = (co, -s);
         let c = &self.cfg;
         let amp = match c.hold {
@@ -628,8 +635,7 @@ impl Tracker32 {
     }
 
     /// The second half: the guard, the lock's sample, the level and the read-out
-    /// schedule, for the sample whose reference was `x_ref`. A non-finite input (a
-    /// float64 value beyond float32's range) is not learnt from (`refused`).
+    /// schedule, for the sample whose reference was `x_ref`; finite input.
     #[inline(always)]
     pub(crate) fn observe(&mut self, u_prev: f32, x: f32, x_ref: f32) -> Status<f32> {
         // One branch on the lock, then a body with that lock's code only: the pole
@@ -645,35 +651,58 @@ impl Tracker32 {
     /// [`Tracker32::observe`] for the phase lock (`POLE` false) or the pole lock.
     #[inline(always)]
     fn observe_as<const POLE: bool>(&mut self, u_prev: f32, x: f32, x_ref: f32) -> Status<f32> {
-        let t = self.t;
-        let refused = !(u_prev.is_finite() && x.is_finite());
         let learn = match &self.cfg.guard {
             None => true,
-            Some(g) => g.learn(&mut self.guard, t, x_ref - x),
-        } && !refused;
-        // A sample the estimator refuses (pole lock) is skipped like a non-finite one.
-        let refused = refused
-            || !match &mut self.lock {
-                Lock32State::Pole(p) if POLE => p.sample(u_prev, x, learn),
-                Lock32State::Phase(p) if !POLE => {
-                    if learn {
-                        p.add(u_prev, x, &self.nco);
-                    }
-                    true
-                }
-                _ => true,
-            };
+            Some(g) => g.learn(&mut self.guard, self.t, x_ref - x),
+        };
+        // The pole lock's estimator refuses a sample its prediction or a filter
+        // would overflow on: skipped (and counted) like an unusable one.
+        let refused = match &mut self.lock {
+            Lock32State::Pole(p) if POLE => !p.sample(u_prev, x, learn),
+            Lock32State::Phase(p) if !POLE => {
+                p.add(u_prev, x, &self.nco, learn);
+                false
+            }
+            _ => false,
+        };
         let learn = learn && !refused;
         if !learn {
             self.held_total += 1;
         }
+        self.finish::<POLE>(learn, refused)
+    }
+
+    /// The second half for a sample whose input cannot be used (a float64 value
+    /// beyond float32's range, in the simulated loop): not learnt from (counted as
+    /// held), the reference and the schedule run on.
+    pub(crate) fn skip(&mut self) -> Status<f32> {
+        self.held_total += 1;
+        match &mut self.lock {
+            Lock32State::Phase(p) => {
+                p.add(0.0, 0.0, &self.nco, false);
+                self.finish::<false>(false, true)
+            }
+            Lock32State::Pole(p) => {
+                p.est.skipped();
+                self.finish::<true>(false, true)
+            }
+        }
+    }
+
+    /// The end of every sample: count it, the level, the read-out schedule, the
+    /// re-initialisation schedule (pole lock).
+    #[inline(always)]
+    fn finish<const POLE: bool>(&mut self, learn: bool, refused: bool) -> Status<f32> {
         self.t += 1;
         let c = &self.cfg;
         if let Some(h) = c.hold {
-            // Towards the acquisition's level while acquiring or without a used
-            // reading for `quiet` samples, else towards 1, a ramp sample at a time.
+            // Without a used reading for `quiet` samples towards the probe's level,
+            // while acquiring towards the acquisition's, else towards 1, a ramp
+            // sample at a time (the float64 tracker's rule).
             let quiet = self.t - self.readout.last_used > h.quiet;
-            let target = if (!POLE && self.lock.acquiring()) || quiet {
+            let target = if quiet {
+                h.probe_k
+            } else if !POLE && self.lock.acquiring() {
                 h.hold_k
             } else {
                 c.ramp_n
@@ -967,6 +996,39 @@ mod tests {
     }
 
     #[test]
+    fn the_level_follows_the_float64_trackers_through_a_dead_sensor() {
+        // No measurement at all: acquiring (the level ramps to the acquisition's 0.1),
+        // then no used reading for 2 s (down to the probe's 0.01), as float64.
+        let mut l = pll();
+        let mut f = Tracker::new(
+            TrackerConfig::from_settings(
+                &presets::PLL,
+                TS,
+                THETA0,
+                OMEGA_R_NOMINAL,
+                ReferenceConfig {
+                    amplitude: 0.5,
+                    ramp_samples: 250_000,
+                    ramp: Ramp::RaisedCosine,
+                },
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        let mut worst = 0.0f64;
+        for t in 1..=300_000u32 {
+            l.step(0.0, 0.0).unwrap();
+            f.step(0.0, 0.0).unwrap();
+            worst = worst.max((l.level() as f64 - f.level()).abs());
+            if t == 100_000 {
+                assert!((l.level() - 0.1).abs() < 1e-5, "{}", l.level());
+            }
+        }
+        assert!((l.level() - 0.01).abs() < 1e-5, "{}", l.level());
+        assert!(worst < 2e-5, "{worst}");
+    }
+
+    #[test]
     fn a_held_read_out_learns_nothing_and_a_guard_holds_large_errors() {
         let mut l = pll();
         // x far from x_ref for a whole period: every sample held, the read-out held.
@@ -979,10 +1041,12 @@ mod tests {
         }
         assert_eq!(l.readout().counts.held, 1);
         assert_eq!(l.readout().d_ref, 0.0);
-        // Non-finite input in the loop's half (a float64 beyond float32's range):
-        // refused, not learnt from.
-        let x_ref = l.reference_next();
-        let s = l.observe(0.0, f32::INFINITY, x_ref);
+        // A sample the loop cannot hand over (a float64 beyond float32's range):
+        // refused, not learnt from, counted.
+        l.reference_next();
+        let (t, held) = (l.samples(), l.held_total);
+        let s = l.skip();
         assert!(s.refused && !s.learned);
+        assert_eq!((l.samples(), l.held_total), (t + 1, held + 1));
     }
 }
