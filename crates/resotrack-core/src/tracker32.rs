@@ -70,6 +70,15 @@ pub fn runs_in_float32(settings: &TrackerSettings) -> bool {
 /// thermal recording (`examples/replay32`, `benches/results/replay32.txt`).
 pub const POLE_ACCUMULATION: (Accumulation, Factor) = (Accumulation::Compensated, Factor::Ud);
 
+/// The acquisition's levels as positions of the reference's ramp of `ramp_n` samples.
+fn hold_of(cfg: &TrackerConfig, ramp_n: u32) -> Option<Hold32> {
+    cfg.acquisition.map(|a| Hold32 {
+        hold_k: libm::round(a.hold_progress * ramp_n as f64) as u32,
+        probe_k: libm::round(a.probe_progress * ramp_n as f64) as u32,
+        quiet: a.quiet,
+    })
+}
+
 /// The pole lock of eq. (8) in float32: the estimator stage of [`crate::rpe32`]
 /// (θ̂ as a compensated deviation from θ₀, P as UD factors) and the paper's
 /// re-initialisation schedule.
@@ -383,6 +392,17 @@ impl Tracker32 {
         let inc0 = libm::round(libm::fmod(omega_start * counts_per_rad_s, TURN)) as u64 as u32;
         let ramp_n = cfg.reference.ramp_samples.clamp(1, u32::MAX as u64) as u32;
         let period = cfg.readout.period.min(u32::MAX as u64) as u32;
+        if let Some(h) = hold_of(cfg, ramp_n) {
+            // The level's positions are the ramp's samples: a ramp too short to hold
+            // the probe's level would hold 0 and never acquire (float64 holds any level).
+            if h.hold_k == 0 || h.probe_k == 0 {
+                return Err(Error::OutOfRange {
+                    field: "ramp_s",
+                    expected: "long enough that the float32 acquisition's levels are at least one \
+                               ramp sample (a few tens of samples; the bench's 4 s is 250,000)",
+                });
+            }
+        }
         let c = Config32 {
             ts,
             omega_start,
@@ -392,11 +412,7 @@ impl Tracker32 {
             ramp: cfg.reference.ramp,
             ramp_n,
             ramp_step: libm::round(2147483648.0 * 65536.0 / ramp_n as f64) as u64,
-            hold: cfg.acquisition.map(|a| Hold32 {
-                hold_k: libm::round(a.hold_progress * ramp_n as f64) as u32,
-                probe_k: libm::round(a.probe_progress * ramp_n as f64) as u32,
-                quiet: a.quiet,
-            }),
+            hold: hold_of(cfg, ramp_n),
             guard: cfg.guard.map(|g| g.to_f32()),
             period,
             interval: cfg
@@ -931,6 +947,20 @@ mod tests {
         assert!(l.damping().is_finite() && l.gain().is_finite());
         l.reset();
         assert_eq!(format!("{l:?}"), format!("{fresh:?}"));
+    }
+
+    #[test]
+    fn a_ramp_too_short_for_the_acquisitions_levels_is_refused() {
+        // ramp_s = 0 (one sample): the levels would round to 0 and never acquire.
+        let e = Tracker32::from_settings(&presets::PLL, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.0);
+        assert!(matches!(e, Err(Error::OutOfRange { field: "ramp_s", .. })), "{e:?}");
+        // Without an acquisition any ramp runs; with the bench's 4 s it runs.
+        let s = TrackerSettings {
+            acquisition: None,
+            ..presets::PLL
+        };
+        assert!(Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.0).is_ok());
+        assert!(Tracker32::from_settings(&presets::PLL, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).is_ok());
     }
 
     #[test]
