@@ -3,7 +3,9 @@
 //! estimator stage of a preset and through the float32 stage in each
 //! accumulation form, reading ω̂ every 10 ms, and prints how far each float32
 //! form's ω̂ is from the float64 one's:
-//! `cargo run --release --example replay32 -- FILE.f64 [preset]`.
+//! `cargo run --release --example replay32 -- FILE.f64 [preset]`. On stderr, every
+//! 200 s: ω̂ of each form, and P's eigenvalues in float64 beside the float32 forms'
+//! (the evidence that a dense float32 P loses its poorly excited directions).
 #[path = "../../../benches/fixture.rs"]
 mod fixture;
 
