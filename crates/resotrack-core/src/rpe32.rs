@@ -764,7 +764,9 @@ impl Rpe32 {
             max_step,
             ..
         } = self.terms;
-        // P(t−1)ψ, c + ψᵀPψ and the new P (not stored yet).
+        // P(t−1)ψ, c + ψᵀPψ and the new P (not stored yet, nor the random walk's
+        // count-down).
+        let mut q_left = self.q_left;
         let (pp, denom, next) = match &self.p {
             Cov32::Dense(pm) => {
                 let p: &[[f32; N]; N] = &pm.data.0;
@@ -803,20 +805,21 @@ impl Rpe32 {
                     return;
                 }
                 if scale != 1.0 {
-                    for v in d.iter_mut() {
+                    for (v, lo) in d.iter_mut().zip(dlo.iter_mut()) {
                         *v *= scale;
+                        *lo *= scale;
                     }
                 }
-                if self.q_left <= 1 {
+                if q_left <= 1 {
                     for j in 0..N {
                         let q = if j < NB { q_b } else { q_f };
                         if q > 0.0 {
                             add_diagonal(&mut u, &mut d, &mut dlo, j, q * Q_LUMP as f32);
                         }
                     }
-                    self.q_left = Q_LUMP;
+                    q_left = Q_LUMP;
                 } else {
-                    self.q_left -= 1;
+                    q_left -= 1;
                 }
                 (pp, denom, Cov32::Ud { u, d, dlo })
             }
@@ -860,6 +863,7 @@ impl Rpe32 {
             }
         }
         self.p = next;
+        self.q_left = q_left;
         let df = [d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]];
         if self.stability.is_stable(df) {
             self.d = d;
