@@ -231,3 +231,22 @@ def test_a_tls_scheduler_is_used_with_the_security_file_and_refused_without(tmp_
         with sweep.Cluster(scheduler=addr, security=tmp_path / "tls.toml") as c:
             res = sweep.run_sweep([{"duration": 0.5}], tmp_path / "out", cluster=c, progress=False)
     assert res.ran == 1 and res.rows[0]["samples"] == 31250
+
+
+def test_precision_is_a_sweep_key_and_the_default_keeps_old_keys():
+    import hashlib
+
+    inputs, cfg = sweep.resolve({"tracker": "robust", "precision": "f32"})
+    assert cfg.precision == "f32" and inputs["precision"] == "f32"
+    base, cfg64 = sweep.resolve({"tracker": "robust"})
+    assert cfg64.precision == "f64" and base["precision"] == "f64"
+    assert sweep.key_of(inputs) != sweep.key_of(base)
+    # The default is left out of the hash: a run's key is what it was before the key existed.
+    old = {k: v for k, v in base.items() if k != "precision"}
+    text = json.dumps({"format": sweep.FORMAT, **old}, sort_keys=True, separators=(",", ":"))
+    assert sweep.key_of(base) == hashlib.sha256(text.encode()).hexdigest()[:20]
+    for bad, needle in (({"precision": "f16"}, "^precision"), ({"tracker": "hybrid", "precision": "f32"}, "^precision")):
+        with pytest.raises(ValueError, match=needle):
+            sweep.resolve(bad)
+    with pytest.raises(sweep.SpecError, match="precision: must be a string"):
+        sweep.parse_spec({"base": {"precision": 32}})

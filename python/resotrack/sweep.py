@@ -22,7 +22,7 @@ run at every grid point::
 
 Keys are ``resotrack simulate``'s options with ``_`` for ``-`` (``SIM_KEYS``:
 scenario, profile, duration, mode, tracker, noise_floor, u_limit, rbs_amplitude,
-seed, faults, damping, resonance, temp_coeff, gain, extra_pole) and the tracker
+seed, faults, precision, damping, resonance, temp_coeff, gain, extra_pole) and the tracker
 presets' field names (``resotrack trackers``), which override the named tracker's
 preset for the run's device (``inf`` switches an optional field off).
 Distributions: ``normal`` (mean, std), ``uniform`` (low, high), ``lognormal``
@@ -102,6 +102,7 @@ def _defaults() -> dict:
         "rbs_amplitude": sim["rbs_amplitude"],
         "seed": p["seed"].default,
         "faults": [],
+        "precision": sim["precision"],
     }
     d.update(NOMINAL_DEVICE.asdict())
     return d
@@ -112,7 +113,7 @@ SIM_KEYS = tuple(_defaults())
 TRACKER_KEYS = tuple(_core.TRACKER_FIELDS)
 """The tracker settings a spec may set (the presets' field names)."""
 
-_STR = ("scenario", "mode", "tracker")
+_STR = ("scenario", "mode", "tracker", "precision")
 _OPT_STR = ("profile",)
 _OPT_NUM = ("duration",)
 _INT = ("seed",)
@@ -330,7 +331,7 @@ def resolve(raw: dict):
     faults = tuple(Fault.parse(f) for f in d["faults"])
     cfg = make_config(d["scenario"] if d["scenario"] in scenarios.SCENARIOS else "nominal", None, d["duration"],
                       d["mode"], d["noise_floor"], d["seed"], tracker, device=dev, u_limit=d["u_limit"],
-                      rbs_amplitude=d["rbs_amplitude"], faults=faults)
+                      rbs_amplitude=d["rbs_amplitude"], faults=faults, precision=d["precision"])
     cfg = type(cfg)(**{**cfg.__dict__, "profile": prof})
     d["duration"] = cfg.duration
     inputs = {k: _jsonable(d[k]) for k in SIM_KEYS}
@@ -338,8 +339,15 @@ def resolve(raw: dict):
     return inputs, cfg
 
 
+# Inputs added after the key's format, left out of the hash at their default so
+# that the runs of older sweeps keep their keys (and resume).
+_KEY_DEFAULTS_OMITTED = {"precision": "f64"}
+
+
 def key_of(inputs: dict) -> str:
-    """A stable hash of a run's inputs (after defaults)."""
+    """A stable hash of a run's inputs (after defaults; an input added later is left
+    out at its default, ``_KEY_DEFAULTS_OMITTED``)."""
+    inputs = {k: v for k, v in inputs.items() if _KEY_DEFAULTS_OMITTED.get(k, object()) != v}
     text = json.dumps({"format": FORMAT, **inputs}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
