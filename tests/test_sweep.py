@@ -250,3 +250,10 @@ def test_precision_is_a_sweep_key_and_the_default_keeps_old_keys():
             sweep.resolve(bad)
     with pytest.raises(sweep.SpecError, match="precision: must be a string"):
         sweep.parse_spec({"base": {"precision": 32}})
+
+
+def test_a_row_written_before_precision_existed_reads_as_f64(tmp_path):
+    out = tmp_path / "old"
+    sweep.write_part(out, {"key": "abc", "seed": 0, "omega_err_peak": 0.1})
+    rows = sweep.read_rows(out)
+    assert rows["abc"]["precision"] == "f64" and rows["abc"]["seed"] == 0

@@ -430,6 +430,11 @@ def read_rows(out: Path) -> dict:
         for p in sorted(parts.glob("*.parquet")):
             if p.stem not in rows:
                 rows[p.stem] = pq.read_table(p).to_pylist()[0]
+    for r in rows.values():
+        # A row written before an input existed ran at its default.
+        for k, v in _KEY_DEFAULTS_OMITTED.items():
+            if r.get(k) is None:
+                r[k] = v
     return rows
 
 
