@@ -14,6 +14,8 @@ import sys
 
 import pytest
 
+import numpy as np
+
 from resotrack import _core, scenarios
 from resotrack.cli import main
 from resotrack.simulation import SimConfig, build_loop, float32_trackers, simulate
@@ -175,3 +177,56 @@ def test_cli_refuses_what_float32_cannot_run_cleanly(tmp_path, args, needle):
     last = err.strip().splitlines()[-1]  # the error is one line (argparse's comes after its usage)
     assert needle in last and last.startswith("resotrack") and "Traceback" not in err
     assert not out.exists()
+
+
+# --------------------------------------------------------------- a recording in float32
+
+@pytest.fixture(scope="module")
+def thermal_recording(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rec32")
+    cfg = scenarios.make_config(scenario="thermal", tracker="robust", duration_s=40.0, noise_floor=3e-4, seed=2)
+    simulate(cfg, progress=False, record=d / "r.npz")
+    with np.load(d / "r.npz") as z:
+        return d / "r.npz", np.asarray(z["u"]), np.asarray(z["x"])
+
+
+@pytest.mark.parametrize("name, tol", [("robust", 2e-3), ("pll", 1e-4)])
+def test_track_in_float32_follows_float64_on_a_recording(thermal_recording, name, tol):
+    from resotrack.track import track
+
+    _, u, x = thermal_recording
+    a, b = track(u, x, name), track(u, x, name, precision="f32")
+    assert b.precision == "f32" and b.summary()["precision"] == "f32" and a.summary()["precision"] == "f64"
+    assert np.array_equal(a.sample, b.sample) and np.array_equal(a.status, b.status)
+    assert np.max(np.abs(a.omega_ref - b.omega_ref)) < tol
+    if name == "robust":
+        assert np.allclose(b.damping, a.damping, rtol=1e-2)
+        assert np.all(np.isfinite(b.error_rms))
+
+
+def test_tracker32_refuses_bad_input_with_nothing_changed():
+    tr = scenarios.TRACKERS["robust"].build(precision="f32")
+    assert isinstance(tr, _core.Tracker32) and tr.precision == "f32"
+    tr.run(np.zeros(100), np.zeros(100))
+    before = (tr.samples, tr.omega_ref, list(tr.theta))
+    with pytest.raises(ValueError, match="^x"):
+        tr.run(np.zeros(3), np.array([0.0, np.nan, 0.0]))
+    with pytest.raises(ValueError, match="^x: expected the length"):
+        tr.run(np.zeros(3), np.zeros(2))
+    with pytest.raises(ValueError, match="^u_prev"):
+        tr.step(float("inf"), 0.0)
+    assert (tr.samples, tr.omega_ref, list(tr.theta)) == before
+    with pytest.raises(ValueError, match="^precision: the tracker 'hybrid'"):
+        scenarios.TRACKERS["hybrid"].build(precision="f32")
+    with pytest.raises(ValueError, match="^precision: must be one of"):
+        scenarios.TRACKERS["pll"].build(precision="f16")
+
+
+def test_cli_track_precision_f32(thermal_recording, tmp_path):
+    path, _, _ = thermal_recording
+    out = tmp_path / "t.json"
+    assert main(["track", str(path), "--tracker", "robust", "--precision", "f32", "--quiet", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["precision"] == "f32" and d["tracker"] == "robust" and d["readouts"] == 4000
+    code, _, err = run_cli("track", str(path), "--tracker", "hybrid", "--precision", "f32", "--quiet")
+    assert code == 2 and "Traceback" not in err and "cannot run in float32" in err.strip().splitlines()[-1]

@@ -246,6 +246,39 @@ class Tracker:
     def copy(self) -> "Tracker": ...
 
 
+class Tracker32:
+    """The tracker in float32 (the drive card's arithmetic), for a recording: the pole
+    lock and the phase lock; inputs rounded to float32 going in."""
+
+    def __init__(
+        self,
+        settings: TrackerDict | Mapping[str, object],
+        theta0: Sequence[float],
+        *,
+        ts: float = 1.6e-05,
+        omega_start: float = 72788.728864,
+        amplitude: float = 0.5,
+        ramp_s: float = 4.0,
+        ramp: RampShape = "raised-cosine",
+    ) -> None: ...
+    @property
+    def precision(self) -> Precision: ...
+    def step(self, u_prev: float, x: float) -> float: ...
+    def run(self, u: ArrayLike, x: ArrayLike, u_before: float = 0.0, traces: bool = False) -> TrackResult: ...
+    @property
+    def omega_ref(self) -> float: ...
+    @property
+    def omega_hat(self) -> float: ...
+    @property
+    def theta(self) -> Float1D: ...
+    @property
+    def damping(self) -> float: ...
+    @property
+    def samples(self) -> int: ...
+    def counts(self) -> dict[str, int]: ...
+    def copy(self) -> "Tracker32": ...
+
+
 class BlockStats:
     """One block's min/max of u and eps (V), and its reference frequency and omega_hat (rad/s)."""
 

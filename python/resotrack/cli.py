@@ -221,6 +221,8 @@ def _parser():
     k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x)")
     k.add_argument("--tracker", default=scenarios.DEFAULT_TRACKER, choices=list(scenarios.TRACKERS))
     k.add_argument("--scale", type=_positive, default=None, metavar="V", help="V per full scale of an integer WAV")
+    k.add_argument("--precision", choices=_core.PRECISIONS, default=_core.PRECISIONS[0],
+                   help="the tracker's float type (f64): f32 replays the drive card's float32 tracker")
     k.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     k.add_argument("--out", metavar="DIR", help="write the read-outs (readouts.csv) and the summary here")
     k.add_argument("--figures", metavar="DIR", help="draw omega, damping and prediction error here")
@@ -422,7 +424,7 @@ def _track(args):
 
     paths = {flag: _output(flag, v, folder=flag != "--json")
              for flag, v in (("--json", args.json), ("--out", args.out), ("--figures", args.figures)) if v}
-    res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet)
+    res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet, precision=args.precision)
     summary = res.summary()
     summary["file"] = str(args.file)
     used = res.status == 0

@@ -80,6 +80,7 @@ class TrackResult:
     acquiring: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     has_acquisition: bool = False
     identifies: bool = True
+    precision: str = "f64"
 
     @property
     def t(self) -> np.ndarray:
@@ -111,6 +112,7 @@ class TrackResult:
             acq = {"acquisition_s": float(self.acquiring.sum()) * period, "lock_s": lock}
         return {
             "tracker": self.tracker,
+            "precision": self.precision,
             "omega_ref_final": float(self.omega_ref_final),
             "omega_hat_final": float(self.omega_hat[used][-1]) if used.any() else None,
             "readouts": int(len(self.sample)),
@@ -154,13 +156,18 @@ class Tracking:
         Where the reference starts, rad/s.
     ts : float
         Sampling time, s.
+    precision : {'f64', 'f32'}
+        The tracker's float type: 'f32' replays the drive card's float32 tracker
+        (inputs rounded to float32; ``resotrack.simulation.float32_trackers()``).
     """
 
-    def __init__(self, tracker=_core.DEFAULT_TRACKER, *, theta0=None, omega_start: float = OMEGA_R_NOMINAL, ts: float = TS):
+    def __init__(self, tracker=_core.DEFAULT_TRACKER, *, theta0=None, omega_start: float = OMEGA_R_NOMINAL, ts: float = TS,
+                 precision: str = "f64"):
         self.settings = _settings(tracker)
         self.ts = ts
+        self.precision = precision
         self._tr = self.settings.build(NOMINAL.theta(ts) if theta0 is None else theta0, ts=ts,
-                                       omega_start=omega_start)
+                                       omega_start=omega_start, precision=precision)
         self._parts = []
         self._u_last = 0.0
         self._wall = 0.0
@@ -193,7 +200,7 @@ class Tracking:
             acquiring=cat("acquiring", np.zeros(0, bool)), has_acquisition=self.settings.acquisition_rate is not None,
             identifies=self.settings.lock != "phase",
             omega_ref_final=float(self._tr.omega_ref), samples=int(self._tr.samples), wall_s=self._wall,
-            counts=dict(self._tr.counts()),
+            counts=dict(self._tr.counts()), precision=self.precision,
         )
 
 

@@ -688,6 +688,14 @@ impl Tracker32 {
         self.finish::<POLE>(learn, refused)
     }
 
+    /// A whole sample whose input cannot be used (a float64 value beyond float32's
+    /// range, on a recording): the reference advances, nothing is learnt (counted
+    /// as held), the schedule runs on.
+    pub fn skip_sample(&mut self) -> Status<f32> {
+        self.reference_next();
+        self.skip()
+    }
+
     /// The second half for a sample whose input cannot be used (a float64 value
     /// beyond float32's range, in the simulated loop): not learnt from (counted as
     /// held), the reference and the schedule run on.

@@ -27,6 +27,7 @@ use resotrack_core::reference::ReferenceConfig;
 use resotrack_core::rpe::{Counts as EstimatorCounts, Gain, PAPER_LAMBDA, PAPER_P0};
 use resotrack_core::snapshot::{Reader, BAD_SNAPSHOT};
 use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
+use resotrack_core::tracker32::{Lock32State, Tracker32 as CoreTracker32};
 use settings::{err, RpeKnobs};
 use std::borrow::Cow;
 
@@ -1074,6 +1075,205 @@ impl Tracker {
     }
 }
 
+/// The tracker in float32 (the drive card's arithmetic: `resotrack_core::tracker32`),
+/// for a recording: the pole lock (robust and the other RPE trackers float32 writes)
+/// and the phase lock (pll); the hybrid is refused naming `lock`.
+///
+/// Tracker32(settings, theta0, *, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=0.5,
+/// ramp_s=4.0, ramp="raised-cosine"): as Tracker. Inputs are rounded to float32 going
+/// in; the outputs are float64 values of its float32 results.
+#[pyclass(module = "resotrack._core", name = "Tracker32")]
+#[derive(Clone)]
+struct Tracker32 {
+    inner: CoreTracker32,
+    theta0: [f64; N_THETA],
+    err2: (f64, u64),
+}
+
+impl Tracker32 {
+    /// θ̂ now (the pole lock's estimate; the initial model for the phase lock).
+    fn theta_now(&self) -> [f64; N_THETA] {
+        match self.inner.lock() {
+            Lock32State::Pole(p) => p.estimator().rpe().theta(),
+            Lock32State::Phase(_) => self.theta0,
+        }
+    }
+    /// The pole lock's last prediction error, V (NaN for the phase lock).
+    fn last_error(&self) -> f64 {
+        match self.inner.lock() {
+            Lock32State::Pole(p) => p.estimator().rpe().last_error() as f64,
+            Lock32State::Phase(_) => f64::NAN,
+        }
+    }
+    /// One sample of finite float32 input.
+    fn advance(&mut self, u_prev: f32, x: f32) -> (f64, Option<ReadoutEvent<f32>>, bool) {
+        // Finite float64 input beyond float32's range arrives as ±inf: not learnt from.
+        let o = match self.inner.step(u_prev, x) {
+            Ok(o) => o,
+            Err(_) => {
+                let st = self.inner.skip_sample();
+                return (f64::NAN, st.readout, st.acquiring);
+            }
+        };
+        (o.x_ref as f64, o.status.readout, o.status.acquiring)
+    }
+}
+
+#[pymethods]
+impl Tracker32 {
+    #[new]
+    #[pyo3(signature = (settings, theta0, *, ts=resotrack_core::TS, omega_start=resotrack_core::OMEGA_R_NOMINAL,
+        amplitude=BENCH.amplitude, ramp_s=BENCH.ramp_s, ramp=settings::ramp_name(BENCH.ramp)),
+        text_signature = "(settings, theta0, *, ts=1.6e-05, omega_start=72788.728864, amplitude=0.5, ramp_s=4.0, ramp='raised-cosine')")]
+    fn new(
+        settings: &Bound<'_, PyDict>,
+        theta0: Vec<f64>,
+        ts: f64,
+        omega_start: f64,
+        amplitude: f64,
+        ramp_s: f64,
+        ramp: &str,
+    ) -> PyResult<Self> {
+        let r = reference_config(amplitude, ramp_s, ramp, ts)?;
+        let cfg = tracker_config(settings, theta0, ts, omega_start, r)?;
+        Ok(Self {
+            inner: CoreTracker32::new(&cfg).map_err(err)?,
+            theta0: cfg.theta0,
+            err2: (0.0, 0),
+        })
+    }
+
+    /// "f32".
+    #[getter]
+    fn precision(&self) -> &'static str {
+        "f32"
+    }
+
+    /// One sample (V, rounded to float32): x_ref(t) (V). Refused input changes nothing.
+    fn step(&mut self, u_prev: &Bound<'_, PyAny>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let (u, x) = (real("u_prev", u_prev)?, real("x", x)?);
+        let o = self
+            .inner
+            .step(u as f32, x as f32)
+            .map_err(err)?;
+        Ok(o.x_ref as f64)
+    }
+
+    /// As Tracker.run (the same dict; "error_rms" NaN for the phase lock, "theta"
+    /// the initial model for it).
+    #[pyo3(signature = (u, x, u_before=0.0, traces=false))]
+    fn run<'py>(
+        &mut self,
+        py: Python<'py>,
+        u: &Bound<'py, PyAny>,
+        x: &Bound<'py, PyAny>,
+        u_before: f64,
+        traces: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (u, x) = (floats("u", u)?, floats("x", x)?);
+        let (us, xs) = (values(&u), values(&x));
+        if us.len() != xs.len() {
+            return Err(PyValueError::new_err(format!(
+                "x: expected the length of u ({}), got {}",
+                us.len(),
+                xs.len()
+            )));
+        }
+        if !u_before.is_finite() {
+            return Err(PyValueError::new_err("u_before: must be finite"));
+        }
+        check_finite("u", &us)?;
+        check_finite("x", &xs)?;
+        let n = xs.len();
+        let mut r = Readouts::default();
+        let (mut x_ref, mut omega) = if traces {
+            (Vec::with_capacity(n), Vec::with_capacity(n))
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let me = &mut *self;
+        py.detach(|| {
+            let mut up = u_before;
+            let (mut e2, mut ne) = me.err2;
+            for (&ut, &xt) in us.iter().zip(xs.iter()) {
+                let w = me.inner.omega_generated();
+                let (xr, ev, acquiring) = me.advance(up as f32, xt as f32);
+                let e = me.last_error();
+                e2 += e * e;
+                ne += 1;
+                if traces {
+                    x_ref.push(xr);
+                    omega.push(w);
+                }
+                if let Some(ev) = ev {
+                    let ev64 = match ev {
+                        ReadoutEvent::Used(w) => ReadoutEvent::Used(me.inner.config().omega_start + w as f64),
+                        ReadoutEvent::Refused(w) => ReadoutEvent::Refused(me.inner.config().omega_start + w as f64),
+                        ReadoutEvent::Held => ReadoutEvent::Held,
+                    };
+                    r.push_parts(
+                        me.inner.samples() - 1,
+                        ev64,
+                        me.inner.omega_ref(),
+                        &me.theta_now(),
+                        acquiring,
+                        (e2 / ne as f64).sqrt(),
+                    );
+                    e2 = 0.0;
+                    ne = 0;
+                }
+                up = ut;
+            }
+            me.err2 = (e2, ne);
+        });
+        let d = r.into_dict(py)?;
+        if traces {
+            d.set_item("x_ref", PyArray1::from_vec(py, x_ref))?;
+            d.set_item("omega", PyArray1::from_vec(py, omega))?;
+        }
+        Ok(d)
+    }
+
+    /// The frequency the reference is asked to run at, rad/s.
+    #[getter]
+    fn omega_ref(&self) -> f64 {
+        self.inner.omega_ref()
+    }
+    /// The last reading used, rad/s.
+    #[getter]
+    fn omega_hat(&self) -> f64 {
+        self.inner.omega_hat()
+    }
+    /// θ̂ now (float64 sum of the float32 parts; the initial model for the phase lock).
+    #[getter]
+    fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.theta_now().to_vec())
+    }
+    /// The model's damping ratio now (pole lock; NaN for the phase lock).
+    #[getter]
+    fn damping(&self) -> f64 {
+        self.inner.damping() as f64
+    }
+    /// Samples run so far.
+    #[getter]
+    fn samples(&self) -> u64 {
+        self.inner.samples()
+    }
+    /// The counters, as Tracker.counts().
+    fn counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let none = EstimatorCounts::default();
+        let c = match self.inner.lock() {
+            Lock32State::Pole(p) => p.estimator().counts(),
+            Lock32State::Phase(_) => &none,
+        };
+        counts_dict(py, &self.inner.readout().counts, c)
+    }
+
+    fn copy(&self) -> Self {
+        self.clone()
+    }
+}
+
 /// The read-outs of a Tracker.run, column by column.
 #[derive(Default)]
 struct Readouts {
@@ -1088,18 +1288,31 @@ struct Readouts {
 
 impl Readouts {
     fn push(&mut self, t: &CoreTracker, ev: ReadoutEvent, acquiring: bool, error_rms: f64) {
-        self.acquiring.push(acquiring);
         // The read-out follows the sample the tracker has just counted.
-        self.sample.push(t.samples() - 1);
+        let theta: [f64; N_THETA] = (*t.estimator().rpe().theta()).into();
+        self.push_parts(t.samples() - 1, ev, t.omega_ref(), &theta, acquiring, error_rms);
+    }
+
+    fn push_parts(
+        &mut self,
+        sample: u64,
+        ev: ReadoutEvent,
+        omega_ref: f64,
+        theta: &[f64; N_THETA],
+        acquiring: bool,
+        error_rms: f64,
+    ) {
+        self.acquiring.push(acquiring);
+        self.sample.push(sample);
         let (w, code) = match ev {
             ReadoutEvent::Used(w) => (w, READOUT_USED),
             ReadoutEvent::Refused(w) => (w, READOUT_REFUSED),
             ReadoutEvent::Held => (f64::NAN, READOUT_HELD),
         };
         self.omega_hat.push(w);
-        self.omega_ref.push(t.omega_ref());
+        self.omega_ref.push(omega_ref);
         self.status.push(code);
-        self.theta.extend(t.estimator().rpe().theta().iter());
+        self.theta.extend(theta.iter());
         self.error_rms.push(error_rms);
     }
 
@@ -1466,6 +1679,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Controller>()?;
     m.add_class::<Rbs>()?;
     m.add_class::<Tracker>()?;
+    m.add_class::<Tracker32>()?;
     m.add_class::<BlockStats>()?;
     m.add_class::<ClosedLoop>()?;
     m.add_function(wrap_pyfunction!(resonance_frequency, m)?)?;
