@@ -76,8 +76,8 @@ def test_float32_trackers_are_the_pole_and_phase_locks_but_the_hybrid():
     names = float32_trackers()
     assert "pll" in names and "robust" in names and "paper" in names and "robust-oe" in names
     # the hybrid, and the estimator forms float32 does not write
-    assert not {"hybrid", "robust-project", "robust-oe-aposteriori"} & set(names)
-    assert set(names) | {"hybrid", "robust-project", "robust-oe-aposteriori"} == set(scenarios.TRACKERS)
+    # every tracker but the hybrid (every estimator form runs in float32)
+    assert set(names) == set(scenarios.TRACKERS) - {"hybrid"}
     assert _core.runs_in_float32(scenarios.TRACKERS["robust"].settings())
     assert not _core.runs_in_float32(scenarios.TRACKERS["hybrid"].settings())
 
@@ -101,8 +101,7 @@ def test_the_core_refuses_a_bad_precision_and_what_float32_cannot_run():
         _core.ClosedLoop(**kwargs, precision="f16")
     with pytest.raises(ValueError, match="^lock: must be 'pole' or 'phase'"):
         _core.ClosedLoop(**{**kwargs, "tracker": scenarios.TRACKERS["hybrid"].settings()}, precision="f32")
-    with pytest.raises(ValueError, match="^guard: must be 'reject' in float32"):
-        _core.ClosedLoop(**{**kwargs, "tracker": scenarios.TRACKERS["robust-project"].settings()}, precision="f32")
+    _core.ClosedLoop(**{**kwargs, "tracker": scenarios.TRACKERS["robust-project"].settings()}, precision="f32")
     with pytest.raises(ValueError, match="^precision: must be 'f64' in the fixed and oracle modes"):
         _core.ClosedLoop(**{**kwargs, "bench": {**kwargs["bench"], "mode": "fixed"}}, precision="f32")
     # Nothing else changed.
@@ -165,7 +164,6 @@ def test_cli_simulate_robust_in_float32_keeps_to_float64(tmp_path):
     "args, needle",
     [
         (["--tracker", "hybrid", "--precision", "f32"], "cannot run in float32; the trackers that can: "),
-        (["--tracker", "robust-project", "--precision", "f32"], "(lock='pole') cannot run in float32"),
         (["--no-adapt", "--precision", "f32"], "--precision f32: has no effect with --no-adapt"),
         (["--precision", "f16"], "argument --precision: invalid choice: 'f16'"),
     ],

@@ -350,5 +350,5 @@ def normalize_tracker(settings: TrackerDict | Mapping[str, object]) -> TrackerDi
 def butter_bandpass(low: float, high: float, ts: float) -> list[list[float]]: ...
 def runs_in_float32(tracker: TrackerDict | Mapping[str, object]) -> bool:
     """Whether the tracker of these flat settings runs in float32 (precision="f32"): the
-    phase lock at the nominal target, and the pole lock with an estimator form float32
-    writes (not the a-posteriori regressor, not the projecting guard)."""
+    phase lock at the nominal target and the pole lock (every estimator form); not the
+    hybrid."""

@@ -24,10 +24,9 @@
 //! angle ω Ts = 1.16 rad (one float32 step = 0.0075 rad/s) are not resolved in
 //! float32 from θ̂ directly.
 //!
-//! The forms: both gains ([`Gain`]), the equation-error and output-error
-//! regressors, the Huber clip, the trace and step bounds and the rejecting guard
-//! of [`RpeConfig`]; the a-posteriori regressor and the projecting guard are
-//! refused (not written in float32).
+//! The forms: every one of [`RpeConfig`]: both gains ([`Gain`]), the three
+//! regressors, the Huber clip, the trace and step bounds and both guards (the
+//! projecting guard's rare path computes the projection in float64).
 
 use nalgebra::{Complex, SMatrix};
 
@@ -39,24 +38,6 @@ use crate::tracker::N_THETA;
 
 const N: usize = N_THETA;
 const NB: usize = N - 3;
-
-/// `Ok` if float32 writes the estimator form `cfg`; else the field it does not
-/// (the a-posteriori regressor, the projecting guard: float64 only).
-pub fn written_in_float32(cfg: &RpeConfig) -> Result<(), Error> {
-    if cfg.regressor == Regressor::OutputErrorAPosteriori {
-        return Err(Error::OutOfRange {
-            field: "regressor",
-            expected: "'output_error' or 'equation_error' in float32 (the a-posteriori form is float64 only)",
-        });
-    }
-    if let Guard::Project { .. } = cfg.guard {
-        return Err(Error::OutOfRange {
-            field: "guard",
-            expected: "'reject' in float32 (the projecting guard is float64 only)",
-        });
-    }
-    Ok(())
-}
 
 /// How θ̂ is held in float32 (see the module's text).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -501,6 +482,10 @@ struct Terms32 {
     max_trace: f32,
     max_step: f32,
     equation_error: bool,
+    /// The a-posteriori output error: θ̂(t)ᵀφ(t) fed back into the regressor.
+    a_posteriori: bool,
+    /// The projecting guard's radius ρ (None: the paper's rejection).
+    project: Option<f64>,
     /// gate², floor σ0², 1/scale_time (the clip), or None.
     clip: Option<(f32, f32, f32)>,
     /// σ̂² at the start, V².
@@ -548,7 +533,7 @@ impl Rpe32 {
         if !is_stable(&f0) {
             return Err(Error::Unstable("theta0"));
         }
-        written_in_float32(&cfg)?;
+        cfg.validate()?;
         let (c, scale, q_b, q_f) = match cfg.gain {
             Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
             Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),
@@ -564,6 +549,11 @@ impl Rpe32 {
             max_trace: cfg.max_trace.map_or(f32::INFINITY, |m| m as f32),
             max_step: cfg.max_step.map_or(f32::INFINITY, |m| m as f32),
             equation_error: cfg.equation_error(),
+            a_posteriori: cfg.regressor == Regressor::OutputErrorAPosteriori,
+            project: match cfg.guard {
+                Guard::Project { rho } => Some(rho),
+                Guard::Reject => None,
+            },
             clip: cfg.clip.map(|k| {
                 (
                     (k.gate * k.gate) as f32,
@@ -740,7 +730,24 @@ impl Rpe32 {
             };
             self.update(&psi, e_in);
         }
-        let fed = if self.terms.equation_error { x } else { xhat };
+        let fed = if self.terms.equation_error {
+            x
+        } else if self.terms.a_posteriori {
+            // θ̂(t)ᵀφ(t) with the updated θ̂ (x̂(t) if it would not be finite).
+            let (hi, tail) = (&self.hi, &self.tail);
+            let mut v = -((hi[NB] * h.xhat[0] + hi[NB + 1] * h.xhat[1] + hi[NB + 2] * h.xhat[2])
+                + (tail[NB] * h.xhat[0] + tail[NB + 1] * h.xhat[1] + tail[NB + 2] * h.xhat[2]));
+            for i in 0..NB {
+                v += (hi[i] + tail[i]) * u[i];
+            }
+            if v.abs() < f32::INFINITY {
+                v
+            } else {
+                xhat
+            }
+        } else {
+            xhat
+        };
         self.hist = History32 {
             u,
             xhat: [fed, h.xhat[0], h.xhat[1]],
@@ -870,7 +877,43 @@ impl Rpe32 {
             self.c = cc;
             self.refresh_tail();
         } else {
-            self.counts.unstable += 1;
+            self.unstable(d, cc);
+        }
+    }
+}
+
+impl Rpe32 {
+    /// The guard's rare path: the update would make F unstable. The paper's guard
+    /// keeps θ̂(t−1); the projecting one reflects F's unstable roots into ρ, in
+    /// float64 (rare, so the card's software float64 is paid only then), and keeps
+    /// the result if float32's test finds it stable too.
+    #[cold]
+    #[inline(never)]
+    fn unstable(&mut self, mut d: [f32; N], mut cc: [f32; N]) {
+        self.counts.unstable += 1;
+        let Some(rho) = self.terms.project else {
+            return;
+        };
+        let mut f = [0.0f64; 3];
+        for (j, v) in f.iter_mut().enumerate() {
+            let i = NB + j;
+            *v = self.hi[i] as f64 + self.lo[i] as f64 + d[i] as f64 + cc[i] as f64;
+        }
+        let Ok(fp) = crate::pole::project_stable(&f, rho) else {
+            return;
+        };
+        if !is_stable(&fp) {
+            return;
+        }
+        for j in 0..3 {
+            let i = NB + j;
+            d[i] = (fp[j] - (self.hi[i] as f64 + self.lo[i] as f64)) as f32;
+            cc[i] = 0.0;
+        }
+        if self.stability.is_stable([d[NB], d[NB + 1], d[NB + 2]]) {
+            self.d = d;
+            self.c = cc;
+            self.refresh_tail();
         }
     }
 }
@@ -1092,19 +1135,58 @@ mod tests {
     }
 
     #[test]
-    fn refuses_what_float32_does_not_write() {
+    fn writes_every_form_and_refuses_a_bad_configuration_naming_the_field() {
+        for (regressor, guard) in [
+            (Regressor::OutputErrorAPosteriori, Guard::Reject),
+            (Regressor::OutputError, Guard::Project { rho: 0.9999 }),
+            (Regressor::EquationError, Guard::Reject),
+        ] {
+            let cfg = RpeConfig {
+                regressor,
+                guard,
+                ..presets::ROBUST.estimator
+            };
+            assert!(Rpe32::new(THETA0, cfg, Accumulation::Compensated, Factor::Ud).is_ok());
+        }
         let mut cfg = presets::ROBUST.estimator;
-        cfg.regressor = Regressor::OutputErrorAPosteriori;
+        cfg.guard = Guard::Project { rho: 1.5 };
         assert!(matches!(
             Rpe32::new(THETA0, cfg, Accumulation::Delta, Factor::Ud),
-            Err(Error::OutOfRange { field: "regressor", .. })
+            Err(Error::OutOfRange { field: "rho", .. })
         ));
-        let mut cfg = presets::ROBUST.estimator;
-        cfg.guard = Guard::Project { rho: 0.9999 };
-        assert!(matches!(
-            Rpe32::new(THETA0, cfg, Accumulation::Delta, Factor::Ud),
-            Err(Error::OutOfRange { field: "guard", .. })
-        ));
+    }
+
+    #[test]
+    fn the_projecting_guard_reflects_an_unstable_update_as_float64_does() {
+        let cfg = RpeConfig {
+            guard: Guard::Project { rho: 0.9999 },
+            ..presets::ROBUST.estimator
+        };
+        let mut e = Rpe32::new(THETA0, cfg, Accumulation::Compensated, Factor::Ud).unwrap();
+        // F with its complex pair at radius 1.00002 (unstable), the real root kept.
+        let p3 = crate::pole::real_root(&[THETA0[3], THETA0[4], THETA0[5]]).unwrap();
+        let (r, c) = (1.00002, libm::cos(crate::OMEGA_R_NOMINAL * crate::TS));
+        let (a1, a0) = (-2.0 * r * c, r * r);
+        let f = [a1 - p3, a0 - p3 * a1, -p3 * a0];
+        assert!(!is_stable(&f));
+        let mut d = [0.0f32; N];
+        for j in 0..3 {
+            d[NB + j] = (f[j] - THETA0[NB + j]) as f32;
+        }
+        e.unstable(d, [0.0; N]);
+        assert_eq!(e.counts().unstable, 1);
+        let th = e.theta();
+        let got = [th[3], th[4], th[5]];
+        assert!(is_stable(&got));
+        let want = crate::pole::project_stable(&f, 0.9999).unwrap();
+        for j in 0..3 {
+            assert!((got[j] - want[j]).abs() < 1e-9, "{got:?} {want:?}");
+        }
+        // The rejecting guard keeps θ̂(t−1).
+        let mut e = Rpe32::new(THETA0, presets::ROBUST.estimator, Accumulation::Compensated, Factor::Ud).unwrap();
+        let before = e.theta();
+        e.unstable(d, [0.0; N]);
+        assert_eq!(e.theta(), before);
     }
 
     /// U D Uᵀ in float64.

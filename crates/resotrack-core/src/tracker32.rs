@@ -56,14 +56,10 @@ pub const UNSUPPORTED_LOCK: Error = Error::OutOfRange {
 };
 
 /// Whether the float32 tracker runs `settings` (the one rule, for the bindings
-/// too): the phase lock at the nominal target, or the pole lock with an estimator
-/// form float32 writes ([`crate::rpe32::written_in_float32`]).
+/// too): the phase lock at the nominal target and the pole lock (every estimator
+/// form); not the hybrid.
 pub fn runs_in_float32(settings: &TrackerSettings) -> bool {
-    match settings.lock {
-        Lock::Phase(_, Target::Nominal) => true,
-        Lock::Pole => crate::rpe32::written_in_float32(&settings.estimator).is_ok(),
-        Lock::Phase(_, Target::Model) => false,
-    }
+    !matches!(settings.lock, Lock::Phase(_, Target::Model))
 }
 
 /// How the float32 pole lock holds θ̂ and P: the forms that follow float64 on the
@@ -863,14 +859,21 @@ mod tests {
         let e = Tracker32::from_settings(&presets::HYBRID, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
         assert_eq!(e, Err(UNSUPPORTED_LOCK));
         assert!(!runs_in_float32(&presets::HYBRID));
-        assert!(!runs_in_float32(&presets::ROBUST_PROJECT));
+        assert!(runs_in_float32(&presets::ROBUST_PROJECT));
         for s in [presets::PLL, presets::ROBUST, presets::PAPER] {
             assert!(runs_in_float32(&s));
             assert!(Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0).is_ok());
         }
-        // The estimator forms not written in float32, by their field.
-        let e = Tracker32::from_settings(&presets::ROBUST_PROJECT, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
-        assert!(matches!(e, Err(Error::OutOfRange { field: "guard", .. })));
+        // Every estimator form runs; a bad one is refused by its field.
+        let bad = TrackerSettings {
+            estimator: crate::rpe::RpeConfig {
+                guard: crate::rpe::Guard::Project { rho: 2.0 },
+                ..presets::ROBUST.estimator
+            },
+            ..presets::ROBUST
+        };
+        let e = Tracker32::from_settings(&bad, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
+        assert!(matches!(e, Err(Error::OutOfRange { field: "rho", .. })));
         // What the float64 tracker refuses, it refuses too (first).
         let bad = TrackerSettings {
             readout_period_s: -1.0,

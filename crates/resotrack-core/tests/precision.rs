@@ -139,11 +139,8 @@ fn float32_refuses_what_it_does_not_run_naming_the_field() {
         Err(Error::OutOfRange { field, .. }) => assert_eq!(field, "lock"),
         other => panic!("{:?}", other.map(|_| ())),
     }
-    // An estimator form float32 does not write, by its field.
-    match lp(RefMode::Adaptive, &presets::ROBUST_PROJECT, Precision::F32, 0) {
-        Err(Error::OutOfRange { field, .. }) => assert_eq!(field, "guard"),
-        other => panic!("{:?}", other.map(|_| ())),
-    }
+    // Every estimator form runs in float32 (the projecting guard too).
+    assert!(lp(RefMode::Adaptive, &presets::ROBUST_PROJECT, Precision::F32, 0).is_ok());
     for mode in [RefMode::Fixed, RefMode::Oracle] {
         match lp(mode, &presets::PLL, Precision::F32, 0) {
             Err(Error::OutOfRange { field, .. }) => assert_eq!(field, "precision"),

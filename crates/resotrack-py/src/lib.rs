@@ -1664,8 +1664,7 @@ fn butter_bandpass(low: f64, high: f64, ts: f64) -> PyResult<Vec<[f64; 5]>> {
 
 /// Whether the tracker of the flat settings `tracker` runs in float32
 /// (precision="f32"): the phase lock at the nominal target (lock="phase") and the
-/// pole lock (lock="pole") with an estimator form float32 writes (not the
-/// a-posteriori regressor, not the projecting guard).
+/// pole lock (lock="pole"), every estimator form; not the hybrid.
 #[pyfunction]
 fn runs_in_float32(tracker: &Bound<'_, PyDict>) -> PyResult<bool> {
     let s = settings::tracker_from_dict(tracker)?;
