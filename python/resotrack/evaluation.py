@@ -16,19 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import scenarios, thermal
+from . import scenarios
 from .jsonout import dumps
+from .scenarios import standard_profiles  # noqa: F401 (defined with the scenarios, where the sweep reads it)
 
 DIVERGENCE_RAD_S = 1.0
-
-
-def standard_profiles() -> dict:
-    """The evaluation's profiles (all within 0.05 °C/s and -10..70 °C)."""
-    return {
-        "full-cycle": thermal.full_cycle(),
-        "slow-cycle": thermal.through([30.0, 50.0, 10.0, 30.0], rate=0.025, name="30 -> 50 -> 10 -> 30 °C at 0.025 °C/s"),
-        "range-ends": thermal.through([30.0, 70.0, -10.0, 30.0], hold_s=200.0, name="to 70 and -10 °C, 200 s holds"),
-    }
 
 
 def _key(profile, floor, seed, tracker):

@@ -128,3 +128,12 @@ def fault_conditions() -> dict:
     return {"30 °C": thermal.constant(30.0, 200.0),
             "ramp 0.05 °C/s": thermal.Profile(ramp.times_s + (400.0,), ramp.temps_c + (40.0,), "ramp")}
 
+
+def standard_profiles() -> dict:
+    """The evaluation's profiles (all within 0.05 °C/s and -10..70 °C), by name:
+    the sweep's scenario names beside SCENARIOS."""
+    return {
+        "full-cycle": thermal.full_cycle(),
+        "slow-cycle": thermal.through([30.0, 50.0, 10.0, 30.0], rate=0.025, name="30 -> 50 -> 10 -> 30 °C at 0.025 °C/s"),
+        "range-ends": thermal.through([30.0, 70.0, -10.0, 30.0], hold_s=200.0, name="to 70 and -10 °C, 200 s holds"),
+    }

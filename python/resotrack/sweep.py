@@ -120,10 +120,10 @@ _INT = ("seed",)
 
 
 def _profiles() -> dict:
-    from . import evaluation, scenarios
+    from . import scenarios
 
     return {**{k: f for k, f in scenarios.SCENARIOS.items()},
-            **{k: (lambda p=p: p) for k, p in evaluation.standard_profiles().items()}}
+            **{k: (lambda p=p: p) for k, p in scenarios.standard_profiles().items()}}
 
 
 def _check_type(where: str, key: str, v):

@@ -213,17 +213,8 @@ pub fn model_response(theta: &[f64; 6], ts: f64, z0: Complex<f64>) -> Result<Res
     })
 }
 
-/// Wraps an angle to [−π, π).
-#[inline]
-pub fn wrap(a: f64) -> f64 {
-    use core::f64::consts::PI;
-    let w = a - 2.0 * PI * libm::floor((a + PI) / (2.0 * PI));
-    if w >= PI {
-        w - 2.0 * PI
-    } else {
-        w
-    }
-}
+/// Wraps an angle to [−π, π) (defined in [`crate::trig`], below [`crate::real`]).
+pub use crate::trig::wrap;
 
 /// The lock-in: sums of x(t) e^{−jφ(t)} and u(t−1) e^{−jφ(t−1)} over one read-out
 /// period (a boxcar low-pass; 10 ms hold 116 periods of 11.6 kHz, so the 2ω

@@ -85,7 +85,7 @@ impl Real for f64 {
     }
     #[inline(always)]
     fn wrap_phase(self) -> Self {
-        crate::phase_lock::wrap(self)
+        crate::trig::wrap(self)
     }
     #[inline(always)]
     fn tan_saturated(self) -> Self {

@@ -143,6 +143,18 @@ pub fn sincos32(x: f32) -> (f32, f32) {
     }
 }
 
+/// Wraps an angle to [−π, π).
+#[inline]
+pub fn wrap(a: f64) -> f64 {
+    use core::f64::consts::PI;
+    let w = a - 2.0 * PI * libm::floor((a + PI) / (2.0 * PI));
+    if w >= PI {
+        w - 2.0 * PI
+    } else {
+        w
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
