@@ -16,8 +16,14 @@
 //!   by an error-free TwoSum into δ + c (c the rounding error carried to the next
 //!   sample), so nothing is lost however small the increment.
 //!
+//! P is the second trap ([`Factor`]): its unexcited directions grow to 10-50 while
+//! its excited ones are ~1e-3, and their per-sample changes are below a float32
+//! step of P's entries; P is held as U D Uᵀ (Bierman, Agee-Turner), D as a TwoSum
+//! pair, the random walk added every [`Q_LUMP`] samples.
+//!
 //! Everything per sample is float32; the float64 arithmetic is in the constructor
-//! only (splitting θ₀, the nominal pole and the stability margins of θ₀). The
+//! (splitting θ₀, the nominal pole and the stability margins of θ₀) and in the
+//! projecting guard's rare path (an update that would be unstable). The
 //! stability guard (Jury's test) and the pole read-out of eq. (8) are written as
 //! deviations from θ₀ too ([`Stability32`], [`Pole32`]), for the same reason: the
 //! complex pair's stability margin 1 − f3² − |f2 − f1 f3| ≈ 1e-5 and the pole's

@@ -23,14 +23,18 @@
 //!   sample count, its raised cosine a phase count: no division, no float64).
 //!   Schedules are integers.
 //!
-//! What the reference follows is the lock ([`Lock32State`]); today the phase lock
-//! at the nominal target ([`PhaseLock32`]: the lock-in at the NCO's phase, the PI
-//! loop and the acquisition of [`crate::phase_lock::loop_update`], which the
-//! float64 phase lock runs too). Other locks are refused with
-//! `Error::OutOfRange { field: "lock", .. }` ([`runs_in_float32`]).
+//! What the reference follows is the lock ([`Lock32State`]): the phase lock at the
+//! nominal target ([`PhaseLock32`]: the lock-in at the NCO's phase, the PI loop and
+//! the acquisition of [`crate::phase_lock::loop_update`], which the float64 phase
+//! lock runs too), or the model's pole ([`PoleLock32`]: the float32 estimator stage
+//! of [`crate::rpe32`], eq. (8) in delta form, the re-initialisation schedule). The
+//! hybrid is refused with `Error::OutOfRange { field: "lock", .. }`
+//! ([`runs_in_float32`]). Each sample branches once on the lock and runs a body
+//! with that lock's code only.
 //!
-//! Initialisation (the model at resonance, the increment of omega_start) runs once
-//! in float64; nothing per sample does.
+//! Initialisation (the model at resonance, the increment of omega_start, θ₀'s pole
+//! and margins) runs once in float64; nothing per sample does (the projecting
+//! guard's rare path aside, see [`crate::rpe32`]).
 
 use nalgebra::Complex;
 
