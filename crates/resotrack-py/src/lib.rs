@@ -144,6 +144,29 @@ fn values<'a>(a: &'a PyReadonlyArray1<'_, f64>) -> Cow<'a, [f64]> {
     }
 }
 
+/// Refuses x of another length than u, naming x.
+fn same_length(us: &[f64], xs: &[f64]) -> PyResult<()> {
+    if us.len() != xs.len() {
+        return Err(PyValueError::new_err(format!(
+            "x: expected the length of u ({}), got {}",
+            us.len(),
+            xs.len()
+        )));
+    }
+    Ok(())
+}
+
+/// The checks of a recording handed to a tracker's run, in order: lengths,
+/// `u_before`, then every u and x finite (each naming its field).
+fn check_recording(us: &[f64], xs: &[f64], u_before: f64) -> PyResult<()> {
+    same_length(us, xs)?;
+    if !u_before.is_finite() {
+        return Err(PyValueError::new_err("u_before: must be finite"));
+    }
+    check_finite("u", us)?;
+    check_finite("x", xs)
+}
+
 fn check_finite(name: &str, xs: &[f64]) -> PyResult<()> {
     match xs.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
@@ -413,13 +436,7 @@ impl RpeOe {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (u, x) = (floats("u", u)?, floats("x", x)?);
         let (us, xs) = (values(&u), values(&x));
-        if us.len() != xs.len() {
-            return Err(PyValueError::new_err(format!(
-                "x: expected the length of u ({}), got {}",
-                us.len(),
-                xs.len()
-            )));
-        }
+        same_length(&us, &xs)?;
         if every == 0 {
             return Err(PyValueError::new_err("every: must be >= 1 sample"));
         }
@@ -977,18 +994,7 @@ impl Tracker {
     ) -> PyResult<Bound<'py, PyDict>> {
         let (u, x) = (floats("u", u)?, floats("x", x)?);
         let (us, xs) = (values(&u), values(&x));
-        if us.len() != xs.len() {
-            return Err(PyValueError::new_err(format!(
-                "x: expected the length of u ({}), got {}",
-                us.len(),
-                xs.len()
-            )));
-        }
-        if !u_before.is_finite() {
-            return Err(PyValueError::new_err("u_before: must be finite"));
-        }
-        check_finite("u", &us)?;
-        check_finite("x", &xs)?;
+        check_recording(&us, &xs, u_before)?;
         let n = xs.len();
         let inner = &mut self.inner;
         let acc = &mut self.err2;
@@ -1172,18 +1178,7 @@ impl Tracker32 {
     ) -> PyResult<Bound<'py, PyDict>> {
         let (u, x) = (floats("u", u)?, floats("x", x)?);
         let (us, xs) = (values(&u), values(&x));
-        if us.len() != xs.len() {
-            return Err(PyValueError::new_err(format!(
-                "x: expected the length of u ({}), got {}",
-                us.len(),
-                xs.len()
-            )));
-        }
-        if !u_before.is_finite() {
-            return Err(PyValueError::new_err("u_before: must be finite"));
-        }
-        check_finite("u", &us)?;
-        check_finite("x", &xs)?;
+        check_recording(&us, &xs, u_before)?;
         let n = xs.len();
         let mut r = Readouts::default();
         let (mut x_ref, mut omega) = if traces {
