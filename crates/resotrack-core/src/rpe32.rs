@@ -684,24 +684,33 @@ impl Rpe32 {
         }
     }
 
+    /// (f1, f2, f3)ᵀ`v` as hiᵀv + tailᵀv: the large fixed part and the small moving one.
+    #[inline(always)]
+    fn fdot(&self, v: &[f32; 3]) -> f32 {
+        let (hi, tail) = (&self.hi, &self.tail);
+        (hi[NB] * v[0] + hi[NB + 1] * v[1] + hi[NB + 2] * v[2])
+            + (tail[NB] * v[0] + tail[NB + 1] * v[1] + tail[NB + 2] * v[2])
+    }
+
+    /// The model's output Σ bᵢ u(t−i) − Σ fᵢ `xh`(t−i) with θ̂ now.
+    #[inline(always)]
+    fn predict(&self, u: &[f32; 3], xh: &[f32; 3]) -> f32 {
+        let mut bu = 0.0f32;
+        for i in 0..NB {
+            bu += (self.hi[i] + self.tail[i]) * u[i];
+        }
+        bu - self.fdot(xh)
+    }
+
     /// One sample, `u_prev` = u(t−1) and `x` = x(t) in V, `learn` = false for a
     /// sample known to be corrupt. Returns x̂(t), or None with nothing changed if
     /// the input or the prediction is not finite.
     #[inline]
     pub fn step(&mut self, u_prev: f32, x: f32, learn: bool) -> Option<f32> {
         let h = self.hist;
-        let (hi, tail) = (&self.hi, &self.tail);
         let u = [u_prev, h.u[0], h.u[1]];
-        // θ̂ᵀ(·) as hiᵀ(·) + tailᵀ(·): the large fixed part and the small moving one.
-        let fdot = |v: &[f32; 3]| {
-            (hi[NB] * v[0] + hi[NB + 1] * v[1] + hi[NB + 2] * v[2])
-                + (tail[NB] * v[0] + tail[NB + 1] * v[1] + tail[NB + 2] * v[2])
-        };
-        let mut bu = 0.0f32;
-        for i in 0..NB {
-            bu += (hi[i] + tail[i]) * u[i];
-        }
-        let xhat = bu - fdot(&h.xhat);
+        let xhat = self.predict(&u, &h.xhat);
+        let fdot = |v: &[f32; 3]| self.fdot(v);
         let t = &self.terms;
         let mut psi = [0.0f32; N];
         let (uf, xf) = if t.equation_error {
@@ -740,12 +749,7 @@ impl Rpe32 {
             x
         } else if self.terms.a_posteriori {
             // θ̂(t)ᵀφ(t) with the updated θ̂ (x̂(t) if it would not be finite).
-            let (hi, tail) = (&self.hi, &self.tail);
-            let mut v = -((hi[NB] * h.xhat[0] + hi[NB + 1] * h.xhat[1] + hi[NB + 2] * h.xhat[2])
-                + (tail[NB] * h.xhat[0] + tail[NB + 1] * h.xhat[1] + tail[NB + 2] * h.xhat[2]));
-            for i in 0..NB {
-                v += (hi[i] + tail[i]) * u[i];
-            }
+            let v = self.predict(&u, &h.xhat);
             if v.abs() < f32::INFINITY {
                 v
             } else {
