@@ -225,8 +225,9 @@ typedef struct {
 } resotrack_settings;
 
 /**
- * A float32 phase-lock tracker's state (preset `pll`, or settings with
- * `RESOTRACK_LOCK_PHASE`), allocated by the caller; opaque, aligned as `uint64_t`.
+ * A float32 tracker's state (a pole lock such as `robust` or the phase lock `pll`,
+ * or settings with `RESOTRACK_LOCK_POLE` / `RESOTRACK_LOCK_PHASE`), allocated by
+ * the caller; opaque, aligned as `uint64_t`.
  */
 typedef struct {
   /**
@@ -390,99 +391,9 @@ size_t resotrack_tracker32_align(void);
 size_t resotrack_tracker32_used_size(void);
 
 /**
- * Initialises a float32 phase lock as the preset `name`, which must be a phase lock
- * at the nominal target (`"pll"`; others: RESOTRACK_ERR_OUT_OF_RANGE). Arguments as
- * `resotrack_tracker_init_preset` (float64: computed once).
- */
-int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
-                                    const char *name,
-                                    double ts,
-                                    double omega_start,
-                                    const double *theta0,
-                                    double amplitude,
-                                    double ramp_s);
-
-/**
- * Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or
- * `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_UNSUPPORTED).
- */
-int resotrack_tracker32_init(resotrack_tracker32 *state,
-                             const resotrack_settings *settings,
-                             double ts,
-                             double omega_start,
-                             const double *theta0,
-                             double amplitude,
-                             double ramp_s);
-
-/**
- * One sample in float32: `u_prev` = u(t−1), `x` = x(t), V; writes x_ref(t) to
- * `*x_ref` (if not NULL). Returns the RESOTRACK_STEP_* bits, or a negative code
- * (NaN/Inf input: RESOTRACK_ERR_NON_FINITE, nothing changed).
- */
-int resotrack_tracker32_step(resotrack_tracker32 *state, float u_prev, float x, float *x_ref);
-
-/**
- * The reference frequency, rad/s (omega_start + its float32 offset; NaN: bad state).
- */
-double resotrack_tracker32_omega_ref(const resotrack_tracker32 *state);
-
-/**
- * The reference frequency's offset from omega_start, rad/s, float32 (NaN: bad state).
- */
-float resotrack_tracker32_omega_ref_offset(const resotrack_tracker32 *state);
-
-/**
- * The last resonance reading used, rad/s (NaN: bad state).
- */
-double resotrack_tracker32_omega_hat(const resotrack_tracker32 *state);
-
-/**
- * The last read-out's reading, rad/s (NaN: held, nothing measured, or bad state).
- */
-double resotrack_tracker32_last_reading(const resotrack_tracker32 *state);
-
-/**
- * The damping ratio of the model's pole (pole lock); NaN for the phase lock, which
- * has no model, and for a bad state.
- */
-float resotrack_tracker32_damping(const resotrack_tracker32 *state);
-
-/**
- * Phase lock: the last |X/U| measured at the reference frequency (the initial
- * model's at resonance before the first reading); pole lock: the model's |B/F| at
- * its resonance; V/V (NaN: bad state).
- */
-float resotrack_tracker32_gain(const resotrack_tracker32 *state);
-
-/**
- * Samples run since init or the last reset.
- */
-uint64_t resotrack_tracker32_samples(const resotrack_tracker32 *state);
-
-/**
- * Back to the state right after its `init`.
- */
-int resotrack_tracker32_reset(resotrack_tracker32 *state);
-
-/**
- * Bytes of a `resotrack_tracker32`.
- */
-size_t resotrack_tracker32_size(void);
-
-/**
- * Alignment of a `resotrack_tracker32`, bytes.
- */
-size_t resotrack_tracker32_align(void);
-
-/**
- * Bytes of the float32 tracker the state holds (its real memory cost).
- */
-size_t resotrack_tracker32_used_size(void);
-
-/**
- * Initialises a float32 phase lock as the preset `name`, which must be a phase lock
- * at the nominal target (`"pll"`; others: RESOTRACK_ERR_OUT_OF_RANGE). Arguments as
- * `resotrack_tracker_init_preset` (float64: computed once).
+ * Initialises a float32 tracker as the preset `name` (a pole lock such as
+ * `"robust"`, or the phase lock `"pll"`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE).
+ * Arguments as `resotrack_tracker_init_preset` (float64: computed once).
  */
 int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
                                     const char *name,

@@ -157,8 +157,9 @@ pub const RESOTRACK_TRACKER32_SIZE: usize = 1152;
 pub const RESOTRACK_TRACKER32_WORDS: usize = 144;
 const MAGIC32: u64 = 0x7265_736f_7472_6b32; // "resotrk2"
 
-/// A float32 phase-lock tracker's state (preset `pll`, or settings with
-/// `RESOTRACK_LOCK_PHASE`), allocated by the caller; opaque, aligned as `uint64_t`.
+/// A float32 tracker's state (a pole lock such as `robust` or the phase lock `pll`,
+/// or settings with `RESOTRACK_LOCK_POLE` / `RESOTRACK_LOCK_PHASE`), allocated by
+/// the caller; opaque, aligned as `uint64_t`.
 #[repr(C)]
 pub struct resotrack_tracker32 {
     /// The bytes (opaque).
@@ -236,9 +237,9 @@ pub extern "C" fn resotrack_tracker32_used_size() -> usize {
     size_of::<State32>()
 }
 
-/// Initialises a float32 phase lock as the preset `name`, which must be a phase lock
-/// at the nominal target (`"pll"`; others: RESOTRACK_ERR_OUT_OF_RANGE). Arguments as
-/// `resotrack_tracker_init_preset` (float64: computed once).
+/// Initialises a float32 tracker as the preset `name` (a pole lock such as
+/// `"robust"`, or the phase lock `"pll"`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE).
+/// Arguments as `resotrack_tracker_init_preset` (float64: computed once).
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker32_init_preset(
     state: *mut resotrack_tracker32,

@@ -15,8 +15,7 @@ fn generate() -> String {
     let mut out = Vec::new();
     cbindgen::Builder::new()
         .with_config(config)
-        .with_src(dir.join("src/lib.rs"))
-        .with_src(dir.join("src/f32lock.rs"))
+        .with_src(dir.join("src/lib.rs")) // its `mod f32lock` is followed: one declaration each
         .generate()
         .expect("cbindgen generates the header")
         .write(&mut out);
