@@ -35,6 +35,33 @@ fn recording(preset: &resotrack_core::tracker::TrackerSettings) -> (Vec<f64>, Ve
 /// jump at each wrap, every 625,000 samples).
 const WARM: usize = 312_500;
 
+/// Times one sample of `state` under `label`: initialised by `init` (the preset
+/// `name`), warmed up on the first [`WARM`] samples of u, x, then `step` per
+/// iteration (closures over the C functions: static calls, as a C caller makes).
+fn time_steps<S, F: Copy + Default>(
+    c: &mut Criterion,
+    label: &str,
+    mut state: Box<S>,
+    init: impl Fn(&mut S, &core::ffi::CStr) -> core::ffi::c_int,
+    step: impl Fn(&mut S, F, F, &mut F) -> core::ffi::c_int,
+    name: &core::ffi::CStr,
+    (u, x): (&[F], &[F]),
+) {
+    let mut xr = F::default();
+    assert_eq!(init(&mut state, name), 0);
+    for i in 1..WARM {
+        assert!(step(&mut state, u[i - 1], x[i], &mut xr) >= 0);
+    }
+    let mut i = WARM;
+    c.bench_function(label, |b| {
+        b.iter(|| {
+            i = if i + 1 == u.len() { WARM } else { i + 1 };
+            step(&mut state, black_box(u[i - 1]), black_box(x[i]), &mut xr);
+            xr
+        })
+    });
+}
+
 fn bench(c: &mut Criterion) {
     let th = fixture::THETA0;
     for (name, preset) in [
@@ -42,78 +69,34 @@ fn bench(c: &mut Criterion) {
         (c"pll", resotrack_core::presets::PLL),
     ] {
         let (u, x) = recording(&preset);
-        let mut t = Box::new(resotrack_tracker {
-            opaque: [0; RESOTRACK_TRACKER_WORDS],
-        });
-        let mut xr = 0.0;
-        unsafe {
-            assert_eq!(
-                resotrack_tracker_init_preset(
-                    &mut *t,
-                    name.as_ptr(),
-                    TS,
-                    OMEGA_R_NOMINAL,
-                    th.as_ptr(),
-                    0.5,
-                    4.0
-                ),
-                0
-            );
-            for i in 1..WARM {
-                assert!(resotrack_tracker_step(&mut *t, u[i - 1], x[i], &mut xr) >= 0);
-            }
-        }
-        let mut i = WARM;
-        c.bench_function(&format!("ffi step {} f64", name.to_str().unwrap()), |b| {
-            b.iter(|| {
-                i = if i + 1 == u.len() { WARM } else { i + 1 };
-                unsafe {
-                    resotrack_tracker_step(&mut *t, black_box(u[i - 1]), black_box(x[i]), &mut xr)
-                };
-                xr
-            })
-        });
+        let label = name.to_str().unwrap();
+        time_steps(
+            c,
+            &format!("ffi step {label} f64"),
+            Box::new(resotrack_tracker {
+                opaque: [0; RESOTRACK_TRACKER_WORDS],
+            }),
+            |s, n| unsafe { resotrack_tracker_init_preset(s, n.as_ptr(), TS, OMEGA_R_NOMINAL, th.as_ptr(), 0.5, 4.0) },
+            |s, u, x, xr| unsafe { resotrack_tracker_step(s, u, x, xr) },
+            name,
+            (&u, &x),
+        );
         let (u32s, x32s): (Vec<f32>, Vec<f32>) = u
             .iter()
             .zip(&x)
             .map(|(&a, &b)| (a as f32, b as f32))
             .unzip();
-        let mut t = Box::new(resotrack_tracker32 {
-            opaque: [0; RESOTRACK_TRACKER32_WORDS],
-        });
-        let mut xr = 0.0f32;
-        unsafe {
-            assert_eq!(
-                resotrack_tracker32_init_preset(
-                    &mut *t,
-                    name.as_ptr(),
-                    TS,
-                    OMEGA_R_NOMINAL,
-                    th.as_ptr(),
-                    0.5,
-                    4.0
-                ),
-                0
-            );
-            for i in 1..WARM {
-                assert!(resotrack_tracker32_step(&mut *t, u32s[i - 1], x32s[i], &mut xr) >= 0);
-            }
-        }
-        let mut i = WARM;
-        c.bench_function(&format!("ffi step {} f32", name.to_str().unwrap()), |b| {
-            b.iter(|| {
-                i = if i + 1 == u32s.len() { WARM } else { i + 1 };
-                unsafe {
-                    resotrack_tracker32_step(
-                        &mut *t,
-                        black_box(u32s[i - 1]),
-                        black_box(x32s[i]),
-                        &mut xr,
-                    )
-                };
-                xr
-            })
-        });
+        time_steps(
+            c,
+            &format!("ffi step {label} f32"),
+            Box::new(resotrack_tracker32 {
+                opaque: [0; RESOTRACK_TRACKER32_WORDS],
+            }),
+            |s, n| unsafe { resotrack_tracker32_init_preset(s, n.as_ptr(), TS, OMEGA_R_NOMINAL, th.as_ptr(), 0.5, 4.0) },
+            |s, u, x, xr| unsafe { resotrack_tracker32_step(s, u, x, xr) },
+            name,
+            (&u32s, &x32s),
+        );
     }
 }
 
