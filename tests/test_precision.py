@@ -190,7 +190,7 @@ def thermal_recording(tmp_path_factory):
 
 @pytest.mark.parametrize("name, tol", [("robust", 2e-3), ("pll", 1e-4)])
 def test_track_in_float32_follows_float64_on_a_recording(thermal_recording, name, tol):
-    from resotrack.track import track
+    from resotrack.tracking import track
 
     _, u, x = thermal_recording
     a, b = track(u, x, name), track(u, x, name, precision="f32")

@@ -16,7 +16,7 @@ from resotrack.plant import NOMINAL, OMEGA_R_NOMINAL, TS
 from resotrack.recording import RecordingError, write_npz
 from resotrack.simulation import Fault, SimConfig, simulate
 from resotrack.thermal import through
-from resotrack.track import Tracking, static_gain, track, track_file
+from resotrack.tracking import Tracking, static_gain, track, track_file
 
 PROFILE = through([30.0, 31.0], start_hold_s=0.5)
 
@@ -196,7 +196,7 @@ def test_track_reports_acquisition_and_lock_of_a_cold_start(tmp_path):
 
     from resotrack import thermal
     from resotrack.simulation import simulate
-    from resotrack.track import track_file
+    from resotrack.tracking import track_file
 
     cfg = replace(scenarios.make_config(tracker="pll", noise_floor=3e-4, duration_s=8.0),
                   profile=thermal.constant(-10.0, 8.0))
@@ -211,7 +211,7 @@ def test_track_reports_acquisition_and_lock_of_a_cold_start(tmp_path):
 
 def test_a_phase_lock_reports_no_identified_model():
     # lock='phase' runs no estimator: its damping, gain and prediction error are NaN, not the initial model's.
-    from resotrack.track import track
+    from resotrack.tracking import track
 
     rng = np.random.default_rng(3)
     u, x = 0.01 * rng.standard_normal(20_000), 0.01 * rng.standard_normal(20_000)

@@ -11,19 +11,6 @@ plant, the thermal chamber, the scenarios of the paper, recordings
 Units are SI throughout: s, rad/s, V, °C.
 """
 
-from ._core import (
-    OMEGA_R_NOMINAL,
-    TS,
-    Rbs,
-    Tracker,
-    complex_pole,
-    damping,
-    is_stable,
-    resonance_frequency,
-)
-from .controller import Controller
-from .models import RpeOe, tf_to_theta, theta_from, theta_to_tf, to_dlti
-
 __all__ = [
     "OMEGA_R_NOMINAL",
     "TS",
@@ -57,13 +44,31 @@ def _version() -> str:
 
 __version__ = _version()
 
-_LAZY = {"track": "track", "Tracking": "track", "TrackResult": "track", "TrackerSettings": "simulation"}
+_LAZY = {
+    **dict.fromkeys(("OMEGA_R_NOMINAL", "TS", "Rbs", "Tracker", "complex_pole", "damping", "is_stable",
+                     "resonance_frequency"), "_core"),
+    "Controller": "controller",
+    **dict.fromkeys(("RpeOe", "tf_to_theta", "theta_from", "theta_to_tf", "to_dlti"), "models"),
+    **dict.fromkeys(("track", "Tracking", "TrackResult"), "tracking"),
+    "TrackerSettings": "simulation",
+}
+"""Where each public name lives: ``resotrack.NAME`` imports its module on first use, so that
+``import resotrack`` (and ``resotrack --version``) loads neither the core nor numpy. The recordings'
+function ``track`` lives in ``resotrack.tracking``: a submodule named ``track`` would replace the
+function on the package when imported."""
 
 
 def __getattr__(name):
-    # The recording and simulation layers load scipy: imported on first use only.
-    if name in _LAZY:
-        import importlib
+    import importlib.util
 
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value  # resolved once
+        return value
+    if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f".{name}", __name__)  # a submodule: resotrack.plant, ...
     raise AttributeError(f"module 'resotrack' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

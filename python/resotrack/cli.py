@@ -24,16 +24,34 @@ import re
 import sys
 import time
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from . import __version__ as resotrack_version
-from . import _core, scenarios
-from .jsonout import dumps as _dumps
-from .thermal import ProfileError
+# Nothing heavy at import: ``resotrack --version`` and ``--help`` parse with argparse alone
+# (``_parser(light=True)``); numpy, the core and the scenarios are imported by the subcommand
+# that needs them (``tests/test_cli_e2e.py`` checks it, docs/cli-startup.md measures it).
 
 NOISE_FLOOR_MAX = 1.0
 """Largest --noise-floor accepted, V rms: twice the 0.5 V reference, beyond any read-out that still tracks."""
+
+
+COMMANDS = {
+    "simulate": "simulate one run of the drive loop",
+    "run": "the thermal scenario with and without adaptation, side by side",
+    "evaluate": "every tracker against the oracle loop over profiles, floors and seeds",
+    "sweep": "many runs from a TOML spec on Dask; results in DIR/results.parquet",
+    "track": "run a tracker on a recording of u and x",
+    "trackers": "the named trackers' settings (the core's presets)",
+    "fig2": "draw Fig. 2 (|G| and |K|) of the shipped controller",
+}
+"""Every subcommand and its line in ``resotrack --help``, in that order: the one list both
+the light parser and the full one read."""
+
+
+def _dumps(obj, **kw):
+    """Strict JSON text of ``obj`` (``resotrack.jsonout.dumps``, imported on first use)."""
+    from .jsonout import dumps
+
+    return dumps(obj, **kw)
 
 
 class CliError(Exception):
@@ -141,12 +159,21 @@ def _device(args):
                   extra_pole=args.extra_pole)
 
 
-def _parser():
-    p = argparse.ArgumentParser(prog="resotrack", description="Resonance tracking for MEMS gyroscope drive loops.")
-    p.add_argument("--version", action="version", version=f"resotrack {resotrack_version}")
-    sub = p.add_subparsers(dest="command", required=True)
+def _parser(light=False):
+    """The command line's parser. ``light``: the subcommands without their options, for
+    ``resotrack --version``, ``--help`` and a missing or unknown command (imports nothing)."""
+    from . import __version__
 
-    s = sub.add_parser("simulate", help="simulate one run of the drive loop")
+    p = argparse.ArgumentParser(prog="resotrack", description="Resonance tracking for MEMS gyroscope drive loops.")
+    p.add_argument("--version", action="version", version=f"resotrack {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    if light:
+        for name, text in COMMANDS.items():
+            sub.add_parser(name, help=text)
+        return p
+    from . import _core, scenarios
+
+    s = sub.add_parser("simulate", help=COMMANDS["simulate"])
     s.add_argument("--scenario", choices=sorted(scenarios.SCENARIOS), default="nominal",
                    help="nominal: 70 s at 30 °C; thermal: 30 -> 70 °C at 0.05 °C/s")
     s.add_argument("--profile", metavar="FILE.csv", help="temperature profile (header time_s,temperature_c) instead of the scenario's")
@@ -183,7 +210,7 @@ def _parser():
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_device_options(s)
 
-    r = sub.add_parser("run", help="the thermal scenario with and without adaptation, side by side")
+    r = sub.add_parser("run", help=COMMANDS["run"])
     r.add_argument("--out", default="out", metavar="DIR", help="folder for figures and JSON (out)")
     r.add_argument("--duration", type=_positive, metavar="S", help="simulated time, s (default: the profile's)")
     r.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
@@ -191,7 +218,7 @@ def _parser():
     r.add_argument("--seed", type=_seed, default=0, metavar="N")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
 
-    e = sub.add_parser("evaluate", help="every tracker against the oracle loop over profiles, floors and seeds")
+    e = sub.add_parser("evaluate", help=COMMANDS["evaluate"])
     e.add_argument("--profiles", default="full-cycle,slow-cycle,range-ends",
                    help="comma-separated: full-cycle, slow-cycle, range-ends, or CSV files")
     e.add_argument("--floors", default="0,1e-4,1e-3",
@@ -203,7 +230,7 @@ def _parser():
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
 
-    w = sub.add_parser("sweep", help="many runs from a TOML spec on Dask; results in DIR/results.parquet",
+    w = sub.add_parser("sweep", help=COMMANDS["sweep"],
                        description="Runs the cross product of the spec's [grid] (times its [random] samples) on "
                                    "Dask distributed: a LocalCluster on 127.0.0.1 with one worker process per core, "
                                    "or --scheduler. Re-running resumes (rows present are not run again).")
@@ -217,7 +244,7 @@ def _parser():
     w.add_argument("--no-figures", action="store_true", help="no figures")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    k = sub.add_parser("track", help="run a tracker on a recording of u and x")
+    k = sub.add_parser("track", help=COMMANDS["track"])
     k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x)")
     k.add_argument("--tracker", default=scenarios.DEFAULT_TRACKER, choices=list(scenarios.TRACKERS))
     k.add_argument("--scale", type=_positive, default=None, metavar="V", help="V per full scale of an integer WAV")
@@ -228,11 +255,11 @@ def _parser():
     k.add_argument("--figures", metavar="DIR", help="draw omega, damping and prediction error here")
     k.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    t = sub.add_parser("trackers", help="the named trackers' settings (the core's presets)")
+    t = sub.add_parser("trackers", help=COMMANDS["trackers"])
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
     t.add_argument("--json", action="store_true", help="as JSON")
 
-    f = sub.add_parser("fig2", help="draw Fig. 2 (|G| and |K|) of the shipped controller")
+    f = sub.add_parser("fig2", help=COMMANDS["fig2"])
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
     return p
 
@@ -252,6 +279,7 @@ def _print_table(rows: dict, file=sys.stdout):
 
 
 def _simulate(args):
+    from . import _core, scenarios
     from .figures import plot_omega, plot_runs
     from .simulation import simulate
 
@@ -305,6 +333,9 @@ def _write(path, text):
 
 
 def _run(args):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from . import scenarios
     from .figures import plot_omega, plot_runs
     from .simulation import simulate
 
@@ -337,7 +368,7 @@ def _run(args):
 
 
 def _evaluate(args):
-    from . import evaluation, thermal
+    from . import _core, evaluation, scenarios, thermal
     from .figures import plot_omega
 
     std = evaluation.standard_profiles()
@@ -420,7 +451,7 @@ def _sweep(args):
 
 
 def _track(args):
-    from .track import track_file
+    from .tracking import track_file
 
     paths = {flag: _output(flag, v, folder=flag != "--json")
              for flag, v in (("--json", args.json), ("--out", args.out), ("--figures", args.figures)) if v}
@@ -451,6 +482,8 @@ def _track(args):
 
 
 def _trackers(args):
+    from . import scenarios
+
     names = list(scenarios.TRACKERS) if args.name is None else [args.name]
     for n in names:
         if n not in scenarios.TRACKERS:
@@ -476,7 +509,10 @@ def _fig2(args):
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    args = _parser(light=command not in COMMANDS).parse_args(argv)
+    from .thermal import ProfileError
 
     def show(message, category, filename, lineno, file=None, line=None):
         print(f"resotrack: warning: {message}", file=sys.stderr)
