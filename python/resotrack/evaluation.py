@@ -37,14 +37,15 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
     always run. Keys are 'profile|floor|seed|tracker'. Every run is kept in
     ``out``/results.parquet (and its parts, so an interrupted evaluation resumes);
     ``out``/runs.jsonl lists each run's key and metrics. ``jobs``: worker processes.
+    The kept traces are ``SimResult``s (the run's configuration, metrics and traces), what
+    the figures of a ``simulate`` run are drawn from.
     """
-    from types import SimpleNamespace
-
     from . import sweep
+    from .simulation import SimResult
 
     std = standard_profiles()
     names = list(dict.fromkeys(["oracle", *trackers]))
-    raws, ekeys = [], {}
+    raws, ekeys, configs = [], {}, {}
     for pname, ref in profiles.items():
         src = {"scenario": str(ref)} if str(ref) in std or str(ref) in scenarios.SCENARIOS else {"profile": str(ref)}
         for floor in floors:
@@ -56,7 +57,9 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
                     if duration_s is not None:
                         raw["duration"] = float(duration_s)
                     raws.append(raw)
-                    ekeys[sweep.key_of(sweep.resolve(raw)[0])] = _key(pname, floor, seed, t)
+                    inputs, cfg = sweep.resolve(raw)
+                    key = sweep.key_of(inputs)
+                    ekeys[key], configs[key] = _key(pname, floor, seed, t), cfg
     out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="resotrack-evaluate-"))
     res = sweep.run_sweep(raws, out, cluster=cluster, workers=jobs, log=log,
                           keep=lambda inputs: keep_traces(ekeys[sweep.key_of(inputs)]))
@@ -68,7 +71,7 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
     for row in res.rows:
         runs[ekeys[row["key"]]] = {k: v for k, v in row.items() if k not in skip}
     for k, tr in res.traces.items():
-        kept[ekeys[k]] = SimpleNamespace(**tr)
+        kept[ekeys[k]] = SimResult(config=configs[k], metrics=runs[ekeys[k]], **tr)
     with open(out / "runs.jsonl", "w") as sink:
         for key in sorted(runs):
             sink.write(dumps({"key": key, **runs[key]}) + "\n")
