@@ -4,9 +4,11 @@ the C example examples/track.c by the system C compiler, replays a recording mad
 per-sample reference exactly in float64; the float32 phase lock within a stated
 tolerance of the float64 one.
 
-Skipped (with the reason) only when gcc or cargo is missing. The cargo build is
-cached in target/ (the first build of the release profile takes a minute or two)."""
+The build is the one line of the example's comment (and of the README), run as it is
+from the repository root; skipped only when gcc is missing. The cargo build is cached in
+target/ (the first build of the release profile takes a minute or two)."""
 
+import fcntl
 import math
 import os
 import shutil
@@ -34,24 +36,36 @@ F32_OMEGA_TOL = 1e-4  # rad/s, every read-out's omega_ref and the final one (mea
 F32_XREF_TOL = 1e-4  # V, every sample's x_ref, A_x = 0.5 V (measured: 6.3e-6)
 
 
-def _target_dir() -> Path:
-    return Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+def build_command() -> str:
+    """The one build line of examples/track.c's comment (from the repository root)."""
+    lines = [ln.strip(" *") for ln in (FFI / "examples" / "track.c").read_text().splitlines()]
+    found = [ln for ln in lines if ln.startswith("cargo build") and "gcc" in ln]
+    assert len(found) == 1, "examples/track.c: expected one build line 'cargo build ... && gcc ...'"
+    return found[0]
+
+
+def test_the_build_line_is_the_readmes():
+    """The example's comment and the README give the same command."""
+    readme = (ROOT / "README.md").read_text().splitlines()
+    assert build_command() in (ln.strip() for ln in readme)
 
 
 @pytest.fixture(scope="module")
-def track_exe(tmp_path_factory):
-    gcc, cargo = shutil.which("gcc"), shutil.which("cargo")
-    if gcc is None or cargo is None:
-        pytest.skip(f"needs gcc and cargo (gcc: {gcc}, cargo: {cargo})")
-    subprocess.run([cargo, "build", "--release", "-q", "-p", "resotrack-ffi"], cwd=ROOT, check=True, timeout=1200)
-    lib = _target_dir() / "release" / "libresotrack.a"
-    exe = tmp_path_factory.mktemp("ffi") / "track"
-    subprocess.run(
-        [gcc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(FFI / "include"),
-         str(FFI / "examples" / "track.c"), str(lib), "-lm", "-lpthread", "-ldl", "-o", str(exe)],
-        check=True, timeout=120,
-    )
-    return exe
+def track_exe():
+    """Builds the static library and the example with exactly the documented line, in a shell
+    at the repository root (the line's paths are the workspace's target/: CARGO_TARGET_DIR is
+    unset for it); a warning from gcc fails the test. Serialised by a lock (pytest-xdist)."""
+    if shutil.which("gcc") is None:
+        pytest.skip("needs gcc")
+    env = {k: v for k, v in os.environ.items() if k != "CARGO_TARGET_DIR"}
+    (ROOT / "target").mkdir(exist_ok=True)
+    with open(ROOT / "target" / ".track-c.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        p = subprocess.run(build_command(), shell=True, cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=1200)
+    assert p.returncode == 0, p.stderr
+    assert "warning" not in p.stderr, p.stderr
+    return ROOT / "target" / "release" / "track"
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,9 @@
  * With --f32 (presets robust and pll) runs the float32 tracker instead and writes
  * x_ref as float64 values of its float32 outputs.
  *
- * Build: gcc -std=c99 -O2 -I include examples/track.c target/release/libresotrack.a -lm -lpthread -ldl
+ * Build, from the repository root (the workspace's target/ holds the static library;
+ * tests/test_ffi.py runs exactly this line, and the README gives it too):
+ *   cargo build --release -p resotrack-ffi && gcc -std=c99 -O2 -Wall -Wextra -I crates/resotrack-ffi/include crates/resotrack-ffi/examples/track.c target/release/libresotrack.a -lm -lpthread -ldl -o target/release/track
  */
 #include <stdio.h>
 #include <stdlib.h>
