@@ -70,10 +70,9 @@ def test_a_small_grid_gives_the_runs_of_simulate_one_by_one(grid_run, tmp_path):
         metrics = [k for k in js if k in row and k not in sweep.SIM_KEYS and k not in ("wall_s", "notes")]
         assert {"u_peak", "eps_peak", "omega_err_peak", "omega_ref_final", "samples", "warnings"} <= set(metrics)
         for k in metrics:
-            a, b = js[k], row[k]
-            # strict JSON writes a metric over an empty window (u_peak of a 1.5 s run) as null
-            nan = lambda v: v is None or (isinstance(v, float) and math.isnan(v))
-            assert a == b or (nan(a) and nan(b)), k
+            # a metric with no value is null in both: u_peak of a 1.5 s run (it counts from 4 s)
+            assert js[k] == row[k], k
+        assert js["u_peak"] is None and row["u_peak"] is None and row["omega_err_rms"] is None
         assert row["duration"] == 1.5 and row["damping"] == js["device"]["damping"]
         assert row["prefilter_band"][0] == pytest.approx(72000.0 + raw["resonance"] - 72788.728864, abs=1e-9)
 
@@ -102,6 +101,9 @@ def test_one_and_two_workers_give_the_same_parquet(grid_run, tmp_path):
     ('[grid]\ndamping = [-1.0]\n', "damping: must be in"),
     ('[random]\ncount = 4\nresonance = { dist = "uniform", low = 1.0 }\n', "resonance.high: must be a finite"),
     ('[grid\nseed = [0]\n', "not valid TOML"),
+    ('[base]\ntracker = "robust"\n[grid]\nphase_kp = [0.1, 0.2]\n', "phase_kp: the tracker 'robust' does not use it"),
+    ('[base]\ntracker = "pll"\n[grid]\nforgetting_factor = [0.9999]\n',
+     "forgetting_factor: the tracker 'pll' does not use it (lock='phase'"),
 ])
 def test_a_malformed_spec_is_one_line_naming_the_key_and_loses_nothing(grid_run, body, names, capsys):
     d, _, _ = grid_run
@@ -174,6 +176,29 @@ def test_tracker_fields_sweep_by_the_presets_names():
     assert inputs["drift_f"] == 3e-6
     with pytest.raises(ValueError, match="^drift_f"):
         sweep.resolve({"tracker": "robust", "drift_f": -1.0})
+
+
+def test_a_tracker_key_the_tracker_does_not_use_is_refused_naming_both():
+    for raw, key, tracker in (({"tracker": "robust", "phase_kp": 0.2}, "phase_kp", "robust"),
+                              ({"tracker": "robust", "acquisition_amplitude": 0.2}, "acquisition_amplitude", "robust"),
+                              ({"tracker": "pll", "drift_f": 3e-6}, "drift_f", "pll"),
+                              ({"tracker": "paper", "rho": 0.99}, "rho", "paper")):
+        with pytest.raises(ValueError, match=f"^{key}: the tracker '{tracker}' does not use it"):
+            sweep.resolve(raw)
+    # what the chosen settings make used is accepted: a projecting guard's radius, pll's gains
+    assert sweep.resolve({"tracker": "paper", "guard": "project", "rho": 0.99})[1].tracker.rho == 0.99
+    assert sweep.resolve({"tracker": "pll", "phase_kp": 0.2})[1].tracker.phase_kp == 0.2
+    assert sweep.unused_settings(sweep.resolve({"tracker": "hybrid"})[1].tracker.settings()).get("phase_kp") is None
+
+
+def test_the_shipped_specs_use_only_keys_their_trackers_use():
+    from pathlib import Path
+
+    specs = sorted((Path(__file__).parents[1] / "benches").glob("*.toml"))
+    assert specs
+    for path in specs:
+        for raw in sweep.expand(sweep.load_spec(path))[:2]:
+            sweep.resolve(raw)  # raises, naming the key, if one is unused
 
 
 def test_the_local_cluster_listens_on_the_loopback_interface_only(cluster2):

@@ -321,6 +321,11 @@ def resolve(raw: dict):
     for k, v in over.items():
         ts[k] = tuple(v) if k == "prefilter_band" else (None if v == math.inf else v)
     tracker = TrackerSettings(name=d["tracker"], **ts)
+    for k in over:
+        why = unused_settings(tracker.settings()).get(k)
+        if why is not None:
+            raise ValueError(f"{k}: the tracker {d['tracker']!r} does not use it ({why}); "
+                             f"drop the key or choose a tracker that uses it")
     profiles = _profiles()
     if d["profile"] is not None:
         prof = thermal.read_csv(d["profile"])
@@ -339,6 +344,45 @@ def resolve(raw: dict):
     return inputs, cfg
 
 
+_ESTIMATOR_KEYS = ("forgetting_factor", "initial_covariance", "reset_period_s", "reset_keep_theta", "reset_kind",
+                   "method", "noise_variance", "drift_b", "drift_f", "max_trace", "guard", "rho", "a_posteriori",
+                   "outlier_gate", "scale_time", "sigma0", "max_step", "equation_error")
+"""The estimator's settings (and its re-initialisation): unused by a phase lock with a fixed target."""
+
+
+def unused_settings(settings: dict) -> dict:
+    """{key: why} of the tracker settings (``TrackerSettings.settings()``) that the
+    tracker they describe does not use, by the settings' documented meaning
+    (``resotrack.simulation.TrackerSettings``): a spec that sets one is refused."""
+    s = settings
+    out = {}
+
+    def unused(keys, why):
+        for k in keys:
+            out.setdefault(k, why)
+
+    if s["lock"] == "pole":
+        unused(("phase_kp", "phase_ki", "acquisition_rate", "acquisition_amplitude"),
+               "lock='pole': it follows the model's pole, it runs no phase loop")
+    if s["lock"] == "phase":
+        unused(_ESTIMATOR_KEYS, "lock='phase': a phase lock with a fixed target runs no estimator")
+    if s["acquisition_rate"] is None:
+        unused(("acquisition_amplitude",), "acquisition_rate is off: no acquisition")
+    if s["reset_period_s"] is None:
+        unused(("reset_keep_theta", "reset_kind"), "reset_period_s is off: no re-initialisation")
+    if s["method"] != "kalman":
+        unused(("noise_variance", "drift_b", "drift_f"), f"method={s['method']!r}: only the 'kalman' form has them")
+    if s["guard"] != "project":
+        unused(("rho",), f"guard={s['guard']!r}: only the 'project' guard has a radius")
+    if s["outlier_gate"] is None:
+        unused(("scale_time", "sigma0"), "outlier_gate is off: no clip scale")
+    if s["excitation"] is None:
+        unused(("excitation_amplitude", "excitation_hold_s"), "excitation is off")
+    elif s["excitation"] != "narrowband":
+        unused(("excitation_hold_s",), f"excitation={s['excitation']!r}: only the narrow band holds its level")
+    return out
+
+
 # Inputs added after the key's format, left out of the hash at their default so
 # that the runs of older sweeps keep their keys (and resume).
 _KEY_DEFAULTS_OMITTED = {"precision": "f64"}
@@ -355,6 +399,9 @@ def key_of(inputs: dict) -> str:
 # ---------------------------------------------------------------- one run (on a worker)
 
 def _metric_value(v):
+    """A metric as a Parquet cell: a number with no value (NaN) is null, as in simulate's JSON."""
+    if isinstance(v, float) and math.isnan(v):
+        return None
     if v is None or isinstance(v, (bool, int, float, str)):
         return v
     if isinstance(v, list) and all(isinstance(x, str) for x in v):
@@ -431,6 +478,10 @@ def read_rows(out: Path) -> dict:
             if p.stem not in rows:
                 rows[p.stem] = pq.read_table(p).to_pylist()[0]
     for r in rows.values():
+        # A metric with no value written as NaN (before nulls) reads as null, as written now.
+        for k, v in r.items():
+            if isinstance(v, float) and math.isnan(v):
+                r[k] = None
         # A row written before an input existed ran at its default.
         for k, v in _KEY_DEFAULTS_OMITTED.items():
             if r.get(k) is None:
@@ -694,8 +745,53 @@ def print_summary(summary: dict, file=None):
         print("| " + " | ".join(cells) + " |", file=file)
 
 
+METRIC_UNITS = {"u_peak": "V", "eps_peak": "V", "omega_err_peak": "rad/s", "omega_err_rms": "rad/s"}
+"""The unit of each of METRICS, for the figures' axes."""
+
+PARAM_UNITS = {
+    "duration": "s", "noise_floor": "V rms", "u_limit": "V", "rbs_amplitude": "V", "seed": "",
+    "damping": "1", "resonance": "rad/s", "temp_coeff": "rad/s per °C", "gain": "V/V", "extra_pole": "rad/s",
+    "forgetting_factor": "1", "initial_covariance": "1", "reset_period_s": "s", "readout_period_s": "s",
+    "omega_min": "rad/s", "omega_max": "rad/s", "omega_rate_limit": "rad/s per s", "noise_variance": "V²",
+    "drift_b": "per sample", "drift_f": "per sample", "max_trace": "1", "rho": "1", "outlier_gate": "scales",
+    "scale_time": "samples", "sigma0": "V", "max_step": "per update", "sensor_fault_threshold": "V",
+    "sensor_max_hold_s": "s", "phase_kp": "half-widths per rad", "phase_ki": "half-widths per rad",
+    "excitation_amplitude": "V", "excitation_hold_s": "s", "acquisition_rate": "rad/s per s",
+    "acquisition_amplitude": "of A_x",
+}
+"""The unit of each numeric setting a sweep may vary (the docs of SimConfig, Device and
+TrackerSettings), for the figures' axes."""
+
+_CATEGORICAL = ("seed",)
+"""Settings drawn as categories (one slot per value), not on a continuous axis."""
+
+
+def _axis_label(name: str, units: dict, offset: float | None = None) -> str:
+    u = units.get(name, "")
+    what = name if offset is None else f"{name} - {offset:.2f}"
+    return f"{what} ({u})" if u else what
+
+
+def _no_value_note(ax, rows, m):
+    """Says so in the panel when no run has a value of metric ``m`` (e.g. a run shorter
+    than the window it counts over), instead of an empty axis."""
+    if any(isinstance(r.get(m), (int, float)) and math.isfinite(r[m]) for r in rows):
+        return
+    ax.text(0.5, 0.5, f"{m}: no value in any run\n(see the rows' notes: the window it counts over)",
+            transform=ax.transAxes, ha="center", va="center", fontsize=9, color="0.3")
+
+
 def plot_sweep(rows: list, swept: list, figdir) -> list:
-    """Histograms of each metric, and each metric against each swept parameter, per tracker."""
+    """Histograms of each metric, and each metric against each swept setting, per tracker.
+
+    Every axis carries its unit; the yield limits are dashed red. A resonance (or
+    another setting whose values are large beside their spread) is drawn as its
+    offset from the paper's default, with few ticks; the seed, and any setting that
+    is not a number, is drawn as categories (one slot per value, the trackers side
+    by side), not on a continuous axis.
+    """
+    from matplotlib.ticker import MaxNLocator
+
     from .figures import _plt
 
     plt = _plt()
@@ -704,18 +800,21 @@ def plot_sweep(rows: list, swept: list, figdir) -> list:
     groups = {}
     for r in rows:
         groups.setdefault(label_of(r), []).append(r)
+    value = lambda r, m: np.nan if r.get(m) is None else r[m]  # noqa: E731
     paths = []
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
     for ax, m in zip(axes.flat, METRICS):
         for name, rs in groups.items():
-            v = np.array([np.nan if r.get(m) is None else r[m] for r in rs], dtype=float)
+            v = np.array([value(r, m) for r in rs], dtype=float)
             v = v[np.isfinite(v)]
             if len(v):
                 ax.hist(v, bins=min(30, max(5, len(v) // 2)), alpha=0.6, label=name)
         if m in YIELD:
-            ax.axvline(YIELD[m], color="r", ls="--", lw=1, label="limit")
-        ax.set_xlabel(m)
+            ax.axvline(YIELD[m], color="r", ls="--", lw=1, label=f"limit {YIELD[m]:g} {METRIC_UNITS[m]}")
+        _no_value_note(ax, rows, m)
+        ax.set_xlabel(_axis_label(m, METRIC_UNITS))
         ax.set_ylabel("runs")
+        ax.xaxis.set_major_locator(MaxNLocator(5))
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
@@ -725,19 +824,45 @@ def plot_sweep(rows: list, swept: list, figdir) -> list:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     paths.append(p)
+    defaults = _defaults()
     for param in swept:
         vals = [r.get(param) for r in rows]
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals if v is not None):
-            continue
-        fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals if v is not None)
+        categorical = param in _CATEGORICAL or not numeric
+        if param in ("tracker", "mode"):
+            continue  # the trackers are the groups of every panel
+        offset = None
+        if not categorical:
+            x = np.array([np.nan if v is None else v for v in vals], dtype=float)
+            d = defaults.get(param)
+            span = np.nanmax(x) - np.nanmin(x) if np.isfinite(x).any() else 0.0
+            if isinstance(d, float) and abs(d) >= 1e3 and span < 1e-2 * abs(d):
+                offset = d
+        cats = sorted({v for v in vals if v is not None}, key=lambda v: (str(type(v)), v)) if categorical else []
+        slot = {v: i for i, v in enumerate(cats)}
+        fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
         for ax, m in zip(axes.flat, METRICS):
-            for name, rs in groups.items():
-                ax.plot([r.get(param) for r in rs], [np.nan if r.get(m) is None else r[m] for r in rs], "o",
-                        ms=4, alpha=0.7, label=name)
+            for gi, (name, rs) in enumerate(groups.items()):
+                y = [value(r, m) for r in rs]
+                if categorical:
+                    shift = 0.0 if len(groups) == 1 else 0.3 * (gi / (len(groups) - 1) - 0.5)
+                    x = [slot[r.get(param)] + shift if r.get(param) is not None else np.nan for r in rs]
+                else:
+                    x = [np.nan if r.get(param) is None else r[param] - (offset or 0.0) for r in rs]
+                ax.plot(x, y, "o", ms=4, alpha=0.7, label=name)
             if m in YIELD:
-                ax.axhline(YIELD[m], color="r", ls="--", lw=1, label="limit")
-            ax.set_xlabel(param)
-            ax.set_ylabel(m)
+                ax.axhline(YIELD[m], color="r", ls="--", lw=1, label=f"limit {YIELD[m]:g} {METRIC_UNITS[m]}")
+            _no_value_note(ax, rows, m)
+            if categorical:
+                ax.set_xticks(range(len(cats)))
+                ax.set_xticklabels([str(c) for c in cats], rotation=0 if len(cats) <= 8 else 90)
+                ax.set_xlim(-0.5, len(cats) - 0.5)
+                ax.set_xlabel(f"{param} (each value a category)")
+            else:
+                ax.xaxis.set_major_locator(MaxNLocator(5))
+                ax.ticklabel_format(axis="x", style="plain", useOffset=False)
+                ax.set_xlabel(_axis_label(param, PARAM_UNITS, offset))
+            ax.set_ylabel(_axis_label(m, METRIC_UNITS))
             ax.grid(alpha=0.3)
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=8)
