@@ -407,8 +407,8 @@ def refused(path, problem, *, when="open", **kw):
 def test_unknown_or_missing_extension(tmp_path):
     p = tmp_path / "rec.bin"
     p.write_bytes(b"\x00" * 10)
-    msg = refused(p, "not a recording (unknown extension .bin; expected .npz, .npy, .csv, .wav, .h5/.hdf5)")
-    assert msg == f"{p}: not a recording (unknown extension .bin; expected .npz, .npy, .csv, .wav, .h5/.hdf5)"
+    msg = refused(p, "not a recording (unknown extension .bin; expected .npz, .npy, .csv, .wav, .h5/.hdf5, .mat)")
+    assert msg == f"{p}: not a recording (unknown extension .bin; expected .npz, .npy, .csv, .wav, .h5/.hdf5, .mat)"
     refused(tmp_path / "rec", "not a recording (no extension")
 
 
@@ -571,8 +571,8 @@ def test_wav_bad(tmp_path, ux):
     u, x = ux
     p = tmp_path / "rec.wav"
     frames = wav_frames(u, x, "int16")
-    p.write_bytes(wav_bytes(frames, rate=48000))
-    assert refused(p, "sample rate", scale=1.0) == f"{p}: sample rate 48000 Hz, expected 62500 Hz"
+    p.write_bytes(wav_bytes(frames, rate=0))
+    assert refused(p, "sample rate", scale=1.0) == f"{p}: sample rate 0 Hz in the fmt chunk"
     p.write_bytes(wav_bytes(frames, channels=1))
     assert refused(p, "1 channel", scale=1.0) == f"{p}: 1 channel, expected 2 (channel 0 = u, channel 1 = x)"
     p.write_bytes(wav_bytes(frames[: len(frames) // 4 * 3 // 6 * 6], channels=3))
@@ -623,7 +623,7 @@ def test_hdf5_bad(tmp_path, ux):
     assert refused(p, "u and x differ") == f"{p}: u and x differ in length ({N} and {N - 1})"
     with h5py.File(p, "w") as f:
         f["u"], f["x"] = np.column_stack([u, x]), x
-    refused(p, f"u must be 1-D, got shape ({N}, 2)")
+    refused(p, f"u must be a vector, of shape (N,), (1, N) or (N, 1), got shape ({N}, 2)")
     with h5py.File(p, "w") as f:
         f.create_group("u")
         f["x"] = x
@@ -687,3 +687,150 @@ def test_damaged_files_never_escape_as_other_errors(tmp_path, ux, kind):
                 assert a.dtype == b.dtype == np.float64 and len(a) == len(b)
         except RecordingError as e:
             assert "\n" not in str(e) and str(e).startswith(f"{path}: ")
+
+
+# --------------------------------------------------------------------------------------
+# Any rate; MATLAB's files; vectors in either orientation; the loop that made a recording
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("rate", [48_000, 250_000, 500_000])
+def test_wav_at_its_own_rate(tmp_path, ux, rate):
+    u, x = ux
+    p = tmp_path / "r.wav"
+    scipy.io.wavfile.write(p, rate, np.column_stack([u, x]))
+    rec = open_recording(p)
+    assert rec.ts == 1.0 / rate
+    assert_bits(rec.read()[1], x)
+
+
+def write_mat73(path, variables):
+    """A MATLAB v7.3 file as MATLAB writes it: HDF5 after a 512-byte header, each
+    MATLAB m-by-n array stored transposed, as an HDF5 (n, m) dataset."""
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(path, "w", userblock_size=512) as f:
+        for name, a in variables.items():
+            a = np.atleast_2d(np.asarray(a, dtype=float))
+            f.create_dataset(name, data=a.T, chunks=True if a.size > 1 else None)
+            f[name].attrs["MATLAB_class"] = np.bytes_(b"double")
+    text = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Wed Dec 16 12:00:00 2026 HDF5 schema 1.00 ."
+    with open(path, "r+b") as fp:
+        fp.write(text.ljust(116, b" ") + b"\x00" * 8 + b"\x00\x02" + b"IM")
+    return path
+
+
+MAT_CASES = ["v5-row", "v5-column", "v5-single-fs", "v4-ts", "v73-row", "v73-column-Ts"]
+
+
+def write_mat(tmp_path, kind, u, x):
+    """``kind``: version, orientation, dtype and rate variable; returns (path, expected ts)."""
+    p = tmp_path / "rec.mat"
+    if kind == "v5-row":
+        scipy.io.savemat(p, {"u": u[None, :], "x": x[None, :], "fs": 250e3, "note": "lab"})
+        return p, 1 / 250e3
+    if kind == "v5-column":
+        scipy.io.savemat(p, {"u": u[:, None], "x": x[:, None], "ts": 4e-6}, oned_as="column")
+        return p, 4e-6
+    if kind == "v5-single-fs":
+        scipy.io.savemat(p, {"u": u.astype(np.float32), "x": x.astype(np.float32), "fs": 62500.0}, do_compression=True)
+        return p, 1 / 62500
+    if kind == "v4-ts":
+        scipy.io.savemat(p, {"u": u[:, None], "x": x[:, None], "Ts": 2e-6}, format="4")
+        return p, 2e-6
+    if kind == "v73-row":
+        return write_mat73(p, {"u": u[None, :], "x": x[None, :], "fs": 125e3}), 1 / 125e3
+    if kind == "v73-column-Ts":
+        return write_mat73(p, {"u": u[:, None], "x": x[:, None], "Ts": 1e-5}), 1e-5
+    raise AssertionError(kind)
+
+
+@pytest.mark.parametrize("kind", MAT_CASES)
+def test_matlab_files_read_back_with_their_rate(tmp_path, ux, kind):
+    u, x = ux
+    p, ts = write_mat(tmp_path, kind, u, x)
+    rec = open_recording(p, chunk=777)
+    assert (rec.format, rec.n) == ("mat", N)
+    assert rec.ts == pytest.approx(ts, rel=1e-12)
+    ru, rx = rec.read()
+    assert_bits(ru, u)  # ux are exact in float32, so the single-precision file is lossless too
+    assert_bits(rx, x)
+
+
+def test_matlab_file_without_a_rate_and_hdf5_orientation(tmp_path, ux):
+    u, x = ux
+    p = tmp_path / "norate.mat"
+    scipy.io.savemat(p, {"u": u, "x": x})
+    assert open_recording(p).ts is None
+    h5py = pytest.importorskip("h5py")
+    for shape in ((1, N), (N, 1)):
+        q = tmp_path / f"r{shape[0]}.h5"
+        with h5py.File(q, "w") as f:
+            f["u"], f["x"] = u.reshape(shape), x.reshape(shape)
+            f.attrs["fs"] = 50e3
+        rec = open_recording(q, chunk=300)
+        assert rec.ts == 1 / 50e3
+        assert_bits(rec.read()[0], u)
+
+
+@pytest.mark.parametrize("variables, problem", [
+    ({"x": np.zeros(5)}, "variable 'u' missing (a .mat recording needs variables u and x; has x)"),
+    ({"u": np.zeros(5), "y": np.zeros(5)}, "variable 'x' missing"),
+    ({"u": np.zeros((3, 4)), "x": np.zeros(12)}, "u must be a vector, of shape (N,), (1, N) or (N, 1), got shape (3, 4)"),
+    ({"u": np.zeros(5), "x": np.zeros(6)}, "u and x differ in length (5 and 6)"),
+    ({"u": np.zeros(5), "x": np.zeros(5, complex)}, "x has dtype complex128"),
+    ({"u": np.zeros(5), "x": np.array(["abcde"])}, "x is a MATLAB char"),
+    ({"u": np.zeros(5), "x": np.zeros(5), "fs": -1.0}, "fs must be finite and > 0 (Hz), got -1.0"),
+    ({"u": np.zeros(5), "x": np.zeros(5), "fs": 1e5, "ts": 2e-5}, "ts (2e-05 s) and fs (100000.0 Hz) disagree"),
+    ({"u": np.zeros(5), "x": np.zeros(5), "ts": np.zeros(3)}, "ts must be one positive number (s)"),
+])
+@pytest.mark.parametrize("version", ["v5", "v7.3"])
+def test_bad_matlab_files(tmp_path, variables, problem, version):
+    p = tmp_path / "bad.mat"
+    if version == "v5":
+        scipy.io.savemat(p, variables)
+    else:
+        if any(np.asarray(v).dtype.kind not in "fiu" for v in variables.values()):
+            pytest.skip("MATLAB's complex and char HDF5 layouts are not written here")
+        write_mat73(p, variables)
+    refused(p, problem)
+
+
+def test_not_a_matlab_file(tmp_path):
+    p = tmp_path / "r.mat"
+    p.write_bytes(b"\x00" * 200)
+    refused(p, "")
+    p.write_text("u,x\n1,2\n")
+    refused(p, "")
+
+
+def test_sampling_time_is_stored_or_given_never_assumed(tmp_path, ux):
+    from resotrack.recording import sampling_time
+
+    u, x = ux
+    stored = open_recording(write_npz(tmp_path / "r.npz", u, x, ts=4e-6))
+    assert sampling_time(stored) == 4e-6 and sampling_time(stored, 4e-6) == 4e-6
+    with pytest.raises(RecordingError, match=r"--rate 62500 Hz contradicts the rate stored in the file, 250000 Hz"):
+        sampling_time(stored, 1.6e-5)
+    bare = open_recording(write_npy(tmp_path / "r.npy", u, x))
+    with pytest.raises(RecordingError, match=r"r\.npy: this npy recording stores no sample rate: give it \(--rate HZ"):
+        sampling_time(bare)
+    assert sampling_time(bare, 4e-6) == 4e-6
+    with pytest.raises(ValueError, match="^ts: must be a finite number > 0"):
+        sampling_time(bare, -1.0)
+
+
+def test_the_loop_description_round_trips_and_a_bad_one_is_refused(tmp_path, ux):
+    from resotrack.recording import LOOP_KEYS, RecordingWriter
+
+    u, x = ux
+    loop = {k: None for k in LOOP_KEYS} | {"mode": "fixed", "device": {"resonance": 1.0}}
+    a = open_recording(write_npz(tmp_path / "a.npz", u, x, loop=loop))
+    w = RecordingWriter(tmp_path / "b.npz", N, TS, loop=loop)
+    w.write(u, x)
+    b = open_recording(w.close())
+    assert a.loop == b.loop == loop
+    assert open_recording(write_npz(tmp_path / "c.npz", u, x)).loop is None
+    with pytest.raises(ValueError, match="^loop: missing"):
+        write_npz(tmp_path / "d.npz", u, x, loop={"mode": "fixed"})
+    np.savez(tmp_path / "e.npz", u=u, x=x, loop=np.array("{not json"))
+    refused(tmp_path / "e.npz", "loop: not resotrack's loop description")

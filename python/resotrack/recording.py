@@ -1,15 +1,17 @@
 """Recorded drive-loop data in: reading u and x from a file in bounded memory, and writing .npz.
 
 This module owns the recording formats and their checks: ``open_recording``
-(one reader for .npz, .npy, .csv, .wav and .h5/.hdf5), the ``Recording`` it
-returns (length, sampling time, chunk iterator), ``RecordingError`` (every
-problem with a file, as one line naming the file), and ``write_npz`` (the
-format ``resotrack simulate --record`` writes).
+(one reader for .npz, .npy, .csv, .wav, .h5/.hdf5 and MATLAB's .mat), the
+``Recording`` it returns (length, sampling time, chunk iterator, the loop that
+made it), ``RecordingError`` (every problem with a file, as one line naming the
+file), ``sampling_time`` (the rate stored or given, never assumed), and
+``write_npz``/``RecordingWriter`` (the format ``resotrack simulate --record``
+writes).
 
 Convention
 ----------
-A recording holds two signals sampled at Ts = 1.6e-5 s (62.5 kHz,
-``resotrack.plant.TS``), both in V:
+A recording holds two signals sampled every ts seconds (any rate: the file's
+own, or the one given for a format that stores none), both in V:
 
 * ``u[t]``: the actuation computed at sample t (the value applied after
   saturation), held on the actuator from t until t+1;
@@ -23,7 +25,9 @@ Formats
 -------
 ``.npz``
     Keys ``u`` and ``x`` (1-D, same length, real numbers), optional ``ts``
-    (s, one positive number). Compressed and uncompressed members are both
+    (s, one positive number) and ``loop`` (the JSON description of the
+    resotrack loop that made the recording, written by ``simulate --record``:
+    its reference was the drive; ``Recording.loop``). Compressed and uncompressed members are both
     streamed from the zip member (the .npy header is read first, then the
     data in chunks), so memory does not grow with the length; the member's
     CRC is checked at its end.
@@ -38,33 +42,49 @@ Formats
     the file is scanned once when opened (field counts) and parsed chunk by
     chunk when read. No ts.
 ``.wav``
-    Two channels (0 = u, 1 = x) at exactly 62500 Hz; 16-, 24- or 32-bit
+    Two channels (0 = u, 1 = x) at the file's own sample rate; 16-, 24- or 32-bit
     integer PCM or 32/64-bit IEEE float (also as WAVE_FORMAT_EXTENSIBLE, and
     RF64 for files over 4 GiB). Integer samples become
     ``sample / 2**(bits-1) * scale`` V, and ``scale`` (V per full scale) is
     required; float samples are multiplied by ``scale`` (default 1.0).
-    ts = 1/62500 s.
+    ts = 1 / the header's rate.
 ``.h5`` / ``.hdf5``
-    Root datasets ``u`` and ``x`` (1-D, same length, real numbers), read
-    slice by slice; ts from the root attribute or root dataset ``ts`` if
-    present. Needs h5py (``pip install "resotrack[hdf5]"``), imported only
-    when such a file is opened.
+    Root datasets ``u`` and ``x`` (real numbers, same length; vectors of
+    shape (N,), (1, N) or (N, 1)), read slice by slice; the sampling time
+    from a root attribute or root dataset ``ts``/``Ts`` (s) or ``fs`` (Hz) if
+    present (several must agree). Needs h5py (``pip install
+    "resotrack[hdf5]"``), imported only when such a file is opened.
+``.mat``
+    MATLAB's files: variables ``u`` and ``x`` (real vectors, row or column,
+    same length) and optionally ``fs`` (Hz) or ``ts``/``Ts`` (s). Version 7.3
+    (``save -v7.3``) is HDF5 and is read as above, slice by slice (h5py; MATLAB
+    stores a row vector as (N, 1) and a column as (1, N), both accepted).
+    Versions 4 to 7 are read through ``scipy.io.loadmat``, which reads a
+    variable whole: memory is about 16 bytes per sample (u and x as double)
+    plus one chunk, 0.6 GB for 10 minutes at 62.5 kHz; such files cannot hold
+    a variable over 2 GB (268 million double samples) anyway. Save longer
+    recordings with ``-v7.3``.
 
 What is checked when
 --------------------
 ``open_recording`` checks everything it can without reading the samples:
 extension, container structure, keys/columns/datasets, shapes, dtypes,
-lengths, sizes against headers (truncation), the WAV sample rate, ``ts`` and
+lengths, sizes against headers (truncation), the stored rate, ``ts`` and
 ``scale``. Values are checked while streaming: a NaN or Inf, an unparsable
 CSV field, or a file that ends early raises ``RecordingError`` from
 ``Recording.chunks()`` at the chunk that holds it, naming the global sample
 index (or CSV line); the caller may already have processed the chunks before
-it. ``ts`` from a file is reported as it is (``Recording.ts``), not compared
-with Ts; the WAV sample rate is the exception and must be 62500 Hz.
+it. ``ts`` from a file is reported as it is (``Recording.ts``, None where the
+file stores none); ``sampling_time(rec, ts)`` is the one rule for the rate a
+caller uses: the stored one, or the one given when there is none, a given one
+that contradicts the stored one refused, and none at all refused (never a
+default rate).
 """
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import struct
 import zipfile
@@ -76,15 +96,17 @@ import numpy as np
 
 from .plant import TS
 
-__all__ = ["RecordingError", "Recording", "open_recording", "write_npz", "FORMATS", "WAV_RATE"]
+__all__ = ["RecordingError", "Recording", "open_recording", "sampling_time", "write_npz", "RecordingWriter",
+           "FORMATS"]
 
-WAV_RATE = 62500
-"""The only sample rate accepted in a WAV recording, Hz (1 / Ts)."""
+FORMATS = {".npz": "npz", ".npy": "npy", ".csv": "csv", ".wav": "wav", ".h5": "hdf5", ".hdf5": "hdf5",
+           ".mat": "mat"}
+"""File extension (lower case) -> ``Recording.format`` (a .mat file is ``"mat"``, v7.3 or not)."""
 
-FORMATS = {".npz": "npz", ".npy": "npy", ".csv": "csv", ".wav": "wav", ".h5": "hdf5", ".hdf5": "hdf5"}
-"""File extension (lower case) -> ``Recording.format``."""
+_EXPECTED = ".npz, .npy, .csv, .wav, .h5/.hdf5, .mat"
 
-_EXPECTED = ".npz, .npy, .csv, .wav, .h5/.hdf5"
+RATE_NAMES = {"ts": 1.0, "Ts": 1.0, "fs": -1.0}
+"""Names of a stored sampling time in HDF5 and .mat files: ts/Ts in s (power 1), fs in Hz (power -1)."""
 
 Block = Tuple[np.ndarray, np.ndarray]
 
@@ -124,13 +146,20 @@ class Recording:
     path : pathlib.Path
         The file.
     format : str
-        ``"npz"``, ``"npy"``, ``"csv"``, ``"wav"`` or ``"hdf5"``.
+        ``"npz"``, ``"npy"``, ``"csv"``, ``"wav"``, ``"hdf5"`` or ``"mat"``.
     n : int
         Number of samples (rows), >= 1.
     ts : float or None
-        Sampling time stored in the file, s (npz key ``ts``, HDF5 ``ts``,
-        1 / WAV sample rate); None when the file has none (csv, npy, or an
-        npz/HDF5 file without ``ts``).
+        Sampling time stored in the file, s (npz key ``ts``, HDF5/.mat
+        ``ts``/``Ts`` or 1 / ``fs``, 1 / WAV sample rate); None when the file
+        has none (csv, npy, or an npz/HDF5/.mat file without one). Use
+        ``sampling_time`` for the rate to run at.
+    loop : dict or None
+        The resotrack loop that made the recording (npz key ``loop``, written
+        by ``resotrack simulate --record``): ``mode``, ``tracker``,
+        ``settings``, ``precision``, ``device``, ``omega_start``, ``amplitude``,
+        ``ramp_s``, ``ramp``, ``theta0``. None for any other recording (a
+        foreign drive).
     chunk : int
         Default maximum number of samples per chunk.
     scale : float or None
@@ -138,8 +167,9 @@ class Recording:
     """
 
     def __init__(self, path: Path, format: str, n: int, ts: Optional[float], chunk: int,
-                 scale: Optional[float], blocks: Callable[[int], Iterator[Block]]):
+                 scale: Optional[float], blocks: Callable[[int], Iterator[Block]], loop: Optional[dict] = None):
         self.path = path
+        self.loop = loop
         self.format = format
         self.n = n
         self.ts = ts
@@ -321,9 +351,10 @@ def open_recording(path, *, scale: Optional[float] = None, chunk: int = 1_000_00
             pass
     except OSError as e:
         raise fail(f"cannot open ({e.strerror or _one_line(e)})") from None
-    opener = {"npz": _open_npz, "npy": _open_npy, "csv": _open_csv, "wav": _open_wav, "hdf5": _open_hdf5}[fmt]
+    opener = {"npz": _open_npz, "npy": _open_npy, "csv": _open_csv, "wav": _open_wav, "hdf5": _open_hdf5,
+              "mat": _open_mat}[fmt]
     try:
-        n, ts, used_scale, blocks = opener(path, fail, scale)
+        n, ts, used_scale, blocks, *loop = opener(path, fail, scale)
     except RecordingError:
         raise
     except MemoryError:
@@ -332,7 +363,51 @@ def open_recording(path, *, scale: Optional[float] = None, chunk: int = 1_000_00
         raise fail(f"cannot read as {fmt} ({_one_line(e)})") from e
     if n == 0:
         raise fail("no samples (empty recording)")
-    return Recording(path, fmt, n, ts, chunk, used_scale, blocks)
+    return Recording(path, fmt, n, ts, chunk, used_scale, blocks, loop[0] if loop else None)
+
+
+def sampling_time(rec: Recording, ts: Optional[float] = None) -> float:
+    """The sampling time to run a recording at, s: the one rule for every caller.
+
+    Parameters
+    ----------
+    rec : Recording
+        The opened recording.
+    ts : float, optional
+        The sampling time given by the user (``--rate HZ`` is ``ts = 1 / HZ``), s.
+
+    Returns
+    -------
+    float
+        The stored ``rec.ts`` (a ``ts`` given must agree with it to 1e-9
+        relative), or ``ts`` where the file stores none.
+
+    Raises
+    ------
+    RecordingError
+        The file stores no rate and none is given (never a default rate), or
+        the rate given contradicts the stored one.
+    ValueError
+        ``ts`` not finite and > 0.
+    """
+    if ts is not None:
+        ts = _given_ts(ts)
+    if rec.ts is None:
+        if ts is None:
+            raise rec._fail(f"this {rec.format} recording stores no sample rate: give it (--rate HZ; "
+                            "in Python rate=HZ or ts=S)")
+        return ts
+    if ts is not None and not math.isclose(ts, rec.ts, rel_tol=1e-9):
+        raise rec._fail(f"--rate {1.0 / ts:.9g} Hz contradicts the rate stored in the file, "
+                        f"{1.0 / rec.ts:.9g} Hz (ts {rec.ts:.9g} s): drop --rate or correct it")
+    return rec.ts
+
+
+def _given_ts(ts) -> float:
+    if isinstance(ts, bool) or not isinstance(ts, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(ts) or ts <= 0:
+        raise ValueError(f"ts: must be a finite number > 0 (s), got {ts!r}")
+    return float(ts)
 
 
 # --------------------------------------------------------------------------------------
@@ -450,6 +525,10 @@ def _npz_layout(path: Path, fail: _Fail, zf: zipfile.ZipFile):
             except ValueError as e:
                 raise fail(f"ts: cannot read ({_one_line(e)})") from None
         ts = _check_ts(fail, value)
+    loop = None
+    loopinfo = _zip_member(zf, "loop")
+    if loopinfo is not None:
+        loop = _read_loop(fail, zf, loopinfo)
 
     def blocks(chunk: int) -> Iterator[Block]:
         try:
@@ -490,10 +569,44 @@ def _npz_layout(path: Path, fail: _Fail, zf: zipfile.ZipFile):
                 for fp in fps.values():
                     fp.close()
 
-    return nu, ts, None, blocks
+    return nu, ts, None, blocks, loop
 
 
-def write_npz(path, u, x, ts: float = TS) -> Path:
+LOOP_KEYS = ("mode", "tracker", "settings", "precision", "device", "omega_start", "amplitude", "ramp_s", "ramp",
+             "theta0")
+"""The keys of a recording's ``loop`` description (``Recording.loop``)."""
+
+
+def _read_loop(fail: _Fail, zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> dict:
+    """The ``loop`` member: one JSON string describing the resotrack loop that drove the recording."""
+    if info.file_size > 1 << 16:
+        raise fail(f"loop: expected resotrack's loop description (a short JSON text), member "
+                   f"{info.filename} is {info.file_size} bytes")
+    with zf.open(info) as fp:
+        try:
+            value = np.lib.format.read_array(fp, allow_pickle=False)
+        except ValueError as e:
+            raise fail(f"loop: cannot read ({_one_line(e)})") from None
+    try:
+        loop = json.loads(str(value.reshape(()))) if value.dtype.kind == "U" and value.size == 1 else None
+    except ValueError:
+        loop = None
+    if not isinstance(loop, dict) or any(k not in loop for k in LOOP_KEYS):
+        raise fail(f"loop: not resotrack's loop description (a JSON object with {', '.join(LOOP_KEYS)})")
+    return loop
+
+
+def _loop_array(loop: Optional[dict]):
+    """``loop`` as the 0-d unicode array stored in the npz, or None."""
+    if loop is None:
+        return None
+    missing = [k for k in LOOP_KEYS if k not in loop]
+    if missing:
+        raise ValueError(f"loop: missing {', '.join(missing)}")
+    return np.array(json.dumps(loop, sort_keys=True, allow_nan=False))
+
+
+def write_npz(path, u, x, ts: float = TS, loop: Optional[dict] = None) -> Path:
     """Write a recording as an uncompressed .npz: u and x as float64, plus ts.
 
     Parameters
@@ -506,6 +619,9 @@ def write_npz(path, u, x, ts: float = TS) -> Path:
         Measured motion, V, 1-D, same length; ``x[t]`` measured at sample t.
     ts : float, optional
         Sampling time, s (default ``resotrack.plant.TS`` = 1.6e-5).
+    loop : dict, optional
+        The resotrack loop that drove the recording (``Recording.loop``; keys
+        ``LOOP_KEYS``); omitted for a recording of any other drive.
 
     Returns
     -------
@@ -537,8 +653,9 @@ def write_npz(path, u, x, ts: float = TS) -> Path:
     ts = float(ts)
     if not np.isfinite(ts) or ts <= 0:
         raise ValueError(f"ts: must be finite and > 0 (s), got {ts!r}")
+    extra = {} if loop is None else {"loop": _loop_array(loop)}
     with open(path, "wb") as f:
-        np.savez(f, u=arrays["u"], x=arrays["x"], ts=np.float64(ts))
+        np.savez(f, u=arrays["u"], x=arrays["x"], ts=np.float64(ts), **extra)
     return path
 
 
@@ -775,8 +892,8 @@ def _open_wav(path: Path, fail: _Fail, scale):
     if channels != 2:
         raise fail(f"{channels} channel{'s' if channels != 1 else ''}, expected 2 "
                    "(channel 0 = u, channel 1 = x)")
-    if rate != WAV_RATE:
-        raise fail(f"sample rate {rate} Hz, expected {WAV_RATE} Hz")
+    if rate == 0:
+        raise fail("sample rate 0 Hz in the fmt chunk")
     if align != channels * bits // 8:
         raise fail(f"block align {align} bytes, expected {channels * bits // 8} for {channels} x {bits} bits")
     if nbytes % align:
@@ -827,16 +944,52 @@ def _open_wav(path: Path, fail: _Fail, scale):
 # --------------------------------------------------------------------------------------
 
 
-def _h5py(fail: _Fail):
+def _h5py(fail: _Fail, what: str = "reading HDF5"):
     try:
         import h5py
     except ImportError:
-        raise fail('reading HDF5 needs h5py: pip install "resotrack[hdf5]"') from None
+        raise fail(f'{what} needs h5py: pip install "resotrack[hdf5]"') from None
     return h5py
 
 
-def _open_hdf5(path: Path, fail: _Fail, scale):
-    h5py = _h5py(fail)
+def _vector_length(fail: _Fail, key: str, shape, shown=None) -> Tuple[int, int]:
+    """(N, axis) of a vector stored as (N,), (1, N) or (N, 1): ``axis`` is the one along the samples.
+    ``shown``: the shape to name in the refusal (MATLAB's, for a v7.3 file's transposed dataset)."""
+    shape = tuple(int(d) for d in shape)
+    if len(shape) == 1:
+        return shape[0], 0
+    if len(shape) == 2 and 1 in shape:
+        axis = 1 if shape[0] == 1 and shape[1] != 1 else 0
+        return shape[axis], axis
+    shown = shape if shown is None else tuple(int(d) for d in shown)
+    raise fail(f"{key} must be a vector, of shape (N,), (1, N) or (N, 1), got shape {shown}")
+
+
+def _stored_ts(fail: _Fail, found) -> Optional[float]:
+    """The sampling time (s) from ``[(where, name, value), ...]`` of RATE_NAMES; they must agree."""
+    ts = None
+    first = None
+    for where, name, value in found:
+        a = np.asarray(value)
+        unit = "s" if RATE_NAMES[name] > 0 else "Hz"
+        if a.size != 1 or a.dtype.kind not in "fiu":
+            raise fail(f"{name} must be one positive number ({unit}), got {a.dtype} of shape {a.shape}")
+        v = float(a.reshape(()))
+        if not math.isfinite(v) or v <= 0:
+            raise fail(f"{name} must be finite and > 0 ({unit}), got {v!r}")
+        t = v if RATE_NAMES[name] > 0 else 1.0 / v
+        if ts is None:
+            ts, first = t, f"{name} {where}({v!r} {unit})"
+        elif not math.isclose(t, ts, rel_tol=1e-9):
+            raise fail(f"{first} and {name} {where}({v!r} {unit}) disagree")
+    return ts
+
+
+def _open_hdf5(path: Path, fail: _Fail, scale, what: str = "hdf5"):
+    """An HDF5 file, or a MATLAB v7.3 file (``what="mat"``): root u, x and the rate (RATE_NAMES)."""
+    h5py = _h5py(fail, "reading HDF5" if what == "hdf5" else "reading a MATLAB v7.3 file")
+    item = "dataset" if what == "hdf5" else "variable"
+    need = "HDF5 needs root datasets u and x" if what == "hdf5" else "a .mat recording needs variables u and x"
 
     def h5open():
         try:
@@ -845,44 +998,104 @@ def _open_hdf5(path: Path, fail: _Fail, scale):
             raise fail(f"not an HDF5 file, or truncated ({_one_line(e)})") from None
 
     with h5open() as f:
-        shapes = {}
+        layout = {}
         for key in ("u", "x"):
             if key not in f:
-                raise fail(f"dataset '{key}' missing (HDF5 needs root datasets u and x)")
+                have = ", ".join(sorted(k for k in f if not k.startswith("#"))) or "none"
+                raise fail(f"{item} '{key}' missing ({need}; has {have})")
             ds = f[key]
             if not isinstance(ds, h5py.Dataset):
-                raise fail(f"'{key}' is a group, expected a dataset")
+                raise fail(f"'{key}' is a group, expected a {item}")
             _check_real_dtype(fail, key, ds.dtype)
-            if ds.ndim != 1:
-                raise fail(f"{key} must be 1-D, got shape {ds.shape}")
-            shapes[key] = ds.shape[0]
-        if shapes["u"] != shapes["x"]:
-            raise fail(f"u and x differ in length ({shapes['u']} and {shapes['x']})")
-        ts = None
+            shown = ds.shape[::-1] if what == "mat" else ds.shape  # MATLAB's m-by-n is HDF5's (n, m)
+            layout[key] = (_vector_length(fail, key, ds.shape, shown), ds.shape)
+        (nu, _), (nx, _) = layout["u"][0], layout["x"][0]
+        if nu != nx:
+            raise fail(f"u and x differ in length ({nu} and {nx})")
         found = []
-        if "ts" in f.attrs:
-            found.append(_check_ts(fail, f.attrs["ts"]))
-        if "ts" in f:
-            ds = f["ts"]
-            if not isinstance(ds, h5py.Dataset) or ds.size != 1:
-                raise fail("ts must be one positive number (s)")
-            found.append(_check_ts(fail, ds[()]))
-        if len(found) == 2 and found[0] != found[1]:
-            raise fail(f"ts attribute ({found[0]!r} s) and ts dataset ({found[1]!r} s) disagree")
-        if found:
-            ts = found[0]
-    n = shapes["u"]
+        for name in RATE_NAMES:
+            if name in f.attrs:
+                found.append(("attribute ", name, f.attrs[name]))
+            if name in f:
+                ds = f[name]
+                if not isinstance(ds, h5py.Dataset) or ds.size != 1:
+                    unit = "s" if RATE_NAMES[name] > 0 else "Hz"
+                    raise fail(f"{name} must be one positive number ({unit})")
+                found.append(("dataset " if what == "hdf5" else "", name, ds[()]))
+        ts = _stored_ts(fail, found)
+    n = nu
 
     def blocks(chunk: int) -> Iterator[Block]:
         with h5open() as f:
-            du, dx = f["u"], f["x"]
-            if du.shape != (n,) or dx.shape != (n,):
+            ds = {k: f[k] for k in ("u", "x")}
+            if any(ds[k].shape != layout[k][1] for k in ds):
                 raise fail("changed since it was opened")
             for s in range(0, n, chunk):
                 e = min(s + chunk, n)
-                yield _f64(du[s:e]), _f64(dx[s:e])
+                out = []
+                for k in ("u", "x"):
+                    shape = layout[k][1]
+                    axis = layout[k][0][1]
+                    part = ds[k][s:e] if len(shape) == 1 else (ds[k][s:e, 0] if axis == 0 else ds[k][0, s:e])
+                    out.append(_f64(part))
+                yield out[0], out[1]
 
     return n, ts, None, blocks
+
+
+# --------------------------------------------------------------------------------------
+# .mat
+# --------------------------------------------------------------------------------------
+
+_MAT_NUMERIC = {"double", "single", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64"}
+
+
+def _open_mat(path: Path, fail: _Fail, scale):
+    """MATLAB: v7.3 is HDF5 (streamed); v4 to v7 through scipy.io.loadmat (read whole)."""
+    from scipy.io import loadmat, whosmat
+    from scipy.io.matlab import matfile_version
+
+    try:
+        with open(path, "rb") as f:
+            major, _ = matfile_version(f)
+    except Exception as e:  # scipy raises ValueError/TypeError/MatReadError for what is not a .mat file
+        raise fail(f"not a MATLAB file ({_one_line(e)})") from None
+    if major == 2:
+        return _open_hdf5(path, fail, scale, what="mat")
+    try:
+        table = {name: (shape, cls) for name, shape, cls in whosmat(path)}
+    except Exception as e:
+        raise fail(f"cannot read as a MATLAB file ({_one_line(e)})") from None
+    layout = {}
+    for key in ("u", "x"):
+        if key not in table:
+            have = ", ".join(sorted(table)) or "none"
+            raise fail(f"variable '{key}' missing (a .mat recording needs variables u and x; has {have})")
+        shape, cls = table[key]
+        if cls not in _MAT_NUMERIC:
+            raise fail(f"{key} is a MATLAB {cls}, expected real numbers (double, single or integer)")
+        layout[key] = _vector_length(fail, key, shape)
+    (nu, _), (nx, _) = layout["u"], layout["x"]
+    if nu != nx:
+        raise fail(f"u and x differ in length ({nu} and {nx})")
+    rates = [name for name in RATE_NAMES if name in table]
+    # scipy.io.loadmat reads a variable whole (these versions have no partial read): done once, here,
+    # so every check is made when the file is opened; the chunks are copies of the arrays held.
+    data = loadmat(path, variable_names=["u", "x", *rates], squeeze_me=False)
+    ts = _stored_ts(fail, [("", name, data[name]) for name in rates]) if rates else None
+    arrays = []
+    for key in ("u", "x"):
+        a = data.pop(key)
+        _check_real_dtype(fail, key, a.dtype)
+        arrays.append(a.reshape(-1))
+    data = None
+
+    def blocks(chunk: int) -> Iterator[Block]:
+        u, x = arrays
+        for s in range(0, nu, chunk):
+            e = min(s + chunk, nu)
+            yield _f64(u[s:e]), _f64(x[s:e])
+    return nu, ts, None, blocks
 
 
 class RecordingWriter:
@@ -899,11 +1112,14 @@ class RecordingWriter:
         Number of samples that will be written, > 0.
     ts : float
         Sampling time, s.
+    loop : dict, optional
+        The resotrack loop that drives the recording (``Recording.loop``).
     """
 
-    def __init__(self, path, n: int, ts: float = TS):
+    def __init__(self, path, n: int, ts: float = TS, loop: Optional[dict] = None):
         import tempfile
 
+        self._loop = _loop_array(loop)
         if not (isinstance(n, (int, np.integer)) and n > 0):
             raise ValueError(f"n: must be a positive number of samples, got {n!r}")
         if not (np.isfinite(ts) and ts > 0):
@@ -947,6 +1163,9 @@ class RecordingWriter:
                         out.write(b)
             with self._zip.open("ts.npy", "w") as out:
                 np.lib.format.write_array(out, np.array(self.ts))
+            if self._loop is not None:
+                with self._zip.open("loop.npy", "w") as out:
+                    np.lib.format.write_array(out, self._loop, allow_pickle=False)
         finally:
             self._zip.close()
             if not self._x.closed:
