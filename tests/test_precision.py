@@ -18,6 +18,7 @@ import numpy as np
 
 from resotrack import _core, scenarios
 from resotrack.cli import main
+from resotrack.plant import TS
 from resotrack.simulation import SimConfig, build_loop, float32_trackers, simulate
 from resotrack.thermal import through
 
@@ -193,7 +194,9 @@ def test_track_in_float32_follows_float64_on_a_recording(thermal_recording, name
     from resotrack.track import track
 
     _, u, x = thermal_recording
-    a, b = track(u, x, name), track(u, x, name, precision="f32")
+    # replay=True for both: this compares float32 arithmetic with float64 on the same data (for pll the
+    # recording's drive was robust's reference, which a foreign-drive observation would refuse)
+    a, b = track(u, x, name, ts=TS, replay=True), track(u, x, name, ts=TS, replay=True, precision="f32")
     assert b.precision == "f32" and b.summary()["precision"] == "f32" and a.summary()["precision"] == "f64"
     assert np.array_equal(a.sample, b.sample) and np.array_equal(a.status, b.status)
     assert np.max(np.abs(a.omega_ref - b.omega_ref)) < tol
@@ -227,4 +230,4 @@ def test_cli_track_precision_f32(thermal_recording, tmp_path):
     d = json.loads(out.read_text())
     assert d["precision"] == "f32" and d["tracker"] == "robust" and d["readouts"] == 4000
     code, _, err = run_cli("track", str(path), "--tracker", "hybrid", "--precision", "f32", "--quiet")
-    assert code == 2 and "Traceback" not in err and "cannot run in float32" in err.strip().splitlines()[-1]
+    assert code == 2 and "Traceback" not in err and "foreign drive" in err.strip().splitlines()[-1]

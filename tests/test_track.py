@@ -39,6 +39,7 @@ def test_replaying_a_recording_gives_the_loops_readouts(tmp_path, name, seconds)
     path = tmp_path / "rec.npz"
     sim = simulate(cfg, progress=False, record=path)
     res = track_file(path, name, progress=False, chunk=100_003)  # chunks across blocks and read-outs
+    assert (res.drive, res.device_source) == ("replayed", "recording")  # the loop's own tracker, from the file
     assert res.samples == sim.metrics["samples"]
     assert res.omega_ref_final == sim.metrics["omega_ref_final"]
     for k in ("readouts_used", "readouts_refused", "readouts_held", "estimator_held", "estimator_clipped",
@@ -63,7 +64,7 @@ def _recording(seconds=1.5, seed=4):
 
 def test_every_format_gives_the_same_readouts(tmp_path):
     u, x = _recording()
-    want = track(u, x, "robust")
+    want = track(u, x, "robust", ts=TS)
     files = {}
     files["npz"] = write_npz(tmp_path / "r.npz", u, x)
     np.save(tmp_path / "r.npy", np.column_stack([u, x]))
@@ -78,7 +79,7 @@ def test_every_format_gives_the_same_readouts(tmp_path):
         f.create_dataset("x", data=x, chunks=(4096,))
     files["hdf5"] = tmp_path / "r.h5"
     for fmt, p in files.items():
-        got = track_file(p, "robust", progress=False, chunk=65_536)
+        got = track_file(p, "robust", progress=False, chunk=65_536, rate=None if fmt in ("npz", "wav") else 62500)
         for k in ("sample", "omega_hat", "omega_ref", "status", "theta", "error_rms"):
             assert np.array_equal(getattr(got, k), getattr(want, k), equal_nan=True), (fmt, k)
         assert got.omega_ref_final == want.omega_ref_final, fmt
@@ -86,7 +87,7 @@ def test_every_format_gives_the_same_readouts(tmp_path):
 
 def test_integer_wav_tracks_within_its_quantisation(tmp_path):
     u, x = _recording()
-    want = track(u, x, "robust")
+    want = track(u, x, "robust", ts=TS)
     scale = 12.0  # V per full scale: |u| < 10 V (the rail), |x| < 1 V
     pcm = np.round(np.column_stack([u, x]) / scale * 2**31).clip(-2**31, 2**31 - 1).astype(np.int32)
     wavfile.write(tmp_path / "r32.wav", 62500, pcm)
@@ -100,8 +101,8 @@ def test_integer_wav_tracks_within_its_quantisation(tmp_path):
 
 def test_track_in_chunks_equals_track_whole():
     u, x = _recording(1.0)
-    whole = track(u, x, "paper")
-    tr = Tracking("paper")
+    whole = track(u, x, "paper", ts=TS)
+    tr = Tracking("paper", ts=TS)
     for a in range(0, len(u), 9_999):
         tr.feed(u[a:a + 9_999], x[a:a + 9_999])
     part = tr.result()
@@ -115,14 +116,14 @@ def test_track_in_chunks_equals_track_whole():
 
 def test_a_refused_chunk_changes_nothing():
     u, x = _recording(0.3)
-    tr = Tracking("robust")
+    tr = Tracking("robust", ts=TS)
     tr.feed(u[:1000], x[:1000])
     bad = x[1000:2000].copy()
     bad[500] = np.nan
     with pytest.raises(ValueError, match="x"):
         tr.feed(u[1000:2000], bad)
     tr.feed(u[1000:], x[1000:])
-    whole = track(u, x, "robust")
+    whole = track(u, x, "robust", ts=TS)
     assert tr.result().omega_ref_final == whole.omega_ref_final
     assert np.array_equal(tr.result().theta, whole.theta)
 
@@ -152,12 +153,6 @@ def test_cli_bad_recordings_get_one_line(tmp_path, capsys, content, suffix, need
     assert main(["track", str(p), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("resotrack: error:") and needle in err and "\n" not in err
-
-
-def test_cli_refuses_a_recording_at_another_rate(tmp_path, capsys):
-    write_npz(tmp_path / "r.npz", np.zeros(10), np.zeros(10), ts=1e-5)
-    assert main(["track", str(tmp_path / "r.npz"), "--quiet"]) == 2
-    assert "1e-05 s" in capsys.readouterr().err
 
 
 def test_resonance_frequency_and_damping_of_theta_arrays():
@@ -215,8 +210,8 @@ def test_a_phase_lock_reports_no_identified_model():
 
     rng = np.random.default_rng(3)
     u, x = 0.01 * rng.standard_normal(20_000), 0.01 * rng.standard_normal(20_000)
-    r = track(u, x, "pll")
+    r = track(u, x, "pll", ts=TS, replay=True)  # a phase lock runs only on its own loop's recording
     assert len(r.sample) == 32 and np.all(np.isnan(r.damping)) and np.all(np.isnan(r.gain))
     assert np.all(np.isnan(r.error_rms))
-    h = track(u, x, "robust")
+    h = track(u, x, "robust", ts=TS)
     assert np.all(np.isfinite(h.gain))

@@ -4,7 +4,8 @@
                        [--no-adapt | --oracle] [--noise-floor V] [--seed N] [--json FILE]
                        [--precision f64|f32]
     resotrack run [--out DIR]
-    resotrack track FILE [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
+    resotrack track FILE [--rate HZ] [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
+                    [--resonance RAD_S --damping XI --gain K --extra-pole RAD_S]
     resotrack trackers [NAME] [--json]
     resotrack sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS [--security FILE.toml]]
 
@@ -218,15 +219,26 @@ def _parser():
     w.add_argument("--quiet", action="store_true", help="no progress bar")
 
     k = sub.add_parser("track", help="run a tracker on a recording of u and x")
-    k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x)")
-    k.add_argument("--tracker", default=scenarios.DEFAULT_TRACKER, choices=list(scenarios.TRACKERS))
+    k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x), "
+                                ".mat (u, x, fs or ts)")
+    k.add_argument("--rate", type=_positive, default=None, metavar="HZ",
+                   help="the sample rate, Hz: required for .npy and .csv (which store none); must agree with a "
+                        "rate the file stores")
+    k.add_argument("--tracker", default=None, choices=list(scenarios.TRACKERS),
+                   help="default: the recording's own loop's tracker (a replay), else "
+                        "the best at observing a foreign drive (robust)")
     k.add_argument("--scale", type=_positive, default=None, metavar="V", help="V per full scale of an integer WAV")
-    k.add_argument("--precision", choices=_core.PRECISIONS, default=_core.PRECISIONS[0],
-                   help="the tracker's float type (f64): f32 replays the drive card's float32 tracker")
+    k.add_argument("--precision", choices=_core.PRECISIONS, default=None,
+                   help="the tracker's float type (default: the recording's loop's, else f64): f32 replays the "
+                        "drive card's float32 tracker")
     k.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     k.add_argument("--out", metavar="DIR", help="write the read-outs (readouts.csv) and the summary here")
     k.add_argument("--figures", metavar="DIR", help="draw omega, damping and prediction error here")
     k.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_device_options(k)
+    # No device given is not the paper's device in silence: track_file decides (the recording's own, or
+    # the paper's at the paper's rate only), so every device option starts unset here.
+    k.set_defaults(**{name: None for name in ("damping", "resonance", "temp_coeff", "gain", "extra_pole")})
 
     t = sub.add_parser("trackers", help="the named trackers' settings (the core's presets)")
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
@@ -420,17 +432,24 @@ def _sweep(args):
 
 
 def _track(args):
-    from .track import track_file
+    from .track import prepare_file, run_file
 
+    # the recording and the tracker are checked first (headers only), so a refusal writes nothing
+    rec, tracking = prepare_file(args.file, args.tracker, rate=args.rate, device=_track_device(args),
+                                 scale=args.scale, precision=args.precision)
     paths = {flag: _output(flag, v, folder=flag != "--json")
              for flag, v in (("--json", args.json), ("--out", args.out), ("--figures", args.figures)) if v}
-    res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet, precision=args.precision)
+    res = run_file(rec, tracking, progress=not args.quiet)
     summary = res.summary()
     summary["file"] = str(args.file)
     used = res.status == 0
-    print(f"{args.file}: {res.samples} samples ({res.samples * res.ts:g} s), {len(res.sample)} read-outs "
-          f"({int(used.sum())} used), omega_ref_final {res.omega_ref_final:.4f} rad/s, "
+    print(f"{args.file}: {res.samples} samples ({res.samples * res.ts:g} s at {1 / res.ts:g} Hz), "
+          f"{len(res.sample)} read-outs ({int(used.sum())} used), omega_ref_final {res.omega_ref_final:.4f} rad/s, "
           f"{summary['ns_per_sample'] or 0:.0f} ns per sample")
+    print(f"{res.tracker}: " + ("replays the loop that made the recording (its reference was the drive)"
+                                if res.drive == "replayed" else
+                                "observes a foreign drive (its reference did not drive the recording: "
+                                "sensor guard off)") + f"; device: {res.device_source}")
     if "acquisition_s" in summary:
         lock = summary["lock_s"]
         print(f"acquiring for {summary['acquisition_s']:.2f} s in all; "
@@ -448,6 +467,17 @@ def _track(args):
         p = plot_track(res, Path(args.figures) / f"track-{res.tracker}.png", title=f"{Path(args.file).name}, {res.tracker}")
         print(p)
     return 0
+
+
+def _track_device(args):
+    """The device given to ``track`` by its options (unset ones the paper's), or None if none is given."""
+    from dataclasses import replace
+
+    from .device import NOMINAL_DEVICE
+
+    given = {name: getattr(args, name) for name in ("damping", "resonance", "temp_coeff", "gain", "extra_pole")
+             if getattr(args, name) is not None}
+    return replace(NOMINAL_DEVICE, **given) if given else None
 
 
 def _trackers(args):

@@ -574,6 +574,18 @@ def lock_time(t, omega_ref, omega_r, tol: float = 1.0):
     return float(t[off[-1] + 1])
 
 
+def _loop_description(cfg: SimConfig) -> dict:
+    """What drove a recorded run (``resotrack.recording.Recording.loop``): the mode, the
+    tracker and its settings, the device and the reference, as ``build_loop`` sets them."""
+    adaptive = cfg.mode == "adaptive"
+    dev = cfg.device
+    return {"mode": cfg.mode, "tracker": cfg.tracker.name if adaptive else None,
+            "settings": cfg.effective_tracker().settings() if adaptive else None,
+            "precision": cfg.precision, "device": dev.asdict(), "omega_start": dev.resonance,
+            "amplitude": cfg.amplitude, "ramp_s": cfg.ramp_s, "ramp": cfg.ramp,
+            "theta0": [float(v) for v in dev.theta(TS)]}
+
+
 def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None,
              record=None) -> SimResult:
     """Runs ``cfg`` and returns its traces and metrics. Deterministic for a given seed.
@@ -612,7 +624,7 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     if record is not None:
         from .recording import RecordingWriter
 
-        writer = RecordingWriter(record, total, TS)
+        writer = RecordingWriter(record, total, TS, loop=_loop_description(cfg))
     t0 = time.perf_counter()
     try:
         for i in range(len(t)):
