@@ -1,0 +1,106 @@
+//! The named trackers' settings from the core's presets, their normalisation,
+//! the band-pass design and the float32 rule.
+
+use crate::settings;
+use crate::settings::err;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use resotrack_core::closed_loop::BENCH;
+use resotrack_core::prefilter::butter_bandpass as core_butter_bandpass;
+use resotrack_core::presets;
+use resotrack_core::reference::ReferenceConfig;
+use resotrack_core::tracker::TrackerConfig;
+
+/// Every named tracker's settings as flat dicts (None: off), from the core's presets,
+/// for a device whose nominal resonance (30 °C) is omega_nominal rad/s (default: the
+/// paper's): the band-pass and the window keep their offsets from it.
+#[pyfunction]
+#[pyo3(signature = (omega_nominal=resotrack_core::OMEGA_R_NOMINAL))]
+pub(crate) fn tracker_presets<'py>(
+    py: Python<'py>,
+    omega_nominal: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    if !(omega_nominal.is_finite() && omega_nominal > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "omega_nominal: must be finite and > 0 rad/s, got {omega_nominal}"
+        )));
+    }
+    let d = PyDict::new(py);
+    for (name, s) in presets::PRESETS.iter() {
+        d.set_item(
+            *name,
+            settings::tracker_to_dict(py, &presets::for_resonance(*s, omega_nominal))?,
+        )?;
+    }
+    Ok(d)
+}
+
+/// The flat settings dict normalised by the core (unknown keys and bad values
+/// refused, naming the field): what the core will run.
+#[pyfunction]
+pub(crate) fn normalize_tracker<'py>(
+    py: Python<'py>,
+    settings: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = settings::tracker_from_dict(settings)?;
+    // Everything the coefficients need is checked too (band, periods, guard), at Ts.
+    let reference = ReferenceConfig {
+        amplitude: BENCH.amplitude,
+        ramp_samples: 0,
+        ramp: BENCH.ramp,
+    };
+    // A stand-in model with a damped complex pole at the nominal resonance (a phase
+    // loop reads its target from theta0); only the settings are checked here.
+    let (r, c) = (
+        0.99999,
+        (resotrack_core::OMEGA_R_NOMINAL * resotrack_core::TS).cos(),
+    );
+    let theta0 = [1.0, 0.0, 0.0, -2.0 * r * c, r * r, 0.0];
+    TrackerConfig::from_settings(
+        &s,
+        resotrack_core::TS,
+        theta0,
+        resotrack_core::OMEGA_R_NOMINAL,
+        reference,
+    )
+    .map_err(err)?;
+    settings::tracker_to_dict(py, &s)
+}
+
+/// The second-order Butterworth band-pass (low, high in rad/s, ts in s) as two
+/// biquad sections [[b0, b1, b2, a1, a2], ...] (a0 = 1), equal to
+/// scipy.signal.butter(2, ..., btype="bandpass", output="sos").
+#[pyfunction]
+pub(crate) fn butter_bandpass(low: f64, high: f64, ts: f64) -> PyResult<Vec<[f64; 5]>> {
+    let c = core_butter_bandpass(low, high, ts).map_err(err)?;
+    Ok(c.sections.iter().map(|s| s.to_array()).collect())
+}
+
+/// Whether the tracker of the flat settings `tracker` runs in float32
+/// (precision="f32"): the phase lock at the nominal target (lock="phase") and the
+/// pole lock (lock="pole"), every estimator form; not the hybrid.
+#[pyfunction]
+pub(crate) fn runs_in_float32(tracker: &Bound<'_, PyDict>) -> PyResult<bool> {
+    let s = settings::tracker_from_dict(tracker)?;
+    Ok(resotrack_core::tracker32::runs_in_float32(&s))
+}
+
+/// The presets' constants as a dict (`_core.PRESET_CONSTANTS`): the band, the
+/// physical interval and the acquisition's settings.
+pub(crate) fn preset_constants(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let lim = PyDict::new(py);
+    lim.set_item("band", presets::BAND)?;
+    lim.set_item("physical_interval", presets::PHYSICAL_INTERVAL)?;
+    let acq = PyDict::new(py);
+    let a = presets::ACQUISITION;
+    acq.set_item("rate", a.rate)?;
+    acq.set_item("amplitude", a.amplitude)?;
+    acq.set_item("enter", a.enter)?;
+    acq.set_item("leave", a.leave)?;
+    acq.set_item("blocks", a.blocks)?;
+    acq.set_item("quiet_s", a.quiet_s)?;
+    acq.set_item("probe", a.probe)?;
+    lim.set_item("acquisition", acq)?;
+    Ok(lim)
+}

@@ -1,0 +1,500 @@
+//! `Tracker` and `Tracker32`: the tracker of Fig. 5 on a recording, in float64
+//! and float32, and the read-out columns their `run` returns.
+
+use crate::conversion::{check_recording, floats, real, values};
+use crate::settings;
+use crate::settings::err;
+use numpy::PyArray1;
+use numpy::PyArrayMethods;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use resotrack_core::closed_loop::BENCH;
+use resotrack_core::readout::{ReadoutCounts, ReadoutEvent};
+use resotrack_core::reference::ReferenceConfig;
+use resotrack_core::rpe::Counts as EstimatorCounts;
+use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
+use resotrack_core::tracker32::{Lock32State, Tracker32 as CoreTracker32};
+
+/// Reference coefficients from the bench's physical settings.
+pub(crate) fn reference_config(
+    amplitude: f64,
+    ramp_s: f64,
+    ramp: &str,
+    ts: f64,
+) -> PyResult<ReferenceConfig> {
+    if !(ts.is_finite() && ts > 0.0) {
+        return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
+    }
+    let r = ReferenceConfig {
+        amplitude,
+        ramp_samples: samples("ramp_s", ramp_s, ts).map_err(err)?,
+        ramp: settings::parse_ramp(ramp)?,
+    };
+    r.validate().map_err(err)?;
+    Ok(r)
+}
+
+/// The tracker's coefficients from its flat settings and its context.
+pub(crate) fn tracker_config(
+    tracker: &Bound<'_, PyDict>,
+    theta0: Vec<f64>,
+    ts: f64,
+    omega_start: f64,
+    reference: ReferenceConfig,
+) -> PyResult<TrackerConfig> {
+    let s = settings::tracker_from_dict(tracker)?;
+    let theta0: [f64; N_THETA] = theta0.as_slice().try_into().map_err(|_| {
+        PyValueError::new_err(format!(
+            "theta0: the tracker identifies the full model, length {N_THETA}, got {}",
+            theta0.len()
+        ))
+    })?;
+    TrackerConfig::from_settings(&s, ts, theta0, omega_start, reference).map_err(err)
+}
+
+/// Status codes of a read-out in Tracker.run's result.
+pub(crate) const READOUT_USED: u8 = 0;
+pub(crate) const READOUT_REFUSED: u8 = 1;
+pub(crate) const READOUT_HELD: u8 = 2;
+
+/// The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, sensor guard
+/// and the reference of eq. (9). It sees nothing but u(t−1) and x(t).
+///
+/// Tracker(settings, theta0, *, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=0.5,
+/// ramp_s=4.0, ramp="raised-cosine")
+///
+/// settings: the flat dict of a tracker (resotrack.scenarios.TRACKERS[name].settings(),
+/// or tracker_presets()[name]); theta0: the initial model (b1, b2, b3, f1, f2, f3);
+/// ts in s; omega_start: where the reference starts, rad/s; amplitude in V; ramp_s in s.
+#[pyclass(module = "resotrack._core", name = "Tracker")]
+#[derive(Clone)]
+pub(crate) struct Tracker {
+    pub(crate) inner: CoreTracker,
+    /// Σ ε² and the samples in it since the last read-out (across run() calls).
+    pub(crate) err2: (f64, u64),
+}
+
+#[pymethods]
+impl Tracker {
+    #[new]
+    #[pyo3(signature = (settings, theta0, *, ts=resotrack_core::TS, omega_start=resotrack_core::OMEGA_R_NOMINAL,
+        amplitude=BENCH.amplitude, ramp_s=BENCH.ramp_s, ramp=settings::ramp_name(BENCH.ramp)),
+        // The defaults spelt out for help() and inspect (tests/test_single_source.py checks them).
+        text_signature = "(settings, theta0, *, ts=1.6e-05, omega_start=72788.728864, amplitude=0.5, ramp_s=4.0, ramp='raised-cosine')")]
+    fn new(
+        settings: &Bound<'_, PyDict>,
+        theta0: Vec<f64>,
+        ts: f64,
+        omega_start: f64,
+        amplitude: f64,
+        ramp_s: f64,
+        ramp: &str,
+    ) -> PyResult<Self> {
+        let r = reference_config(amplitude, ramp_s, ramp, ts)?;
+        let cfg = tracker_config(settings, theta0, ts, omega_start, r)?;
+        Ok(Self {
+            inner: CoreTracker::new(cfg).map_err(err)?,
+            err2: (0.0, 0),
+        })
+    }
+
+    /// One sample: u_prev = u(t−1), the actuation applied (V), x = x(t), the
+    /// measurement (V). Returns x_ref(t) (V). Refused input changes nothing.
+    fn step(&mut self, u_prev: &Bound<'_, PyAny>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let o = self
+            .inner
+            .step(real("u_prev", u_prev)?, real("x", x)?)
+            .map_err(err)?;
+        let e = self.inner.estimator().rpe().last_error();
+        self.err2 = if o.status.readout.is_some() {
+            (0.0, 0)
+        } else {
+            (self.err2.0 + e * e, self.err2.1 + 1)
+        };
+        Ok(o.x_ref)
+    }
+
+    /// Runs a recording, or the next chunk of one: step t uses u[t−1] (`u_before`
+    /// for the first sample: the last u of the previous chunk, 0 at the start) and
+    /// x[t]. Returns a dict of the read-outs: "sample" (the index, counted from the
+    /// tracker's first sample, of the sample after which it happened), "omega_hat"
+    /// (rad/s, NaN if none), "omega_ref" (the reference frequency after it, rad/s),
+    /// "status" (0 used, 1 refused, 2 held), "acquiring" (the phase loop was acquiring
+    /// after it; False for the other locks), "theta" (the model then, (K, 6)) and
+    /// "error_rms" (rms of the estimator's prediction error since the previous
+    /// read-out, V, of the prefiltered data); with traces=True also per-sample
+    /// "x_ref" (V) and "omega" (rad/s, the frequency x_ref[t] was generated at).
+    /// Inputs are checked before the first step; a sample the estimator refuses
+    /// (overflow) is skipped by it while the reference runs on.
+    #[pyo3(signature = (u, x, u_before=0.0, traces=false))]
+    fn run<'py>(
+        &mut self,
+        py: Python<'py>,
+        u: &Bound<'py, PyAny>,
+        x: &Bound<'py, PyAny>,
+        u_before: f64,
+        traces: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (u, x) = (floats("u", u)?, floats("x", x)?);
+        let (us, xs) = (values(&u), values(&x));
+        check_recording(&us, &xs, u_before)?;
+        let n = xs.len();
+        let inner = &mut self.inner;
+        let acc = &mut self.err2;
+        let mut r = Readouts::default();
+        let (mut x_ref, mut omega) = if traces {
+            (Vec::with_capacity(n), Vec::with_capacity(n))
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        py.detach(|| {
+            let mut up = u_before;
+            let (mut e2, mut ne) = *acc;
+            for (&ut, &xt) in us.iter().zip(xs.iter()) {
+                let o = inner.step_skipping(up, xt);
+                let e = inner.estimator().rpe().last_error();
+                e2 += e * e;
+                ne += 1;
+                if traces {
+                    x_ref.push(o.x_ref);
+                    omega.push(o.omega);
+                }
+                if let Some(ev) = o.status.readout {
+                    r.push(inner, ev, o.status.acquiring, (e2 / ne as f64).sqrt());
+                    e2 = 0.0;
+                    ne = 0;
+                }
+                up = ut;
+            }
+            *acc = (e2, ne);
+        });
+        let d = r.into_dict(py)?;
+        if traces {
+            d.set_item("x_ref", PyArray1::from_vec(py, x_ref))?;
+            d.set_item("omega", PyArray1::from_vec(py, omega))?;
+        }
+        Ok(d)
+    }
+
+    /// The frequency the next reference sample is generated at, rad/s.
+    #[getter]
+    fn omega_ref(&self) -> f64 {
+        self.inner.omega_ref()
+    }
+
+    /// The last ω̂ the read-out used, rad/s.
+    #[getter]
+    fn omega_hat(&self) -> f64 {
+        self.inner.readout().omega_hat()
+    }
+
+    /// θ̂ of the estimator now.
+    #[getter]
+    fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(
+            py,
+            self.inner
+                .estimator()
+                .rpe()
+                .theta()
+                .iter()
+                .copied()
+                .collect(),
+        )
+    }
+
+    /// Samples run so far.
+    #[getter]
+    fn samples(&self) -> u64 {
+        self.inner.samples()
+    }
+
+    /// The tracker's counters: read-outs used/refused/held and the estimator's
+    /// held/clipped/unstable/degenerate/refused samples.
+    fn counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        counts_dict(
+            py,
+            self.inner.readout().counts(),
+            self.inner.estimator().counts(),
+        )
+    }
+
+    fn copy(&self) -> Self {
+        self.clone()
+    }
+}
+
+/// The tracker in float32 (the drive card's arithmetic: `resotrack_core::tracker32`),
+/// for a recording: the pole lock (robust and the other RPE trackers float32 writes)
+/// and the phase lock (pll); the hybrid is refused naming `lock`.
+///
+/// Tracker32(settings, theta0, *, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=0.5,
+/// ramp_s=4.0, ramp="raised-cosine"): as Tracker. Inputs are rounded to float32 going
+/// in; the outputs are float64 values of its float32 results.
+#[pyclass(module = "resotrack._core", name = "Tracker32")]
+#[derive(Clone)]
+pub(crate) struct Tracker32 {
+    pub(crate) inner: CoreTracker32,
+    pub(crate) theta0: [f64; N_THETA],
+    pub(crate) err2: (f64, u64),
+}
+
+impl Tracker32 {
+    /// θ̂ now (the pole lock's estimate; the initial model for the phase lock).
+    fn theta_now(&self) -> [f64; N_THETA] {
+        match self.inner.lock() {
+            Lock32State::Pole(p) => p.estimator().rpe().theta(),
+            Lock32State::Phase(_) => self.theta0,
+        }
+    }
+    /// The pole lock's last prediction error, V (NaN for the phase lock).
+    fn last_error(&self) -> f64 {
+        match self.inner.lock() {
+            Lock32State::Pole(p) => p.estimator().rpe().last_error() as f64,
+            Lock32State::Phase(_) => f64::NAN,
+        }
+    }
+    /// One sample of finite float32 input.
+    fn advance(&mut self, u_prev: f32, x: f32) -> (f64, Option<ReadoutEvent<f32>>, bool) {
+        // Finite float64 input beyond float32's range arrives as ±inf: not learnt from.
+        let o = match self.inner.step(u_prev, x) {
+            Ok(o) => o,
+            Err(_) => {
+                let st = self.inner.skip_sample();
+                return (f64::NAN, st.readout, st.acquiring);
+            }
+        };
+        (o.x_ref as f64, o.status.readout, o.status.acquiring)
+    }
+}
+
+#[pymethods]
+impl Tracker32 {
+    #[new]
+    #[pyo3(signature = (settings, theta0, *, ts=resotrack_core::TS, omega_start=resotrack_core::OMEGA_R_NOMINAL,
+        amplitude=BENCH.amplitude, ramp_s=BENCH.ramp_s, ramp=settings::ramp_name(BENCH.ramp)),
+        text_signature = "(settings, theta0, *, ts=1.6e-05, omega_start=72788.728864, amplitude=0.5, ramp_s=4.0, ramp='raised-cosine')")]
+    fn new(
+        settings: &Bound<'_, PyDict>,
+        theta0: Vec<f64>,
+        ts: f64,
+        omega_start: f64,
+        amplitude: f64,
+        ramp_s: f64,
+        ramp: &str,
+    ) -> PyResult<Self> {
+        let r = reference_config(amplitude, ramp_s, ramp, ts)?;
+        let cfg = tracker_config(settings, theta0, ts, omega_start, r)?;
+        Ok(Self {
+            inner: CoreTracker32::new(&cfg).map_err(err)?,
+            theta0: cfg.theta0,
+            err2: (0.0, 0),
+        })
+    }
+
+    /// "f32".
+    #[getter]
+    fn precision(&self) -> &'static str {
+        "f32"
+    }
+
+    /// One sample (V, rounded to float32): x_ref(t) (V). Refused input changes nothing.
+    fn step(&mut self, u_prev: &Bound<'_, PyAny>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let (u, x) = (real("u_prev", u_prev)?, real("x", x)?);
+        let o = self.inner.step(u as f32, x as f32).map_err(err)?;
+        Ok(o.x_ref as f64)
+    }
+
+    /// As Tracker.run (the same dict; "error_rms" NaN for the phase lock, "theta"
+    /// the initial model for it).
+    #[pyo3(signature = (u, x, u_before=0.0, traces=false))]
+    fn run<'py>(
+        &mut self,
+        py: Python<'py>,
+        u: &Bound<'py, PyAny>,
+        x: &Bound<'py, PyAny>,
+        u_before: f64,
+        traces: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (u, x) = (floats("u", u)?, floats("x", x)?);
+        let (us, xs) = (values(&u), values(&x));
+        check_recording(&us, &xs, u_before)?;
+        let n = xs.len();
+        let mut r = Readouts::default();
+        let (mut x_ref, mut omega) = if traces {
+            (Vec::with_capacity(n), Vec::with_capacity(n))
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let me = &mut *self;
+        py.detach(|| {
+            let mut up = u_before;
+            let (mut e2, mut ne) = me.err2;
+            for (&ut, &xt) in us.iter().zip(xs.iter()) {
+                let w = me.inner.omega_generated();
+                let (xr, ev, acquiring) = me.advance(up as f32, xt as f32);
+                let e = me.last_error();
+                e2 += e * e;
+                ne += 1;
+                if traces {
+                    x_ref.push(xr);
+                    omega.push(w);
+                }
+                if let Some(ev) = ev {
+                    let ev64 = match ev {
+                        ReadoutEvent::Used(w) => {
+                            ReadoutEvent::Used(me.inner.config().omega_start + w as f64)
+                        }
+                        ReadoutEvent::Refused(w) => {
+                            ReadoutEvent::Refused(me.inner.config().omega_start + w as f64)
+                        }
+                        ReadoutEvent::Held => ReadoutEvent::Held,
+                    };
+                    r.push_parts(
+                        me.inner.samples() - 1,
+                        ev64,
+                        me.inner.omega_ref(),
+                        &me.theta_now(),
+                        acquiring,
+                        (e2 / ne as f64).sqrt(),
+                    );
+                    e2 = 0.0;
+                    ne = 0;
+                }
+                up = ut;
+            }
+            me.err2 = (e2, ne);
+        });
+        let d = r.into_dict(py)?;
+        if traces {
+            d.set_item("x_ref", PyArray1::from_vec(py, x_ref))?;
+            d.set_item("omega", PyArray1::from_vec(py, omega))?;
+        }
+        Ok(d)
+    }
+
+    /// The frequency the reference is asked to run at, rad/s.
+    #[getter]
+    fn omega_ref(&self) -> f64 {
+        self.inner.omega_ref()
+    }
+    /// The last reading used, rad/s.
+    #[getter]
+    fn omega_hat(&self) -> f64 {
+        self.inner.omega_hat()
+    }
+    /// θ̂ now (float64 sum of the float32 parts; the initial model for the phase lock).
+    #[getter]
+    fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.theta_now().to_vec())
+    }
+    /// The model's damping ratio now (pole lock; NaN for the phase lock).
+    #[getter]
+    fn damping(&self) -> f64 {
+        self.inner.damping() as f64
+    }
+    /// Samples run so far.
+    #[getter]
+    fn samples(&self) -> u64 {
+        self.inner.samples()
+    }
+    /// The counters, as Tracker.counts().
+    fn counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let none = EstimatorCounts::default();
+        let c = match self.inner.lock() {
+            Lock32State::Pole(p) => p.estimator().counts(),
+            Lock32State::Phase(_) => &none,
+        };
+        counts_dict(py, &self.inner.readout().counts, c)
+    }
+
+    fn copy(&self) -> Self {
+        self.clone()
+    }
+}
+
+/// The read-outs of a Tracker.run, column by column.
+#[derive(Default)]
+pub(crate) struct Readouts {
+    pub(crate) sample: Vec<u64>,
+    pub(crate) omega_hat: Vec<f64>,
+    pub(crate) omega_ref: Vec<f64>,
+    pub(crate) status: Vec<u8>,
+    pub(crate) theta: Vec<f64>,
+    pub(crate) error_rms: Vec<f64>,
+    pub(crate) acquiring: Vec<bool>,
+}
+
+impl Readouts {
+    fn push(&mut self, t: &CoreTracker, ev: ReadoutEvent, acquiring: bool, error_rms: f64) {
+        // The read-out follows the sample the tracker has just counted.
+        let theta: [f64; N_THETA] = (*t.estimator().rpe().theta()).into();
+        self.push_parts(
+            t.samples() - 1,
+            ev,
+            t.omega_ref(),
+            &theta,
+            acquiring,
+            error_rms,
+        );
+    }
+
+    fn push_parts(
+        &mut self,
+        sample: u64,
+        ev: ReadoutEvent,
+        omega_ref: f64,
+        theta: &[f64; N_THETA],
+        acquiring: bool,
+        error_rms: f64,
+    ) {
+        self.acquiring.push(acquiring);
+        self.sample.push(sample);
+        let (w, code) = match ev {
+            ReadoutEvent::Used(w) => (w, READOUT_USED),
+            ReadoutEvent::Refused(w) => (w, READOUT_REFUSED),
+            ReadoutEvent::Held => (f64::NAN, READOUT_HELD),
+        };
+        self.omega_hat.push(w);
+        self.omega_ref.push(omega_ref);
+        self.status.push(code);
+        self.theta.extend(theta.iter());
+        self.error_rms.push(error_rms);
+    }
+
+    fn into_dict<'py>(self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let k = self.sample.len();
+        let d = PyDict::new(py);
+        d.set_item("sample", PyArray1::from_vec(py, self.sample))?;
+        d.set_item("omega_hat", PyArray1::from_vec(py, self.omega_hat))?;
+        d.set_item("omega_ref", PyArray1::from_vec(py, self.omega_ref))?;
+        d.set_item("status", PyArray1::from_vec(py, self.status))?;
+        d.set_item(
+            "theta",
+            PyArray1::from_vec(py, self.theta).reshape([k, N_THETA])?,
+        )?;
+        d.set_item("error_rms", PyArray1::from_vec(py, self.error_rms))?;
+        d.set_item("acquiring", PyArray1::from_vec(py, self.acquiring))?;
+        Ok(d)
+    }
+}
+
+/// The read-out's and the estimator's counters as a dict (an estimator that does
+/// not run, or a float32 phase lock's, counts nothing).
+pub(crate) fn counts_dict<'py>(
+    py: Python<'py>,
+    r: &ReadoutCounts,
+    c: &EstimatorCounts,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("readouts_used", r.used)?;
+    d.set_item("readouts_refused", r.refused)?;
+    d.set_item("readouts_held", r.held)?;
+    d.set_item("estimator_held", c.held)?;
+    d.set_item("estimator_clipped", c.clipped)?;
+    d.set_item("estimator_unstable", c.unstable)?;
+    d.set_item("estimator_degenerate", c.degenerate)?;
+    d.set_item("estimator_refused", c.refused)?;
+    Ok(d)
+}
