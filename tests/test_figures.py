@@ -46,15 +46,15 @@ def test_the_error_panel_is_scaled_to_the_tracking_phase_and_marks_the_start_up(
     assert [p for p in ax.patches if p.get_hatch() == "//"]
 
 
-def test_no_omega_hat_line_for_a_loop_that_identifies_nothing(drawn, runs, tmp_path):
+def test_no_omega_hat_line_for_a_loop_that_identifies_nothing_and_pll_s_named(drawn, runs, tmp_path):
     plot_omega(runs["oracle"], tmp_path / "oracle.png")
     plot_omega(runs["pll"], tmp_path / "pll.png")
     cfg = scenarios.make_config("nominal", duration_s=1.0, tracker="paper")
     plot_omega(simulate(cfg, progress=False), tmp_path / "paper.png")
     oracle, pll, paper = (f.axes[0] for f in drawn)
-    for ax in (oracle, pll):
-        assert "omega_hat of theta(t)" not in _labels(ax)
-        assert "no omega_hat: this loop identifies no model" in _labels(ax)
+    assert not any(s.startswith("omega_hat") for s in _labels(oracle))
+    assert "no omega_hat: the oracle loop identifies nothing" in _labels(oracle)
+    assert "omega_hat: where the phase reading points" in _labels(pll)
     assert "omega_hat of theta(t)" in _labels(paper)
     assert any(s.endswith(": exactly 0") for s in _labels(drawn[0].axes[1]))  # the oracle's error
 
@@ -142,3 +142,17 @@ def test_sweep_figures_carry_units_readable_ticks_and_seed_categories(drawn, tmp
     boxes = [t.get_window_extent(r) for t in ax.get_xticklabels() if t.get_text() and t.get_visible()]
     assert len(boxes) >= 3 and not any(_overlap(a, b) for a, b in zip(boxes, boxes[1:]))
     assert any("no value in any run" in t.get_text() for t in by_res.axes[2].texts)
+
+
+def test_traces_without_their_settings_are_drawn(drawn, runs, tmp_path):
+    """evaluate keeps traces without their SimConfig: the paper's frame, the stuck
+    omega_hat of the oracle left out, the error still scaled to the bench's window."""
+    from types import SimpleNamespace
+
+    for name in ("oracle", "pll"):
+        r = runs[name]
+        plot_omega(SimpleNamespace(**{k: getattr(r, k) for k in r.TRACES}), tmp_path / f"{name}.png")
+    oracle, pll = drawn
+    assert "no omega_hat: it never moved (nothing identified)" in _labels(oracle.axes[0])
+    assert "omega_hat (read-out)" in _labels(pll.axes[0])
+    assert oracle.axes[0].get_ylabel() == Frame().label

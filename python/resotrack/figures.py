@@ -136,17 +136,25 @@ def _startup_s(r) -> float:
 
 def _shade_startup(ax, t_end, from_s, label=True):
     """The start-up window [0, from_s) hatched: the frequency error does not count there."""
-    ax.axvspan(0.0, min(from_s, t_end), facecolor="none", edgecolor="0.75", hatch="//", lw=0, zorder=0,
+    ax.axvspan(0.0, min(from_s, t_end), facecolor="none", edgecolor="0.82", hatch="//", lw=0, zorder=0,
                label=f"start-up (t < {from_s:g} s, not counted)" if label else None)
 
 
-def _identifies(r) -> bool:
-    """The run's loop identifies a model (so omega_hat of theta means something): an
-    adaptive run whose tracker is not a phase lock with a fixed target."""
+def _omega_hat_label(r):
+    """What the run's omega_hat is, for its legend, or None when it carries nothing:
+    the oracle and the fixed loop identify nothing (their omega_hat stays at the
+    nominal); a phase lock reads the resonance its phase reading points at; a pole
+    lock the resonance of the current model theta(t)."""
     cfg = getattr(r, "config", None)
-    if cfg is None:
-        return bool(np.isfinite(r.omega_hat).any())
-    return cfg.mode == "adaptive" and cfg.tracker.lock != "phase"
+    if cfg is None:  # traces without their settings: a read-out that never moved carries nothing
+        hat = np.asarray(r.omega_hat)
+        hat = hat[np.isfinite(hat)]
+        return "omega_hat (read-out)" if len(hat) and hat.min() != hat.max() else None
+    if cfg.mode != "adaptive":
+        return None
+    if cfg.tracker.lock == "phase":
+        return "omega_hat: where the phase reading points"
+    return "omega_hat of theta(t)"
 
 
 def _tracking_limit(t, err, from_s) -> float:
@@ -271,8 +279,9 @@ def plot_runs(results: dict, path, title: str = ""):
 
 
 def plot_omega(result, path, title: str = ""):
-    """One run's frequencies: the estimate omega_hat of the current theta (only for a
-    loop that identifies a model), the frequency used and the true omega_r, as omega -
+    """One run's frequencies: the estimate omega_hat (of the current theta, or where a
+    phase lock's reading points; left out, and said so, for the oracle and the fixed
+    loop, which identify nothing), the frequency used and the true omega_r, as omega -
     the device's resonance (rad/s), clipped to the tracker's window (what lies outside
     is marked at the edge); and the error omega_ref - omega_r (rad/s) on a linear axis
     scaled to the tracking phase (t >= omega_err_from_s), the start-up window hatched
@@ -283,12 +292,15 @@ def plot_omega(result, path, title: str = ""):
     frame = Frame.of(getattr(r, "config", None))
     from_s = _startup_s(r)
     t_end = float(r.t[-1]) if len(r.t) else 0.0
-    if _identifies(r):
+    what = _omega_hat_label(r)
+    if what is not None:
         hat = r.omega_hat - frame.nominal
-        ax[0].plot(r.t, frame.inside(hat), lw=0.7, alpha=0.6, color="C0", label="omega_hat of theta(t)")
+        ax[0].plot(r.t, frame.inside(hat), lw=0.7, alpha=0.6, color="C0", label=what)
         frame.mark_outside(ax[0], r.t, hat, "C0", "omega_hat")
     else:
-        ax[0].plot([], [], " ", label="no omega_hat: this loop identifies no model")
+        cfg = getattr(r, "config", None)
+        ax[0].plot([], [], " ", label="no omega_hat: it never moved (nothing identified)" if cfg is None
+                   else f"no omega_hat: the {cfg.mode} loop identifies nothing")
     ax[0].plot(r.t, r.omega_ref - frame.nominal, lw=1.2, color="C1", label="omega_ref (used by the reference)",
                **STEPS)
     ax[0].plot(r.t, r.omega_r - frame.nominal, "k--", lw=0.9, label="true omega_r")
