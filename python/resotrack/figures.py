@@ -367,21 +367,34 @@ def plot_track(results, path, title: str = "", device=None):
         used = r.status == 0
         line, = ax[0].plot(r.t, r.omega_ref - frame.nominal, lw=1.4, label=f"{label}: omega_ref", zorder=3, **STEPS)
         c = line.get_color()
-        if getattr(r, "identifies", True):
-            ax[0].plot(r.t[used], r.omega_hat[used] - frame.nominal, ".", ms=1.5, alpha=0.4, color=c,
-                       label=f"{label}: omega_hat (used)")
-            frame.mark_outside(ax[0], r.t, r.omega_hat - frame.nominal, c, f"{label}: omega_hat")
+        identifies = getattr(r, "identifies", True)
+        what = "omega_hat" if identifies else "omega_hat (where the phase reading points)"
+        ax[0].plot(r.t[used], r.omega_hat[used] - frame.nominal, ".", ms=1.5, alpha=0.4, color=c,
+                   label=f"{label}: {what}, used")
+        frame.mark_outside(ax[0], r.t, r.omega_hat - frame.nominal, c, f"{label}: omega_hat")
+        if identifies:
             ax[1].semilogy(r.t, r.damping, lw=0.8, color=c, label=label)
             ax[2].semilogy(r.t, np.maximum(r.error_rms, 1e-12), lw=0.8, color=c, label=label)
         else:
             for a in ax[1:]:
                 a.plot([], [], " ", label=f"{label}: identifies no model (phase lock)")
+                if len(results) == 1:
+                    a.text(0.5, 0.5, f"{label} is a phase lock: it identifies no model", transform=a.transAxes,
+                           ha="center", va="center", fontsize=9, color="0.3")
+                    a.set_yticks([])
     frame.clip(ax[0])
     _plain(ax[0])
     ax[0].set_ylabel(frame.label)
     ax[0].set_title(f"offset from the nominal {frame.nominal:.2f} rad/s, clipped to the tracker's window (dotted)",
                     fontsize=9, loc="left")
     ax[0].legend(fontsize=7, markerscale=3)
+    xi = np.concatenate([np.asarray(r.damping, float) for r in results.values()] + [np.empty(0)])
+    xi = xi[np.isfinite(xi) & (xi > 0)]
+    if len(xi) and xi.max() < 10 * xi.min():  # less than a decade: linear, readable ticks
+        from matplotlib.ticker import FormatStrFormatter
+
+        ax[1].set_yscale("linear")
+        ax[1].yaxis.set_major_formatter(FormatStrFormatter("%.4g"))
     ax[1].set_ylabel("damping xi of the model (1)")
     ax[1].legend(fontsize=7)
     ax[2].set_ylabel("prediction error (V rms)")
