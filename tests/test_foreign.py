@@ -18,7 +18,7 @@ from resotrack.cli import main
 from resotrack.plant import TS
 from resotrack.recording import write_npz
 from resotrack.simulation import simulate
-from resotrack.track import FOREIGN_DEFAULT, Tracking, track, track_file
+from resotrack.tracking import FOREIGN_DEFAULT, Tracking, track, track_file
 from resotrack import scenarios
 
 DEV = ForeignDevice()

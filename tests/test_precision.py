@@ -191,7 +191,7 @@ def thermal_recording(tmp_path_factory):
 
 @pytest.mark.parametrize("name, tol", [("robust", 2e-3), ("pll", 1e-4)])
 def test_track_in_float32_follows_float64_on_a_recording(thermal_recording, name, tol):
-    from resotrack.track import track
+    from resotrack.tracking import track
 
     _, u, x = thermal_recording
     # replay=True for both: this compares float32 arithmetic with float64 on the same data (for pll the
