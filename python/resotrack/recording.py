@@ -366,7 +366,7 @@ def open_recording(path, *, scale: Optional[float] = None, chunk: int = 1_000_00
     return Recording(path, fmt, n, ts, chunk, used_scale, blocks, loop[0] if loop else None)
 
 
-def sampling_time(rec: Recording, ts: Optional[float] = None) -> float:
+def sampling_time(rec: Recording, ts: Optional[float] = None, given_by: str = "--rate") -> float:
     """The sampling time to run a recording at, s: the one rule for every caller.
 
     Parameters
@@ -375,6 +375,9 @@ def sampling_time(rec: Recording, ts: Optional[float] = None) -> float:
         The opened recording.
     ts : float, optional
         The sampling time given by the user (``--rate HZ`` is ``ts = 1 / HZ``), s.
+    given_by : str
+        Who gave ``ts``, as the refusal names it (``"--rate"``, or e.g. ``"the
+        device's sample_rate"``).
 
     Returns
     -------
@@ -398,8 +401,8 @@ def sampling_time(rec: Recording, ts: Optional[float] = None) -> float:
                             "in Python rate=HZ or ts=S)")
         return ts
     if ts is not None and not math.isclose(ts, rec.ts, rel_tol=1e-9):
-        raise rec._fail(f"--rate {1.0 / ts:.9g} Hz contradicts the rate stored in the file, "
-                        f"{1.0 / rec.ts:.9g} Hz (ts {rec.ts:.9g} s): drop --rate or correct it")
+        raise rec._fail(f"{given_by} {1.0 / ts:.9g} Hz contradicts the rate stored in the file, "
+                        f"{1.0 / rec.ts:.9g} Hz (ts {rec.ts:.9g} s): drop {given_by} or correct it")
     return rec.ts
 
 

@@ -78,12 +78,9 @@ def _ts_of(ts=None, rate=None) -> float | None:
 
 
 def _device_ts(device):
-    """The sampling time a device states (a device file's rate), s, or None."""
-    for name, power in (("ts", 1.0), ("sample_rate", -1.0), ("rate", -1.0)):
-        v = getattr(device, name, None)
-        if v is not None:
-            return float(v) ** power
-    return None
+    """The sampling time a device states (a device file's ``sample_rate``, Hz), s, or None."""
+    rate = getattr(device, "sample_rate", None)
+    return None if rate is None else 1.0 / float(rate)
 
 
 def _comparable(settings: dict) -> dict:
@@ -394,11 +391,11 @@ def prepare_file(path, tracker=None, *, rate: float | None = None, ts: float | N
 
     if "replay" in kwargs:
         raise ValueError("replay: decided from the recording by track_file (use Tracking to force it)")
-    given = _ts_of(ts, rate)
+    given, given_by = _ts_of(ts, rate), "--rate"
     rec = open_recording(path, scale=scale, chunk=chunk)
-    if given is None and rec.ts is None and device is not None:
-        given = _device_ts(device)
-    ts = sampling_time(rec, given)
+    if given is None and device is not None and _device_ts(device) is not None:
+        given, given_by = _device_ts(device), "the device's sample_rate"
+    ts = sampling_time(rec, given, given_by)
     loop = rec.loop if rec.loop is not None and rec.loop.get("mode") == "adaptive" else None
     source = None
     if device is None and rec.loop is not None:
