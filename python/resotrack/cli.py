@@ -467,7 +467,8 @@ def _track(args):
 
     # the recording and the tracker are checked first (headers only), so a refusal writes nothing
     rec, tracking = prepare_file(args.file, args.tracker, rate=args.rate, device=_track_device(args),
-                                 scale=args.scale, precision=args.precision)
+                                 device_rate=getattr(args, "device", None) is not None, scale=args.scale,
+                                 precision=args.precision)
     paths = {flag: _output(flag, v, folder=flag != "--json")
              for flag, v in (("--json", args.json), ("--out", args.out), ("--figures", args.figures)) if v}
     res = run_file(rec, tracking, progress=not args.quiet)

@@ -361,7 +361,8 @@ def track_file(path, tracker=None, *, progress: bool = True, **kwargs) -> TrackR
 
 
 def prepare_file(path, tracker=None, *, rate: float | None = None, ts: float | None = None, device=None,
-                 scale=None, chunk: int = 1_000_000, precision: str | None = None, **kwargs):
+                 device_rate: bool = True, scale=None, chunk: int = 1_000_000, precision: str | None = None,
+                 **kwargs):
     """Opens a recording and builds the tracker for it, reading no sample yet
     (every refusal happens here, before anything is written or run).
 
@@ -374,6 +375,10 @@ def prepare_file(path, tracker=None, *, rate: float | None = None, ts: float | N
     device : resotrack.device.Device, optional
         The drive mode (default: the recording's own loop's, else the paper's
         at the paper's rate only; see Tracking).
+    device_rate : bool
+        The device's ``sample_rate`` (a device file's) counts as a rate given
+        where the file stores none, and must agree with a stored one (False:
+        the device's fields only, e.g. command-line overrides of the paper's).
     scale : float, optional
         V per full scale of an integer WAV.
     chunk : int
@@ -393,7 +398,7 @@ def prepare_file(path, tracker=None, *, rate: float | None = None, ts: float | N
         raise ValueError("replay: decided from the recording by track_file (use Tracking to force it)")
     given, given_by = _ts_of(ts, rate), "--rate"
     rec = open_recording(path, scale=scale, chunk=chunk)
-    if given is None and device is not None and _device_ts(device) is not None:
+    if given is None and device is not None and device_rate and _device_ts(device) is not None:
         given, given_by = _device_ts(device), "the device's sample_rate"
     ts = sampling_time(rec, given, given_by)
     loop = rec.loop if rec.loop is not None and rec.loop.get("mode") == "adaptive" else None
@@ -409,7 +414,7 @@ def prepare_file(path, tracker=None, *, rate: float | None = None, ts: float | N
     settings = _settings(tracker, device)
     replay = (loop is not None and precision == loop["precision"] and math.isclose(ts, rec.ts or 0.0, rel_tol=1e-12)
               and _comparable(settings.settings()) == _comparable(loop["settings"])
-              and device is not None and device.asdict() == rec.loop["device"]
+              and device is not None and json.loads(json.dumps(device.asdict())) == rec.loop["device"]
               and not {"theta0", "omega_start"} & set(kwargs))
     if replay:
         kwargs = dict(kwargs, theta0=loop["theta0"], omega_start=loop["omega_start"], amplitude=loop["amplitude"],
