@@ -1,0 +1,583 @@
+"""The nominal model from a recording: a prediction-error fit of eq. (6)'s third-order model.
+
+This module owns ``resotrack identify``'s method: ``identify(u, x, ts)`` fits the
+zero-order hold of eq. (1),
+
+    G(s) = k / ((s^2/wn^2 + 2 xi s/wn + 1) (s/kf + 1)),
+
+at the recording's sampling time to recorded u and x (open- or closed-loop data,
+u[t] held from sample t to t+1, x[t] measured at t), and returns an
+``IdentifiedModel``: resonance, damping, gain, instrumentation pole, theta at the
+recording's rate, the variance explained, the standard deviations of the resonance
+and the damping from the fit's covariance, the data's rate and length.
+
+Method (``/work/shared/notes/identification.md``: the equation-error fit is biased
+by the noise and the output-error criterion has local minima a few half-widths
+apart):
+
+1. The output-error criterion in the frequency domain, on the DFT bins where x's
+   energy stands out of its noise floor (the data's band). For a discrete LTI model
+   B/A the DFT over N samples obeys X_k = (B U_k + T_k) / A exactly, T a polynomial
+   of degree 2 with real coefficients (the initial and final states); with white
+   measurement noise the bins' errors are white, so the band-limited criterion is the
+   output error of the band-passed signals (Parseval), without the start-up
+   transient a settled recording does not have.
+2. A coarse grid over (omega_n, xi) of the second-order resonator, the numerator and
+   T solved linearly at each grid point (variable projection): the global minimum.
+3. The instrumentation pole: a scan of kf with the third-order ZOH model, k and T
+   solved linearly.
+4. ``scipy.optimize.least_squares`` on the third-order output error from there
+   (omega_n, log xi, log kf; k and T projected out), and the covariance
+   s^2 (J^T J)^-1 of the reduced problem: the standard deviations of omega_r and xi.
+5. The variance explained, 1 - var(x - x_hat) / var(x), in the time domain on the
+   whole recording (x_hat the model's response to u plus its free response from the
+   initial state fitted linearly, plus an offset).
+
+Refusals are ``IdentificationError`` (a ``ValueError``), one line each: no energy
+near any resonance, a fit that does not converge, a resonance at the edge of the
+data's band or of the search, data not informative enough (standard deviations
+above ``MAX_SD_RESONANCE`` half-widths or ``MAX_SD_DAMPING`` of the damping; the
+numbers are in the message and on the exception's ``model``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Optional
+
+import numpy as np
+
+__all__ = ["IdentificationError", "IdentifiedModel", "identify", "identify_recording", "empirical_response",
+           "MAX_SD_RESONANCE", "MAX_SD_DAMPING"]
+
+MAX_SD_RESONANCE = 0.03
+"""Largest standard deviation of omega_r accepted, in half-widths (xi omega_r): a tenth of
+the half-width is the identification's aim, so at most a third of it as one sigma."""
+MAX_SD_DAMPING = 0.01
+"""Largest relative standard deviation of xi accepted: 3 % is the aim, one sigma a third of it."""
+FLOOR_FACTOR = 10.0
+"""The data's band: the bins around x's spectral peak whose smoothed power exceeds this many
+times the median (the noise floor) ..."""
+BAND_DEPTH = 1e-5
+"""... and exceeds this fraction of the peak (50 dB below it): the band where the drive put its energy."""
+PEAK_MIN = 100.0
+"""Least ratio of x's smoothed spectral peak to its median for a resonance to be looked for."""
+XI_RANGE = (1e-7, 2e-2)
+"""The damping ratios searched (Q from 25 to 5e6)."""
+MAX_BINS = 3000
+"""Most DFT bins fitted (a wider band is thinned evenly: every bin's equation is exact)."""
+GRID_BINS = 600
+"""Most DFT bins in the coarse search (thinned evenly from the fitted ones)."""
+GRID_POINTS = 400
+"""Most resonances per damping in the coarse search (then a finer search around the best)."""
+MAX_MISFIT = 2.0
+"""Largest residual power in the data's band, in noise floors, for the covariance to be trusted."""
+MIN_SAMPLES = 1000
+
+
+class IdentificationError(ValueError):
+    """A recording the nominal model cannot be identified from (one line; ``model`` holds a fit if one was made)."""
+
+    def __init__(self, message: str, model: Optional["IdentifiedModel"] = None):
+        super().__init__(message)
+        self.model = model
+
+
+@dataclass(frozen=True)
+class IdentifiedModel:
+    """eq. (1)'s model identified from a recording.
+
+    Attributes
+    ----------
+    resonance : float
+        omega_r = omega_n sqrt(1 - 2 xi^2), rad/s.
+    damping : float
+        xi, dimensionless.
+    gain : float
+        k, V/V.
+    extra_pole : float
+        k_f, rad/s.
+    theta : tuple of 6 floats
+        eq. (6)'s (b1, b2, b3, f1, f2, f3), the model's ZOH at ``ts``.
+    ts : float
+        The recording's sampling time, s.
+    samples : int
+        The recording's length, samples.
+    variance_explained : float
+        1 - var(x - x_hat) / var(x) over the whole recording (time domain).
+    sd_resonance : float
+        Standard deviation of omega_r from the fit's covariance, rad/s.
+    sd_damping : float
+        Standard deviation of xi from the fit's covariance.
+    band : (float, float)
+        The data's band, rad/s: where x's energy stands out of its noise floor.
+    noise_rms : float
+        rms of x - x_hat, V.
+    misfit : float
+        The residual's power in the data's band over the noise floor's (about 1 for a
+        model the data does not contradict).
+    """
+
+    resonance: float
+    damping: float
+    gain: float
+    extra_pole: float
+    theta: tuple
+    ts: float
+    samples: int
+    variance_explained: float
+    sd_resonance: float
+    sd_damping: float
+    band: tuple
+    noise_rms: float
+    misfit: float
+
+    @property
+    def natural_frequency(self) -> float:
+        """omega_n, rad/s."""
+        return self.resonance / math.sqrt(1.0 - 2.0 * self.damping ** 2)
+
+    @property
+    def half_width(self) -> float:
+        """xi omega_r, rad/s."""
+        return self.damping * self.resonance
+
+    @property
+    def sample_rate(self) -> float:
+        """1 / ts, Hz."""
+        return 1.0 / self.ts
+
+    @property
+    def duration(self) -> float:
+        """samples * ts, s."""
+        return self.samples * self.ts
+
+    def plant(self):
+        """The model as a ``resotrack.plant.DriveMass``."""
+        from .plant import DriveMass
+
+        return DriveMass(xi=self.damping, omega_n=self.natural_frequency, k=self.gain, kf=self.extra_pole)
+
+    def frequency_response(self, omega) -> np.ndarray:
+        """The identified discrete model's G(e^{j omega ts}) at ``omega`` (rad/s)."""
+        zi = np.exp(-1j * np.asarray(omega, dtype=float) * self.ts)
+        b, f = np.asarray(self.theta[:3]), np.asarray(self.theta[3:])
+        return (b[0] * zi + b[1] * zi ** 2 + b[2] * zi ** 3) / (1 + f[0] * zi + f[1] * zi ** 2 + f[2] * zi ** 3)
+
+    def summary(self) -> dict:
+        """The fit as plain numbers (for JSON)."""
+        d = asdict(self)
+        d.update(theta=list(self.theta), band=list(self.band), half_width=self.half_width,
+                 natural_frequency=self.natural_frequency, sample_rate=self.sample_rate, duration=self.duration,
+                 sd_resonance_half_widths=self.sd_resonance / self.half_width,
+                 sd_damping_relative=self.sd_damping / self.damping)
+        return d
+
+    def device_fields(self) -> dict:
+        """What the recording tells of the device, as ``resotrack.device.Device`` keys."""
+        return dict(resonance=self.resonance, damping=self.damping, gain=self.gain, extra_pole=self.extra_pole,
+                    sample_rate=self.sample_rate, model_theta=tuple(self.theta))
+
+    def to_device(self, **more):
+        """The ``resotrack.device.Device`` of this model; ``more`` gives what a recording cannot tell.
+
+        A recording tells the resonance at its temperature, the damping, the gain, the
+        instrumentation pole, the rate and theta; how far and how fast the resonance
+        moves (the thermal law, or the window and drift rate), the drive's amplitude and
+        the actuator's limit are the user's to give. Keys the ``Device`` class does not
+        have are left out (today's Device has no sample rate or theta).
+        """
+        from .device import Device
+
+        known = {f.name for f in fields(Device)}
+        unknown = sorted(set(more) - known)
+        if unknown:
+            raise ValueError(f"{unknown[0]}: not a device key (known: {', '.join(sorted(known))})")
+        kw = {k: v for k, v in self.device_fields().items() if k in known}
+        kw.update(more)
+        return Device(**kw)
+
+
+# ------------------------------------------------------------------ checks
+
+
+def _signal(name: str, a) -> np.ndarray:
+    a = np.asarray(a, dtype=float) if not np.iscomplexobj(a) else None
+    if a is None:
+        raise ValueError(f"{name}: must be real numbers")
+    if a.ndim != 1:
+        raise ValueError(f"{name}: must be 1-D, got shape {a.shape}")
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise ValueError(f"{name}: NaN or Inf at sample {bad[0]}")
+    return a
+
+
+def _check(u, x, ts):
+    u, x = _signal("u", u), _signal("x", x)
+    if len(u) != len(x):
+        raise ValueError(f"u, x: differ in length ({len(u)} and {len(x)})")
+    if len(u) < MIN_SAMPLES:
+        raise ValueError(f"u, x: {len(u)} samples, at least {MIN_SAMPLES} needed")
+    if isinstance(ts, bool) or not isinstance(ts, (int, float, np.floating)) or not (math.isfinite(ts) and ts > 0):
+        raise ValueError(f"ts: must be a positive sampling time in s, got {ts!r}")
+    if not np.any(u != u[0]):
+        raise IdentificationError("u: constant; the drive carries no information")
+    return u, x, float(ts)
+
+
+# ------------------------------------------------------------------ the models in the frequency domain
+
+
+def _resonator(wn, xi, ts):
+    """(a1, a2) of the ZOH resonator's denominator 1 + a1 z^-1 + a2 z^-2 (arrays)."""
+    r = np.exp(-xi * wn * ts)
+    return -2.0 * r * np.cos(wn * np.sqrt(1.0 - xi * xi) * ts), r * r
+
+
+def _theta(wn, xi, k, kf, ts) -> np.ndarray:
+    """eq. (6)'s theta of the ZOH of G(s) at ts (resotrack.plant's ZOH, the one source)."""
+    from .plant import DriveMass
+
+    return np.asarray(DriveMass(xi=float(xi), omega_n=float(wn), k=float(k), kf=float(kf)).theta(ts))
+
+
+class _Band:
+    """The DFT bins fitted: z^-1, U, X on them."""
+
+    def __init__(self, u, x, ts):
+        n = len(u)
+        self.n = n
+        U, X = np.fft.rfft(u), np.fft.rfft(x)
+        omega = 2 * np.pi * np.fft.rfftfreq(n, ts)
+        nyq = np.pi / ts
+        valid = (omega > 0.002 * nyq) & (omega < 0.995 * nyq)
+        m = max(1, n // 20000)  # smoothing: about 10^4 bins across the Nyquist band
+        px = np.convolve(np.abs(X) ** 2, np.ones(2 * m + 1) / (2 * m + 1), mode="same")
+        pv = np.where(valid, px, 0.0)
+        floor = float(np.median(px[valid]))
+        kpk = int(np.argmax(pv))
+        self.peak_ratio = float(pv[kpk] / floor) if floor > 0 else math.inf
+        # white noise: |X_k|^2 is exponential with mean sigma^2 N, its median ln 2 times that
+        self.noise_power = float(np.median((np.abs(X) ** 2)[valid])) / math.log(2.0)
+        self.peak_omega = float(omega[kpk])
+        lo = hi = kpk
+        level = max(FLOOR_FACTOR * floor, BAND_DEPTH * pv[kpk])
+        while lo > 0 and valid[lo - 1] and pv[lo - 1] > level:
+            lo -= 1
+        while hi < len(pv) - 1 and valid[hi + 1] and pv[hi + 1] > level:
+            hi += 1
+        self.band = (float(omega[lo]), float(omega[hi]))
+        # fit a margin of half the band's width (at least 20 bins) each side
+        pad = max(20, (hi - lo) // 2)
+        a, b = max(1, lo - pad), min(len(omega) - 2, hi + pad)
+        idx = np.arange(a, b + 1)
+        if len(idx) > MAX_BINS:
+            idx = idx[np.linspace(0, len(idx) - 1, MAX_BINS).round().astype(int)]
+        self.idx = idx
+        self.omega = omega[idx]
+        self.zi = np.exp(-1j * self.omega * ts)
+        self.U, self.X = U[idx], X[idx]
+        self.fit_range = (float(self.omega[0]), float(self.omega[-1]))
+        self.dw = 2 * np.pi / (n * ts)
+
+
+def _grid(band: _Band, ts):
+    """The coarse search: the (omega_n, xi) of the second-order resonator with the least output error.
+
+    For every damping of a geometric grid (factor 2), resonances across the fitted bins
+    (steps of half the half-width, at most ``GRID_POINTS``), then a finer search around
+    the five best; the numerator (b1, b2) and the transient (t0, t1) solved linearly.
+    """
+    sel = np.arange(len(band.zi))
+    if len(sel) > GRID_BINS:
+        sel = sel[np.linspace(0, len(sel) - 1, GRID_BINS).round().astype(int)]
+    zi, U, X = band.zi[sel], band.U[sel], band.X[sel]
+    # columns w_i / A: z^-1 U, z^-2 U (the numerator), 1, z^-1 (the transient)
+    W = np.stack([zi * U, zi * zi * U, np.ones_like(zi), zi])
+    W = W / np.sqrt(np.mean(np.abs(W) ** 2, axis=1))[:, None]
+    WWc = np.conj(W)[:, None, :] * W[None, :, :]
+    WX = np.conj(W) * X
+    xx = float(np.sum(np.abs(X) ** 2))
+
+    def costs(wn, xi):
+        a1, a2 = _resonator(wn[:, None], xi[:, None], ts)
+        g = 1.0 / (1.0 + a1 * zi + a2 * zi * zi)
+        G = np.real(np.einsum("ijm,wm->wij", WWc, np.abs(g) ** 2))
+        h = np.real(np.einsum("im,wm->wi", WX, np.conj(g)))
+        out = np.full(len(wn), np.inf)
+        for c in range(0, len(wn), 200):
+            s_ = slice(c, c + 200)
+            try:
+                sol = np.linalg.solve(G[s_], h[s_][..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                continue
+            out[s_] = xx - np.einsum("wi,wi->w", h[s_], sol)
+        return out
+
+    lo, hi = band.fit_range
+    wns, xis = [], []
+    levels = np.geomspace(*XI_RANGE, int(round(np.log2(XI_RANGE[1] / XI_RANGE[0]))) + 1)
+    for xi in levels:
+        step = max(0.5 * xi * band.peak_omega, (hi - lo) / GRID_POINTS)
+        w = np.arange(lo, hi + step, step)
+        wns.append(w)
+        xis.append(np.full(len(w), xi))
+    wn, xi = np.concatenate(wns), np.concatenate(xis)
+    cost = costs(wn, xi)
+    best = (math.inf, None, None)
+    for j in np.argsort(cost)[:5]:
+        if not np.isfinite(cost[j]):
+            continue
+        step = max(0.5 * xi[j] * band.peak_omega, (hi - lo) / GRID_POINTS)
+        w2 = wn[j] + step * np.linspace(-2, 2, 41)
+        x2 = xi[j] * 2.0 ** np.linspace(-1, 1, 9)
+        W2, X2 = (a.ravel() for a in np.meshgrid(w2, x2))
+        c2 = costs(W2, X2)
+        k = int(np.argmin(c2))
+        if c2[k] < best[0]:
+            best = (float(c2[k]), float(W2[k]), float(X2[k]))
+    return best
+
+
+def _projected(band: _Band, ts):
+    """The third-order output error with k and T projected out: residual(wn, xi, kf) -> (r, k, t)."""
+    zi, U, X = band.zi, band.U, band.X
+    Z = np.stack([np.ones_like(zi), zi, zi * zi])  # the transient's columns (times 1/A)
+
+    def solve(wn, xi, kf):
+        th = _theta(wn, xi, 1.0, kf, ts)
+        B = th[0] * zi + th[1] * zi ** 2 + th[2] * zi ** 3
+        A = 1.0 + th[3] * zi + th[4] * zi ** 2 + th[5] * zi ** 3
+        cols = np.vstack([B * U, Z]) / A  # (4, M)
+        M = np.hstack([cols.real, cols.imag]).T  # (2M, 4)
+        y = np.concatenate([X.real, X.imag])
+        sc = np.sqrt(np.sum(M * M, axis=0))
+        sc[sc == 0] = 1.0
+        c, *_ = np.linalg.lstsq(M / sc, y, rcond=None)
+        c = c / sc
+        return y - M @ c, c, th
+
+    return solve
+
+
+def _time_domain(u, x, theta):
+    """x_hat (forced response + the free response from a fitted initial state + an offset) and its residual."""
+    from scipy import signal
+
+    b = np.r_[0.0, theta[:3]]
+    a = np.r_[1.0, theta[3:]]
+    xf = signal.lfilter(b, a, u)
+    n = len(u)
+    imp = np.zeros(n)
+    imp[0] = 1.0
+    h = signal.lfilter([1.0], a, imp)
+    cols = [h, np.r_[0.0, h[:-1]], np.r_[0.0, 0.0, h[:-2]], np.ones(n)]
+    r0 = x - xf
+    G = np.array([[c1 @ c2 for c2 in cols] for c1 in cols])
+    g = np.array([c @ r0 for c in cols])
+    c, *_ = np.linalg.lstsq(G, g, rcond=None)
+    xh = xf + sum(ci * col for ci, col in zip(c, cols))
+    return xh, x - xh
+
+
+def identify(u, x, ts, *, max_sd_resonance: float = MAX_SD_RESONANCE, max_sd_damping: float = MAX_SD_DAMPING,
+             check_information: bool = True) -> IdentifiedModel:
+    """Identify eq. (1)'s model (its ZOH at ``ts``) from recorded u and x.
+
+    Parameters
+    ----------
+    u, x : array_like
+        The drive applied (held from sample t to t+1) and the motion measured, V, 1-D,
+        same length (at least ``MIN_SAMPLES``).
+    ts : float
+        Sampling time, s (the recording's: never assumed).
+    max_sd_resonance : float
+        Largest standard deviation of omega_r accepted, in half-widths.
+    max_sd_damping : float
+        Largest relative standard deviation of xi accepted.
+    check_information : bool
+        False returns the fit of data that is not informative enough instead of
+        refusing it (the standard deviations say how little it tells).
+
+    Returns
+    -------
+    IdentifiedModel
+
+    Raises
+    ------
+    ValueError
+        u, x or ts malformed (the message names the field).
+    IdentificationError
+        No energy near any resonance, a fit that does not converge, a resonance at the
+        edge of the data's band or the search, data not informative enough.
+    """
+    from scipy import optimize
+
+    u, x, ts = _check(u, x, ts)
+    band = _Band(u, x, ts)
+    if band.peak_ratio < PEAK_MIN:
+        raise IdentificationError(
+            f"no energy near any resonance: x's spectral peak ({band.peak_omega:.2f} rad/s) is "
+            f"{band.peak_ratio:.3g} times its median, at least {PEAK_MIN:g} needed")
+    cost, wn0, xi0 = _grid(band, ts)
+    if wn0 is None:
+        raise IdentificationError("the coarse search found no model (singular at every grid point)")
+    if xi0 <= XI_RANGE[0] * 1.5 or xi0 >= XI_RANGE[1] / 1.5:
+        raise IdentificationError(f"the damping is at the edge of the search ({xi0:.3g}, searched "
+                                  f"{XI_RANGE[0]:g}..{XI_RANGE[1]:g}): not a resonance this data resolves")
+    solve = _projected(band, ts)
+    # the instrumentation pole: the best of a scan (k and T linear at each)
+    kfs = wn0 * np.geomspace(0.03, 100.0, 18)
+    kf0 = min(kfs, key=lambda kf: float(np.sum(solve(wn0, xi0, kf)[0] ** 2)))
+    hw0 = xi0 * wn0
+
+    def unpack(p):
+        return wn0 + p[0] * hw0, xi0 * math.exp(p[1]), kf0 * math.exp(p[2])
+
+    def resid(p):
+        return solve(*unpack(p))[0]
+
+    try:
+        sol = optimize.least_squares(resid, np.zeros(3), method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12,
+                                     gtol=1e-12, max_nfev=400)
+    except (ValueError, np.linalg.LinAlgError) as e:
+        raise IdentificationError(f"the output-error fit failed ({e})") from None
+    if not np.all(np.isfinite(sol.x)):
+        raise IdentificationError(f"the output-error fit did not converge ({sol.message}, {sol.nfev} evaluations)")
+    wn, xi, kf = unpack(sol.x)
+    if not 0 < xi < 1 / math.sqrt(2) or not kf > 0:
+        raise IdentificationError(f"the output-error fit left the resonant models (damping {xi:.3g})")
+    r, c, _ = solve(wn, xi, kf)
+    k = float(c[0])
+    theta = _theta(wn, xi, k, kf, ts)
+    # covariance of the reduced problem: p = (dwn / hw0, log xi, log kf)
+    J = sol.jac
+    dof = max(1, len(r) - 3 - 4)
+    s2 = float(r @ r) / dof
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = np.full((3, 3), np.inf)
+    rr = math.sqrt(1.0 - 2.0 * xi * xi)
+    omega_r = wn * rr
+    # omega_r = wn sqrt(1 - 2 xi^2): d/dp0 = hw0 rr, d/dp1 = -2 xi^2 wn / rr
+    gvec = np.array([hw0 * rr, -2.0 * xi * xi * wn / rr, 0.0])
+    ok = np.all(np.isfinite(cov))
+    sd_w = float(math.sqrt(max(gvec @ cov @ gvec, 0.0))) if ok else math.inf
+    sd_xi = float(xi * math.sqrt(max(cov[1, 1], 0.0))) if ok else math.inf
+    # the band's residual against the noise floor: a model the data contradicts (a drifting
+    # resonance, another structure) has no covariance to trust
+    misfit = float(r @ r) / (len(r) / 2) / band.noise_power if band.noise_power > 0 else math.inf
+    xh, e = _time_domain(u, x, theta)
+    var_x = float(np.var(x))
+    model = IdentifiedModel(resonance=float(omega_r), damping=float(xi), gain=k, extra_pole=float(kf),
+                            theta=tuple(float(t) for t in theta), ts=ts, samples=len(u),
+                            variance_explained=1.0 - float(np.var(e)) / var_x if var_x > 0 else 0.0,
+                            sd_resonance=sd_w, sd_damping=sd_xi, band=band.band,
+                            noise_rms=float(np.sqrt(np.mean(e * e))), misfit=misfit)
+    hw = model.half_width
+    sds = (f"resonance {omega_r:.3f} +- {sd_w:.3g} rad/s ({sd_w / hw:.3g} half-widths, at most "
+           f"{max_sd_resonance:g}), damping {xi:.4g} +- {sd_xi / xi:.3g} relative (at most {max_sd_damping:g})")
+    uninformative = sd_w > max_sd_resonance * hw or sd_xi > max_sd_damping * xi
+    if check_information and misfit > MAX_MISFIT:
+        raise IdentificationError(
+            f"not informative enough: the model leaves {misfit:.3g} times the noise floor unexplained in the "
+            f"data's band (at most {MAX_MISFIT:g}: the resonance moved during the recording, or the model does "
+            f"not fit), so its standard deviations ({sds}) cannot be trusted", model)
+    if check_information and uninformative:
+        raise IdentificationError(f"not informative enough: {sds}; record a slow sweep across the resonance", model)
+    if sol.status <= 0:
+        raise IdentificationError(f"the output-error fit did not converge ({sol.message}, {sol.nfev} evaluations; "
+                                  f"{sds})", model)
+    lo, hi = band.band
+    if not lo + hw <= omega_r <= hi - hw:
+        raise IdentificationError(
+            f"the resonance {omega_r:.3f} rad/s is at the edge of the data's band {lo:.3f}..{hi:.3f} rad/s "
+            f"(half-width {hw:.3g} rad/s): the data does not reach across it", model)
+    return model
+
+
+def identify_recording(path, rate: Optional[float] = None, **kw) -> IdentifiedModel:
+    """``identify`` on a recording file (``resotrack.recording``'s reader).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The recording.
+    rate : float, optional
+        Its sample rate, Hz, when the file stores none (.npy, .csv); a rate that
+        contradicts the stored one is refused.
+    **kw
+        Passed to ``identify``.
+    """
+    from .recording import open_recording
+
+    rec = open_recording(path)
+    ts = rec.ts
+    if rate is not None:
+        if not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"rate: must be a positive sample rate in Hz, got {rate!r}")
+        if ts is not None and abs(ts * rate - 1.0) > 1e-9:
+            raise ValueError(f"rate: {rate:g} Hz contradicts the {1 / ts:g} Hz stored in {path}")
+        ts = 1.0 / rate
+    if ts is None:
+        raise ValueError(f"rate: {path} stores no sample rate; give it (--rate HZ)")
+    u, x = rec.read()
+    return identify(u, x, ts, **kw)
+
+
+def empirical_response(u, x, ts, band, segments: int = 4):
+    """The measured frequency response around ``band`` (rad/s): csd(u, x) / welch(u).
+
+    Returns ``(omega, G)`` (rad/s, complex) at the bins inside ``band``. Segments are as
+    long as the data allows (``segments`` halves with 50 % overlap, Hann window): a
+    resonance narrower than 2 pi / (segment length) is smeared, as any averaged
+    estimate of it is.
+    """
+    from scipy import signal
+
+    n = len(u)
+    nper = max(256, int(2 * n / (segments + 1)))
+    fs = 1.0 / ts
+    f, puu = signal.welch(u, fs=fs, nperseg=nper)
+    _, pux = signal.csd(u, x, fs=fs, nperseg=nper)
+    omega = 2 * np.pi * f
+    sel = (omega >= band[0]) & (omega <= band[1])
+    return omega[sel], pux[sel] / puu[sel]
+
+
+def plot_bode(model: IdentifiedModel, u, x, path, title: str = ""):
+    """The measured frequency response around the resonance with the model's over it (magnitude, phase)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hw = model.half_width
+    lo, hi = model.band
+    span = max(hi - lo, 20 * hw)
+    mid = 0.5 * (lo + hi)
+    band = (mid - 0.75 * span, mid + 0.75 * span)
+    w, g = empirical_response(u, x, model.ts, band)
+    wm = np.linspace(band[0], band[1], 4000)
+    gm = model.frequency_response(wm)
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
+    ref = model.resonance
+    a1.plot(w - ref, 20 * np.log10(np.abs(g)), ".", ms=3, label="measured (csd / welch)")
+    a1.plot(wm - ref, 20 * np.log10(np.abs(gm)), "-", lw=1.2, label="identified model")
+    a1.set_ylabel("|G| (dB)")
+    a1.legend(loc="best", fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.plot(w - ref, np.degrees(np.unwrap(np.angle(g))), ".", ms=3)
+    a2.plot(wm - ref, np.degrees(np.unwrap(np.angle(gm))), "-", lw=1.2)
+    a2.set_ylabel("phase (deg)")
+    a2.set_xlabel(f"omega - {ref:.3f} rad/s (half-width {hw:.3g} rad/s)")
+    a2.grid(alpha=0.3)
+    a1.set_title(title or f"omega_r {ref:.3f} rad/s, xi {model.damping:.4g}, k {model.gain:.4g}, "
+                          f"kf {model.extra_pole:.4g} rad/s", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
