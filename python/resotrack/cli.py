@@ -7,6 +7,7 @@
     resotrack track FILE [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
     resotrack trackers [NAME] [--json]
     resotrack sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS [--security FILE.toml]]
+    resotrack identify RECORDING [--rate HZ] --out DEVICE.toml [--json FILE] [--figures DIR]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
 Every JSON file is strict JSON (a number that is not finite is ``null``, with a
@@ -42,6 +43,7 @@ COMMANDS = {
     "track": "run a tracker on a recording of u and x",
     "trackers": "the named trackers' settings (the core's presets)",
     "fig2": "draw Fig. 2 (|G| and |K|) of the shipped controller",
+    "identify": "the nominal model (a device file) from a recording of u and x",
 }
 """Every subcommand and its line in ``resotrack --help``, in that order: the one list both
 the light parser and the full one read."""
@@ -261,7 +263,35 @@ def _parser(light=False):
 
     f = sub.add_parser("fig2", help=COMMANDS["fig2"])
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
+
+    i = sub.add_parser("identify", help=COMMANDS["identify"],
+                       description="A prediction-error fit of eq. (6)'s third-order model to recorded u and x "
+                                   "(resotrack.identify); refused, with the numbers, when the data cannot tell "
+                                   "the resonance (record a slow sweep across it).")
+    i.add_argument("file", metavar="RECORDING", help="recording of u and x (.npz, .npy, .csv, .wav, .h5)")
+    i.add_argument("--rate", type=_positive, default=None, metavar="HZ",
+                   help="sample rate, Hz: needed when the file stores none (.npy, .csv)")
+    i.add_argument("--scale", type=_positive, default=None, metavar="V", help="V per full scale of an integer WAV")
+    i.add_argument("--out", required=True, metavar="DEVICE.toml", help="the device file to write")
+    i.add_argument("--json", metavar="FILE", help="write the fit (and a refusal's numbers) as JSON")
+    i.add_argument("--figures", metavar="DIR", help="the measured frequency response with the model's (Bode)")
+    g = i.add_argument_group("what a recording cannot tell (written into the device file)")
+    g.add_argument("--window", type=_pair, metavar="LO,HI", help="where the resonance can be, rad/s")
+    g.add_argument("--drift-rate", type=_positive, metavar="RAD_S_PER_S", help="its fastest drift, rad/s per s")
+    g.add_argument("--drive-amplitude", type=_positive, metavar="V", help="the reference's amplitude A_x, V")
+    g.add_argument("--u-limit", type=_positive, metavar="V", help="the actuator's rail, V")
+    g.add_argument("--name", default=None, help="the device's label (default: the file's stem)")
     return p
+
+
+def _pair(text):
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be two numbers LO,HI, got {text!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise argparse.ArgumentTypeError(f"must be finite with 0 < LO < HI, got {text!r}")
+    return (lo, hi)
 
 
 def _print_table(rows: dict, file=sys.stdout):
@@ -508,6 +538,51 @@ def _fig2(args):
     return 0
 
 
+def _identify(args):
+    from . import identify
+
+    needed = {"--window": args.window, "--drift-rate": args.drift_rate, "--drive-amplitude": args.drive_amplitude,
+              "--u-limit": args.u_limit}
+    from .device import Device
+
+    if not hasattr(Device, "to_toml"):
+        raise CliError("--out: this build's resotrack.device writes no device file yet (Device.to_toml, issue 21 part 1)")
+    missing = [k for k, v in needed.items() if v is None]
+    if missing:
+        raise CliError(f"{missing[0]}: needed; a recording cannot tell how far and how fast the resonance moves, "
+                       f"the drive's amplitude or the actuator's rail (give {' '.join(k + ' ...' for k in missing)})")
+    out = _output("--out", args.out)
+    paths = {flag: _output(flag, v, folder=flag == "--figures")
+             for flag, v in (("--json", args.json), ("--figures", args.figures)) if v}
+    rec, ts = identify.open_for_identify(args.file, rate=args.rate, scale=args.scale)
+    u, x = rec.read()
+    refused, model = None, None
+    try:
+        model = identify.identify(u, x, ts)
+    except identify.IdentificationError as e:
+        refused, model = e, e.model
+    if model is not None:
+        summary = dict(model.summary(), file=str(args.file), refused=None if refused is None else str(refused))
+        if args.json:
+            _write(paths["--json"], _dumps(summary, indent=2) + "\n")
+        if args.figures:
+            print(identify.plot_bode(model, u, x, Path(args.figures) / "identify-bode.png"))
+    if refused is not None:
+        raise refused
+    device = model.to_device(window=args.window, drift_rate=args.drift_rate, drive_amplitude=args.drive_amplitude,
+                             u_limit=args.u_limit, noise_floor=model.noise_rms,
+                             name=args.name if args.name is not None else Path(args.out).stem)
+    device.to_toml(out)
+    hw = model.half_width
+    print(f"{args.file}: {model.samples} samples at {model.sample_rate:g} Hz ({model.duration:g} s): "
+          f"resonance {model.resonance:.4f} +- {model.sd_resonance:.2g} rad/s ({model.sd_resonance / hw:.2g} "
+          f"half-widths), damping {model.damping:.5g} +- {100 * model.sd_damping / model.damping:.2g} %, "
+          f"gain {model.gain:.5g}, extra pole {model.extra_pole:.5g} rad/s, "
+          f"variance explained {100 * model.variance_explained:.4f} %")
+    print(out)
+    return 0
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     command = next((a for a in argv if not a.startswith("-")), None)
@@ -521,7 +596,7 @@ def main(argv=None) -> int:
     try:
         commands = {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "track": _track,
                     "trackers": _trackers, "fig2": _fig2,
-                    "sweep": _sweep}
+                    "sweep": _sweep, "identify": _identify}
         return commands[args.command](args)
     except BrokenPipeError:  # e.g. piped into head: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

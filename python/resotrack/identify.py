@@ -48,7 +48,8 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["IdentificationError", "IdentifiedModel", "identify", "identify_recording", "empirical_response",
+__all__ = ["IdentificationError", "IdentifiedModel", "identify", "identify_recording", "open_for_identify",
+           "empirical_response", "plot_bode",
            "MAX_SD_RESONANCE", "MAX_SD_DAMPING"]
 
 MAX_SD_RESONANCE = 0.03
@@ -74,6 +75,8 @@ GRID_POINTS = 400
 MAX_MISFIT = 2.0
 """Largest residual power in the data's band, in noise floors, for the covariance to be trusted."""
 MIN_SAMPLES = 1000
+THERMAL_LAW = ("reference_temperature", "temp_coeff", "temperature_range", "max_temp_rate")
+"""The device's thermal-law keys: a recording tells none of them."""
 
 
 class IdentificationError(ValueError):
@@ -195,6 +198,9 @@ class IdentifiedModel:
         if unknown:
             raise ValueError(f"{unknown[0]}: not a device key (known: {', '.join(sorted(known))})")
         kw = {k: v for k, v in self.device_fields().items() if k in known}
+        if "window" in more or "drift_rate" in more:
+            # the window and drift rate describe the motion: no thermal law is known (none defaulted)
+            kw.update({k: None for k in THERMAL_LAW if k in known})
         kw.update(more)
         return Device(**kw)
 
@@ -297,15 +303,16 @@ def _grid(band: _Band, ts):
     # columns w_i / A: z^-1 U, z^-2 U (the numerator), 1, z^-1 (the transient)
     W = np.stack([zi * U, zi * zi * U, np.ones_like(zi), zi])
     W = W / np.sqrt(np.mean(np.abs(W) ** 2, axis=1))[:, None]
-    WWc = np.conj(W)[:, None, :] * W[None, :, :]
+    WW16 = np.real(np.conj(W)[:, None, :] * W[None, :, :]).reshape(16, -1)
     WX = np.conj(W) * X
     xx = float(np.sum(np.abs(X) ** 2))
 
     def costs(wn, xi):
         a1, a2 = _resonator(wn[:, None], xi[:, None], ts)
-        g = 1.0 / (1.0 + a1 * zi + a2 * zi * zi)
-        G = np.real(np.einsum("ijm,wm->wij", WWc, np.abs(g) ** 2))
-        h = np.real(np.einsum("im,wm->wi", WX, np.conj(g)))
+        A = 1.0 + a1 * zi + a2 * zi * zi
+        g2 = 1.0 / (A.real ** 2 + A.imag ** 2)  # |1/A|^2
+        G = (WW16 @ g2.T).T.reshape(len(wn), 4, 4)
+        h = np.real((WX @ (A * g2).T).T)  # conj(1/A) = A |1/A|^2
         out = np.full(len(wn), np.inf)
         for c in range(0, len(wn), 200):
             s_ = slice(c, c + 200)
@@ -499,6 +506,27 @@ def identify(u, x, ts, *, max_sd_resonance: float = MAX_SD_RESONANCE, max_sd_dam
     return model
 
 
+def open_for_identify(path, rate: Optional[float] = None, scale: Optional[float] = None):
+    """The recording at ``path`` and its sampling time (s): the stored one, or ``1 / rate``.
+
+    A ``rate`` (Hz) that contradicts the stored one is refused, and so is a file that
+    stores none without ``rate``: never a rate assumed in silence.
+    """
+    from .recording import open_recording
+
+    rec = open_recording(path, scale=scale)
+    ts = rec.ts
+    if rate is not None:
+        if isinstance(rate, bool) or not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"rate: must be a positive sample rate in Hz, got {rate!r}")
+        if ts is not None and abs(ts * rate - 1.0) > 1e-9:
+            raise ValueError(f"rate: {rate:g} Hz contradicts the {1 / ts:g} Hz stored in {path}")
+        ts = 1.0 / rate
+    if ts is None:
+        raise ValueError(f"rate: {path} stores no sample rate; give it (--rate HZ)")
+    return rec, ts
+
+
 def identify_recording(path, rate: Optional[float] = None, **kw) -> IdentifiedModel:
     """``identify`` on a recording file (``resotrack.recording``'s reader).
 
@@ -512,27 +540,17 @@ def identify_recording(path, rate: Optional[float] = None, **kw) -> IdentifiedMo
     **kw
         Passed to ``identify``.
     """
-    from .recording import open_recording
-
-    rec = open_recording(path)
-    ts = rec.ts
-    if rate is not None:
-        if not (math.isfinite(rate) and rate > 0):
-            raise ValueError(f"rate: must be a positive sample rate in Hz, got {rate!r}")
-        if ts is not None and abs(ts * rate - 1.0) > 1e-9:
-            raise ValueError(f"rate: {rate:g} Hz contradicts the {1 / ts:g} Hz stored in {path}")
-        ts = 1.0 / rate
-    if ts is None:
-        raise ValueError(f"rate: {path} stores no sample rate; give it (--rate HZ)")
+    rec, ts = open_for_identify(path, rate)
     u, x = rec.read()
     return identify(u, x, ts, **kw)
 
 
-def empirical_response(u, x, ts, band, segments: int = 4):
+def empirical_response(u, x, ts, band, segments: int = 3):
     """The measured frequency response around ``band`` (rad/s): csd(u, x) / welch(u).
 
     Returns ``(omega, G)`` (rad/s, complex) at the bins inside ``band``. Segments are as
-    long as the data allows (``segments`` halves with 50 % overlap, Hann window): a
+    long as the data allows (``segments`` of 2 N / (segments + 1) samples, 50 % overlap,
+    Hann window): a
     resonance narrower than 2 pi / (segment length) is smeared, as any averaged
     estimate of it is.
     """
@@ -557,9 +575,8 @@ def plot_bode(model: IdentifiedModel, u, x, path, title: str = ""):
 
     hw = model.half_width
     lo, hi = model.band
-    span = max(hi - lo, 20 * hw)
-    mid = 0.5 * (lo + hi)
-    band = (mid - 0.75 * span, mid + 0.75 * span)
+    half = min(max(0.5 * (hi - lo), 10 * hw), 40 * hw)
+    band = (model.resonance - half, model.resonance + half)
     w, g = empirical_response(u, x, model.ts, band)
     wm = np.linspace(band[0], band[1], 4000)
     gm = model.frequency_response(wm)
@@ -570,8 +587,11 @@ def plot_bode(model: IdentifiedModel, u, x, path, title: str = ""):
     a1.set_ylabel("|G| (dB)")
     a1.legend(loc="best", fontsize=8)
     a1.grid(alpha=0.3)
-    a2.plot(w - ref, np.degrees(np.unwrap(np.angle(g))), ".", ms=3)
-    a2.plot(wm - ref, np.degrees(np.unwrap(np.angle(gm))), "-", lw=1.2)
+    phm = np.unwrap(np.angle(gm))
+    # the measured phase drawn next to the model's (its difference wrapped to +-180 deg)
+    ph = np.interp(w, wm, phm) + np.angle(g / model.frequency_response(w))
+    a2.plot(w - ref, np.degrees(ph), ".", ms=3)
+    a2.plot(wm - ref, np.degrees(phm), "-", lw=1.2)
     a2.set_ylabel("phase (deg)")
     a2.set_xlabel(f"omega - {ref:.3f} rad/s (half-width {hw:.3g} rad/s)")
     a2.grid(alpha=0.3)
