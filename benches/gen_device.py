@@ -12,7 +12,8 @@ KIND is what a lab records:
     The drive stays at the resonance of the recording's start, the resonance drifts.
 ``sweep``
     A slow linear swept sine from ``--span`` half-widths below to ``--span`` above the
-    resonance, plus the RBS; no drift by default (what a lab identifies from).
+    resonance (or ``--sweep FROM TO`` half-widths off it), plus the RBS; no drift by
+    default (what a lab identifies from).
 ``still``
     ``follow`` without drift: one frequency, at the resonance (the notes' "steady locked
     drive", not informative).
@@ -178,7 +179,8 @@ def drift_profile(t, duration, drift_half_widths, dev: LabDevice):
 
 
 def generate(kind: str, seconds: float, dev: LabDevice = LabDevice(), seed: int = 0, drift: float | None = None,
-             span: float = 10.0, settle: float = 3.0, truth_every: int = 1000) -> Recording:
+             span: float = 10.0, settle: float = 3.0, truth_every: int = 1000,
+             sweep: tuple | None = None) -> Recording:
     """One recording of ``dev``.
 
     Parameters
@@ -190,6 +192,7 @@ def generate(kind: str, seconds: float, dev: LabDevice = LabDevice(), seed: int 
     drift : the resonance's drift over the recording, half-widths (default 2 for
         follow/fixed, 0 for sweep/still).
     span : sweep only: from ``span`` half-widths below to ``span`` above the resonance.
+    sweep : sweep only: (from, to) in half-widths from the resonance instead of +-span.
     settle : time constants 1/(xi omega_r) simulated before the recording starts.
     truth_every : samples between the truth's samples.
     """
@@ -210,7 +213,8 @@ def generate(kind: str, seconds: float, dev: LabDevice = LabDevice(), seed: int 
     elif kind == "fixed":
         w_drive = np.full(n, dev.resonance)
     else:  # sweep
-        w_drive = dev.resonance + hw * span * (2.0 * t / seconds - 1.0)
+        a, b = (-span, span) if sweep is None else sweep
+        w_drive = dev.resonance + hw * (a + (b - a) * t / seconds)
     phase = np.concatenate(([0.0], np.cumsum(w_drive[:-1]) * ts))
     # before t = 0: the steady state of the drive at its first frequency, then ``settle``
     # time constants of that drive plus the RBS (the RBS's response builds up)
@@ -253,10 +257,13 @@ def main(argv=None) -> int:
     p.add_argument("--noise", type=float, default=d.noise, help="V rms")
     p.add_argument("--drift", type=float, default=None, help="half-widths over the recording")
     p.add_argument("--span", type=float, default=10.0, help="sweep: half-widths each side")
+    p.add_argument("--sweep", type=float, nargs=2, default=None, metavar=("FROM", "TO"),
+                   help="sweep: from FROM to TO half-widths off the resonance (instead of --span)")
     a = p.parse_args(argv)
     dev = LabDevice(resonance=a.resonance, q=a.q, gain=a.gain, extra_pole=a.extra_pole, rate=a.rate,
                     amplitude=a.amplitude, rbs=a.rbs, noise=a.noise)
-    rec = generate(a.kind, a.seconds, dev, seed=a.seed, drift=a.drift, span=a.span)
+    rec = generate(a.kind, a.seconds, dev, seed=a.seed, drift=a.drift, span=a.span,
+                   sweep=None if a.sweep is None else tuple(a.sweep))
     save(rec, a.out)
     print(f"{a.out}: {a.kind}, {len(rec.u)} samples at {a.rate:g} Hz, resonance {dev.resonance:.3f} rad/s, "
           f"xi {dev.xi:.4g} (half-width {dev.half_width:.4g} rad/s)")

@@ -68,9 +68,9 @@ XI_RANGE = (1e-7, 2e-2)
 """The damping ratios searched (Q from 25 to 5e6)."""
 MAX_BINS = 3000
 """Most DFT bins fitted (a wider band is thinned evenly: every bin's equation is exact)."""
-GRID_BINS = 600
+GRID_BINS = 300
 """Most DFT bins in the coarse search (thinned evenly from the fitted ones)."""
-GRID_POINTS = 400
+GRID_POINTS = 250
 """Most resonances per damping in the coarse search (then a finer search around the best)."""
 MAX_MISFIT = 2.0
 """Largest residual power in the data's band, in noise floors, for the covariance to be trusted."""
@@ -209,9 +209,12 @@ class IdentifiedModel:
 
 
 def _signal(name: str, a) -> np.ndarray:
-    a = np.asarray(a, dtype=float) if not np.iscomplexobj(a) else None
-    if a is None:
-        raise ValueError(f"{name}: must be real numbers")
+    try:
+        if np.iscomplexobj(a):
+            raise TypeError("complex values")
+        a = np.asarray(a, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: must be real numbers ({e})") from None
     if a.ndim != 1:
         raise ValueError(f"{name}: must be 1-D, got shape {a.shape}")
     bad = np.flatnonzero(~np.isfinite(a))
@@ -339,7 +342,7 @@ def _grid(band: _Band, ts):
             continue
         step = max(0.5 * xi[j] * band.peak_omega, (hi - lo) / GRID_POINTS)
         w2 = wn[j] + step * np.linspace(-2, 2, 41)
-        x2 = xi[j] * 2.0 ** np.linspace(-1, 1, 9)
+        x2 = np.clip(xi[j] * 2.0 ** np.linspace(-1, 1, 9), *XI_RANGE)
         W2, X2 = (a.ravel() for a in np.meshgrid(w2, x2))
         c2 = costs(W2, X2)
         k = int(np.argmin(c2))
@@ -431,9 +434,10 @@ def identify(u, x, ts, *, max_sd_resonance: float = MAX_SD_RESONANCE, max_sd_dam
     cost, wn0, xi0 = _grid(band, ts)
     if wn0 is None:
         raise IdentificationError("the coarse search found no model (singular at every grid point)")
-    if xi0 <= XI_RANGE[0] * 1.5 or xi0 >= XI_RANGE[1] / 1.5:
-        raise IdentificationError(f"the damping is at the edge of the search ({xi0:.3g}, searched "
-                                  f"{XI_RANGE[0]:g}..{XI_RANGE[1]:g}): not a resonance this data resolves")
+    if xi0 <= XI_RANGE[0] * 1.2 or xi0 >= XI_RANGE[1] / 1.2:
+        raise IdentificationError(f"not informative enough: the best damping is at the edge of the search "
+                                  f"({xi0:.3g}, searched {XI_RANGE[0]:g}..{XI_RANGE[1]:g}): the data resolves no "
+                                  f"resonance (one that drifted during the recording, or none)")
     solve = _projected(band, ts)
     # the instrumentation pole: the best of a scan (k and T linear at each)
     kfs = wn0 * np.geomspace(0.03, 100.0, 18)
@@ -441,14 +445,17 @@ def identify(u, x, ts, *, max_sd_resonance: float = MAX_SD_RESONANCE, max_sd_dam
     hw0 = xi0 * wn0
 
     def unpack(p):
-        return wn0 + p[0] * hw0, xi0 * math.exp(p[1]), kf0 * math.exp(p[2])
+        return wn0 + p[0] * hw0, xi0 * math.exp(min(p[1], 50.0)), kf0 * math.exp(min(p[2], 50.0))
+
+    bad = np.full(2 * len(band.X), 10.0 * math.sqrt(float(np.mean(np.abs(band.X) ** 2))))
 
     def resid(p):
-        return solve(*unpack(p))[0]
+        r = solve(*unpack(p))[0]
+        return r if np.all(np.isfinite(r)) else bad  # a model with no finite response: far off
 
     try:
         sol = optimize.least_squares(resid, np.zeros(3), method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12,
-                                     gtol=1e-12, max_nfev=400)
+                                     gtol=1e-12, max_nfev=200)
     except (ValueError, np.linalg.LinAlgError) as e:
         raise IdentificationError(f"the output-error fit failed ({e})") from None
     if not np.all(np.isfinite(sol.x)):
