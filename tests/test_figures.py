@@ -96,7 +96,7 @@ def test_a_phase_lock_on_a_recording_is_named_not_drawn_empty(drawn, tmp_path):
     rec = tmp_path / "rec.npz"
     simulate(cfg, progress=False, record=rec)
     with np.load(rec) as z:
-        res = resotrack.track(z["u"], z["x"], tracker="pll")
+        res = resotrack.track(z["u"], z["x"], tracker="pll", ts=float(z["ts"]), replay=True)
     plot_track(res, tmp_path / "t.png", device=Device(resonance=72810.0))
     (fig,) = drawn
     assert fig.axes[0].get_ylabel() == "omega - 72810.00 (rad/s)"
