@@ -118,12 +118,12 @@ def test_rate_is_never_assumed(tmp_path, sweep_other):
     r = sweep_other
     npy = tmp_path / "r.npy"
     np.save(npy, np.column_stack([r.u[:20000], r.x[:20000]]))
-    with pytest.raises(ValueError, match="^rate: .* stores no sample rate"):
+    with pytest.raises(ValueError, match="stores no sample rate: give it"):
         ident.open_for_identify(npy)
     assert ident.open_for_identify(npy, rate=1e5)[1] == pytest.approx(1e-5)
     npz = tmp_path / "r.npz"
     gen.save(r, npz)
-    with pytest.raises(ValueError, match="^rate: 62500 Hz contradicts the 100000 Hz"):
+    with pytest.raises(ValueError, match="--rate 62500 Hz contradicts the rate stored in the file, 100000 Hz"):
         ident.open_for_identify(npz, rate=62500.0)
 
 

@@ -514,24 +514,17 @@ def identify(u, x, ts, *, max_sd_resonance: float = MAX_SD_RESONANCE, max_sd_dam
 
 
 def open_for_identify(path, rate: Optional[float] = None, scale: Optional[float] = None):
-    """The recording at ``path`` and its sampling time (s): the stored one, or ``1 / rate``.
-
-    A ``rate`` (Hz) that contradicts the stored one is refused, and so is a file that
-    stores none without ``rate``: never a rate assumed in silence.
+    """The recording at ``path`` and its sampling time (s), by ``resotrack.recording``'s one rule
+    (``sampling_time``): the stored rate, or ``rate`` (Hz) where the file stores none; a
+    ``rate`` that contradicts the stored one, or none at all, is refused.
     """
-    from .recording import open_recording
+    from .recording import open_recording, sampling_time
 
     rec = open_recording(path, scale=scale)
-    ts = rec.ts
-    if rate is not None:
-        if isinstance(rate, bool) or not (math.isfinite(rate) and rate > 0):
-            raise ValueError(f"rate: must be a positive sample rate in Hz, got {rate!r}")
-        if ts is not None and abs(ts * rate - 1.0) > 1e-9:
-            raise ValueError(f"rate: {rate:g} Hz contradicts the {1 / ts:g} Hz stored in {path}")
-        ts = 1.0 / rate
-    if ts is None:
-        raise ValueError(f"rate: {path} stores no sample rate; give it (--rate HZ)")
-    return rec, ts
+    if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0
+                             or not math.isfinite(rate)):
+        raise ValueError(f"rate: must be a finite sample rate > 0 Hz, got {rate!r}")
+    return rec, sampling_time(rec, None if rate is None else 1.0 / rate)
 
 
 def identify_recording(path, rate: Optional[float] = None, **kw) -> IdentifiedModel:
