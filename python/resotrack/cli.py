@@ -7,6 +7,7 @@
     resotrack track FILE [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
     resotrack trackers [NAME] [--json]
     resotrack sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS [--security FILE.toml]]
+    resotrack design --out CONTROLLER.json --rate HZ (--window LO HI | --window-half-widths N) [device]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
 Every JSON file is strict JSON (a number that is not finite is ``null``, with a
@@ -231,6 +232,23 @@ def _parser():
     t = sub.add_parser("trackers", help="the named trackers' settings (the core's presets)")
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
     t.add_argument("--json", action="store_true", help="as JSON")
+
+    d = sub.add_parser("design", help="synthesise and check the H-infinity drive controller for a device",
+                       description="The synthesis of the shipped K_x (resotrack.synthesis) for the device, its "
+                                   "weights scaled from the device's half-width, window and sample rate; checked "
+                                   "over the window (resotrack.verification) and refused, naming the failed check, "
+                                   "if one fails. Needs the design extra (python-control, slycot).")
+    d.add_argument("--out", required=True, metavar="CONTROLLER.json", help="write the controller record here")
+    d.add_argument("--rate", type=_positive, required=True, metavar="HZ", help="the controller's sample rate, Hz")
+    wg = d.add_mutually_exclusive_group(required=True)
+    wg.add_argument("--window", type=_positive, nargs=2, metavar=("LO", "HI"),
+                    help="operating window of the resonance, rad/s: every plant in it must be stabilised")
+    wg.add_argument("--window-half-widths", type=_positive, metavar="N",
+                    help="operating window: the resonance +- N half-widths (xi omega_r)")
+    d.add_argument("--duration", type=_positive, metavar="S",
+                   help="length of the nominal check runs, s (default: the paper's 70 s)")
+    d.add_argument("--seed", type=_seed, default=0, metavar="N", help="noise seed of the nominal runs (0)")
+    _add_device_options(d)
 
     f = sub.add_parser("fig2", help="draw Fig. 2 (|G| and |K|) of the shipped controller")
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
@@ -467,6 +485,38 @@ def _trackers(args):
     return 0
 
 
+def _design(args):
+    from .verification import RUN_DURATION, DesignTarget
+
+    dev = _device(args)
+    if args.window is not None:
+        window = tuple(args.window)
+    else:
+        hw = dev.damping * dev.resonance * args.window_half_widths
+        window = (dev.resonance - hw, dev.resonance + hw)
+    try:
+        target = DesignTarget(dev, 1.0 / args.rate, window)
+    except ValueError as exc:
+        field, _, text = str(exc).partition(": ")
+        flag = {"ts": "--rate", "window": "--window" if args.window is not None else "--window-half-widths"}[field]
+        raise CliError(f"{flag}: {text}") from None
+    path = _output("--out", args.out)
+    from .design import design_for
+    from .synthesis import write_record
+
+    try:
+        rec = design_for(target, seed=args.seed, duration=args.duration or RUN_DURATION)
+    except ImportError as exc:
+        raise CliError(f"design: {exc}") from None
+    for c in rec["checks"]:
+        value = f"{c['value']:.6g}" if isinstance(c["value"], float) else c["value"]
+        limit = f"{c['limit']:.6g}" if isinstance(c["limit"], float) else c["limit"]
+        print(f"{c['name']:<24} {value:>14}  (limit {limit})  ok")
+    write_record(rec, path)
+    print(path)
+    return 0
+
+
 def _fig2(args):
     from .design import plot_fig2
 
@@ -484,7 +534,7 @@ def main(argv=None) -> int:
     warnings.showwarning = show
     try:
         commands = {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "track": _track,
-                    "trackers": _trackers, "fig2": _fig2,
+                    "trackers": _trackers, "fig2": _fig2, "design": _design,
                     "sweep": _sweep}
         return commands[args.command](args)
     except BrokenPipeError:  # e.g. piped into head: stop quietly

@@ -4,7 +4,10 @@ The paper's coefficients are not public. resotrack ships a fourth-order
 discrete controller synthesised from the nominal model by an H-infinity
 mixed-sensitivity design (``resotrack.design``, needs the ``design`` extra);
 its coefficients live in ``data/hinf_controller.json`` so that nothing at run
-time needs slycot.
+time needs slycot. ``load`` reads a controller record of the same layout written
+by ``resotrack design --out`` for another device; such a record names the device,
+sample rate and window it was designed for (its "device" entry, read by
+``resotrack.verification.target_of``).
 
 ``Controller`` is the core's difference equation built from (num, den), a
 ``scipy.signal.dlti`` or python-control system, or a state space
@@ -14,9 +17,11 @@ time needs slycot.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
@@ -72,19 +77,54 @@ class DiscreteController:
         return signal.dlti(self.A, self.B.reshape(n, 1), self.C.reshape(1, n), np.array([[self.D]]), dt=self.dt)
 
 
+def _from_record(d, source: str) -> DiscreteController:
+    """A DiscreteController from a controller record (dict), ``source`` naming it in errors."""
+    if not isinstance(d, dict):
+        raise ValueError(f"{source}: not a controller record (a JSON object with ts, A, B, C, D)")
+    for key in ("ts", "A", "B", "C", "D"):
+        if key not in d:
+            raise ValueError(f"{source}: {key}: missing from the controller record")
+    try:
+        A = np.atleast_2d(np.array(d["A"], dtype=float))
+        B = np.ravel(np.array(d["B"], dtype=float))
+        C = np.ravel(np.array(d["C"], dtype=float))
+        D = np.ravel(np.array(d["D"], dtype=float))
+        ts = float(d["ts"])
+    except (TypeError, ValueError):
+        raise ValueError(f"{source}: ts, A, B, C, D: must be numbers (A a square matrix)") from None
+    n = A.shape[0]
+    for key, v, shape in (("A", A, (n, n)), ("B", B, (n,)), ("C", C, (n,)), ("D", D, (1,))):
+        if v.shape != shape:
+            raise ValueError(f"{source}: {key}: shape {v.shape}, expected {shape} for order {n}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{source}: {key}: must be finite")
+    if not (math.isfinite(ts) and ts > 0):
+        raise ValueError(f"{source}: ts: must be a finite number of seconds > 0, got {d['ts']!r}")
+    return DiscreteController(A=A, B=B, C=C, D=float(D[0]), dt=ts,
+                              info={k: d[k] for k in ("design", "report", "device", "checks") if k in d})
+
+
 @lru_cache(maxsize=None)
 def shipped() -> DiscreteController:
     """The shipped fourth-order H-infinity controller."""
     text = resources.files("resotrack").joinpath("data", SHIPPED).read_text()
-    d = json.loads(text)
-    return DiscreteController(
-        A=np.array(d["A"], dtype=float),
-        B=np.ravel(np.array(d["B"], dtype=float)),
-        C=np.ravel(np.array(d["C"], dtype=float)),
-        D=float(np.ravel(d["D"])[0]),
-        dt=float(d["ts"]),
-        info={k: d[k] for k in ("design", "report") if k in d},
-    )
+    return _from_record(json.loads(text), SHIPPED)
+
+
+def load(path) -> DiscreteController:
+    """A controller record (JSON, the layout of ``resotrack design --out``) from ``path``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file and the field (missing, wrong shape, not finite);
+        OSError if the file cannot be read.
+    """
+    try:
+        d = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    return _from_record(d, str(path))
 
 
 class Controller(_core.Controller):

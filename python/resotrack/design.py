@@ -1,9 +1,12 @@
-"""Command line that re-synthesises the drive loop's H-infinity controller K_x(z) and verifies it.
+"""Commands that synthesise the drive loop's H-infinity controller K_x(z) and verify it.
 
-Owns only the command ``python -m resotrack.design [--out FILE] [--fig FILE] [--seed N]``:
-synthesis and the JSON record live in ``resotrack.synthesis`` (needs the
-``design`` extra: python-control and slycot), the checks and Fig. 2 in
-``resotrack.verification`` (numpy/scipy). Regenerate the shipped coefficients with
+Owns ``python -m resotrack.design [--out FILE] [--fig FILE] [--seed N]`` (the
+paper's device: regenerates the shipped coefficients) and ``design_for``, the work
+of ``resotrack design`` (any device, rate and window: synthesis, the named checks,
+the record, refused with the failed check named). Synthesis and the JSON record
+live in ``resotrack.synthesis`` (needs the ``design`` extra: python-control and
+slycot), the checks and Fig. 2 in ``resotrack.verification`` (numpy/scipy).
+Regenerate the shipped coefficients with
 
     python -m resotrack.design --out python/resotrack/data/hinf_controller.json
 
@@ -32,6 +35,8 @@ from .synthesis import (  # noqa: F401  (re-exported)
 )
 from .verification import (  # noqa: F401  (re-exported)
     OMEGA_R_INTERVAL,
+    PAPER_TARGET,
+    DesignTarget,
     RAMP_DURATION,
     RUN_DURATION,
     X_REF_AMPLITUDE,
@@ -45,6 +50,50 @@ from .verification import (  # noqa: F401  (re-exported)
     robustness_report,
     transfer_function,
 )
+
+
+class DesignError(ValueError):
+    """A synthesis that failed, or whose result failed a check: one line naming it."""
+
+
+def design_for(target: DesignTarget, seed: int = 0, duration: float = RUN_DURATION, n_grid: int = 161) -> dict:
+    """Synthesise and verify the controller of ``target``; the record if every check passes.
+
+    Parameters
+    ----------
+    target : DesignTarget
+        Device, sampling time (s) and window (rad/s).
+    seed : int
+        Noise seed of the nominal runs.
+    duration : float
+        Length of the nominal runs, s (the paper's 70 s).
+    n_grid : int
+        Resonances over the window for the stability checks.
+
+    Returns
+    -------
+    dict
+        ``resotrack.synthesis.build_record``'s record ("verified" is True).
+
+    Raises
+    ------
+    ImportError
+        Without python-control or slycot.
+    DesignError
+        The synthesis failed ("synthesis: ...") or a check failed ("check '...'
+        failed: ..."), in one line.
+    """
+    try:
+        res = synthesize_controller(target=target)
+    except ImportError:
+        raise
+    except (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise DesignError(text if text.startswith("synthesis:") else f"synthesis: {text}") from None
+    rec = build_record(res, seed=seed, n_grid=n_grid, duration=duration)
+    if not rec["verified"]:
+        raise DesignError(rec["failed"])
+    return rec
 
 
 def main(argv=None):
@@ -64,8 +113,9 @@ def main(argv=None):
     print("Hankel singular values (full):", np.array2string(res["hankel_singular_values"], precision=4))
     print(f"worst closed-loop pole radius over the interval = {rep['worst_closed_loop_pole_radius']!r} "
           f"(margin {1 - rep['worst_closed_loop_pole_radius']:.3e})")
+    hf = next(k for k in rep if k.startswith("abs_K_max_above_"))
     print(f"|K| over the interval: {rep['abs_K_min_over_interval']:.3f} .. {rep['abs_K_max_over_interval']:.3f}; "
-          f"|K(1)| = {rep['abs_K_dc']:.4f}; max |K| above 80000 rad/s = {rep['abs_K_max_above_80000_rad_s']:.3f}")
+          f"|K(1)| = {rep['abs_K_dc']:.4f}; max |K| {hf[len('abs_K_max_'):].replace('_', ' ')} = {rep[hf]:.3f}")
     print(f"|S(wr)|: nominal {rep['abs_S_at_wr_nominal']:.5f}, max over interval {rep['abs_S_at_wr_max_over_interval']:.5f}")
     print(f"controller stable: {rep['controller_stable']} (max pole radius {rep['controller_pole_radius_max']!r})")
     for key in ("floor_1e-4", "floor_1e-3"):

@@ -1,11 +1,14 @@
 """H-infinity synthesis of the drive loop's fourth-order controller K_x(z), and its JSON record.
 
-Owns the design of K_x: the w-plane (bilinear) transforms and their prewarp, the
+Owns the design of K_x: the weights of any device (``design_weights``: the paper's,
+carried to the device by its scales), the w-plane (bilinear) transforms, the
 real modal form that makes the plant solvable, the S/KS mixed-sensitivity
 problem (``synthesize_controller``), the balanced residualisation to order 4,
-and the record written to ``python/resotrack/data/hinf_controller.json``
-(``build_record``, ``write_record``). The checks of the result are those of
-``resotrack.verification``; the plant is ``resotrack.plant``'s ZOH (Rust core).
+and the record written to ``python/resotrack/data/hinf_controller.json`` or by
+``resotrack design`` (``build_record``, ``write_record``). What a design is for
+(device, sample rate, operating window: ``DesignTarget``), its checks and the
+prewarp are those of ``resotrack.verification``; the plant is
+``resotrack.plant``'s ZOH (Rust core).
 
 Needs the optional ``design`` extra (python-control and slycot,
 ``pip install resotrack[design]``), imported by ``synthesize_controller`` only:
@@ -31,12 +34,13 @@ Design (``synthesize_controller``), an S/KS mixed-sensitivity problem solved by
   warped frequencies. w is further scaled by the warped nominal resonance
   (w-plane resonance at 1 rad/s), and the plant is put in a real modal form first:
   in physical coordinates the problem is too badly scaled for the Riccati solvers.
-* W1 (on S): resonant weight at wr, peak 300, floor 0.5, damping 1e-4.
+* W1 (on S): resonant weight at wr, peak 300, floor 0.5, damping 1e-4 (13.3
+  half-widths xi omega_r, 1/7 of the window's half-span).
 * W2 (on KS): c (s^2 + 2 za s + 1)/(s^2 + 2 zb s + 1), c = 5, zb = 0.05,
   za = zb/100: 100 times smaller at wr than at low AND high frequency, so that
   |K| stays below 1 at the 0..100 rad/s noise band and rolls off away from wr.
 * Pole-region shift: the problem is posed for the shifted plant G_w(s - eps)
-  (eps = 3e-4 in scaled w units, i.e. about 25 rad/s) and the controller shifted
+  (eps = 3e-4 in scaled w units, i.e. about 25 rad/s, 40 half-widths) and the controller shifted
   back, so every nominal closed-loop w-plane pole has real part < -eps. Without
   it the optimal S/KS controller cancels the plant's lightly damped poles (a
   sharp notch of K at the nominal wr, closed-loop poles left at radius
@@ -47,6 +51,16 @@ Design (``synthesize_controller``), an S/KS mixed-sensitivity problem solved by
 * Reduction: the seventh-order controller is reduced to order 4 by
   balanced residualization (singular perturbation of the balanced realisation,
   which keeps the DC gain and therefore the low-frequency noise path K(1)).
+
+Any other device (``design_weights``): the numbers above are the paper's
+(``DEFAULT_DESIGN``), and each is carried to the device by the ratio of one of its
+scales (``resotrack.verification.device_scales``) to the paper's: W1's damping by
+the window's half-span, the shift by the half-width xi omega_r (both in scaled w
+units, so the sample rate enters through the prewarp), W2's gain by
+|G(e^{j omega_r Ts})| (a plant k times larger wants a K k times smaller); the
+peak, floor, W2's ratio and damping (relative to the resonance), gamma factor and
+order are dimensionless and kept. For the paper's device every ratio is exactly
+1: ``design_weights(PAPER_TARGET) == DEFAULT_DESIGN``.
 
 Regenerate the shipped coefficients with
 
@@ -65,19 +79,23 @@ import numpy as np
 from scipy import linalg
 
 from .noise import NoiseModel
-from .plant import OMEGA_R_NOMINAL, TS
-from .verification import (
-    OMEGA_R_INTERVAL,
+from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
+from .verification import (  # noqa: F401  (prewarp re-exported)
+    PAPER_TARGET,
     RAMP_DURATION,
     RUN_DURATION,
+    DesignTarget,
+    device_scales,
     linear_nominal_run,
     plant_zoh,
-    robustness_report,
+    prewarp,
+    scale_ratio,
     transfer_function,
+    verify,
 )
 
 
-#: default weights of ``synthesize_controller`` (scaled w-plane, resonance at 1 rad/s)
+#: the paper's weights of ``synthesize_controller`` (scaled w-plane, resonance at 1 rad/s)
 DEFAULT_DESIGN = dict(
     order=4,
     w1_peak=300.0,
@@ -89,6 +107,42 @@ DEFAULT_DESIGN = dict(
     shift=3e-4,
     gamma_factor=1.2,
 )
+
+#: the device scale (``verification.device_scales``) each weight of ``DEFAULT_DESIGN`` follows
+WEIGHT_SCALES = dict(w1_damping="window", shift="half_width", w2_gain="gain")
+
+
+def design_weights(target: DesignTarget = PAPER_TARGET) -> dict:
+    """The weights of ``synthesize_controller`` for ``target``.
+
+    ``DEFAULT_DESIGN`` (the paper's), each weight named in ``WEIGHT_SCALES``
+    multiplied by the ratio of the target's scale to the paper's; the others kept.
+    The paper's target gives back ``DEFAULT_DESIGN`` exactly.
+
+    Returns
+    -------
+    dict
+        The keys of ``DEFAULT_DESIGN``.
+    """
+    return {k: (v * scale_ratio(target, WEIGHT_SCALES[k]) if k in WEIGHT_SCALES else v)
+            for k, v in DEFAULT_DESIGN.items()}
+
+
+def relative_weights(weights: dict, target: DesignTarget = PAPER_TARGET) -> dict:
+    """The scaled weights of ``weights`` in the device's own units, for the record.
+
+    "w1_damping_half_widths", "w1_damping_window" (fractions of the window's
+    half-span), "shift_half_widths", "shift_rad_s" (the w-plane decay rate,
+    rad/s) and "w2_gain_over_abs_G" (W2's gain over |G(e^{j omega_r Ts})|, 1/(V/V)).
+    """
+    sc = device_scales(target)
+    return {
+        "w1_damping_half_widths": weights["w1_damping"] / sc["half_width"],
+        "w1_damping_window": weights["w1_damping"] / sc["window"],
+        "shift_half_widths": weights["shift"] / sc["half_width"],
+        "shift_rad_s": weights["shift"] * sc["w0"],
+        "w2_gain_over_abs_G": weights["w2_gain"] / sc["gain"],
+    }
 
 
 # ---------------------------------------------------------------------------
@@ -163,26 +217,19 @@ def real_modal_form(A, B, C, D):
     return Am, Bm, Cm, D.copy()
 
 
-def plant_modal(omega_r: float = OMEGA_R_NOMINAL, ts: float = TS):
+def plant_modal(omega_r: float = OMEGA_R_NOMINAL, ts: float = TS, plant: DriveMass = NOMINAL):
     """ZOH plant of resonance ``omega_r`` (rad/s), sampled every ``ts`` s, in real modal form.
 
-    The ZOH is ``resotrack.verification.plant_zoh`` (``resotrack.plant``, Rust core);
-    the realisation that of ``real_modal_form`` (input u in V, output x in V).
+    The ZOH is ``resotrack.verification.plant_zoh`` of ``plant`` (``resotrack.plant``,
+    Rust core; default the paper's drive mass); the realisation that of
+    ``real_modal_form`` (input u in V, output x in V).
     """
-    return real_modal_form(*plant_zoh(omega_r, ts))
+    return real_modal_form(*plant_zoh(omega_r, ts, plant))
 
 
 # ---------------------------------------------------------------------------
 # w-plane (bilinear) maps and reduction
 # ---------------------------------------------------------------------------
-def prewarp(omega, ts: float = TS):
-    """w-plane frequency (rad/s) of the discrete frequency ``omega`` (rad/s): (2/ts) tan(omega ts/2).
-
-    ``ts`` is the sampling time (s).
-    """
-    return (2.0 / ts) * np.tan(np.asarray(omega, float) * ts / 2.0)
-
-
 def discrete_to_w(A, B, C, D, alpha: float):
     """Bilinear map z = (alpha + w)/(alpha - w) of a discrete state space to the w plane.
 
@@ -258,27 +305,30 @@ def balanced_residualization(A, B, C, D, order: int):
 # Synthesis
 # ---------------------------------------------------------------------------
 def synthesize_controller(
-    omega_r: float = OMEGA_R_NOMINAL,
-    order: int = DEFAULT_DESIGN["order"],
-    w1_peak: float = DEFAULT_DESIGN["w1_peak"],
-    w1_floor: float = DEFAULT_DESIGN["w1_floor"],
-    w1_damping: float = DEFAULT_DESIGN["w1_damping"],
-    w2_gain: float = DEFAULT_DESIGN["w2_gain"],
-    w2_ratio: float = DEFAULT_DESIGN["w2_ratio"],
-    w2_damping: float = DEFAULT_DESIGN["w2_damping"],
-    shift: float = DEFAULT_DESIGN["shift"],
-    gamma_factor: float = DEFAULT_DESIGN["gamma_factor"],
+    omega_r: float | None = None,
+    order: int | None = None,
+    w1_peak: float | None = None,
+    w1_floor: float | None = None,
+    w1_damping: float | None = None,
+    w2_gain: float | None = None,
+    w2_ratio: float | None = None,
+    w2_damping: float | None = None,
+    shift: float | None = None,
+    gamma_factor: float | None = None,
+    target: DesignTarget = PAPER_TARGET,
 ):
-    """H-infinity S/KS mixed-sensitivity synthesis of the discrete controller K_x(z) (Ts = 1.6e-5 s).
+    """H-infinity S/KS mixed-sensitivity synthesis of the discrete controller K_x(z) at the target's Ts.
 
     The frequency-like parameters are in the scaled w plane, where 1 is the warped
-    resonance (2/Ts) tan(omega_r Ts/2) rad/s and 1e-4 is about 8 rad/s. Needs
-    python-control and slycot (``pip install resotrack[design]``), imported here.
+    resonance (2/Ts) tan(omega_r Ts/2) rad/s and, for the paper's device, 1e-4 is
+    about 8 rad/s. A weight left out is ``design_weights(target)``'s (the paper's
+    for the paper's target). Needs python-control and slycot
+    (``pip install resotrack[design]``), imported here.
 
     Parameters
     ----------
-    omega_r : float
-        Nominal resonance of the design model (rad/s).
+    omega_r : float, optional
+        Nominal resonance of the design model (rad/s); default the target's.
     order : int
         Order of the shipped (reduced) controller.
     w1_peak, w1_floor : float
@@ -301,12 +351,15 @@ def synthesize_controller(
         gamma = gamma_factor * gamma_opt (gamma_opt from ``control.mixsyn``); near
         gamma_opt the central controller is ill-conditioned (DC gain at its bound,
         near pole/zero cancellations at wr). 1 gives mixsyn's own controller.
+    target : DesignTarget
+        Device (its drive mass), sampling time and window; default the paper's.
 
     Returns
     -------
     dict
         "A", "B", "C", "D" (discrete K of order ``order``, input e in V, output u in
-        V, balanced realisation), "ts" (s), "gamma" (H-infinity level of the
+        V, balanced realisation), "ts" (s), "target" (the ``DesignTarget``),
+        "weights" (the weights used), "gamma" (H-infinity level of the
         shifted problem met by the full-order controller), "gamma_opt",
         "full_order", "hankel_singular_values" (w plane), "full" (the discrete
         full-order controller as (A, B, C, D)) and "design" (a JSON-ready
@@ -327,9 +380,17 @@ def synthesize_controller(
         ) from exc
     import warnings
 
-    w0 = float(prewarp(omega_r))  # warped resonance (rad/s)
-    alpha = (2.0 / TS) / w0  # bilinear constant of the scaled w plane
-    Aw, Bw, Cw, Dw = discrete_to_w(*plant_modal(omega_r), alpha)
+    given = dict(order=order, w1_peak=w1_peak, w1_floor=w1_floor, w1_damping=w1_damping, w2_gain=w2_gain,
+                 w2_ratio=w2_ratio, w2_damping=w2_damping, shift=shift, gamma_factor=gamma_factor)
+    weights = {k: (v if given[k] is None else given[k]) for k, v in design_weights(target).items()}
+    order, w1_peak, w1_floor, w1_damping, w2_gain, w2_ratio, w2_damping, shift, gamma_factor = (
+        weights[k] for k in ("order", "w1_peak", "w1_floor", "w1_damping", "w2_gain", "w2_ratio", "w2_damping",
+                             "shift", "gamma_factor"))
+    ts = target.ts
+    omega_r = target.resonance if omega_r is None else float(omega_r)
+    w0 = float(prewarp(omega_r, ts))  # warped resonance (rad/s)
+    alpha = (2.0 / ts) / w0  # bilinear constant of the scaled w plane
+    Aw, Bw, Cw, Dw = discrete_to_w(*plant_modal(omega_r, ts, target.model()), alpha)
     G = ct.ss(Aw + shift * np.eye(3), Bw, Cw, Dw)
     s = ct.tf("s")
     zn = w1_damping * w1_peak / w1_floor
@@ -354,7 +415,8 @@ def synthesize_controller(
         Ak, Bk, Ck, Dk = out[1:5]
     Ak = Ak - shift * np.eye(Ak.shape[0])
     if np.linalg.eigvals(Ak).real.max() >= 0:
-        raise RuntimeError("full-order controller is not stable; balanced residualization needs a stable K")
+        raise ValueError("synthesis: the full-order controller is not stable; balanced residualization "
+                         "needs a stable K")
     Ar, Br, Cr, Dr, hsv = balanced_residualization(Ak, Bk, Ck, Dk, order)
     Ad, Bd, Cd, Dd = w_to_discrete(Ar, Br, Cr, Dr, alpha)
     full = w_to_discrete(Ak, Bk, Ck, Dk, alpha)
@@ -378,12 +440,17 @@ def synthesize_controller(
         "reduction": f"balanced residualization (DC-preserving) in the w plane to order {order}",
         "hankel_singular_values_full": [float(x) for x in hsv],
     }
+    if target != PAPER_TARGET:
+        design["weights"] = dict(weights)
+        design["weights_in_device_units"] = relative_weights(weights, target)
     return {
         "A": Ad,
         "B": Bd,
         "C": Cd,
         "D": Dd,
-        "ts": TS,
+        "ts": ts,
+        "target": target,
+        "weights": weights,
         "gamma": gamma,
         "gamma_opt": gamma_opt,
         "full_order": int(Ak.shape[0]),
@@ -396,20 +463,23 @@ def synthesize_controller(
 # ---------------------------------------------------------------------------
 # The JSON record (python/resotrack/data/hinf_controller.json)
 # ---------------------------------------------------------------------------
-def build_record(result, seed: int = 0, n_grid: int = 161, floors=(1e-4, 1e-3)):
+def build_record(result, seed: int = 0, n_grid: int = 161, floors=(1e-4, 1e-3), duration: float = RUN_DURATION):
     """JSON-ready record (dict) of a ``synthesize_controller`` result with its verification report.
 
     Parameters
     ----------
     result : dict
-        From ``synthesize_controller`` (needs "A", "B", "C", "D", "design").
+        From ``synthesize_controller`` (needs "A", "B", "C", "D", "design"; its
+        "target", default the paper's, is what the checks are run for).
     seed : int
         Noise seed of the nominal runs.
     n_grid : int
-        Number of resonances over [72748, 72828] rad/s for the robustness report.
+        Number of resonances over the target's window for the robustness report.
     floors : tuple of float
         White noise floors (V rms) of the nominal runs (``resotrack.noise.NoiseModel``
-        otherwise at its defaults).
+        otherwise at its defaults); the first is the one ``verification.verify`` checks.
+    duration : float
+        Length of the nominal runs, s (the paper's 70 s).
 
     Returns
     -------
@@ -417,27 +487,37 @@ def build_record(result, seed: int = 0, n_grid: int = 161, floors=(1e-4, 1e-3)):
         The layout of ``data/hinf_controller.json``: "ts" (s), "A", "B", "C", "D",
         "num", "den" (descending powers of z), "order", "realization", "design",
         "report" (``resotrack.verification.robustness_report`` and
-        ``linear_nominal_run`` results, V and rad/s).
+        ``linear_nominal_run`` results, V and rad/s), "device"
+        (``DesignTarget.asdict``: what the controller was designed and checked for),
+        "checks" (``verify``'s named checks) and "verified" (all passed) and
+        "failed" (``verify``'s one line on the first failed check, or None).
     """
+    target = result.get("target", PAPER_TARGET)
     A, B, C, D = (np.asarray(x, float) for x in (result["A"], result["B"], result["C"], result["D"]))
-    rep = robustness_report(A, B, C, D, np.linspace(*OMEGA_R_INTERVAL, n_grid))
     base = NoiseModel()
-    runs = {fl: linear_nominal_run(A, B, C, D, noise=NoiseModel(base.sigma_lf, base.band, fl), seed=seed)
-            for fl in floors}
+    noises = {fl: NoiseModel(base.sigma_lf, base.band, fl) for fl in floors}
+    ver = verify((A, B, C, D), target, order=int(A.shape[0]), n_grid=n_grid, duration=duration,
+                 noise=noises[floors[0]], seed=seed)
+    rep = ver["report"]
+    runs = {floors[0]: ver["nominal_run"]}
+    runs.update({fl: linear_nominal_run(A, B, C, D, duration=duration, noise=noises[fl], seed=seed, target=target)
+                 for fl in floors[1:]})
     num, den = transfer_function(A, B, C, D)
+    lo, hi = target.window
+    hf = rep["high_frequency_from_rad_s"]
     report = {
-        "omega_r_grid": f"{n_grid} points over [{OMEGA_R_INTERVAL[0]!r}, {OMEGA_R_INTERVAL[1]!r}] rad/s",
+        "omega_r_grid": f"{n_grid} points over [{lo!r}, {hi!r}] rad/s",
         "worst_closed_loop_pole_radius": rep["worst_closed_loop_pole_radius"],
         "abs_K_min_over_interval": rep["abs_K_min"],
         "abs_K_max_over_interval": rep["abs_K_max"],
         "abs_S_at_wr_max_over_interval": rep["abs_S_max"],
         "abs_S_at_wr_nominal": rep["abs_S_nominal"],
         "abs_K_dc": rep["abs_K_dc"],
-        "abs_K_max_above_80000_rad_s": rep["abs_K_max_above_80000_rad_s"],
+        f"abs_K_max_above_{hf:.0f}_rad_s": rep["abs_K_max_high_frequency"],
         "controller_stable": rep["controller_stable"],
         "controller_pole_radius_max": rep["controller_pole_radius_max"],
         "nominal_run": {
-            "duration_s": RUN_DURATION,
+            "duration_s": duration,
             "noise": f"resotrack.noise.NoiseModel (Rust core): std {base.sigma_lf!r} V, 2nd-order Butterworth "
             f"0..{base.band!r} rad/s, plus white floor; seed {seed}",
             "peaks_for_t_ge_s": RAMP_DURATION,
@@ -445,8 +525,8 @@ def build_record(result, seed: int = 0, n_grid: int = 161, floors=(1e-4, 1e-3)):
                for fl, r in runs.items()},
         },
     }
-    return {
-        "ts": TS,
+    record = {
+        "ts": target.ts,
         "A": A.tolist(),
         "B": B.ravel().tolist(),
         "C": C.ravel().tolist(),
@@ -458,6 +538,11 @@ def build_record(result, seed: int = 0, n_grid: int = 161, floors=(1e-4, 1e-3)):
         "design": result["design"],
         "report": report,
     }
+    record["device"] = target.asdict()
+    record["checks"] = ver["checks"]
+    record["verified"] = ver["ok"]
+    record["failed"] = ver["failed"]
+    return record
 
 
 def write_record(record: dict, path) -> Path:

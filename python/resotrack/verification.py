@@ -1,10 +1,13 @@
-"""Verification of a drive-loop controller K_x(z) against the nominal model of eq. (1).
+"""Verification of a drive-loop controller K_x(z) against the model of eq. (1) of its device.
 
-Owns the checks a controller must pass before it ships: its structure (discrete,
-Ts = 1.6e-5 s, fourth order), robust stability over the resonance interval
-[72748, 72828] rad/s (``robustness_report``), the nominal performance of the
-70 s run of Section II.A (``linear_nominal_run``), its transfer function and the
-Fig. 2 plot. ``check_*`` turn the requirements into booleans for the tests.
+Owns what a controller is designed and checked for (``DesignTarget``: the device,
+its sample rate and its operating window of resonances; ``PAPER_TARGET`` is the
+paper's, 62.5 kHz over [72748, 72828] rad/s), the device scales the weights and
+limits follow (``device_scales``), and the checks a controller must pass before it
+ships: its structure (discrete, at the target's Ts, fourth order), robust
+stability over the window (``robustness_report``), the nominal performance of the
+70 s run of Section II.A (``linear_nominal_run``), all of them at once with the
+failed one named (``verify``), its transfer function and the Fig. 2 plot.
 
 It owns no model of its own: the ZOH plant comes from ``resotrack.plant``
 (computed in the Rust core), the shipped controller and every frequency response
@@ -16,23 +19,213 @@ given either as a ``DiscreteController`` or as the matrices (A, B, C, D) of
 x(t+1) = A x + B e, u = C x + D e (e and u in V). numpy and scipy only
 (matplotlib, for ``plot_fig2``, is imported when it is called). Units are SI
 throughout: s, rad/s, V.
+
+The paper's limits are stated once, for the paper's device (``PAPER_LIMITS``), and
+carried to any other device by the ratio of a device scale to the paper's
+(``limits``): a limit in V/V or V of actuation scales with 1/|G(e^{j omega_r Ts})|,
+the high-frequency band starts at the same multiple of the resonance. For the
+paper's device every ratio is exactly 1, so its limits are the paper's to the bit.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import signal
 
 from .controller import DiscreteController, shipped
+from .device import NOMINAL_DEVICE, Device
 from .noise import NoiseModel
-from .plant import NOMINAL, OMEGA_R_NOMINAL, TS
+from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
 
-OMEGA_R_INTERVAL = (72748.0, 72828.0)  #: resonance interval over -10..70 C (rad/s)
+OMEGA_R_INTERVAL = (72748.0, 72828.0)  #: the paper's resonance window over -10..70 C (rad/s)
 X_REF_AMPLITUDE = 0.5  #: amplitude of x_ref (V)
 RAMP_DURATION = 4.0  #: amplitude ramp duration (s)
 RUN_DURATION = 70.0  #: nominal run length (s)
+
+PAPER_LIMITS = dict(
+    abs_k_min=20.0,  # |K(e^{j wr Ts})| over the window, V/V (scales with 1/|G(wr)|)
+    abs_s_max=0.02,  # |S(e^{j wr Ts})| over the window (dimensionless, kept)
+    u_max=0.25,  # nominal run's u_peak, V (Fig. 3; scales with 1/|G(wr)|)
+    eps_max=0.02,  # nominal run's eps_peak, V (Fig. 4; dominated by the bench's noise in V, kept)
+    high_frequency_from=80000.0,  # |K| reported above this, rad/s (scales with omega_r)
+)
+"""The paper device's limits of ``check_robust_stability`` and ``check_nominal_performance``."""
+
+
+@dataclass(frozen=True)
+class DesignTarget:
+    """What a drive controller is designed and checked for.
+
+    Parameters
+    ----------
+    device : resotrack.device.Device
+        The drive mode (eq. (1) at 30 °C): resonance, damping, gain, pole.
+    ts : float
+        Sampling time of the controller and of the plant's ZOH, s (> 0, with the
+        window below the Nyquist frequency pi/ts).
+    window : (float, float)
+        The operating window (omega_lo, omega_hi) of resonances, rad/s, containing
+        the device's resonance: the controller must stabilise every plant in it.
+
+    Raises
+    ------
+    ValueError
+        Naming the field (``device``, ``ts``, ``window``).
+    """
+
+    device: Device = NOMINAL_DEVICE
+    ts: float = TS
+    window: tuple = OMEGA_R_INTERVAL
+
+    def __post_init__(self):
+        if not isinstance(self.device, Device):
+            raise ValueError(f"device: must be a resotrack.device.Device, got {type(self.device).__name__}")
+        ts = self.ts
+        if isinstance(ts, bool) or not isinstance(ts, (int, float)) or not math.isfinite(ts) or ts <= 0:
+            raise ValueError(f"ts: must be a finite number of seconds > 0, got {ts!r}")
+        object.__setattr__(self, "ts", float(ts))
+        try:
+            lo, hi = (float(w) for w in self.window)
+        except (TypeError, ValueError):
+            raise ValueError(f"window: must be two numbers (omega_lo, omega_hi) in rad/s, got {self.window!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+            raise ValueError(f"window: must be finite with 0 < omega_lo < omega_hi rad/s, got ({lo!r}, {hi!r})")
+        nyquist = math.pi / self.ts
+        if hi >= nyquist:
+            raise ValueError(f"window: omega_hi {hi:.6g} rad/s is not below the Nyquist frequency pi/ts = "
+                             f"{nyquist:.6g} rad/s of ts = {self.ts:g} s")
+        if not lo <= self.device.resonance <= hi:
+            raise ValueError(f"window: ({lo:.6g}, {hi:.6g}) rad/s does not contain the device's resonance "
+                             f"{self.device.resonance:.6g} rad/s")
+        object.__setattr__(self, "window", (lo, hi))
+
+    @property
+    def resonance(self) -> float:
+        """The device's resonance omega_r at 30 °C, rad/s (the design's nominal plant)."""
+        return self.device.resonance
+
+    @property
+    def half_width(self) -> float:
+        """The resonance's half-width xi omega_r, rad/s (half the -3 dB bandwidth)."""
+        return self.device.damping * self.device.resonance
+
+    def model(self) -> DriveMass:
+        """The nominal drive mass (``Device.model``)."""
+        return self.device.model()
+
+    def asdict(self) -> dict:
+        """JSON-ready record: the device's fields, ts (s), sample rate (Hz), window (rad/s), half-width (rad/s)."""
+        return {**self.device.asdict(), "ts": self.ts, "sample_rate_hz": 1.0 / self.ts,
+                "window_rad_s": list(self.window), "half_width_rad_s": self.half_width}
+
+
+PAPER_TARGET = DesignTarget()
+"""The paper's device at 62.5 kHz over [72748, 72828] rad/s: what the shipped K_x was designed for."""
+
+
+def target_of(controller: DiscreteController) -> DesignTarget:
+    """The ``DesignTarget`` a controller was designed for: its record's "device" entry
+    (``resotrack design --out``), or the paper's for a record without one (the shipped K_x).
+
+    Raises
+    ------
+    ValueError
+        Naming ``device`` if the entry is malformed.
+    """
+    rec = controller.info.get("device")
+    if rec is None:
+        return PAPER_TARGET
+    try:
+        dev = Device(**{f: rec[f] for f in Device.FIELDS})
+        return DesignTarget(dev, rec["ts"], tuple(rec["window_rad_s"]))
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"device: the controller's record lacks {exc} (needs {', '.join(Device.FIELDS)}, "
+                         "ts, window_rad_s)") from None
+
+
+def _describe(device: Device, ts: float) -> str:
+    return (f"resonance {device.resonance:.6g} rad/s, damping {device.damping:.6g}, gain {device.gain:.6g}, "
+            f"extra pole {device.extra_pole:.6g} rad/s, at {1.0 / ts:.6g} Hz (ts {ts:.6g} s)")
+
+
+def check_controller_for(controller: DiscreteController, device: Device, ts: float) -> None:
+    """Refuse a controller sampled at another rate, or designed for another device.
+
+    The rate is always checked. The device (resonance, damping, gain, extra pole;
+    relative tolerance 1e-9) is checked when the controller's record names one
+    (``target_of``): the shipped K_x names none and runs on any device, with the
+    band warning of ``resotrack.device``.
+
+    Raises
+    ------
+    ValueError
+        One line starting ``controller:`` naming both the controller's and the run's
+        device and rate.
+    """
+    designed = controller.info.get("device") is not None
+    tgt = target_of(controller) if designed else None
+    same_rate = math.isclose(controller.dt, ts, rel_tol=1e-9)
+    same_device = tgt is None or all(math.isclose(getattr(tgt.device, f), getattr(device, f), rel_tol=1e-9)
+                                     for f in ("resonance", "damping", "gain", "extra_pole"))
+    if same_rate and same_device:
+        return
+    if tgt is None:
+        raise ValueError(f"controller: sampled every {controller.dt:.6g} s ({1.0 / controller.dt:.6g} Hz), but the "
+                         f"loop runs at ts {ts:.6g} s ({1.0 / ts:.6g} Hz)")
+    raise ValueError(f"controller: designed for {_describe(tgt.device, controller.dt)}; the run's device has "
+                     f"{_describe(device, ts)}: design one for it (resotrack design)")
+
+
+def prewarp(omega, ts: float = TS):
+    """w-plane frequency (rad/s) of the discrete frequency ``omega`` (rad/s): (2/ts) tan(omega ts/2).
+
+    ``ts`` is the sampling time (s).
+    """
+    return (2.0 / ts) * np.tan(np.asarray(omega, float) * ts / 2.0)
+
+
+@lru_cache(maxsize=32)
+def device_scales(target: DesignTarget = PAPER_TARGET) -> dict:
+    """The scales a design and its limits are expressed in, for ``target``.
+
+    Returns
+    -------
+    dict
+        "w0": the warped resonance (2/Ts) tan(omega_r Ts/2), rad/s (the unit of the
+        scaled w plane); "window": half the window's span in scaled w units
+        ((w(omega_hi) - w(omega_lo)) / (2 w0)); "half_width": the half-width
+        xi omega_r in scaled w units (times dw/domega = 1 + (w0 Ts/2)^2, over w0);
+        "gain": |G(e^{j omega_r Ts})| of the nominal ZOH plant at its resonance, V/V;
+        "resonance": omega_r, rad/s.
+    """
+    w0 = float(prewarp(target.resonance, target.ts))
+    lo, hi = target.window
+    window = float(prewarp(hi, target.ts) - prewarp(lo, target.ts)) / (2.0 * w0)
+    half_width = target.half_width * (1.0 + (w0 * target.ts / 2.0) ** 2) / w0
+    gain = float(abs(plant_response(target.resonance, target.resonance, target.ts, target.model())[0]))
+    return {"w0": w0, "window": window, "half_width": half_width, "gain": gain, "resonance": target.resonance}
+
+
+def scale_ratio(target: DesignTarget, name: str) -> float:
+    """``device_scales(target)[name]`` over the paper's (exactly 1.0 for ``PAPER_TARGET``)."""
+    return device_scales(target)[name] / device_scales(PAPER_TARGET)[name]
+
+
+def limits(target: DesignTarget = PAPER_TARGET) -> dict:
+    """``PAPER_LIMITS`` carried to ``target``: the paper's for the paper's device, to the bit."""
+    gain = scale_ratio(target, "gain")
+    return dict(
+        abs_k_min=PAPER_LIMITS["abs_k_min"] / gain,
+        abs_s_max=PAPER_LIMITS["abs_s_max"],
+        u_max=PAPER_LIMITS["u_max"] / gain,
+        eps_max=PAPER_LIMITS["eps_max"],
+        high_frequency_from=PAPER_LIMITS["high_frequency_from"] * scale_ratio(target, "resonance"),
+    )
+
 
 _PLANT_C = np.array([[0.0, 0.0, 1.0]])  # x is the third state of resotrack.plant.DriveMass
 
@@ -67,7 +260,7 @@ def state_space(k: DiscreteController):
             np.asarray(k.C, float).reshape(1, n), np.array([[float(k.D)]]))
 
 
-def plant_zoh(omega_r: float = OMEGA_R_NOMINAL, ts: float = TS):
+def plant_zoh(omega_r: float = OMEGA_R_NOMINAL, ts: float = TS, plant: DriveMass = NOMINAL):
     """Exact ZOH discretisation of eq. (1) with resonance ``omega_r`` (rad/s), xi fixed.
 
     The discretisation is ``resotrack.plant.DriveMass.zoh`` (Rust core).
@@ -78,22 +271,26 @@ def plant_zoh(omega_r: float = OMEGA_R_NOMINAL, ts: float = TS):
         Resonance frequency (rad/s).
     ts : float
         Sampling time (s).
+    plant : DriveMass
+        The drive mass whose resonance is moved to ``omega_r`` (xi, k, kf kept);
+        default the paper's (``resotrack.plant.NOMINAL``).
 
     Returns
     -------
     (A (3, 3), B (3, 1), C (1, 3), D (1, 1))
         States (q, dq/dt / wn, x) of ``DriveMass.continuous``; input u (V), output x (V).
     """
-    Ad, Bd = NOMINAL.with_omega_r(float(omega_r)).zoh(ts)
+    Ad, Bd = plant.with_omega_r(float(omega_r)).zoh(ts)
     return np.asarray(Ad, float), np.asarray(Bd, float).reshape(3, 1), _PLANT_C.copy(), np.zeros((1, 1))
 
 
-def plant_response(omega_r: float, omega, ts: float = TS) -> np.ndarray:
+def plant_response(omega_r: float, omega, ts: float = TS, plant: DriveMass = NOMINAL) -> np.ndarray:
     """G(e^{j omega ts}) (V/V) of the ZOH plant of resonance ``omega_r`` (rad/s) at ``omega`` (rad/s).
 
-    Evaluated by ``DiscreteController.frequency_response`` (any discrete SISO state space).
+    ``plant`` as in ``plant_zoh``. Evaluated by ``DiscreteController.frequency_response``
+    (any discrete SISO state space).
     """
-    return as_controller(*plant_zoh(omega_r, ts), ts=ts).frequency_response(np.atleast_1d(omega))
+    return as_controller(*plant_zoh(omega_r, ts, plant), ts=ts).frequency_response(np.atleast_1d(omega))
 
 
 def closed_loop(plant, controller):
@@ -173,40 +370,47 @@ def modal_filter(A, B, C, D, x):
 # ---------------------------------------------------------------------------
 # Robust stability and nominal performance
 # ---------------------------------------------------------------------------
-def robustness_report(A, B=None, C=None, D=None, omegas=None, ts: float = TS):
+def robustness_report(A, B=None, C=None, D=None, omegas=None, target: DesignTarget = PAPER_TARGET):
     """Robustness of a discrete controller over the resonances ``omegas``.
 
-    For every ZOH plant ``plant_zoh(omega)``: the largest closed-loop pole modulus,
-    |K(e^{j omega ts})| and |S(e^{j omega ts})| = |1/(1 + G K)| at that plant's
-    resonance omega.
+    For every ZOH plant of the target's device with its resonance at omega: the
+    largest closed-loop pole modulus, |K(e^{j omega ts})| and |S(e^{j omega ts})| =
+    |1/(1 + G K)| at that plant's resonance omega.
 
     Parameters
     ----------
     A, B, C, D : DiscreteController, or the controller's matrices (see ``as_controller``)
     omegas : array of float, optional
-        Resonances (rad/s); default 161 points over [72748, 72828] rad/s.
-    ts : float
-        Sampling time (s) of the plant (and of the matrices, if given).
+        Resonances (rad/s); default 161 points over the target's window.
+    target : DesignTarget
+        Device, sampling time (of the plant, and of the matrices if given) and window;
+        default the paper's.
 
     Returns
     -------
     dict
-        Scalars (moduli dimensionless, |K| in V/V) and per-omega lists.
+        Scalars (moduli dimensionless, |K| in V/V) and per-omega lists;
+        "abs_K_max_high_frequency" is max |K| from "high_frequency_from_rad_s"
+        (``limits(target)``, 80000 rad/s for the paper's device) to Nyquist.
     """
+    ts = target.ts
+    plant = target.model()
     k = as_controller(A, B, C, D, ts)
     if omegas is None:
-        omegas = np.linspace(*OMEGA_R_INTERVAL, 161)
+        omegas = np.linspace(*target.window, 161)
     omegas = np.atleast_1d(np.asarray(omegas, float))
     kw = k.frequency_response(omegas)
     kmag = np.abs(kw)
     radii, smag = [], []
     for w, kv in zip(omegas, kw):
-        radii.append(float(np.abs(np.linalg.eigvals(closed_loop(plant_zoh(w, ts), k)[0])).max()))
-        smag.append(float(abs(1.0 / (1.0 + plant_response(w, w, ts)[0] * kv))))
+        radii.append(float(np.abs(np.linalg.eigvals(closed_loop(plant_zoh(w, ts, plant), k)[0])).max()))
+        smag.append(float(abs(1.0 / (1.0 + plant_response(w, w, ts, plant)[0] * kv))))
     kpoles = np.linalg.eigvals(k.A)
-    k_nom = k.frequency_response(np.array([OMEGA_R_NOMINAL]))[0]
-    g_nom = plant_response(OMEGA_R_NOMINAL, OMEGA_R_NOMINAL, ts)[0]
-    hf = np.linspace(80000.0, math.pi / ts, 400)
+    wr = target.resonance
+    k_nom = k.frequency_response(np.array([wr]))[0]
+    g_nom = plant_response(wr, wr, ts, plant)[0]
+    hf_from = min(limits(target)["high_frequency_from"], math.pi / ts)
+    hf = np.linspace(hf_from, math.pi / ts, 400)
     return {
         "omegas_rad_s": omegas.tolist(),
         "closed_loop_radius": radii,
@@ -220,20 +424,21 @@ def robustness_report(A, B=None, C=None, D=None, omegas=None, ts: float = TS):
         "abs_S_nominal": float(abs(1.0 / (1.0 + g_nom * k_nom))),
         "abs_K_nominal": float(abs(k_nom)),
         "abs_K_dc": float(abs(k.frequency_response(np.array([0.0]))[0])),
-        "abs_K_max_above_80000_rad_s": float(np.abs(k.frequency_response(hf)).max()),
+        "high_frequency_from_rad_s": float(hf_from),
+        "abs_K_max_high_frequency": float(np.abs(k.frequency_response(hf)).max()),
         "controller_pole_radius_max": float(np.abs(kpoles).max()),
         "controller_stable": bool(np.abs(kpoles).max() < 1.0),
     }
 
 
-def linear_nominal_run(A=None, B=None, C=None, D=None, omega_r: float = OMEGA_R_NOMINAL,
+def linear_nominal_run(A=None, B=None, C=None, D=None, omega_r: float | None = None,
                        duration: float = RUN_DURATION, amplitude: float = X_REF_AMPLITUDE,
                        ramp: float = RAMP_DURATION, noise: NoiseModel = NoiseModel(), seed: int = 0,
-                       ts: float = TS, return_signals: bool = False):
+                       target: DesignTarget = PAPER_TARGET, return_signals: bool = False):
     """Linear nominal run of Section II.A (``duration`` s, default 70 s) with a discrete controller.
 
     x_ref(t) = a(t) sin(omega_r t), a(t) a raised-cosine ramp from 0 to ``amplitude``
-    over ``ramp`` s; plant ``plant_zoh(omega_r)``; noise v = ``noise.sample(n, seed)``,
+    over ``ramp`` s; the target's plant ``plant_zoh(omega_r)``; noise v = ``noise.sample(n, seed)``,
     the samples the bench (``resotrack.simulation``, Rust core) draws for that seed.
     No saturation, so e = S (x_ref - v) and u = K S (x_ref - v) are obtained exactly
     by filtering x_ref - v through ``closed_loop`` (``modal_filter``).
@@ -241,8 +446,9 @@ def linear_nominal_run(A=None, B=None, C=None, D=None, omega_r: float = OMEGA_R_
     Parameters
     ----------
     A, B, C, D : DiscreteController, or the controller's matrices; default the shipped controller.
-    omega_r : float
-        Resonance of the plant and frequency of x_ref (rad/s).
+    omega_r : float, optional
+        Resonance of the plant and frequency of x_ref (rad/s); default the target's
+        device's resonance.
     duration, ramp : float
         Run length and ramp duration (s).
     amplitude : float
@@ -251,8 +457,8 @@ def linear_nominal_run(A=None, B=None, C=None, D=None, omega_r: float = OMEGA_R_
         The noise v (V); default ``NoiseModel()`` (0.0027 V in 0..100 rad/s, 1e-4 V floor).
     seed : int
         Noise seed.
-    ts : float
-        Sampling time (s).
+    target : DesignTarget
+        Device and sampling time (s); default the paper's.
     return_signals : bool
         Also return the signals.
 
@@ -263,13 +469,15 @@ def linear_nominal_run(A=None, B=None, C=None, D=None, omega_r: float = OMEGA_R_
         included), plus, if ``return_signals``, the arrays "t" (s), "u" (V), "e" (V),
         "x_ref" (V), "v" (V).
     """
+    ts = target.ts
+    omega_r = target.resonance if omega_r is None else float(omega_r)
     k = shipped() if A is None else as_controller(A, B, C, D, ts)
     n = int(round(duration / ts))
     t = np.arange(n) * ts
     amp = np.where(t < ramp, amplitude * 0.5 * (1.0 - np.cos(np.pi * t / ramp)), amplitude)
     x_ref = amp * np.sin(omega_r * t)
     v = noise.sample(n, seed, ts)
-    y = modal_filter(*closed_loop(plant_zoh(omega_r, ts), k), x_ref - v)
+    y = modal_filter(*closed_loop(plant_zoh(omega_r, ts, target.model()), k), x_ref - v)
     keep = t >= ramp
     out = {"u_peak": float(np.abs(y[1, keep]).max()), "eps_peak": float(np.abs(y[0, keep]).max())}
     if return_signals:
@@ -285,46 +493,120 @@ def transfer_function(A, B=None, C=None, D=None):
 # ---------------------------------------------------------------------------
 # Requirement checks (become tests)
 # ---------------------------------------------------------------------------
-def check_structure(A, B=None, C=None, D=None, ts: float = TS, order: int = 4):
-    """Requirement 1: K is discrete with sampling time 1.6e-5 s and of order ``order``.
+def check_structure(A, B=None, C=None, D=None, ts: float | None = None, order: int = 4,
+                    target: DesignTarget = PAPER_TARGET):
+    """Requirement 1: K is discrete with the target's sampling time (1.6e-5 s for the paper's) and of order ``order``.
 
-    ``ts`` (s) is the sampling time of the matrices (a ``DiscreteController`` brings
-    its own). Controller stability is reported, not required.
+    ``ts`` (s) is the sampling time of the matrices (default the target's; a
+    ``DiscreteController`` brings its own). Controller stability is reported, not required.
 
     Returns
     -------
     (bool, dict)
     """
-    k = as_controller(A, B, C, D, ts)
-    ok = k.A.shape == (order, order) and abs(k.dt - 1.6e-5) <= 1e-20
+    k = as_controller(A, B, C, D, target.ts if ts is None else ts)
+    ok = k.A.shape == (order, order) and math.isclose(k.dt, target.ts, rel_tol=1e-9, abs_tol=0.0)
     return ok, {"order": k.order, "ts": k.dt, "controller_stable": bool(np.abs(np.linalg.eigvals(k.A)).max() < 1)}
 
 
-def check_robust_stability(A, B=None, C=None, D=None, omegas=None, abs_k_min: float = 20.0,
-                           abs_s_max: float = 0.02):
+def check_robust_stability(A, B=None, C=None, D=None, omegas=None, abs_k_min: float | None = None,
+                           abs_s_max: float | None = None, target: DesignTarget = PAPER_TARGET):
     """Requirement 2: every ZOH plant with resonance in ``omegas`` (rad/s) is stabilised.
 
     Also |K(e^{j wr Ts})| >= ``abs_k_min`` (V/V) and |S| <= ``abs_s_max`` at every
-    resonance wr. ``omegas`` defaults to 161 points over [72748, 72828] rad/s.
+    resonance wr. ``omegas`` defaults to 161 points over the target's window, the
+    limits to ``limits(target)`` (20 V/V and 0.02 for the paper's device).
 
     Returns
     -------
     (bool, dict)
         The verdict and the ``robustness_report``.
     """
-    rep = robustness_report(A, B, C, D, omegas)
+    lim = limits(target)
+    abs_k_min = lim["abs_k_min"] if abs_k_min is None else abs_k_min
+    abs_s_max = lim["abs_s_max"] if abs_s_max is None else abs_s_max
+    rep = robustness_report(A, B, C, D, omegas, target=target)
     ok = rep["worst_closed_loop_pole_radius"] < 1.0 and rep["abs_K_min"] >= abs_k_min and rep["abs_S_max"] <= abs_s_max
     return ok, rep
 
 
-def check_nominal_performance(A=None, B=None, C=None, D=None, u_max: float = 0.25, eps_max: float = 0.02,
-                              **run_kwargs):
+def check_nominal_performance(A=None, B=None, C=None, D=None, u_max: float | None = None,
+                              eps_max: float | None = None, target: DesignTarget = PAPER_TARGET, **run_kwargs):
     """Requirement 3: the nominal run gives u_peak <= ``u_max`` (V) and eps_peak <= ``eps_max`` (V) for t >= 4 s.
 
-    ``run_kwargs`` go to ``linear_nominal_run``. Returns (bool, its result dict).
+    The limits default to ``limits(target)`` (0.25 V and 0.02 V for the paper's
+    device); ``run_kwargs`` go to ``linear_nominal_run``. Returns (bool, its result dict).
     """
-    res = linear_nominal_run(A, B, C, D, **run_kwargs)
+    lim = limits(target)
+    u_max = lim["u_max"] if u_max is None else u_max
+    eps_max = lim["eps_max"] if eps_max is None else eps_max
+    res = linear_nominal_run(A, B, C, D, target=target, **run_kwargs)
     return res["u_peak"] <= u_max and res["eps_peak"] <= eps_max, res
+
+
+def verify(controller, target: DesignTarget = PAPER_TARGET, order: int = 4, n_grid: int = 161,
+           duration: float = RUN_DURATION, noise: NoiseModel = NoiseModel(), seed: int = 0) -> dict:
+    """Every check of a controller for ``target``, each named, with its value and limit.
+
+    Parameters
+    ----------
+    controller : DiscreteController or (A, B, C, D)
+        The matrices are taken at the target's sampling time.
+    target : DesignTarget
+        Device, sampling time and window; default the paper's.
+    order : int
+        Required controller order.
+    n_grid : int
+        Resonances over the window for the stability checks.
+    duration : float
+        Length of the nominal run, s (the paper's 70 s by default).
+    noise, seed
+        The nominal run's noise (default ``NoiseModel()``) and seed.
+
+    Returns
+    -------
+    dict
+        "ok" (every check passed), "failed" (the first failed check's one-line
+        description, or None), "checks" (list of {"name", "ok", "value", "limit",
+        "text"}), "limits" (``limits(target)``), "report" (``robustness_report``)
+        and "nominal_run" (``linear_nominal_run``'s "u_peak", "eps_peak", V).
+    """
+    k = controller if isinstance(controller, DiscreteController) else as_controller(*controller, ts=target.ts)
+    lim = limits(target)
+    lo, hi = target.window
+    where = f"over the window {lo:.6g}..{hi:.6g} rad/s"
+    rep = robustness_report(k, omegas=np.linspace(lo, hi, n_grid), target=target)
+    run = linear_nominal_run(k, duration=duration, noise=noise, seed=seed, target=target)
+    ok_struct, struct = check_structure(k, order=order, target=target)
+    checks = [
+        ("structure", ok_struct, f"order {struct['order']}, ts {struct['ts']:.6g} s",
+         f"order {order}, ts {target.ts:.6g} s", "discrete controller of the required order at the target's ts"),
+        ("closed-loop stability", rep["worst_closed_loop_pole_radius"] < 1.0, rep["worst_closed_loop_pole_radius"],
+         1.0, f"largest closed-loop pole radius {where} must be < 1"),
+        ("loop gain", rep["abs_K_min"] >= lim["abs_k_min"], rep["abs_K_min"], lim["abs_k_min"],
+         f"min |K(e^(j wr Ts))| {where}, V/V, must be >= the limit"),
+        ("sensitivity", rep["abs_S_max"] <= lim["abs_s_max"], rep["abs_S_max"], lim["abs_s_max"],
+         f"max |S(e^(j wr Ts))| {where} must be <= the limit"),
+        ("nominal actuation", run["u_peak"] <= lim["u_max"], run["u_peak"], lim["u_max"],
+         f"u_peak of the nominal {duration:g} s run (t >= {RAMP_DURATION:g} s), V, must be <= the limit"),
+        ("nominal tracking error", run["eps_peak"] <= lim["eps_max"], run["eps_peak"], lim["eps_max"],
+         f"eps_peak of the nominal {duration:g} s run (t >= {RAMP_DURATION:g} s), V, must be <= the limit"),
+    ]
+    rows = [{"name": n, "ok": bool(ok), "value": v, "limit": lm, "text": t} for n, ok, v, lm, t in checks]
+    failed = next((r for r in rows if not r["ok"]), None)
+    return {
+        "ok": failed is None,
+        "failed": None if failed is None else (f"check {failed['name']!r} failed: {failed['text']}; got "
+                                               f"{_fmt(failed['value'])}, limit {_fmt(failed['limit'])}"),
+        "checks": rows,
+        "limits": lim,
+        "report": rep,
+        "nominal_run": {"u_peak": run["u_peak"], "eps_peak": run["eps_peak"]},
+    }
+
+
+def _fmt(v):
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
 # ---------------------------------------------------------------------------
