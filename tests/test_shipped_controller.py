@@ -68,16 +68,25 @@ def test_synthesis_imports_without_the_design_extra():
 
 
 def test_synthesis_reproduces_the_shipped_controller():
-    pytest.importorskip("control")
-    pytest.importorskip("slycot")
+    # runs in CI: slycot and python-control are in the test extra (no skip)
+    import control  # noqa: F401
+    import slycot  # noqa: F401
+
     from resotrack import synthesis
 
-    res = synthesis.synthesize_controller()
+    res = synthesis.synthesize_controller()  # the paper's target, weights design_weights(PAPER_TARGET)
     k = shipped()
+    assert res["weights"] == synthesis.DEFAULT_DESIGN
     assert res["gamma_opt"] == pytest.approx(k.info["design"]["gamma_opt"], rel=1e-3)
     new = verification.as_controller(res["A"], res["B"], res["C"], res["D"])
     w = np.r_[0.0, 1.0, 100.0, np.linspace(72748.0, 72828.0, 41), 8e4, np.pi / TS]
     np.testing.assert_allclose(np.abs(new.frequency_response(w)), np.abs(k.frequency_response(w)), rtol=1e-3)
+    # the shipped controller's checks (a 10 s nominal run for both): same margin, u/eps within 5 %
+    mine, ref = (verification.verify(c, n_grid=41, duration=10.0) for c in (new, k))
+    assert mine["ok"] and ref["ok"]
+    assert mine["report"]["stability_margin"] == pytest.approx(ref["report"]["stability_margin"], rel=1e-3)
+    for key in ("u_peak", "eps_peak"):
+        assert mine["nominal_run"][key] == pytest.approx(ref["nominal_run"][key], rel=0.05), key
 
 
 def test_nominal_run_meets_the_paper_figures():
