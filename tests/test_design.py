@@ -9,7 +9,7 @@ import pytest
 from resotrack import design, synthesis
 from resotrack import verification as v
 from resotrack.cli import main
-from resotrack.controller import load, shipped
+from resotrack.controller import check_for, load, shipped
 from resotrack.device import NOMINAL_DEVICE, Device
 from resotrack.plant import TS
 
@@ -91,16 +91,16 @@ def test_a_design_for_another_device_end_to_end(tmp_path, capsys):
     # the record's numbers are the loaded controller's
     assert v.verify(k, tgt, duration=6.0)["checks"] == rec["checks"]
     # for this device at this rate it is accepted; anywhere else refused, naming both
-    v.check_controller_for(k, OTHER, 4e-6)
+    check_for(k, OTHER, 4e-6)
     with pytest.raises(ValueError, match=r"^controller: designed for resonance 94247.8 rad/s.* at 250000 Hz.*"
                                          r"the run's device has resonance 72788.7 rad/s.* at 62500 Hz"):
-        v.check_controller_for(k, NOMINAL_DEVICE, TS)
+        check_for(k, NOMINAL_DEVICE, TS)
     with pytest.raises(ValueError, match=r"^controller: designed for .* at 250000 Hz .*at 62500 Hz"):
-        v.check_controller_for(k, OTHER, TS)
+        check_for(k, OTHER, TS)
     # the shipped K_x names no device: any device at 62.5 kHz, no other rate
-    v.check_controller_for(shipped(), OTHER, TS)
+    check_for(shipped(), OTHER, TS)
     with pytest.raises(ValueError, match=r"^controller: sampled every 1.6e-05 s \(62500 Hz\).*\(250000 Hz\)"):
-        v.check_controller_for(shipped(), OTHER, 4e-6)
+        check_for(shipped(), OTHER, 4e-6)
 
 
 @pytest.mark.parametrize("fake, message", [
@@ -176,3 +176,48 @@ def test_the_shipped_record_loads_as_shipped():
     s = shipped()
     assert np.array_equal(k.A, s.A) and np.array_equal(k.C, s.C) and k.D == s.D and k.dt == s.dt
     assert v.target_of(k) == v.PAPER_TARGET
+
+
+def _paper_record_with_device(tmp_path):
+    """The shipped record, plus the "device" entry resotrack design writes (the paper's target)."""
+    rec = json.loads((design.Path(synthesis.__file__).parent / "data" / "hinf_controller.json").read_text())
+    rec["device"] = v.PAPER_TARGET.asdict()
+    p = tmp_path / "paper.json"
+    p.write_text(json.dumps(rec))
+    return p
+
+
+def test_simulate_with_a_controller_file_is_the_shipped_run_to_the_bit(tmp_path):
+    p = _paper_record_with_device(tmp_path)
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    base = ["simulate", "--duration", "2", "--seed", "4", "--quiet"]
+    assert main([*base, "--json", str(a)]) == 0
+    assert main([*base, "--json", str(b), "--controller", str(p)]) == 0
+    da, db = json.loads(a.read_text()), json.loads(b.read_text())
+    assert db.pop("controller") == str(p)
+    da.pop("wall_s"), db.pop("wall_s")
+    assert da == db
+
+
+@pytest.mark.parametrize("device_args, message", [
+    (["--resonance", "94247.78"], r"controller: designed for resonance 72788.7 rad/s.*; the run's device has "
+                                  r"resonance 94247.8 rad/s"),
+    (["--gain", "-1e-4"], r"controller: designed for .*gain -5.46e-05.*the run's device has .*gain -0.0001"),
+])
+def test_simulate_refuses_a_controller_for_another_device_naming_both(tmp_path, capsys, device_args, message):
+    p = _paper_record_with_device(tmp_path)
+    rc = main(["simulate", "--duration", "1", "--quiet", "--controller", str(p), *device_args])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1
+    assert __import__("re").search(message, err), err
+
+
+def test_simulate_refuses_a_controller_for_another_rate_naming_both(tmp_path, capsys):
+    rec = json.loads(_paper_record_with_device(tmp_path).read_text())
+    rec["ts"] = rec["device"]["ts"] = 4e-6
+    rec["device"]["sample_rate_hz"] = 250e3
+    p = tmp_path / "fast.json"
+    p.write_text(json.dumps(rec))
+    assert main(["simulate", "--duration", "1", "--quiet", "--controller", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "at 250000 Hz (ts 4e-06 s); the run's device has" in err and "at 62500 Hz (ts 1.6e-05 s)" in err, err

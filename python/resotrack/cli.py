@@ -167,6 +167,9 @@ def _parser():
     u_limit = _core.BENCH_DEFAULTS["u_limit"]
     s.add_argument("--u-limit", type=_positive, default=u_limit, metavar="V", help=f"actuator saturation, V ({u_limit:g})")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
+    s.add_argument("--controller", metavar="FILE.json",
+                   help="the drive controller's record (resotrack design --out; default the shipped K_x), "
+                        "refused if designed for another device or rate")
     s.add_argument("--rbs-amplitude", type=_nonneg, default=None, metavar="V",
                    help="the excitation's amplitude, V (default: the tracker's, 0.02 for the RPE trackers, "
                         "none for pll and hybrid; 0 turns it off)")
@@ -295,8 +298,15 @@ def _simulate(args):
                                                      ("--record", args.record)) if v}
     if args.figures:
         _output("--figures", args.figures, folder=True)
-    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"))
+    controller = None
+    if args.controller:
+        from .controller import load
+
+        controller = load(args.controller)
+    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"), controller=controller)
     summary = res.summary()
+    if args.controller:
+        summary["controller"] = str(args.controller)
     for note in summary.get("notes", []):
         warnings.warn(note)
     label = cfg.tracker.name if mode == "adaptive" else mode

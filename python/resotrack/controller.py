@@ -7,7 +7,8 @@ its coefficients live in ``data/hinf_controller.json`` so that nothing at run
 time needs slycot. ``load`` reads a controller record of the same layout written
 by ``resotrack design --out`` for another device; such a record names the device,
 sample rate and window it was designed for (its "device" entry, read by
-``resotrack.verification.target_of``).
+``resotrack.verification.target_of``); ``check_for`` refuses a controller for
+another rate or device.
 
 ``Controller`` is the core's difference equation built from (num, den), a
 ``scipy.signal.dlti`` or python-control system, or a state space
@@ -237,3 +238,52 @@ class Controller(_core.Controller):
 
     def __repr__(self) -> str:
         return f"Controller(order={self.order}, dt={self._dt!r})"
+
+
+_DEVICE_FIELDS = ("resonance", "damping", "gain", "extra_pole")
+"""The fields of a device a controller is designed for (its thermal law may differ: the band warning)."""
+
+
+def _describe(device, ts: float) -> str:
+    g = device.get if isinstance(device, dict) else lambda f: getattr(device, f)
+    return (f"resonance {g('resonance'):.6g} rad/s, damping {g('damping'):.6g}, gain {g('gain'):.6g}, "
+            f"extra pole {g('extra_pole'):.6g} rad/s, at {1.0 / ts:.6g} Hz (ts {ts:.6g} s)")
+
+
+def check_for(controller: DiscreteController, device, ts: float) -> None:
+    """Refuse a controller sampled at another rate, or designed for another device.
+
+    Parameters
+    ----------
+    controller : DiscreteController
+        Its ``dt`` and, if its record names one (``resotrack design``), its device.
+    device : resotrack.device.Device
+        The run's device.
+    ts : float
+        The run's sampling time, s.
+
+    The rate is always checked (relative tolerance 1e-9). The device (resonance,
+    damping, gain, extra pole; relative tolerance 1e-9) is checked when the
+    controller's record names one: the shipped K_x names none and runs on any
+    device, with the band warning of ``resotrack.device``.
+
+    Raises
+    ------
+    ValueError
+        One line starting ``controller:`` naming both the controller's and the
+        run's device and rate.
+    """
+    rec = controller.info.get("device")
+    same_rate = math.isclose(controller.dt, ts, rel_tol=1e-9)
+    try:
+        same_device = rec is None or all(math.isclose(float(rec[f]), getattr(device, f), rel_tol=1e-9)
+                                         for f in _DEVICE_FIELDS)
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"controller: its record's device entry lacks one of {', '.join(_DEVICE_FIELDS)}") from None
+    if same_rate and same_device:
+        return
+    if rec is None:
+        raise ValueError(f"controller: sampled every {controller.dt:.6g} s ({1.0 / controller.dt:.6g} Hz), but the "
+                         f"loop runs at ts {ts:.6g} s ({1.0 / ts:.6g} Hz)")
+    raise ValueError(f"controller: designed for {_describe(rec, controller.dt)}; the run's device has "
+                     f"{_describe(device, ts)}: design one for it (resotrack design)")

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import _core
 from .controller import DiscreteController, shipped
+from .controller import check_for as check_controller_for
 from .noise import NoiseModel
 from .device import NOMINAL_DEVICE, Device
 from .device import warn as _warn_device
@@ -422,9 +423,8 @@ def _samples(seconds: float, ts: float = TS) -> int:
 def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> "_core.ClosedLoop":
     """The Rust closed loop for ``cfg`` (at rest, nothing run yet)."""
     k = controller or shipped()
-    if not math.isclose(k.dt, TS, rel_tol=1e-9):
-        raise ValueError(f"controller: sampled every {k.dt:g} s, but the loop runs at Ts = {TS:g} s")
     dev = cfg.device
+    check_controller_for(k, dev, TS)
     plant0 = dev.plant_at(float(dev.omega_r_at(cfg.profile.temperature(0.0))))
     bench = dict(ts=TS, u_limit=cfg.u_limit, mode=cfg.mode,
                  omega_nominal=dev.resonance, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,

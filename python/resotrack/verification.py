@@ -147,39 +147,6 @@ def target_of(controller: DiscreteController) -> DesignTarget:
                          "ts, window_rad_s)") from None
 
 
-def _describe(device: Device, ts: float) -> str:
-    return (f"resonance {device.resonance:.6g} rad/s, damping {device.damping:.6g}, gain {device.gain:.6g}, "
-            f"extra pole {device.extra_pole:.6g} rad/s, at {1.0 / ts:.6g} Hz (ts {ts:.6g} s)")
-
-
-def check_controller_for(controller: DiscreteController, device: Device, ts: float) -> None:
-    """Refuse a controller sampled at another rate, or designed for another device.
-
-    The rate is always checked. The device (resonance, damping, gain, extra pole;
-    relative tolerance 1e-9) is checked when the controller's record names one
-    (``target_of``): the shipped K_x names none and runs on any device, with the
-    band warning of ``resotrack.device``.
-
-    Raises
-    ------
-    ValueError
-        One line starting ``controller:`` naming both the controller's and the run's
-        device and rate.
-    """
-    designed = controller.info.get("device") is not None
-    tgt = target_of(controller) if designed else None
-    same_rate = math.isclose(controller.dt, ts, rel_tol=1e-9)
-    same_device = tgt is None or all(math.isclose(getattr(tgt.device, f), getattr(device, f), rel_tol=1e-9)
-                                     for f in ("resonance", "damping", "gain", "extra_pole"))
-    if same_rate and same_device:
-        return
-    if tgt is None:
-        raise ValueError(f"controller: sampled every {controller.dt:.6g} s ({1.0 / controller.dt:.6g} Hz), but the "
-                         f"loop runs at ts {ts:.6g} s ({1.0 / ts:.6g} Hz)")
-    raise ValueError(f"controller: designed for {_describe(tgt.device, controller.dt)}; the run's device has "
-                     f"{_describe(device, ts)}: design one for it (resotrack design)")
-
-
 def prewarp(omega, ts: float = TS):
     """w-plane frequency (rad/s) of the discrete frequency ``omega`` (rad/s): (2/ts) tan(omega ts/2).
 
