@@ -251,6 +251,7 @@ def _parser():
     d.add_argument("--duration", type=_positive, metavar="S",
                    help="length of the nominal check runs, s (default: the paper's 70 s)")
     d.add_argument("--seed", type=_seed, default=0, metavar="N", help="noise seed of the nominal runs (0)")
+    d.add_argument("--fig", metavar="FILE.png", help="also draw Fig. 2 (|G| and |K|) for the device here")
     _add_device_options(d)
 
     f = sub.add_parser("fig2", help="draw Fig. 2 (|G| and |K|) of the shipped controller")
@@ -511,6 +512,7 @@ def _design(args):
         flag = {"ts": "--rate", "window": "--window" if args.window is not None else "--window-half-widths"}[field]
         raise CliError(f"{flag}: {text}") from None
     path = _output("--out", args.out)
+    fig = _output("--fig", args.fig) if args.fig else None
     from .design import design_for
     from .synthesis import write_record
 
@@ -524,6 +526,12 @@ def _design(args):
         print(f"{c['name']:<24} {value:>14}  (limit {limit})  ok")
     write_record(rec, path)
     print(path)
+    if fig is not None:
+        from .controller import load
+        from .verification import plot_fig2
+
+        plot_fig2(fig, load(path), target)
+        print(fig)
     return 0
 
 

@@ -36,15 +36,16 @@ from functools import lru_cache
 import numpy as np
 from scipy import signal
 
+from . import _core
 from .controller import DiscreteController, shipped
 from .device import NOMINAL_DEVICE, Device
 from .noise import NoiseModel
 from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
 
 OMEGA_R_INTERVAL = (72748.0, 72828.0)  #: the paper's resonance window over -10..70 C (rad/s)
-X_REF_AMPLITUDE = 0.5  #: amplitude of x_ref (V)
-RAMP_DURATION = 4.0  #: amplitude ramp duration (s)
-RUN_DURATION = 70.0  #: nominal run length (s)
+X_REF_AMPLITUDE = _core.BENCH_DEFAULTS["amplitude"]  #: amplitude of x_ref (V), the bench's (0.5 V)
+RAMP_DURATION = _core.BENCH_DEFAULTS["ramp_s"]  #: amplitude ramp duration (s), the bench's (4 s)
+RUN_DURATION = 70.0  #: nominal run length (s): the paper's Figs. 3-4 (``scenarios``' nominal profile)
 
 PAPER_LIMITS = dict(
     abs_k_min=20.0,  # |K(e^{j wr Ts})| over the window, V/V (scales with 1/|G(wr)|)
@@ -579,11 +580,14 @@ def _fmt(v):
 # ---------------------------------------------------------------------------
 # Figure
 # ---------------------------------------------------------------------------
-def plot_fig2(path, controller=None):
+def plot_fig2(path, controller=None, target: DesignTarget = PAPER_TARGET):
     """Fig. 2 of the paper: |G(e^{j w Ts})| and |K(e^{j w Ts})| in dB versus w (rad/s), written to ``path``.
 
-    Left: 10 rad/s .. Nyquist (pi/Ts rad/s), log axis; right: zoom on the resonance
-    interval [72748, 72828] rad/s (shaded) with the plants at its ends.
+    Left: 10 rad/s .. Nyquist (pi/Ts rad/s), log axis; right: zoom on the target's
+    window (shaded; [72748, 72828] rad/s for the paper's) with the plants at its ends.
+    The paper's axes are carried to another device as its limits are: offsets from
+    the window's centre scaled by the window's half-span, the fine grid around each
+    plant by the half-width (the paper's figure is unchanged).
 
     Parameters
     ----------
@@ -591,6 +595,8 @@ def plot_fig2(path, controller=None):
         Output image (PNG).
     controller : DiscreteController or (A, B, C, D), optional
         Default the shipped controller.
+    target : DesignTarget
+        Device, sampling time and window; default the paper's.
     """
     import matplotlib
 
@@ -602,29 +608,37 @@ def plot_fig2(path, controller=None):
     elif isinstance(controller, DiscreteController):
         K = controller
     else:
-        K = as_controller(*controller)
-    # The resonance is 2 xi omega_r ~ 0.9 rad/s wide (half power): sampled every 2 mrad/s
-    # within +-2 rad/s of each plant drawn and geometrically coarser away from it, so the
-    # peak drawn is the true one, not a sample beside it.
-    away = np.geomspace(2.0, 2000.0, 400)
-    near = lambda wr: wr + np.r_[np.linspace(-2.0, 2.0, 2001), away, -away]  # noqa: E731
-    dense = np.concatenate([near(wr) for wr in (OMEGA_R_NOMINAL, *OMEGA_R_INTERVAL)])
-    w = np.unique(np.r_[np.logspace(1, math.log10(math.pi / TS), 2000), np.linspace(72000, 73600, 1500), dense])
-    w = w[(w > 0) & (w < math.pi / TS)]
-    wz = np.unique(np.r_[np.linspace(72600.0, 72980.0, 3001), dense])
-    wz = wz[(wz >= 72600.0) & (wz <= 72980.0)]
+        K = as_controller(*controller, ts=target.ts)
+    ts, plant, wr0, (lo, hi) = target.ts, target.model(), target.resonance, target.window
+    nyq = math.pi / ts
+    p_lo, p_hi = PAPER_TARGET.window
+    c_p, c = (p_lo + p_hi) / 2.0, (lo + hi) / 2.0
+    span = (hi - lo) / (p_hi - p_lo)  # 1.0 for the paper's window
+    hw = target.half_width / PAPER_TARGET.half_width  # 1.0 for the paper's device
+    at = lambda x: c + (x - c_p) * span  # noqa: E731  (the paper's axis point x on this window)
+    # The paper's resonance is 2 xi omega_r ~ 0.9 rad/s wide (half power): sampled every 2 mrad/s
+    # within +-2 rad/s (4.7 half-widths) of each plant drawn and geometrically coarser away from it,
+    # so the peak drawn is the true one, not a sample beside it.
+    away = np.geomspace(2.0, 2000.0, 400) * hw
+    near = lambda wr: wr + np.r_[np.linspace(-2.0, 2.0, 2001) * hw, away, -away]  # noqa: E731
+    dense = np.concatenate([near(wr) for wr in (wr0, lo, hi)])
+    w = np.unique(np.r_[np.logspace(1, math.log10(nyq), 2000), np.linspace(at(72000.0), at(73600.0), 1500), dense])
+    w = w[(w > 0) & (w < nyq)]
+    z_lo, z_hi = at(72600.0), at(72980.0)
+    wz = np.unique(np.r_[np.linspace(z_lo, z_hi, 3001), dense])
+    wz = wz[(wz >= z_lo) & (wz <= z_hi)]
     db = lambda h: 20.0 * np.log10(np.abs(h))  # noqa: E731
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    ax1.semilogx(w, db(plant_response(OMEGA_R_NOMINAL, w)), "b", label=r"$\hat G_x$")
+    ax1.semilogx(w, db(plant_response(wr0, w, ts, plant)), "b", label=r"$\hat G_x$")
     ax1.semilogx(w, db(K.frequency_response(w)), "r", label=r"$K_x$")
     ax1.set_xlabel(r"$\omega$ (rad/s)")
     ax1.set_ylabel("magnitude (dB)")
     ax1.grid(True, which="both", alpha=0.3)
     ax1.legend()
-    ax2.axvspan(*OMEGA_R_INTERVAL, color="0.9")
-    for wr in OMEGA_R_INTERVAL:
-        ax2.plot(wz, db(plant_response(wr, wz)), "b:", lw=0.8)
-    ax2.plot(wz, db(plant_response(OMEGA_R_NOMINAL, wz)), "b", label=r"$\hat G_x$")
+    ax2.axvspan(lo, hi, color="0.9")
+    for wr in (lo, hi):
+        ax2.plot(wz, db(plant_response(wr, wz, ts, plant)), "b:", lw=0.8)
+    ax2.plot(wz, db(plant_response(wr0, wz, ts, plant)), "b", label=r"$\hat G_x$")
     ax2.plot(wz, db(K.frequency_response(wz)), "r", label=r"$K_x$")
     ax2.set_xlabel(r"$\omega$ (rad/s)")
     ax2.set_ylabel("magnitude (dB)")
@@ -632,7 +646,7 @@ def plot_fig2(path, controller=None):
     ax2.legend(fontsize=8, loc="center left")
     ax2.grid(True, alpha=0.3)
     ax1.set_title("10 rad/s to Nyquist", fontsize=9)
-    ax2.set_title(f"zoom: interval {OMEGA_R_INTERVAL[0]:.0f}-{OMEGA_R_INTERVAL[1]:.0f} rad/s (shaded), "
+    ax2.set_title(f"zoom: interval {lo:.0f}-{hi:.0f} rad/s (shaded), "
                   "dotted: plants at its ends", fontsize=9)
     fig.suptitle(r"Fig. 2: the plant $|\hat G_x(e^{j\omega T_s})|$ and the controller $|K_x(e^{j\omega T_s})|$")
     fig.tight_layout()
