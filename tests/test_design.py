@@ -221,3 +221,16 @@ def test_simulate_refuses_a_controller_for_another_rate_naming_both(tmp_path, ca
     assert main(["simulate", "--duration", "1", "--quiet", "--controller", str(p)]) == 2
     err = capsys.readouterr().err
     assert "at 250000 Hz (ts 4e-06 s); the run's device has" in err and "at 62500 Hz (ts 1.6e-05 s)" in err, err
+
+
+def test_a_run_outside_a_designed_controllers_window_is_warned_with_that_window(tmp_path):
+    from resotrack import scenarios
+    from resotrack.simulation import simulate
+
+    k = load(_paper_record_with_device(tmp_path))
+    cfg = scenarios.make_config("nominal", None, 1.0, "fixed")  # 72788.73 rad/s throughout
+    assert simulate(cfg, progress=False, controller=k).metrics["warnings"] == []  # inside 72748..72828
+    narrow = replace(k, info={**k.info, "device": {**k.info["device"], "window_rad_s": [72790.0, 72828.0]}})
+    with pytest.warns(UserWarning, match="leaves the band the controller was checked for, 72790.00..72828.00"):
+        m = simulate(cfg, progress=False, controller=narrow).metrics
+    assert len(m["warnings"]) == 1 and "72788.73..72788.73 rad/s" in m["warnings"][0]

@@ -101,14 +101,18 @@ class Device:
         """The drive mass with its resonance at ``omega_r`` rad/s."""
         return self.model().with_omega_r(omega_r)
 
-    def warnings(self, omega_lo: float, omega_hi: float) -> list:
-        """Warnings (strings) for a run whose resonance spans [omega_lo, omega_hi] rad/s."""
-        lo, hi = CONTROLLER_BAND
+    def warnings(self, omega_lo: float, omega_hi: float, band=None, controller: str = "the shipped controller") -> list:
+        """Warnings (strings) for a run whose resonance spans [omega_lo, omega_hi] rad/s.
+
+        ``band`` (rad/s) is the window ``controller`` was checked for, default the
+        shipped one's (``CONTROLLER_BAND``); a designed controller's is its record's
+        window (``resotrack design``)."""
+        lo, hi = CONTROLLER_BAND if band is None else band
         tol = 1e-6
         if omega_lo >= lo - tol and omega_hi <= hi + tol:
             return []
-        return [f"device: resonance {omega_lo:.2f}..{omega_hi:.2f} rad/s leaves the band the shipped "
-                f"controller was checked for, {lo:.2f}..{hi:.2f} rad/s: results are outside its validation"]
+        return [f"device: resonance {omega_lo:.2f}..{omega_hi:.2f} rad/s leaves the band {controller} "
+                f"was checked for, {lo:.2f}..{hi:.2f} rad/s: results are outside its validation"]
 
 
 NOMINAL_DEVICE = Device()

@@ -593,7 +593,9 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     mid = t + 0.5 * lengths * TS
     temperature = cfg.profile.temperature(mid)
     omega_r = cfg.device.omega_r_at(temperature)
-    device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max())) if len(omega_r) else []
+    designed = controller.info.get("device") if controller is not None else None  # resotrack design's record
+    band = dict(band=tuple(designed["window_rad_s"]), controller="the controller") if designed else {}
+    device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max()), **band) if len(omega_r) else []
     _warn_device(device_warnings)
     kf = cfg.plant.kf * (1.0 + cfg.extra_pole_drift * (temperature - 30.0))
     if not np.all(kf > 0):
