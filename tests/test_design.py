@@ -27,6 +27,10 @@ def test_the_paper_target_gives_back_the_paper_weights_and_limits_exactly():
     assert v.limits(v.PAPER_TARGET) == v.PAPER_LIMITS
     # built from the numbers a user types: 62.5 kHz, [72748, 72828] rad/s
     assert v.DesignTarget(NOMINAL_DEVICE, 1.0 / 62500.0, (72748.0, 72828.0)) == v.PAPER_TARGET
+    # the window from the thermal law (-10..70 °C: 72748.73..72828.73 rad/s) has the same span: the same weights
+    from resotrack.device import CONTROLLER_BAND
+
+    assert synthesis.design_weights(v.DesignTarget(NOMINAL_DEVICE, TS, CONTROLLER_BAND)) == synthesis.DEFAULT_DESIGN
 
 
 def test_weights_and_limits_follow_the_device_scales():

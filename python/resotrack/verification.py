@@ -164,16 +164,18 @@ def device_scales(target: DesignTarget = PAPER_TARGET) -> dict:
     -------
     dict
         "w0": the warped resonance (2/Ts) tan(omega_r Ts/2), rad/s (the unit of the
-        scaled w plane); "window": half the window's span in scaled w units
-        ((w(omega_hi) - w(omega_lo)) / (2 w0)); "half_width": the half-width
-        xi omega_r in scaled w units (times dw/domega = 1 + (w0 Ts/2)^2, over w0);
+        scaled w plane); "window": half the window's span (omega_hi - omega_lo)/2
+        and "half_width": the half-width xi omega_r, both in scaled w units at the
+        resonance (times dw/domega = 1 + (w0 Ts/2)^2, over w0; so a window
+        shifted along omega has the same scale);
         "gain": |G(e^{j omega_r Ts})| of the nominal ZOH plant at its resonance, V/V;
         "resonance": omega_r, rad/s.
     """
     w0 = float(prewarp(target.resonance, target.ts))
     lo, hi = target.window
-    window = float(prewarp(hi, target.ts) - prewarp(lo, target.ts)) / (2.0 * w0)
-    half_width = target.half_width * (1.0 + (w0 * target.ts / 2.0) ** 2) / w0
+    per_rad_s = (1.0 + (w0 * target.ts / 2.0) ** 2) / w0  # scaled w units per rad/s of omega at omega_r
+    window = (hi - lo) / 2.0 * per_rad_s
+    half_width = target.half_width * per_rad_s
     gain = float(abs(plant_response(target.resonance, target.resonance, target.ts, target.model())[0]))
     return {"w0": w0, "window": window, "half_width": half_width, "gain": gain, "resonance": target.resonance}
 
