@@ -5,6 +5,7 @@
 
 use resotrack_core::closed_loop::{ClosedLoop, LoopConfig, Precision, RefMode, BENCH};
 use resotrack_core::controller::Controller;
+use resotrack_core::front_end::FrontEndConfig;
 use resotrack_core::noise::NoiseConfig;
 use resotrack_core::plant::PlantParams;
 use resotrack_core::reference::ReferenceConfig;
@@ -55,6 +56,9 @@ pub const NOISE: NoiseConfig = NoiseConfig {
     warmup: 12500,
 };
 
+/// The bench's front end at the default floor: [`NOISE`], every other stage idle.
+pub const FRONT_END: FrontEndConfig = FrontEndConfig::new(NOISE);
+
 fn samples(s: f64) -> u64 {
     resotrack_core::tracker::samples("seconds", s, TS).unwrap()
 }
@@ -84,21 +88,14 @@ pub fn closed_loop_in(
     settings: &TrackerSettings,
     precision: Precision,
 ) -> ClosedLoop {
-    let cfg = LoopConfig {
-        ts: TS,
-        u_limit: BENCH.u_limit,
-        mode,
-        omega_nominal: OMEGA_R_NOMINAL,
-        peaks_from: samples(BENCH.peaks_from_s),
-        omega_err_from: samples(BENCH.omega_err_from_s),
-    };
+    let cfg = LoopConfig::bench(TS, mode, OMEGA_R_NOMINAL).unwrap();
     let (a, b, c, d) = shipped_controller();
     let k = Controller::<4>::from_ss(&a, &b, &c, d, 4).unwrap();
     ClosedLoop::with_precision(
         cfg,
         PlantParams::PAPER,
         k,
-        &NOISE,
+        &FRONT_END,
         tracker(settings),
         1,
         precision,

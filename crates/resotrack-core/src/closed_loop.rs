@@ -1,6 +1,7 @@
 //! The simulated bench of Fig. 5 run sample by sample inside the core, a block at a
-//! time: plant, noise, controller K_x, excitation r, saturation, faults and metrics
-//! around a [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), guard and the
+//! time: plant, front end (noise and sensor faults: [`front_end`](crate::front_end)),
+//! controller K_x, excitation r, saturation, actuator faults and metrics around a
+//! [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), guard and the
 //! reference (9)), which sees nothing but u(t−1) and x(t).
 //!
 //! u(t) = sat(K_x(z)(x_ref(t) − x(t)) + r(t)), x(t) = x̆(t) + v_x(t).
@@ -12,7 +13,8 @@
 
 use crate::controller::Controller;
 use crate::error::{finite, Error};
-use crate::noise::{Noise, NoiseConfig};
+use crate::front_end::{FrontEnd, FrontEndConfig};
+pub use crate::front_end::{SPIKE_PERIOD, SPIKE_V};
 use crate::plant::{DrivePlant, PlantParams};
 use crate::rbs::Rbs;
 use crate::readout::ReadoutCounts;
@@ -79,6 +81,35 @@ pub struct LoopConfig {
 }
 
 impl LoopConfig {
+    /// The bench's loop at the sampling time `ts` (s) in `mode`, the fixed mode at
+    /// `omega_nominal` (rad/s); every other field from [`BENCH`] (its times in samples
+    /// of `ts`). Override a field with `LoopConfig { field, ..LoopConfig::bench(..)? }`;
+    /// a field added later gets its bench value here, once. Refuses what
+    /// [`LoopConfig::validate`] refuses.
+    pub fn bench(ts: f64, mode: RefMode, omega_nominal: f64) -> Result<Self, Error> {
+        let pos = finite("ts", ts)?;
+        if !(pos > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "ts",
+                expected: "> 0 s",
+            });
+        }
+        let cfg = Self {
+            ts,
+            u_limit: BENCH.u_limit,
+            mode,
+            omega_nominal,
+            peaks_from: crate::tracker::samples("peaks_from_s", BENCH.peaks_from_s, ts)?,
+            omega_err_from: crate::tracker::samples(
+                "omega_err_from_s",
+                BENCH.omega_err_from_s,
+                ts,
+            )?,
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     /// Refuses settings that cannot run, naming the field.
     pub fn validate(&self) -> Result<(), Error> {
         let pos = |field, v: f64, expected| -> Result<(), Error> {
@@ -131,6 +162,15 @@ impl Faults {
         ("freq-step", 0),
     ];
 
+    /// The faults of the kind `name` ([`Faults::KINDS`]; `freq-step` is none of
+    /// these), None for a name not there.
+    pub fn named(name: &str) -> Option<Self> {
+        Self::KINDS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|&(_, bits)| Self::from_bits(bits))
+    }
+
     /// From a bit mask: 1 dropout, 2 freeze, 4 spike, 8 saturate, 16 no-excitation.
     pub const fn from_bits(bits: u32) -> Self {
         Self {
@@ -142,11 +182,6 @@ impl Faults {
         }
     }
 }
-
-/// Amplitude of an injected spike, V.
-pub const SPIKE_V: f64 = 5.0;
-/// Samples between injected spikes (100 Hz at 62.5 kHz).
-pub const SPIKE_PERIOD: u64 = 625;
 
 /// Min and max of u and ε over one block, and the frequencies at its end.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -342,12 +377,10 @@ struct Loop<T> {
     rbs: Rbs,
     level: f64,
     level_left: u64,
-    noise: Noise,
+    front_end: FrontEnd,
     u_prev: f64,
     t: u64,
     metrics: Metrics,
-    x_last: f64,
-    spike_sign: f64,
 }
 
 impl ClosedLoop {
@@ -357,11 +390,11 @@ impl ClosedLoop {
         cfg: LoopConfig,
         plant: PlantParams,
         controller: Controller<LOOP_CONTROLLER_ORDER>,
-        noise: &NoiseConfig,
+        fe: &FrontEndConfig,
         tracker: TrackerConfig,
         seed: u64,
     ) -> Result<Self, Error> {
-        Self::with_precision(cfg, plant, controller, noise, tracker, seed, Precision::F64)
+        Self::with_precision(cfg, plant, controller, fe, tracker, seed, Precision::F64)
     }
 
     /// [`ClosedLoop::new`] with the tracker in `precision`. float32 runs in the
@@ -371,7 +404,7 @@ impl ClosedLoop {
         cfg: LoopConfig,
         plant: PlantParams,
         controller: Controller<LOOP_CONTROLLER_ORDER>,
-        noise: &NoiseConfig,
+        fe: &FrontEndConfig,
         tracker: TrackerConfig,
         seed: u64,
         precision: Precision,
@@ -386,7 +419,7 @@ impl ClosedLoop {
         let inner = match precision {
             Precision::F64 => {
                 let t = Tracker::new(tracker)?;
-                Inner::F64(Loop::new(cfg, plant, controller, noise, &tracker, t, seed)?)
+                Inner::F64(Loop::new(cfg, plant, controller, fe, &tracker, t, seed)?)
             }
             Precision::F32 => {
                 if cfg.mode != RefMode::Adaptive {
@@ -396,7 +429,7 @@ impl ClosedLoop {
                     });
                 }
                 let t = Tracker32::new(&tracker)?;
-                Inner::F32(Loop::new(cfg, plant, controller, noise, &tracker, t, seed)?)
+                Inner::F32(Loop::new(cfg, plant, controller, fe, &tracker, t, seed)?)
             }
         };
         Ok(Self { inner })
@@ -467,7 +500,7 @@ impl<T: InLoop> Loop<T> {
         cfg: LoopConfig,
         plant: PlantParams,
         controller: Controller<LOOP_CONTROLLER_ORDER>,
-        noise: &NoiseConfig,
+        fe: &FrontEndConfig,
         tc: &TrackerConfig,
         tracker: T,
         seed: u64,
@@ -484,12 +517,10 @@ impl<T: InLoop> Loop<T> {
             rbs,
             level: 0.0,
             level_left: 0,
-            noise: Noise::new(noise, seed),
+            front_end: FrontEnd::new(fe, seed),
             u_prev: 0.0,
             t: 0,
             metrics: Metrics::default(),
-            x_last: 0.0,
-            spike_sign: 1.0,
         })
     }
 
@@ -537,17 +568,7 @@ impl<T: InLoop> Loop<T> {
         };
         let excite = adaptive && !faults.no_excitation;
         for i in 0..n {
-            let mut x = self.plant.output() + self.noise.next();
-            if faults.dropout {
-                x = 0.0;
-            } else if faults.freeze {
-                x = self.x_last;
-            }
-            if faults.spike && self.t % SPIKE_PERIOD == 0 {
-                x += self.spike_sign * SPIKE_V;
-                self.spike_sign = -self.spike_sign;
-            }
-            self.x_last = x;
+            let x = self.front_end.measure(self.plant.output(), self.t, faults);
             // The tracker's sample in two halves: the reference now, the estimator
             // once u is known (Tracker::observe).
             let (x_ref, omega) = match cfg.mode {

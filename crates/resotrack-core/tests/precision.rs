@@ -3,11 +3,9 @@
 //! loop on a short ramp (phase lock and pole lock), and it refuses what float32 does
 //! not run, naming the field.
 
-use resotrack_core::closed_loop::{
-    ClosedLoop, Faults, LoopConfig, Precision, RefMode, BENCH, SPIKE_PERIOD, SPIKE_V,
-};
+use resotrack_core::closed_loop::{ClosedLoop, Faults, LoopConfig, Precision, RefMode, BENCH};
 use resotrack_core::controller::Controller;
-use resotrack_core::noise::Noise;
+use resotrack_core::front_end::FrontEnd;
 use resotrack_core::plant::{DrivePlant, PlantParams};
 use resotrack_core::presets;
 use resotrack_core::tracker::TrackerSettings;
@@ -27,21 +25,14 @@ fn lp(
     precision: Precision,
     seed: u64,
 ) -> Result<ClosedLoop, Error> {
-    let cfg = LoopConfig {
-        ts: TS,
-        u_limit: BENCH.u_limit,
-        mode,
-        omega_nominal: OMEGA_R_NOMINAL,
-        peaks_from: samples(BENCH.peaks_from_s),
-        omega_err_from: samples(BENCH.omega_err_from_s),
-    };
+    let cfg = LoopConfig::bench(TS, mode, OMEGA_R_NOMINAL)?;
     let (a, b, c, d) = fixture::shipped_controller();
     let k = Controller::<4>::from_ss(&a, &b, &c, d, 4).unwrap();
     ClosedLoop::with_precision(
         cfg,
         PlantParams::PAPER,
         k,
-        &fixture::NOISE,
+        &fixture::FRONT_END,
         fixture::tracker(s),
         seed,
         precision,
@@ -79,14 +70,15 @@ fn the_float32_loop_is_the_float32_tracker_sample_for_sample() {
     let mut k = Controller::<4>::from_ss(&a, &b, &c, d, 4).unwrap();
     let mut plant = DrivePlant::new(PlantParams::PAPER, TS).unwrap();
     plant.set_omega_r(OMEGA_R_NOMINAL - 0.5).unwrap();
-    let mut noise = Noise::new(&fixture::NOISE, 1);
-    let (mut u_prev, mut sign, mut u_peak) = (0.0f64, 1.0, 0.0f64);
+    let mut front_end = FrontEnd::new(&fixture::FRONT_END, 1);
+    let (mut u_prev, mut u_peak) = (0.0f64, 0.0f64);
     for t in 0..375_000u64 {
-        let mut x = plant.output() + noise.next();
-        if (187_500..193_750).contains(&t) && t % SPIKE_PERIOD == 0 {
-            x += sign * SPIKE_V;
-            sign = -sign;
-        }
+        let f = if (187_500..193_750).contains(&t) {
+            spikes
+        } else {
+            Faults::NONE
+        };
+        let x = front_end.measure(plant.output(), t, f);
         let o = trk.step(u_prev as f32, x as f32).unwrap();
         let u = k
             .step(o.x_ref as f64 - x)
@@ -140,7 +132,13 @@ fn float32_refuses_what_it_does_not_run_naming_the_field() {
         other => panic!("{:?}", other.map(|_| ())),
     }
     // Every estimator form runs in float32 (the projecting guard too).
-    assert!(lp(RefMode::Adaptive, &presets::ROBUST_PROJECT, Precision::F32, 0).is_ok());
+    assert!(lp(
+        RefMode::Adaptive,
+        &presets::ROBUST_PROJECT,
+        Precision::F32,
+        0
+    )
+    .is_ok());
     for mode in [RefMode::Fixed, RefMode::Oracle] {
         match lp(mode, &presets::PLL, Precision::F32, 0) {
             Err(Error::OutOfRange { field, .. }) => assert_eq!(field, "precision"),

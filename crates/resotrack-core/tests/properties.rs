@@ -204,6 +204,7 @@ mod loop_props {
     use proptest::prelude::*;
     use resotrack_core::closed_loop::{ClosedLoop, Faults, LoopConfig, RefMode};
     use resotrack_core::controller::Controller;
+    use resotrack_core::front_end::FrontEndConfig;
     use resotrack_core::noise::NoiseConfig;
     use resotrack_core::plant::PlantParams;
     use resotrack_core::presets;
@@ -235,10 +236,10 @@ mod loop_props {
         fn closed_loop_never_panics(ts in any_f64(), amp in any_f64(), ulim in any_f64(), wmin in any_f64(),
                                     wr in any_f64(), lambda in any_f64(), p0 in any_f64(), bits in 0u32..32,
                                     mode in 0u8..3, n in 0usize..700) {
+            let mode = [RefMode::Fixed, RefMode::Oracle, RefMode::Adaptive][mode as usize];
             let cfg = LoopConfig {
-                ts, u_limit: ulim,
-                mode: [RefMode::Fixed, RefMode::Oracle, RefMode::Adaptive][mode as usize],
-                omega_nominal: 72788.7, peaks_from: 0, omega_err_from: 0,
+                ts, u_limit: ulim, peaks_from: 0, omega_err_from: 0,
+                ..LoopConfig::bench(1.6e-5, mode, 72788.7).unwrap()
             };
             let settings = TrackerSettings {
                 estimator: RpeConfig::new(lambda, p0),
@@ -251,7 +252,7 @@ mod loop_props {
             let tracker = TrackerConfig::from_settings(&settings, ts, THETA0, 72788.7, reference);
             let noise = NoiseConfig { lp_b: [1e-6, 2e-6, 1e-6], lp_a: [-1.99, 0.99], lp_gain: 0.1, floor_rms: 1e-4, warmup: 10 };
             let k = Controller::<4>::from_tf(&[0.2, -0.1], &[1.0, -0.3]).unwrap();
-            if let Ok(mut lp) = tracker.and_then(|t| ClosedLoop::new(cfg, PlantParams::PAPER, k, &noise, t, 3)) {
+            if let Ok(mut lp) = tracker.and_then(|t| ClosedLoop::new(cfg, PlantParams::PAPER, k, &FrontEndConfig::new(noise), t, 3)) {
                 let before = lp.samples();
                 match lp.run_block(n, wr, Faults::from_bits(bits), None) {
                     Ok(_) => prop_assert_eq!(lp.samples(), before + n as u64),

@@ -17,9 +17,10 @@
 mod fixture;
 
 use resotrack::f32lock::Lock32;
-use resotrack_core::closed_loop::{Faults, RefMode, BENCH, SPIKE_PERIOD, SPIKE_V};
+use resotrack_core::closed_loop::{Faults, RefMode, BENCH};
 use resotrack_core::controller::Controller;
-use resotrack_core::noise::{Noise, NoiseConfig};
+use resotrack_core::front_end::{FrontEnd, FrontEndConfig};
+use resotrack_core::noise::NoiseConfig;
 use resotrack_core::plant::{DrivePlant, PlantParams};
 use resotrack_core::presets;
 use resotrack_core::tracker::Tracker;
@@ -191,12 +192,11 @@ fn run(
         floor_rms: floor,
         ..fixture::NOISE
     };
-    let mut noise = Noise::new(&noise_cfg, seed);
+    let mut front_end = FrontEnd::new(&FrontEndConfig::new(noise_cfg), seed);
     let total = (seconds / TS).round() as u64;
     let mut m = Metrics::default();
     let mut u_prev = 0.0;
     let mut t = 0u64;
-    let (mut x_last, mut spike_sign) = (0.0, 1.0);
     while t < total {
         let n = BLOCK.min(total - t);
         let mid = (t as f64 + 0.5 * n as f64) * TS;
@@ -215,18 +215,9 @@ fn run(
         } else {
             BENCH.u_limit
         };
+        let faults = on.and_then(Faults::named).unwrap_or(Faults::NONE);
         for _ in 0..n {
-            let mut x = plant.output() + noise.next();
-            match on {
-                Some("dropout") => x = 0.0,
-                Some("freeze") => x = x_last,
-                _ => {}
-            }
-            if on == Some("spike") && t % SPIKE_PERIOD == 0 {
-                x += spike_sign * SPIKE_V;
-                spike_sign = -spike_sign;
-            }
-            x_last = x;
+            let x = front_end.measure(plant.output(), t, faults);
             let (x_ref, omega) = trk.step(u_prev, x);
             let mut u = k.step(x_ref - x).unwrap();
             if u.abs() > u_limit {
@@ -266,10 +257,10 @@ fn check_against_core() {
     if OMEGA_R_NOMINAL != plant.params().omega_r() {
         plant.set_omega_r(OMEGA_R_NOMINAL).unwrap(); // as run_block does
     }
-    let mut noise = Noise::new(&fixture::NOISE, 1);
+    let mut front_end = FrontEnd::new(&fixture::FRONT_END, 1);
     let mut u_prev = 0.0;
-    for _ in 0..625_000 {
-        let x = plant.output() + noise.next();
+    for t in 0..625_000 {
+        let x = front_end.measure(plant.output(), t, Faults::NONE);
         let o = trk.step_skipping(u_prev, x);
         let u = k
             .step(o.x_ref - x)
