@@ -20,16 +20,17 @@ run at every grid point::
     resonance = { dist = "uniform", low = 72790.0, high = 72828.0 }
     damping = { dist = "lognormal", median = 5.9e-6, sigma = 0.2 }
 
-Keys are ``resotrack simulate``'s options with ``_`` for ``-`` (``SIM_KEYS``:
-scenario, profile, duration, mode, tracker, noise_floor, u_limit, rbs_amplitude,
-seed, faults, precision, damping, resonance, temp_coeff, gain, extra_pole) and the tracker
-presets' field names (``resotrack trackers``), which override the named tracker's
-preset for the run's device (``inf`` switches an optional field off).
+Keys are ``resotrack simulate``'s input options with ``_`` for ``-`` (``SIM_KEYS``;
+``mode`` for ``--no-adapt``/``--oracle`` and ``faults`` for ``--fault``: ``CLI_OPTIONS``;
+``tests/test_sweep_keys.py`` checks that they match) and the tracker presets' field
+names (``resotrack trackers``), which override the named tracker's preset for the
+run's device (``inf`` switches an optional field off).
 Distributions: ``normal`` (mean, std), ``uniform`` (low, high), ``lognormal``
 (median, sigma of the logarithm).
 
 Every run is keyed by a stable hash of its inputs after defaults (the tracker's
-settings included). Each finished run is written at once to ``DIR/parts/KEY.parquet``
+settings included; an input added after 2026-12-16 only when not at its default,
+so older sweeps keep their keys: ``key_of``). Each finished run is written at once to ``DIR/parts/KEY.parquet``
 by the client, and ``DIR/results.parquet`` holds this spec's rows sorted by key:
 a re-run skips the rows present, a killed worker or sweep loses no finished row,
 and the rows are the same whatever the number of workers and the order they
@@ -112,6 +113,9 @@ SIM_KEYS = tuple(_defaults())
 """The simulate inputs a spec may set, in the order of a row's columns."""
 TRACKER_KEYS = tuple(_core.TRACKER_FIELDS)
 """The tracker settings a spec may set (the presets' field names)."""
+CLI_OPTIONS = {"mode": ("no_adapt", "oracle"), "faults": ("fault",)}
+"""The sweep keys that are not ``simulate``'s option of the same name: the options
+(argparse dests) they stand for. Every other key is the option with ``_`` for ``-``."""
 
 _STR = ("scenario", "mode", "tracker", "precision")
 _OPT_STR = ("profile",)
@@ -339,15 +343,40 @@ def resolve(raw: dict):
     return inputs, cfg
 
 
-# Inputs added after the key's format, left out of the hash at their default so
-# that the runs of older sweeps keep their keys (and resume).
-_KEY_DEFAULTS_OMITTED = {"precision": "f64"}
+_KEYED_ALWAYS = frozenset((
+    "scenario", "profile", "duration", "mode", "tracker", "noise_floor", "u_limit", "rbs_amplitude", "seed",
+    "faults", "damping", "resonance", "temp_coeff", "gain", "extra_pole", "forgetting_factor",
+    "initial_covariance", "reset_period_s", "reset_keep_theta", "reset_kind", "readout_period_s", "omega_min",
+    "omega_max", "omega_rate_limit", "method", "noise_variance", "drift_b", "drift_f", "max_trace", "guard", "rho",
+    "a_posteriori", "prefilter_band", "outlier_gate", "scale_time", "sigma0", "max_step", "equation_error",
+    "sensor_fault_threshold", "sensor_max_hold_s", "lock", "phase_kp", "phase_ki", "excitation",
+    "excitation_amplitude", "excitation_hold_s", "acquisition_rate", "acquisition_amplitude",
+))
+"""Frozen (never edited): the inputs that are in every key of this FORMAT whatever their
+value, as they stood on 2026-12-16. Any other input (``precision``, and every input added
+since) is in the key only when it is not at its default (:func:`input_defaults`), so an
+input added later leaves the keys of earlier sweeps, and their resumption, as they were."""
+
+
+def input_defaults(inputs: dict) -> dict:
+    """Every input's default for the run ``inputs`` describes: simulate's (``_defaults``)
+    and the named tracker's preset for the run's device (the tracker settings)."""
+    from .device import Device
+    from .simulation import TrackerSettings
+
+    d = _defaults()
+    dev = Device(**{k: inputs.get(k, d[k]) for k in Device.FIELDS})
+    preset = TrackerSettings.preset(inputs.get("tracker", d["tracker"]), dev).settings()
+    return {**{k: _jsonable(v) for k, v in d.items()}, **{k: _jsonable(v) for k, v in preset.items()}}
 
 
 def key_of(inputs: dict) -> str:
-    """A stable hash of a run's inputs (after defaults; an input added later is left
-    out at its default, ``_KEY_DEFAULTS_OMITTED``)."""
-    inputs = {k: v for k, v in inputs.items() if _KEY_DEFAULTS_OMITTED.get(k, object()) != v}
+    """A stable hash of a run's inputs after defaults: those of ``_KEYED_ALWAYS`` always,
+    any other only when not at its default (:func:`input_defaults`)."""
+    extra = [k for k in inputs if k not in _KEYED_ALWAYS]
+    if extra:
+        dflt = input_defaults(inputs)
+        inputs = {k: v for k, v in inputs.items() if k in _KEYED_ALWAYS or k not in dflt or dflt[k] != v}
     text = json.dumps({"format": FORMAT, **inputs}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
@@ -431,10 +460,11 @@ def read_rows(out: Path) -> dict:
             if p.stem not in rows:
                 rows[p.stem] = pq.read_table(p).to_pylist()[0]
     for r in rows.values():
-        # A row written before an input existed ran at its default.
-        for k, v in _KEY_DEFAULTS_OMITTED.items():
-            if r.get(k) is None:
-                r[k] = v
+        # A row written before an input existed ran at its default (simulate's: a tracker
+        # setting's depends on the row's tracker and device, and None may be its value).
+        missing = [k for k in SIM_KEYS if k not in _KEYED_ALWAYS and r.get(k) is None]
+        for k in missing:
+            r[k] = _jsonable(_defaults()[k])
     return rows
 
 
