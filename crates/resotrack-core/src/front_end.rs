@@ -15,13 +15,8 @@
 //! its setting a field of [`FrontEndConfig`] whose [`FrontEndConfig::new`] value
 //! leaves x unchanged, its line in [`FrontEnd::measure`] at its place in the chain.
 
-use crate::closed_loop::Faults;
+use crate::faults::{Faults, SPIKE_PERIOD, SPIKE_V};
 use crate::noise::{Noise, NoiseConfig};
-
-/// Amplitude of an injected spike, V.
-pub const SPIKE_V: f64 = 5.0;
-/// Samples between injected spikes (100 Hz at 62.5 kHz).
-pub const SPIKE_PERIOD: u64 = 625;
 
 /// The front end's settings: one field per stage.
 #[derive(Clone, Copy, Debug, PartialEq)]

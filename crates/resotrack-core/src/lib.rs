@@ -15,10 +15,10 @@
 //!
 //! Around it, for simulation: the controller's difference equation
 //! ([`controller`]), the excitation ([`rbs`]), the drive-mass plant ([`plant`]),
-//! the noise model ([`noise`]), the [`front_end`] that forms the measured x and the
-//! bench of Fig. 5 ([`closed_loop`], its tracker in either float type); [`trig`]
-//! holds the small-argument sine and cosine the reference and the noise use, and
-//! the float32 tracker's kernels.
+//! the noise model ([`noise`]), the [`front_end`] that forms the measured x, the
+//! injected [`faults`] and the bench of Fig. 5 ([`closed_loop`], its tracker in
+//! either float type); [`trig`] holds the small-argument sine and cosine the
+//! reference and the noise use, and the float32 tracker's kernels.
 //!
 //! `no_std`, no heap, fixed-size `nalgebra` matrices, `libm` for the math. Every
 //! public per-sample function refuses non-finite input with a [`Error`] and leaves
@@ -32,6 +32,7 @@ pub mod closed_loop;
 pub mod controller;
 pub mod error;
 pub mod estimator;
+pub mod faults;
 pub mod front_end;
 pub mod guard;
 pub mod noise;
