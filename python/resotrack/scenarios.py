@@ -31,21 +31,27 @@ TRACKERS = {name: TrackerSettings(name=name, **d) for name, d in _core.tracker_p
 - ``paper``: section III exactly (lambda = 0.99998, P(0) = 100 I, read every 15 s,
   re-initialised every 30 s keeping theta); ``paper-restore`` restores the nominal
   model at each re-initialisation;
-- ``robust`` (the default): the model of eq. (6) in its equation-error form, Kalman
+- ``robust``: the model of eq. (6) in its equation-error form, Kalman
   random-walk update, band-pass prefilter, read every 10 ms inside the physical
   interval at a bounded rate, the sensor guard and the Huber clip;
 - ``robust-oe``: the same with the paper's output-error form;
 - ``forgetting-bp``, ``kalman``, ``robust-unguarded``, ``robust-project``,
-  ``robust-oe-aposteriori``: one ingredient each.
+  ``robust-oe-aposteriori``: one ingredient each;
+- ``pll``, ``hybrid``: a phase lock on the reference (``lock``), its target fixed or
+  read from the model.
+
+The default is the core's ``DEFAULT_TRACKER`` (``presets::DEFAULT``); ``resotrack
+trackers`` lists every preset with its settings.
 """
 
 ROBUST = TRACKERS["robust"]
-"""The default tracker (see TRACKERS)."""
+"""The ``robust`` preset (see TRACKERS; the default is ``DEFAULT_TRACKER``)."""
 ROBUST_OE = TRACKERS["robust-oe"]
 """``robust`` with the output-error form: the most accurate while it is locked, but a
 sudden 5 rad/s change of the resonance can send it the wrong way (benches/faults.py)."""
 
 DEFAULT_TRACKER = _core.DEFAULT_TRACKER
+"""The default tracker's name, the core's (``presets::DEFAULT``)."""
 
 
 def make_config(

@@ -282,7 +282,7 @@ PAPER = TrackerSettings()
 
 DEFAULT = TrackerSettings.preset(_core.DEFAULT_TRACKER)
 """The default tracker of SimConfig, make_config and the CLI: the core's
-``DEFAULT_TRACKER`` (``robust``), the one place the default is named."""
+``DEFAULT_TRACKER`` (``presets::DEFAULT``), the one place the default is named."""
 
 _BENCH = _core.BENCH_DEFAULTS
 """The bench's defaults, from the core."""
@@ -293,10 +293,10 @@ class SimConfig:
     """One simulated run.
 
     profile : the chamber's temperature profile (°C against s).
-    mode : 'fixed' (reference at the nominal 72788.728864 rad/s, no RBS),
+    mode : 'fixed' (reference at the device's resonance at 30 °C, no RBS),
         'oracle' (reference at the true omega_r(t), no RBS) or 'adaptive' (Fig. 5).
     tracker : the adaptive loop's estimation scheme; default the core's
-        DEFAULT_TRACKER (``robust``), as make_config and the CLI.
+        DEFAULT_TRACKER (``presets::DEFAULT``), as make_config and the CLI.
     duration_s : simulated time, s (default: the profile's duration).
     The defaults of u_limit, amplitude, ramp_s, ramp, peaks_from_s and
     omega_err_from_s are the core's (``_core.BENCH_DEFAULTS``).
@@ -317,8 +317,9 @@ class SimConfig:
     extra_pole_drift : relative change of the instrumentation pole k_f per °C from
         30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts).
     precision : the float type the loop's tracker runs in, 'f64' (default) or 'f32'
-        (the float32 tracker of a drive card, the core's ``Tracker32``: today the
-        phase lock, ``lock='phase'``, e.g. ``pll``; adaptive mode only). The plant,
+        (the float32 tracker of a drive card, the core's ``Tracker32``: the trackers
+        ``_core.runs_in_float32`` accepts, listed by ``float32_trackers()``; adaptive
+        mode only). The plant,
         the noise, the controller and the metrics stay float64, as the physical
         world would: u(t-1) and x(t) (V) are rounded to float32 going into the
         tracker, x_ref (V) comes back exactly, and omega_ref (rad/s) is the
