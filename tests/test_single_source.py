@@ -103,7 +103,8 @@ def test_the_stub_names_every_public_name_of_the_module(stub):
     text = (ROOT / "python" / "resotrack" / stub).read_text()
     public = [n for n in dir(_core) if not n.startswith("_")]
     missing = [n for n in public if not re.search(rf"^(class |def )?{n}\b", text, re.M)]
-    assert not missing, missing
+    assert not missing, (f"{missing}: declare each in python/resotrack/{stub} (hand-kept; tests/test_stub.py "
+                         "checks its Literals, TypedDicts and signatures; CONTRIBUTING.md)")
 
 
 def test_readme_states_the_presets_numbers():
@@ -133,7 +134,9 @@ def test_readme_states_the_presets_numbers():
     ]
     flat = " ".join(section.split())
     missing = [w for w in wants if " ".join(w.split()) not in flat]
-    assert not missing, missing
+    assert not missing, (f"README.md '## Trackers' no longer says {missing}: the prose states these presets' "
+                         "numbers (presets.rs); write each as given here, or change this test's list with the prose "
+                         "(CONTRIBUTING.md, 'A tracker preset')")
 
 
 def test_device_defaults_are_the_plant_and_thermal_constants():
@@ -154,7 +157,8 @@ def test_device_defaults_are_the_plant_and_thermal_constants():
     assert SimConfig().device == NOMINAL_DEVICE
     src = (ROOT / "python" / "resotrack" / "device.py").read_text()
     copied = re.findall(r"^\s+\w+: float = [-+.\d]", src, re.M)
-    assert not copied, copied  # no field default written as a number
+    assert not copied, (f"device.py writes a default as a number: {copied}; read it from where it lives "
+                        "(plant.NOMINAL, _core, thermal) instead (CONTRIBUTING.md, single-source rules)")
 
 
 def test_presets_for_the_nominal_device_are_todays():

@@ -49,14 +49,14 @@ def test_the_sweep_defaults_are_simulates():
     assert d["faults"] == actions["fault"].default == []
 
 
-# Keys computed on the tree before inputs were left out at their defaults
+# Keys as the formula before this one gave them (every input, precision out at f64), before inputs were left out at their defaults
 # automatically (2026-12-16): each must stay, or the sweeps written since stop resuming.
 KNOWN_KEYS = [
     ({}, "de2f2611d894237795fe"),
     ({"precision": "f32", "tracker": "robust"}, "99e63d477b0ae6c03d3e"),
     ({"scenario": "thermal", "tracker": "robust", "seed": 0, "resonance": 72796.00245834558,
       "damping": 5.021954455945879e-06}, "6196dbe438bbbe72926e"),
-    ({"tracker": "pll", "forgetting_factor": 0.9999, "omega_rate_limit": math.inf}, "78dcbe44a810f854542d"),
+    ({"tracker": "robust", "forgetting_factor": 0.9999, "omega_rate_limit": math.inf}, "eaa117925f4a5d00dfdb"),
     ({"mode": "oracle", "faults": ["dropout:10:1"], "noise_floor": 0.001}, "9ff8a716b7a93e2f52a6"),
     ({"tracker": "paper", "duration": 5.0, "prefilter_band": [72000.0, 73600.0], "precision": "f64"},
      "7a1e14f8cbca5b1745c3"),

@@ -32,7 +32,8 @@ fn header_is_fresh() {
     let checked_in = std::fs::read_to_string(&path).unwrap_or_default();
     assert!(
         checked_in == fresh,
-        "include/resotrack.h is stale: regenerate with RESOTRACK_BLESS=1 cargo test -p resotrack-ffi --test header"
+        "include/resotrack.h is stale (an ABI item or its doc comment changed): regenerate it with \
+         RESOTRACK_BLESS=1 cargo test -p resotrack-ffi --test header, and commit it (CONTRIBUTING.md, 'A C ABI field')"
     );
 }
 
