@@ -53,3 +53,19 @@ def test_bad_plant_parameters_are_refused():
         DriveMass(omega_n=float("nan")).zoh()
     with pytest.raises(ValueError, match="ts"):
         NOMINAL.zoh(0.0)
+
+
+def test_the_plant_is_read_from_the_core():
+    """DriveMass's defaults are the core's PlantParams::PAPER (_core.PAPER_PLANT), the
+    paper's numbers, and plant.py writes none of them as a number."""
+    import re
+    from pathlib import Path
+
+    from resotrack import _core
+
+    assert _core.PAPER_PLANT == {"xi": 5.9e-6, "omega_n": 72788.728866, "k": -5.46e-5, "kf": 5.7e4}  # eq. (1)
+    d = DriveMass()
+    assert {k: getattr(d, k) for k in _core.PAPER_PLANT} == _core.PAPER_PLANT
+    src = (Path(__file__).resolve().parents[1] / "python" / "resotrack" / "plant.py").read_text()
+    copied = re.findall(r"^\s+\w+: float = [-+.\d]", src, re.M)
+    assert not copied, f"plant.py writes a default as a number: {copied}; read it from _core.PAPER_PLANT"

@@ -20,19 +20,39 @@ FaultKind = Literal["dropout", "freeze", "spike", "saturate", "no-excitation", "
 Precision = Literal["f64", "f32"]
 PresetName = Literal[
     "paper", "paper-restore", "forgetting-bp", "kalman", "robust", "robust-oe",
-    "robust-unguarded", "robust-project", "robust-oe-aposteriori",
+    "robust-unguarded", "robust-project", "robust-oe-aposteriori", "pll", "hybrid",
 ]
+"""The core's presets in their order (tracker_presets()); tests/test_stub.py checks it."""
 
 TS: float
 """Sampling time of the paper's card, 1.6e-5 s."""
 OMEGA_R_NOMINAL: float
 """The nominal resonance at 30 °C, 72788.728864 rad/s."""
 DEFAULT_TRACKER: PresetName
+"""The default tracker, named once in the core's presets (resotrack-core presets::DEFAULT)."""
 TRACKER_FIELDS: list[str]
 PRECISIONS: list[Precision]
 """The float types the loop's tracker runs in, the default ("f64") first."""
 FAULT_KINDS: dict[FaultKind, int]
-PRESET_CONSTANTS: dict[Literal["band", "physical_interval"], tuple[float, float]]
+
+
+class AcquisitionDict(TypedDict):
+    rate: float
+    amplitude: float
+    enter: float
+    leave: float
+    blocks: int
+    quiet_s: float
+    probe: float
+
+
+class PresetConstants(TypedDict):
+    band: tuple[float, float]
+    physical_interval: tuple[float, float]
+    acquisition: AcquisitionDict
+
+
+PRESET_CONSTANTS: PresetConstants
 
 
 class TrackerDict(TypedDict, total=False):
@@ -103,6 +123,10 @@ class PlantDict(TypedDict):
     omega_n: float
     k: float
     kf: float
+
+
+PAPER_PLANT: PlantDict
+"""The paper's drive mass at 30 °C (the core's PlantParams::PAPER): xi, omega_n (rad/s), k (V/V), kf (rad/s)."""
 
 
 class NoiseDict(TypedDict):

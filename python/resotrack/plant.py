@@ -2,8 +2,9 @@
 
     G(s) = k / ((s^2/wn^2 + 2 xi s/wn + 1) (s/kf + 1))
 
-The paper's numbers: xi = 5.9e-6, wn = 72788.728866 rad/s, k = -5.46e-5,
-kf = 5.7e4 rad/s, sampled at Ts = 1.6e-5 s (62.5 kHz). The zero-order hold is
+The paper's numbers (xi, wn in rad/s, k, kf in rad/s) are the core's
+``PlantParams::PAPER``, read here as ``_core.PAPER_PLANT``; the card samples at
+``_core.TS`` (the paper: 1.6e-5 s, 62.5 kHz). The zero-order hold is
 computed in the Rust core (``resotrack._core.plant_zoh``) and matches
 ``scipy.signal.cont2discrete`` to 1e-12 (see tests/test_plant.py).
 """
@@ -21,6 +22,8 @@ TS = _core.TS
 """Sampling time of the card, s."""
 OMEGA_R_NOMINAL = _core.OMEGA_R_NOMINAL
 """Resonance frequency of the nominal model at 30 °C, rad/s."""
+_PAPER = _core.PAPER_PLANT
+"""The paper's drive mass at 30 °C, from the core (``PlantParams::PAPER``)."""
 
 
 @dataclass(frozen=True)
@@ -33,12 +36,14 @@ class DriveMass:
     omega_n : natural frequency, rad/s.
     k : static gain, V/V.
     kf : instrumentation pole, rad/s.
+
+    Each defaults to the paper's (``_core.PAPER_PLANT``).
     """
 
-    xi: float = 5.9e-6
-    omega_n: float = 72788.728866
-    k: float = -5.46e-5
-    kf: float = 5.7e4
+    xi: float = _PAPER["xi"]
+    omega_n: float = _PAPER["omega_n"]
+    k: float = _PAPER["k"]
+    kf: float = _PAPER["kf"]
 
     @property
     def omega_r(self) -> float:

@@ -117,3 +117,17 @@ pub(crate) fn plant_zoh<'py>(
         PyArray1::from_vec(py, bd.iter().copied().collect()),
     ))
 }
+
+/// The plant's parameters as the dict `ClosedLoop` takes (xi, omega_n in rad/s, k in
+/// V/V, kf in rad/s): `PAPER_PLANT` is the core's `PlantParams::PAPER` through it.
+pub(crate) fn plant_dict<'py>(
+    py: Python<'py>,
+    p: &resotrack_core::plant::PlantParams,
+) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    let d = pyo3::types::PyDict::new(py);
+    d.set_item("xi", p.xi)?;
+    d.set_item("omega_n", p.omega_n)?;
+    d.set_item("k", p.k)?;
+    d.set_item("kf", p.kf)?;
+    Ok(d)
+}

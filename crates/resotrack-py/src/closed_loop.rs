@@ -9,6 +9,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use resotrack_core::closed_loop::{ClosedLoop as CoreLoop, Faults, LoopConfig, Traces};
+use resotrack_core::front_end::FrontEndConfig;
 use resotrack_core::rpe::Counts as EstimatorCounts;
 use resotrack_core::tracker::{samples, N_THETA};
 
@@ -111,13 +112,13 @@ impl ClosedLoop {
         let secs = |k: &'static str| -> PyResult<u64> { samples(k, num(k)?, ts).map_err(err) };
         let mode: String = get("mode")?.extract()?;
         let ramp: String = get("ramp")?.extract()?;
+        // A loop setting the dict does not hold is the bench's (LoopConfig::bench).
         let cfg = LoopConfig {
-            ts,
             u_limit: num("u_limit")?,
-            mode: settings::parse_mode(&mode)?,
-            omega_nominal: num("omega_nominal")?,
             peaks_from: secs("peaks_from_s")?,
             omega_err_from: secs("omega_err_from_s")?,
+            ..LoopConfig::bench(ts, settings::parse_mode(&mode)?, num("omega_nominal")?)
+                .map_err(err)?
         };
         cfg.validate().map_err(err)?;
         if controller.order > resotrack_core::closed_loop::LOOP_CONTROLLER_ORDER {
@@ -133,11 +134,11 @@ impl ClosedLoop {
             .map_err(err)?;
         let reference = reference_config(num("amplitude")?, num("ramp_s")?, &ramp, ts)?;
         let tr = tracker_config(tracker, theta0, ts, omega_start, reference)?;
-        let noise = settings::noise_from_dict(noise)?;
+        let front_end = FrontEndConfig::new(settings::noise_from_dict(noise)?);
         let plant = settings::plant_from_dict(plant)?;
         let theta0 = tr.theta0;
-        let inner =
-            CoreLoop::with_precision(cfg, plant, k, &noise, tr, seed, precision).map_err(err)?;
+        let inner = CoreLoop::with_precision(cfg, plant, k, &front_end, tr, seed, precision)
+            .map_err(err)?;
         Ok(Self { inner, theta0 })
     }
 

@@ -19,7 +19,7 @@ mod presets;
 mod settings;
 mod tracker;
 
-use bench::{noise_sequence, plant_zoh, Rbs};
+use bench::{noise_sequence, plant_dict, plant_zoh, Rbs};
 use closed_loop::{BlockStats, ClosedLoop};
 use controller::Controller;
 use estimator::RpeOe;
@@ -64,5 +64,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     }
     m.add("FAULT_KINDS", kinds)?;
     m.add("PRESET_CONSTANTS", preset_constants(py)?)?;
+    m.add(
+        "PAPER_PLANT",
+        plant_dict(py, &resotrack_core::plant::PlantParams::PAPER)?,
+    )?;
     Ok(())
 }
