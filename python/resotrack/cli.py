@@ -28,7 +28,7 @@ from pathlib import Path
 
 # Nothing heavy at import: ``resotrack --version`` and ``--help`` parse with argparse alone
 # (``_parser(light=True)``); numpy, the core and the scenarios are imported by the subcommand
-# that needs them (``tests/test_cli_e2e.py`` checks it, docs/cli-startup.md measures it).
+# that needs them (``tests/test_cli_e2e.py`` checks it, docs/cli-timings.md measures it).
 
 NOISE_FLOOR_MAX = 1.0
 """Largest --noise-floor accepted, V rms: twice the 0.5 V reference, beyond any read-out that still tracks."""
@@ -264,7 +264,8 @@ def _parser(light=False):
     return p
 
 
-def _print_table(rows: dict, file=sys.stdout):
+def _print_table(rows: dict, file=None):
+    file = file or sys.stdout  # the stream of the time of the call (not of the import)
     keys = [("u_peak", "V", "{:.4g}"), ("eps_peak", "V", "{:.4g}"), ("omega_err_peak", "rad/s", "{:.4g}"),
             ("omega_err_rms", "rad/s", "{:.4g}"), ("saturated_samples", "", "{:d}"), ("wall_s", "s", "{:.2f}")]
     w = max(12, *(len(k) for k in rows))

@@ -28,7 +28,7 @@ def _key(profile, floor, seed, tracker):
 
 
 def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path | None = None,
-             keep_traces=lambda key: False, log=sys.stderr, duration_s: float | None = None, cluster=None):
+             keep_traces=lambda key: False, log=None, duration_s: float | None = None, cluster=None):
     """Runs the matrix as a preset sweep on the sweep engine (``resotrack.sweep``, Dask);
     returns ({key: metrics}, {key: traces kept for plots}).
 
@@ -37,11 +37,14 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
     always run. Keys are 'profile|floor|seed|tracker'. Every run is kept in
     ``out``/results.parquet (and its parts, so an interrupted evaluation resumes);
     ``out``/runs.jsonl lists each run's key and metrics. ``jobs``: worker processes.
+    ``log``: where progress lines go (default: ``sys.stderr`` at the time of the call).
     The kept traces are ``SimResult``s (the run's configuration, metrics and traces), what
     the figures of a ``simulate`` run are drawn from.
     """
     from . import sweep
     from .simulation import SimResult
+
+    log = log or sys.stderr
 
     std = standard_profiles()
     names = list(dict.fromkeys(["oracle", *trackers]))
@@ -75,7 +78,6 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
     with open(out / "runs.jsonl", "w") as sink:
         for key in sorted(runs):
             sink.write(dumps({"key": key, **runs[key]}) + "\n")
-    log = log or sys.stderr
     log.write(f"evaluate: {len(runs)} runs ({res.ran} run now), {res.wall_s:.0f} s\n")
     return runs, kept
 
@@ -108,7 +110,8 @@ def summarise(runs: dict) -> list:
     return rows
 
 
-def print_table(rows, file=sys.stdout):
+def print_table(rows, file=None):
+    file = file or sys.stdout
     hdr = ("profile", "floor V", "tracker", "seeds", "u_peak", "u/orc", "eps_peak", "eps/orc", "w_err_pk", "w_err_rms", "div")
     print("| " + " | ".join(hdr) + " |", file=file)
     print("|" + "---|" * len(hdr), file=file)
