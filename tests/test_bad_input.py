@@ -157,3 +157,33 @@ def test_bad_tracker_settings_are_refused_before_running(override, field):
         _core.normalize_tracker(settings)
     with pytest.raises(ValueError, match=field):
         _core.Tracker(settings, list(NOMINAL.theta()))
+
+
+@pytest.mark.parametrize("every", [-1, 0, 1.5, "2", True, [2], 2**64, np.float64(2.0)])
+def test_run_refuses_an_every_that_is_not_a_count_naming_every(warm, every):
+    before = estimator_state(warm)
+    with pytest.raises(ValueError, match=r"^every: must be an integer in \[1, 2\*\*64\)"):
+        warm.run(np.zeros(10), np.zeros(10), every=every)
+    assert estimator_state(warm) == before
+    assert warm.run(np.zeros(10), np.zeros(10), every=np.int64(5)).shape == (2, 6)  # NumPy integers count
+
+
+UNSTABLE_F = np.real(np.poly([1.01 * np.exp(0.1j), 1.01 * np.exp(-0.1j), 0.5]))[1:]  # roots outside |z| = 1
+NO_POLE_F = np.real(np.poly([0.9, 0.5, 0.2]))[1:]                                     # real roots only
+
+
+@pytest.mark.parametrize("f, match", [(UNSTABLE_F, "^theta: F"), (NO_POLE_F, "^theta"),
+                                      (np.array([np.nan, 0.0, 0.0]), "^theta: must be finite")])
+def test_damping_of_one_model_without_a_damped_pole_names_theta_as_resonance_frequency(theta_nominal, f, match):
+    theta = np.r_[theta_nominal[:3], f]
+    for fn in (resotrack.damping, resotrack.resonance_frequency):
+        with pytest.raises(ValueError, match=match):
+            fn(theta, _core.TS)
+
+
+def test_damping_of_a_batch_is_nan_where_resonance_frequency_is(theta_nominal):
+    rows = np.vstack([theta_nominal, np.r_[theta_nominal[:3], UNSTABLE_F], theta_nominal,
+                      np.r_[theta_nominal[:3], NO_POLE_F]])
+    xi, w = resotrack.damping(rows, _core.TS), resotrack.resonance_frequency(rows, _core.TS)
+    assert np.array_equal(np.isnan(xi), np.isnan(w)) and np.isnan(xi).tolist() == [False, True, False, True]
+    assert xi[0] == xi[2] == resotrack.damping(theta_nominal, _core.TS) == pytest.approx(NOMINAL.xi, rel=1e-6)

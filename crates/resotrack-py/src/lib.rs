@@ -426,20 +426,33 @@ impl RpeOe {
     /// steps every−1, 2·every−1, … as an (N // every, n) array (every=1: after each
     /// step). All inputs are checked before any step, so a refused call changes
     /// nothing. The GIL is released while it runs.
-    #[pyo3(signature = (u, x, every=1))]
+    #[pyo3(signature = (u, x, every=None), text_signature = "($self, u, x, every=1)")]
     fn run<'py>(
         &mut self,
         py: Python<'py>,
         u: &Bound<'py, PyAny>,
         x: &Bound<'py, PyAny>,
-        every: usize,
+        every: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (u, x) = (floats("u", u)?, floats("x", x)?);
         let (us, xs) = (values(&u), values(&x));
         same_length(&us, &xs)?;
-        if every == 0 {
-            return Err(PyValueError::new_err("every: must be >= 1 sample"));
+        // 1 (a row after each step) when not given.
+        let every = match every {
+            None => Some(1),
+            Some(e) => unsigned("every", e, "the spacing of the rows")
+                .ok()
+                .and_then(|v| usize::try_from(v).ok()),
         }
+        .filter(|&v| v >= 1)
+        .ok_or_else(|| {
+            let shown = every
+                .map(|e| e.repr().map(|r| r.to_string()).unwrap_or_default())
+                .unwrap_or_default();
+            PyValueError::new_err(format!(
+                "every: must be an integer in [1, 2**64) (samples per row), got {shown}"
+            ))
+        })?;
         check_finite("u", &us)?;
         check_finite("x", &xs)?;
         let n = self.n();
@@ -609,8 +622,10 @@ fn resonance_frequency<'py>(
 /// Damping ratio ξ of the model's complex pole p: with s = ln(p)/Ts the continuous
 /// pole, ξ = −Re(s)/|s| (dimensionless; the paper's device: 5.9e-6).
 ///
-/// theta: one model or an (N, n) array (NaN where F has no complex pole for an
-/// array; an error for a single model). ts: sampling time in s.
+/// theta: one model or an (N, n) array, giving an (N,) array with NaN where F
+/// has no complex pole or is unstable (a root on or outside the unit circle: no
+/// damped resonator), as resonance_frequency's. A single unstable or pole-less
+/// model is a ValueError naming theta. ts: sampling time in s.
 #[pyfunction]
 #[pyo3(signature = (theta, ts, z0=None))]
 fn damping<'py>(
@@ -622,13 +637,20 @@ fn damping<'py>(
     let (rows, many) = theta_rows(theta)?;
     let z0 = z0.unwrap_or_else(|| pole::unit_pole(resotrack_core::OMEGA_R_NOMINAL, ts));
     if !many {
-        let p = pole::complex_pole(&rows[0], z0).map_err(err)?;
         if !(ts.is_finite() && ts > 0.0) {
             return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
         }
+        check_finite("theta", &rows[0])?;
+        if !pole::is_stable(&rows[0]) {
+            return Err(err(resotrack_core::Error::Unstable("theta")));
+        }
+        let p = pole::complex_pole(&rows[0], z0).map_err(err)?;
         return Ok(pole::damping(p).into_pyobject(py)?.into_any());
     }
-    let v: Vec<f64> = poles_of(&rows, ts, z0)?.into_iter().map(|p| p.1).collect();
+    let v: Vec<f64> = poles_of(&rows, ts, z0)?
+        .into_iter()
+        .map(|p| if p.2 { p.1 } else { f64::NAN })
+        .collect();
     Ok(PyArray1::from_vec(py, v).into_any())
 }
 
