@@ -19,6 +19,7 @@ import numpy as np
 
 from . import _core
 from .controller import DiscreteController, shipped
+from .controller import check_for as check_controller_for
 from .noise import NoiseModel
 from .device import NOMINAL_DEVICE, Device
 from .device import warn as _warn_device
@@ -282,7 +283,7 @@ PAPER = TrackerSettings()
 
 DEFAULT = TrackerSettings.preset(_core.DEFAULT_TRACKER)
 """The default tracker of SimConfig, make_config and the CLI: the core's
-``DEFAULT_TRACKER`` (``robust``), the one place the default is named."""
+``DEFAULT_TRACKER`` (``presets::DEFAULT``), the one place the default is named."""
 
 _BENCH = _core.BENCH_DEFAULTS
 """The bench's defaults, from the core."""
@@ -293,10 +294,10 @@ class SimConfig:
     """One simulated run.
 
     profile : the chamber's temperature profile (°C against s).
-    mode : 'fixed' (reference at the nominal 72788.728864 rad/s, no RBS),
+    mode : 'fixed' (reference at the device's resonance at 30 °C, no RBS),
         'oracle' (reference at the true omega_r(t), no RBS) or 'adaptive' (Fig. 5).
     tracker : the adaptive loop's estimation scheme; default the core's
-        DEFAULT_TRACKER (``robust``), as make_config and the CLI.
+        DEFAULT_TRACKER (``presets::DEFAULT``), as make_config and the CLI.
     duration_s : simulated time, s (default: the profile's duration).
     The defaults of u_limit, amplitude, ramp_s, ramp, peaks_from_s and
     omega_err_from_s are the core's (``_core.BENCH_DEFAULTS``).
@@ -317,8 +318,9 @@ class SimConfig:
     extra_pole_drift : relative change of the instrumentation pole k_f per °C from
         30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts).
     precision : the float type the loop's tracker runs in, 'f64' (default) or 'f32'
-        (the float32 tracker of a drive card, the core's ``Tracker32``: today the
-        phase lock, ``lock='phase'``, e.g. ``pll``; adaptive mode only). The plant,
+        (the float32 tracker of a drive card, the core's ``Tracker32``: the trackers
+        ``_core.runs_in_float32`` accepts, listed by ``float32_trackers()``; adaptive
+        mode only). The plant,
         the noise, the controller and the metrics stay float64, as the physical
         world would: u(t-1) and x(t) (V) are rounded to float32 going into the
         tracker, x_ref (V) comes back exactly, and omega_ref (rad/s) is the
@@ -422,9 +424,8 @@ def _samples(seconds: float, ts: float = TS) -> int:
 def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> "_core.ClosedLoop":
     """The Rust closed loop for ``cfg`` (at rest, nothing run yet)."""
     k = controller or shipped()
-    if not math.isclose(k.dt, TS, rel_tol=1e-9):
-        raise ValueError(f"controller: sampled every {k.dt:g} s, but the loop runs at Ts = {TS:g} s")
     dev = cfg.device
+    check_controller_for(k, dev, TS)
     plant0 = dev.plant_at(float(dev.omega_r_at(cfg.profile.temperature(0.0))))
     bench = dict(ts=TS, u_limit=cfg.u_limit, mode=cfg.mode,
                  omega_nominal=dev.resonance, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
@@ -574,6 +575,18 @@ def lock_time(t, omega_ref, omega_r, tol: float = 1.0):
     return float(t[off[-1] + 1])
 
 
+def _loop_description(cfg: SimConfig) -> dict:
+    """What drove a recorded run (``resotrack.recording.Recording.loop``): the mode, the
+    tracker and its settings, the device and the reference, as ``build_loop`` sets them."""
+    adaptive = cfg.mode == "adaptive"
+    dev = cfg.device
+    return {"mode": cfg.mode, "tracker": cfg.tracker.name if adaptive else None,
+            "settings": cfg.effective_tracker().settings() if adaptive else None,
+            "precision": cfg.precision, "device": dev.asdict(), "omega_start": dev.resonance,
+            "amplitude": cfg.amplitude, "ramp_s": cfg.ramp_s, "ramp": cfg.ramp,
+            "theta0": [float(v) for v in dev.theta(TS)]}
+
+
 def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None,
              record=None) -> SimResult:
     """Runs ``cfg`` and returns its traces and metrics. Deterministic for a given seed.
@@ -593,7 +606,9 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     mid = t + 0.5 * lengths * TS
     temperature = cfg.profile.temperature(mid)
     omega_r = cfg.device.omega_r_at(temperature)
-    device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max())) if len(omega_r) else []
+    designed = controller.info.get("device") if controller is not None else None  # resotrack design's record
+    band = dict(band=tuple(designed["window_rad_s"]), controller="the controller") if designed else {}
+    device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max()), **band) if len(omega_r) else []
     _warn_device(device_warnings)
     kf = cfg.plant.kf * (1.0 + cfg.extra_pole_drift * (temperature - 30.0))
     if not np.all(kf > 0):
@@ -612,7 +627,7 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     if record is not None:
         from .recording import RecordingWriter
 
-        writer = RecordingWriter(record, total, TS)
+        writer = RecordingWriter(record, total, TS, loop=_loop_description(cfg))
     t0 = time.perf_counter()
     try:
         for i in range(len(t)):
