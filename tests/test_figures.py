@@ -130,6 +130,8 @@ def test_sweep_figures_carry_units_readable_ticks_and_seed_categories(drawn, tmp
             assert ax.get_xlabel().endswith(")") and ax.get_ylabel() != ""
     for ax in hist.axes:
         assert any(u in ax.get_xlabel() for u in ("(V)", "(rad/s)"))
+    widths = {round(b.get_width(), 12) for b in hist.axes[0].patches}
+    assert len(widths) == 1  # one set of bins for both trackers: their bars compare
     for ax in by_seed.axes + by_res.axes:
         assert any(u in ax.get_ylabel() for u in ("(V)", "(rad/s)"))
     ax = by_seed.axes[2]

@@ -834,11 +834,17 @@ def plot_sweep(rows: list, swept: list, figdir) -> list:
     paths = []
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
     for ax, m in zip(axes.flat, METRICS):
+        every = np.array([value(r, m) for r in rows], dtype=float)
+        every = every[np.isfinite(every)]
+        if len(every):  # one set of bins for every tracker, so that their bars compare
+            lo, hi = float(every.min()), float(every.max())
+            pad = 0.01 * (abs(lo) or 1.0) if hi == lo else 0.0
+            edges = np.linspace(lo - pad, hi + pad, min(30, max(5, len(every) // 2)) + 1)
         for name, rs in groups.items():
             v = np.array([value(r, m) for r in rs], dtype=float)
             v = v[np.isfinite(v)]
             if len(v):
-                ax.hist(v, bins=min(30, max(5, len(v) // 2)), alpha=0.6, label=name)
+                ax.hist(v, bins=edges, alpha=0.6, label=name)
         if m in YIELD:
             ax.axvline(YIELD[m], color="r", ls="--", lw=1, label=f"limit {YIELD[m]:g} {METRIC_UNITS[m]}")
         _no_value_note(ax, rows, m)
