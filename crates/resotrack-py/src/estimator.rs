@@ -1,7 +1,7 @@
 //! `RpeOe`: the recursive prediction-error estimator on its own (eqs. (4)-(7)).
 
 use crate::conversion::{
-    bytes_to_words, check_finite, floats, parse_prefilter, real, same_length, values,
+    bytes_to_words, check_finite, floats, parse_prefilter, real, same_length, unsigned, values,
     words_to_bytes,
 };
 use crate::settings;
@@ -241,20 +241,33 @@ impl RpeOe {
     /// steps every−1, 2·every−1, … as an (N // every, n) array (every=1: after each
     /// step). All inputs are checked before any step, so a refused call changes
     /// nothing. The GIL is released while it runs.
-    #[pyo3(signature = (u, x, every=1))]
+    #[pyo3(signature = (u, x, every=None), text_signature = "($self, u, x, every=1)")]
     fn run<'py>(
         &mut self,
         py: Python<'py>,
         u: &Bound<'py, PyAny>,
         x: &Bound<'py, PyAny>,
-        every: usize,
+        every: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (u, x) = (floats("u", u)?, floats("x", x)?);
         let (us, xs) = (values(&u), values(&x));
         same_length(&us, &xs)?;
-        if every == 0 {
-            return Err(PyValueError::new_err("every: must be >= 1 sample"));
+        // 1 (a row after each step) when not given.
+        let every = match every {
+            None => Some(1),
+            Some(e) => unsigned("every", e, "the spacing of the rows")
+                .ok()
+                .and_then(|v| usize::try_from(v).ok()),
         }
+        .filter(|&v| v >= 1)
+        .ok_or_else(|| {
+            let shown = every
+                .map(|e| e.repr().map(|r| r.to_string()).unwrap_or_default())
+                .unwrap_or_default();
+            PyValueError::new_err(format!(
+                "every: must be an integer in [1, 2**64) (samples per row), got {shown}"
+            ))
+        })?;
         check_finite("u", &us)?;
         check_finite("x", &xs)?;
         let n = self.n();

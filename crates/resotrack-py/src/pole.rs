@@ -110,8 +110,10 @@ pub(crate) fn resonance_frequency<'py>(
 /// Damping ratio ξ of the model's complex pole p: with s = ln(p)/Ts the continuous
 /// pole, ξ = −Re(s)/|s| (dimensionless; the paper's device: 5.9e-6).
 ///
-/// theta: one model or an (N, n) array (NaN where F has no complex pole for an
-/// array; an error for a single model). ts: sampling time in s.
+/// theta: one model or an (N, n) array, giving an (N,) array with NaN where F
+/// has no complex pole or is unstable (a root on or outside the unit circle: no
+/// damped resonator), as resonance_frequency's. A single unstable or pole-less
+/// model is a ValueError naming theta. ts: sampling time in s.
 #[pyfunction]
 #[pyo3(signature = (theta, ts, z0=None))]
 pub(crate) fn damping<'py>(
@@ -123,13 +125,20 @@ pub(crate) fn damping<'py>(
     let (rows, many) = theta_rows(theta)?;
     let z0 = z0.unwrap_or_else(|| pole::unit_pole(resotrack_core::OMEGA_R_NOMINAL, ts));
     if !many {
-        let p = pole::complex_pole(&rows[0], z0).map_err(err)?;
         if !(ts.is_finite() && ts > 0.0) {
             return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
         }
+        check_finite("theta", &rows[0])?;
+        if !pole::is_stable(&rows[0]) {
+            return Err(err(resotrack_core::Error::Unstable("theta")));
+        }
+        let p = pole::complex_pole(&rows[0], z0).map_err(err)?;
         return Ok(pole::damping(p).into_pyobject(py)?.into_any());
     }
-    let v: Vec<f64> = poles_of(&rows, ts, z0)?.into_iter().map(|p| p.1).collect();
+    let v: Vec<f64> = poles_of(&rows, ts, z0)?
+        .into_iter()
+        .map(|p| if p.2 { p.1 } else { f64::NAN })
+        .collect();
     Ok(PyArray1::from_vec(py, v).into_any())
 }
 
