@@ -149,8 +149,9 @@ def test_track_stays_the_function(recording):
             importlib.import_module(info.name)
     with np.load(recording) as z:
         u, x = z["u"], z["x"]
-    a = resotrack.track(u, x, tracker="pll")
-    b = resotrack.track(u, x, tracker="pll")
+    # the recording of the default loop (pll) replayed by pll, at its rate (no default rate)
+    a = resotrack.track(u, x, tracker="pll", ts=resotrack.TS, replay=True)
+    b = resotrack.track(u, x, tracker="pll", ts=resotrack.TS, replay=True)
     from resotrack import track
 
     assert callable(resotrack.track) and track is resotrack.track

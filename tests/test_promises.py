@@ -217,7 +217,9 @@ def test_one_default_tracker_everywhere():
     default = _core.DEFAULT_TRACKER
     assert SimConfig().tracker == scenarios.TRACKERS[default]
     assert scenarios.make_config().tracker == scenarios.TRACKERS[default]
-    assert _parser().parse_args(["track", "f.npz"]).tracker == default
+    # track's default is the recording's own loop's tracker (a replay), else tracking.FOREIGN_DEFAULT:
+    # resolved in tracking.prepare_file (tests/test_foreign.py)
+    assert _parser().parse_args(["track", "f.npz"]).tracker is None
     assert _parser().parse_args(["simulate"]).tracker is None  # resolved to the default in _simulate
 
 

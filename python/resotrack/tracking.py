@@ -83,6 +83,18 @@ def _device_ts(device):
     return None if rate is None else 1.0 / float(rate)
 
 
+def _at_rate(device, ts: float):
+    """``device`` with its ``sample_rate`` set to 1 / ts (its ``model_theta``, at the old rate, dropped:
+    the model is then the ZOH at ts); the device itself if it states no rate or that one."""
+    dts = _device_ts(device)
+    if dts is None or math.isclose(dts, ts, rel_tol=1e-9):
+        return device
+    changes = {"sample_rate": 1.0 / ts}
+    if getattr(device, "model_theta", None) is not None:
+        changes["model_theta"] = None
+    return replace(device, **changes)
+
+
 def _comparable(settings: dict) -> dict:
     """Tracker settings as stored in JSON, without the loop's excitation (for replay checks)."""
     return {k: v for k, v in json.loads(json.dumps(settings)).items() if k not in EXCITATION_KEYS}
@@ -251,8 +263,11 @@ class Tracking:
                  replay: bool = False, amplitude: float | None = None, ramp_s: float | None = None,
                  ramp: str | None = None, device_source: str | None = None):
         ts = _ts_of(ts, rate)
-        if ts is None and device is not None:
-            ts = _device_ts(device)
+        dts = None if device is None else _device_ts(device)
+        if ts is None:
+            ts = dts
+        elif dts is not None and not math.isclose(ts, dts, rel_tol=1e-9):
+            raise ValueError(f"ts: {ts!r} s contradicts the device's sample_rate, {1.0 / dts:.9g} Hz")
         if ts is None:
             raise ValueError("ts: the sampling time is required (ts= in s, rate= in Hz, or a device with its "
                              "rate): there is no default rate")
@@ -401,6 +416,8 @@ def prepare_file(path, tracker=None, *, rate: float | None = None, ts: float | N
     if given is None and device is not None and device_rate and _device_ts(device) is not None:
         given, given_by = _device_ts(device), "the device's sample_rate"
     ts = sampling_time(rec, given, given_by)
+    if device is not None and not device_rate:
+        device = _at_rate(device, ts)  # its fields only: at the recording's rate
     loop = rec.loop if rec.loop is not None and rec.loop.get("mode") == "adaptive" else None
     source = None
     if device is None and rec.loop is not None:
