@@ -9,6 +9,7 @@
     resotrack trackers [NAME] [--json]
     resotrack sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS [--security FILE.toml]]
     resotrack identify RECORDING [--rate HZ] --out DEVICE.toml [--json FILE] [--figures DIR]
+    resotrack design --out CONTROLLER.json --rate HZ (--window LO HI | --window-half-widths N) [device]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
 Every JSON file is strict JSON (a number that is not finite is ``null``, with a
@@ -45,6 +46,7 @@ COMMANDS = {
     "trackers": "the named trackers' settings (the core's presets)",
     "fig2": "draw Fig. 2 (|G| and |K|) of the shipped controller",
     "identify": "the nominal model (a device file) from a recording of u and x",
+    "design": "synthesise and check the H-infinity drive controller for a device (design extra)",
 }
 """Every subcommand and its line in ``resotrack --help``, in that order: the one list both
 the light parser and the full one read."""
@@ -196,6 +198,9 @@ def _parser(light=False):
     u_limit = _core.BENCH_DEFAULTS["u_limit"]
     s.add_argument("--u-limit", type=_positive, default=u_limit, metavar="V", help=f"actuator saturation, V ({u_limit:g})")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
+    s.add_argument("--controller", metavar="FILE.json",
+                   help="the drive controller's record (resotrack design --out; default the shipped K_x), "
+                        "refused if designed for another device or rate")
     s.add_argument("--rbs-amplitude", type=_nonneg, default=None, metavar="V",
                    help="the excitation's amplitude, V (default: the tracker's, 0.02 for the RPE trackers, "
                         "none for pll and hybrid; 0 turns it off)")
@@ -273,6 +278,24 @@ def _parser(light=False):
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
     t.add_argument("--json", action="store_true", help="as JSON")
 
+    d = sub.add_parser("design", help=COMMANDS["design"],
+                       description="The synthesis of the shipped K_x (resotrack.synthesis) for the device, its "
+                                   "weights scaled from the device's half-width, window and sample rate; checked "
+                                   "over the window (resotrack.verification) and refused, naming the failed check, "
+                                   "if one fails. Needs the design extra (python-control, slycot).")
+    d.add_argument("--out", required=True, metavar="CONTROLLER.json", help="write the controller record here")
+    d.add_argument("--rate", type=_positive, required=True, metavar="HZ", help="the controller's sample rate, Hz")
+    wg = d.add_mutually_exclusive_group(required=True)
+    wg.add_argument("--window", type=_positive, nargs=2, metavar=("LO", "HI"),
+                    help="operating window of the resonance, rad/s: every plant in it must be stabilised")
+    wg.add_argument("--window-half-widths", type=_positive, metavar="N",
+                    help="operating window: the resonance +- N half-widths (xi omega_r)")
+    d.add_argument("--duration", type=_positive, metavar="S",
+                   help="length of the nominal check runs, s (default: the paper's 70 s)")
+    d.add_argument("--seed", type=_seed, default=0, metavar="N", help="noise seed of the nominal runs (0)")
+    d.add_argument("--fig", metavar="FILE.png", help="also draw Fig. 2 (|G| and |K|) for the device here")
+    _add_device_options(d)
+
     f = sub.add_parser("fig2", help=COMMANDS["fig2"])
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
 
@@ -347,8 +370,15 @@ def _simulate(args):
                                                      ("--record", args.record)) if v}
     if args.figures:
         _output("--figures", args.figures, folder=True)
-    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"))
+    controller = None
+    if args.controller:
+        from .controller import load
+
+        controller = load(args.controller)
+    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"), controller=controller)
     summary = res.summary()
+    if args.controller:
+        summary["controller"] = str(args.controller)
     for note in summary.get("notes", []):
         warnings.warn(note)
     label = cfg.tracker.name if mode == "adaptive" else mode
@@ -497,7 +527,8 @@ def _track(args):
 
     # the recording and the tracker are checked first (headers only), so a refusal writes nothing
     rec, tracking = prepare_file(args.file, args.tracker, rate=args.rate, device=_track_device(args),
-                                 scale=args.scale, precision=args.precision)
+                                 device_rate=getattr(args, "device", None) is not None, scale=args.scale,
+                                 precision=args.precision)
     paths = {flag: _output(flag, v, folder=flag != "--json")
              for flag, v in (("--json", args.json), ("--out", args.out), ("--figures", args.figures)) if v}
     res = run_file(rec, tracking, progress=not args.quiet)
@@ -557,6 +588,45 @@ def _trackers(args):
         print(f"{n}{' (default)' if n == default else ''}:")
         for k, v in d.items():
             print(f"  {k:<24} {'off' if v is None else v}")
+    return 0
+
+
+def _design(args):
+    from .verification import RUN_DURATION, DesignTarget
+
+    dev = _device(args)
+    if args.window is not None:
+        window = tuple(args.window)
+    else:
+        hw = dev.damping * dev.resonance * args.window_half_widths
+        window = (dev.resonance - hw, dev.resonance + hw)
+    try:
+        target = DesignTarget(dev, 1.0 / args.rate, window)
+    except ValueError as exc:
+        field, _, text = str(exc).partition(": ")
+        flag = {"ts": "--rate", "window": "--window" if args.window is not None else "--window-half-widths"}[field]
+        raise CliError(f"{flag}: {text}") from None
+    path = _output("--out", args.out)
+    fig = _output("--fig", args.fig) if args.fig else None
+    from .design import design_for
+    from .synthesis import write_record
+
+    try:
+        rec = design_for(target, seed=args.seed, duration=args.duration or RUN_DURATION)
+    except ImportError as exc:
+        raise CliError(f"design: {exc}") from None
+    for c in rec["checks"]:
+        value = f"{c['value']:.6g}" if isinstance(c["value"], float) else c["value"]
+        limit = f"{c['limit']:.6g}" if isinstance(c["limit"], float) else c["limit"]
+        print(f"{c['name']:<24} {value:>14}  (limit {limit})  ok")
+    write_record(rec, path)
+    print(path)
+    if fig is not None:
+        from .controller import load
+        from .verification import plot_fig2
+
+        plot_fig2(fig, load(path), target)
+        print(fig)
     return 0
 
 
@@ -625,7 +695,7 @@ def main(argv=None) -> int:
     warnings.showwarning = show
     try:
         commands = {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "track": _track,
-                    "trackers": _trackers, "fig2": _fig2,
+                    "trackers": _trackers, "fig2": _fig2, "design": _design,
                     "sweep": _sweep, "identify": _identify}
         return commands[args.command](args)
     except BrokenPipeError:  # e.g. piped into head: stop quietly

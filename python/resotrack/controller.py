@@ -4,7 +4,11 @@ The paper's coefficients are not public. resotrack ships a fourth-order
 discrete controller synthesised from the nominal model by an H-infinity
 mixed-sensitivity design (``resotrack.design``, needs the ``design`` extra);
 its coefficients live in ``data/hinf_controller.json`` so that nothing at run
-time needs slycot.
+time needs slycot. ``load`` reads a controller record of the same layout written
+by ``resotrack design --out`` for another device; such a record names the device,
+sample rate and window it was designed for (its "device" entry, read by
+``resotrack.verification.target_of``); ``check_for`` refuses a controller for
+another rate or device.
 
 ``Controller`` is the core's difference equation built from (num, den), a
 ``scipy.signal.dlti`` or python-control system, or a state space
@@ -14,9 +18,11 @@ time needs slycot.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
@@ -72,19 +78,54 @@ class DiscreteController:
         return signal.dlti(self.A, self.B.reshape(n, 1), self.C.reshape(1, n), np.array([[self.D]]), dt=self.dt)
 
 
+def _from_record(d, source: str) -> DiscreteController:
+    """A DiscreteController from a controller record (dict), ``source`` naming it in errors."""
+    if not isinstance(d, dict):
+        raise ValueError(f"{source}: not a controller record (a JSON object with ts, A, B, C, D)")
+    for key in ("ts", "A", "B", "C", "D"):
+        if key not in d:
+            raise ValueError(f"{source}: {key}: missing from the controller record")
+    try:
+        A = np.atleast_2d(np.array(d["A"], dtype=float))
+        B = np.ravel(np.array(d["B"], dtype=float))
+        C = np.ravel(np.array(d["C"], dtype=float))
+        D = np.ravel(np.array(d["D"], dtype=float))
+        ts = float(d["ts"])
+    except (TypeError, ValueError):
+        raise ValueError(f"{source}: ts, A, B, C, D: must be numbers (A a square matrix)") from None
+    n = A.shape[0]
+    for key, v, shape in (("A", A, (n, n)), ("B", B, (n,)), ("C", C, (n,)), ("D", D, (1,))):
+        if v.shape != shape:
+            raise ValueError(f"{source}: {key}: shape {v.shape}, expected {shape} for order {n}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{source}: {key}: must be finite")
+    if not (math.isfinite(ts) and ts > 0):
+        raise ValueError(f"{source}: ts: must be a finite number of seconds > 0, got {d['ts']!r}")
+    return DiscreteController(A=A, B=B, C=C, D=float(D[0]), dt=ts,
+                              info={k: d[k] for k in ("design", "report", "device", "checks") if k in d})
+
+
 @lru_cache(maxsize=None)
 def shipped() -> DiscreteController:
     """The shipped fourth-order H-infinity controller."""
     text = resources.files("resotrack").joinpath("data", SHIPPED).read_text()
-    d = json.loads(text)
-    return DiscreteController(
-        A=np.array(d["A"], dtype=float),
-        B=np.ravel(np.array(d["B"], dtype=float)),
-        C=np.ravel(np.array(d["C"], dtype=float)),
-        D=float(np.ravel(d["D"])[0]),
-        dt=float(d["ts"]),
-        info={k: d[k] for k in ("design", "report") if k in d},
-    )
+    return _from_record(json.loads(text), SHIPPED)
+
+
+def load(path) -> DiscreteController:
+    """A controller record (JSON, the layout of ``resotrack design --out``) from ``path``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file and the field (missing, wrong shape, not finite);
+        OSError if the file cannot be read.
+    """
+    try:
+        d = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    return _from_record(d, str(path))
 
 
 class Controller(_core.Controller):
@@ -197,3 +238,52 @@ class Controller(_core.Controller):
 
     def __repr__(self) -> str:
         return f"Controller(order={self.order}, dt={self._dt!r})"
+
+
+_DEVICE_FIELDS = ("resonance", "damping", "gain", "extra_pole")
+"""The fields of a device a controller is designed for (its thermal law may differ: the band warning)."""
+
+
+def _describe(device, ts: float) -> str:
+    g = device.get if isinstance(device, dict) else lambda f: getattr(device, f)
+    return (f"resonance {g('resonance'):.6g} rad/s, damping {g('damping'):.6g}, gain {g('gain'):.6g}, "
+            f"extra pole {g('extra_pole'):.6g} rad/s, at {1.0 / ts:.6g} Hz (ts {ts:.6g} s)")
+
+
+def check_for(controller: DiscreteController, device, ts: float) -> None:
+    """Refuse a controller sampled at another rate, or designed for another device.
+
+    Parameters
+    ----------
+    controller : DiscreteController
+        Its ``dt`` and, if its record names one (``resotrack design``), its device.
+    device : resotrack.device.Device
+        The run's device.
+    ts : float
+        The run's sampling time, s.
+
+    The rate is always checked (relative tolerance 1e-9). The device (resonance,
+    damping, gain, extra pole; relative tolerance 1e-9) is checked when the
+    controller's record names one: the shipped K_x names none and runs on any
+    device, with the band warning of ``resotrack.device``.
+
+    Raises
+    ------
+    ValueError
+        One line starting ``controller:`` naming both the controller's and the
+        run's device and rate.
+    """
+    rec = controller.info.get("device")
+    same_rate = math.isclose(controller.dt, ts, rel_tol=1e-9)
+    try:
+        same_device = rec is None or all(math.isclose(float(rec[f]), getattr(device, f), rel_tol=1e-9)
+                                         for f in _DEVICE_FIELDS)
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"controller: its record's device entry lacks one of {', '.join(_DEVICE_FIELDS)}") from None
+    if same_rate and same_device:
+        return
+    if rec is None:
+        raise ValueError(f"controller: sampled every {controller.dt:.6g} s ({1.0 / controller.dt:.6g} Hz), but the "
+                         f"loop runs at ts {ts:.6g} s ({1.0 / ts:.6g} Hz)")
+    raise ValueError(f"controller: designed for {_describe(rec, controller.dt)}; the run's device has "
+                     f"{_describe(device, ts)}: design one for it (resotrack design)")
