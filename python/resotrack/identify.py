@@ -501,7 +501,9 @@ def identify(u, x, ts, *, max_sd_resonance: float = MAX_SD_RESONANCE, max_sd_dam
             f"data's band (at most {MAX_MISFIT:g}: the resonance moved during the recording, or the model does "
             f"not fit), so its standard deviations ({sds}) cannot be trusted", model)
     if check_information and uninformative:
-        raise IdentificationError(f"not informative enough: {sds}; record a slow sweep across the resonance", model)
+        crawl = "" if sol.status > 0 else f", and the fit was still moving after {sol.nfev} evaluations"
+        raise IdentificationError(f"not informative enough: {sds}{crawl}; record a slow sweep across the resonance",
+                                  model)
     if sol.status <= 0:
         raise IdentificationError(f"the output-error fit did not converge ({sol.message}, {sol.nfev} evaluations; "
                                   f"{sds})", model)
