@@ -24,7 +24,9 @@ How a command is shortened (and nothing else is changed):
 - ``simulate``, ``run``, ``evaluate``: ``--duration`` at most 35 s (added when absent; 35 s: the
   frequency error counts from 30 s, so every metric has a value);
 - ``evaluate``: ``--profiles`` and ``--floors`` keep their first entry (``--floors 0`` when absent),
-  ``--seeds 1``.
+  ``--seeds 1``;
+- ``design``: its nominal check runs ``--duration`` at most ``MAX_DESIGN_DURATION`` s (the synthesis
+  and the stability checks run as written).
 
 Commands run in-process (``resotrack.cli.main``) in a temporary folder in which ``benches`` is the
 repository's and ``chamber.wav`` (the README's example of one's own file) is the recording above as a
@@ -57,6 +59,7 @@ SKIP = {
 }
 
 MAX_DURATION = 35.0
+MAX_DESIGN_DURATION = 5.0  # s: the nominal check of resotrack design (past its 4 s ramp)
 SHELL_LANGUAGES = ("", "sh", "bash", "console", "shell")
 PLACEHOLDER = re.compile(r"\[|\.\.\.|\||(?<![\w.-])[A-Z][A-Z0-9_]*(?:\.[a-z]+)?\b|://[A-Z]")
 
@@ -140,7 +143,7 @@ ITEMS = [item for doc in DOCUMENTS for item in collect(doc)]
 def argv_of(command: str):
     """The resotrack arguments of a command line, shortened (see the module's docstring)."""
     words = _program_args(shlex.split(command))
-    if not words or words[0] not in ("simulate", "run", "evaluate"):
+    if not words or words[0] not in ("simulate", "run", "evaluate", "design"):
         return words
 
     def value(flag):
@@ -153,7 +156,8 @@ def argv_of(command: str):
             words.extend([flag, v])
 
     given = value("--duration")
-    put("--duration", f"{min(float(given), MAX_DURATION) if given else MAX_DURATION:g}")
+    most = MAX_DESIGN_DURATION if words[0] == "design" else MAX_DURATION
+    put("--duration", f"{min(float(given), most) if given else most:g}")
     if words[0] == "evaluate":
         put("--profiles", (value("--profiles") or "full-cycle").split(",")[0])
         put("--floors", (value("--floors") or "0").split(",")[0])
