@@ -19,6 +19,7 @@ import numpy as np
 
 from . import _core
 from .controller import DiscreteController, shipped
+from .controller import check_for as check_controller_for
 from .noise import NoiseModel
 from .device import NOMINAL_DEVICE, Device
 from .device import warn as _warn_device
@@ -423,9 +424,8 @@ def _samples(seconds: float, ts: float = TS) -> int:
 def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> "_core.ClosedLoop":
     """The Rust closed loop for ``cfg`` (at rest, nothing run yet)."""
     k = controller or shipped()
-    if not math.isclose(k.dt, TS, rel_tol=1e-9):
-        raise ValueError(f"controller: sampled every {k.dt:g} s, but the loop runs at Ts = {TS:g} s")
     dev = cfg.device
+    check_controller_for(k, dev, TS)
     plant0 = dev.plant_at(float(dev.omega_r_at(cfg.profile.temperature(0.0))))
     bench = dict(ts=TS, u_limit=cfg.u_limit, mode=cfg.mode,
                  omega_nominal=dev.resonance, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
@@ -606,7 +606,9 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     mid = t + 0.5 * lengths * TS
     temperature = cfg.profile.temperature(mid)
     omega_r = cfg.device.omega_r_at(temperature)
-    device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max())) if len(omega_r) else []
+    designed = controller.info.get("device") if controller is not None else None  # resotrack design's record
+    band = dict(band=tuple(designed["window_rad_s"]), controller="the controller") if designed else {}
+    device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max()), **band) if len(omega_r) else []
     _warn_device(device_warnings)
     kf = cfg.plant.kf * (1.0 + cfg.extra_pole_drift * (temperature - 30.0))
     if not np.all(kf > 0):
