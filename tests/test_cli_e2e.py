@@ -86,6 +86,9 @@ CASES = {
               ["missing.npz"], "missing.npz"),
     "trackers": (["pll", "--json"], [], ["moon"], "moon"),
     "fig2": (["--out", "fig2.png"], ["fig2.png"], ["--out", "."], "--out"),
+    "design": (["--out", "k.json", "--rate", "62500", "--window", "72748", "72828", "--duration", "5",
+                "--fig", "k.png"], ["k.json", "k.png"],
+               ["--out", "k2.json", "--rate", "62500", "--window", "72800", "72900"], "--window"),
 }
 
 
