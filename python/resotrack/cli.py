@@ -115,30 +115,37 @@ def _finite(text):
     return v
 
 
-def _add_device_options(s):
-    """--damping, --resonance, --temp-coeff, --gain, --extra-pole: the device (defaults: the paper's,
-    from resotrack.device.NOMINAL_DEVICE)."""
+def _add_device_options(s, fields=True):
+    """--device FILE and the options that override its fields (--damping, --resonance,
+    --temp-coeff, --gain, --extra-pole); the default device is the paper's
+    (resotrack/data/paper.toml, resotrack.device.NOMINAL_DEVICE)."""
     from .device import NOMINAL_DEVICE as d
 
+    g = s.add_argument_group("device (default: the paper's drive mode, resotrack/data/paper.toml)")
+    g.add_argument("--device", metavar="FILE.toml", default=None,
+                   help="the device file (docs/device-file.md): sample rate, resonance, damping, ...")
+    if not fields:
+        return
     # The default gain is negative and written in e-notation: let "--gain -5.46e-5" be a value
     # (argparse's own pattern for negative numbers has no exponent).
     s._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
-    g = s.add_argument_group("device (defaults: the paper's drive mode)")
-    g.add_argument("--damping", type=_positive, default=d.damping, metavar="XI", help=f"damping ratio xi ({d.damping:g})")
-    g.add_argument("--resonance", type=_positive, default=d.resonance, metavar="RAD_S",
-                   help=f"resonance omega_r at 30 °C, rad/s ({d.resonance:.6f})")
-    g.add_argument("--temp-coeff", type=_finite, default=d.temp_coeff, metavar="RAD_S_PER_C",
+    g.add_argument("--damping", type=_positive, default=None, metavar="XI",
+                   help=f"damping ratio xi (the device file's; the paper's {d.damping:g})")
+    g.add_argument("--resonance", type=_positive, default=None, metavar="RAD_S",
+                   help=f"resonance omega_r at the reference temperature, rad/s ({d.resonance:.6f})")
+    g.add_argument("--temp-coeff", type=_finite, default=None, metavar="RAD_S_PER_C",
                    help=f"d omega_r / dT, rad/s per °C ({d.temp_coeff:g})")
-    g.add_argument("--gain", type=_finite, default=d.gain, metavar="K", help=f"static gain k, V/V ({d.gain:g})")
-    g.add_argument("--extra-pole", type=_positive, default=d.extra_pole, metavar="RAD_S",
+    g.add_argument("--gain", type=_finite, default=None, metavar="K", help=f"static gain k, V/V ({d.gain:g})")
+    g.add_argument("--extra-pole", type=_positive, default=None, metavar="RAD_S",
                    help=f"instrumentation pole k_f, rad/s ({d.extra_pole:g})")
 
 
 def _device(args):
-    from .device import Device
+    """The device of --device (default the paper's) with the field options applied."""
+    from .device import NOMINAL_DEVICE, Device
 
-    return Device(damping=args.damping, resonance=args.resonance, temp_coeff=args.temp_coeff, gain=args.gain,
-                  extra_pole=args.extra_pole)
+    base = NOMINAL_DEVICE if getattr(args, "device", None) is None else Device.load(args.device)
+    return base.with_overrides(**{k: getattr(args, k, None) for k in Device.FIELDS})
 
 
 def _parser():
@@ -231,6 +238,7 @@ def _parser():
     t = sub.add_parser("trackers", help="the named trackers' settings (the core's presets)")
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
     t.add_argument("--json", action="store_true", help="as JSON")
+    _add_device_options(t)
 
     f = sub.add_parser("fig2", help="draw Fig. 2 (|G| and |K|) of the shipped controller")
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
@@ -455,7 +463,10 @@ def _trackers(args):
     for n in names:
         if n not in scenarios.TRACKERS:
             raise CliError(f"tracker: unknown {n!r} (known: {', '.join(scenarios.TRACKERS)})")
-    table = {n: scenarios.TRACKERS[n].settings() for n in names}
+    from .simulation import TrackerSettings
+
+    dev = _device(args)
+    table = {n: TrackerSettings.preset(n, dev).settings() for n in names}
     if args.json:
         print(_dumps(table, indent=2))
         return 0

@@ -1,30 +1,63 @@
-"""The device under test: the drive mass of eq. (1) and its thermal law, named as
-``resotrack simulate``'s options and a sweep's keys (``damping``, ``resonance``,
-``temp_coeff``, ``gain``, ``extra_pole``).
+"""The device: one drive mode described once, in a TOML device file.
 
-The defaults are the paper's device, read from their one home:
-``resotrack.plant.NOMINAL`` (xi, k, kf), the core's nominal resonance at 30 °C
-(``plant.OMEGA_R_NOMINAL``) and ``thermal.SENSITIVITY``. The device drives a
-simulation: the plant and its resonance along the profile, the tracker's starting
-model (``theta``), where the reference starts, the fixed loop's frequency, and each
-tracker preset's band-pass and window (``TrackerSettings.preset(name, device)``).
+A device file (``resotrack ... --device FILE``, ``Device.load(path)``,
+``Device.to_toml(path)``) holds flat keys, each the attribute of the same name
+(SI units; the format with every key: ``docs/device-file.md``)::
 
-The shipped controller was designed and checked for the paper's device over its
-operating range (-10..70 °C); a run whose resonance leaves that band
-(``CONTROLLER_BAND``) gets a warning (``Device.warnings``), in the JSON of
-``resotrack simulate`` and in a sweep's rows.
+    name = "my-gyro"                 # a label (optional)
+    sample_rate = 250000.0           # Hz
+    resonance = 94247.78             # omega_r at reference_temperature, rad/s
+    damping = 1.6667e-5              # xi, in (0, 1/sqrt(2))
+    gain = -5.46e-5                  # k, V/V
+    extra_pole = 57000.0             # k_f, rad/s
+    # the thermal law ...
+    reference_temperature = 30.0     # °C
+    temp_coeff = -1.0                # rad/s per °C
+    temperature_range = [-10.0, 70.0]
+    max_temp_rate = 0.05             # °C/s
+    # ... or the window and the drift rate directly (they win over the law's)
+    window = [94200.0, 94300.0]      # rad/s
+    drift_rate = 0.1                 # rad/s per s
+    drive_amplitude = 0.5            # A_x, V
+    u_limit = 10.0                   # actuator rail, V
+    noise_floor = 1e-4               # V rms (optional: unknown)
+    model_theta = [b1, b2, b3, f1, f2, f3]   # eq. (6) at sample_rate (optional: ZOH)
+
+The paper's device is ``resotrack/data/paper.toml`` (package data), the default
+of every command and of ``Device()``'s fields: read from there, nowhere else
+(``tests/test_single_source.py`` checks the core's constants equal it). Unknown
+keys are refused by name; impossible values naming the conflict (a resonance at or
+above Nyquist, a damping outside (0, 1/sqrt(2)), a window crossing zero or Nyquist
+or not holding the resonance).
+
+A device drives a simulation (plant, thermal law, the tracker's starting model,
+where the reference starts) and every tracker setting that depends on it
+(``TrackerSettings.preset(name, device)``, derived in the core's ``presets.rs``,
+``for_device``). The shipped controller was designed and checked for the paper's
+device at 62.5 kHz over its operating range; a run whose resonance leaves that
+band (``CONTROLLER_BAND``) gets a warning (``Device.warnings``), and a device
+sampled at another rate cannot be simulated with it (refused, see
+``resotrack.simulation.build_loop``).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 import warnings
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
 from . import thermal
-from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
+from .plant import NOMINAL, OMEGA_R_NOMINAL, DriveMass
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 
 class DeviceWarning(UserWarning):
@@ -36,43 +69,217 @@ def _rr(xi: float) -> float:
     return math.sqrt(1.0 - 2.0 * xi * xi)
 
 
+def _read(path) -> dict:
+    """The keys of a device file, TOML syntax errors as one ValueError line."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{p}: not a device file (TOML: {e})") from None
+
+
+_PAPER_FILE = resources.files("resotrack") / "data" / "paper.toml"
+"""The paper's device file (package data)."""
+with _PAPER_FILE.open("rb") as _f:
+    _PAPER = tomllib.load(_f)
+
+_THERMAL = ("reference_temperature", "temp_coeff", "temperature_range", "max_temp_rate")
+_PAIRS = ("temperature_range", "window")
+
+
 @dataclass(frozen=True)
 class Device:
-    """A drive mode: eq. (1)'s parameters at 30 °C and its thermal law.
+    """A drive mode: eq. (1)'s parameters, how its resonance moves, how it is driven.
 
-    damping : xi (dimensionless, in (0, 1/sqrt(2))).
-    resonance : omega_r at 30 °C, rad/s.
-    temp_coeff : d omega_r / dT, rad/s per °C.
-    gain : k, V/V (nonzero).
-    extra_pole : k_f, the instrumentation pole, rad/s (> 0).
+    Parameters
+    ----------
+    name : str
+        A label.
+    sample_rate : float
+        The rate u and x are sampled at, Hz (the paper: 62500).
+    resonance : float
+        omega_r at ``reference_temperature``, rad/s; below Nyquist, pi * sample_rate.
+    damping : float
+        xi, dimensionless, in (0, 1/sqrt(2)).
+    gain : float
+        k, V/V (nonzero).
+    extra_pole : float
+        k_f, the instrumentation pole, rad/s (> 0).
+    reference_temperature : float or None
+        The temperature ``resonance`` holds at, °C.
+    temp_coeff : float or None
+        d omega_r / dT, rad/s per °C.
+    temperature_range : (float, float) or None
+        The operating range, °C.
+    max_temp_rate : float or None
+        The fastest temperature change the device must tolerate, °C/s (> 0).
+    window : (float, float) or None
+        Where the resonance can be, rad/s (None: the thermal law over the range).
+    drift_rate : float or None
+        Its fastest drift, rad/s per s (None: |temp_coeff| * max_temp_rate).
+    drive_amplitude : float
+        A_x, the reference's amplitude, V (> 0).
+    u_limit : float
+        The actuator's rail, V (> 0).
+    noise_floor : float or None
+        The read-out's white floor, V rms (> 0; None: unknown).
+    model_theta : tuple of 6 floats or None
+        eq. (6)'s (b1, b2, b3, f1, f2, f3) at ``sample_rate`` (None: the ZOH of the
+        continuous model).
+
+    Either the thermal law (its four fields) or ``window`` and ``drift_rate`` must
+    be given; given both, the window and the drift rate win.
     """
 
-    damping: float = NOMINAL.xi
-    resonance: float = OMEGA_R_NOMINAL
-    temp_coeff: float = thermal.SENSITIVITY
-    gain: float = NOMINAL.k
-    extra_pole: float = NOMINAL.kf
+    damping: float = _PAPER["damping"]
+    resonance: float = _PAPER["resonance"]
+    temp_coeff: float | None = _PAPER["temp_coeff"]
+    gain: float = _PAPER["gain"]
+    extra_pole: float = _PAPER["extra_pole"]
+    sample_rate: float = _PAPER["sample_rate"]
+    reference_temperature: float | None = _PAPER["reference_temperature"]
+    temperature_range: tuple | None = tuple(_PAPER["temperature_range"])
+    max_temp_rate: float | None = _PAPER["max_temp_rate"]
+    window: tuple | None = None
+    drift_rate: float | None = None
+    drive_amplitude: float = _PAPER["drive_amplitude"]
+    u_limit: float = _PAPER["u_limit"]
+    noise_floor: float | None = _PAPER["noise_floor"]
+    model_theta: tuple | None = None
+    name: str = field(default="", compare=False)
+
+    FIELDS = ("damping", "resonance", "temp_coeff", "gain", "extra_pole")
+    """The fields the CLI's --damping/--resonance/--temp-coeff/--gain/--extra-pole and a sweep's keys override."""
 
     def __post_init__(self):
+        if not isinstance(self.name, str):
+            raise ValueError(f"name: must be a string, got {self.name!r}")
         for f in fields(self):
+            if f.name == "name":
+                continue
             v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"{f.name}: must be a finite number, got {v!r}")
-            object.__setattr__(self, f.name, float(v))
+            if v is None and f.name not in ("damping", "resonance", "gain", "extra_pole", "sample_rate",
+                                             "drive_amplitude", "u_limit"):
+                continue
+            n = 6 if f.name == "model_theta" else 2 if f.name in _PAIRS else 0
+            if n:
+                if isinstance(v, (str, bytes)) or not hasattr(v, "__len__") or len(v) != n:
+                    raise ValueError(f"{f.name}: must be {n} numbers, got {v!r}")
+                vals = tuple(v)
+            else:
+                vals = (v,)
+            for x in vals:
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                    raise ValueError(f"{f.name}: must be {'finite numbers' if n else 'a finite number'}, got {v!r}")
+            object.__setattr__(self, f.name, tuple(float(x) for x in vals) if n else float(v))
+        if not self.sample_rate > 0:
+            raise ValueError(f"sample_rate: must be > 0 Hz, got {self.sample_rate!r}")
+        nyq = self.nyquist
         if not 0.0 < self.damping < 1.0 / math.sqrt(2.0):
             raise ValueError(f"damping: must be in (0, 0.7071) (a resonant mode), got {self.damping!r}")
         if self.resonance <= 0:
             raise ValueError(f"resonance: must be > 0 rad/s, got {self.resonance!r}")
+        if self.resonance >= nyq:
+            raise ValueError(f"resonance: {self.resonance:g} rad/s is at or above Nyquist, pi * sample_rate = "
+                             f"{nyq:.2f} rad/s at {self.sample_rate:g} Hz")
         if self.gain == 0:
             raise ValueError("gain: must be nonzero")
         if self.extra_pole <= 0:
             raise ValueError(f"extra_pole: must be > 0 rad/s, got {self.extra_pole!r}")
+        for k in ("drive_amplitude", "u_limit", "noise_floor", "max_temp_rate", "drift_rate"):
+            v = getattr(self, k)
+            if v is not None and not v > 0:
+                raise ValueError(f"{k}: must be > 0, got {v!r}")
+        law = [k for k in _THERMAL if getattr(self, k) is not None]
+        if law and len(law) < len(_THERMAL):
+            missing = [k for k in _THERMAL if getattr(self, k) is None]
+            raise ValueError(f"{missing[0]}: missing; the thermal law needs {', '.join(_THERMAL)}")
+        if not law and (self.window is None or self.drift_rate is None):
+            missing = "window" if self.window is None else "drift_rate"
+            raise ValueError(f"{missing}: missing; give the thermal law ({', '.join(_THERMAL)}) "
+                             "or the window and drift_rate")
+        if law and not self.temperature_range[0] < self.temperature_range[1]:
+            raise ValueError(f"temperature_range: must be (low, high) with low < high, got {self.temperature_range}")
+        if law and self.drift_rate is None and self.temp_coeff == 0:
+            raise ValueError("temp_coeff: 0 gives no drift rate; give drift_rate (rad/s per s) directly")
+        lo, hi = self.omega_window
+        what = "window" if self.window is not None else "temperature_range"
+        if not 0.0 < lo <= hi < nyq:
+            raise ValueError(f"{what}: the window {lo:g}..{hi:g} rad/s crosses zero or Nyquist "
+                             f"({nyq:.2f} rad/s at {self.sample_rate:g} Hz)")
+        if not lo <= self.resonance <= hi:
+            raise ValueError(f"resonance: {self.resonance:g} rad/s is outside the window {lo:g}..{hi:g} rad/s")
 
-    FIELDS = ("damping", "resonance", "temp_coeff", "gain", "extra_pole")
+    # -- derived ----------------------------------------------------------------------------------
+    @property
+    def sample_period(self) -> float:
+        """Ts = 1 / sample_rate, s (the paper's: 1.6e-5 exactly)."""
+        return 1.0 / self.sample_rate
+
+    @property
+    def nyquist(self) -> float:
+        """pi * sample_rate, rad/s."""
+        return math.pi * self.sample_rate
+
+    @property
+    def omega_window(self) -> tuple:
+        """Where the resonance can be, rad/s: ``window``, or the thermal law over the range."""
+        if self.window is not None:
+            return self.window
+        a, b = (float(self.omega_r_at(t)) for t in self.temperature_range)
+        return (min(a, b), max(a, b))
+
+    @property
+    def max_drift_rate(self) -> float:
+        """The resonance's fastest drift, rad/s per s: ``drift_rate``, or |temp_coeff| * max_temp_rate."""
+        return self.drift_rate if self.drift_rate is not None else abs(self.temp_coeff) * self.max_temp_rate
+
+    @property
+    def half_width(self) -> float:
+        """xi * omega_r, rad/s: the resonance's half-width at half power (1 / the resonator's time constant)."""
+        return self.damping * self.resonance
+
+    def core_args(self) -> dict:
+        """The device as the core takes it (``_core.tracker_presets(device=...)``, ``presets::DeviceParams``)."""
+        return dict(ts=self.sample_period, omega_r=self.resonance, xi=self.damping, k=self.gain,
+                    window=self.omega_window, drift_rate=self.max_drift_rate, amplitude=self.drive_amplitude,
+                    u_limit=self.u_limit, noise_floor=self.noise_floor)
+
+    # -- files ------------------------------------------------------------------------------------
+    @classmethod
+    def load(cls, path, **overrides) -> "Device":
+        """The device of a TOML device file; ``overrides`` replace fields (e.g. the CLI's --resonance).
+
+        Unknown keys are refused by name, a missing one names what is needed.
+        """
+        d = _read(path)
+        known = [f.name for f in fields(cls)]
+        for k in d:
+            if k not in known:
+                raise ValueError(f"{k}: unknown device key in {path} (known: {', '.join(known)})")
+        optional = ("name", "window", "drift_rate", "noise_floor", "model_theta") + _THERMAL
+        for k in known:
+            if k not in d and k not in optional:
+                raise ValueError(f"{k}: missing in {path}")
+        kw = {k: d.get(k) for k in known if k != "name"}
+        kw["name"] = d.get("name", Path(path).stem)
+        kw.update(overrides)
+        return cls(**kw)
+
+    def to_toml(self, path) -> Path:
+        """Writes the device file (``Device.load`` reads it back equal); None fields are left out."""
+        import tomli_w
+
+        d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items() if v is not None}
+        p = Path(path)
+        p.write_text("# resotrack device file (docs/device-file.md)\n" + tomli_w.dumps(d))
+        return p
 
     def asdict(self) -> dict:
         return asdict(self)
 
+    # -- the model --------------------------------------------------------------------------------
     @classmethod
     def from_plant(cls, plant: DriveMass, temp_coeff: float = thermal.SENSITIVITY) -> "Device":
         """The device of a DriveMass at 30 °C (the inverse of ``model``)."""
@@ -80,7 +287,7 @@ class Device:
         return cls(damping=plant.xi, resonance=resonance, temp_coeff=temp_coeff, gain=plant.k, extra_pole=plant.kf)
 
     def model(self) -> DriveMass:
-        """The drive mass at 30 °C: what the trackers start from.
+        """The drive mass at the reference temperature: what the trackers start from.
 
         The paper gives omega_n = 72788.728866 and omega_r = 72788.728864 rad/s, each
         rounded (2.5e-7 rad/s from exact agreement); the model keeps that ratio, so
@@ -89,17 +296,29 @@ class Device:
         scale = (self.resonance / OMEGA_R_NOMINAL) * (_rr(NOMINAL.xi) / _rr(self.damping))
         return DriveMass(xi=self.damping, omega_n=NOMINAL.omega_n * scale, k=self.gain, kf=self.extra_pole)
 
-    def theta(self, ts: float = TS) -> np.ndarray:
-        """The tracker's starting model (b1, b2, b3, f1, f2, f3) at ``ts``."""
+    def theta(self, ts: float | None = None) -> np.ndarray:
+        """The tracker's starting model (b1, b2, b3, f1, f2, f3) at ``ts`` s (default the
+        device's sample period): ``model_theta`` at its own rate, else the ZOH of ``model()``."""
+        ts = self.sample_period if ts is None else ts
+        if self.model_theta is not None and ts == self.sample_period:
+            return np.array(self.model_theta)
         return self.model().theta(ts)
 
     def omega_r_at(self, temperature_c):
         """Resonance (rad/s) at temperature(s) (°C), by ``thermal.omega_r_at``'s law."""
-        return thermal.omega_r_at(temperature_c, self.resonance, self.temp_coeff)
+        if self.temp_coeff is None:
+            raise ValueError(f"temp_coeff: the device {self.name!r} has no thermal law (window and drift_rate "
+                             "only), so its resonance at a temperature is unknown")
+        return thermal.omega_r_at(temperature_c, self.resonance, self.temp_coeff, self.reference_temperature)
 
     def plant_at(self, omega_r: float) -> DriveMass:
         """The drive mass with its resonance at ``omega_r`` rad/s."""
         return self.model().with_omega_r(omega_r)
+
+    def with_overrides(self, **kw) -> "Device":
+        """This device with the fields in ``kw`` replaced (None values ignored), validated again."""
+        kw = {k: v for k, v in kw.items() if v is not None}
+        return replace(self, **kw) if kw else self
 
     def warnings(self, omega_lo: float, omega_hi: float) -> list:
         """Warnings (strings) for a run whose resonance spans [omega_lo, omega_hi] rad/s."""
@@ -111,10 +330,13 @@ class Device:
                 f"controller was checked for, {lo:.2f}..{hi:.2f} rad/s: results are outside its validation"]
 
 
-NOMINAL_DEVICE = Device()
-"""The paper's device."""
+PAPER_DEVICE_FILE = _PAPER_FILE
+"""The paper's device file, ``resotrack/data/paper.toml``."""
 
-CONTROLLER_BAND = (float(NOMINAL_DEVICE.omega_r_at(thermal.T_MAX)), float(NOMINAL_DEVICE.omega_r_at(thermal.T_MIN)))
+NOMINAL_DEVICE = Device.load(_PAPER_FILE)
+"""The paper's device, read from its file."""
+
+CONTROLLER_BAND = NOMINAL_DEVICE.omega_window
 """The resonances the shipped controller was designed and checked for: the paper's device
 over -10..70 °C, 72748.73..72828.73 rad/s (``resotrack.verification``'s robustness report
 samples [72748, 72828] rad/s)."""

@@ -37,11 +37,13 @@ class ProfileWarning(UserWarning):
     """A usable profile that leaves the device's specification (range or rate)."""
 
 
-def omega_r_at(temperature_c, resonance: float = OMEGA_R_NOMINAL, temp_coeff: float = SENSITIVITY):
-    """Resonance frequency (rad/s) at a temperature (°C): ``resonance`` at 30 °C moved by
-    ``temp_coeff`` rad/s per °C (the paper's device: 72788.728864 - (T - 30)).
-    The one thermal law; ``resotrack.device.Device`` passes its own numbers."""
-    return resonance + temp_coeff * (np.asarray(temperature_c, dtype=float) - T_NOMINAL)
+def omega_r_at(temperature_c, resonance: float = OMEGA_R_NOMINAL, temp_coeff: float = SENSITIVITY,
+               reference_temperature: float = T_NOMINAL):
+    """Resonance frequency (rad/s) at a temperature (°C): ``resonance`` at
+    ``reference_temperature`` (°C, 30) moved by ``temp_coeff`` rad/s per °C (the paper's
+    device: 72788.728864 - (T - 30)). The one thermal law; ``resotrack.device.Device``
+    passes its own numbers."""
+    return resonance + temp_coeff * (np.asarray(temperature_c, dtype=float) - reference_temperature)
 
 
 @dataclass(frozen=True)
