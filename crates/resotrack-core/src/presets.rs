@@ -3,10 +3,14 @@
 //! from here; nothing else writes a setting out by hand.
 //!
 //! Every preset is a [`TrackerSettings`] in physical units, written for the paper's
-//! device (72788.73 rad/s at 30 °C, Ts = 1.6e-5 s). Its band-pass and its window
-//! are relative to the device's nominal resonance: [`for_resonance`] moves them to
-//! another device's (for the paper's device, exactly the numbers below).
+//! device ([`DeviceParams::PAPER`]: 72788.73 rad/s at 30 °C, Ts = 1.6e-5 s).
+//! [`for_device`] derives each device-dependent setting for another device
+//! ([`DeviceParams`]) from the device's half-width ξω_r, window, drift rate, drive
+//! amplitude, noise floor and sample period, by one rule per setting (see
+//! [`derive`]); the paper's device gets every number below to the bit.
 
+use crate::closed_loop::{BenchSettings, BENCH};
+use crate::error::{finite, Error};
 use crate::phase_lock::{Acquisition, PhaseLoop, Target};
 use crate::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
 use crate::tracker::{Excitation, Lock, TrackerSettings};
@@ -215,6 +219,10 @@ pub const PRESETS: [(&str, TrackerSettings); 11] = [
     ("hybrid", HYBRID),
 ];
 
+/// The presets that are the paper's scheme as written (section III): for another
+/// device only what the paper leaves to the device changes (nothing but Ts).
+pub const AS_WRITTEN: [&str; 2] = ["paper", "paper-restore"];
+
 /// The default tracker of `simulate`, `run` and `evaluate`.
 pub const DEFAULT: &str = "pll";
 
@@ -223,20 +231,242 @@ pub fn preset(name: &str) -> Option<TrackerSettings> {
     PRESETS.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
 }
 
-/// A preset for a device whose nominal resonance (at 30 °C) is `omega_nominal`
-/// rad/s: the prefilter band and the interval of used read-outs keep their offsets
-/// from the nominal resonance ([`crate::OMEGA_R_NOMINAL`] for the numbers above);
-/// everything else is unchanged. The paper's device gets the preset to the bit
-/// (the offset is 0). A non-finite `omega_nominal` gives a band that
-/// [`crate::tracker::TrackerConfig::from_settings`] refuses.
-pub fn for_resonance(s: TrackerSettings, omega_nominal: f64) -> TrackerSettings {
-    let d = omega_nominal - crate::OMEGA_R_NOMINAL;
-    let shift = |(lo, hi): (f64, f64)| (lo + d, hi + d);
-    TrackerSettings {
-        prefilter_band: s.prefilter_band.map(shift),
-        interval: s.interval.map(shift),
-        ..s
+/// A drive mode as the presets need it, SI units (Python: `resotrack.device.Device.core_args()`,
+/// C: `resotrack_device`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DeviceParams {
+    /// The sample period Ts, s.
+    pub ts: f64,
+    /// The resonance ω_r at the reference temperature, rad/s (below Nyquist, π/Ts).
+    pub omega_r: f64,
+    /// The damping ratio ξ, in (0, 1/√2).
+    pub xi: f64,
+    /// The static gain k, V/V (nonzero).
+    pub k: f64,
+    /// Where the resonance can be, (low, high) rad/s, inside (0, π/Ts), holding ω_r.
+    pub window: (f64, f64),
+    /// The resonance's fastest drift, rad/s per s (> 0).
+    pub drift_rate: f64,
+    /// The reference's amplitude A_x, V (> 0).
+    pub amplitude: f64,
+    /// The actuator's rail, V (> 0).
+    pub u_limit: f64,
+    /// The read-out's white floor, V rms (> 0; None: unknown, taken as the paper's
+    /// relative to the drive amplitude, [`DeviceParams::noise`]).
+    pub noise_floor: Option<f64>,
+}
+
+impl DeviceParams {
+    /// The paper's device (`resotrack/data/paper.toml`): −1 rad/s per °C over
+    /// −10..70 °C around 30 °C at up to 0.05 °C/s, A_x and the rail of the bench
+    /// ([`crate::closed_loop::BENCH`]), a floor of 0.1 mV rms.
+    pub const PAPER: Self = Self {
+        ts: crate::TS,
+        omega_r: crate::OMEGA_R_NOMINAL,
+        xi: crate::plant::PlantParams::PAPER.xi,
+        k: crate::plant::PlantParams::PAPER.k,
+        window: (crate::OMEGA_R_NOMINAL - 40.0, crate::OMEGA_R_NOMINAL + 40.0),
+        drift_rate: 0.05,
+        amplitude: crate::closed_loop::BENCH.amplitude,
+        u_limit: crate::closed_loop::BENCH.u_limit,
+        noise_floor: Some(1e-4),
+    };
+
+    /// Refuses a device that cannot be, naming the field and the conflict.
+    pub fn validate(&self) -> Result<(), Error> {
+        let ts = finite("ts", self.ts)?;
+        if !(ts > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "ts",
+                expected: "> 0 s",
+            });
+        }
+        let nyquist = core::f64::consts::PI / ts;
+        let xi = finite("damping", self.xi)?;
+        if !(xi > 0.0 && xi < core::f64::consts::FRAC_1_SQRT_2) {
+            return Err(Error::OutOfRange {
+                field: "damping",
+                expected: "in (0, 1/sqrt(2))",
+            });
+        }
+        if finite("gain", self.k)? == 0.0 {
+            return Err(Error::OutOfRange {
+                field: "gain",
+                expected: "nonzero",
+            });
+        }
+        let w = finite("resonance", self.omega_r)?;
+        if !(w > 0.0 && w < nyquist) {
+            return Err(Error::OutOfRange {
+                field: "resonance",
+                expected: "> 0 and below Nyquist (pi/ts)",
+            });
+        }
+        let (lo, hi) = (
+            finite("window", self.window.0)?,
+            finite("window", self.window.1)?,
+        );
+        if !(lo > 0.0 && lo <= hi && hi < nyquist) {
+            return Err(Error::OutOfRange {
+                field: "window",
+                expected: "0 < low <= high < pi/ts (it must not cross zero or Nyquist)",
+            });
+        }
+        if !(lo <= w && w <= hi) {
+            return Err(Error::OutOfRange {
+                field: "resonance",
+                expected: "inside the window",
+            });
+        }
+        for (field, v) in [
+            ("drift_rate", self.drift_rate),
+            ("drive_amplitude", self.amplitude),
+            ("u_limit", self.u_limit),
+            ("noise_floor", self.noise_floor.unwrap_or(1.0)),
+        ] {
+            if !(finite(field, v)? > 0.0) {
+                return Err(Error::OutOfRange {
+                    field,
+                    expected: "> 0",
+                });
+            }
+        }
+        Ok(())
     }
+
+    /// The half-width at half power ξω_r, rad/s (1 / the resonator's time constant).
+    pub fn half_width(&self) -> f64 {
+        self.xi * self.omega_r
+    }
+
+    /// The noise floor, V rms: the device's, or (unknown) the paper's relative to
+    /// the drive amplitude (0.1 mV per 0.5 V).
+    pub fn noise(&self) -> f64 {
+        match self.noise_floor {
+            Some(n) => n,
+            None => self.amplitude * (PAPER_NOISE_FLOOR / Self::PAPER.amplitude),
+        }
+    }
+
+    /// The random walk's scale: the per-sample change of F's coefficients at the
+    /// fastest drift, ∂f/∂ω·drift·Ts ∝ drift·Ts²·sin(ω_r Ts), over the noise floor.
+    fn walk(&self) -> f64 {
+        self.drift_rate * self.ts * self.ts * libm::sin(self.omega_r * self.ts) / self.noise()
+    }
+
+    /// Refuses a reference start outside the device's window, or at or above Nyquist.
+    pub fn check_start(&self, omega_start: f64) -> Result<(), Error> {
+        let w = finite("omega_start", omega_start)?;
+        if !(self.window.0 <= w && w <= self.window.1) {
+            return Err(Error::OutOfRange {
+                field: "omega_start",
+                expected: "inside the device's window",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The paper's noise floor, V rms (the CLI's default `--noise-floor`).
+pub const PAPER_NOISE_FLOOR: f64 = 1e-4;
+
+/// The preset called `name` for the device `d`: see [`derive`]. None: no preset of
+/// that name; Err: a device that cannot be, or whose derived band or window would
+/// cross zero or Nyquist (naming the field).
+pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings, Error>> {
+    preset(name).map(|s| derive(s, d, AS_WRITTEN.contains(&name)))
+}
+
+/// `s`, written for [`DeviceParams::PAPER`], for the device `d`. One rule per setting,
+/// each the paper's number times the device's ratio to the paper's (so the paper's
+/// device gets `s` to the bit):
+///
+/// - frequencies, in half-widths ξω_r beyond the window: the band-pass and the read-out
+///   interval keep their margins beyond the window, scaled by ξω_r;
+/// - times, in the resonator's time constant 1/(ξω_r): the read-out period, the sensor
+///   guard's longest hold, the acquisition's quiet time (and the reference's ramp,
+///   [`bench_for_device`]);
+/// - the rate limit by the drift rate; the acquisition's rate by (ξω_r)² (a sweep
+///   the resonator follows); its probe level by 1/|G(jω_r)| ∝ ξ/|k| (the same open-loop
+///   response), at most the acquisition's amplitude;
+/// - the sensor guard's threshold by the drive amplitude;
+/// - the random walk's q by (drift·Ts²·sin(ω_r Ts) / noise floor)²: the per-sample
+///   change of F's coefficients at the fastest drift over the noise;
+/// - the Huber clip's scale time kept in seconds (samples by Ts), its σ₀ by the noise floor.
+///
+/// Unchanged: the phase loop's gains (already in half-widths per read-out), the
+/// acquisition's phase thresholds, λ, P(0), the excitation. `as_written` (the
+/// paper's scheme, [`AS_WRITTEN`]): `s` unchanged, as section III writes it.
+pub fn derive(s: TrackerSettings, d: &DeviceParams, as_written: bool) -> Result<TrackerSettings, Error> {
+    d.validate()?;
+    if as_written {
+        return Ok(s);
+    }
+    let p = &DeviceParams::PAPER;
+    let width = d.half_width() / p.half_width();
+    let time = p.half_width() / d.half_width();
+    let walk = d.walk() / p.walk();
+    let nyquist = core::f64::consts::PI / d.ts;
+    let around = |field: &'static str, (lo, hi): (f64, f64)| {
+        let b = (
+            d.window.0 + (lo - p.window.0) * width,
+            d.window.1 + (hi - p.window.1) * width,
+        );
+        if b.0 > 0.0 && b.0 < b.1 && b.1 < nyquist {
+            Ok(b)
+        } else {
+            Err(Error::OutOfRange {
+                field,
+                expected: "inside (0, pi/ts): the device's window widened by the preset's margins crosses zero or Nyquist",
+            })
+        }
+    };
+    let gain = match s.estimator.gain {
+        Gain::Kalman { r, q_b, q_f } => Gain::Kalman {
+            r,
+            q_b: q_b * (walk * walk),
+            q_f: q_f * (walk * walk),
+        },
+        g => g,
+    };
+    Ok(TrackerSettings {
+        estimator: RpeConfig {
+            gain,
+            clip: s.estimator.clip.map(|c| Clip {
+                scale_time: c.scale_time * (p.ts / d.ts),
+                sigma0: c.sigma0 * (d.noise() / p.noise()),
+                ..c
+            }),
+            ..s.estimator
+        },
+        prefilter_band: s.prefilter_band.map(|b| around("prefilter_band", b)).transpose()?,
+        readout_period_s: s.readout_period_s * time,
+        interval: s.interval.map(|b| around("omega_interval", b)).transpose()?,
+        rate_limit: s.rate_limit.map(|r| r * (d.drift_rate / p.drift_rate)),
+        sensor_guard: s
+            .sensor_guard
+            .map(|(th, hold)| (th * (d.amplitude / p.amplitude), hold.map(|h| h * time))),
+        acquisition: s.acquisition.map(|a| Acquisition {
+            rate: a.rate * (width * width),
+            quiet_s: a.quiet_s * time,
+            probe: (a.probe * ((p.k.abs() / p.xi) / (d.k.abs() / d.xi))).min(a.amplitude),
+            ..a
+        }),
+        ..s
+    })
+}
+
+/// The bench for the device `d`: its drive amplitude and rail, the reference's ramp
+/// in the resonator's time constant (the paper's 4 s for the paper's device).
+pub fn bench_for_device(d: &DeviceParams) -> Result<BenchSettings, Error> {
+    d.validate()?;
+    let p = &DeviceParams::PAPER;
+    Ok(BenchSettings {
+        amplitude: d.amplitude,
+        u_limit: d.u_limit,
+        ramp_s: BENCH.ramp_s * (p.half_width() / d.half_width()),
+        ..BENCH
+    })
 }
 
 #[cfg(test)]
@@ -244,30 +474,90 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_nominal_device_gets_every_preset_to_the_bit() {
+    fn the_papers_device_gets_every_preset_to_the_bit() {
         for (name, s) in PRESETS {
-            assert_eq!(for_resonance(s, crate::OMEGA_R_NOMINAL), s, "{name}");
+            assert_eq!(for_device(name, &DeviceParams::PAPER), Some(Ok(s)), "{name}");
+        }
+        assert_eq!(bench_for_device(&DeviceParams::PAPER), Ok(BENCH));
+        assert_eq!(for_device("nope", &DeviceParams::PAPER), None);
+    }
+
+    /// The other device of issue 21: 94247.78 rad/s, Q 30000, 250 kHz.
+    fn other() -> DeviceParams {
+        DeviceParams {
+            ts: 4e-6,
+            omega_r: 94247.78,
+            xi: 1.0 / 60000.0,
+            window: (94200.0, 94300.0),
+            drift_rate: 0.2,
+            ..DeviceParams::PAPER
         }
     }
 
     #[test]
-    fn another_device_moves_band_and_window_only() {
-        let s = for_resonance(ROBUST, crate::OMEGA_R_NOMINAL + 20.0);
+    fn another_device_gets_settings_by_its_half_width_window_drift_and_rate() {
+        let d = other();
+        let hw = d.half_width() / DeviceParams::PAPER.half_width();
+        let s = for_device("robust", &d).unwrap().unwrap();
         let (lo, hi) = s.prefilter_band.unwrap();
-        assert!((lo - (BAND.0 + 20.0)).abs() < 1e-9 && (hi - (BAND.1 + 20.0)).abs() < 1e-9);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1.0);
+        assert!(close(lo, 94200.0 - (72748.728864 - 72000.0) * hw), "{lo}");
+        assert!(close(hi, 94300.0 + (73600.0 - 72828.728864) * hw), "{hi}");
         let (a, b) = s.interval.unwrap();
-        assert!(
-            (a - (PHYSICAL_INTERVAL.0 + 20.0)).abs() < 1e-9
-                && (b - (PHYSICAL_INTERVAL.1 + 20.0)).abs() < 1e-9
-        );
+        assert!(a < 94200.0 && b > 94300.0);
+        assert!(close(s.readout_period_s, 0.01 / hw));
+        assert!(close(s.rate_limit.unwrap(), 1.0 * 0.2 / 0.05));
+        let g = s.sensor_guard.unwrap();
+        assert!(close(g.0, 0.25) && close(g.1.unwrap(), 15.0 / hw));
+        let c = s.estimator.clip.unwrap();
+        assert!(close(c.scale_time, 31250.0 * 4.0) && close(c.sigma0, 5e-6));
+        let pll = for_device("pll", &d).unwrap().unwrap();
+        let acq = pll.acquisition.unwrap();
+        assert!(close(acq.rate, 20.0 * hw * hw) && close(acq.quiet_s, 2.0 / hw));
+        assert!(acq.probe > 0.0 && acq.probe <= acq.amplitude);
+        assert_eq!(pll.lock, PLL.lock);
+        // The paper's scheme stays as written.
+        assert_eq!(for_device("paper", &d), Some(Ok(PAPER)));
+        let b = bench_for_device(&d).unwrap();
+        assert!(close(b.ramp_s, 4.0 / hw));
+        // Every derived preset builds a tracker at the device's rate.
+        for (name, _) in PRESETS {
+            let s = for_device(name, &d).unwrap().unwrap();
+            let r = crate::reference::ReferenceConfig {
+                amplitude: 0.5,
+                ramp_samples: 1000,
+                ramp: crate::reference::Ramp::RaisedCosine,
+            };
+            let th = [0.0, 0.0, 0.0, -2.0 * libm::cos(d.omega_r * d.ts), 1.0 - 1e-6, 0.0];
+            let cfg = crate::tracker::TrackerConfig::from_settings(&s, d.ts, th, d.omega_r, r);
+            assert!(cfg.is_ok() || matches!(cfg, Err(Error::NoComplexPole | Error::Unstable(_))), "{name}: {cfg:?}");
+        }
+    }
+
+    #[test]
+    fn an_impossible_device_is_refused_naming_the_conflict() {
+        let field = |d: DeviceParams| match for_device("robust", &d).unwrap() {
+            Err(Error::OutOfRange { field, .. }) | Err(Error::NonFinite(field)) => field,
+            other => panic!("{other:?}"),
+        };
+        let p = DeviceParams::PAPER;
+        let nyq = core::f64::consts::PI / p.ts;
+        assert_eq!(field(DeviceParams { omega_r: 2e5, window: (1.9e5, 2.1e5), ..p }), "resonance");
+        assert_eq!(field(DeviceParams { omega_r: nyq, ..p }), "resonance");
+        assert_eq!(field(DeviceParams { xi: 0.0, ..p }), "damping");
+        assert_eq!(field(DeviceParams { xi: 0.71, ..p }), "damping");
+        assert_eq!(field(DeviceParams { window: (-1.0, 72800.0), ..p }), "window");
+        assert_eq!(field(DeviceParams { window: (72700.0, 2e5), ..p }), "window");
+        assert_eq!(field(DeviceParams { window: (72800.0, 72900.0), ..p }), "resonance");
+        assert_eq!(field(DeviceParams { drift_rate: 0.0, ..p }), "drift_rate");
+        assert_eq!(field(DeviceParams { noise_floor: Some(f64::NAN), ..p }), "noise_floor");
+        assert_eq!(field(DeviceParams { ts: f64::NAN, ..p }), "ts");
+        // A window that fits, whose band would cross Nyquist.
         assert_eq!(
-            TrackerSettings {
-                prefilter_band: ROBUST.prefilter_band,
-                interval: ROBUST.interval,
-                ..s
-            },
-            ROBUST
+            field(DeviceParams { omega_r: nyq - 10.0, window: (nyq - 20.0, nyq - 5.0), ..p }),
+            "prefilter_band"
         );
-        assert_eq!(for_resonance(PAPER, 1e5), PAPER);
+        assert!(p.check_start(p.omega_r).is_ok());
+        assert!(p.check_start(1e9).is_err() && p.check_start(f64::NAN).is_err());
     }
 }

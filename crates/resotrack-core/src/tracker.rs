@@ -181,8 +181,9 @@ pub struct TrackerConfig {
 
 impl TrackerConfig {
     /// Coefficients from physical settings at sampling time `ts` (s), starting from
-    /// the model `theta0` and the frequency `omega_start` (rad/s). Refuses what
-    /// cannot run, naming the field.
+    /// the model `theta0` and the frequency `omega_start` (rad/s: below Nyquist, and
+    /// inside the read-out interval when there is one). Refuses what cannot run,
+    /// naming the field.
     pub fn from_settings(
         s: &TrackerSettings,
         ts: f64,
@@ -195,6 +196,21 @@ impl TrackerConfig {
                 field: "ts",
                 expected: "> 0 s",
             });
+        }
+        let start = finite("omega_start", omega_start)?;
+        if !(start > 0.0 && start < core::f64::consts::PI / ts) {
+            return Err(Error::OutOfRange {
+                field: "omega_start",
+                expected: "> 0 and below Nyquist (pi/ts)",
+            });
+        }
+        if let Some((lo, hi)) = s.interval {
+            if !(lo <= start && start <= hi) {
+                return Err(Error::OutOfRange {
+                    field: "omega_start",
+                    expected: "inside the read-out interval (omega_min, omega_max)",
+                });
+            }
         }
         let prefilter = match s.prefilter_band {
             None => None,
