@@ -20,11 +20,13 @@ def test_another_plant_is_simulated_at_its_own_resonance():
     assert cfg.device.resonance == pytest.approx(plant.omega_r, rel=1e-9)
     assert cfg.plant.omega_n == pytest.approx(plant.omega_n, rel=1e-9)
     lo, hi = cfg.tracker.prefilter_band
-    assert (lo + hi) / 2 - plant.omega_r == pytest.approx(sum(scenarios.BAND) / 2 - NOMINAL_DEVICE.resonance)
+    width = cfg.device.half_width / NOMINAL_DEVICE.half_width  # margins beyond the window scale with xi omega_r
+    assert (lo + hi) / 2 - plant.omega_r == pytest.approx((sum(scenarios.BAND) / 2 - NOMINAL_DEVICE.resonance) * width)
     with pytest.warns(DeviceWarning, match="leaves the band"):
         res = simulate(cfg, progress=False)
     assert np.allclose(res.omega_r, plant.omega_r)
-    assert res.omega_ref[0] == pytest.approx(plant.omega_r, rel=1e-9)  # the reference starts at the device's
+    # the reference starts at the device's: within the first block (10 ms) it moves at most at the acquisition's rate
+    assert abs(res.omega_ref[0] - plant.omega_r) <= cfg.tracker.acquisition_rate * 0.01
     assert res.metrics["warnings"] and "leaves the band" in res.metrics["warnings"][0]
 
 
@@ -69,8 +71,9 @@ def test_simulate_takes_the_device_and_warns_in_the_json(tmp_path, capsys):
                    "--temp-coeff", "-1.5", "--gain", "-5e-5", "--extra-pole", "60000", "--json", str(out)])
     assert rc == 0
     js = json.loads(out.read_text())
-    assert js["device"] == {"damping": 7e-6, "resonance": 72900.0, "temp_coeff": -1.5, "gain": -5e-5,
-                            "extra_pole": 60000.0}
+    assert {k: js["device"][k] for k in Device.FIELDS} == {"damping": 7e-6, "resonance": 72900.0, "temp_coeff": -1.5,
+                                                          "gain": -5e-5, "extra_pole": 60000.0}
+    assert js["device"]["sample_rate"] == 62500.0 and js["device"]["name"] == "paper"
     assert len(js["warnings"]) == 1 and "72900.00" in js["warnings"][0]
     assert "leaves the band" in capsys.readouterr().err
     rc = cli.main(["simulate", "--duration", "1", "--quiet", "--json", str(out)])

@@ -158,12 +158,32 @@ def test_device_defaults_are_the_plant_and_thermal_constants():
 
 
 def test_presets_for_the_nominal_device_are_todays():
-    for name, d in _core.tracker_presets(_core.OMEGA_R_NOMINAL).items():
-        assert d == _core.tracker_presets()[name], name
-    moved = _core.tracker_presets(_core.OMEGA_R_NOMINAL + 10.0)["robust"]
+    from resotrack.device import NOMINAL_DEVICE, Device
+
+    for name, d in _core.tracker_presets(NOMINAL_DEVICE.core_args()).items():
+        assert d == _core.tracker_presets()[name] == scenarios.TRACKERS[name].settings(), name
+    dev = Device(resonance=_core.OMEGA_R_NOMINAL + 10.0)
+    moved = _core.tracker_presets(dev.core_args())["robust"]
     lo, hi = scenarios.BAND
-    assert moved["prefilter_band"] == pytest.approx((lo + 10.0, hi + 10.0), abs=1e-9)
-    assert moved["omega_min"] == pytest.approx(scenarios.PHYSICAL_INTERVAL[0] + 10.0, abs=1e-9)
+    (wlo, whi), (plo, phi) = dev.omega_window, NOMINAL_DEVICE.omega_window
+    width = dev.half_width / NOMINAL_DEVICE.half_width  # the margins beyond the window, in half-widths
+    assert moved["prefilter_band"] == pytest.approx((wlo - (plo - lo) * width, whi + (hi - phi) * width), abs=1e-9)
+    assert moved["omega_min"] == pytest.approx(wlo - (plo - scenarios.PHYSICAL_INTERVAL[0]) * width, abs=1e-9)
+
+
+def test_the_papers_device_file_is_the_cores_paper_device():
+    """paper.toml, the Python defaults and the core's constants (plant.rs, lib.rs,
+    closed_loop.rs's BENCH, presets' DeviceParams::PAPER) are one device."""
+    from resotrack.device import NOMINAL_DEVICE, PAPER_DEVICE_FILE, Device
+    from resotrack.plant import NOMINAL
+
+    assert NOMINAL_DEVICE == Device() == Device.load(PAPER_DEVICE_FILE)
+    assert NOMINAL_DEVICE.core_args() == _core.PAPER_DEVICE
+    assert (NOMINAL_DEVICE.damping, NOMINAL_DEVICE.gain, NOMINAL_DEVICE.extra_pole) == (NOMINAL.xi, NOMINAL.k, NOMINAL.kf)
+    assert NOMINAL_DEVICE.resonance == _core.OMEGA_R_NOMINAL and NOMINAL_DEVICE.sample_period == _core.TS
+    assert NOMINAL_DEVICE.drive_amplitude == _core.BENCH_DEFAULTS["amplitude"]
+    assert NOMINAL_DEVICE.u_limit == _core.BENCH_DEFAULTS["u_limit"]
+    assert _core.bench_for_device(NOMINAL_DEVICE.core_args()) == _core.BENCH_DEFAULTS
 
 
 def test_sweep_defaults_are_read_not_copied():
@@ -172,5 +192,6 @@ def test_sweep_defaults_are_read_not_copied():
     from resotrack.device import NOMINAL_DEVICE
 
     d = sweep._defaults()
-    assert {k: d[k] for k in NOMINAL_DEVICE.FIELDS} == NOMINAL_DEVICE.asdict()
+    assert {k: d[k] for k in NOMINAL_DEVICE.FIELDS} == {k: getattr(NOMINAL_DEVICE, k) for k in NOMINAL_DEVICE.FIELDS}
+    assert d["device"] is None  # the paper's device file
     assert d["u_limit"] == _core.BENCH_DEFAULTS["u_limit"] and d["tracker"] == _core.DEFAULT_TRACKER

@@ -18,6 +18,8 @@ pq = pytest.importorskip("pyarrow.parquet")
 import dask  # noqa: E402
 
 from resotrack import cli, sweep  # noqa: E402
+from resotrack.device import Device  # noqa: E402
+from resotrack.simulation import TrackerSettings  # noqa: E402
 
 SPEC = """
 [base]
@@ -74,7 +76,8 @@ def test_a_small_grid_gives_the_runs_of_simulate_one_by_one(grid_run, tmp_path):
             assert js[k] == row[k], k
         assert js["u_peak"] is None and row["u_peak"] is None and row["omega_err_rms"] is None
         assert row["duration"] == 1.5 and row["damping"] == js["device"]["damping"]
-        assert row["prefilter_band"][0] == pytest.approx(72000.0 + raw["resonance"] - 72788.728864, abs=1e-9)
+        want = TrackerSettings.preset("robust", Device(resonance=raw["resonance"])).prefilter_band  # the core's rule
+        assert tuple(row["prefilter_band"]) == want
 
 
 def test_a_rerun_runs_nothing_new(grid_run, cluster2):

@@ -72,6 +72,8 @@ class TrackerDict(TypedDict, total=False):
     excitation_hold_s: float
     acquisition_rate: float | None
     acquisition_amplitude: float
+    acquisition_quiet_s: float
+    acquisition_probe: float
 
 
 class BenchDict(TypedDict):
@@ -342,10 +344,20 @@ def is_stable(theta: Sequence[float]) -> bool: ...
 def noise_sequence(n: int, seed: int, lp_b: Sequence[float], lp_a: Sequence[float], lp_gain: float,
                    floor_rms: float, warmup: int) -> Float1D: ...
 def plant_zoh(xi: float, omega_n: float, k: float, kf: float, ts: float) -> tuple[npt.NDArray[np.float64], Float1D]: ...
-def tracker_presets(omega_nominal: float = ...) -> dict[PresetName, TrackerDict]:
-    """Every preset for a device whose nominal resonance (30 °C) is omega_nominal rad/s
-    (default OMEGA_R_NOMINAL): band-pass and window keep their offsets from it."""
+def tracker_presets(device: dict | None = None) -> dict[PresetName, TrackerDict]:
+    """Every preset for ``device`` (``resotrack.device.Device.core_args()``; None: the
+    paper's, PAPER_DEVICE): every device-dependent setting derived by the core's
+    ``presets::for_device``."""
     ...
+
+
+def bench_for_device(device: dict) -> dict:
+    """BENCH_DEFAULTS for ``device``: its drive amplitude, rail and the ramp in time constants."""
+    ...
+
+
+PAPER_DEVICE: dict
+"""The paper's device as the core holds it (``presets::DeviceParams::PAPER``)."""
 def normalize_tracker(settings: TrackerDict | Mapping[str, object]) -> TrackerDict: ...
 def butter_bandpass(low: float, high: float, ts: float) -> list[list[float]]: ...
 def runs_in_float32(tracker: TrackerDict | Mapping[str, object]) -> bool:

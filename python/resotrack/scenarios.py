@@ -66,6 +66,9 @@ def make_config(
     device: band-pass and window moved with the device's resonance) or is a
     TrackerSettings (used as given); ``device`` is the drive mode (default the
     paper's). ``plant=DriveMass(...)`` (at 30 °C) is accepted for ``device`` too.
+    ``amplitude``, ``ramp_s`` and ``u_limit`` not given (or None) are the device's
+    (``_core.bench_for_device``: its drive amplitude and rail, the ramp in its
+    resonator's time constant; the paper's device: 0.5 V, 4 s, 10 V).
     """
     if "plant" in overrides:
         if device is not None:
@@ -78,6 +81,10 @@ def make_config(
         if scenario not in SCENARIOS:
             raise ValueError(f"scenario: must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
         profile = SCENARIOS[scenario]()
+    bench = _core.bench_for_device(device.core_args())
+    for k in ("amplitude", "ramp_s", "u_limit"):
+        if overrides.get(k) is None:
+            overrides[k] = bench[k]
     if isinstance(tracker, str):
         if tracker not in TRACKERS:
             raise ValueError(f"tracker: must be one of {', '.join(TRACKERS)}, got {tracker!r}")

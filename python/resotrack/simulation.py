@@ -117,6 +117,11 @@ class TrackerSettings:
         acquisition).
     acquisition_amplitude : float
         The reference's amplitude while acquiring, a fraction of A_x in (0, 1].
+    acquisition_quiet_s : float
+        After this long without a used reading (a dead sensor), s, the reference's
+        amplitude goes down to ``acquisition_probe``.
+    acquisition_probe : float
+        The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
     """
 
     name: str = "paper"
@@ -153,6 +158,8 @@ class TrackerSettings:
     excitation_hold_s: float = _PAPER["excitation_hold_s"]
     acquisition_rate: float | None = _PAPER["acquisition_rate"]
     acquisition_amplitude: float = _PAPER["acquisition_amplitude"]
+    acquisition_quiet_s: float = _PAPER["acquisition_quiet_s"]
+    acquisition_probe: float = _PAPER["acquisition_probe"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:
@@ -167,9 +174,11 @@ class TrackerSettings:
 
     @classmethod
     def preset(cls, name: str, device: "Device | None" = None) -> "TrackerSettings":
-        """The named tracker of the core's presets, for ``device`` (default: the paper's):
-        its band-pass and window keep their offsets from the device's resonance."""
-        presets = _core.tracker_presets(NOMINAL_DEVICE.resonance if device is None else device.resonance)
+        """The named tracker of the core's presets for ``device`` (default: the paper's):
+        every device-dependent setting derived from the device's half-width, window,
+        drift rate, drive amplitude, noise floor and sample period (the core's
+        ``presets::for_device``; ``docs/device-presets.md``)."""
+        presets = _core.tracker_presets(None if device is None else device.core_args())
         if name not in presets:
             raise ValueError(f"tracker: must be one of {', '.join(presets)}, got {name!r}")
         return cls(name=name, **presets[name])
@@ -376,6 +385,10 @@ class SimConfig:
             raise ValueError(f"excitation: must be 'rbs', 'narrowband' or 'none', got {self.excitation!r}")
         if not isinstance(self.device, Device):
             raise ValueError("device: must be a resotrack.device.Device")
+        if self.device.sample_period != TS:
+            raise ValueError(f"device: sampled at {self.device.sample_rate:g} Hz, but the simulated bench and its "
+                             f"shipped controller run at {1 / TS:g} Hz (the controller is designed for the paper's "
+                             f"device; one for this device: issue 22, resotrack design --device)")
         if self.precision not in _core.PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(map(repr, _core.PRECISIONS))}, "
                              f"got {self.precision!r}")

@@ -104,7 +104,8 @@ def _defaults() -> dict:
         "faults": [],
         "precision": sim["precision"],
     }
-    d.update(NOMINAL_DEVICE.asdict())
+    d["device"] = None  # a device file (docs/device-file.md); None: the paper's
+    d.update({k: getattr(NOMINAL_DEVICE, k) for k in NOMINAL_DEVICE.FIELDS})
     return d
 
 
@@ -114,7 +115,7 @@ TRACKER_KEYS = tuple(_core.TRACKER_FIELDS)
 """The tracker settings a spec may set (the presets' field names)."""
 
 _STR = ("scenario", "mode", "tracker", "precision")
-_OPT_STR = ("profile",)
+_OPT_STR = ("profile", "device")
 _OPT_NUM = ("duration",)
 _INT = ("seed",)
 
@@ -299,7 +300,7 @@ def _jsonable(v):
 def resolve(raw: dict):
     """(inputs, SimConfig) of one run's raw settings: every input after defaults, the
     tracker's settings resolved for the run's device. ValueError names the key."""
-    from .device import Device
+    from .device import NOMINAL_DEVICE, Device
     from .scenarios import make_config
     from .simulation import Fault, TrackerSettings
     from . import thermal
@@ -311,7 +312,9 @@ def resolve(raw: dict):
             raise ValueError(f"{k}: unknown key")
     if d["mode"] not in ("adaptive", "fixed", "oracle"):
         raise ValueError(f"mode: must be one of adaptive, fixed, oracle, got {d['mode']!r}")
-    dev = Device(**{k: d[k] for k in Device.FIELDS})
+    base = NOMINAL_DEVICE if d["device"] is None else Device.load(d["device"])
+    dev = base.with_overrides(**{k: raw[k] for k in Device.FIELDS if k in raw})
+    d.update({k: getattr(dev, k) for k in Device.FIELDS})
     from . import scenarios
 
     if d["tracker"] not in scenarios.TRACKERS:
@@ -362,12 +365,14 @@ def unused_settings(settings: dict) -> dict:
             out.setdefault(k, why)
 
     if s["lock"] == "pole":
-        unused(("phase_kp", "phase_ki", "acquisition_rate", "acquisition_amplitude"),
+        unused(("phase_kp", "phase_ki", "acquisition_rate", "acquisition_amplitude", "acquisition_quiet_s",
+                "acquisition_probe"),
                "lock='pole': it follows the model's pole, it runs no phase loop")
     if s["lock"] == "phase":
         unused(_ESTIMATOR_KEYS, "lock='phase': a phase lock with a fixed target runs no estimator")
     if s["acquisition_rate"] is None:
-        unused(("acquisition_amplitude",), "acquisition_rate is off: no acquisition")
+        unused(("acquisition_amplitude", "acquisition_quiet_s", "acquisition_probe"),
+               "acquisition_rate is off: no acquisition")
     if s["reset_period_s"] is None:
         unused(("reset_keep_theta", "reset_kind"), "reset_period_s is off: no re-initialisation")
     if s["method"] != "kalman":
@@ -757,7 +762,7 @@ PARAM_UNITS = {
     "scale_time": "samples", "sigma0": "V", "max_step": "per update", "sensor_fault_threshold": "V",
     "sensor_max_hold_s": "s", "phase_kp": "half-widths per rad", "phase_ki": "half-widths per rad",
     "excitation_amplitude": "V", "excitation_hold_s": "s", "acquisition_rate": "rad/s per s",
-    "acquisition_amplitude": "of A_x",
+    "acquisition_amplitude": "of A_x", "acquisition_quiet_s": "s", "acquisition_probe": "of A_x",
 }
 """The unit of each numeric setting a sweep may vary (the docs of SimConfig, Device and
 TrackerSettings), for the figures' axes."""

@@ -1596,24 +1596,35 @@ impl ClosedLoop {
 }
 
 /// Every named tracker's settings as flat dicts (None: off), from the core's presets,
-/// for a device whose nominal resonance (30 °C) is omega_nominal rad/s (default: the
-/// paper's): the band-pass and the window keep their offsets from it.
+/// for `device` (the dict of `resotrack.device.Device.core_args()`; None: the paper's):
+/// every device-dependent setting derived by `presets::for_device`.
 #[pyfunction]
-#[pyo3(signature = (omega_nominal=resotrack_core::OMEGA_R_NOMINAL))]
-fn tracker_presets<'py>(py: Python<'py>, omega_nominal: f64) -> PyResult<Bound<'py, PyDict>> {
-    if !(omega_nominal.is_finite() && omega_nominal > 0.0) {
-        return Err(PyValueError::new_err(format!(
-            "omega_nominal: must be finite and > 0 rad/s, got {omega_nominal}"
-        )));
-    }
+#[pyo3(signature = (device=None))]
+fn tracker_presets<'py>(
+    py: Python<'py>,
+    device: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let dev = match device {
+        None => presets::DeviceParams::PAPER,
+        Some(d) => settings::device_from_dict(d)?,
+    };
     let d = PyDict::new(py);
-    for (name, s) in presets::PRESETS.iter() {
-        d.set_item(
-            *name,
-            settings::tracker_to_dict(py, &presets::for_resonance(*s, omega_nominal))?,
-        )?;
+    for (name, _) in presets::PRESETS.iter() {
+        let s = presets::for_device(name, &dev)
+            .expect("a preset of PRESETS")
+            .map_err(|e| PyValueError::new_err(format!("device: {e}")))?;
+        d.set_item(*name, settings::tracker_to_dict(py, &s)?)?;
     }
     Ok(d)
+}
+
+/// The bench's settings (`BENCH_DEFAULTS`) for `device` (as `tracker_presets`): its drive
+/// amplitude and rail, the reference's ramp in the resonator's time constant.
+#[pyfunction]
+fn bench_for_device<'py>(py: Python<'py>, device: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+    let dev = settings::device_from_dict(device)?;
+    let b = presets::bench_for_device(&dev).map_err(|e| PyValueError::new_err(format!("device: {e}")))?;
+    settings::bench_to_dict(py, &b)
 }
 
 /// The flat settings dict normalised by the core (unknown keys and bad values
@@ -1630,20 +1641,25 @@ fn normalize_tracker<'py>(
         ramp_samples: 0,
         ramp: BENCH.ramp,
     };
-    // A stand-in model with a damped complex pole at the nominal resonance (a phase
-    // loop reads its target from theta0); only the settings are checked here.
-    let (r, c) = (
-        0.99999,
-        (resotrack_core::OMEGA_R_NOMINAL * resotrack_core::TS).cos(),
-    );
+    // A stand-in model with a damped complex pole at a resonance the settings allow
+    // (the read-out interval's middle, else the nominal; a phase loop reads its target
+    // from theta0), sampled at Ts or, for a device above its Nyquist, fast enough for
+    // the band and the interval: only the settings are checked here.
+    let omega = s
+        .interval
+        .map_or(resotrack_core::OMEGA_R_NOMINAL, |(lo, hi)| 0.5 * (lo + hi));
+    let top = [s.prefilter_band.map(|b| b.1), s.interval.map(|i| i.1), Some(omega)]
+        .into_iter()
+        .flatten()
+        .fold(0.0f64, f64::max);
+    let ts = if top.is_finite() && top >= 0.5 * core::f64::consts::PI / resotrack_core::TS {
+        0.25 * core::f64::consts::PI / top
+    } else {
+        resotrack_core::TS
+    };
+    let (r, c) = (0.99999, (omega * ts).cos());
     let theta0 = [1.0, 0.0, 0.0, -2.0 * r * c, r * r, 0.0];
-    TrackerConfig::from_settings(
-        &s,
-        resotrack_core::TS,
-        theta0,
-        resotrack_core::OMEGA_R_NOMINAL,
-        reference,
-    )
+    TrackerConfig::from_settings(&s, ts, theta0, omega, reference)
     .map_err(err)?;
     settings::tracker_to_dict(py, &s)
 }
@@ -1683,6 +1699,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(noise_sequence, m)?)?;
     m.add_function(wrap_pyfunction!(plant_zoh, m)?)?;
     m.add_function(wrap_pyfunction!(tracker_presets, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_for_device, m)?)?;
+    m.add("PAPER_DEVICE", settings::device_to_dict(py, &presets::DeviceParams::PAPER)?)?;
     m.add_function(wrap_pyfunction!(normalize_tracker, m)?)?;
     m.add_function(wrap_pyfunction!(butter_bandpass, m)?)?;
     m.add_function(wrap_pyfunction!(runs_in_float32, m)?)?;

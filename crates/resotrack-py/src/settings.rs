@@ -10,7 +10,7 @@ use resotrack_core::noise::NoiseConfig;
 use resotrack_core::phase_lock::{PhaseLoop, Target};
 use resotrack_core::plant::PlantParams;
 use resotrack_core::presets::{
-    DEFAULT_NOISE_VARIANCE, DEFAULT_RHO, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0,
+    DeviceParams, DEFAULT_NOISE_VARIANCE, DEFAULT_RHO, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0,
 };
 use resotrack_core::reference::Ramp;
 use resotrack_core::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
@@ -134,7 +134,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 33] = [
+pub const TRACKER_FIELDS: [&str; 35] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -168,6 +168,8 @@ pub const TRACKER_FIELDS: [&str; 33] = [
     "excitation_hold_s",
     "acquisition_rate",
     "acquisition_amplitude",
+    "acquisition_quiet_s",
+    "acquisition_probe",
 ];
 
 /// A narrow band's default hold when a preset has none, s (±50 rad/s around ω_ref).
@@ -246,6 +248,8 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
         .unwrap_or(resotrack_core::presets::ACQUISITION);
     d.set_item("acquisition_rate", s.acquisition.map(|a| a.rate))?;
     d.set_item("acquisition_amplitude", acq.amplitude)?;
+    d.set_item("acquisition_quiet_s", acq.quiet_s)?;
+    d.set_item("acquisition_probe", acq.probe)?;
     Ok(d)
 }
 
@@ -375,10 +379,22 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         "acquisition_amplitude",
         resotrack_core::presets::ACQUISITION.amplitude,
     )?;
+    let acquisition_quiet_s: f64 = get(
+        d,
+        "acquisition_quiet_s",
+        resotrack_core::presets::ACQUISITION.quiet_s,
+    )?;
+    let acquisition_probe: f64 = get(
+        d,
+        "acquisition_probe",
+        resotrack_core::presets::ACQUISITION.probe,
+    )?;
     let acquisition = off_or(get(d, "acquisition_rate", None)?).map(|rate| {
         resotrack_core::phase_lock::Acquisition {
             rate,
             amplitude: acquisition_amplitude,
+            quiet_s: acquisition_quiet_s,
+            probe: acquisition_probe,
             ..resotrack_core::presets::ACQUISITION
         }
     });
@@ -557,4 +573,65 @@ pub fn noise_config(
         floor_rms,
         warmup,
     })
+}
+
+/// The keys of a device as the core takes it (`resotrack.device.Device.core_args()`).
+pub const DEVICE_FIELDS: [&str; 9] = [
+    "ts",
+    "omega_r",
+    "xi",
+    "k",
+    "window",
+    "drift_rate",
+    "amplitude",
+    "u_limit",
+    "noise_floor",
+];
+
+/// The device (`presets::DeviceParams`) from its dict: every key of DEVICE_FIELDS
+/// (noise_floor may be None), validated; a refusal names the key.
+pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
+    check_keys(d, "device", &DEVICE_FIELDS)?;
+    let item = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+        d.get_item(k)?.ok_or_else(|| bad(k, "missing device setting"))
+    };
+    let num = |k: &str| -> PyResult<f64> {
+        item(k)?
+            .extract::<f64>()
+            .map_err(|e| bad(k, format!("wrong type ({e})")))
+    };
+    let window: (f64, f64) = item("window")?
+        .extract()
+        .map_err(|e| bad("window", format!("must be (low, high) in rad/s ({e})")))?;
+    let noise_floor: Option<f64> = item("noise_floor")?
+        .extract()
+        .map_err(|e| bad("noise_floor", format!("wrong type ({e})")))?;
+    let dev = DeviceParams {
+        ts: num("ts")?,
+        omega_r: num("omega_r")?,
+        xi: num("xi")?,
+        k: num("k")?,
+        window,
+        drift_rate: num("drift_rate")?,
+        amplitude: num("amplitude")?,
+        u_limit: num("u_limit")?,
+        noise_floor,
+    };
+    dev.validate().map_err(err)?;
+    Ok(dev)
+}
+
+/// The device as its dict (the inverse of `device_from_dict`).
+pub fn device_to_dict<'py>(py: Python<'py>, d: &DeviceParams) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    out.set_item("ts", d.ts)?;
+    out.set_item("omega_r", d.omega_r)?;
+    out.set_item("xi", d.xi)?;
+    out.set_item("k", d.k)?;
+    out.set_item("window", PyTuple::new(py, [d.window.0, d.window.1])?)?;
+    out.set_item("drift_rate", d.drift_rate)?;
+    out.set_item("amplitude", d.amplitude)?;
+    out.set_item("u_limit", d.u_limit)?;
+    out.set_item("noise_floor", d.noise_floor)?;
+    Ok(out)
 }
