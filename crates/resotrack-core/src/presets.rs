@@ -397,7 +397,11 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 /// Unchanged: the phase loop's gains (already in half-widths per read-out), the
 /// acquisition's phase thresholds, λ, P(0), the excitation. `as_written` (the
 /// paper's scheme, [`AS_WRITTEN`]): `s` unchanged, as section III writes it.
-pub fn derive(s: TrackerSettings, d: &DeviceParams, as_written: bool) -> Result<TrackerSettings, Error> {
+pub fn derive(
+    s: TrackerSettings,
+    d: &DeviceParams,
+    as_written: bool,
+) -> Result<TrackerSettings, Error> {
     d.validate()?;
     if as_written {
         return Ok(s);
@@ -439,9 +443,15 @@ pub fn derive(s: TrackerSettings, d: &DeviceParams, as_written: bool) -> Result<
             }),
             ..s.estimator
         },
-        prefilter_band: s.prefilter_band.map(|b| around("prefilter_band", b)).transpose()?,
+        prefilter_band: s
+            .prefilter_band
+            .map(|b| around("prefilter_band", b))
+            .transpose()?,
         readout_period_s: s.readout_period_s * time,
-        interval: s.interval.map(|b| around("omega_interval", b)).transpose()?,
+        interval: s
+            .interval
+            .map(|b| around("omega_interval", b))
+            .transpose()?,
         rate_limit: s.rate_limit.map(|r| r * (d.drift_rate / p.drift_rate)),
         sensor_guard: s
             .sensor_guard
@@ -476,7 +486,11 @@ mod tests {
     #[test]
     fn the_papers_device_gets_every_preset_to_the_bit() {
         for (name, s) in PRESETS {
-            assert_eq!(for_device(name, &DeviceParams::PAPER), Some(Ok(s)), "{name}");
+            assert_eq!(
+                for_device(name, &DeviceParams::PAPER),
+                Some(Ok(s)),
+                "{name}"
+            );
         }
         assert_eq!(bench_for_device(&DeviceParams::PAPER), Ok(BENCH));
         assert_eq!(for_device("nope", &DeviceParams::PAPER), None);
@@ -528,9 +542,19 @@ mod tests {
                 ramp_samples: 1000,
                 ramp: crate::reference::Ramp::RaisedCosine,
             };
-            let th = [0.0, 0.0, 0.0, -2.0 * libm::cos(d.omega_r * d.ts), 1.0 - 1e-6, 0.0];
+            let th = [
+                0.0,
+                0.0,
+                0.0,
+                -2.0 * libm::cos(d.omega_r * d.ts),
+                1.0 - 1e-6,
+                0.0,
+            ];
             let cfg = crate::tracker::TrackerConfig::from_settings(&s, d.ts, th, d.omega_r, r);
-            assert!(cfg.is_ok() || matches!(cfg, Err(Error::NoComplexPole | Error::Unstable(_))), "{name}: {cfg:?}");
+            assert!(
+                cfg.is_ok() || matches!(cfg, Err(Error::NoComplexPole | Error::Unstable(_))),
+                "{name}: {cfg:?}"
+            );
         }
     }
 
@@ -542,19 +566,60 @@ mod tests {
         };
         let p = DeviceParams::PAPER;
         let nyq = core::f64::consts::PI / p.ts;
-        assert_eq!(field(DeviceParams { omega_r: 2e5, window: (1.9e5, 2.1e5), ..p }), "resonance");
+        assert_eq!(
+            field(DeviceParams {
+                omega_r: 2e5,
+                window: (1.9e5, 2.1e5),
+                ..p
+            }),
+            "resonance"
+        );
         assert_eq!(field(DeviceParams { omega_r: nyq, ..p }), "resonance");
         assert_eq!(field(DeviceParams { xi: 0.0, ..p }), "damping");
         assert_eq!(field(DeviceParams { xi: 0.71, ..p }), "damping");
-        assert_eq!(field(DeviceParams { window: (-1.0, 72800.0), ..p }), "window");
-        assert_eq!(field(DeviceParams { window: (72700.0, 2e5), ..p }), "window");
-        assert_eq!(field(DeviceParams { window: (72800.0, 72900.0), ..p }), "resonance");
-        assert_eq!(field(DeviceParams { drift_rate: 0.0, ..p }), "drift_rate");
-        assert_eq!(field(DeviceParams { noise_floor: Some(f64::NAN), ..p }), "noise_floor");
+        assert_eq!(
+            field(DeviceParams {
+                window: (-1.0, 72800.0),
+                ..p
+            }),
+            "window"
+        );
+        assert_eq!(
+            field(DeviceParams {
+                window: (72700.0, 2e5),
+                ..p
+            }),
+            "window"
+        );
+        assert_eq!(
+            field(DeviceParams {
+                window: (72800.0, 72900.0),
+                ..p
+            }),
+            "resonance"
+        );
+        assert_eq!(
+            field(DeviceParams {
+                drift_rate: 0.0,
+                ..p
+            }),
+            "drift_rate"
+        );
+        assert_eq!(
+            field(DeviceParams {
+                noise_floor: Some(f64::NAN),
+                ..p
+            }),
+            "noise_floor"
+        );
         assert_eq!(field(DeviceParams { ts: f64::NAN, ..p }), "ts");
         // A window that fits, whose band would cross Nyquist.
         assert_eq!(
-            field(DeviceParams { omega_r: nyq - 10.0, window: (nyq - 20.0, nyq - 5.0), ..p }),
+            field(DeviceParams {
+                omega_r: nyq - 10.0,
+                window: (nyq - 20.0, nyq - 5.0),
+                ..p
+            }),
             "prefilter_band"
         );
         assert!(p.check_start(p.omega_r).is_ok());

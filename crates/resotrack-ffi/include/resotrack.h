@@ -149,6 +149,53 @@ typedef struct {
 } resotrack_tracker;
 
 /**
+ * A drive mode (the device file's numbers, docs/device-file.md), for the presets
+ * derived for it (`resotrack_tracker_init_device`): SI units.
+ */
+typedef struct {
+  /**
+   * The sample rate, Hz (the paper: 62500).
+   */
+  double sample_rate;
+  /**
+   * The resonance omega_r, rad/s (below Nyquist, pi * sample_rate).
+   */
+  double resonance;
+  /**
+   * The damping ratio xi, in (0, 1/sqrt(2)).
+   */
+  double damping;
+  /**
+   * The static gain k, V/V (nonzero).
+   */
+  double gain;
+  /**
+   * Where the resonance can be, rad/s: low ...
+   */
+  double window_low;
+  /**
+   * ... and high (inside (0, Nyquist), holding `resonance`).
+   */
+  double window_high;
+  /**
+   * The resonance's fastest drift, rad/s per s (> 0).
+   */
+  double drift_rate;
+  /**
+   * The reference's amplitude A_x, V (> 0).
+   */
+  double drive_amplitude;
+  /**
+   * The actuator's rail, V (> 0).
+   */
+  double u_limit;
+  /**
+   * The read-out's white floor, V rms (0: unknown).
+   */
+  double noise_floor;
+} resotrack_device;
+
+/**
  * The commonly tuned settings of a tracker, in physical units (s, rad/s, V).
  *
  * Everything not here comes from the preset the lock kind starts from:
@@ -291,6 +338,25 @@ int resotrack_tracker_init_preset(resotrack_tracker *state,
                                   double ramp_s);
 
 /**
+ * Initialises `state` as the preset `name` derived for `device` (the core's
+ * `presets::for_device`: band, window, read-out period, rate limit, guard, random
+ * walk, acquisition from the device's numbers; Ts = 1 / sample_rate; the reference's
+ * amplitude the device's drive amplitude after a raised-cosine ramp in its
+ * resonator's time constant), starting at `omega_start` (rad/s, inside the device's
+ * window) from the model `theta0` (6 doubles, at the device's rate).
+ *
+ * The same tracker as Python's `TrackerSettings.preset(name, device)`. Returns
+ * RESOTRACK_OK or a negative code (an `omega_start` outside the window:
+ * RESOTRACK_ERR_OUT_OF_RANGE, field "omega_start"; the state is then
+ * uninitialised and `resotrack_tracker_error_field` names the field).
+ */
+int resotrack_tracker_init_device(resotrack_tracker *state,
+                                  const char *name,
+                                  const resotrack_device *device,
+                                  double omega_start,
+                                  const double *theta0);
+
+/**
  * Fills `out` from the preset `name` when `resotrack_settings` can express it (the
  * preset is its lock kind's base with only these fields changed: `robust`, `pll`
  * and `hybrid` are; `paper`, `robust-oe`, `robust-unguarded`, `robust-project` are
@@ -402,6 +468,17 @@ int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
                                     const double *theta0,
                                     double amplitude,
                                     double ramp_s);
+
+/**
+ * Initialises a float32 tracker as the preset `name` derived for `device`; the
+ * arguments as `resotrack_tracker_init_device` (an `omega_start` outside the
+ * device's window: RESOTRACK_ERR_OUT_OF_RANGE).
+ */
+int resotrack_tracker32_init_device(resotrack_tracker32 *state,
+                                    const char *name,
+                                    const resotrack_device *device,
+                                    double omega_start,
+                                    const double *theta0);
 
 /**
  * Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or

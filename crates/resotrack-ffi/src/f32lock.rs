@@ -262,6 +262,30 @@ pub unsafe extern "C" fn resotrack_tracker32_init_preset(
     unsafe { install32(state, cfg) }
 }
 
+/// Initialises a float32 tracker as the preset `name` derived for `device`; the
+/// arguments as `resotrack_tracker_init_device` (an `omega_start` outside the
+/// device's window: RESOTRACK_ERR_OUT_OF_RANGE).
+#[no_mangle]
+pub unsafe extern "C" fn resotrack_tracker32_init_device(
+    state: *mut resotrack_tracker32,
+    name: *const c_char,
+    device: *const crate::resotrack_device,
+    omega_start: f64,
+    theta0: *const f64,
+) -> c_int {
+    if let Err(c) = raw32(state) {
+        return c;
+    }
+    let cfg = unsafe { crate::device_preset(name, device, omega_start) }
+        .map_err(|(c, _)| c)
+        .and_then(|(p, amplitude, ramp_s, ts)| {
+            let th = unsafe { read_theta(theta0) }?;
+            Tracker32::from_settings(&p, ts, omega_start, th, amplitude, ramp_s)
+                .map_err(|e| code_of(&e))
+        });
+    unsafe { install32(state, cfg) }
+}
+
 /// Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or
 /// `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_UNSUPPORTED).
 #[no_mangle]

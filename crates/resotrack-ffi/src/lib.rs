@@ -398,6 +398,125 @@ pub unsafe extern "C" fn resotrack_tracker_init_preset(
     }
 }
 
+/// A drive mode (the device file's numbers, docs/device-file.md), for the presets
+/// derived for it (`resotrack_tracker_init_device`): SI units.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct resotrack_device {
+    /// The sample rate, Hz (the paper: 62500).
+    pub sample_rate: f64,
+    /// The resonance omega_r, rad/s (below Nyquist, pi * sample_rate).
+    pub resonance: f64,
+    /// The damping ratio xi, in (0, 1/sqrt(2)).
+    pub damping: f64,
+    /// The static gain k, V/V (nonzero).
+    pub gain: f64,
+    /// Where the resonance can be, rad/s: low ...
+    pub window_low: f64,
+    /// ... and high (inside (0, Nyquist), holding `resonance`).
+    pub window_high: f64,
+    /// The resonance's fastest drift, rad/s per s (> 0).
+    pub drift_rate: f64,
+    /// The reference's amplitude A_x, V (> 0).
+    pub drive_amplitude: f64,
+    /// The actuator's rail, V (> 0).
+    pub u_limit: f64,
+    /// The read-out's white floor, V rms (0: unknown).
+    pub noise_floor: f64,
+}
+
+/// The core's device of a `resotrack_device` (Ts = 1 / sample_rate), validated.
+pub(crate) unsafe fn read_device(
+    device: *const resotrack_device,
+) -> Result<presets::DeviceParams, Error> {
+    if device.is_null() {
+        return Err(Error::OutOfRange {
+            field: "device",
+            expected: "non-NULL",
+        });
+    }
+    // SAFETY: the caller passes a resotrack_device.
+    let d = unsafe { ptr::read_unaligned(device) };
+    if !(resotrack_core::error::finite("sample_rate", d.sample_rate)? > 0.0) {
+        return Err(Error::OutOfRange {
+            field: "sample_rate",
+            expected: "> 0 Hz",
+        });
+    }
+    let p = presets::DeviceParams {
+        ts: 1.0 / d.sample_rate,
+        omega_r: d.resonance,
+        xi: d.damping,
+        k: d.gain,
+        window: (d.window_low, d.window_high),
+        drift_rate: d.drift_rate,
+        amplitude: d.drive_amplitude,
+        u_limit: d.u_limit,
+        noise_floor: if d.noise_floor == 0.0 {
+            None
+        } else {
+            Some(d.noise_floor)
+        },
+    };
+    p.validate()?;
+    Ok(p)
+}
+
+/// The preset `name` derived for `device`, its reference's amplitude (V) and ramp (s),
+/// and Ts (s); or the code and the field of why not.
+pub(crate) unsafe fn device_preset(
+    name: *const c_char,
+    device: *const resotrack_device,
+    omega_start: f64,
+) -> Result<(TrackerSettings, f64, f64, f64), (c_int, &'static str)> {
+    let n = unsafe { read_name(name) }.map_err(|c| (c, "name"))?;
+    let fail = |e: Error| (code_of(&e), field_of(&e));
+    let d = unsafe { read_device(device) }.map_err(fail)?;
+    let s = presets::for_device(n, &d)
+        .ok_or((RESOTRACK_ERR_UNKNOWN_PRESET, "name"))?
+        .map_err(fail)?;
+    d.check_start(omega_start).map_err(fail)?;
+    let b = presets::bench_for_device(&d).map_err(fail)?;
+    Ok((s, b.amplitude, b.ramp_s, d.ts))
+}
+
+/// Initialises `state` as the preset `name` derived for `device` (the core's
+/// `presets::for_device`: band, window, read-out period, rate limit, guard, random
+/// walk, acquisition from the device's numbers; Ts = 1 / sample_rate; the reference's
+/// amplitude the device's drive amplitude after a raised-cosine ramp in its
+/// resonator's time constant), starting at `omega_start` (rad/s, inside the device's
+/// window) from the model `theta0` (6 doubles, at the device's rate).
+///
+/// The same tracker as Python's `TrackerSettings.preset(name, device)`. Returns
+/// RESOTRACK_OK or a negative code (an `omega_start` outside the window:
+/// RESOTRACK_ERR_OUT_OF_RANGE, field "omega_start"; the state is then
+/// uninitialised and `resotrack_tracker_error_field` names the field).
+#[no_mangle]
+pub unsafe extern "C" fn resotrack_tracker_init_device(
+    state: *mut resotrack_tracker,
+    name: *const c_char,
+    device: *const resotrack_device,
+    omega_start: f64,
+    theta0: *const f64,
+) -> c_int {
+    let s = match raw(state) {
+        Ok(s) => s,
+        Err(c) => return c,
+    };
+    let args = unsafe { device_preset(name, device, omega_start) }
+        .and_then(|a| Ok((a, unsafe { read_theta(theta0) }.map_err(|c| (c, "theta0"))?)));
+    match args {
+        Ok(((p, amplitude, ramp_s, ts), th)) => unsafe {
+            install(state, config(&p, ts, omega_start, th, amplitude, ramp_s))
+        },
+        Err((c, field)) => {
+            unsafe { ptr::addr_of_mut!((*s).magic).write(0) };
+            set_field(s, field);
+            c
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------
 // Explicit settings
 // ---------------------------------------------------------------------------

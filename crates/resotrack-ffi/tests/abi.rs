@@ -277,3 +277,177 @@ fn float32_runs_the_pole_and_the_phase_lock_not_the_hybrid() {
         assert!(resotrack_tracker_used_size() <= resotrack_tracker_size());
     }
 }
+
+fn paper_device() -> resotrack_device {
+    resotrack_device {
+        sample_rate: 62500.0,
+        resonance: OMEGA_R_NOMINAL,
+        damping: 5.9e-6,
+        gain: -5.46e-5,
+        window_low: OMEGA_R_NOMINAL - 40.0,
+        window_high: OMEGA_R_NOMINAL + 40.0,
+        drift_rate: 0.05,
+        drive_amplitude: 0.5,
+        u_limit: 10.0,
+        noise_floor: 1e-4,
+    }
+}
+
+/// A stable third-order model with its resonance at `w` rad/s, half-width `hw`, at `ts`.
+fn model(w: f64, hw: f64, ts: f64) -> [f64; 6] {
+    let (r, c, p) = ((-hw * ts).exp(), (w * ts).cos(), 0.4);
+    [
+        1e-5,
+        1e-5,
+        0.0,
+        -(2.0 * r * c + p),
+        r * r + 2.0 * r * c * p,
+        -r * r * p,
+    ]
+}
+
+#[test]
+fn a_device_gives_its_presets_and_refuses_a_start_outside_its_window() {
+    unsafe {
+        // The paper's device: the tracker of init_preset with the paper's numbers, to the bit.
+        for name in [c"robust", c"pll", c"paper", c"kalman"] {
+            let (mut a, mut b) = (zeroed(), zeroed());
+            let d = paper_device();
+            assert_eq!(
+                resotrack_tracker_init_device(
+                    &mut *a,
+                    name.as_ptr(),
+                    &d,
+                    OMEGA_R_NOMINAL,
+                    THETA0.as_ptr()
+                ),
+                RESOTRACK_OK
+            );
+            assert_eq!(
+                resotrack_tracker_init_preset(
+                    &mut *b,
+                    name.as_ptr(),
+                    TS,
+                    OMEGA_R_NOMINAL,
+                    THETA0.as_ptr(),
+                    0.5,
+                    4.0
+                ),
+                RESOTRACK_OK
+            );
+            let (mut xa, mut xb) = (0.0, 0.0);
+            for t in 0..3000 {
+                let u = 0.1 * (OMEGA_R_NOMINAL * TS * t as f64).sin();
+                let x = 0.3 * (OMEGA_R_NOMINAL * TS * t as f64 - 1.0).sin();
+                assert_eq!(
+                    resotrack_tracker_step(&mut *a, u, x, &mut xa),
+                    resotrack_tracker_step(&mut *b, u, x, &mut xb)
+                );
+                assert_eq!(xa.to_bits(), xb.to_bits(), "{name:?} at {t}");
+            }
+        }
+        // omega_start outside the window: refused, naming it, the state uninitialised.
+        let mut t = zeroed();
+        let d = paper_device();
+        for w in [OMEGA_R_NOMINAL + 41.0, 1e9, f64::NAN] {
+            let c =
+                resotrack_tracker_init_device(&mut *t, c"robust".as_ptr(), &d, w, THETA0.as_ptr());
+            assert!(
+                c == RESOTRACK_ERR_OUT_OF_RANGE || c == RESOTRACK_ERR_NON_FINITE,
+                "{w}: {c}"
+            );
+            assert_eq!(field(&t), "omega_start");
+            assert_eq!(
+                resotrack_tracker_step(&mut *t, 0.0, 0.0, core::ptr::null_mut()),
+                RESOTRACK_ERR_UNINIT
+            );
+        }
+        // ... and through init_preset (the read-out interval; the paper's scheme: Nyquist).
+        for name in [c"robust", c"paper"] {
+            let c = resotrack_tracker_init_preset(
+                &mut *t,
+                name.as_ptr(),
+                TS,
+                1e9,
+                THETA0.as_ptr(),
+                0.5,
+                4.0,
+            );
+            assert_eq!(
+                (c, field(&t).as_str()),
+                (RESOTRACK_ERR_OUT_OF_RANGE, "omega_start")
+            );
+        }
+        // An impossible device names its conflict.
+        let bad = resotrack_device {
+            resonance: 2e5,
+            window_low: 1.9e5,
+            window_high: 2.1e5,
+            ..d
+        }; // Nyquist 196350
+        let c =
+            resotrack_tracker_init_device(&mut *t, c"robust".as_ptr(), &bad, 2e5, THETA0.as_ptr());
+        assert_eq!(
+            (c, field(&t).as_str()),
+            (RESOTRACK_ERR_OUT_OF_RANGE, "resonance")
+        );
+        let c = resotrack_tracker_init_device(
+            &mut *t,
+            c"robust".as_ptr(),
+            core::ptr::null(),
+            OMEGA_R_NOMINAL,
+            THETA0.as_ptr(),
+        );
+        assert_eq!(
+            (c, field(&t).as_str()),
+            (RESOTRACK_ERR_OUT_OF_RANGE, "device")
+        );
+        // Another device at 250 kHz: its presets run there, float64 and float32.
+        let other = resotrack_device {
+            sample_rate: 250e3,
+            resonance: 94247.78,
+            damping: 1.0 / 60000.0,
+            window_low: 94200.0,
+            window_high: 94300.0,
+            drift_rate: 0.2,
+            ..d
+        };
+        let th = model(94247.78, 94247.78 / 60000.0, 4e-6);
+        for name in [c"robust", c"pll", c"hybrid"] {
+            let c = resotrack_tracker_init_device(
+                &mut *t,
+                name.as_ptr(),
+                &other,
+                94247.78,
+                th.as_ptr(),
+            );
+            assert_eq!(c, RESOTRACK_OK, "{name:?}: {}", field(&t));
+            assert!(resotrack_tracker_step(&mut *t, 0.0, 0.0, core::ptr::null_mut()) >= 0);
+        }
+        let mut t32 = Box::new(resotrack_tracker32 {
+            opaque: [0; RESOTRACK_TRACKER32_WORDS],
+        });
+        for name in [c"robust", c"pll"] {
+            let c = resotrack_tracker32_init_device(
+                &mut *t32,
+                name.as_ptr(),
+                &other,
+                94247.78,
+                th.as_ptr(),
+            );
+            assert_eq!(c, RESOTRACK_OK, "{name:?}");
+        }
+        let c = resotrack_tracker32_init_device(
+            &mut *t32,
+            c"robust".as_ptr(),
+            &other,
+            94400.0,
+            th.as_ptr(),
+        );
+        assert_eq!(c, RESOTRACK_ERR_OUT_OF_RANGE);
+        assert_eq!(
+            resotrack_tracker32_step(&mut *t32, 0.0, 0.0, core::ptr::null_mut()),
+            RESOTRACK_ERR_UNINIT
+        );
+    }
+}

@@ -1621,9 +1621,13 @@ fn tracker_presets<'py>(
 /// The bench's settings (`BENCH_DEFAULTS`) for `device` (as `tracker_presets`): its drive
 /// amplitude and rail, the reference's ramp in the resonator's time constant.
 #[pyfunction]
-fn bench_for_device<'py>(py: Python<'py>, device: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+fn bench_for_device<'py>(
+    py: Python<'py>,
+    device: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyDict>> {
     let dev = settings::device_from_dict(device)?;
-    let b = presets::bench_for_device(&dev).map_err(|e| PyValueError::new_err(format!("device: {e}")))?;
+    let b = presets::bench_for_device(&dev)
+        .map_err(|e| PyValueError::new_err(format!("device: {e}")))?;
     settings::bench_to_dict(py, &b)
 }
 
@@ -1648,10 +1652,14 @@ fn normalize_tracker<'py>(
     let omega = s
         .interval
         .map_or(resotrack_core::OMEGA_R_NOMINAL, |(lo, hi)| 0.5 * (lo + hi));
-    let top = [s.prefilter_band.map(|b| b.1), s.interval.map(|i| i.1), Some(omega)]
-        .into_iter()
-        .flatten()
-        .fold(0.0f64, f64::max);
+    let top = [
+        s.prefilter_band.map(|b| b.1),
+        s.interval.map(|i| i.1),
+        Some(omega),
+    ]
+    .into_iter()
+    .flatten()
+    .fold(0.0f64, f64::max);
     let ts = if top.is_finite() && top >= 0.5 * core::f64::consts::PI / resotrack_core::TS {
         0.25 * core::f64::consts::PI / top
     } else {

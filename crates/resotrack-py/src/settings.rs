@@ -593,7 +593,8 @@ pub const DEVICE_FIELDS: [&str; 9] = [
 pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
     check_keys(d, "device", &DEVICE_FIELDS)?;
     let item = |k: &str| -> PyResult<Bound<'_, PyAny>> {
-        d.get_item(k)?.ok_or_else(|| bad(k, "missing device setting"))
+        d.get_item(k)?
+            .ok_or_else(|| bad(k, "missing device setting"))
     };
     let num = |k: &str| -> PyResult<f64> {
         item(k)?
