@@ -225,6 +225,7 @@ def _parser(light=False):
                    help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
     r.add_argument("--seed", type=_seed, default=0, metavar="N")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_device_options(r, fields=False)
 
     e = sub.add_parser("evaluate", help=COMMANDS["evaluate"])
     e.add_argument("--profiles", default="full-cycle,slow-cycle,range-ends",
@@ -237,6 +238,7 @@ def _parser(light=False):
                    help="cut every profile to S seconds (more than the 30 s before the frequency error counts)")
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
+    _add_device_options(e, fields=False)
 
     w = sub.add_parser("sweep", help=COMMANDS["sweep"],
                        description="Runs the cross product of the spec's [grid] (times its [random] samples) on "
@@ -262,6 +264,7 @@ def _parser(light=False):
     k.add_argument("--out", metavar="DIR", help="write the read-outs (readouts.csv) and the summary here")
     k.add_argument("--figures", metavar="DIR", help="draw omega, damping and prediction error here")
     k.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_device_options(k)
 
     t = sub.add_parser("trackers", help=COMMANDS["trackers"])
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
@@ -355,7 +358,9 @@ def _run(args):
         scenarios.DEFAULT_TRACKER: dict(mode="adaptive", tracker=scenarios.DEFAULT_TRACKER),
         "oracle": dict(mode="oracle"),
     }
-    cfgs = {k: scenarios.make_config("thermal", None, args.duration, noise_floor=args.noise_floor, seed=args.seed, **v)
+    device = _device(args)
+    cfgs = {k: scenarios.make_config("thermal", None, args.duration, noise_floor=args.noise_floor, seed=args.seed,
+                                     device=device, **v)
             for k, v in runs.items()}
     t0 = time.perf_counter()
     print(f"thermal scenario: {next(iter(cfgs.values())).profile.name}, "
@@ -405,10 +410,11 @@ def _evaluate(args):
             raise CliError(f"--trackers: unknown tracker {t!r} (known: fixed, oracle, {', '.join(scenarios.TRACKERS)})")
     if args.seeds < 1 or args.jobs < 1:
         raise CliError("--seeds and --jobs: must be >= 1")
+    _device(args)  # a bad device file is refused here, in one line, before anything runs
     out = _output("--out", args.out, folder=True)
     plot_key = lambda k: k.split("|")[2] == "0" and k.split("|")[3] != "fixed"
     runs, kept = evaluation.evaluate(profiles, floors, range(args.seeds), trackers, jobs=args.jobs, out=out,
-                                     keep_traces=plot_key, duration_s=args.duration)
+                                     keep_traces=plot_key, duration_s=args.duration, device=args.device)
     rows = evaluation.summarise(runs)
     evaluation.print_table(rows)
     _write(out / "summary.json", _dumps(rows, indent=2) + "\n")
@@ -464,7 +470,12 @@ def _track(args):
 
     paths = {flag: _output(flag, v, folder=flag != "--json")
              for flag, v in (("--json", args.json), ("--out", args.out), ("--figures", args.figures)) if v}
-    res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet, precision=args.precision)
+    from .device import Device
+
+    given = args.device is not None or any(getattr(args, f) is not None for f in Device.FIELDS)
+    device = _device(args) if given else None
+    res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet, precision=args.precision,
+                     device=device)
     summary = res.summary()
     summary["file"] = str(args.file)
     used = res.status == 0

@@ -28,7 +28,8 @@ def _key(profile, floor, seed, tracker):
 
 
 def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path | None = None,
-             keep_traces=lambda key: False, log=sys.stderr, duration_s: float | None = None, cluster=None):
+             keep_traces=lambda key: False, log=sys.stderr, duration_s: float | None = None, cluster=None,
+             device=None):
     """Runs the matrix as a preset sweep on the sweep engine (``resotrack.sweep``, Dask);
     returns ({key: metrics}, {key: traces kept for plots}).
 
@@ -38,7 +39,8 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
     ``out``/results.parquet (and its parts, so an interrupted evaluation resumes);
     ``out``/runs.jsonl lists each run's key and metrics. ``jobs``: worker processes.
     The kept traces are ``SimResult``s (the run's configuration, metrics and traces), what
-    the figures of a ``simulate`` run are drawn from.
+    the figures of a ``simulate`` run are drawn from. ``device``: a device file's path
+    (the sweep's ``device`` key; None: the paper's).
     """
     from . import sweep
     from .simulation import SimResult
@@ -56,6 +58,8 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
                            "noise_floor": float(floor), "seed": int(seed)}
                     if duration_s is not None:
                         raw["duration"] = float(duration_s)
+                    if device is not None:
+                        raw["device"] = str(device)
                     raws.append(raw)
                     inputs, cfg = sweep.resolve(raw)
                     key = sweep.key_of(inputs)

@@ -669,6 +669,16 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
                          f"and the run lasts {cfg.duration:g} s")
     if notes:
         m["notes"] = notes
+    # Before the first injected fault (a spike is a reading beyond the range by design, and
+    # a loop knocked off its resonance may pump x past it: the fault's doing, reported as such).
+    clean = t < min((f.start_s for f in cfg.faults), default=math.inf)
+    eps_max = float(np.abs(stats[clean, 2:4]).max()) if clean.any() else 0.0
+    if eps_max > cfg.u_limit:  # the card reads x within its rail: beyond it the run means nothing
+        note = (f"x: the tracking error reached {eps_max:.4g} V, beyond the measurement range (the card's "
+                f"±{cfg.u_limit:g} V): the device (gain {cfg.device.gain:g} V/V) does not fit this bench, its results "
+                f"are not measurements")
+        device_warnings = [*device_warnings, note]
+        _warn_device([note])
     m["saturated_s"] = m["saturated_samples"] * TS
     m["lock_s"] = lock_time(t, stats[:, 4], omega_r)
     m["warnings"] = device_warnings

@@ -28,11 +28,11 @@ STATUS = ("used", "refused", "held")
 interval), 2 held (too much of its data was held by the sensor guard)."""
 
 
-def _settings(tracker) -> TrackerSettings:
+def _settings(tracker, device=None) -> TrackerSettings:
     if isinstance(tracker, TrackerSettings):
         return tracker
     if isinstance(tracker, str):
-        return TrackerSettings.preset(tracker)
+        return TrackerSettings.preset(tracker, device)
     raise ValueError(f"tracker: a preset name or a TrackerSettings, got {type(tracker).__name__}")
 
 
@@ -159,11 +159,25 @@ class Tracking:
     precision : {'f64', 'f32'}
         The tracker's float type: 'f32' replays the drive card's float32 tracker
         (inputs rounded to float32; ``resotrack.simulation.float32_trackers()``).
+    device : resotrack.device.Device, optional
+        The drive mode: a preset named is derived for it, and ``theta0``,
+        ``omega_start`` (inside its window) and ``ts`` default to its model, its
+        resonance and its sample period.
     """
 
-    def __init__(self, tracker=_core.DEFAULT_TRACKER, *, theta0=None, omega_start: float = OMEGA_R_NOMINAL, ts: float = TS,
-                 precision: str = "f64"):
-        self.settings = _settings(tracker)
+    def __init__(self, tracker=_core.DEFAULT_TRACKER, *, theta0=None, omega_start: float | None = None,
+                 ts: float | None = None, precision: str = "f64", device=None):
+        self.settings = _settings(tracker, device)
+        if device is not None:
+            ts = device.sample_period if ts is None else ts
+            theta0 = device.theta(ts) if theta0 is None else theta0
+            omega_start = device.resonance if omega_start is None else omega_start
+            lo, hi = device.omega_window
+            if not lo <= omega_start <= hi:
+                raise ValueError(f"omega_start: {omega_start:g} rad/s is outside the device's window "
+                                 f"{lo:g}..{hi:g} rad/s")
+        ts = TS if ts is None else ts
+        omega_start = OMEGA_R_NOMINAL if omega_start is None else omega_start
         self.ts = ts
         self.precision = precision
         self._tr = self.settings.build(NOMINAL.theta(ts) if theta0 is None else theta0, ts=ts,
@@ -221,7 +235,8 @@ def track_file(path, tracker=_core.DEFAULT_TRACKER, *, scale=None, chunk: int = 
     from .recording import RecordingError, open_recording
     from .simulation import Progress
 
-    ts = kwargs.get("ts", TS)
+    device = kwargs.get("device")
+    ts = kwargs.get("ts") or (device.sample_period if device is not None else TS)
     rec = open_recording(path, scale=scale, chunk=chunk)
     if rec.ts is not None and abs(rec.ts - ts) > 1e-9 * ts:
         raise RecordingError(f"{path}: sampled every {rec.ts:g} s, expected {ts:g} s")
