@@ -184,6 +184,11 @@ def test_the_papers_device_file_is_the_cores_paper_device():
     assert NOMINAL_DEVICE.drive_amplitude == _core.BENCH_DEFAULTS["amplitude"]
     assert NOMINAL_DEVICE.u_limit == _core.BENCH_DEFAULTS["u_limit"]
     assert _core.bench_for_device(NOMINAL_DEVICE.core_args()) == _core.BENCH_DEFAULTS
+    from resotrack import thermal
+
+    assert (NOMINAL_DEVICE.temp_coeff, NOMINAL_DEVICE.reference_temperature) == (thermal.SENSITIVITY, thermal.T_NOMINAL)
+    assert NOMINAL_DEVICE.temperature_range == (thermal.T_MIN, thermal.T_MAX)
+    assert NOMINAL_DEVICE.max_temp_rate == thermal.MAX_RATE
 
 
 def test_sweep_defaults_are_read_not_copied():
