@@ -270,7 +270,7 @@ def test_precision_is_a_sweep_key_and_the_default_keeps_old_keys():
     assert cfg64.precision == "f64" and base["precision"] == "f64"
     assert sweep.key_of(inputs) != sweep.key_of(base)
     # The default is left out of the hash: a run's key is what it was before the key existed.
-    old = {k: v for k, v in base.items() if k != "precision"}
+    old = {k: v for k, v in base.items() if k in sweep._KEYED_ALWAYS}  # every later key is at its default
     text = json.dumps({"format": sweep.FORMAT, **old}, sort_keys=True, separators=(",", ":"))
     assert sweep.key_of(base) == hashlib.sha256(text.encode()).hexdigest()[:20]
     for bad, needle in (({"precision": "f16"}, "^precision"), ({"tracker": "hybrid", "precision": "f32"}, "^precision")):

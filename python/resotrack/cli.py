@@ -4,9 +4,12 @@
                        [--no-adapt | --oracle] [--noise-floor V] [--seed N] [--json FILE]
                        [--precision f64|f32]
     resotrack run [--out DIR]
-    resotrack track FILE [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
+    resotrack track FILE [--rate HZ] [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
+                    [--resonance RAD_S --damping XI --gain K --extra-pole RAD_S]
     resotrack trackers [NAME] [--json]
     resotrack sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS [--security FILE.toml]]
+    resotrack identify RECORDING [--rate HZ] --out DEVICE.toml [--json FILE] [--figures DIR]
+    resotrack design --out CONTROLLER.json --rate HZ (--window LO HI | --window-half-widths N) [device]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
 Every JSON file is strict JSON (a number that is not finite is ``null``, with a
@@ -28,7 +31,7 @@ from pathlib import Path
 
 # Nothing heavy at import: ``resotrack --version`` and ``--help`` parse with argparse alone
 # (``_parser(light=True)``); numpy, the core and the scenarios are imported by the subcommand
-# that needs them (``tests/test_cli_e2e.py`` checks it, docs/cli-startup.md measures it).
+# that needs them (``tests/test_cli_e2e.py`` checks it, docs/cli-timings.md measures it).
 
 NOISE_FLOOR_MAX = 1.0
 """Largest --noise-floor accepted, V rms: twice the 0.5 V reference, beyond any read-out that still tracks."""
@@ -42,6 +45,8 @@ COMMANDS = {
     "track": "run a tracker on a recording of u and x",
     "trackers": "the named trackers' settings (the core's presets)",
     "fig2": "draw Fig. 2 (|G| and |K|) of the shipped controller",
+    "identify": "the nominal model (a device file) from a recording of u and x",
+    "design": "synthesise and check the H-infinity drive controller for a device (design extra)",
 }
 """Every subcommand and its line in ``resotrack --help``, in that order: the one list both
 the light parser and the full one read."""
@@ -201,6 +206,9 @@ def _parser(light=False):
     s.add_argument("--u-limit", type=_positive, default=None, metavar="V",
                    help=f"actuator saturation, V (the device's u_limit; the paper's {u_limit:g})")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
+    s.add_argument("--controller", metavar="FILE.json",
+                   help="the drive controller's record (resotrack design --out; default the shipped K_x), "
+                        "refused if designed for another device or rate")
     s.add_argument("--rbs-amplitude", type=_nonneg, default=None, metavar="V",
                    help="the excitation's amplitude, V (default: the tracker's, 0.02 for the RPE trackers, "
                         "none for pll and hybrid; 0 turns it off)")
@@ -255,28 +263,85 @@ def _parser(light=False):
     w.add_argument("--quiet", action="store_true", help="no progress bar")
 
     k = sub.add_parser("track", help=COMMANDS["track"])
-    k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x)")
-    k.add_argument("--tracker", default=scenarios.DEFAULT_TRACKER, choices=list(scenarios.TRACKERS))
+    k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x), "
+                                ".mat (u, x, fs or ts)")
+    k.add_argument("--rate", type=_positive, default=None, metavar="HZ",
+                   help="the sample rate, Hz: required for .npy and .csv (which store none); must agree with a "
+                        "rate the file stores")
+    k.add_argument("--tracker", default=None, choices=list(scenarios.TRACKERS),
+                   help="default: the recording's own loop's tracker (a replay), else "
+                        "the best at observing a foreign drive (robust)")
     k.add_argument("--scale", type=_positive, default=None, metavar="V", help="V per full scale of an integer WAV")
-    k.add_argument("--precision", choices=_core.PRECISIONS, default=_core.PRECISIONS[0],
-                   help="the tracker's float type (f64): f32 replays the drive card's float32 tracker")
+    k.add_argument("--precision", choices=_core.PRECISIONS, default=None,
+                   help="the tracker's float type (default: the recording's loop's, else f64): f32 replays the "
+                        "drive card's float32 tracker")
     k.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     k.add_argument("--out", metavar="DIR", help="write the read-outs (readouts.csv) and the summary here")
     k.add_argument("--figures", metavar="DIR", help="draw omega, damping and prediction error here")
     k.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_device_options(k)
+    # No device given is not the paper's device in silence: track_file decides (the recording's own, or
+    # the paper's at the paper's rate only), so every device option starts unset here.
+    k.set_defaults(**{name: None for name in ("damping", "resonance", "temp_coeff", "gain", "extra_pole")})
 
     t = sub.add_parser("trackers", help=COMMANDS["trackers"])
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
     t.add_argument("--json", action="store_true", help="as JSON")
     _add_device_options(t)
 
+    d = sub.add_parser("design", help=COMMANDS["design"],
+                       description="The synthesis of the shipped K_x (resotrack.synthesis) for the device, its "
+                                   "weights scaled from the device's half-width, window and sample rate; checked "
+                                   "over the window (resotrack.verification) and refused, naming the failed check, "
+                                   "if one fails. Needs the design extra (python-control, slycot).")
+    d.add_argument("--out", required=True, metavar="CONTROLLER.json", help="write the controller record here")
+    d.add_argument("--rate", type=_positive, required=True, metavar="HZ", help="the controller's sample rate, Hz")
+    wg = d.add_mutually_exclusive_group(required=True)
+    wg.add_argument("--window", type=_positive, nargs=2, metavar=("LO", "HI"),
+                    help="operating window of the resonance, rad/s: every plant in it must be stabilised")
+    wg.add_argument("--window-half-widths", type=_positive, metavar="N",
+                    help="operating window: the resonance +- N half-widths (xi omega_r)")
+    d.add_argument("--duration", type=_positive, metavar="S",
+                   help="length of the nominal check runs, s (default: the paper's 70 s)")
+    d.add_argument("--seed", type=_seed, default=0, metavar="N", help="noise seed of the nominal runs (0)")
+    d.add_argument("--fig", metavar="FILE.png", help="also draw Fig. 2 (|G| and |K|) for the device here")
+    _add_device_options(d)
+
     f = sub.add_parser("fig2", help=COMMANDS["fig2"])
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
+
+    i = sub.add_parser("identify", help=COMMANDS["identify"],
+                       description="A prediction-error fit of eq. (6)'s third-order model to recorded u and x "
+                                   "(resotrack.identify); refused, with the numbers, when the data cannot tell "
+                                   "the resonance (record a slow sweep across it).")
+    i.add_argument("file", metavar="RECORDING", help="recording of u and x (.npz, .npy, .csv, .wav, .h5)")
+    i.add_argument("--rate", type=_positive, default=None, metavar="HZ",
+                   help="sample rate, Hz: needed when the file stores none (.npy, .csv)")
+    i.add_argument("--scale", type=_positive, default=None, metavar="V", help="V per full scale of an integer WAV")
+    i.add_argument("--out", required=True, metavar="DEVICE.toml", help="the device file to write")
+    i.add_argument("--json", metavar="FILE", help="write the fit (and a refusal's numbers) as JSON")
+    i.add_argument("--figures", metavar="DIR", help="the measured frequency response with the model's (Bode)")
+    g = i.add_argument_group("what a recording cannot tell (written into the device file)")
+    g.add_argument("--window", type=_pair, metavar="LO,HI", help="where the resonance can be, rad/s")
+    g.add_argument("--drift-rate", type=_positive, metavar="RAD_S_PER_S", help="its fastest drift, rad/s per s")
+    g.add_argument("--drive-amplitude", type=_positive, metavar="V", help="the reference's amplitude A_x, V")
+    g.add_argument("--u-limit", type=_positive, metavar="V", help="the actuator's rail, V")
+    g.add_argument("--name", default=None, help="the device's label (default: the file's stem)")
     return p
 
 
-def _print_table(rows: dict, file=sys.stdout):
+def _pair(text):
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be two numbers LO,HI, got {text!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise argparse.ArgumentTypeError(f"must be finite with 0 < LO < HI, got {text!r}")
+    return (lo, hi)
+
+
+def _print_table(rows: dict, file=None):
+    file = file or sys.stdout  # the stream of the time of the call (not of the import)
     keys = [("u_peak", "V", "{:.4g}"), ("eps_peak", "V", "{:.4g}"), ("omega_err_peak", "rad/s", "{:.4g}"),
             ("omega_err_rms", "rad/s", "{:.4g}"), ("saturated_samples", "", "{:d}"), ("wall_s", "s", "{:.2f}")]
     w = max(12, *(len(k) for k in rows))
@@ -317,8 +382,15 @@ def _simulate(args):
                                                      ("--record", args.record)) if v}
     if args.figures:
         _output("--figures", args.figures, folder=True)
-    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"))
+    controller = None
+    if args.controller:
+        from .controller import load
+
+        controller = load(args.controller)
+    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"), controller=controller)
     summary = res.summary()
+    if args.controller:
+        summary["controller"] = str(args.controller)
     for note in summary.get("notes", []):
         warnings.warn(note)
     label = cfg.tracker.name if mode == "adaptive" else mode
@@ -466,22 +538,25 @@ def _sweep(args):
 
 
 def _track(args):
-    from .tracking import track_file
+    from .tracking import prepare_file, run_file
 
+    # the recording and the tracker are checked first (headers only), so a refusal writes nothing
+    rec, tracking = prepare_file(args.file, args.tracker, rate=args.rate, device=_track_device(args),
+                                 device_rate=getattr(args, "device", None) is not None, scale=args.scale,
+                                 precision=args.precision)
     paths = {flag: _output(flag, v, folder=flag != "--json")
              for flag, v in (("--json", args.json), ("--out", args.out), ("--figures", args.figures)) if v}
-    from .device import Device
-
-    given = args.device is not None or any(getattr(args, f) is not None for f in Device.FIELDS)
-    device = _device(args) if given else None
-    res = track_file(args.file, args.tracker, scale=args.scale, progress=not args.quiet, precision=args.precision,
-                     device=device)
+    res = run_file(rec, tracking, progress=not args.quiet)
     summary = res.summary()
     summary["file"] = str(args.file)
     used = res.status == 0
-    print(f"{args.file}: {res.samples} samples ({res.samples * res.ts:g} s), {len(res.sample)} read-outs "
-          f"({int(used.sum())} used), omega_ref_final {res.omega_ref_final:.4f} rad/s, "
+    print(f"{args.file}: {res.samples} samples ({res.samples * res.ts:g} s at {1 / res.ts:g} Hz), "
+          f"{len(res.sample)} read-outs ({int(used.sum())} used), omega_ref_final {res.omega_ref_final:.4f} rad/s, "
           f"{summary['ns_per_sample'] or 0:.0f} ns per sample")
+    print(f"{res.tracker}: " + ("replays the loop that made the recording (its reference was the drive)"
+                                if res.drive == "replayed" else
+                                "observes a foreign drive (its reference did not drive the recording: "
+                                "sensor guard off)") + f"; device: {res.device_source}")
     if "acquisition_s" in summary:
         lock = summary["lock_s"]
         print(f"acquiring for {summary['acquisition_s']:.2f} s in all; "
@@ -499,6 +574,16 @@ def _track(args):
         p = plot_track(res, Path(args.figures) / f"track-{res.tracker}.png", title=f"{Path(args.file).name}, {res.tracker}")
         print(p)
     return 0
+
+
+def _track_device(args):
+    """The device given to ``track``: --device FILE (default the paper's) with its field options
+    applied, or None if neither is given."""
+    from .device import Device
+
+    if args.device is None and not any(getattr(args, name) is not None for name in Device.FIELDS):
+        return None
+    return _device(args)
 
 
 def _trackers(args):
@@ -523,11 +608,95 @@ def _trackers(args):
     return 0
 
 
+def _design(args):
+    from .verification import RUN_DURATION, DesignTarget
+
+    dev = _device(args)
+    if args.window is not None:
+        window = tuple(args.window)
+    else:
+        hw = dev.damping * dev.resonance * args.window_half_widths
+        window = (dev.resonance - hw, dev.resonance + hw)
+    try:
+        target = DesignTarget(dev, 1.0 / args.rate, window)
+    except ValueError as exc:
+        field, _, text = str(exc).partition(": ")
+        flag = {"ts": "--rate", "window": "--window" if args.window is not None else "--window-half-widths"}[field]
+        raise CliError(f"{flag}: {text}") from None
+    path = _output("--out", args.out)
+    fig = _output("--fig", args.fig) if args.fig else None
+    from .design import design_for
+    from .synthesis import write_record
+
+    try:
+        rec = design_for(target, seed=args.seed, duration=args.duration or RUN_DURATION)
+    except ImportError as exc:
+        raise CliError(f"design: {exc}") from None
+    for c in rec["checks"]:
+        value = f"{c['value']:.6g}" if isinstance(c["value"], float) else c["value"]
+        limit = f"{c['limit']:.6g}" if isinstance(c["limit"], float) else c["limit"]
+        print(f"{c['name']:<24} {value:>14}  (limit {limit})  ok")
+    write_record(rec, path)
+    print(path)
+    if fig is not None:
+        from .controller import load
+        from .verification import plot_fig2
+
+        plot_fig2(fig, load(path), target)
+        print(fig)
+    return 0
+
+
 def _fig2(args):
     from .design import plot_fig2
 
     plot_fig2(_output("--out", args.out))
     print(args.out)
+    return 0
+
+
+def _identify(args):
+    from . import identify
+
+    needed = {"--window": args.window, "--drift-rate": args.drift_rate, "--drive-amplitude": args.drive_amplitude,
+              "--u-limit": args.u_limit}
+    from .device import Device
+
+    if not hasattr(Device, "to_toml"):
+        raise CliError("--out: this build's resotrack.device writes no device file yet (Device.to_toml, issue 21 part 1)")
+    missing = [k for k, v in needed.items() if v is None]
+    if missing:
+        raise CliError(f"{missing[0]}: needed; a recording cannot tell how far and how fast the resonance moves, "
+                       f"the drive's amplitude or the actuator's rail (give {' '.join(k + ' ...' for k in missing)})")
+    out = _output("--out", args.out)
+    paths = {flag: _output(flag, v, folder=flag == "--figures")
+             for flag, v in (("--json", args.json), ("--figures", args.figures)) if v}
+    rec, ts = identify.open_for_identify(args.file, rate=args.rate, scale=args.scale)
+    u, x = rec.read()
+    refused, model = None, None
+    try:
+        model = identify.identify(u, x, ts)
+    except identify.IdentificationError as e:
+        refused, model = e, e.model
+    if model is not None:
+        summary = dict(model.summary(), file=str(args.file), refused=None if refused is None else str(refused))
+        if args.json:
+            _write(paths["--json"], _dumps(summary, indent=2) + "\n")
+        if args.figures:
+            print(identify.plot_bode(model, u, x, Path(args.figures) / "identify-bode.png"))
+    if refused is not None:
+        raise refused
+    device = model.to_device(window=args.window, drift_rate=args.drift_rate, drive_amplitude=args.drive_amplitude,
+                             u_limit=args.u_limit, noise_floor=model.noise_rms,
+                             name=args.name if args.name is not None else Path(args.out).stem)
+    device.to_toml(out)
+    hw = model.half_width
+    print(f"{args.file}: {model.samples} samples at {model.sample_rate:g} Hz ({model.duration:g} s): "
+          f"resonance {model.resonance:.4f} +- {model.sd_resonance:.2g} rad/s ({model.sd_resonance / hw:.2g} "
+          f"half-widths), damping {model.damping:.5g} +- {100 * model.sd_damping / model.damping:.2g} %, "
+          f"gain {model.gain:.5g}, extra pole {model.extra_pole:.5g} rad/s, "
+          f"variance explained {100 * model.variance_explained:.4f} %")
+    print(out)
     return 0
 
 
@@ -543,8 +712,8 @@ def main(argv=None) -> int:
     warnings.showwarning = show
     try:
         commands = {"simulate": _simulate, "run": _run, "evaluate": _evaluate, "track": _track,
-                    "trackers": _trackers, "fig2": _fig2,
-                    "sweep": _sweep}
+                    "trackers": _trackers, "fig2": _fig2, "design": _design,
+                    "sweep": _sweep, "identify": _identify}
         return commands[args.command](args)
     except BrokenPipeError:  # e.g. piped into head: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
