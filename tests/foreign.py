@@ -41,10 +41,11 @@ class ForeignDevice:
         return omega_r / np.sqrt(1.0 - 2.0 * self.damping ** 2)
 
     def resotrack_device(self):
-        """The same drive mode as resotrack.device.Device (resonance, damping, gain, pole)."""
+        """The same drive mode as resotrack.device.Device (resonance, damping, gain, pole, sample rate)."""
         from resotrack.device import Device
 
-        return Device(damping=self.damping, resonance=self.resonance, gain=self.gain, extra_pole=self.extra_pole)
+        return Device(damping=self.damping, resonance=self.resonance, gain=self.gain, extra_pole=self.extra_pole,
+                      sample_rate=self.rate)
 
 
 def _matrices(dev: ForeignDevice, omega_r: float):

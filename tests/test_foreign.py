@@ -23,7 +23,9 @@ from resotrack import scenarios
 
 DEV = ForeignDevice()
 # the user's nominal model: 5 rad/s (two half-widths) above the truth, damping 20 % high
-NOMINAL = dataclasses.replace(DEV.resotrack_device(), resonance=DEV.resonance + 5.0, damping=3e-5)
+NOMINAL = dataclasses.replace(DEV.resotrack_device(), resonance=DEV.resonance + 5.0, damping=3e-5,
+                              window=(DEV.resonance - 20.0, DEV.resonance + 20.0),
+                              drift_rate=2.0 * DEV.half_width)  # the recordings drift two half-widths a second
 DEVICE_ARGS = ["--resonance", repr(NOMINAL.resonance), "--damping", repr(NOMINAL.damping),
                "--gain", repr(NOMINAL.gain), "--extra-pole", repr(NOMINAL.extra_pole)]
 
@@ -54,9 +56,10 @@ def test_observing_a_foreign_drive_at_250_khz_identifies_the_resonance(drifting)
     res = track(u, x, FOREIGN_DEFAULT, ts=DEV.ts, device=NOMINAL)
     s = res.summary()
     assert s["drive"] == "observed" and s["rate_hz"] == DEV.rate and "lock_s" not in s
-    assert s["readouts_used"] == s["readouts"] == 100 and s["readouts_held"] == 0
+    n = len(u) // round(Tracking(FOREIGN_DEFAULT, ts=DEV.ts, device=NOMINAL).settings.readout_period_s / DEV.ts)
+    assert s["readouts_used"] == s["readouts"] == n and s["readouts_held"] == 0  # the device's read-out period
     err = _late_error(res, omega)
-    assert len(err) == 50 and err.max() < 0.04 * DEV.half_width  # 0.07 rad/s of a 2.36 rad/s half-width
+    assert len(err) >= n // 2 - 1 and err.max() < 0.04 * DEV.half_width  # 0.07 rad/s of a 2.36 rad/s half-width
     assert abs(res.damping[-1] / DEV.damping - 1) < 0.03  # from the 20 %-high nominal
 
 

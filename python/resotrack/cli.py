@@ -138,30 +138,37 @@ def _finite(text):
     return v
 
 
-def _add_device_options(s):
-    """--damping, --resonance, --temp-coeff, --gain, --extra-pole: the device (defaults: the paper's,
-    from resotrack.device.NOMINAL_DEVICE)."""
+def _add_device_options(s, fields=True):
+    """--device FILE and the options that override its fields (--damping, --resonance,
+    --temp-coeff, --gain, --extra-pole); the default device is the paper's
+    (resotrack/data/paper.toml, resotrack.device.NOMINAL_DEVICE)."""
     from .device import NOMINAL_DEVICE as d
 
+    g = s.add_argument_group("device (default: the paper's drive mode, resotrack/data/paper.toml)")
+    g.add_argument("--device", metavar="FILE.toml", default=None,
+                   help="the device file (docs/device-file.md): sample rate, resonance, damping, ...")
+    if not fields:
+        return
     # The default gain is negative and written in e-notation: let "--gain -5.46e-5" be a value
     # (argparse's own pattern for negative numbers has no exponent).
     s._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
-    g = s.add_argument_group("device (defaults: the paper's drive mode)")
-    g.add_argument("--damping", type=_positive, default=d.damping, metavar="XI", help=f"damping ratio xi ({d.damping:g})")
-    g.add_argument("--resonance", type=_positive, default=d.resonance, metavar="RAD_S",
-                   help=f"resonance omega_r at 30 °C, rad/s ({d.resonance:.6f})")
-    g.add_argument("--temp-coeff", type=_finite, default=d.temp_coeff, metavar="RAD_S_PER_C",
+    g.add_argument("--damping", type=_positive, default=None, metavar="XI",
+                   help=f"damping ratio xi (the device file's; the paper's {d.damping:g})")
+    g.add_argument("--resonance", type=_positive, default=None, metavar="RAD_S",
+                   help=f"resonance omega_r at the reference temperature, rad/s ({d.resonance:.6f})")
+    g.add_argument("--temp-coeff", type=_finite, default=None, metavar="RAD_S_PER_C",
                    help=f"d omega_r / dT, rad/s per °C ({d.temp_coeff:g})")
-    g.add_argument("--gain", type=_finite, default=d.gain, metavar="K", help=f"static gain k, V/V ({d.gain:g})")
-    g.add_argument("--extra-pole", type=_positive, default=d.extra_pole, metavar="RAD_S",
+    g.add_argument("--gain", type=_finite, default=None, metavar="K", help=f"static gain k, V/V ({d.gain:g})")
+    g.add_argument("--extra-pole", type=_positive, default=None, metavar="RAD_S",
                    help=f"instrumentation pole k_f, rad/s ({d.extra_pole:g})")
 
 
 def _device(args):
-    from .device import Device
+    """The device of --device (default the paper's) with the field options applied."""
+    from .device import NOMINAL_DEVICE, Device
 
-    return Device(damping=args.damping, resonance=args.resonance, temp_coeff=args.temp_coeff, gain=args.gain,
-                  extra_pole=args.extra_pole)
+    base = NOMINAL_DEVICE if getattr(args, "device", None) is None else Device.load(args.device)
+    return base.with_overrides(**{k: getattr(args, k, None) for k in Device.FIELDS})
 
 
 def _parser(light=False):
@@ -196,7 +203,8 @@ def _parser(light=False):
     s.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
                    help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
     u_limit = _core.BENCH_DEFAULTS["u_limit"]
-    s.add_argument("--u-limit", type=_positive, default=u_limit, metavar="V", help=f"actuator saturation, V ({u_limit:g})")
+    s.add_argument("--u-limit", type=_positive, default=None, metavar="V",
+                   help=f"actuator saturation, V (the device's u_limit; the paper's {u_limit:g})")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
     s.add_argument("--controller", metavar="FILE.json",
                    help="the drive controller's record (resotrack design --out; default the shipped K_x), "
@@ -225,6 +233,7 @@ def _parser(light=False):
                    help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
     r.add_argument("--seed", type=_seed, default=0, metavar="N")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_device_options(r, fields=False)
 
     e = sub.add_parser("evaluate", help=COMMANDS["evaluate"])
     e.add_argument("--profiles", default="full-cycle,slow-cycle,range-ends",
@@ -237,6 +246,7 @@ def _parser(light=False):
                    help="cut every profile to S seconds (more than the 30 s before the frequency error counts)")
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
+    _add_device_options(e, fields=False)
 
     w = sub.add_parser("sweep", help=COMMANDS["sweep"],
                        description="Runs the cross product of the spec's [grid] (times its [random] samples) on "
@@ -277,6 +287,7 @@ def _parser(light=False):
     t = sub.add_parser("trackers", help=COMMANDS["trackers"])
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
     t.add_argument("--json", action="store_true", help="as JSON")
+    _add_device_options(t)
 
     d = sub.add_parser("design", help=COMMANDS["design"],
                        description="The synthesis of the shipped K_x (resotrack.synthesis) for the device, its "
@@ -419,7 +430,9 @@ def _run(args):
         scenarios.DEFAULT_TRACKER: dict(mode="adaptive", tracker=scenarios.DEFAULT_TRACKER),
         "oracle": dict(mode="oracle"),
     }
-    cfgs = {k: scenarios.make_config("thermal", None, args.duration, noise_floor=args.noise_floor, seed=args.seed, **v)
+    device = _device(args)
+    cfgs = {k: scenarios.make_config("thermal", None, args.duration, noise_floor=args.noise_floor, seed=args.seed,
+                                     device=device, **v)
             for k, v in runs.items()}
     t0 = time.perf_counter()
     print(f"thermal scenario: {next(iter(cfgs.values())).profile.name}, "
@@ -469,10 +482,11 @@ def _evaluate(args):
             raise CliError(f"--trackers: unknown tracker {t!r} (known: fixed, oracle, {', '.join(scenarios.TRACKERS)})")
     if args.seeds < 1 or args.jobs < 1:
         raise CliError("--seeds and --jobs: must be >= 1")
+    _device(args)  # a bad device file is refused here, in one line, before anything runs
     out = _output("--out", args.out, folder=True)
     plot_key = lambda k: k.split("|")[2] == "0" and k.split("|")[3] != "fixed"
     runs, kept = evaluation.evaluate(profiles, floors, range(args.seeds), trackers, jobs=args.jobs, out=out,
-                                     keep_traces=plot_key, duration_s=args.duration)
+                                     keep_traces=plot_key, duration_s=args.duration, device=args.device)
     rows = evaluation.summarise(runs)
     evaluation.print_table(rows)
     _write(out / "summary.json", _dumps(rows, indent=2) + "\n")
@@ -563,14 +577,13 @@ def _track(args):
 
 
 def _track_device(args):
-    """The device given to ``track`` by its options (unset ones the paper's), or None if none is given."""
-    from dataclasses import replace
+    """The device given to ``track``: --device FILE (default the paper's) with its field options
+    applied, or None if neither is given."""
+    from .device import Device
 
-    from .device import NOMINAL_DEVICE
-
-    given = {name: getattr(args, name) for name in ("damping", "resonance", "temp_coeff", "gain", "extra_pole")
-             if getattr(args, name) is not None}
-    return replace(NOMINAL_DEVICE, **given) if given else None
+    if args.device is None and not any(getattr(args, name) is not None for name in Device.FIELDS):
+        return None
+    return _device(args)
 
 
 def _trackers(args):
@@ -580,7 +593,10 @@ def _trackers(args):
     for n in names:
         if n not in scenarios.TRACKERS:
             raise CliError(f"tracker: unknown {n!r} (known: {', '.join(scenarios.TRACKERS)})")
-    table = {n: scenarios.TRACKERS[n].settings() for n in names}
+    from .simulation import TrackerSettings
+
+    dev = _device(args)
+    table = {n: TrackerSettings.preset(n, dev).settings() for n in names}
     if args.json:
         print(_dumps(table, indent=2))
         return 0

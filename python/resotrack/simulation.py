@@ -118,6 +118,11 @@ class TrackerSettings:
         acquisition).
     acquisition_amplitude : float
         The reference's amplitude while acquiring, a fraction of A_x in (0, 1].
+    acquisition_quiet_s : float
+        After this long without a used reading (a dead sensor), s, the reference's
+        amplitude goes down to ``acquisition_probe``.
+    acquisition_probe : float
+        The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
     """
 
     name: str = "paper"
@@ -154,6 +159,8 @@ class TrackerSettings:
     excitation_hold_s: float = _PAPER["excitation_hold_s"]
     acquisition_rate: float | None = _PAPER["acquisition_rate"]
     acquisition_amplitude: float = _PAPER["acquisition_amplitude"]
+    acquisition_quiet_s: float = _PAPER["acquisition_quiet_s"]
+    acquisition_probe: float = _PAPER["acquisition_probe"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:
@@ -168,9 +175,11 @@ class TrackerSettings:
 
     @classmethod
     def preset(cls, name: str, device: "Device | None" = None) -> "TrackerSettings":
-        """The named tracker of the core's presets, for ``device`` (default: the paper's):
-        its band-pass and window keep their offsets from the device's resonance."""
-        presets = _core.tracker_presets(NOMINAL_DEVICE.resonance if device is None else device.resonance)
+        """The named tracker of the core's presets for ``device`` (default: the paper's):
+        every device-dependent setting derived from the device's half-width, window,
+        drift rate, drive amplitude, noise floor and sample period (the core's
+        ``presets::for_device``; ``docs/device-presets.md``)."""
+        presets = _core.tracker_presets(None if device is None else device.core_args())
         if name not in presets:
             raise ValueError(f"tracker: must be one of {', '.join(presets)}, got {name!r}")
         return cls(name=name, **presets[name])
@@ -378,6 +387,10 @@ class SimConfig:
             raise ValueError(f"excitation: must be 'rbs', 'narrowband' or 'none', got {self.excitation!r}")
         if not isinstance(self.device, Device):
             raise ValueError("device: must be a resotrack.device.Device")
+        if self.device.sample_period != TS:
+            raise ValueError(f"device: sampled at {self.device.sample_rate:g} Hz, but the simulated bench and its "
+                             f"shipped controller run at {1 / TS:g} Hz (the controller is designed for the paper's "
+                             f"device; one for this device: issue 22, resotrack design --device)")
         if self.precision not in _core.PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(map(repr, _core.PRECISIONS))}, "
                              f"got {self.precision!r}")
@@ -671,6 +684,16 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
                          f"and the run lasts {cfg.duration:g} s")
     if notes:
         m["notes"] = notes
+    # Before the first injected fault (a spike is a reading beyond the range by design, and
+    # a loop knocked off its resonance may pump x past it: the fault's doing, reported as such).
+    clean = t < min((f.start_s for f in cfg.faults), default=math.inf)
+    eps_max = float(np.abs(stats[clean, 2:4]).max()) if clean.any() else 0.0
+    if eps_max > cfg.u_limit:  # the card reads x within its rail: beyond it the run means nothing
+        note = (f"x: the tracking error reached {eps_max:.4g} V, beyond the measurement range (the card's "
+                f"±{cfg.u_limit:g} V): the device (gain {cfg.device.gain:g} V/V) does not fit this bench, its results "
+                f"are not measurements")
+        device_warnings = [*device_warnings, note]
+        _warn_device([note])
     m["saturated_s"] = m["saturated_samples"] * TS
     m["lock_s"] = lock_time(t, stats[:, 4], omega_r)
     m["warnings"] = device_warnings

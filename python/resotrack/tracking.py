@@ -299,6 +299,11 @@ class Tracking:
             theta0 = (NOMINAL.theta(ts) if device is None else device.theta(ts))
         if omega_start is None:
             omega_start = OMEGA_R_NOMINAL if device is None else device.resonance
+        if device is not None:
+            lo, hi = device.omega_window
+            if not lo <= omega_start <= hi:
+                raise ValueError(f"omega_start: {omega_start:g} rad/s is outside the device's window "
+                                 f"{lo:g}..{hi:g} rad/s")
         self._tr = self.settings.build(theta0, ts=ts, omega_start=omega_start, precision=precision,
                                        amplitude=amplitude, ramp_s=ramp_s, ramp=ramp)
         self._parts = []

@@ -25,7 +25,7 @@ use controller::Controller;
 use estimator::RpeOe;
 use pole::{complex_pole, damping, is_stable, resonance_frequency};
 use presets::{
-    butter_bandpass, normalize_tracker, preset_constants, runs_in_float32, tracker_presets,
+    bench_for_device, butter_bandpass, normalize_tracker, preset_constants, runs_in_float32, tracker_presets,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -49,6 +49,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(noise_sequence, m)?)?;
     m.add_function(wrap_pyfunction!(plant_zoh, m)?)?;
     m.add_function(wrap_pyfunction!(tracker_presets, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_for_device, m)?)?;
+    m.add(
+        "PAPER_DEVICE",
+        settings::device_to_dict(m.py(), &resotrack_core::presets::DeviceParams::PAPER)?,
+    )?;
     m.add_function(wrap_pyfunction!(normalize_tracker, m)?)?;
     m.add_function(wrap_pyfunction!(butter_bandpass, m)?)?;
     m.add_function(wrap_pyfunction!(runs_in_float32, m)?)?;
