@@ -72,6 +72,23 @@ def test_the_default_is_float64_and_unchanged():
     assert list(f32.theta) == list(loop.theta)
 
 
+def test_float32_pole_lock_in_the_loop_reports_its_estimator():
+    # robust in float32 inside ClosedLoop: theta is the float32 estimator's (it moves
+    # off theta0, as float64's), and metrics() carries its counts (the sensor guard
+    # holds 2,500 samples of the spike burst in both precisions).
+    runs = {}
+    for prec in ("f64", "f32"):
+        loop = build_loop(scenarios.make_config(tracker="robust", duration_s=1.0, precision=prec, seed=1))
+        theta0 = np.array(loop.theta)
+        for b in range(12):
+            loop.run_block(625, 72788.0, faults=_core.FAULT_KINDS["spike"] if b >= 8 else 0)
+        runs[prec] = (np.array(loop.theta) - theta0, loop.metrics())
+    (d64, m64), (d32, m32) = runs["f64"], runs["f32"]
+    assert np.all(d32 != 0.0)
+    assert np.allclose(d32, d64, rtol=1e-3, atol=1e-10)
+    assert m32["estimator_held"] == m64["estimator_held"] == 2500
+
+
 def test_float32_trackers_are_the_pole_and_phase_locks_but_the_hybrid():
     names = float32_trackers()
     assert "pll" in names and "robust" in names and "paper" in names and "robust-oe" in names

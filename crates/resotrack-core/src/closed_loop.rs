@@ -15,8 +15,8 @@ use crate::error::{finite, Error};
 use crate::noise::{Noise, NoiseConfig};
 use crate::plant::{DrivePlant, PlantParams};
 use crate::rbs::Rbs;
-use crate::readout::ReadoutCounts;
 use crate::reference::Reference;
+use crate::track::{AnyTracker, Track};
 use crate::tracker::{ExcitationConfig, Tracker, TrackerConfig};
 use crate::tracker32::Tracker32;
 
@@ -195,71 +195,11 @@ pub struct Traces<'a> {
     pub omega_ref: &'a mut [f64],
 }
 
-/// The float type the loop's tracker runs in.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum Precision {
-    /// float64: [`Tracker`].
-    #[default]
-    F64,
-    /// float32: [`Tracker32`] (the phase lock at the nominal target, today).
-    F32,
-}
+pub use crate::track::Precision;
 
-/// The tracker inside the loop, in its precision.
-#[derive(Clone, Copy, Debug)]
-pub enum LoopTracker<'a> {
-    /// float64.
-    F64(&'a Tracker),
-    /// float32.
-    F32(&'a Tracker32),
-}
-
-impl<'a> LoopTracker<'a> {
-    /// The precision it runs in.
-    pub fn precision(self) -> Precision {
-        match self {
-            Self::F64(_) => Precision::F64,
-            Self::F32(_) => Precision::F32,
-        }
-    }
-    /// The float64 tracker (None: float32).
-    pub fn as_f64(self) -> Option<&'a Tracker> {
-        match self {
-            Self::F64(t) => Some(t),
-            Self::F32(_) => None,
-        }
-    }
-    /// The float32 tracker (None: float64).
-    pub fn as_f32(self) -> Option<&'a Tracker32> {
-        match self {
-            Self::F64(_) => None,
-            Self::F32(t) => Some(t),
-        }
-    }
-    /// The frequency the next reference sample is generated at, rad/s (float32:
-    /// its NCO's, [`Tracker32::omega_generated`]).
-    pub fn omega_ref(self) -> f64 {
-        match self {
-            Self::F64(t) => t.omega_ref(),
-            Self::F32(t) => t.omega_generated(),
-        }
-    }
-    /// The resonance read now, rad/s ([`Tracker::omega_hat_now`]; float32: the
-    /// last reading used).
-    pub fn omega_hat_now(self) -> f64 {
-        match self {
-            Self::F64(t) => t.omega_hat_now(),
-            Self::F32(t) => t.omega_hat(),
-        }
-    }
-    /// Read-outs so far, by outcome.
-    pub fn readout_counts(self) -> ReadoutCounts {
-        match self {
-            Self::F64(t) => *t.readout().counts(),
-            Self::F32(t) => t.readout().counts,
-        }
-    }
-}
+/// The tracker inside the loop, in its precision: [`AnyTracker`] (the name
+/// callers used before [`crate::track`]; kept as an alias for one release).
+pub type LoopTracker<'a> = AnyTracker<'a>;
 
 /// One sample of a tracker inside the loop, in float64 at its boundary: the
 /// loop's sample is written once over it, and each precision runs its own copy
@@ -419,8 +359,8 @@ impl ClosedLoop {
     /// The tracker inside the loop.
     pub fn tracker(&self) -> LoopTracker<'_> {
         match &self.inner {
-            Inner::F64(l) => LoopTracker::F64(&l.tracker),
-            Inner::F32(l) => LoopTracker::F32(&l.tracker),
+            Inner::F64(l) => AnyTracker::F64(&l.tracker),
+            Inner::F32(l) => AnyTracker::F32(&l.tracker),
         }
     }
     /// The precision the tracker runs in.

@@ -45,6 +45,7 @@ pub mod reference;
 pub mod rpe;
 pub mod rpe32;
 pub mod snapshot;
+pub mod track;
 pub mod tracker;
 pub mod tracker32;
 pub mod trig;

@@ -44,6 +44,32 @@ impl Ramp {
 }
 
 impl ReferenceConfig {
+    /// The reference from the bench's physical settings: amplitude `amplitude` V
+    /// reached after a ramp of `ramp_s` s of shape `ramp`, sampled every `ts` s (the
+    /// one construction, for the float32 tracker and both bindings). Refuses a
+    /// non-finite or non-positive `ts`, then a bad `ramp_s` or amplitude, naming
+    /// the field.
+    pub fn from_physical(
+        amplitude: f64,
+        ramp_s: f64,
+        ramp: Ramp,
+        ts: f64,
+    ) -> Result<Self, crate::Error> {
+        if !(crate::error::finite("ts", ts)? > 0.0) {
+            return Err(crate::Error::OutOfRange {
+                field: "ts",
+                expected: "> 0 s",
+            });
+        }
+        let r = Self {
+            amplitude,
+            ramp_samples: crate::tracker::samples("ramp_s", ramp_s, ts)?,
+            ramp,
+        };
+        r.validate()?;
+        Ok(r)
+    }
+
     /// Refuses a negative or non-finite amplitude, naming the field.
     pub fn validate(&self) -> Result<(), crate::Error> {
         if !(crate::error::finite("amplitude", self.amplitude)? >= 0.0) {

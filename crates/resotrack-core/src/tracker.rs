@@ -515,6 +515,14 @@ impl Tracker {
     /// Whether the estimator runs (all but a phase loop with a fixed target).
     #[inline(always)]
     fn runs_estimator(&self) -> bool {
+        self.identifies()
+    }
+
+    /// Whether the tracker identifies a model, i.e. runs the RPE estimator: every
+    /// lock but the phase lock at the nominal target (the one rule; the bindings
+    /// read it through [`crate::track::Track::identifies`]).
+    #[inline(always)]
+    pub fn identifies(&self) -> bool {
         !matches!(self.cfg.lock, LockConfig::Phase(_, Target::Nominal, _))
     }
 

@@ -478,18 +478,7 @@ impl Tracker32 {
         amplitude: f64,
         ramp_s: f64,
     ) -> Result<Self, Error> {
-        if !(crate::error::finite("ts", ts)? > 0.0) {
-            return Err(Error::OutOfRange {
-                field: "ts",
-                expected: "> 0 s",
-            });
-        }
-        let reference = ReferenceConfig {
-            amplitude,
-            ramp_samples: crate::tracker::samples("ramp_s", ramp_s, ts)?,
-            ramp: Ramp::RaisedCosine,
-        };
-        reference.validate()?;
+        let reference = ReferenceConfig::from_physical(amplitude, ramp_s, Ramp::RaisedCosine, ts)?;
         let cfg = TrackerConfig::from_settings(settings, ts, theta0, omega_start, reference)?;
         Self::new(&cfg)
     }
@@ -538,6 +527,18 @@ impl Tracker32 {
     /// The reference (NCO).
     pub fn nco(&self) -> &Nco32 {
         &self.nco
+    }
+    /// The pole lock (None: the phase lock).
+    pub fn pole_lock(&self) -> Option<&PoleLock32> {
+        match &self.lock {
+            Lock32State::Pole(p) => Some(p),
+            Lock32State::Phase(_) => None,
+        }
+    }
+    /// Whether it identifies a model (the pole lock; the phase lock at the nominal
+    /// target identifies nothing), as [`crate::tracker::Tracker::identifies`].
+    pub fn identifies(&self) -> bool {
+        self.pole_lock().is_some()
     }
     /// The read-out's state.
     pub fn readout(&self) -> &Readout32 {

@@ -10,6 +10,7 @@ use resotrack_core::controller::Controller;
 use resotrack_core::noise::Noise;
 use resotrack_core::plant::{DrivePlant, PlantParams};
 use resotrack_core::presets;
+use resotrack_core::track::Track;
 use resotrack_core::tracker::TrackerSettings;
 use resotrack_core::tracker32::Tracker32;
 use resotrack_core::{Error, OMEGA_R_NOMINAL, TS};

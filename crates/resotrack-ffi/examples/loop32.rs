@@ -22,6 +22,7 @@ use resotrack_core::controller::Controller;
 use resotrack_core::noise::{Noise, NoiseConfig};
 use resotrack_core::plant::{DrivePlant, PlantParams};
 use resotrack_core::presets;
+use resotrack_core::track::Track;
 use resotrack_core::tracker::Tracker;
 use resotrack_core::{OMEGA_R_NOMINAL, TS};
 

@@ -392,7 +392,8 @@ size_t resotrack_tracker32_used_size(void);
 
 /**
  * Initialises a float32 tracker as the preset `name` (a pole lock such as
- * `"robust"`, or the phase lock `"pll"`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE).
+ * `"robust"`, or the phase lock `"pll"`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE
+ * naming `lock`).
  * Arguments as `resotrack_tracker_init_preset` (float64: computed once).
  */
 int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
@@ -405,7 +406,9 @@ int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
 
 /**
  * Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or
- * `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_UNSUPPORTED).
+ * `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE naming `lock`,
+ * as `resotrack_tracker32_init_preset`; an unknown lock kind:
+ * RESOTRACK_ERR_UNSUPPORTED).
  */
 int resotrack_tracker32_init(resotrack_tracker32 *state,
                              const resotrack_settings *settings,
@@ -421,6 +424,20 @@ int resotrack_tracker32_init(resotrack_tracker32 *state,
  * (NaN/Inf input: RESOTRACK_ERR_NON_FINITE, nothing changed).
  */
 int resotrack_tracker32_step(resotrack_tracker32 *state, float u_prev, float x, float *x_ref);
+
+/**
+ * The NUL-terminated name of the field the last refusal of `init` or `step` on
+ * this float32 state named ("" if none; "state" when `state` itself was
+ * refused), as `resotrack_tracker_error_field`.
+ */
+const char *resotrack_tracker32_error_field(const resotrack_tracker32 *state);
+
+/**
+ * The current model θ̂ = (b1, b2, b3, f1, f2, f3) in float64, written to
+ * `theta` (6 doubles): the pole lock's estimate (θ₀ plus its compensated
+ * deviation); the phase lock identifies nothing and writes θ₀.
+ */
+int resotrack_tracker32_theta(const resotrack_tracker32 *state, double *theta);
 
 /**
  * The reference frequency, rad/s (omega_start + its float32 offset; NaN: bad state).

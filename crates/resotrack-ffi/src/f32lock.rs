@@ -14,6 +14,7 @@ use core::ptr;
 
 use resotrack_core::presets;
 use resotrack_core::readout::ReadoutEvent;
+use resotrack_core::track::Track;
 use resotrack_core::tracker::{TrackerSettings, N_THETA};
 use resotrack_core::tracker32::Tracker32;
 use resotrack_core::Error;
@@ -22,10 +23,11 @@ use resotrack_core::Error;
 pub use resotrack_core::trig::{sincos32, sincos_turn};
 
 use crate::{
-    code_of, read_name, read_theta, resotrack_settings, settings_of, RESOTRACK_ERR_ALIGN,
-    RESOTRACK_ERR_NULL, RESOTRACK_ERR_UNINIT, RESOTRACK_ERR_UNKNOWN_PRESET,
-    RESOTRACK_ERR_UNSUPPORTED, RESOTRACK_OK, RESOTRACK_STEP_ACQUIRING, RESOTRACK_STEP_HELD,
-    RESOTRACK_STEP_NOT_LEARNED, RESOTRACK_STEP_READOUT, RESOTRACK_STEP_USED,
+    code_of, field_buf, field_of, read_name, read_theta, resotrack_settings, settings_of,
+    FIELD_LEN, RESOTRACK_ERR_ALIGN, RESOTRACK_ERR_NULL, RESOTRACK_ERR_UNINIT,
+    RESOTRACK_ERR_UNKNOWN_PRESET, RESOTRACK_ERR_UNSUPPORTED, RESOTRACK_OK,
+    RESOTRACK_STEP_ACQUIRING, RESOTRACK_STEP_HELD, RESOTRACK_STEP_NOT_LEARNED,
+    RESOTRACK_STEP_READOUT, RESOTRACK_STEP_USED,
 };
 
 // ---------------------------------------------------------------------------
@@ -39,6 +41,8 @@ pub struct Lock32 {
     tracker: Tracker32,
     /// The last read-out's reading as an offset from omega_start, rad/s (NaN: held or none).
     last_reading: f32,
+    /// The initial model (θ̂ of the phase lock, which identifies nothing).
+    theta0: [f64; N_THETA],
 }
 
 /// What one sample returned.
@@ -64,13 +68,14 @@ impl Lock32 {
         ramp_s: f64,
     ) -> Result<Self, Error> {
         Tracker32::from_settings(settings, ts, omega_start, theta0, amplitude, ramp_s)
-            .map(Self::new)
+            .map(|t| Self::new(t, theta0))
     }
 
-    fn new(tracker: Tracker32) -> Self {
+    fn new(tracker: Tracker32, theta0: [f64; N_THETA]) -> Self {
         Self {
             tracker,
             last_reading: f32::NAN,
+            theta0,
         }
     }
 
@@ -79,10 +84,11 @@ impl Lock32 {
         &self.tracker
     }
 
-    /// One sample: u(t−1) and x(t), V. Non-finite input is refused (None), nothing changed.
+    /// One sample: u(t−1) and x(t), V. Non-finite input is refused (the error
+    /// names the field), nothing changed.
     #[inline]
-    pub fn step(&mut self, u_prev: f32, x: f32) -> Option<Step32> {
-        let o = self.tracker.step(u_prev, x).ok()?;
+    pub fn step(&mut self, u_prev: f32, x: f32) -> Result<Step32, Error> {
+        let o = self.tracker.step(u_prev, x)?;
         let s = o.status;
         let mut bits = if s.learned {
             0
@@ -106,7 +112,7 @@ impl Lock32 {
         if s.acquiring {
             bits |= RESOTRACK_STEP_ACQUIRING;
         }
-        Some(Step32 {
+        Ok(Step32 {
             x_ref: o.x_ref,
             bits,
         })
@@ -169,7 +175,14 @@ pub struct resotrack_tracker32 {
 #[repr(C)]
 struct State32 {
     magic: u64,
+    /// The field the last refusal named, NUL-terminated ("" if none).
+    field: [u8; FIELD_LEN],
     lock: MaybeUninit<Lock32>,
+}
+
+fn set_field32(s: *mut State32, field: &str) {
+    // SAFETY: `s` is non-null and aligned (checked by the caller).
+    unsafe { ptr::addr_of_mut!((*s).field).write(field_buf(field)) };
 }
 
 const _: () = assert!(size_of::<State32>() <= size_of::<resotrack_tracker32>());
@@ -203,7 +216,9 @@ unsafe fn get32_mut<'a>(state: *mut resotrack_tracker32) -> Result<&'a mut Lock3
     Ok(unsafe { (*state.cast::<State32>()).lock.assume_init_mut() })
 }
 
-unsafe fn install32(state: *mut resotrack_tracker32, cfg: Result<Tracker32, c_int>) -> c_int {
+/// Installs the tracker, or leaves the state uninitialised with the refusal's
+/// field named (as the float64 ABI's `install`).
+unsafe fn install32(state: *mut resotrack_tracker32, cfg: Result<Lock32, (c_int, &str)>) -> c_int {
     let s = match raw32(state) {
         Ok(s) => s,
         Err(c) => return c,
@@ -211,13 +226,17 @@ unsafe fn install32(state: *mut resotrack_tracker32, cfg: Result<Tracker32, c_in
     unsafe { ptr::addr_of_mut!((*s).magic).write(0) };
     match cfg {
         Ok(cfg) => {
+            set_field32(s, "");
             unsafe {
-                ptr::addr_of_mut!((*s).lock).write(MaybeUninit::new(Lock32::new(cfg)));
+                ptr::addr_of_mut!((*s).lock).write(MaybeUninit::new(cfg));
                 ptr::addr_of_mut!((*s).magic).write(MAGIC32);
             }
             RESOTRACK_OK
         }
-        Err(c) => c,
+        Err((c, field)) => {
+            set_field32(s, field);
+            c
+        }
     }
 }
 
@@ -238,7 +257,8 @@ pub extern "C" fn resotrack_tracker32_used_size() -> usize {
 }
 
 /// Initialises a float32 tracker as the preset `name` (a pole lock such as
-/// `"robust"`, or the phase lock `"pll"`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE).
+/// `"robust"`, or the phase lock `"pll"`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE
+/// naming `lock`).
 /// Arguments as `resotrack_tracker_init_preset` (float64: computed once).
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker32_init_preset(
@@ -253,17 +273,20 @@ pub unsafe extern "C" fn resotrack_tracker32_init_preset(
     if let Err(c) = raw32(state) {
         return c;
     }
-    let cfg = unsafe { read_name(name) }.and_then(|n| {
-        let p = presets::preset(n).ok_or(RESOTRACK_ERR_UNKNOWN_PRESET)?;
-        let th = unsafe { read_theta(theta0) }?;
-        Tracker32::from_settings(&p, ts, omega_start, th, amplitude, ramp_s)
-            .map_err(|e| code_of(&e))
-    });
+    let cfg = (|| {
+        let n = unsafe { read_name(name) }.map_err(|c| (c, "name"))?;
+        let p = presets::preset(n).ok_or((RESOTRACK_ERR_UNKNOWN_PRESET, "name"))?;
+        let th = unsafe { read_theta(theta0) }.map_err(|c| (c, "theta0"))?;
+        Lock32::from_settings(&p, ts, omega_start, th, amplitude, ramp_s)
+            .map_err(|e| (code_of(&e), field_of(&e)))
+    })();
     unsafe { install32(state, cfg) }
 }
 
 /// Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or
-/// `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_UNSUPPORTED).
+/// `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE naming `lock`,
+/// as `resotrack_tracker32_init_preset`; an unknown lock kind:
+/// RESOTRACK_ERR_UNSUPPORTED).
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker32_init(
     state: *mut resotrack_tracker32,
@@ -279,16 +302,13 @@ pub unsafe extern "C" fn resotrack_tracker32_init(
     }
     let cfg = (|| {
         if settings.is_null() {
-            return Err(RESOTRACK_ERR_NULL);
+            return Err((RESOTRACK_ERR_NULL, "settings"));
         }
-        let c = unsafe { &*settings };
-        if c.lock == crate::RESOTRACK_LOCK_HYBRID {
-            return Err(RESOTRACK_ERR_UNSUPPORTED);
-        }
-        let s = settings_of(c).ok_or(RESOTRACK_ERR_UNSUPPORTED)?;
-        let th = unsafe { read_theta(theta0) }?;
-        Tracker32::from_settings(&s, ts, omega_start, th, amplitude, ramp_s)
-            .map_err(|e| code_of(&e))
+        let th = unsafe { read_theta(theta0) }.map_err(|c| (c, "theta0"))?;
+        // The hybrid is refused by the core (OUT_OF_RANGE, `lock`), as by init_preset.
+        let s = settings_of(unsafe { &*settings }).ok_or((RESOTRACK_ERR_UNSUPPORTED, "lock"))?;
+        Lock32::from_settings(&s, ts, omega_start, th, amplitude, ramp_s)
+            .map_err(|e| (code_of(&e), field_of(&e)))
     })();
     unsafe { install32(state, cfg) }
 }
@@ -308,14 +328,51 @@ pub unsafe extern "C" fn resotrack_tracker32_step(
         Err(c) => return c,
     };
     match l.step(u_prev, x) {
-        Some(o) => {
+        Ok(o) => {
             if !x_ref.is_null() {
                 unsafe { x_ref.write(o.x_ref) };
             }
             o.bits
         }
-        None => crate::RESOTRACK_ERR_NON_FINITE,
+        Err(e) => {
+            set_field32(state.cast(), field_of(&e));
+            code_of(&e)
+        }
     }
+}
+
+/// The NUL-terminated name of the field the last refusal of `init` or `step` on
+/// this float32 state named ("" if none; "state" when `state` itself was
+/// refused), as `resotrack_tracker_error_field`.
+#[no_mangle]
+pub unsafe extern "C" fn resotrack_tracker32_error_field(
+    state: *const resotrack_tracker32,
+) -> *const c_char {
+    match raw32(state as *mut resotrack_tracker32) {
+        // SAFETY: aligned and non-null; the buffer is NUL-terminated by field_buf.
+        Ok(s) => unsafe { ptr::addr_of!((*s).field).cast::<c_char>() },
+        Err(_) => c"state".as_ptr(),
+    }
+}
+
+/// The current model θ̂ = (b1, b2, b3, f1, f2, f3) in float64, written to
+/// `theta` (6 doubles): the pole lock's estimate (θ₀ plus its compensated
+/// deviation); the phase lock identifies nothing and writes θ₀.
+#[no_mangle]
+pub unsafe extern "C" fn resotrack_tracker32_theta(
+    state: *const resotrack_tracker32,
+    theta: *mut f64,
+) -> c_int {
+    let l = match unsafe { get32(state) } {
+        Ok(l) => l,
+        Err(c) => return c,
+    };
+    if theta.is_null() {
+        return RESOTRACK_ERR_NULL;
+    }
+    let th = l.tracker.theta().unwrap_or(l.theta0);
+    unsafe { ptr::write_unaligned(theta.cast::<[f64; N_THETA]>(), th) };
+    RESOTRACK_OK
 }
 
 /// The reference frequency, rad/s (omega_start + its float32 offset; NaN: bad state).
@@ -392,8 +449,8 @@ mod tests {
         )
         .unwrap();
         let before = format!("{l:?}"); // (NaN fields: compare the printed state)
-        assert!(l.step(f32::NAN, 0.0).is_none());
-        assert!(l.step(0.0, f32::INFINITY).is_none());
+        assert!(l.step(f32::NAN, 0.0).is_err());
+        assert!(l.step(0.0, f32::INFINITY).is_err());
         assert_eq!(format!("{l:?}"), before);
         for t in 1..=625 {
             let b = l.step(0.0, 5.0).unwrap().bits; // every sample held by the guard

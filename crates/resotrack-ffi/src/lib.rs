@@ -38,7 +38,7 @@ use resotrack_core::presets;
 use resotrack_core::readout::ReadoutEvent;
 use resotrack_core::reference::{Ramp, ReferenceConfig};
 use resotrack_core::rpe::Gain;
-use resotrack_core::tracker::{samples, Lock, Tracker, TrackerConfig, TrackerSettings, N_THETA};
+use resotrack_core::tracker::{Lock, Tracker, TrackerConfig, TrackerSettings, N_THETA};
 use resotrack_core::Error;
 
 pub mod f32lock;
@@ -150,7 +150,7 @@ pub(crate) fn code_of(e: &Error) -> c_int {
     }
 }
 
-fn field_of(e: &Error) -> &'static str {
+pub(crate) fn field_of(e: &Error) -> &'static str {
     match e {
         Error::NonFinite(f) | Error::Unstable(f) | Error::Overflow(f) => f,
         Error::OutOfRange { field, .. } | Error::Length { field, .. } => field,
@@ -168,7 +168,7 @@ pub const RESOTRACK_TRACKER_SIZE: usize = 2304;
 /// `RESOTRACK_TRACKER_SIZE` in 8-byte words.
 pub const RESOTRACK_TRACKER_WORDS: usize = RESOTRACK_TRACKER_SIZE / 8;
 /// Bytes of the field-name buffer in a state.
-const FIELD_LEN: usize = 40;
+pub(crate) const FIELD_LEN: usize = 40;
 const MAGIC: u64 = 0x7265_736f_7472_6b31; // "resotrk1"
 
 /// A float64 tracker's state, allocated by the caller (static, stack or heap) and
@@ -216,13 +216,18 @@ pub extern "C" fn resotrack_tracker_used_size() -> usize {
     size_of::<State>()
 }
 
-fn set_field(s: *mut State, field: &str) {
+/// `field` as a NUL-terminated buffer (cut to FIELD_LEN − 1 bytes), for both states.
+pub(crate) fn field_buf(field: &str) -> [u8; FIELD_LEN] {
     let mut buf = [0u8; FIELD_LEN];
     for (d, b) in buf.iter_mut().take(FIELD_LEN - 1).zip(field.bytes()) {
         *d = b;
     }
+    buf
+}
+
+fn set_field(s: *mut State, field: &str) {
     // SAFETY: `s` is non-null and aligned (checked by the caller of set_field).
-    unsafe { ptr::addr_of_mut!((*s).field).write(buf) };
+    unsafe { ptr::addr_of_mut!((*s).field).write(field_buf(field)) };
 }
 
 /// The aligned, non-null state pointer, or the code refusing it.
@@ -323,19 +328,7 @@ pub(crate) unsafe fn read_theta(theta0: *const f64) -> Result<[f64; N_THETA], c_
 /// The reference of eq. (9): amplitude `amplitude` V reached after a raised-cosine
 /// ramp of `ramp_s` s (the bench's shape).
 pub(crate) fn reference(amplitude: f64, ramp_s: f64, ts: f64) -> Result<ReferenceConfig, Error> {
-    if !(resotrack_core::error::finite("ts", ts)? > 0.0) {
-        return Err(Error::OutOfRange {
-            field: "ts",
-            expected: "> 0 s",
-        });
-    }
-    let r = ReferenceConfig {
-        amplitude,
-        ramp_samples: samples("ramp_s", ramp_s, ts)?,
-        ramp: Ramp::RaisedCosine,
-    };
-    r.validate()?;
-    Ok(r)
+    ReferenceConfig::from_physical(amplitude, ramp_s, Ramp::RaisedCosine, ts)
 }
 
 fn config(
@@ -673,14 +666,6 @@ pub unsafe extern "C" fn resotrack_tracker_last_reading(state: *const resotrack_
     unsafe { get(state) }.map_or(f64::NAN, |s| s.last_reading)
 }
 
-/// Whether the tracker runs the RPE estimator (every lock but a pure phase lock).
-fn runs_model(t: &Tracker) -> bool {
-    !matches!(
-        t.config().lock,
-        resotrack_core::tracker::LockConfig::Phase(_, Target::Nominal, _)
-    )
-}
-
 /// The damping ratio of the model's complex pole now (warm-started at the last one used).
 fn model_damping(t: &Tracker) -> Option<f64> {
     let z0 = match t.phase_lock() {
@@ -701,7 +686,7 @@ pub unsafe extern "C" fn resotrack_tracker_damping(state: *const resotrack_track
         return f64::NAN;
     };
     let t = tracker(s);
-    if !runs_model(t) {
+    if !t.identifies() {
         return f64::NAN;
     }
     model_damping(t).unwrap_or(f64::NAN)

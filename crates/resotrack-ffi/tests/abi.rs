@@ -237,6 +237,25 @@ fn float32_runs_the_pole_and_the_phase_lock_not_the_hybrid() {
             4.0,
         );
         assert_eq!(c, RESOTRACK_ERR_OUT_OF_RANGE);
+        let field = |t: &resotrack_tracker32| {
+            std::ffi::CStr::from_ptr(resotrack_tracker32_error_field(t))
+                .to_str()
+                .unwrap()
+                .to_owned()
+        };
+        assert_eq!(field(&t), "lock");
+        // The hybrid from settings: the same code and field as from its name.
+        let mut hs = core::mem::zeroed::<resotrack_settings>();
+        assert_eq!(
+            resotrack_settings_from_preset(c"hybrid".as_ptr(), &mut hs),
+            RESOTRACK_OK
+        );
+        let c =
+            resotrack_tracker32_init(&mut *t, &hs, TS, OMEGA_R_NOMINAL, THETA0.as_ptr(), 0.5, 4.0);
+        assert_eq!(
+            (c, field(&t).as_str()),
+            (RESOTRACK_ERR_OUT_OF_RANGE, "lock")
+        );
         let c = resotrack_tracker32_init_preset(
             &mut *t,
             c"robust".as_ptr(),
@@ -247,8 +266,27 @@ fn float32_runs_the_pole_and_the_phase_lock_not_the_hybrid() {
             4.0,
         );
         assert_eq!(c, RESOTRACK_OK);
+        assert_eq!(field(&t), "");
         let mut xr = 0.0f32;
+        assert_eq!(
+            resotrack_tracker32_step(&mut *t, 0.0, f32::INFINITY, &mut xr),
+            RESOTRACK_ERR_NON_FINITE
+        );
+        assert_eq!(field(&t), "x");
         assert!(resotrack_tracker32_step(&mut *t, 0.0, 0.0, &mut xr) >= 0);
+        // θ̂ after one sample at rest (no excitation): θ₀ to float32's rounding.
+        let mut th = [f64::NAN; 6];
+        assert_eq!(
+            resotrack_tracker32_theta(&*t, th.as_mut_ptr()),
+            RESOTRACK_OK
+        );
+        for (a, b) in th.iter().zip(THETA0) {
+            assert!((a - b).abs() <= 1e-6 * b.abs().max(1e-3), "{th:?}");
+        }
+        assert_eq!(
+            resotrack_tracker32_theta(&*t, core::ptr::null_mut()),
+            RESOTRACK_ERR_NULL
+        );
         // The model's damping, θ̂(0)'s after one sample at rest: about 5.9e-6.
         let z = resotrack_tracker32_damping(&*t);
         assert!(z > 4e-6 && z < 8e-6, "{z}");
@@ -271,6 +309,12 @@ fn float32_runs_the_pole_and_the_phase_lock_not_the_hybrid() {
         assert!(resotrack_tracker32_step(&mut *t, 0.0, 0.0, &mut xr) >= 0);
         assert_eq!(resotrack_tracker32_samples(&*t), 1);
         assert!(resotrack_tracker32_damping(&*t).is_nan());
+        // The phase lock identifies nothing: its θ̂ is θ₀, exactly.
+        assert_eq!(
+            resotrack_tracker32_theta(&*t, th.as_mut_ptr()),
+            RESOTRACK_OK
+        );
+        assert_eq!(th, THETA0);
         assert_eq!(resotrack_tracker32_reset(&mut *t), RESOTRACK_OK);
         assert_eq!(resotrack_tracker32_samples(&*t), 0);
         assert!(resotrack_tracker32_used_size() <= resotrack_tracker32_size());

@@ -9,7 +9,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use resotrack_core::closed_loop::{ClosedLoop as CoreLoop, Faults, LoopConfig, Traces};
-use resotrack_core::rpe::Counts as EstimatorCounts;
+use resotrack_core::track::Track;
 use resotrack_core::tracker::{samples, N_THETA};
 
 /// One block's results: min and max of u and ε = x_ref − x (V), the frequency the
@@ -217,10 +217,7 @@ impl ClosedLoop {
     fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let m = self.inner.metrics();
         let t = self.inner.tracker();
-        let est = t
-            .as_f64()
-            .map_or_else(EstimatorCounts::default, |t| *t.estimator().counts());
-        let d = counts_dict(py, &t.readout_counts(), &est)?;
+        let d = counts_dict(py, &t.readout_counts(), &t.estimator_counts())?;
         d.set_item("u_peak", m.u_peak)?;
         d.set_item("eps_peak", m.eps_peak)?;
         d.set_item("omega_err_peak", m.omega_err_peak)?;
@@ -235,15 +232,12 @@ impl ClosedLoop {
         Ok(d)
     }
 
-    /// θ̂ of the estimator in the loop (the float32 phase lock has none: its
-    /// initial model).
+    /// θ̂ of the estimator in the loop, in either precision (a tracker that
+    /// identifies nothing, the phase lock at the nominal target: its initial model).
     #[getter]
     fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let theta = match self.inner.tracker().as_f64() {
-            Some(t) => t.estimator().rpe().theta().iter().copied().collect(),
-            None => self.theta0.to_vec(),
-        };
-        PyArray1::from_vec(py, theta)
+        let theta = self.inner.tracker().theta().unwrap_or(self.theta0);
+        PyArray1::from_vec(py, theta.to_vec())
     }
 
     /// The frequency the tracker hands to the reference now, rad/s (float32: the

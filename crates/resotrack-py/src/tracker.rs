@@ -13,7 +13,8 @@ use resotrack_core::closed_loop::BENCH;
 use resotrack_core::readout::{ReadoutCounts, ReadoutEvent};
 use resotrack_core::reference::ReferenceConfig;
 use resotrack_core::rpe::Counts as EstimatorCounts;
-use resotrack_core::tracker::{samples, Tracker as CoreTracker, TrackerConfig, N_THETA};
+use resotrack_core::track::Track;
+use resotrack_core::tracker::{Tracker as CoreTracker, TrackerConfig, N_THETA};
 use resotrack_core::tracker32::{Lock32State, Tracker32 as CoreTracker32};
 
 /// Reference coefficients from the bench's physical settings.
@@ -23,16 +24,7 @@ pub(crate) fn reference_config(
     ramp: &str,
     ts: f64,
 ) -> PyResult<ReferenceConfig> {
-    if !(ts.is_finite() && ts > 0.0) {
-        return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
-    }
-    let r = ReferenceConfig {
-        amplitude,
-        ramp_samples: samples("ramp_s", ramp_s, ts).map_err(err)?,
-        ramp: settings::parse_ramp(ramp)?,
-    };
-    r.validate().map_err(err)?;
-    Ok(r)
+    ReferenceConfig::from_physical(amplitude, ramp_s, settings::parse_ramp(ramp)?, ts).map_err(err)
 }
 
 /// The tracker's coefficients from its flat settings and its context.
@@ -243,10 +235,7 @@ pub(crate) struct Tracker32 {
 impl Tracker32 {
     /// θ̂ now (the pole lock's estimate; the initial model for the phase lock).
     fn theta_now(&self) -> [f64; N_THETA] {
-        match self.inner.lock() {
-            Lock32State::Pole(p) => p.estimator().rpe().theta(),
-            Lock32State::Phase(_) => self.theta0,
-        }
+        self.inner.theta().unwrap_or(self.theta0)
     }
     /// The pole lock's last prediction error, V (NaN for the phase lock).
     fn last_error(&self) -> f64 {
@@ -401,12 +390,11 @@ impl Tracker32 {
     }
     /// The counters, as Tracker.counts().
     fn counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let none = EstimatorCounts::default();
-        let c = match self.inner.lock() {
-            Lock32State::Pole(p) => p.estimator().counts(),
-            Lock32State::Phase(_) => &none,
-        };
-        counts_dict(py, &self.inner.readout().counts, c)
+        counts_dict(
+            py,
+            &self.inner.readout_counts(),
+            &self.inner.estimator_counts(),
+        )
     }
 
     fn copy(&self) -> Self {
