@@ -10,8 +10,10 @@
 //! ([`readout`]: the complex-pole read-out of [`pole`], eq. (8), on schedule), the
 //! sensor [`guard`] and the sinusoidal reference ([`reference`](mod@reference), eq. (9)).
 //! The named trackers are defined once in [`presets`]. [`tracker32`] is the
-//! tracker in float32 for a card with a single-precision FPU (the phase lock, for
-//! now); what both float types share is written once over [`real::Real`].
+//! tracker in float32 for a card with a single-precision FPU (the pole lock over
+//! the float32 estimator stage of [`rpe32`], and the phase lock; not the hybrid);
+//! what both float types share is written once over [`real::Real`], and what both
+//! trackers answer is the [`track::Track`] trait.
 //!
 //! Around it, for simulation: the controller's difference equation
 //! ([`controller`]), the excitation ([`rbs`]), the drive-mass plant ([`plant`]),

@@ -525,8 +525,9 @@ pub struct Rpe32 {
 
 impl Rpe32 {
     /// The recursion at θ̂(0) = `theta0` (float64, split as [`Accumulation`] says).
-    /// Refuses what [`crate::rpe::RpeOe::new`] refuses, and the forms not written in
-    /// float32 (the a-posteriori regressor, the projecting guard), naming the field.
+    /// Refuses what [`crate::rpe::RpeOe::new`] refuses, naming the field (every
+    /// estimator form runs in float32, the a-posteriori regressor and the projecting
+    /// guard included).
     pub fn new(
         theta0: [f64; N],
         cfg: RpeConfig,
@@ -539,7 +540,6 @@ impl Rpe32 {
         if !is_stable(&f0) {
             return Err(Error::Unstable("theta0"));
         }
-        cfg.validate()?;
         let (c, scale, q_b, q_f) = match cfg.gain {
             Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
             Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),

@@ -55,8 +55,9 @@ impl BlockStats {
 /// controller: a Controller of order <= 4; noise: NoiseModel.core_args(); tracker:
 /// the tracker's flat settings; theta0: its initial model; omega_start: rad/s;
 /// precision: the tracker's float type, "f64" or "f32" (the float32 tracker of a
-/// drive card: the phase lock, lock="phase", in the adaptive mode; the plant, noise,
-/// controller and metrics stay float64). Built by resotrack.simulation.build_loop.
+/// drive card, in the adaptive mode: the pole lock, as robust, and the phase lock at
+/// the nominal target, as pll; not the hybrid; the plant, noise, controller and
+/// metrics stay float64). Built by resotrack.simulation.build_loop.
 #[pyclass(module = "resotrack._core", name = "ClosedLoop")]
 pub(crate) struct ClosedLoop {
     pub(crate) inner: CoreLoop,

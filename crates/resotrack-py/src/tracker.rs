@@ -128,45 +128,7 @@ impl Tracker {
         u_before: f64,
         traces: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let (u, x) = (floats("u", u)?, floats("x", x)?);
-        let (us, xs) = (values(&u), values(&x));
-        check_recording(&us, &xs, u_before)?;
-        let n = xs.len();
-        let inner = &mut self.inner;
-        let acc = &mut self.err2;
-        let mut r = Readouts::default();
-        let (mut x_ref, mut omega) = if traces {
-            (Vec::with_capacity(n), Vec::with_capacity(n))
-        } else {
-            (Vec::new(), Vec::new())
-        };
-        py.detach(|| {
-            let mut up = u_before;
-            let (mut e2, mut ne) = *acc;
-            for (&ut, &xt) in us.iter().zip(xs.iter()) {
-                let o = inner.step_skipping(up, xt);
-                let e = inner.estimator().rpe().last_error();
-                e2 += e * e;
-                ne += 1;
-                if traces {
-                    x_ref.push(o.x_ref);
-                    omega.push(o.omega);
-                }
-                if let Some(ev) = o.status.readout {
-                    r.push(inner, ev, o.status.acquiring, (e2 / ne as f64).sqrt());
-                    e2 = 0.0;
-                    ne = 0;
-                }
-                up = ut;
-            }
-            *acc = (e2, ne);
-        });
-        let d = r.into_dict(py)?;
-        if traces {
-            d.set_item("x_ref", PyArray1::from_vec(py, x_ref))?;
-            d.set_item("omega", PyArray1::from_vec(py, omega))?;
-        }
-        Ok(d)
+        run_recording(self, py, u, x, u_before, traces)
     }
 
     /// The frequency the next reference sample is generated at, rad/s.
@@ -306,61 +268,7 @@ impl Tracker32 {
         u_before: f64,
         traces: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let (u, x) = (floats("u", u)?, floats("x", x)?);
-        let (us, xs) = (values(&u), values(&x));
-        check_recording(&us, &xs, u_before)?;
-        let n = xs.len();
-        let mut r = Readouts::default();
-        let (mut x_ref, mut omega) = if traces {
-            (Vec::with_capacity(n), Vec::with_capacity(n))
-        } else {
-            (Vec::new(), Vec::new())
-        };
-        let me = &mut *self;
-        py.detach(|| {
-            let mut up = u_before;
-            let (mut e2, mut ne) = me.err2;
-            for (&ut, &xt) in us.iter().zip(xs.iter()) {
-                let w = me.inner.omega_generated();
-                let (xr, ev, acquiring) = me.advance(up as f32, xt as f32);
-                let e = me.last_error();
-                e2 += e * e;
-                ne += 1;
-                if traces {
-                    x_ref.push(xr);
-                    omega.push(w);
-                }
-                if let Some(ev) = ev {
-                    let ev64 = match ev {
-                        ReadoutEvent::Used(w) => {
-                            ReadoutEvent::Used(me.inner.config().omega_start + w as f64)
-                        }
-                        ReadoutEvent::Refused(w) => {
-                            ReadoutEvent::Refused(me.inner.config().omega_start + w as f64)
-                        }
-                        ReadoutEvent::Held => ReadoutEvent::Held,
-                    };
-                    r.push_parts(
-                        me.inner.samples() - 1,
-                        ev64,
-                        me.inner.omega_ref(),
-                        &me.theta_now(),
-                        acquiring,
-                        (e2 / ne as f64).sqrt(),
-                    );
-                    e2 = 0.0;
-                    ne = 0;
-                }
-                up = ut;
-            }
-            me.err2 = (e2, ne);
-        });
-        let d = r.into_dict(py)?;
-        if traces {
-            d.set_item("x_ref", PyArray1::from_vec(py, x_ref))?;
-            d.set_item("omega", PyArray1::from_vec(py, omega))?;
-        }
-        Ok(d)
+        run_recording(self, py, u, x, u_before, traces)
     }
 
     /// The frequency the reference is asked to run at, rad/s.
@@ -402,6 +310,119 @@ impl Tracker32 {
     }
 }
 
+/// One sample of a recording as `run` sees either tracker, in float64 at its
+/// boundary: what differs between Tracker and Tracker32 in a run, and nothing else.
+trait RecordingStep: Send {
+    /// One sample: x_ref(t) (V), the frequency it was generated at (rad/s), the
+    /// read-out if one was made (absolute rad/s) and whether it is acquiring.
+    fn sample(&mut self, u_prev: f64, x: f64) -> (f64, f64, Option<ReadoutEvent>, bool);
+    /// The last prediction error, V (NaN: none).
+    fn last_error(&self) -> f64;
+    /// A read-out row's sample index, reference frequency (rad/s) and θ̂.
+    fn row(&self) -> (u64, f64, [f64; N_THETA]);
+    /// Σ ε² and the samples in it since the last read-out (across run() calls).
+    fn err2(&mut self) -> &mut (f64, u64);
+}
+
+impl RecordingStep for Tracker {
+    #[inline]
+    fn sample(&mut self, u_prev: f64, x: f64) -> (f64, f64, Option<ReadoutEvent>, bool) {
+        let o = self.inner.step_skipping(u_prev, x);
+        (o.x_ref, o.omega, o.status.readout, o.status.acquiring)
+    }
+    #[inline]
+    fn last_error(&self) -> f64 {
+        self.inner.estimator().rpe().last_error()
+    }
+    fn row(&self) -> (u64, f64, [f64; N_THETA]) {
+        // The read-out follows the sample the tracker has just counted.
+        let theta: [f64; N_THETA] = (*self.inner.estimator().rpe().theta()).into();
+        (self.inner.samples() - 1, self.inner.omega_ref(), theta)
+    }
+    fn err2(&mut self) -> &mut (f64, u64) {
+        &mut self.err2
+    }
+}
+
+impl RecordingStep for Tracker32 {
+    #[inline]
+    fn sample(&mut self, u_prev: f64, x: f64) -> (f64, f64, Option<ReadoutEvent>, bool) {
+        let w = self.inner.omega_generated();
+        let (xr, ev, acquiring) = self.advance(u_prev as f32, x as f32);
+        let w0 = self.inner.config().omega_start;
+        let ev = ev.map(|ev| match ev {
+            ReadoutEvent::Used(d) => ReadoutEvent::Used(w0 + d as f64),
+            ReadoutEvent::Refused(d) => ReadoutEvent::Refused(w0 + d as f64),
+            ReadoutEvent::Held => ReadoutEvent::Held,
+        });
+        (xr, w, ev, acquiring)
+    }
+    #[inline]
+    fn last_error(&self) -> f64 {
+        Tracker32::last_error(self)
+    }
+    fn row(&self) -> (u64, f64, [f64; N_THETA]) {
+        (
+            self.inner.samples() - 1,
+            self.inner.omega_ref(),
+            self.theta_now(),
+        )
+    }
+    fn err2(&mut self) -> &mut (f64, u64) {
+        &mut self.err2
+    }
+}
+
+/// `run` of either tracker, written once: checks the recording, steps every
+/// sample with the GIL released, and returns the read-outs (and the traces).
+fn run_recording<'py, T: RecordingStep>(
+    t: &mut T,
+    py: Python<'py>,
+    u: &Bound<'py, PyAny>,
+    x: &Bound<'py, PyAny>,
+    u_before: f64,
+    traces: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (u, x) = (floats("u", u)?, floats("x", x)?);
+    let (us, xs) = (values(&u), values(&x));
+    check_recording(&us, &xs, u_before)?;
+    let n = xs.len();
+    let mut r = Readouts::default();
+    let (mut x_ref, mut omega) = if traces {
+        (Vec::with_capacity(n), Vec::with_capacity(n))
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    py.detach(|| {
+        let mut up = u_before;
+        let (mut e2, mut ne) = *t.err2();
+        for (&ut, &xt) in us.iter().zip(xs.iter()) {
+            let (xr, w, ev, acquiring) = t.sample(up, xt);
+            let e = t.last_error();
+            e2 += e * e;
+            ne += 1;
+            if traces {
+                x_ref.push(xr);
+                omega.push(w);
+            }
+            if let Some(ev) = ev {
+                let (k, w_ref, theta) = t.row();
+                r.push_parts(k, ev, w_ref, &theta, acquiring, (e2 / ne as f64).sqrt());
+                e2 = 0.0;
+                ne = 0;
+            }
+            up = ut;
+        }
+        *t.err2() = (e2, ne);
+    });
+    let d = r.into_dict(py)?;
+    if traces {
+        d.set_item("x_ref", PyArray1::from_vec(py, x_ref))?;
+        d.set_item("omega", PyArray1::from_vec(py, omega))?;
+    }
+    Ok(d)
+}
+
 /// The read-outs of a Tracker.run, column by column.
 #[derive(Default)]
 pub(crate) struct Readouts {
@@ -415,19 +436,6 @@ pub(crate) struct Readouts {
 }
 
 impl Readouts {
-    fn push(&mut self, t: &CoreTracker, ev: ReadoutEvent, acquiring: bool, error_rms: f64) {
-        // The read-out follows the sample the tracker has just counted.
-        let theta: [f64; N_THETA] = (*t.estimator().rpe().theta()).into();
-        self.push_parts(
-            t.samples() - 1,
-            ev,
-            t.omega_ref(),
-            &theta,
-            acquiring,
-            error_rms,
-        );
-    }
-
     fn push_parts(
         &mut self,
         sample: u64,
