@@ -146,3 +146,14 @@ def test_tracker_needs_the_full_model():
         _core.Tracker({"bogus": 1.0}, list(NOMINAL.theta()))
     with pytest.raises(ValueError, match="a_posteriori"):
         _core.Tracker({"equation_error": True, "a_posteriori": True}, list(NOMINAL.theta()))
+
+
+@pytest.mark.parametrize("name", sorted(scenarios.TRACKERS))
+def test_identifies_is_the_cores_one_rule_in_both_formats(name):
+    # The phase lock at the nominal target identifies nothing: its model stays theta0
+    # and its estimator counts nothing; every other tracker runs the estimator.
+    settings = scenarios.TRACKERS[name].settings()
+    t = _core.Tracker(settings, list(NOMINAL.theta()))
+    assert t.identifies == (name != "pll")
+    if _core.runs_in_float32(settings):
+        assert _core.Tracker32(settings, list(NOMINAL.theta())).identifies == t.identifies

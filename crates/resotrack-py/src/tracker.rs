@@ -164,6 +164,13 @@ impl Tracker {
         self.inner.samples()
     }
 
+    /// Whether it identifies a model (runs the estimator): every lock but the phase
+    /// lock at the nominal target (the core's one rule, `Track::identifies`).
+    #[getter]
+    fn identifies(&self) -> bool {
+        self.inner.identifies()
+    }
+
     /// The tracker's counters: read-outs used/refused/held and the estimator's
     /// held/clipped/unstable/degenerate/refused samples.
     fn counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
@@ -295,6 +302,11 @@ impl Tracker32 {
     #[getter]
     fn samples(&self) -> u64 {
         self.inner.samples()
+    }
+    /// Whether it identifies a model, as Tracker.identifies (the pole lock).
+    #[getter]
+    fn identifies(&self) -> bool {
+        self.inner.identifies()
     }
     /// The counters, as Tracker.counts().
     fn counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
