@@ -23,6 +23,7 @@ use resotrack_core::front_end::{FrontEnd, FrontEndConfig};
 use resotrack_core::noise::NoiseConfig;
 use resotrack_core::plant::{DrivePlant, PlantParams};
 use resotrack_core::presets;
+use resotrack_core::track::Track;
 use resotrack_core::tracker::Tracker;
 use resotrack_core::{OMEGA_R_NOMINAL, TS};
 
