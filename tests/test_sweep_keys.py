@@ -41,6 +41,8 @@ def test_the_sweep_keys_are_simulates_input_options():
 
 
 def test_the_sweep_defaults_are_simulates():
+    from resotrack.device import NOMINAL_DEVICE
+
     actions = _simulate_actions()
     d = sweep._defaults()
     for k in sweep.SIM_KEYS:
@@ -49,6 +51,8 @@ def test_the_sweep_defaults_are_simulates():
         cli_default = actions[k].default
         if k == "tracker":  # the CLI's None: the default tracker, refused with --no-adapt / --oracle
             cli_default = cli_default or scenarios.DEFAULT_TRACKER
+        if k in NOMINAL_DEVICE.FIELDS and cli_default is None:  # the CLI's None: the device file's (the paper's)
+            cli_default = getattr(NOMINAL_DEVICE, k)
         assert cli_default == d[k], f"{k}: simulate's default {cli_default!r}, the sweep's {d[k]!r}"
     assert d["mode"] == "adaptive" and not actions["no_adapt"].default and not actions["oracle"].default
     assert d["faults"] == actions["fault"].default == []

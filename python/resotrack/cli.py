@@ -203,8 +203,7 @@ def _parser(light=False):
     s.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
                    help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
     u_limit = _core.BENCH_DEFAULTS["u_limit"]
-    s.add_argument("--u-limit", type=_positive, default=None, metavar="V",
-                   help=f"actuator saturation, V (the device's u_limit; the paper's {u_limit:g})")
+    s.add_argument("--u-limit", type=_positive, default=u_limit, metavar="V", help=f"actuator saturation, V ({u_limit:g})")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
     s.add_argument("--controller", metavar="FILE.json",
                    help="the drive controller's record (resotrack design --out; default the shipped K_x), "
