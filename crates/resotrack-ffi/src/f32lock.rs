@@ -297,13 +297,13 @@ pub unsafe extern "C" fn resotrack_tracker32_init_device(
     if let Err(c) = raw32(state) {
         return c;
     }
-    let cfg = unsafe { crate::device_preset(name, device, omega_start) }
-        .map_err(|(c, _)| c)
-        .and_then(|(p, amplitude, ramp_s, ts)| {
-            let th = unsafe { read_theta(theta0) }?;
-            Tracker32::from_settings(&p, ts, omega_start, th, amplitude, ramp_s)
-                .map_err(|e| code_of(&e))
-        });
+    let cfg = unsafe { crate::device_preset(name, device, omega_start) }.and_then(
+        |(p, amplitude, ramp_s, ts)| {
+            let th = unsafe { read_theta(theta0) }.map_err(|c| (c, "theta0"))?;
+            Lock32::from_settings(&p, ts, omega_start, th, amplitude, ramp_s)
+                .map_err(|e| (code_of(&e), field_of(&e)))
+        },
+    );
     unsafe { install32(state, cfg) }
 }
 
