@@ -86,6 +86,10 @@ CASES = {
               ["missing.npz"], "missing.npz"),
     "trackers": (["pll", "--json"], [], ["moon"], "moon"),
     "fig2": (["--out", "fig2.png"], ["fig2.png"], ["--out", "."], "--out"),
+    "identify": (["{sweep}", "--out", "lab.toml", "--window", "59900,60100", "--drift-rate", "1",
+                  "--drive-amplitude", "0.5", "--u-limit", "10", "--json", "id.json", "--figures", "idf"],
+                 ["lab.toml", "id.json", "idf/identify-bode.png"],
+                 ["{sweep}", "--out", "lab2.toml"], "--window"),
     "design": (["--out", "k.json", "--rate", "62500", "--window", "72748", "72828", "--duration", "5",
                 "--fig", "k.png"], ["k.json", "k.png"],
                ["--out", "k2.json", "--rate", "62500", "--window", "72800", "72900"], "--window"),
@@ -96,12 +100,24 @@ def test_every_subcommand_is_run_here():
     assert set(CASES) == set(cli.COMMANDS)
 
 
+@pytest.fixture(scope="module")
+def sweep_recording(tmp_path_factory):
+    """A 3 s slow sweep across a device that is not the paper's (60000 rad/s, Q 10000, 100 kHz), in .npz,
+    from the independent generator ``benches/gen_device.py``: what ``identify`` is given in a lab."""
+    d = tmp_path_factory.mktemp("sweep")
+    p = subprocess.run([sys.executable, str(Path(__file__).resolve().parent.parent / "benches" / "gen_device.py"),
+                        "sweep", str(d / "sweep.npz"), "--seconds", "3", "--seed", "3", "--resonance", "60000",
+                        "--q", "10000", "--rate", "100000"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    return d / "sweep.npz"
+
+
 @pytest.mark.parametrize("command", list(CASES))
-def test_subcommand_end_to_end(command, tmp_path, recording):
+def test_subcommand_end_to_end(command, tmp_path, recording, sweep_recording):
     args, files, bad, needle = CASES[command]
     (tmp_path / "spec.toml").write_text(SPEC)
     (tmp_path / "bad.toml").write_text(SPEC.replace("[grid]", 'colour = "red"\n\n[grid]'))
-    code, out, err = run(command, *(a.format(rec=recording) for a in args), cwd=tmp_path)
+    code, out, err = run(command, *(a.format(rec=recording, sweep=sweep_recording) for a in args), cwd=tmp_path)
     assert code == 0, err
     for f in files:
         p = tmp_path / f
@@ -121,7 +137,7 @@ def test_subcommand_end_to_end(command, tmp_path, recording):
     if command == "trackers":
         assert "pll" in json.loads(out)
     before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
-    code, _, err = run(command, *bad, cwd=tmp_path)
+    code, _, err = run(command, *(a.format(rec=recording, sweep=sweep_recording) for a in bad), cwd=tmp_path)
     assert code == 2, err
     assert len(err.strip().splitlines()) == 1 and err.startswith("resotrack: error:") and needle in err, err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before  # a refusal writes nothing

@@ -84,7 +84,10 @@ def test_a_design_for_another_device_end_to_end(tmp_path, capsys):
     assert main(args) == 0
     rec = json.loads(out.read_text())
     tgt = other_target()
-    assert rec["device"] == tgt.asdict() and rec["device"]["sample_rate_hz"] == 250000.0
+    # the device's label (``name``) is not part of its identity (Device compares without it)
+    same = {k: v for k, v in json.loads(json.dumps(tgt.asdict())).items() if k != "name"}
+    assert {k: v for k, v in rec["device"].items() if k != "name"} == same
+    assert rec["device"]["sample_rate_hz"] == 250000.0
     assert rec["ts"] == 4e-6 and rec["verified"] and rec["failed"] is None
     assert [c["name"] for c in rec["checks"]] == ["structure", "closed-loop stability", "loop gain", "sensitivity",
                                                   "nominal actuation", "nominal tracking error"]

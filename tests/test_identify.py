@@ -138,10 +138,6 @@ def test_cli_refuses_before_writing(tmp_path, capsys, sweep_other):
 
 
 def test_cli_refusal_writes_the_numbers_not_the_device(tmp_path, capsys):
-    from resotrack.device import Device
-
-    if not hasattr(Device, "to_toml"):
-        pytest.skip("Device.to_toml (the device file) is not in this build")
     r = gen.generate("still", 3.0, OTHER, seed=2)
     npz = tmp_path / "still.npz"
     gen.save(r, npz)
@@ -154,3 +150,29 @@ def test_cli_refusal_writes_the_numbers_not_the_device(tmp_path, capsys):
     d = json.loads(js.read_text())
     assert d["refused"].startswith("not informative enough") and d["sd_damping_relative"] > 0
     assert "not informative enough" in capsys.readouterr().err
+
+
+def test_identify_writes_the_device_file_track_reads(tmp_path, sweep_other, capsys):
+    """End to end on a device resotrack has never seen: identify from a sweep, the device file loaded
+    back (resonance within a tenth of the half-width, damping within 3 %), then ``track --device`` on
+    a recording of the same device at its own rate, observing a foreign drive."""
+    import json
+
+    from resotrack.device import Device
+
+    sweep, follow = tmp_path / "sweep.npz", tmp_path / "follow.npz"
+    gen.save(sweep_other, sweep)
+    gen.save(gen.generate("follow", 2.0, OTHER, seed=4), follow)
+    dev_file = tmp_path / "lab.toml"
+    assert main(["identify", str(sweep), "--out", str(dev_file), "--window", "59900,60100", "--drift-rate", "1",
+                 "--drive-amplitude", "0.5", "--u-limit", "10"]) == 0
+    dev = Device.load(dev_file)
+    hw = OTHER.xi * OTHER.resonance
+    assert abs(dev.resonance - OTHER.resonance) < 0.1 * hw
+    assert abs(dev.damping / OTHER.xi - 1) < 0.03
+    assert dev.sample_rate == pytest.approx(OTHER.rate, rel=1e-12) and dev.window == (59900.0, 60100.0)
+    summary = tmp_path / "t.json"
+    assert main(["track", str(follow), "--device", str(dev_file), "--json", str(summary), "--quiet"]) == 0
+    t = json.loads(summary.read_text())
+    assert t["drive"] == "observed" and t["rate_hz"] == pytest.approx(OTHER.rate, rel=1e-12) and t["device"] == "given"
+    assert t["readouts_used"] > 0 and 59900.0 < t["omega_ref_final"] < 60100.0

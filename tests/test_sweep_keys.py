@@ -63,8 +63,11 @@ def test_the_sweep_defaults_are_simulates():
 KNOWN_KEYS = [
     ({}, "de2f2611d894237795fe"),
     ({"precision": "f32", "tracker": "robust"}, "99e63d477b0ae6c03d3e"),
+    # A device other than the paper's: its robust settings are derived from its half-width since
+    # issue 21 (presets::for_device; before, only shifted to its resonance), so the run is another
+    # run and its key moved on purpose (was 6196dbe438bbbe72926e): an old row must not be reused.
     ({"scenario": "thermal", "tracker": "robust", "seed": 0, "resonance": 72796.00245834558,
-      "damping": 5.021954455945879e-06}, "6196dbe438bbbe72926e"),
+      "damping": 5.021954455945879e-06}, "9250e1d2350fefa5186a"),
     ({"tracker": "robust", "forgetting_factor": 0.9999, "omega_rate_limit": math.inf}, "eaa117925f4a5d00dfdb"),
     ({"mode": "oracle", "faults": ["dropout:10:1"], "noise_floor": 0.001}, "9ff8a716b7a93e2f52a6"),
     ({"tracker": "paper", "duration": 5.0, "prefilter_band": [72000.0, 73600.0], "precision": "f64"},

@@ -659,10 +659,6 @@ def _identify(args):
 
     needed = {"--window": args.window, "--drift-rate": args.drift_rate, "--drive-amplitude": args.drive_amplitude,
               "--u-limit": args.u_limit}
-    from .device import Device
-
-    if not hasattr(Device, "to_toml"):
-        raise CliError("--out: this build's resotrack.device writes no device file yet (Device.to_toml, issue 21 part 1)")
     missing = [k for k, v in needed.items() if v is None]
     if missing:
         raise CliError(f"{missing[0]}: needed; a recording cannot tell how far and how fast the resonance moves, "
