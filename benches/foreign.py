@@ -1,5 +1,5 @@
 """Which tracker observes a foreign drive best: the default of `resotrack track` for a
-recording resotrack's loop did not drive (``resotrack.track.FOREIGN_DEFAULT``).
+recording resotrack's loop did not drive (``resotrack.tracking.FOREIGN_DEFAULT``).
 
     python benches/foreign.py [--seconds 20] [--seeds 3] [--json FILE]
 
