@@ -157,3 +157,82 @@ def test_identifies_is_the_cores_one_rule_in_both_formats(name):
     assert t.identifies == (name != "pll")
     if _core.runs_in_float32(settings):
         assert _core.Tracker32(settings, list(NOMINAL.theta())).identifies == t.identifies
+
+
+def _recording(seconds: float = 0.1):
+    """u and x of a short closed-loop run (through the resonance's move), 6250 samples."""
+    profile = through([30.0, 31.5], start_hold_s=0.01)
+    cfg = SimConfig(profile=profile, tracker=scenarios.TRACKERS["robust"], seed=3)
+    _, tr = _loop_run(cfg, seconds)
+    return tr["u"], tr["x"]
+
+
+def _state(t):
+    return (t.samples, t.omega_ref, t.omega_hat, t.theta.tobytes(), t.counts())
+
+
+def _same(a, b):
+    # bit for bit: NaN equal to NaN, -0.0 distinct from 0.0
+    for k in a:
+        x, y = np.asarray(a[k]), np.asarray(b[k])
+        assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), k
+
+
+# Pickle and deepcopy (issue 25): a restored tracker continues bit for bit.
+PICKLE_CASES = [(n, "f64") for n in ("robust", "pll", "paper", "kalman", "hybrid")] + \
+    [(n, "f32") for n in ("robust", "pll")]
+
+
+@pytest.mark.parametrize("name, precision", PICKLE_CASES)
+def test_tracker_pickles_and_continues_bit_for_bit(name, precision):
+    import copy
+    import pickle
+
+    u, x = _recording()
+    t = scenarios.TRACKERS[name].build(precision=precision)
+    t.run(u[:3000], x[:3000])
+    for restored in (pickle.loads(pickle.dumps(t)), copy.deepcopy(t)):
+        assert type(restored) is type(t)
+        assert _state(restored) == _state(t)
+        a = t.copy()
+        ra = a.run(u[3000:6000], x[3000:6000], u_before=float(u[2999]), traces=True)
+        rb = restored.run(u[3000:6000], x[3000:6000], u_before=float(u[2999]), traces=True)
+        _same(ra, rb)
+        assert _state(a) == _state(restored)
+        assert a.samples == 6000
+    # stepping after a restore is the original's too
+    r = pickle.loads(pickle.dumps(t))
+    assert [t.step(float(u[k - 1]), float(x[k])) for k in range(3000, 3100)] == \
+        [r.step(float(u[k - 1]), float(x[k])) for k in range(3000, 3100)]
+
+
+@pytest.mark.parametrize("name, precision", PICKLE_CASES)
+def test_a_state_that_is_not_the_trackers_is_refused_with_nothing_changed(name, precision):
+    u, x = _recording()
+    t = scenarios.TRACKERS[name].build(precision=precision)
+    t.run(u[:3000], x[:3000])
+    other = scenarios.TRACKERS["kalman" if name != "kalman" else "robust"].build(precision=precision)
+    other.run(u[:1000], x[:1000])
+    foreign = scenarios.TRACKERS[name if name != "hybrid" else "robust"].build(
+        precision="f32" if precision == "f64" else "f64")
+    foreign.run(u[:3000], x[:3000])
+    good = t.__getstate__()
+    words = good[-1]
+    bad = [
+        None, b"", b"garbage", 42, good[:-1], good + (b"",),
+        good[:-1] + (words[:-8],),                        # truncated
+        good[:-1] + (words + words[-8:],),                # a word too many
+        good[:-1] + (words[:24] + b"XXXXXXXX" + words[32:],),  # wrong tag
+        good[:-1] + (other.__getstate__()[-1],),          # another tracker's stages
+        good[:-1] + (_core.RpeOe(list(NOMINAL.theta())).__getstate__(),),  # another type's
+        good[:-1] + (foreign.__getstate__()[-1],),        # the other precision's
+        ({"bogus": 1.0},) + good[1:],                     # settings that do not build
+        good[:1] + ([1.0],) + good[2:],                   # theta0 of the wrong length
+    ]
+    before = _state(t)
+    expect = t.copy().run(u[3000:4000], x[3000:4000], u_before=float(u[2999]), traces=True)
+    for state in bad:
+        with pytest.raises(ValueError, match="^state"):
+            t.__setstate__(state)
+        assert _state(t) == before
+    _same(expect, t.run(u[3000:4000], x[3000:4000], u_before=float(u[2999]), traces=True))

@@ -86,3 +86,19 @@ impl SensorGuardState {
         t < self.hold_until
     }
 }
+
+/// Snapshots ([`crate::snapshot`]).
+impl SensorGuardState {
+    /// Writes the state as words.
+    pub fn save(&self, out: &mut impl FnMut(u64)) {
+        out(self.hold_until);
+        out(self.hold_since);
+    }
+    /// Reads what [`SensorGuardState::save`] wrote.
+    pub fn restore(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
+        Ok(Self {
+            hold_until: r.word()?,
+            hold_since: r.word()?,
+        })
+    }
+}

@@ -720,3 +720,75 @@ mod tests {
         assert!(PhaseLoop { kp: 0.1, ki: 0.0 }.validate().is_ok());
     }
 }
+
+/// Snapshots ([`crate::snapshot`]): the detector's sums, carrier and counts.
+impl PhaseDetector {
+    /// Writes the state as words.
+    pub fn save(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::put_f64s;
+        for c in [self.x, self.u, self.carrier, self.rotation] {
+            put_f64s(out, [c.re, c.im].iter());
+        }
+        out(self.summed);
+        out(self.held_total);
+    }
+    /// Reads what [`PhaseDetector::save`] wrote.
+    pub fn restore(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
+        let mut c = [Complex::new(0.0, 0.0); 4];
+        for v in c.iter_mut() {
+            *v = Complex::new(r.f64()?, r.f64()?);
+        }
+        Ok(Self {
+            x: c[0],
+            u: c[1],
+            carrier: c[2],
+            rotation: c[3],
+            summed: r.word()?,
+            held_total: r.word()?,
+        })
+    }
+}
+
+/// Snapshots ([`crate::snapshot`]): the loop's state and the hybrid's; the
+/// loop's settings, target and resonance are the configuration's.
+impl PhaseLock {
+    /// Writes the state (not the configuration) as words.
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::{put_f64, put_opt_f64};
+        put_f64(out, self.state.integral);
+        put_f64(out, self.state.error);
+        put_f64(out, self.state.gain);
+        out(self.state.acquiring as u64);
+        out(self.state.streak as u64);
+        put_f64(out, self.nominal_phase);
+        put_opt_f64(out, self.model_phase0);
+        put_f64(out, self.model_phase);
+        put_f64(out, self.model_pole.re);
+        put_f64(out, self.model_pole.im);
+    }
+    /// Reads what [`PhaseLock::save_state`] wrote onto a loop of the same
+    /// configuration.
+    pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
+        let integral = r.f64()?;
+        let error = r.f64()?;
+        let gain = r.f64()?;
+        let acquiring = r.bool()?;
+        let streak = u32::try_from(r.word()?).map_err(|_| crate::snapshot::BAD_SNAPSHOT)?;
+        let nominal_phase = r.f64()?;
+        let model_phase0 = r.opt_f64()?;
+        let model_phase = r.f64()?;
+        let model_pole = Complex::new(r.f64()?, r.f64()?);
+        self.state = LoopState {
+            integral,
+            error,
+            gain,
+            acquiring,
+            streak,
+        };
+        self.nominal_phase = nominal_phase;
+        self.model_phase0 = model_phase0;
+        self.model_phase = model_phase;
+        self.model_pole = model_pole;
+        Ok(())
+    }
+}

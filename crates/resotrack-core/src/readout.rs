@@ -311,3 +311,51 @@ impl Readout {
         }
     }
 }
+
+/// Snapshots ([`crate::snapshot`]): the mutable part; the configuration is the
+/// tracker's, rebuilt by [`Readout::new`].
+impl Readout {
+    /// Writes the state (not the configuration) as words.
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::put_f64;
+        put_f64(out, self.omega_ref);
+        put_f64(out, self.omega_hat);
+        put_f64(out, self.pole.re);
+        put_f64(out, self.pole.im);
+        out(self.held_at_read);
+        out(self.to_readout);
+        out(self.to_reset);
+        out(self.counts.used);
+        out(self.counts.refused);
+        out(self.counts.held);
+    }
+
+    /// Reads what [`Readout::save_state`] wrote onto a policy of the same
+    /// configuration; refuses counters this configuration cannot reach.
+    pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
+        use crate::snapshot::BAD_SNAPSHOT;
+        let omega_ref = r.f64()?;
+        let omega_hat = r.f64()?;
+        let pole = Complex::new(r.f64()?, r.f64()?);
+        let held_at_read = r.word()?;
+        let to_readout = r.word()?;
+        let to_reset = r.word()?;
+        let counts = ReadoutCounts {
+            used: r.word()?,
+            refused: r.word()?,
+            held: r.word()?,
+        };
+        let reset_period = self.cfg.reinit.map_or(0, |ri| ri.period);
+        if to_readout > self.cfg.period || to_reset > reset_period {
+            return Err(BAD_SNAPSHOT);
+        }
+        self.omega_ref = omega_ref;
+        self.omega_hat = omega_hat;
+        self.pole = pole;
+        self.held_at_read = held_at_read;
+        self.to_readout = to_readout;
+        self.to_reset = to_reset;
+        self.counts = counts;
+        Ok(())
+    }
+}

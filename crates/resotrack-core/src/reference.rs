@@ -137,3 +137,25 @@ impl Reference {
         self.phase
     }
 }
+
+/// Snapshots ([`crate::snapshot`]): the phase and the sample count; amplitude and
+/// ramp are the configuration's.
+impl Reference {
+    /// Writes the state (not the configuration) as words.
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        out(self.phase.to_bits());
+        out(self.t);
+    }
+    /// Reads what [`Reference::save_state`] wrote onto a reference of the same
+    /// configuration.
+    pub fn restore_state(
+        &mut self,
+        r: &mut crate::snapshot::Reader<'_>,
+    ) -> Result<(), crate::error::Error> {
+        let phase = r.f64()?;
+        let t = r.word()?;
+        self.phase = phase;
+        self.t = t;
+        Ok(())
+    }
+}

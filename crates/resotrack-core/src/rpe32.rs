@@ -1274,3 +1274,129 @@ mod tests {
         assert_eq!(e as f64, 1e-9f32 as f64);
     }
 }
+
+/// Snapshots ([`crate::snapshot`]): the recursion's state (δ, its rounding error,
+/// P, the filter histories, the counters); its coefficients and θ₀ are the
+/// configuration's, rebuilt by [`Rpe32::new`].
+impl Rpe32 {
+    /// Writes the state (not the configuration) as words.
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::{put_f32, put_f32s};
+        put_f32s(out, self.d.iter());
+        put_f32s(out, self.c.iter());
+        put_f32s(out, self.tail.iter());
+        match &self.p {
+            Cov32::Dense(p) => {
+                out(0);
+                put_f32s(out, p.iter());
+            }
+            Cov32::Ud { u, d, dlo } => {
+                out(1);
+                for col in u {
+                    put_f32s(out, col.iter());
+                }
+                put_f32s(out, d.iter());
+                put_f32s(out, dlo.iter());
+            }
+        }
+        let h = &self.hist;
+        for a in [&h.u, &h.xhat, &h.uf, &h.xf] {
+            put_f32s(out, a.iter());
+        }
+        out(self.q_left as u64);
+        put_f32s(out, self.stability.f.iter());
+        put_f32s(out, self.stability.margins.iter());
+        put_f32(out, self.stability.pair);
+        put_f32(out, self.last_error);
+        put_f32(out, self.sigma2);
+        let k = &self.counts;
+        for w in [k.held, k.clipped, k.unstable, k.degenerate, k.refused] {
+            out(w);
+        }
+    }
+
+    /// Reads what [`Rpe32::save_state`] wrote onto a recursion of the same
+    /// configuration (refused: a covariance of the other form).
+    pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
+        use crate::snapshot::BAD_SNAPSHOT;
+        let mut n = *self;
+        n.d = r.f32s()?;
+        n.c = r.f32s()?;
+        n.tail = r.f32s()?;
+        let form = r.word()?;
+        match &mut n.p {
+            Cov32::Dense(p) => {
+                if form != 0 {
+                    return Err(BAD_SNAPSHOT);
+                }
+                for v in p.iter_mut() {
+                    *v = r.f32()?;
+                }
+            }
+            Cov32::Ud { u, d, dlo } => {
+                if form != 1 {
+                    return Err(BAD_SNAPSHOT);
+                }
+                for col in u.iter_mut() {
+                    *col = r.f32s()?;
+                }
+                *d = r.f32s()?;
+                *dlo = r.f32s()?;
+            }
+        }
+        n.hist = History32 {
+            u: r.f32s()?,
+            xhat: r.f32s()?,
+            uf: r.f32s()?,
+            xf: r.f32s()?,
+        };
+        n.q_left = r.u32()?;
+        n.stability = Stability32 {
+            f: r.f32s()?,
+            margins: r.f32s()?,
+            pair: r.f32()?,
+        };
+        n.last_error = r.f32()?;
+        n.sigma2 = r.f32()?;
+        n.counts = Counts {
+            held: r.word()?,
+            clipped: r.word()?,
+            unstable: r.word()?,
+            degenerate: r.word()?,
+            refused: r.word()?,
+        };
+        *self = n;
+        Ok(())
+    }
+}
+
+/// Snapshots ([`crate::snapshot`]): the prefilter's states, the recursion's and the
+/// read-out's warm start; the coefficients are the configuration's.
+impl Estimator32 {
+    /// Writes the state (not the configuration) as words.
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::put_f32s;
+        for sec in &self.pre {
+            for lane in sec {
+                put_f32s(out, lane.iter());
+            }
+        }
+        self.rpe.save_state(out);
+        put_f32s(out, [self.pole.w.re, self.pole.w.im].iter());
+    }
+
+    /// Reads what [`Estimator32::save_state`] wrote onto a stage of the same
+    /// configuration.
+    pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
+        let mut n = *self;
+        for sec in n.pre.iter_mut() {
+            for lane in sec.iter_mut() {
+                *lane = r.f32s()?;
+            }
+        }
+        n.rpe.restore_state(r)?;
+        n.pole.w = Complex::new(r.f32()?, r.f32()?);
+        *self = n;
+        Ok(())
+    }
+}

@@ -59,6 +59,22 @@ impl<'a> Reader<'a> {
         }
         Ok(out)
     }
+    /// The next word as a u32 (refused if wider).
+    pub fn u32(&mut self) -> Result<u32, Error> {
+        u32::try_from(self.word()?).map_err(|_| BAD_SNAPSHOT)
+    }
+    /// The next word as an f32 (its bits, [`put_f32`]).
+    pub fn f32(&mut self) -> Result<f32, Error> {
+        Ok(f32::from_bits(self.u32()?))
+    }
+    /// `N` f32 words.
+    pub fn f32s<const N: usize>(&mut self) -> Result<[f32; N], Error> {
+        let mut out = [0.0; N];
+        for v in out.iter_mut() {
+            *v = self.f32()?;
+        }
+        Ok(out)
+    }
     /// Refuses a tag other than `tag` (a snapshot of another type or layout).
     pub fn expect(&mut self, tag: u64) -> Result<(), Error> {
         if self.word()? == tag {
@@ -81,6 +97,19 @@ impl<'a> Reader<'a> {
 #[inline]
 pub fn put_f64(out: &mut impl FnMut(u64), v: f64) {
     out(v.to_bits())
+}
+
+/// Writes an f32 (its bits in the low half of a word).
+#[inline]
+pub fn put_f32(out: &mut impl FnMut(u64), v: f32) {
+    out(v.to_bits() as u64)
+}
+
+/// Writes f32 words.
+pub fn put_f32s<'a>(out: &mut impl FnMut(u64), vs: impl IntoIterator<Item = &'a f32>) {
+    for v in vs {
+        out(v.to_bits() as u64)
+    }
 }
 
 /// Writes f64 words.

@@ -673,3 +673,67 @@ impl Tracker {
         self.estimator.reset(theta);
     }
 }
+
+/// Snapshots ([`crate::snapshot`]): the state of every stage (the estimator's whole
+/// snapshot, the read-out's, the guard's, the reference's, the lock-in's, the phase
+/// loop's, the level and the counts). The configuration is not written: a snapshot
+/// is restored onto a tracker built by [`Tracker::new`] from the same configuration,
+/// and an estimator of another configuration is refused.
+impl Tracker {
+    const TAG: u64 = crate::snapshot::tag(b"TRK v1  ");
+
+    /// Writes the state (not the configuration) as words; [`Tracker::restore_state`]
+    /// reads it back.
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::put_f64;
+        out(Self::TAG);
+        self.estimator.save(out);
+        self.readout.save_state(out);
+        self.guard_state.save(out);
+        self.reference.save_state(out);
+        self.detector.save(out);
+        out(self.phase_lock.is_some() as u64);
+        if let Some(pl) = &self.phase_lock {
+            pl.save_state(out);
+        }
+        put_f64(out, self.level);
+        put_f64(out, self.level_progress);
+        out(self.last_used);
+        out(self.t);
+    }
+
+    /// Reads what [`Tracker::save_state`] wrote onto this tracker (built from the
+    /// same configuration); refuses a snapshot of another type, layout or
+    /// configuration, or cut short, with [`crate::snapshot::BAD_SNAPSHOT`], and
+    /// then changes nothing. Words after the tracker's are left to the caller
+    /// ([`crate::snapshot::Reader::finish`]).
+    pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
+        use crate::snapshot::BAD_SNAPSHOT;
+        r.expect(Self::TAG)?;
+        let mut n = self.clone();
+        let est = Estimator::restore(r)?;
+        if est.rpe().config() != self.estimator.rpe().config()
+            || est.prefilter() != self.estimator.prefilter()
+            || est.rpe().theta0() != self.estimator.rpe().theta0()
+        {
+            return Err(BAD_SNAPSHOT);
+        }
+        n.estimator = est;
+        n.readout.restore_state(r)?;
+        n.guard_state = SensorGuardState::restore(r)?;
+        n.reference.restore_state(r)?;
+        n.detector = PhaseDetector::restore(r)?;
+        if r.bool()? != n.phase_lock.is_some() {
+            return Err(BAD_SNAPSHOT);
+        }
+        if let Some(pl) = n.phase_lock.as_mut() {
+            pl.restore_state(r)?;
+        }
+        n.level = r.f64()?;
+        n.level_progress = r.f64()?;
+        n.last_used = r.word()?;
+        n.t = r.word()?;
+        *self = n;
+        Ok(())
+    }
+}

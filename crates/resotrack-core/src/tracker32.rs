@@ -1096,3 +1096,245 @@ mod tests {
         assert_eq!((l.samples(), l.held_total), (t + 1, held + 1));
     }
 }
+
+/// Snapshots ([`crate::snapshot`]): the state of every stage (the reference's
+/// accumulator and level, the guard's, the read-out's, the lock's: the float32
+/// estimator's or the phase lock's, and the counts). The configuration is not
+/// written: a snapshot is restored onto a tracker built by [`Tracker32::new`] from
+/// the same configuration.
+impl Tracker32 {
+    const TAG: u64 = crate::snapshot::tag(b"TRK32 v1");
+
+    /// Writes the state (not the configuration) as words;
+    /// [`Tracker32::restore_state`] reads it back.
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::{put_f32, put_f32s};
+        out(Self::TAG);
+        out(self.nco.phase as u64);
+        out(self.nco.inc as u64);
+        put_f32s(out, [self.nco.carrier.0, self.nco.carrier.1].iter());
+        out(self.level.k as u64);
+        put_f32(out, self.level.value);
+        self.guard.save(out);
+        out(self.held_total);
+        let ro = &self.readout;
+        out(ro.to_readout as u64);
+        out(ro.held_at_read);
+        put_f32s(out, [ro.d_ref, ro.d_hat].iter());
+        out(ro.last_used);
+        for w in [ro.counts.used, ro.counts.refused, ro.counts.held] {
+            out(w);
+        }
+        out(self.to_reset);
+        match &self.lock {
+            Lock32State::Phase(p) => {
+                out(0);
+                put_f32s(out, [p.xs.0, p.xs.1, p.us.0, p.us.1].iter());
+                put_f32s(out, [p.carrier_prev.0, p.carrier_prev.1].iter());
+                out(p.summed as u64);
+                let s = &p.state;
+                put_f32s(out, [s.integral, s.error, s.gain].iter());
+                out(s.acquiring as u64);
+                out(s.streak as u64);
+            }
+            Lock32State::Pole(p) => {
+                out(1);
+                p.est.save_state(out);
+                out(p.pending.is_some() as u64);
+                let w = p.pending.unwrap_or(Complex::new(0.0, 0.0));
+                put_f32s(out, [w.re, w.im].iter());
+            }
+        }
+        out(self.t);
+    }
+
+    /// Reads what [`Tracker32::save_state`] wrote onto this tracker (built from the
+    /// same configuration); refuses a snapshot of another type, layout or lock, or
+    /// cut short, with [`crate::snapshot::BAD_SNAPSHOT`], and then changes nothing.
+    /// Words after the tracker's are left to the caller.
+    pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
+        use crate::snapshot::BAD_SNAPSHOT;
+        r.expect(Self::TAG)?;
+        let mut n = *self;
+        n.nco = Nco32 {
+            phase: r.u32()?,
+            inc: r.u32()?,
+            carrier: (r.f32()?, r.f32()?),
+        };
+        n.level = Level32 {
+            k: r.u32()?,
+            value: r.f32()?,
+        };
+        if n.level.k > self.cfg.ramp_n.max(self.level.k) {
+            return Err(BAD_SNAPSHOT);
+        }
+        n.guard = SensorGuardState::restore(r)?;
+        n.held_total = r.word()?;
+        n.readout = Readout32 {
+            to_readout: r.u32()?,
+            held_at_read: r.word()?,
+            d_ref: r.f32()?,
+            d_hat: r.f32()?,
+            last_used: r.word()?,
+            counts: ReadoutCounts {
+                used: r.word()?,
+                refused: r.word()?,
+                held: r.word()?,
+            },
+        };
+        if !(1..=self.cfg.period).contains(&n.readout.to_readout) {
+            return Err(BAD_SNAPSHOT);
+        }
+        n.to_reset = r.word()?;
+        if n.to_reset > self.cfg.reset_period {
+            return Err(BAD_SNAPSHOT);
+        }
+        let form = r.word()?;
+        match &mut n.lock {
+            Lock32State::Phase(p) => {
+                if form != 0 {
+                    return Err(BAD_SNAPSHOT);
+                }
+                let [x0, x1, u0, u1, c0, c1] = r.f32s()?;
+                p.xs = (x0, x1);
+                p.us = (u0, u1);
+                p.carrier_prev = (c0, c1);
+                p.summed = r.u32()?;
+                if p.summed > self.cfg.period {
+                    return Err(BAD_SNAPSHOT);
+                }
+                let [integral, error, gain] = r.f32s()?;
+                p.state = LoopState {
+                    integral,
+                    error,
+                    gain,
+                    acquiring: r.bool()?,
+                    streak: r.u32()?,
+                };
+            }
+            Lock32State::Pole(p) => {
+                if form != 1 {
+                    return Err(BAD_SNAPSHOT);
+                }
+                p.est.restore_state(r)?;
+                let some = r.bool()?;
+                let w = Complex::new(r.f32()?, r.f32()?);
+                p.pending = some.then_some(w);
+            }
+        }
+        n.t = r.word()?;
+        *self = n;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod snapshot_tests {
+    use crate::presets;
+    use crate::reference::{Ramp, ReferenceConfig};
+    use crate::snapshot::{Reader, BAD_SNAPSHOT};
+    use crate::tracker::{Tracker, TrackerConfig, TrackerSettings};
+    use crate::tracker32::Tracker32;
+    use crate::{OMEGA_R_NOMINAL, TS};
+
+    const THETA0: [f64; 6] = [
+        -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
+    ];
+
+    fn config(s: &TrackerSettings) -> TrackerConfig {
+        let r = ReferenceConfig::from_physical(0.5, 0.01, Ramp::RaisedCosine, TS).unwrap();
+        TrackerConfig::from_settings(s, TS, THETA0, OMEGA_R_NOMINAL, r).unwrap()
+    }
+
+    /// A deterministic (u, x) pair per sample: a tone near resonance plus an LCG's noise.
+    fn sample(k: u64) -> (f64, f64) {
+        let mut z = k.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        z ^= z >> 29;
+        let noise = (z % 2001) as f64 / 1000.0 - 1.0;
+        let ph = 73_000.0 * TS * k as f64;
+        (0.1 * libm::sin(ph) + 0.02 * noise, 0.3 * libm::cos(ph) + 1e-3 * noise)
+    }
+
+    fn save(f: impl FnOnce(&mut dyn FnMut(u64))) -> ([u64; 2048], usize) {
+        let mut out = [0u64; 2048];
+        let mut n = 0;
+        f(&mut |w| {
+            out[n] = w;
+            n += 1;
+        });
+        (out, n)
+    }
+
+    const SETTINGS: [TrackerSettings; 5] = [
+        presets::ROBUST,
+        presets::PLL,
+        presets::KALMAN,
+        presets::PAPER,
+        presets::HYBRID,
+    ];
+
+    #[test]
+    fn a_restored_tracker_equals_the_original_and_continues_bit_for_bit() {
+        for s in &SETTINGS {
+            let cfg = config(s);
+            let mut t = Tracker::new(cfg).unwrap();
+            for k in 1..4000 {
+                let (u, x) = sample(k);
+                t.step_skipping(u, x);
+            }
+            let (w, n) = save(|o| t.save_state(&mut |x| o(x)));
+            let mut r = Tracker::new(cfg).unwrap();
+            let mut rd = Reader::new(&w[..n]);
+            r.restore_state(&mut rd).unwrap();
+            rd.finish().unwrap();
+            assert_eq!(r, t);
+            for k in 4000..6000 {
+                let (u, x) = sample(k);
+                assert_eq!(t.step_skipping(u, x), r.step_skipping(u, x));
+            }
+            assert_eq!(r, t);
+            // cut short, or onto a tracker of another lock: refused, nothing changed
+            let fresh = Tracker::new(cfg).unwrap();
+            let mut f = fresh.clone();
+            assert_eq!(f.restore_state(&mut Reader::new(&w[..n - 1])), Err(BAD_SNAPSHOT));
+            assert_eq!(f, fresh);
+
+            let Ok(mut t) = Tracker32::new(&cfg) else {
+                continue;
+            };
+            for k in 1..4000 {
+                let (u, x) = sample(k);
+                let _ = t.step(u as f32, x as f32);
+            }
+            let (w, n) = save(|o| t.save_state(&mut |x| o(x)));
+            let mut r = Tracker32::new(&cfg).unwrap();
+            let mut rd = Reader::new(&w[..n]);
+            r.restore_state(&mut rd).unwrap();
+            rd.finish().unwrap();
+            assert_eq!(r, t);
+            for k in 4000..6000 {
+                let (u, x) = sample(k);
+                assert_eq!(t.step(u as f32, x as f32), r.step(u as f32, x as f32));
+            }
+            assert_eq!(r, t);
+            let fresh = Tracker32::new(&cfg).unwrap();
+            let mut f = fresh;
+            assert_eq!(f.restore_state(&mut Reader::new(&w[..n - 1])), Err(BAD_SNAPSHOT));
+            assert_eq!(f, fresh);
+        }
+    }
+
+    #[test]
+    fn a_snapshot_of_the_other_lock_or_type_is_refused() {
+        let pole = Tracker32::new(&config(&presets::ROBUST)).unwrap();
+        let mut phase = Tracker32::new(&config(&presets::PLL)).unwrap();
+        let before = phase;
+        let (w, n) = save(|o| pole.save_state(&mut |x| o(x)));
+        assert_eq!(phase.restore_state(&mut Reader::new(&w[..n])), Err(BAD_SNAPSHOT));
+        assert_eq!(phase, before);
+        let mut t = Tracker::new(config(&presets::ROBUST)).unwrap();
+        let t0 = t.clone();
+        assert_eq!(t.restore_state(&mut Reader::new(&w[..n])), Err(BAD_SNAPSHOT));
+        assert_eq!(t, t0);
+    }
+}

@@ -1,14 +1,16 @@
 //! `Tracker` and `Tracker32`: the tracker of Fig. 5 on a recording, in float64
 //! and float32, and the read-out columns their `run` returns.
 
-use crate::conversion::{check_recording, floats, real, values};
+use crate::conversion::{bytes_to_words, check_recording, floats, real, values, words_to_bytes};
 use crate::settings;
 use crate::settings::err;
 use numpy::PyArray1;
 use numpy::PyArrayMethods;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyTuple};
+use resotrack_core::snapshot::Reader;
+use resotrack_core::tracker::TrackerSettings;
 use resotrack_core::closed_loop::BENCH;
 use resotrack_core::readout::{ReadoutCounts, ReadoutEvent};
 use resotrack_core::reference::ReferenceConfig;
@@ -36,13 +38,167 @@ pub(crate) fn tracker_config(
     reference: ReferenceConfig,
 ) -> PyResult<TrackerConfig> {
     let s = settings::tracker_from_dict(tracker)?;
+    config_from_settings(&s, theta0, ts, omega_start, reference)
+}
+
+/// The tracker's coefficients from its settings and its context.
+fn config_from_settings(
+    s: &TrackerSettings,
+    theta0: Vec<f64>,
+    ts: f64,
+    omega_start: f64,
+    reference: ReferenceConfig,
+) -> PyResult<TrackerConfig> {
     let theta0: [f64; N_THETA] = theta0.as_slice().try_into().map_err(|_| {
         PyValueError::new_err(format!(
             "theta0: the tracker identifies the full model, length {N_THETA}, got {}",
             theta0.len()
         ))
     })?;
-    TrackerConfig::from_settings(&s, ts, theta0, omega_start, reference).map_err(err)
+    TrackerConfig::from_settings(s, ts, theta0, omega_start, reference).map_err(err)
+}
+
+/// What a tracker was built from (the settings as validated, and the arguments of
+/// its constructor): pickle rebuilds the tracker from them through the same
+/// constructor, then restores the state of every stage.
+#[derive(Clone, Debug)]
+pub(crate) struct Inputs {
+    settings: TrackerSettings,
+    theta0: Vec<f64>,
+    ts: f64,
+    omega_start: f64,
+    amplitude: f64,
+    ramp_s: f64,
+    ramp: String,
+}
+
+/// A fingerprint of a configuration: FNV-1a of its Debug text (every float in
+/// its shortest round-trip form, so equal text is equal coefficients). A state's
+/// words carry the one of the configuration they were saved under, and are
+/// refused onto another.
+fn fingerprint(cfg: &impl core::fmt::Debug) -> u64 {
+    format!("{cfg:?}")
+        .bytes()
+        .fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+        })
+}
+
+/// Reads the words after the fingerprint: Σ ε² and its count, then the tracker's
+/// (restored by `restore`); refuses words saved under another configuration.
+fn read_words(
+    words: &[u64],
+    fp: u64,
+    restore: impl FnOnce(&mut Reader<'_>) -> Result<(), resotrack_core::Error>,
+) -> PyResult<(f64, u64)> {
+    let mut r = Reader::new(words);
+    if r.word().map_err(err)? != fp {
+        return Err(err(resotrack_core::snapshot::BAD_SNAPSHOT));
+    }
+    let err2 = (r.f64().map_err(err)?, r.word().map_err(err)?);
+    restore(&mut r).map_err(err)?;
+    r.finish().map_err(err)?;
+    Ok(err2)
+}
+
+/// An error of a state's contents, named `state`.
+fn in_state(py: Python<'_>, e: PyErr) -> PyErr {
+    PyValueError::new_err(format!("state: {}", e.value(py)))
+}
+
+/// A state that is not a tracker's of this type.
+fn bad_state(kind: &str) -> PyErr {
+    PyValueError::new_err(format!(
+        "state: expected the state of a {kind}'s __getstate__ (settings, theta0, ts, \
+         omega_start, amplitude, ramp_s, ramp, bytes)"
+    ))
+}
+
+impl Inputs {
+    /// The inputs of a constructor call, checked.
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        settings: &Bound<'_, PyDict>,
+        theta0: Vec<f64>,
+        ts: f64,
+        omega_start: f64,
+        amplitude: f64,
+        ramp_s: f64,
+        ramp: &str,
+    ) -> PyResult<(Self, TrackerConfig)> {
+        let inputs = Self {
+            settings: settings::tracker_from_dict(settings)?,
+            theta0,
+            ts,
+            omega_start,
+            amplitude,
+            ramp_s,
+            ramp: ramp.to_string(),
+        };
+        let cfg = inputs.config()?;
+        Ok((inputs, cfg))
+    }
+    /// The configuration, validated as a new one.
+    fn config(&self) -> PyResult<TrackerConfig> {
+        let r = reference_config(self.amplitude, self.ramp_s, &self.ramp, self.ts)?;
+        config_from_settings(&self.settings, self.theta0.clone(), self.ts, self.omega_start, r)
+    }
+    /// ((settings, theta0), {ts, omega_start, amplitude, ramp_s, ramp}).
+    fn newargs<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        let kw = PyDict::new(py);
+        kw.set_item("ts", self.ts)?;
+        kw.set_item("omega_start", self.omega_start)?;
+        kw.set_item("amplitude", self.amplitude)?;
+        kw.set_item("ramp_s", self.ramp_s)?;
+        kw.set_item("ramp", &self.ramp)?;
+        let d = settings::tracker_to_dict(py, &self.settings)?;
+        Ok((
+            PyTuple::new(py, [d.into_any(), self.theta0.clone().into_pyobject(py)?.into_any()])?,
+            kw,
+        ))
+    }
+    /// The state tuple: the inputs, then the words as bytes.
+    fn state<'py>(&self, py: Python<'py>, words: &[u64]) -> PyResult<Bound<'py, PyTuple>> {
+        let d = settings::tracker_to_dict(py, &self.settings)?;
+        PyTuple::new(
+            py,
+            [
+                d.into_any(),
+                self.theta0.clone().into_pyobject(py)?.into_any(),
+                self.ts.into_pyobject(py)?.into_any(),
+                self.omega_start.into_pyobject(py)?.into_any(),
+                self.amplitude.into_pyobject(py)?.into_any(),
+                self.ramp_s.into_pyobject(py)?.into_any(),
+                self.ramp.as_str().into_pyobject(py)?.into_any(),
+                words_to_bytes(py, words).into_any(),
+            ],
+        )
+    }
+    /// The inputs, the configuration (validated as a new one) and the words of a
+    /// state tuple; anything else is refused naming `state`.
+    fn from_state(
+        state: &Bound<'_, PyAny>,
+        kind: &str,
+    ) -> PyResult<(Self, TrackerConfig, Vec<u64>)> {
+        let t = state.cast::<PyTuple>().map_err(|_| bad_state(kind))?;
+        if t.len() != 8 {
+            return Err(bad_state(kind));
+        }
+        let d = t.get_item(0)?;
+        let d = d.cast::<PyDict>().map_err(|_| bad_state(kind))?;
+        let (inputs, cfg) = Self::new(
+            d,
+            t.get_item(1)?.extract().map_err(|_| bad_state(kind))?,
+            t.get_item(2)?.extract().map_err(|_| bad_state(kind))?,
+            t.get_item(3)?.extract().map_err(|_| bad_state(kind))?,
+            t.get_item(4)?.extract().map_err(|_| bad_state(kind))?,
+            t.get_item(5)?.extract().map_err(|_| bad_state(kind))?,
+            &t.get_item(6)?.extract::<String>().map_err(|_| bad_state(kind))?,
+        )
+        .map_err(|e| in_state(state.py(), e))?;
+        let words = bytes_to_words(&t.get_item(7)?)?;
+        Ok((inputs, cfg, words))
+    }
 }
 
 /// Status codes of a read-out in Tracker.run's result.
@@ -65,6 +221,8 @@ pub(crate) struct Tracker {
     pub(crate) inner: CoreTracker,
     /// Σ ε² and the samples in it since the last read-out (across run() calls).
     pub(crate) err2: (f64, u64),
+    /// What it was built from (for pickle).
+    pub(crate) inputs: Inputs,
 }
 
 #[pymethods]
@@ -83,11 +241,12 @@ impl Tracker {
         ramp_s: f64,
         ramp: &str,
     ) -> PyResult<Self> {
-        let r = reference_config(amplitude, ramp_s, ramp, ts)?;
-        let cfg = tracker_config(settings, theta0, ts, omega_start, r)?;
+        let (inputs, cfg) =
+            Inputs::new(settings, theta0, ts, omega_start, amplitude, ramp_s, ramp)?;
         Ok(Self {
             inner: CoreTracker::new(cfg).map_err(err)?,
             err2: (0.0, 0),
+            inputs,
         })
     }
 
@@ -184,6 +343,40 @@ impl Tracker {
     fn copy(&self) -> Self {
         self.clone()
     }
+
+    /// The whole state, for pickle and copy.deepcopy: what it was built from
+    /// (settings, theta0, ts, omega_start, amplitude, ramp_s, ramp) and the state of
+    /// every stage as bytes. A restored tracker continues bit for bit.
+    fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let mut words = vec![fingerprint(self.inner.config()), self.err2.0.to_bits(), self.err2.1];
+        self.inner.save_state(&mut |w| words.push(w));
+        self.inputs.state(py, &words)
+    }
+
+    /// Restores a state from __getstate__: the tracker is rebuilt from its inputs
+    /// through the constructor (validated as a new one), then every stage's state
+    /// is restored. A bad state is refused naming `state`, with nothing changed.
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let (inputs, cfg, words) = Inputs::from_state(state, "Tracker")?;
+        let mut inner = CoreTracker::new(cfg).map_err(|e| in_state(state.py(), err(e)))?;
+        let fp = fingerprint(inner.config());
+        let err2 = read_words(&words, fp, |r| inner.restore_state(r))?;
+        *self = Self {
+            inner,
+            err2,
+            inputs,
+        };
+        Ok(())
+    }
+
+    /// The constructor's arguments, from which pickle builds the object before
+    /// __setstate__.
+    fn __getnewargs_ex__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        self.inputs.newargs(py)
+    }
 }
 
 /// The tracker in float32 (the drive card's arithmetic: `resotrack_core::tracker32`),
@@ -199,6 +392,8 @@ pub(crate) struct Tracker32 {
     pub(crate) inner: CoreTracker32,
     pub(crate) theta0: [f64; N_THETA],
     pub(crate) err2: (f64, u64),
+    /// What it was built from (for pickle).
+    pub(crate) inputs: Inputs,
 }
 
 impl Tracker32 {
@@ -242,12 +437,13 @@ impl Tracker32 {
         ramp_s: f64,
         ramp: &str,
     ) -> PyResult<Self> {
-        let r = reference_config(amplitude, ramp_s, ramp, ts)?;
-        let cfg = tracker_config(settings, theta0, ts, omega_start, r)?;
+        let (inputs, cfg) =
+            Inputs::new(settings, theta0, ts, omega_start, amplitude, ramp_s, ramp)?;
         Ok(Self {
             inner: CoreTracker32::new(&cfg).map_err(err)?,
             theta0: cfg.theta0,
             err2: (0.0, 0),
+            inputs,
         })
     }
 
@@ -319,6 +515,39 @@ impl Tracker32 {
 
     fn copy(&self) -> Self {
         self.clone()
+    }
+
+    /// As Tracker.__getstate__ (the float32 stages' state).
+    fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let mut words = vec![fingerprint(self.inner.config()), self.err2.0.to_bits(), self.err2.1];
+        self.inner.save_state(&mut |w| words.push(w));
+        self.inputs.state(py, &words)
+    }
+
+    /// As Tracker.__setstate__: rebuilt from its inputs through the constructor,
+    /// then every stage's state restored; a bad state is refused naming `state`,
+    /// with nothing changed.
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let (inputs, cfg, words) = Inputs::from_state(state, "Tracker32")?;
+        let mut inner = CoreTracker32::new(&cfg).map_err(|e| in_state(state.py(), err(e)))?;
+        let fp = fingerprint(inner.config());
+        let err2 = read_words(&words, fp, |r| inner.restore_state(r))?;
+        *self = Self {
+            inner,
+            theta0: cfg.theta0,
+            err2,
+            inputs,
+        };
+        Ok(())
+    }
+
+    /// The constructor's arguments, from which pickle builds the object before
+    /// __setstate__.
+    fn __getnewargs_ex__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        self.inputs.newargs(py)
     }
 }
 
