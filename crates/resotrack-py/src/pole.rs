@@ -71,6 +71,16 @@ pub(crate) fn poles_of(
     Ok(out)
 }
 
+/// A single model given to resonance_frequency or damping: finite, and F(z) stable
+/// (else a ValueError naming theta; an array's rows are NaN instead).
+fn stable_row(theta: &[f64; 3]) -> PyResult<()> {
+    check_finite("theta", theta)?;
+    if !pole::is_stable(theta) {
+        return Err(err(resotrack_core::Error::Unstable("theta")));
+    }
+    Ok(())
+}
+
 /// Resonance frequency ω̂ = arg(p)/Ts of eq. (8), in rad/s.
 ///
 /// theta: the model vector (its last three entries are f1, f2, f3), or an (N, n)
@@ -91,10 +101,7 @@ pub(crate) fn resonance_frequency<'py>(
     let (rows, many) = theta_rows(theta)?;
     let z0 = z0.unwrap_or_else(|| pole::unit_pole(resotrack_core::OMEGA_R_NOMINAL, ts));
     if !many {
-        check_finite("theta", &rows[0])?;
-        if !pole::is_stable(&rows[0]) {
-            return Err(err(resotrack_core::Error::Unstable("theta")));
-        }
+        stable_row(&rows[0])?;
         let w = pole::resonance_frequency(&rows[0], ts, z0)
             .map(|r| r.0)
             .map_err(err)?;
@@ -128,10 +135,7 @@ pub(crate) fn damping<'py>(
         if !(ts.is_finite() && ts > 0.0) {
             return Err(PyValueError::new_err("ts: must be finite and > 0 s"));
         }
-        check_finite("theta", &rows[0])?;
-        if !pole::is_stable(&rows[0]) {
-            return Err(err(resotrack_core::Error::Unstable("theta")));
-        }
+        stable_row(&rows[0])?;
         let p = pole::complex_pole(&rows[0], z0).map_err(err)?;
         return Ok(pole::damping(p).into_pyobject(py)?.into_any());
     }
