@@ -81,8 +81,8 @@ def test_step_and_step_hold_refuse_bad_samples(warm, u, x, field):
         (dict(method="kalman", drift_f=-1e-9), "drift_f"),
         (dict(method="kalman", drift_b=float("nan")), "drift_b"),
         (dict(max_trace=0.0), "max_trace"),
-        (dict(guard="clip"), "guard"),
-        (dict(guard="project", rho=1.0), "rho"),
+        (dict(stability_guard="clip"), "stability_guard"),
+        (dict(stability_guard="project", stability_radius=1.0), "stability_radius"),
         (dict(prefilter=[[1.0, 0.0, 0.0, 0.0]]), "prefilter"),
         (dict(prefilter=[[1.0, 0.0, 0.0, float("nan"), 0.0]]), "prefilter"),
         (dict(outlier_gate=-1.0), "outlier_gate"),
@@ -142,8 +142,8 @@ def test_python_settings_are_refused_naming_the_field(make, field):
         (dict(prefilter_band=(73000.0, 72000.0)), "prefilter_band"),
         (dict(omega_rate_limit=0.0), "omega_rate_limit"),
         (dict(omega_min=72900.0, omega_max=72700.0), "omega_max"),
-        (dict(sensor_fault_threshold=float("nan")), "sensor_fault_threshold"),
-        (dict(sensor_max_hold_s=0.0), "sensor_max_hold_s"),
+        (dict(sensor_guard_threshold=float("nan")), "sensor_guard_threshold"),
+        (dict(sensor_guard_max_hold_s=0.0), "sensor_guard_max_hold_s"),
     ],
 )
 def test_bad_tracker_settings_are_refused_before_running(override, field):

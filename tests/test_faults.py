@@ -109,7 +109,7 @@ def test_a_start_far_off_is_not_taken_for_a_failed_sensor():
     held = (r.t > 6) & (r.t < 15)
     assert err[held].min() > 35.0 and np.ptp(r.omega_ref[held]) < 1e-3    # the estimator held
     assert err[r.t >= 70].max() < 0.2            # then found the resonance
-    unlimited = dataclasses.replace(ROBUST, sensor_max_hold_s=math.inf)
+    unlimited = dataclasses.replace(ROBUST, sensor_guard_max_hold_s=math.inf)
     r = simulate(SimConfig(profile=constant(70.0, 40.0), tracker=unlimited), progress=False)
     assert np.abs(r.omega_ref - r.omega_r)[-1] > 35.0   # without the limit it never learns
 

@@ -69,8 +69,8 @@ def test_the_guard_would_hold_a_foreign_recording_so_observing_turns_it_off(drif
     forced = track(u, x, FOREIGN_DEFAULT, ts=DEV.ts, device=NOMINAL, replay=True)
     assert forced.counts["readouts_held"] > 50 and forced.counts["estimator_held"] > 100_000
     observed = Tracking(FOREIGN_DEFAULT, ts=DEV.ts, device=NOMINAL)
-    assert observed.settings.sensor_fault_threshold is None
-    assert scenarios.TRACKERS[FOREIGN_DEFAULT].sensor_fault_threshold is not None  # the loop's own keeps it
+    assert observed.settings.sensor_guard_threshold is None
+    assert scenarios.TRACKERS[FOREIGN_DEFAULT].sensor_guard_threshold is not None  # the loop's own keeps it
 
 
 @pytest.mark.parametrize("name", [n for n, t in scenarios.TRACKERS.items() if t.lock != "pole"])

@@ -124,7 +124,7 @@ def test_rpeoe_keeps_its_positional_and_keyword_contract(theta_nominal):
         ((theta_nominal, 0.999, 10.0), {}),
         ((th2, 0.999, 10.0, 2), {}),
         ((th2,), dict(forgetting_factor=0.999, initial_covariance=10.0, nb=2)),
-        ((theta_nominal,), dict(method="kalman", noise_variance=2.0, guard="reject")),
+        ((theta_nominal,), dict(method="kalman", noise_variance=2.0, stability_guard="reject")),
     ]:
         a, b = resotrack.RpeOe(*args, **kwargs), _core.RpeOe(*args, **kwargs)
         assert repr(a) == repr(b)

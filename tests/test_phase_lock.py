@@ -22,7 +22,7 @@ def _oracle_run(tr: TrackerSettings, u, x, amplitude, ramp_s, ramp):
         u, x, NOMINAL.theta(TS), acquisition=acquisition, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=amplitude,
         ramp_samples=n(ramp_s), ramp=ramp, readout_period=n(tr.readout_period_s), kp=tr.phase_kp, ki=tr.phase_ki,
         omega_min=tr.omega_min, omega_max=tr.omega_max, rate_limit=tr.omega_rate_limit,
-        threshold=tr.sensor_fault_threshold, holdoff=n(0.02), max_hold=n(tr.sensor_max_hold_s))
+        threshold=tr.sensor_guard_threshold, holdoff=n(0.02), max_hold=n(tr.sensor_guard_max_hold_s))
 
 
 @pytest.mark.parametrize("kp, ki, acquisition", [(0.1, 0.002, 20.0), (0.1, 0.002, None), (0.3, 0.0, None),

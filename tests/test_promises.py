@@ -246,7 +246,7 @@ THETA = np.asarray(NOMINAL.theta())
         (lambda: resotrack.RpeOe(THETA, drift_f=-1), "drift_f"),                         # with forgetting
         (lambda: resotrack.RpeOe(THETA, noise_variance=0.0), "noise_variance"),
         (lambda: resotrack.RpeOe(THETA, method="kalman", forgetting_factor=2.0), "forgetting_factor"),
-        (lambda: resotrack.RpeOe(THETA, rho=1.5), "rho"),                                # guard='reject'
+        (lambda: resotrack.RpeOe(THETA, stability_radius=1.5), "stability_radius"),      # stability_guard='reject'
         (lambda: resotrack.RpeOe(THETA, scale_time=0.5), "scale_time"),                  # no outlier gate
         (lambda: resotrack.Rbs(seed=-1), "seed"),
         (lambda: resotrack.Rbs(seed=2**64), "seed"),
@@ -351,8 +351,8 @@ def _estimators():
         "core": _core.RpeOe(THETA),
         "nb=2": _core.RpeOe(np.r_[b[:2], f], nb=2),
         "robust": resotrack.RpeOe(THETA, **kw),
-        "project": resotrack.RpeOe(THETA, guard="project", rho=0.9999, max_trace=1e3, max_step=0.01,
-                                   a_posteriori=True),
+        "project": resotrack.RpeOe(THETA, stability_guard="project", stability_radius=0.9999, max_trace=1e3,
+                                   max_step=0.01, a_posteriori=True),
     }, rng
 
 

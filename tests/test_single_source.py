@@ -50,9 +50,9 @@ def test_oracle_and_rpeoe_defaults_are_the_papers():
     paper = _core.tracker_presets()["paper"]
     o = inspect.signature(oracle.OracleRpeOe.__init__).parameters
     r = inspect.signature(_core.RpeOe).parameters
-    for k in ("forgetting_factor", "initial_covariance", "noise_variance", "rho", "scale_time", "sigma0",
+    for k in ("forgetting_factor", "initial_covariance", "noise_variance", "stability_radius", "scale_time", "sigma0",
               "drift_b", "drift_f", "max_trace", "max_step", "outlier_gate", "a_posteriori", "equation_error",
-              "method", "guard"):
+              "method", "stability_guard"):
         assert o[k].default == paper[k], k
         assert r[k].default == paper[k], k
 
@@ -126,8 +126,8 @@ def test_readme_states_the_presets_numbers():
         f"every {r['readout_period_s'] * 1000:g} ms",
         f"[{r['omega_min']:.0f}, {r['omega_max']:.0f}] rad/s",
         f"at most {r['omega_rate_limit']:g} rad/s per s",
-        f"above {r['sensor_fault_threshold']:g} V",
-        f"{r['sensor_max_hold_s']:g} s is taken",
+        f"above {r['sensor_guard_threshold']:g} V",
+        f"{r['sensor_guard_max_hold_s']:g} s is taken",
         f"beyond {r['outlier_gate']:g} times",
         f"floor {g(r['sigma0'])} V",
         f"time constant {r['scale_time'] * _core.TS:g} s",

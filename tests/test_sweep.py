@@ -185,11 +185,12 @@ def test_a_tracker_key_the_tracker_does_not_use_is_refused_naming_both():
     for raw, key, tracker in (({"tracker": "robust", "phase_kp": 0.2}, "phase_kp", "robust"),
                               ({"tracker": "robust", "acquisition_amplitude": 0.2}, "acquisition_amplitude", "robust"),
                               ({"tracker": "pll", "drift_f": 3e-6}, "drift_f", "pll"),
-                              ({"tracker": "paper", "rho": 0.99}, "rho", "paper")):
+                              ({"tracker": "paper", "stability_radius": 0.99}, "stability_radius", "paper")):
         with pytest.raises(ValueError, match=f"^{key}: the tracker '{tracker}' does not use it"):
             sweep.resolve(raw)
     # what the chosen settings make used is accepted: a projecting guard's radius, pll's gains
-    assert sweep.resolve({"tracker": "paper", "guard": "project", "rho": 0.99})[1].tracker.rho == 0.99
+    projecting = sweep.resolve({"tracker": "paper", "stability_guard": "project", "stability_radius": 0.99})[1]
+    assert projecting.tracker.stability_radius == 0.99
     assert sweep.resolve({"tracker": "pll", "phase_kp": 0.2})[1].tracker.phase_kp == 0.2
     assert sweep.unused_settings(sweep.resolve({"tracker": "hybrid"})[1].tracker.settings()).get("phase_kp") is None
 
@@ -270,7 +271,9 @@ def test_precision_is_a_sweep_key_and_the_default_keeps_old_keys():
     assert cfg64.precision == "f64" and base["precision"] == "f64"
     assert sweep.key_of(inputs) != sweep.key_of(base)
     # The default is left out of the hash: a run's key is what it was before the key existed.
-    old = {k: v for k, v in base.items() if k in sweep._KEYED_ALWAYS}  # every later key is at its default
+    # every later key is at its default; a renamed setting is keyed by its former name
+    old = {sweep._FORMER_NAME.get(k, k): v for k, v in base.items()
+           if sweep._FORMER_NAME.get(k, k) in sweep._KEYED_ALWAYS}
     text = json.dumps({"format": sweep.FORMAT, **old}, sort_keys=True, separators=(",", ":"))
     assert sweep.key_of(base) == hashlib.sha256(text.encode()).hexdigest()[:20]
     for bad, needle in (({"precision": "f16"}, "^precision"), ({"tracker": "hybrid", "precision": "f32"}, "^precision")):

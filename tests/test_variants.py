@@ -17,7 +17,7 @@ BAND_SOS = ROBUST.prefilter_sections()
 VARIANTS = {
     "kalman": dict(method="kalman", noise_variance=0.0025, drift_b=1e-9, drift_f=1e-8, initial_covariance=1.0),
     "trace": dict(forgetting_factor=0.99, max_trace=5.0),
-    "project": dict(guard="project", rho=0.99, initial_covariance=1e3),
+    "project": dict(stability_guard="project", stability_radius=0.99, initial_covariance=1e3),
     "aposteriori": dict(a_posteriori=True),
     "equation_error": dict(equation_error=True),
     "equation_error_kalman_clip": dict(equation_error=True, method="kalman", drift_f=1e-8, outlier_gate=2.0, sigma0=0.01,
@@ -25,7 +25,7 @@ VARIANTS = {
     "prefilter": dict(prefilter=[[0.2, 0.1, 0.05, -0.5, 0.2], [1.0, -0.3, 0.0, 0.1, 0.0]]),
     "gate": dict(outlier_gate=2.0, sigma0=0.01, scale_time=50.0),
     "max_step": dict(max_step=1e-3, initial_covariance=10.0),
-    "all": dict(method="kalman", noise_variance=0.0025, drift_f=1e-8, max_trace=50.0, guard="project", a_posteriori=True,
+    "all": dict(method="kalman", noise_variance=0.0025, drift_f=1e-8, max_trace=50.0, stability_guard="project", a_posteriori=True,
                 prefilter=[[0.3, 0.0, -0.3, -0.2, 0.4]]),
 }
 
@@ -55,7 +55,7 @@ def test_projection_keeps_updates_that_rejection_drops():
     u = rng.standard_normal(3000)
     x = 40 * rng.standard_normal(3000)
     rej = resotrack.RpeOe(theta0, forgetting_factor=1.0, initial_covariance=1e6)
-    proj = resotrack.RpeOe(theta0, forgetting_factor=1.0, initial_covariance=1e6, guard="project", rho=0.999)
+    proj = resotrack.RpeOe(theta0, forgetting_factor=1.0, initial_covariance=1e6, stability_guard="project", stability_radius=0.999)
     rej.run(u, x)
     th = proj.run(u, x)
     assert rej.rejected > 0
@@ -70,8 +70,8 @@ def test_bad_variant_settings_are_refused(theta_nominal):
         (dict(method="kalman", drift_f=-1.0), "drift_f"),
         (dict(method="kalman", drift_b=float("nan")), "drift_b"),
         (dict(max_trace=0.0), "max_trace"),
-        (dict(guard="clip"), "guard"),
-        (dict(guard="project", rho=1.0), "rho"),
+        (dict(stability_guard="clip"), "stability_guard"),
+        (dict(stability_guard="project", stability_radius=1.0), "stability_radius"),
         (dict(prefilter=[[1.0, 2.0]]), "prefilter"),
         (dict(prefilter=[[1.0, 0, 0, 0, 0]] * 3), "prefilter"),
         (dict(prefilter=[[np.nan, 0, 0, 0, 0]]), "prefilter"),

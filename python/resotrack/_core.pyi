@@ -13,7 +13,7 @@ ArrayLike = npt.ArrayLike
 Float1D = npt.NDArray[np.float64]
 
 Method = Literal["forgetting", "kalman"]
-GuardKind = Literal["reject", "project"]
+StabilityGuardKind = Literal["reject", "project"]
 RampShape = Literal["linear", "raised-cosine"]
 Mode = Literal["fixed", "oracle", "adaptive"]
 FaultKind = Literal["dropout", "freeze", "spike", "saturate", "no-excitation", "freq-step"]
@@ -31,6 +31,9 @@ OMEGA_R_NOMINAL: float
 DEFAULT_TRACKER: PresetName
 """The default tracker, named once in the core's presets (resotrack-core presets::DEFAULT)."""
 TRACKER_FIELDS: list[str]
+RENAMED_SETTINGS: dict[str, str]
+"""{former name: name} of the renamed tracker settings: a former name is accepted for
+one release (a DeprecationWarning) and never written (resotrack-py settings.rs)."""
 PRECISIONS: list[Precision]
 """The float types the loop's tracker runs in, the default ("f64") first."""
 FAULT_KINDS: dict[FaultKind, int]
@@ -73,8 +76,8 @@ class TrackerDict(TypedDict, total=False):
     drift_b: float
     drift_f: float
     max_trace: float | None
-    guard: GuardKind
-    rho: float
+    stability_guard: StabilityGuardKind
+    stability_radius: float
     a_posteriori: bool
     prefilter_band: tuple[float, float] | None
     outlier_gate: float | None
@@ -82,8 +85,8 @@ class TrackerDict(TypedDict, total=False):
     sigma0: float
     max_step: float | None
     equation_error: bool
-    sensor_fault_threshold: float | None
-    sensor_max_hold_s: float | None
+    sensor_guard_threshold: float | None
+    sensor_guard_max_hold_s: float | None
     lock: Literal["pole", "phase", "hybrid"]
     phase_kp: float
     phase_ki: float
@@ -155,8 +158,8 @@ class RpeOe:
         drift_b: float = 0.0,
         drift_f: float = 0.0,
         max_trace: float | None = None,
-        guard: GuardKind = "reject",
-        rho: float = 0.999999,
+        stability_guard: StabilityGuardKind = "reject",
+        stability_radius: float = 0.999999,
         a_posteriori: bool = False,
         prefilter: Sequence[Sequence[float]] | None = None,
         outlier_gate: float | None = None,
@@ -164,6 +167,8 @@ class RpeOe:
         sigma0: float = 0.001,
         max_step: float | None = None,
         equation_error: bool = False,
+        guard: StabilityGuardKind | None = None,
+        rho: float | None = None,
     ) -> None: ...
     @property
     def theta(self) -> Float1D: ...
@@ -245,7 +250,7 @@ class TrackResult(TypedDict, total=False):
 
 
 class Tracker:
-    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, guard, reference."""
+    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, sensor guard, reference."""
 
     def __init__(
         self,

@@ -33,8 +33,16 @@ class OracleRpeOe:
 
     def __init__(self, theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *,
                  method="forgetting", noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None,
-                 guard="reject", rho=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None,
-                 scale_time=62500.0, sigma0=1e-3, max_step=None, equation_error=False):
+                 stability_guard="reject", stability_radius=0.999999, a_posteriori=False, prefilter=None,
+                 outlier_gate=None, scale_time=62500.0, sigma0=1e-3, max_step=None, equation_error=False,
+                 guard=None, rho=None):
+        # guard, rho: the former names of stability_guard, stability_radius (one release)
+        if guard is not None or rho is not None:
+            from .simulation import renamed_settings
+
+            named = renamed_settings({k: v for k, v in (("guard", guard), ("rho", rho)) if v is not None})
+            stability_guard = named.get("stability_guard", stability_guard)
+            stability_radius = named.get("stability_radius", stability_radius)
         self.nb = nb
         self.equation_error = equation_error
         self.n = nb + 3
@@ -44,8 +52,8 @@ class OracleRpeOe:
         self.r = float(noise_variance)
         self.Q = np.diag(np.r_[np.full(nb, drift_b), np.full(3, drift_f)]) if method == "kalman" else None
         self.max_trace = max_trace
-        self.guard = guard
-        self.rho = rho
+        self.stability_guard = stability_guard
+        self.stability_radius = stability_radius
         self.a_posteriori = a_posteriori
         # prefilter: biquad sections (b0, b1, b2, a1, a2), each with its own state for u and for x
         self.prefilter = None if prefilter is None else [np.asarray(sec, dtype=float) for sec in prefilter]
@@ -148,11 +156,11 @@ class OracleRpeOe:
             self.theta = theta_new
         else:
             self.rejected += 1
-            if self.guard == "project":
+            if self.stability_guard == "project":
                 roots = np.roots(np.r_[1.0, theta_new[nb:]])
                 mag = np.abs(roots)
-                big = mag >= self.rho
-                roots[big] *= np.minimum(1.0 / mag[big], self.rho) / mag[big]
+                big = mag >= self.stability_radius
+                roots[big] *= np.minimum(1.0 / mag[big], self.stability_radius) / mag[big]
                 theta_new[nb:] = np.real(np.poly(roots))[1:]
                 if f_is_stable(theta_new[nb:]):
                     self.theta = theta_new

@@ -9,10 +9,12 @@ hour of simulated time never holds an array per sample.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -27,6 +29,33 @@ from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
 from .thermal import Profile, constant
 
 MODES = ("fixed", "oracle", "adaptive")
+
+
+RENAMED_SETTINGS = dict(_core.RENAMED_SETTINGS)
+"""{former name: name} of the renamed tracker settings (the core's list, ``settings.rs``):
+a former name is accepted for one release and never written."""
+
+
+def _warn_renamed(old: str, new: str, stacklevel: int = 2):
+    warnings.warn(f"{old}: renamed to {new} (the former name is accepted for one release)",
+                  DeprecationWarning, stacklevel=stacklevel + 1)
+
+
+def renamed_settings(settings: dict, *, warn: bool = True) -> dict:
+    """``settings`` (a tracker's flat settings, or a sweep's inputs) with every former
+    name of ``RENAMED_SETTINGS`` replaced by its name: warned (``warn``) for a caller's
+    keyword, silent for a file written before the rename (a recording, a sweep's rows).
+    Both names given with different values: ValueError naming the former."""
+    out = dict(settings)
+    for old, new in RENAMED_SETTINGS.items():
+        if old in out:
+            v = out.pop(old)
+            if new in out and out[new] != v:
+                raise ValueError(f"{old}: the former name of {new}: give {new} alone")
+            if warn:
+                _warn_renamed(old, new, stacklevel=3)
+            out[new] = v
+    return out
 
 
 _PAPER = _core.tracker_presets()["paper"]
@@ -68,9 +97,9 @@ class TrackerSettings:
         sample of each b and f parameter).
     max_trace : float or None
         Bound on trace(P).
-    guard : {'reject', 'project'}
+    stability_guard : {'reject', 'project'}
         The paper's stability guard (keep theta(t-1)), or reflect unstable roots
-        into radius ``rho``.
+        into radius ``stability_radius``.
     a_posteriori : bool
         A-posteriori prediction in the output-error regressor (Ljung's RPE).
     equation_error : bool
@@ -84,10 +113,10 @@ class TrackerSettings:
         (V) set that scale.
     max_step : float or None
         Largest change of any f coefficient per update.
-    sensor_fault_threshold : float or None
+    sensor_guard_threshold : float or None
         A tracking error |x_ref - x| above this (V) marks the measurement corrupt;
         the estimator does not learn from it nor from the next 20 ms.
-    sensor_max_hold_s : float or None
+    sensor_guard_max_hold_s : float or None
         A tracking error that stays above the threshold longer than this (s) is
         taken for a loop off its resonance and learning resumes (None: no limit).
     lock : {'pole', 'phase', 'hybrid'}
@@ -123,6 +152,16 @@ class TrackerSettings:
         amplitude goes down to ``acquisition_probe``.
     acquisition_probe : float
         The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
+
+    Notes
+    -----
+    Renamed settings (``RENAMED_SETTINGS``, the core's list): ``guard`` is now
+    ``stability_guard``, ``rho`` ``stability_radius``, ``sensor_fault_threshold``
+    ``sensor_guard_threshold`` and ``sensor_max_hold_s`` ``sensor_guard_max_hold_s``.
+    A former name is accepted for one release as a keyword argument and read as an
+    attribute, with a DeprecationWarning naming the new one; it is never written.
+    Given with its new name (as ``dataclasses.replace`` does, passing every field),
+    the former name's value is taken.
     """
 
     name: str = "paper"
@@ -140,8 +179,8 @@ class TrackerSettings:
     drift_b: float = _PAPER["drift_b"]
     drift_f: float = _PAPER["drift_f"]
     max_trace: float | None = _PAPER["max_trace"]
-    guard: str = _PAPER["guard"]
-    rho: float = _PAPER["rho"]
+    stability_guard: str = _PAPER["stability_guard"]
+    stability_radius: float = _PAPER["stability_radius"]
     a_posteriori: bool = _PAPER["a_posteriori"]
     prefilter_band: tuple | None = _PAPER["prefilter_band"]
     outlier_gate: float | None = _PAPER["outlier_gate"]
@@ -149,8 +188,8 @@ class TrackerSettings:
     sigma0: float = _PAPER["sigma0"]
     max_step: float | None = _PAPER["max_step"]
     equation_error: bool = _PAPER["equation_error"]
-    sensor_fault_threshold: float | None = _PAPER["sensor_fault_threshold"]
-    sensor_max_hold_s: float | None = _PAPER["sensor_max_hold_s"]
+    sensor_guard_threshold: float | None = _PAPER["sensor_guard_threshold"]
+    sensor_guard_max_hold_s: float | None = _PAPER["sensor_guard_max_hold_s"]
     lock: str = _PAPER["lock"]
     phase_kp: float = _PAPER["phase_kp"]
     phase_ki: float = _PAPER["phase_ki"]
@@ -197,7 +236,8 @@ class TrackerSettings:
         return dict(
             forgetting_factor=self.forgetting_factor, initial_covariance=self.initial_covariance,
             method=self.method, noise_variance=self.noise_variance, drift_b=self.drift_b,
-            drift_f=self.drift_f, max_trace=self.max_trace, guard=self.guard, rho=self.rho,
+            drift_f=self.drift_f, max_trace=self.max_trace,
+            stability_guard=self.stability_guard, stability_radius=self.stability_radius,
             a_posteriori=self.a_posteriori, prefilter=self.prefilter_sections(ts),
             outlier_gate=self.outlier_gate, scale_time=self.scale_time, sigma0=self.sigma0,
             max_step=self.max_step, equation_error=self.equation_error,
@@ -228,6 +268,31 @@ class TrackerSettings:
             ramp=bench["ramp"] if ramp is None else ramp,
         )
 
+
+def _renamed_init(init):
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        for old, new in RENAMED_SETTINGS.items():
+            if old in kwargs:
+                _warn_renamed(old, new, stacklevel=3)
+                kwargs[new] = kwargs.pop(old)
+        init(self, *args, **kwargs)
+
+    return __init__
+
+
+def _former(old, new):
+    def get(self):
+        _warn_renamed(old, new, stacklevel=3)
+        return getattr(self, new)
+
+    return property(get, doc=f"The former name of ``{new}`` (deprecated; accepted for one release).")
+
+
+TrackerSettings.__init__ = _renamed_init(TrackerSettings.__init__)
+for _old, _new in RENAMED_SETTINGS.items():
+    setattr(TrackerSettings, _old, _former(_old, _new))
+del _old, _new
 
 Tracker = TrackerSettings
 """The former name of TrackerSettings."""

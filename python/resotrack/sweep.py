@@ -184,6 +184,22 @@ class Spec:
         return [k for k, v in self.grid.items() if len(v) > 1] + list(self.random)
 
 
+def _new_names(where: str, table: dict) -> dict:
+    """A spec table with the former name of a renamed setting (``RENAMED_SETTINGS``)
+    replaced by its name, with a DeprecationWarning; both given: SpecError."""
+    from .simulation import RENAMED_SETTINGS
+
+    out = dict(table)
+    for old, new in RENAMED_SETTINGS.items():
+        if old in out:
+            if new in out:
+                raise SpecError(f"{where} {old}: the former name of {new}: give {new} alone")
+            warnings.warn(f"{where} {old}: renamed to {new} (the former name is accepted for one release)",
+                          DeprecationWarning, stacklevel=4)
+            out[new] = out.pop(old)
+    return out
+
+
 def parse_spec(data: dict, path: str = "spec") -> Spec:
     """A Spec from a TOML document's dict; SpecError names the table and the key."""
     unknown = [k for k in data if k not in ("base", "grid", "random")]
@@ -193,6 +209,7 @@ def parse_spec(data: dict, path: str = "spec") -> Spec:
         if t in data and not isinstance(data[t], dict):
             raise SpecError(f"{path}: {t}: must be a table ([{t}])")
     spec = Spec(path=path)
+    data = {t: (_new_names(f"{path}: [{t}]", v) if isinstance(v, dict) else v) for t, v in data.items()}
     for k, v in data.get("base", {}).items():
         _check_type(f"{path}: [base]", k, v)
         spec.base[k] = v
@@ -306,9 +323,10 @@ def resolve(raw: dict):
     tracker's settings resolved for the run's device. ValueError names the key."""
     from .device import NOMINAL_DEVICE, Device
     from .scenarios import make_config
-    from .simulation import Fault, TrackerSettings
+    from .simulation import Fault, TrackerSettings, renamed_settings
     from . import thermal
 
+    raw = renamed_settings(raw)
     d = {**_defaults(), **{k: v for k, v in raw.items() if k in SIM_KEYS}}
     over = {k: v for k, v in raw.items() if k in TRACKER_KEYS}
     for k in raw:
@@ -352,7 +370,8 @@ def resolve(raw: dict):
 
 
 _ESTIMATOR_KEYS = ("forgetting_factor", "initial_covariance", "reset_period_s", "reset_keep_theta", "reset_kind",
-                   "method", "noise_variance", "drift_b", "drift_f", "max_trace", "guard", "rho", "a_posteriori",
+                   "method", "noise_variance", "drift_b", "drift_f", "max_trace", "stability_guard",
+                   "stability_radius", "a_posteriori",
                    "outlier_gate", "scale_time", "sigma0", "max_step", "equation_error")
 """The estimator's settings (and its re-initialisation): unused by a phase lock with a fixed target."""
 
@@ -381,8 +400,9 @@ def unused_settings(settings: dict) -> dict:
         unused(("reset_keep_theta", "reset_kind"), "reset_period_s is off: no re-initialisation")
     if s["method"] != "kalman":
         unused(("noise_variance", "drift_b", "drift_f"), f"method={s['method']!r}: only the 'kalman' form has them")
-    if s["guard"] != "project":
-        unused(("rho",), f"guard={s['guard']!r}: only the 'project' guard has a radius")
+    if s["stability_guard"] != "project":
+        unused(("stability_radius",),
+               f"stability_guard={s['stability_guard']!r}: only the 'project' stability guard has a radius")
     if s["outlier_gate"] is None:
         unused(("scale_time", "sigma0"), "outlier_gate is off: no clip scale")
     if s["excitation"] is None:
@@ -406,6 +426,17 @@ value, as they stood on 2026-12-16. Any other input (``precision``, and every in
 since) is in the key only when it is not at its default (:func:`input_defaults`), so an
 input added later leaves the keys of earlier sweeps, and their resumption, as they were."""
 
+_FORMER_NAME = {
+    "stability_guard": "guard", "stability_radius": "rho",
+    "sensor_guard_threshold": "sensor_fault_threshold", "sensor_guard_max_hold_s": "sensor_max_hold_s",
+}
+"""Frozen (only ever added to): {name: the name it has in a key} of every input renamed
+since this FORMAT (2026-12-16, issue 27), so a rename leaves every key as it was. It
+outlives the former names' aliases (``RENAMED_SETTINGS``, one release);
+tests/test_sweep_keys.py checks that it holds every renamed setting."""
+_NEW_NAME = {old: new for new, old in _FORMER_NAME.items()}
+"""{former name: name}: a stored row's column read back under its name (:func:`read_rows`)."""
+
 
 def input_defaults(inputs: dict) -> dict:
     """Every input's default for the run ``inputs`` describes: simulate's (``_defaults``)
@@ -421,11 +452,15 @@ def input_defaults(inputs: dict) -> dict:
 
 def key_of(inputs: dict) -> str:
     """A stable hash of a run's inputs after defaults: those of ``_KEYED_ALWAYS`` always,
-    any other only when not at its default (:func:`input_defaults`)."""
-    extra = [k for k in inputs if k not in _KEYED_ALWAYS]
+    any other only when not at its default (:func:`input_defaults`). A renamed setting
+    enters under its former name (``_FORMER_NAME``), so the keys of sweeps written
+    before the rename stay (and the sweeps resume); the rows carry the new name."""
+    extra = [k for k in inputs if k not in _KEYED_ALWAYS and k not in _FORMER_NAME]
     if extra:
         dflt = input_defaults(inputs)
-        inputs = {k: v for k, v in inputs.items() if k in _KEYED_ALWAYS or k not in dflt or dflt[k] != v}
+        inputs = {k: v for k, v in inputs.items()
+                  if k in _KEYED_ALWAYS or k in _FORMER_NAME or k not in dflt or dflt[k] != v}
+    inputs = {_FORMER_NAME.get(k, k): v for k, v in inputs.items()}
     text = json.dumps({"format": FORMAT, **inputs}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
@@ -511,7 +546,9 @@ def read_rows(out: Path) -> dict:
         for p in sorted(parts.glob("*.parquet")):
             if p.stem not in rows:
                 rows[p.stem] = pq.read_table(p).to_pylist()[0]
-    for r in rows.values():
+    for key, r in list(rows.items()):
+        # A row written before a setting was renamed carries its former name: read as the new.
+        r = rows[key] = {_NEW_NAME.get(k, k): v for k, v in r.items()}
         # A metric with no value written as NaN (before nulls) reads as null, as written now.
         for k, v in r.items():
             if isinstance(v, float) and math.isnan(v):
@@ -788,9 +825,9 @@ PARAM_UNITS = {
     "damping": "1", "resonance": "rad/s", "temp_coeff": "rad/s per °C", "gain": "V/V", "extra_pole": "rad/s",
     "forgetting_factor": "1", "initial_covariance": "1", "reset_period_s": "s", "readout_period_s": "s",
     "omega_min": "rad/s", "omega_max": "rad/s", "omega_rate_limit": "rad/s per s", "noise_variance": "V²",
-    "drift_b": "per sample", "drift_f": "per sample", "max_trace": "1", "rho": "1", "outlier_gate": "scales",
-    "scale_time": "samples", "sigma0": "V", "max_step": "per update", "sensor_fault_threshold": "V",
-    "sensor_max_hold_s": "s", "phase_kp": "half-widths per rad", "phase_ki": "half-widths per rad",
+    "drift_b": "per sample", "drift_f": "per sample", "max_trace": "1", "stability_radius": "1", "outlier_gate": "scales",
+    "scale_time": "samples", "sigma0": "V", "max_step": "per update", "sensor_guard_threshold": "V",
+    "sensor_guard_max_hold_s": "s", "phase_kp": "half-widths per rad", "phase_ki": "half-widths per rad",
     "excitation_amplitude": "V", "excitation_hold_s": "s", "acquisition_rate": "rad/s per s",
     "acquisition_amplitude": "of A_x", "acquisition_quiet_s": "s", "acquisition_probe": "of A_x",
 }

@@ -1,6 +1,6 @@
 """Running a tracker on recorded u and x: what a tracker would have made of a run.
 
-The core's ``Tracker`` (prefilter, estimator, read-out, guard, reference; the same
+The core's ``Tracker`` (prefilter, estimator, read-out, sensor guard, reference; the same
 object the simulated loop runs) is fed the recording sample by sample: step t
 uses u[t-1], the actuation applied (V, after saturation), and x[t], the
 measurement (V). Long recordings stream through it in chunks (``Tracking``), so
@@ -96,8 +96,12 @@ def _at_rate(device, ts: float):
 
 
 def _comparable(settings: dict) -> dict:
-    """Tracker settings as stored in JSON, without the loop's excitation (for replay checks)."""
-    return {k: v for k, v in json.loads(json.dumps(settings)).items() if k not in EXCITATION_KEYS}
+    """Tracker settings as stored in JSON, without the loop's excitation (for replay checks);
+    a recording written before a setting was renamed names it by its former name: read as the new."""
+    from .simulation import renamed_settings
+
+    stored = renamed_settings(json.loads(json.dumps(settings)), warn=False)
+    return {k: v for k, v in stored.items() if k not in EXCITATION_KEYS}
 
 
 def static_gain(theta) -> np.ndarray:
@@ -289,8 +293,8 @@ class Tracking:
                     "own reference, and this recording was driven by something else (a foreign drive): it would "
                     "report a lock it does not have; use a pole-locked RPE tracker, which identifies without "
                     f"driving (e.g. {FOREIGN_DEFAULT})")
-            if self.settings.sensor_fault_threshold is not None:
-                self.settings = replace(self.settings, sensor_fault_threshold=None)
+            if self.settings.sensor_guard_threshold is not None:
+                self.settings = replace(self.settings, sensor_guard_threshold=None)
         self.ts = ts
         self.precision = precision
         self.drive = "replayed" if replay else "observed"

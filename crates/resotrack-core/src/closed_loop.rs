@@ -1,7 +1,7 @@
 //! The simulated bench of Fig. 5 run sample by sample inside the core, a block at a
 //! time: plant, front end (noise and sensor faults: [`front_end`](crate::front_end)),
 //! controller K_x, excitation r, saturation, actuator faults and metrics around a
-//! [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), guard and the
+//! [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), sensor guard and the
 //! reference (9)), which sees nothing but u(t−1) and x(t).
 //!
 //! u(t) = sat(K_x(z)(x_ref(t) − x(t)) + r(t)), x(t) = x̆(t) + v_x(t).

@@ -8,7 +8,7 @@
 //! recursive prediction-error estimator of the third-order model ([`rpe`], eqs.
 //! (4)-(7), behind the prefilter in [`estimator`]), the read-out policy
 //! ([`readout`]: the complex-pole read-out of [`pole`], eq. (8), on schedule), the
-//! sensor [`guard`] and the sinusoidal reference ([`reference`](mod@reference), eq. (9)).
+//! [`sensor_guard`] and the sinusoidal reference ([`reference`](mod@reference), eq. (9)).
 //! The named trackers are defined once in [`presets`]. [`tracker32`] is the
 //! tracker in float32 for a card with a single-precision FPU (the pole lock over
 //! the float32 estimator stage of [`rpe32`], and the phase lock; not the hybrid);
@@ -36,7 +36,6 @@ pub mod error;
 pub mod estimator;
 pub mod faults;
 pub mod front_end;
-pub mod guard;
 pub mod noise;
 pub mod phase_lock;
 pub mod plant;
@@ -49,6 +48,7 @@ pub mod real;
 pub mod reference;
 pub mod rpe;
 pub mod rpe32;
+pub mod sensor_guard;
 pub mod snapshot;
 pub mod track;
 pub mod tracker;
@@ -56,6 +56,14 @@ pub mod tracker32;
 pub mod trig;
 
 pub use error::Error;
+
+/// The former name of [`sensor_guard`] (until 2026-12-16; one release).
+#[deprecated(
+    note = "renamed to `resotrack_core::sensor_guard` (one name per concept: the sensor guard)"
+)]
+pub mod guard {
+    pub use crate::sensor_guard::*;
+}
 
 /// Sampling time of the paper's electronic card, Ts = 1.6e-5 s (62.5 kHz).
 pub const TS: f64 = 1.6e-5;

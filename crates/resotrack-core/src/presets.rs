@@ -12,7 +12,7 @@
 use crate::closed_loop::{BenchSettings, BENCH};
 use crate::error::{finite, Error};
 use crate::phase_lock::{Acquisition, PhaseLoop, Target};
-use crate::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
+use crate::rpe::{Clip, Gain, Regressor, ResetTheta, RpeConfig, StabilityGuard};
 use crate::tracker::{Excitation, Lock, TrackerSettings};
 
 /// The paper's excitation: an RBS of ±0.02 V added to u.
@@ -44,8 +44,10 @@ pub const PHYSICAL_INTERVAL: (f64, f64) = (72700.0, 72900.0);
 pub const CONTINUOUS_READOUT_S: f64 = 0.01;
 /// The robust trackers' rate limit on the reference frequency, rad/s per s.
 pub const RATE_LIMIT: f64 = 1.0;
-/// The robust trackers' sensor guard: threshold (V) and longest hold (s).
-pub const SENSOR_GUARD: (f64, Option<f64>) = (0.25, Some(15.0));
+/// The robust trackers' sensor guard threshold on |x_ref − x|, V.
+pub const SENSOR_GUARD_THRESHOLD: f64 = 0.25;
+/// The robust trackers' sensor guard: its longest hold, s.
+pub const SENSOR_GUARD_MAX_HOLD_S: f64 = 15.0;
 /// The robust trackers' Huber clip.
 pub const CLIP: Clip = Clip {
     gate: 10.0,
@@ -56,15 +58,18 @@ pub const CLIP: Clip = Clip {
 /// Defaults of the knobs a preset leaves unused (shown in the flat Python form):
 /// the Kalman form's r (V²).
 pub const DEFAULT_NOISE_VARIANCE: f64 = 1.0;
-/// The projection guard's radius.
-pub const DEFAULT_RHO: f64 = 0.999999;
+/// The projecting stability guard's radius (the setting `stability_radius`).
+pub const DEFAULT_STABILITY_RADIUS: f64 = 0.999999;
+/// The former name of [`DEFAULT_STABILITY_RADIUS`] (until 2026-12-16; one release).
+#[deprecated(note = "renamed to `DEFAULT_STABILITY_RADIUS`")]
+pub const DEFAULT_RHO: f64 = DEFAULT_STABILITY_RADIUS;
 /// The clip's scale time constant, samples (1 s).
 pub const DEFAULT_SCALE_TIME: f64 = 62500.0;
 /// The clip's initial scale and floor, V.
 pub const DEFAULT_SIGMA0: f64 = crate::rpe::SIGMA0_DEFAULT;
 
 /// Section III of the paper exactly: λ = 0.99998, P(0) = 100 I, read every 15 s,
-/// re-initialised (θ̂ kept) every 30 s, no interval, no rate limit, no guard.
+/// re-initialised (θ̂ kept) every 30 s, no interval, no rate limit, no sensor guard.
 pub const PAPER: TrackerSettings = TrackerSettings {
     estimator: RpeConfig::PAPER,
     prefilter_band: None,
@@ -72,7 +77,8 @@ pub const PAPER: TrackerSettings = TrackerSettings {
     reset: Some((30.0, ResetTheta::Keep)),
     interval: None,
     rate_limit: None,
-    sensor_guard: None,
+    sensor_guard_threshold: None,
+    sensor_guard_max_hold_s: None,
     lock: Lock::Pole,
     excitation: PAPER_RBS,
     acquisition: None,
@@ -84,7 +90,7 @@ pub const PAPER_RESTORE: TrackerSettings = TrackerSettings {
     ..PAPER
 };
 
-/// Continuous read-out (10 ms, interval, rate limit), no reset, no guard.
+/// Continuous read-out (10 ms, interval, rate limit), no reset, no sensor guard.
 const CONTINUOUS: TrackerSettings = TrackerSettings {
     readout_period_s: CONTINUOUS_READOUT_S,
     reset: None,
@@ -137,7 +143,8 @@ pub const ROBUST: TrackerSettings = TrackerSettings {
         ..RpeConfig::PAPER
     },
     prefilter_band: Some(BAND),
-    sensor_guard: Some(SENSOR_GUARD),
+    sensor_guard_threshold: Some(SENSOR_GUARD_THRESHOLD),
+    sensor_guard_max_hold_s: Some(SENSOR_GUARD_MAX_HOLD_S),
     ..CONTINUOUS
 };
 
@@ -162,14 +169,17 @@ pub const ROBUST_UNGUARDED: TrackerSettings = TrackerSettings {
         clip: None,
         ..ROBUST.estimator
     },
-    sensor_guard: None,
+    sensor_guard_threshold: None,
+    sensor_guard_max_hold_s: None,
     ..ROBUST
 };
 
 /// `robust` with the stability guard projecting instead of rejecting.
 pub const ROBUST_PROJECT: TrackerSettings = TrackerSettings {
     estimator: RpeConfig {
-        guard: Guard::Project { rho: DEFAULT_RHO },
+        stability_guard: StabilityGuard::Project {
+            stability_radius: DEFAULT_STABILITY_RADIUS,
+        },
         ..ROBUST.estimator
     },
     ..ROBUST
@@ -453,9 +463,10 @@ pub fn derive(
             .map(|b| around("omega_interval", b))
             .transpose()?,
         rate_limit: s.rate_limit.map(|r| r * (d.drift_rate / p.drift_rate)),
-        sensor_guard: s
-            .sensor_guard
-            .map(|(th, hold)| (th * (d.amplitude / p.amplitude), hold.map(|h| h * time))),
+        sensor_guard_threshold: s
+            .sensor_guard_threshold
+            .map(|th| th * (d.amplitude / p.amplitude)),
+        sensor_guard_max_hold_s: s.sensor_guard_max_hold_s.map(|h| h * time),
         acquisition: s.acquisition.map(|a| Acquisition {
             rate: a.rate * (width * width),
             quiet_s: a.quiet_s * time,
@@ -521,8 +532,8 @@ mod tests {
         assert!(a < 94200.0 && b > 94300.0);
         assert!(close(s.readout_period_s, 0.01 / hw));
         assert!(close(s.rate_limit.unwrap(), 1.0 * 0.2 / 0.05));
-        let g = s.sensor_guard.unwrap();
-        assert!(close(g.0, 0.25) && close(g.1.unwrap(), 15.0 / hw));
+        assert!(close(s.sensor_guard_threshold.unwrap(), 0.25));
+        assert!(close(s.sensor_guard_max_hold_s.unwrap(), 15.0 / hw));
         let c = s.estimator.clip.unwrap();
         assert!(close(c.scale_time, 31250.0 * 4.0) && close(c.sigma0, 5e-6));
         let pll = for_device("pll", &d).unwrap().unwrap();

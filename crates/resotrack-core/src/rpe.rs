@@ -11,7 +11,7 @@
 //! - covariance P = R⁻¹ by the matrix-inversion lemma applied to (7):
 //!   P(t) = [P − Pψψᵀ P / (λ + ψᵀPψ)] / λ, computed on one triangle and mirrored;
 //! - update (4): θ̂(t) = θ̂(t-1) + P(t) ψ(t) (x(t) − x̂(t)), with P(t)ψ = Pψ / (λ + ψᵀPψ);
-//! - the guard: if F(θ̂(t)) is not stable, θ̂(t) = θ̂(t-1).
+//! - the stability guard ([`StabilityGuard`]): if F(θ̂(t)) is not stable, θ̂(t) = θ̂(t-1).
 //!
 //! Options beyond the paper ([`RpeConfig`]): the Kalman (random-walk) form of the
 //! gain, the regressor form ([`Regressor`]: equation error, x(t-i) measured in the
@@ -50,15 +50,21 @@ pub enum Gain {
 
 /// What happens when an update would make F(θ̂) unstable.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Guard {
+pub enum StabilityGuard {
     /// The paper's guard: keep θ̂(t-1).
     Reject,
-    /// Reflect the unstable roots of F into the circle of radius `rho` < 1.
+    /// Reflect the unstable roots of F into the circle of radius `stability_radius` < 1.
     Project {
-        /// The largest root radius kept, 0 < ρ < 1.
-        rho: f64,
+        /// The largest root radius kept, 0 < ρ < 1 (the setting `stability_radius`).
+        stability_radius: f64,
     },
 }
+
+/// The former name of [`StabilityGuard`] (until 2026-12-16; one release).
+#[deprecated(
+    note = "renamed to `StabilityGuard` (one name per concept: \"guard\" alone was also the sensor guard)"
+)]
+pub type Guard = StabilityGuard;
 
 /// Which regressor the recursion uses (eqs. (5)-(6) and their variants).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -101,7 +107,7 @@ pub struct RpeConfig {
     /// Upper bound on trace(P): a larger P is scaled down to it (None: no bound, the paper).
     pub max_trace: Option<f64>,
     /// The stability guard.
-    pub guard: Guard,
+    pub stability_guard: StabilityGuard,
     /// The regressor form (the paper: [`Regressor::OutputError`]).
     pub regressor: Regressor,
     /// The Huber clip of ε (None: off, the paper).
@@ -129,7 +135,7 @@ impl RpeConfig {
             gain: Gain::Forgetting { lambda },
             p0,
             max_trace: None,
-            guard: Guard::Reject,
+            stability_guard: StabilityGuard::Reject,
             regressor: Regressor::OutputError,
             clip: None,
             max_step: None,
@@ -190,11 +196,14 @@ impl RpeConfig {
                 });
             }
         }
-        if let Guard::Project { rho } = self.guard {
-            let r = finite("rho", rho)?;
+        if let StabilityGuard::Project {
+            stability_radius: rho,
+        } = self.stability_guard
+        {
+            let r = finite("stability_radius", rho)?;
             if !(r > 0.0 && r < 1.0) {
                 return Err(Error::OutOfRange {
-                    field: "rho",
+                    field: "stability_radius",
                     expected: "in (0, 1)",
                 });
             }
@@ -678,7 +687,10 @@ impl<const N: usize> RpeOe<N> {
     #[inline(never)]
     fn unstable(&mut self, mut theta: SVector<f64, N>) {
         self.counts.unstable += 1;
-        if let Guard::Project { rho } = self.cfg.guard {
+        if let StabilityGuard::Project {
+            stability_radius: rho,
+        } = self.cfg.stability_guard
+        {
             let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
             if let Ok(fp) = project_stable(&f, rho) {
                 if is_stable(&fp) {
@@ -794,7 +806,7 @@ fn save_config(cfg: &RpeConfig, out: &mut impl FnMut(u64)) {
         gain,
         p0,
         max_trace,
-        guard,
+        stability_guard,
         regressor,
         clip,
         max_step,
@@ -815,12 +827,14 @@ fn save_config(cfg: &RpeConfig, out: &mut impl FnMut(u64)) {
     }
     put_f64(out, p0);
     put_opt_f64(out, max_trace);
-    match guard {
-        Guard::Reject => {
+    match stability_guard {
+        StabilityGuard::Reject => {
             out(0);
             put_f64(out, 0.0);
         }
-        Guard::Project { rho } => {
+        StabilityGuard::Project {
+            stability_radius: rho,
+        } => {
             out(1);
             put_f64(out, rho);
         }
@@ -859,9 +873,11 @@ fn load_config(r: &mut crate::snapshot::Reader<'_>) -> Result<RpeConfig, Error> 
     let max_trace = r.opt_f64()?;
     let guard_tag = r.word()?;
     let rho = r.f64()?;
-    let guard = match guard_tag {
-        0 => Guard::Reject,
-        1 => Guard::Project { rho },
+    let stability_guard = match guard_tag {
+        0 => StabilityGuard::Reject,
+        1 => StabilityGuard::Project {
+            stability_radius: rho,
+        },
         _ => return Err(BAD_SNAPSHOT),
     };
     let regressor = match r.word()? {
@@ -882,7 +898,7 @@ fn load_config(r: &mut crate::snapshot::Reader<'_>) -> Result<RpeConfig, Error> 
         gain,
         p0,
         max_trace,
-        guard,
+        stability_guard,
         regressor,
         clip,
         max_step,
@@ -898,6 +914,42 @@ mod tests {
     const THETA0: [f64; 6] = [
         -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
     ];
+
+    /// issue 27: the former names (`Guard`, `guard::`, `DEFAULT_RHO`) are the new items,
+    /// for one release, and a bad radius names the setting by its new name.
+    #[test]
+    #[allow(deprecated)]
+    fn the_former_names_are_the_new_items() {
+        let g: Guard = StabilityGuard::Project {
+            stability_radius: crate::presets::DEFAULT_RHO,
+        };
+        assert_eq!(
+            g,
+            StabilityGuard::Project {
+                stability_radius: crate::presets::DEFAULT_STABILITY_RADIUS
+            }
+        );
+        let old = crate::guard::SensorGuard {
+            threshold: 0.25,
+            holdoff: 3,
+            max_hold: None,
+        };
+        let new: crate::sensor_guard::SensorGuard = old;
+        assert_eq!(new.validate(), Ok(()));
+        let cfg = RpeConfig {
+            stability_guard: StabilityGuard::Project {
+                stability_radius: 1.0,
+            },
+            ..RpeConfig::PAPER
+        };
+        assert!(matches!(
+            cfg.validate(),
+            Err(Error::OutOfRange {
+                field: "stability_radius",
+                ..
+            })
+        ));
+    }
 
     #[test]
     fn bad_config_is_refused() {

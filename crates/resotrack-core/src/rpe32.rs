@@ -39,7 +39,7 @@ use nalgebra::{Complex, SMatrix};
 use crate::error::{all_finite, Error};
 use crate::pole::{complex_pole, is_stable, unit_pole};
 use crate::prefilter::Cascade;
-use crate::rpe::{Counts, Gain, Guard, Regressor, ResetTheta, RpeConfig};
+use crate::rpe::{Counts, Gain, StabilityGuard, Regressor, ResetTheta, RpeConfig};
 use crate::tracker::N_THETA;
 
 const N: usize = N_THETA;
@@ -556,9 +556,9 @@ impl Rpe32 {
             max_step: cfg.max_step.map_or(f32::INFINITY, |m| m as f32),
             equation_error: cfg.equation_error(),
             a_posteriori: cfg.regressor == Regressor::OutputErrorAPosteriori,
-            project: match cfg.guard {
-                Guard::Project { rho } => Some(rho),
-                Guard::Reject => None,
+            project: match cfg.stability_guard {
+                StabilityGuard::Project { stability_radius: rho } => Some(rho),
+                StabilityGuard::Reject => None,
             },
             clip: cfg.clip.map(|k| {
                 (
@@ -1146,30 +1146,30 @@ mod tests {
 
     #[test]
     fn writes_every_form_and_refuses_a_bad_configuration_naming_the_field() {
-        for (regressor, guard) in [
-            (Regressor::OutputErrorAPosteriori, Guard::Reject),
-            (Regressor::OutputError, Guard::Project { rho: 0.9999 }),
-            (Regressor::EquationError, Guard::Reject),
+        for (regressor, stability_guard) in [
+            (Regressor::OutputErrorAPosteriori, StabilityGuard::Reject),
+            (Regressor::OutputError, StabilityGuard::Project { stability_radius: 0.9999 }),
+            (Regressor::EquationError, StabilityGuard::Reject),
         ] {
             let cfg = RpeConfig {
                 regressor,
-                guard,
+                stability_guard,
                 ..presets::ROBUST.estimator
             };
             assert!(Rpe32::new(THETA0, cfg, Accumulation::Compensated, Factor::Ud).is_ok());
         }
         let mut cfg = presets::ROBUST.estimator;
-        cfg.guard = Guard::Project { rho: 1.5 };
+        cfg.stability_guard = StabilityGuard::Project { stability_radius: 1.5 };
         assert!(matches!(
             Rpe32::new(THETA0, cfg, Accumulation::Delta, Factor::Ud),
-            Err(Error::OutOfRange { field: "rho", .. })
+            Err(Error::OutOfRange { field: "stability_radius", .. })
         ));
     }
 
     #[test]
     fn the_projecting_guard_reflects_an_unstable_update_as_float64_does() {
         let cfg = RpeConfig {
-            guard: Guard::Project { rho: 0.9999 },
+            stability_guard: StabilityGuard::Project { stability_radius: 0.9999 },
             ..presets::ROBUST.estimator
         };
         let mut e = Rpe32::new(THETA0, cfg, Accumulation::Compensated, Factor::Ud).unwrap();

@@ -137,7 +137,7 @@ mod tests {
     use crate::estimator::Estimator;
     use crate::prefilter::butter_bandpass;
     use crate::rbs::Rbs;
-    use crate::rpe::{Clip, Gain, Guard, Regressor, RpeConfig};
+    use crate::rpe::{Clip, Gain, Regressor, RpeConfig, StabilityGuard};
 
     const THETA0: [f64; 6] = [
         -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
@@ -164,7 +164,9 @@ mod tests {
             },
             p0: 100.0,
             max_trace: Some(1e4),
-            guard: Guard::Project { rho: 0.9999 },
+            stability_guard: StabilityGuard::Project {
+                stability_radius: 0.9999,
+            },
             regressor: Regressor::EquationError,
             clip: Some(Clip {
                 gate: 3.0,

@@ -20,7 +20,6 @@
 
 use crate::error::{all_finite, finite, Error};
 use crate::estimator::{Estimator, Prefilter};
-use crate::guard::{SensorGuard, SensorGuardState, SENSOR_HOLDOFF_S};
 use crate::phase_lock::{model_response, Acquisition, PhaseDetector, PhaseLock, PhaseLoop, Target};
 use crate::pole::resonance_frequency;
 use crate::pole::unit_pole;
@@ -28,6 +27,7 @@ use crate::prefilter::butter_bandpass;
 use crate::readout::{Readout, ReadoutConfig, ReadoutEvent, Reinit};
 use crate::reference::{Reference, ReferenceConfig};
 use crate::rpe::{ResetTheta, RpeConfig};
+use crate::sensor_guard::{SensorGuard, SensorGuardState, SENSOR_HOLDOFF_S};
 
 /// Parameters of the tracker's model: θ = (b1, b2, b3, f1, f2, f3) of eq. (6).
 pub const N_THETA: usize = 6;
@@ -48,8 +48,11 @@ pub struct TrackerSettings {
     pub interval: Option<(f64, f64)>,
     /// Largest change of the reference frequency, rad/s per s (None: none).
     pub rate_limit: Option<f64>,
-    /// The sensor guard: threshold (V) and longest hold (s; None: no limit); None: off.
-    pub sensor_guard: Option<(f64, Option<f64>)>,
+    /// The sensor guard's threshold on the tracking error |x_ref − x|, V (None: the
+    /// sensor guard is off).
+    pub sensor_guard_threshold: Option<f64>,
+    /// The sensor guard's longest hold, s (None: no limit; unused when the guard is off).
+    pub sensor_guard_max_hold_s: Option<f64>,
     /// What the reference follows.
     pub lock: Lock,
     /// The excitation the loop adds to u for this tracker (V).
@@ -168,7 +171,7 @@ pub struct TrackerConfig {
     /// The read-out policy.
     pub readout: ReadoutConfig,
     /// The sensor guard (None: off).
-    pub guard: Option<SensorGuard>,
+    pub sensor_guard: Option<SensorGuard>,
     /// The reference generator.
     pub reference: ReferenceConfig,
     /// What the reference follows.
@@ -237,21 +240,21 @@ impl TrackerConfig {
                 })
             }
         };
-        let guard = match s.sensor_guard {
+        let sensor_guard = match s.sensor_guard_threshold {
             None => None,
-            Some((threshold, max_hold_s)) => Some(SensorGuard {
+            Some(threshold) => Some(SensorGuard {
                 threshold,
                 holdoff: samples("sensor_holdoff_s", SENSOR_HOLDOFF_S, ts)?,
-                max_hold: match max_hold_s {
+                max_hold: match s.sensor_guard_max_hold_s {
                     None => None,
                     Some(h) => {
-                        if !(finite("sensor_max_hold_s", h)? > 0.0) {
+                        if !(finite("sensor_guard_max_hold_s", h)? > 0.0) {
                             return Err(Error::OutOfRange {
-                                field: "sensor_max_hold_s",
+                                field: "sensor_guard_max_hold_s",
                                 expected: "> 0 s (or None: no limit)",
                             });
                         }
-                        Some(samples("sensor_max_hold_s", h, ts)?)
+                        Some(samples("sensor_guard_max_hold_s", h, ts)?)
                     }
                 },
             }),
@@ -315,7 +318,7 @@ impl TrackerConfig {
                 interval: s.interval,
                 rate_limit: s.rate_limit,
             },
-            guard,
+            sensor_guard,
             reference,
         };
         cfg.validate()?;
@@ -330,7 +333,7 @@ impl TrackerConfig {
             pf.validate("prefilter")?;
         }
         self.readout.validate()?;
-        if let Some(g) = &self.guard {
+        if let Some(g) = &self.sensor_guard {
             g.validate()?;
         }
         if let LockConfig::Phase(lp, _, _) = &self.lock {
@@ -374,7 +377,7 @@ pub struct Output {
     pub status: Status,
 }
 
-/// The tracker of Fig. 5: estimator, read-out, guard and reference.
+/// The tracker of Fig. 5: estimator, read-out, sensor guard and reference.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Tracker {
     cfg: TrackerConfig,
@@ -518,7 +521,7 @@ impl Tracker {
     /// read-out schedule, for the sample whose reference was `x_ref`.
     #[inline(always)]
     pub(crate) fn observe(&mut self, u_prev: f64, x: f64, x_ref: f64) -> Status {
-        let learn = self.guard(x, x_ref);
+        let learn = self.sensor_guard(x, x_ref);
         let refused =
             self.runs_estimator() && self.estimator.step_finite(u_prev, x, learn).is_none();
         if refused {
@@ -553,8 +556,8 @@ impl Tracker {
     /// Whether the estimator may learn from this sample (the sensor guard, if any,
     /// updates its state).
     #[inline(always)]
-    fn guard(&mut self, x: f64, x_ref: f64) -> bool {
-        match &self.cfg.guard {
+    fn sensor_guard(&mut self, x: f64, x_ref: f64) -> bool {
+        match &self.cfg.sensor_guard {
             None => true,
             Some(g) => g.learn(&mut self.guard_state, self.t, x_ref - x),
         }
@@ -653,7 +656,7 @@ impl Tracker {
     fn advance_strict(&mut self, u_prev: f64, x: f64) -> Option<Output> {
         let saved = (self.reference.clone(), self.guard_state);
         let (x_ref, omega) = self.reference_next();
-        let learn = self.guard(x, x_ref);
+        let learn = self.sensor_guard(x, x_ref);
         if self.runs_estimator() && self.estimator.step_finite(u_prev, x, learn).is_none() {
             (self.reference, self.guard_state) = saved;
             return None;

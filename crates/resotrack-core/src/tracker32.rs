@@ -39,7 +39,7 @@
 use nalgebra::Complex;
 
 use crate::error::Error;
-use crate::guard::{SensorGuard, SensorGuardState};
+use crate::sensor_guard::{SensorGuard, SensorGuardState};
 use crate::phase_lock::{loop_update, LoopCoefficients, LoopState, Target, Thresholds};
 use crate::readout::{decide, too_much_held, ReadoutCounts, ReadoutEvent};
 use crate::readout::Reinit;
@@ -162,7 +162,7 @@ pub struct Config32 {
     /// reference's own ramp).
     pub hold: Option<Hold32>,
     /// The sensor guard (None: off).
-    pub guard: Option<SensorGuard<f32>>,
+    pub sensor_guard: Option<SensorGuard<f32>>,
     /// Samples per read-out (0: never).
     pub period: u32,
     /// The interval of used readings as offsets from omega_start, rad/s (None: any).
@@ -413,7 +413,7 @@ impl Tracker32 {
             ramp_n,
             ramp_step: libm::round(2147483648.0 * 65536.0 / ramp_n as f64) as u64,
             hold: hold_of(cfg, ramp_n),
-            guard: cfg.guard.map(|g| g.to_f32()),
+            sensor_guard: cfg.sensor_guard.map(|g| g.to_f32()),
             period,
             interval: cfg
                 .readout
@@ -668,7 +668,7 @@ impl Tracker32 {
     /// [`Tracker32::observe`] for the phase lock (`POLE` false) or the pole lock.
     #[inline(always)]
     fn observe_as<const POLE: bool>(&mut self, u_prev: f32, x: f32, x_ref: f32) -> Status<f32> {
-        let learn = match &self.cfg.guard {
+        let learn = match &self.cfg.sensor_guard {
             None => true,
             Some(g) => g.learn(&mut self.guard, self.t, x_ref - x),
         };
@@ -872,13 +872,13 @@ mod tests {
         // Every estimator form runs; a bad one is refused by its field.
         let bad = TrackerSettings {
             estimator: crate::rpe::RpeConfig {
-                guard: crate::rpe::Guard::Project { rho: 2.0 },
+                stability_guard: crate::rpe::StabilityGuard::Project { stability_radius: 2.0 },
                 ..presets::ROBUST.estimator
             },
             ..presets::ROBUST
         };
         let e = Tracker32::from_settings(&bad, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0);
-        assert!(matches!(e, Err(Error::OutOfRange { field: "rho", .. })));
+        assert!(matches!(e, Err(Error::OutOfRange { field: "stability_radius", .. })));
         // What the float64 tracker refuses, it refuses too (first).
         let bad = TrackerSettings {
             readout_period_s: -1.0,
@@ -1001,7 +1001,8 @@ mod tests {
         // sensor guard: the tone here is not the closed loop's x ≈ x_ref).
         let target = OMEGA_R_NOMINAL + 3.0;
         let s = TrackerSettings {
-            sensor_guard: None,
+            sensor_guard_threshold: None,
+            sensor_guard_max_hold_s: None,
             ..presets::PLL
         };
         let mut l = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0).unwrap();

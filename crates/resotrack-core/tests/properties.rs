@@ -15,7 +15,7 @@ use resotrack_core::pole::{
     closed_form_pole, complex_pole, is_stable, resonance_frequency, unit_pole,
 };
 use resotrack_core::presets;
-use resotrack_core::rpe::{Guard, Regressor, RpeConfig, RpeOe};
+use resotrack_core::rpe::{Regressor, RpeConfig, RpeOe, StabilityGuard};
 use resotrack_core::tracker::Tracker;
 
 /// The bench's closed loop and trackers, built from the core's presets.
@@ -103,7 +103,7 @@ proptest! {
             (RpeConfig::PAPER, None),
             (robust.estimator, robust.prefilter),
             (oe.estimator, oe.prefilter),
-            (RpeConfig { max_trace: Some(1e-3), guard: Guard::Project { rho: 0.999 },
+            (RpeConfig { max_trace: Some(1e-3), stability_guard: StabilityGuard::Project { stability_radius: 0.999 },
                          regressor: Regressor::OutputErrorAPosteriori, max_step: Some(1e-4),
                          ..robust.estimator }, robust.prefilter),
         ];
@@ -245,7 +245,8 @@ mod loop_props {
                 estimator: RpeConfig::new(lambda, p0),
                 readout_period_s: 100.0 * 1.6e-5,
                 interval: Some((wmin, 72900.0)),
-                sensor_guard: Some((0.25, Some(15.0))),
+                sensor_guard_threshold: Some(0.25),
+                sensor_guard_max_hold_s: Some(15.0),
                 ..presets::ROBUST
             };
             let reference = ReferenceConfig { amplitude: amp, ramp_samples: 100, ramp: Ramp::Linear };

@@ -5,6 +5,13 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#ifndef RESOTRACK_NO_DEPRECATED_NAMES
+/** Former name of resotrack_settings.sensor_guard_threshold (deprecated, for one release). */
+#define guard_threshold sensor_guard_threshold
+/** Former name of resotrack_settings.sensor_guard_max_hold_s (deprecated, for one release). */
+#define guard_max_hold_s sensor_guard_max_hold_s
+#endif
+
 
 /**
  * Success.
@@ -254,13 +261,15 @@ typedef struct {
    */
   double band_high;
   /**
-   * Sensor guard threshold on |x_ref − x|, V (0: no guard; robust: 0.25).
+   * Sensor guard threshold on |x_ref − x|, V (0: no sensor guard; robust: 0.25).
+   * Its former name `guard_threshold` is kept as a macro for one release.
    */
-  double guard_threshold;
+  double sensor_guard_threshold;
   /**
-   * The guard's longest hold, s (0: no limit; robust: 15).
+   * The sensor guard's longest hold, s (0: no limit; robust: 15). Its former name
+   * `guard_max_hold_s` is kept as a macro for one release.
    */
-  double guard_max_hold_s;
+  double sensor_guard_max_hold_s;
   /**
    * Phase loop proportional gain, half-widths per radian per read-out (pll: 0.1).
    */

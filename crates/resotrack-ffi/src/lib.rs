@@ -550,10 +550,12 @@ pub struct resotrack_settings {
     pub band_low: f64,
     /// See `band_low`.
     pub band_high: f64,
-    /// Sensor guard threshold on |x_ref − x|, V (0: no guard; robust: 0.25).
-    pub guard_threshold: f64,
-    /// The guard's longest hold, s (0: no limit; robust: 15).
-    pub guard_max_hold_s: f64,
+    /// Sensor guard threshold on |x_ref − x|, V (0: no sensor guard; robust: 0.25).
+    /// Its former name `guard_threshold` is kept as a macro for one release.
+    pub sensor_guard_threshold: f64,
+    /// The sensor guard's longest hold, s (0: no limit; robust: 15). Its former name
+    /// `guard_max_hold_s` is kept as a macro for one release.
+    pub sensor_guard_max_hold_s: f64,
     /// Phase loop proportional gain, half-widths per radian per read-out (pll: 0.1).
     pub phase_kp: f64,
     /// Phase loop integral gain (pll: 0.002).
@@ -597,7 +599,8 @@ pub(crate) fn settings_of(c: &resotrack_settings) -> Option<TrackerSettings> {
         readout_period_s: c.readout_period_s,
         interval: opt_pair(c.interval_min, c.interval_max),
         rate_limit: opt(c.rate_limit),
-        sensor_guard: opt(c.guard_threshold).map(|t| (t, opt(c.guard_max_hold_s))),
+        sensor_guard_threshold: opt(c.sensor_guard_threshold),
+        sensor_guard_max_hold_s: opt(c.sensor_guard_max_hold_s),
         lock: match base.lock {
             Lock::Pole => Lock::Pole,
             Lock::Phase(_, target) => Lock::Phase(lp, target),
@@ -640,10 +643,8 @@ pub unsafe extern "C" fn resotrack_settings_from_preset(
     };
     let (band_low, band_high) = p.prefilter_band.unwrap_or((0.0, 0.0));
     let (interval_min, interval_max) = p.interval.unwrap_or((0.0, 0.0));
-    let (guard_threshold, guard_max_hold_s) = match p.sensor_guard {
-        Some((t, h)) => (t, h.unwrap_or(0.0)),
-        None => (0.0, 0.0),
-    };
+    let sensor_guard_threshold = p.sensor_guard_threshold.unwrap_or(0.0);
+    let sensor_guard_max_hold_s = p.sensor_guard_max_hold_s.unwrap_or(0.0);
     let c = resotrack_settings {
         lock,
         readout_period_s: p.readout_period_s,
@@ -656,8 +657,8 @@ pub unsafe extern "C" fn resotrack_settings_from_preset(
         p0: p.estimator.p0,
         band_low,
         band_high,
-        guard_threshold,
-        guard_max_hold_s,
+        sensor_guard_threshold,
+        sensor_guard_max_hold_s,
         phase_kp: kp,
         phase_ki: ki,
     };

@@ -88,3 +88,65 @@ fn header_compiles_as_c99() {
         );
     }
 }
+
+/// Compiles `body` (C11) against the header; Ok, or gcc's message. None: no C compiler.
+fn compile_c11(name: &str, body: &str, defines: &[&str]) -> Option<Result<(), String>> {
+    let gcc = std::env::var("CC").unwrap_or_else(|_| "gcc".into());
+    if Command::new(&gcc).arg("--version").output().is_err() {
+        eprintln!("skipped: no C compiler ({gcc})");
+        return None;
+    }
+    let tmp = std::env::temp_dir().join(format!("resotrack-h-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let src = tmp.join("use.c");
+    std::fs::write(&src, body).unwrap();
+    let out = Command::new(&gcc)
+        .args([
+            "-std=c11",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-c",
+            "-o",
+        ])
+        .arg(tmp.join("use.o"))
+        .args(defines.iter().map(|d| format!("-D{d}")))
+        .arg("-I")
+        .arg(crate_dir().join("include"))
+        .arg(&src)
+        .output()
+        .unwrap();
+    Some(if out.status.success() {
+        Ok(())
+    } else {
+        Err(String::from_utf8_lossy(&out.stderr).into_owned())
+    })
+}
+
+#[test]
+fn the_former_field_names_are_the_new_fields_for_one_release() {
+    // issue 27: guard_threshold / guard_max_hold_s are now sensor_guard_*; a caller's
+    // old spelling names the same member (the glibc way: a macro), and the struct
+    // itself declares only the new names.
+    let body = "#include <stddef.h>\n#include \"resotrack.h\"\n\
+        _Static_assert(offsetof(resotrack_settings, guard_threshold)\n\
+          == offsetof(resotrack_settings, sensor_guard_threshold), \"guard_threshold\");\n\
+        _Static_assert(offsetof(resotrack_settings, guard_max_hold_s)\n\
+          == offsetof(resotrack_settings, sensor_guard_max_hold_s), \"guard_max_hold_s\");\n\
+        double f(resotrack_settings *s) { s->guard_threshold = 0.5; return s->sensor_guard_threshold; }\n";
+    let Some(r) = compile_c11("alias", body, &[]) else {
+        return;
+    };
+    r.unwrap();
+    // Without the compatibility macros the former names are gone: not a field.
+    let old = "#include \"resotrack.h\"\n\
+        double f(resotrack_settings *s) { return s->guard_threshold; }\n";
+    let r = compile_c11("no-alias", old, &["RESOTRACK_NO_DEPRECATED_NAMES"]).unwrap();
+    assert!(r.unwrap_err().contains("guard_threshold"));
+    let header = std::fs::read_to_string(crate_dir().join("include/resotrack.h")).unwrap();
+    assert!(
+        !header.contains("double guard_threshold;")
+            && header.contains("double sensor_guard_threshold;")
+    );
+}

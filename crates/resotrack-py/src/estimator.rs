@@ -5,7 +5,7 @@ use crate::conversion::{
     words_to_bytes,
 };
 use crate::settings;
-use crate::settings::{err, RpeKnobs};
+use crate::settings::{err, one_of, RpeKnobs};
 use numpy::PyArrayMethods;
 use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
@@ -42,8 +42,10 @@ macro_rules! rpe_dispatch {
 ///
 /// Keyword-only variants (none is the paper's): method='kalman' with
 /// noise_variance r (V²), drift_b and drift_f (random-walk variance per sample of
-/// each b and f parameter); max_trace (bound on trace P); guard='project' with
-/// rho (reflect unstable roots into radius rho instead of rejecting);
+/// each b and f parameter); max_trace (bound on trace P); stability_guard='project'
+/// with stability_radius (reflect unstable roots into that radius instead of
+/// rejecting; the former names guard and rho are accepted for one release, with a
+/// DeprecationWarning);
 /// a_posteriori=True (a-posteriori prediction in the regressor); prefilter
 /// (1 or 2 biquad sections (b0, b1, b2, a1, a2) applied to u and x);
 /// outlier_gate (Huber clip: an error beyond outlier_gate·σ̂ enters the update
@@ -62,11 +64,11 @@ impl RpeOe {
     #[new]
     #[pyo3(signature = (theta0, forgetting_factor=PAPER_LAMBDA, initial_covariance=PAPER_P0, nb=3, *,
         method="forgetting", noise_variance=presets::DEFAULT_NOISE_VARIANCE, drift_b=0.0, drift_f=0.0,
-        max_trace=None, guard="reject", rho=presets::DEFAULT_RHO, a_posteriori=false, prefilter=None,
+        max_trace=None, stability_guard=None, stability_radius=None, a_posteriori=false, prefilter=None,
         outlier_gate=None, scale_time=presets::DEFAULT_SCALE_TIME, sigma0=presets::DEFAULT_SIGMA0,
-        max_step=None, equation_error=false),
+        max_step=None, equation_error=false, guard=None, rho=None),
         // The defaults spelt out for help() and inspect (tests/test_single_source.py checks them).
-        text_signature = "(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *, method='forgetting', noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None, guard='reject', rho=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None, scale_time=62500.0, sigma0=0.001, max_step=None, equation_error=False)")]
+        text_signature = "(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *, method='forgetting', noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None, stability_guard='reject', stability_radius=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None, scale_time=62500.0, sigma0=0.001, max_step=None, equation_error=False, guard=None, rho=None)")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         theta0: &Bound<'_, PyAny>,
@@ -78,8 +80,8 @@ impl RpeOe {
         drift_b: f64,
         drift_f: f64,
         max_trace: Option<f64>,
-        guard: &str,
-        rho: f64,
+        stability_guard: Option<String>,
+        stability_radius: Option<f64>,
         a_posteriori: bool,
         prefilter: Option<Vec<Vec<f64>>>,
         outlier_gate: Option<f64>,
@@ -87,7 +89,14 @@ impl RpeOe {
         sigma0: f64,
         max_step: Option<f64>,
         equation_error: bool,
+        guard: Option<String>,
+        rho: Option<f64>,
     ) -> PyResult<Self> {
+        let py = theta0.py();
+        let stability_guard = one_of(py, "guard", guard, "stability_guard", stability_guard)?
+            .unwrap_or_else(|| "reject".into());
+        let stability_radius = one_of(py, "rho", rho, "stability_radius", stability_radius)?
+            .unwrap_or(presets::DEFAULT_STABILITY_RADIUS);
         let cfg = RpeKnobs {
             method,
             forgetting_factor,
@@ -96,8 +105,8 @@ impl RpeOe {
             drift_b,
             drift_f,
             max_trace,
-            guard,
-            rho,
+            stability_guard: &stability_guard,
+            stability_radius,
             a_posteriori,
             equation_error,
             outlier_gate,

@@ -61,6 +61,13 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("OMEGA_R_NOMINAL", resotrack_core::OMEGA_R_NOMINAL)?;
     m.add("DEFAULT_TRACKER", resotrack_core::presets::DEFAULT)?;
     m.add("TRACKER_FIELDS", settings::TRACKER_FIELDS.to_vec())?;
+    m.add(
+        "RENAMED_SETTINGS",
+        settings::RENAMED_SETTINGS
+            .iter()
+            .copied()
+            .collect::<std::collections::BTreeMap<_, _>>(),
+    )?;
     m.add("PRECISIONS", settings::PRECISIONS.to_vec())?;
     m.add("BENCH_DEFAULTS", settings::bench_to_dict(py, &BENCH)?)?;
     let kinds = PyDict::new(py);

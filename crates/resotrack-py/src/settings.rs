@@ -10,10 +10,11 @@ use resotrack_core::noise::NoiseConfig;
 use resotrack_core::phase_lock::{PhaseLoop, Target};
 use resotrack_core::plant::PlantParams;
 use resotrack_core::presets::{
-    DeviceParams, DEFAULT_NOISE_VARIANCE, DEFAULT_RHO, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0,
+    DeviceParams, DEFAULT_NOISE_VARIANCE, DEFAULT_SCALE_TIME, DEFAULT_SIGMA0,
+    DEFAULT_STABILITY_RADIUS,
 };
 use resotrack_core::reference::Ramp;
-use resotrack_core::rpe::{Clip, Gain, Guard, Regressor, ResetTheta, RpeConfig};
+use resotrack_core::rpe::{Clip, Gain, Regressor, ResetTheta, RpeConfig, StabilityGuard};
 use resotrack_core::tracker::{Excitation, Lock, TrackerSettings};
 use resotrack_core::Error;
 
@@ -41,8 +42,8 @@ pub struct RpeKnobs<'a> {
     pub drift_b: f64,
     pub drift_f: f64,
     pub max_trace: Option<f64>,
-    pub guard: &'a str,
-    pub rho: f64,
+    pub stability_guard: &'a str,
+    pub stability_radius: f64,
     pub a_posteriori: bool,
     pub equation_error: bool,
     pub outlier_gate: Option<f64>,
@@ -70,12 +71,14 @@ impl RpeKnobs<'_> {
                 ))
             }
         };
-        let guard = match self.guard {
-            "reject" => Guard::Reject,
-            "project" => Guard::Project { rho: self.rho },
+        let stability_guard = match self.stability_guard {
+            "reject" => StabilityGuard::Reject,
+            "project" => StabilityGuard::Project {
+                stability_radius: self.stability_radius,
+            },
             other => {
                 return Err(bad(
-                    "guard",
+                    "stability_guard",
                     format!("must be 'reject' or 'project', got {other:?}"),
                 ))
             }
@@ -94,7 +97,7 @@ impl RpeKnobs<'_> {
             gain,
             p0: self.initial_covariance,
             max_trace: off_or(self.max_trace),
-            guard,
+            stability_guard,
             regressor,
             clip: off_or(self.outlier_gate).map(|gate| Clip {
                 gate,
@@ -109,7 +112,9 @@ impl RpeKnobs<'_> {
         // configuration with every option on must validate.
         let shadow = |gain| RpeConfig {
             gain,
-            guard: Guard::Project { rho: self.rho },
+            stability_guard: StabilityGuard::Project {
+                stability_radius: self.stability_radius,
+            },
             clip: Some(Clip {
                 gate: 1.0,
                 scale_time: self.scale_time,
@@ -149,8 +154,8 @@ pub const TRACKER_FIELDS: [&str; 35] = [
     "drift_b",
     "drift_f",
     "max_trace",
-    "guard",
-    "rho",
+    "stability_guard",
+    "stability_radius",
     "a_posteriori",
     "prefilter_band",
     "outlier_gate",
@@ -158,8 +163,8 @@ pub const TRACKER_FIELDS: [&str; 35] = [
     "sigma0",
     "max_step",
     "equation_error",
-    "sensor_fault_threshold",
-    "sensor_max_hold_s",
+    "sensor_guard_threshold",
+    "sensor_guard_max_hold_s",
     "lock",
     "phase_kp",
     "phase_ki",
@@ -171,6 +176,68 @@ pub const TRACKER_FIELDS: [&str; 35] = [
     "acquisition_quiet_s",
     "acquisition_probe",
 ];
+
+/// The settings renamed (issue 27: one name per concept), as (former name, name). A
+/// former name is accepted for one release, with a DeprecationWarning naming the new
+/// one, and mapped to it; it is never written. Python reads this list
+/// (`_core.RENAMED_SETTINGS`) for its keyword arguments, attributes and stored files.
+pub const RENAMED_SETTINGS: [(&str, &str); 4] = [
+    ("guard", "stability_guard"),
+    ("rho", "stability_radius"),
+    ("sensor_fault_threshold", "sensor_guard_threshold"),
+    ("sensor_max_hold_s", "sensor_guard_max_hold_s"),
+];
+
+/// A former setting's name used: the DeprecationWarning that names the new one.
+pub fn warn_renamed(py: Python<'_>, old: &str, new: &str) -> PyResult<()> {
+    let msg = std::ffi::CString::new(format!(
+        "{old}: renamed to {new} (the former name is accepted for one release)"
+    ))
+    .expect("no NUL in a setting's name");
+    PyErr::warn(
+        py,
+        &py.get_type::<pyo3::exceptions::PyDeprecationWarning>(),
+        &msg,
+        2,
+    )
+}
+
+/// A former name's value and the new name's as one (a DeprecationWarning if the
+/// former is given; both given: a ValueError naming the former).
+pub fn one_of<T>(
+    py: Python<'_>,
+    old: &str,
+    old_v: Option<T>,
+    new: &str,
+    new_v: Option<T>,
+) -> PyResult<Option<T>> {
+    match (old_v, new_v) {
+        (Some(_), Some(_)) => Err(bad(
+            old,
+            format!("the former name of {new}: give {new} alone"),
+        )),
+        (Some(v), None) => {
+            warn_renamed(py, old, new)?;
+            Ok(Some(v))
+        }
+        (None, v) => Ok(v),
+    }
+}
+
+/// `d` with every former name (`RENAMED_SETTINGS`) replaced by its new name, warned
+/// (the caller's dictionary is not changed).
+pub fn renamed_keys<'py>(d: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+    let out = d.copy()?;
+    for (old, new) in RENAMED_SETTINGS {
+        if let Some(v) = out.get_item(old)? {
+            let given = out.get_item(new)?;
+            one_of(d.py(), old, Some(v.clone()), new, given)?;
+            out.del_item(old)?;
+            out.set_item(new, v)?;
+        }
+    }
+    Ok(out)
+}
 
 /// A narrow band's default hold when a preset has none, s (±50 rad/s around ω_ref).
 pub const DEFAULT_EXCITATION_HOLD_S: f64 = 0.125;
@@ -200,12 +267,12 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("drift_b", q_b)?;
     d.set_item("drift_f", q_f)?;
     d.set_item("max_trace", e.max_trace)?;
-    let (guard, rho) = match e.guard {
-        Guard::Reject => ("reject", DEFAULT_RHO),
-        Guard::Project { rho } => ("project", rho),
+    let (guard, radius) = match e.stability_guard {
+        StabilityGuard::Reject => ("reject", DEFAULT_STABILITY_RADIUS),
+        StabilityGuard::Project { stability_radius } => ("project", stability_radius),
     };
-    d.set_item("guard", guard)?;
-    d.set_item("rho", rho)?;
+    d.set_item("stability_guard", guard)?;
+    d.set_item("stability_radius", radius)?;
     d.set_item(
         "a_posteriori",
         e.regressor == Regressor::OutputErrorAPosteriori,
@@ -225,8 +292,8 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("sigma0", sigma0)?;
     d.set_item("max_step", e.max_step)?;
     d.set_item("equation_error", e.regressor == Regressor::EquationError)?;
-    d.set_item("sensor_fault_threshold", s.sensor_guard.map(|g| g.0))?;
-    d.set_item("sensor_max_hold_s", s.sensor_guard.and_then(|g| g.1))?;
+    d.set_item("sensor_guard_threshold", s.sensor_guard_threshold)?;
+    d.set_item("sensor_guard_max_hold_s", s.sensor_guard_max_hold_s)?;
     let (lock, lp) = match s.lock {
         Lock::Pole => ("pole", resotrack_core::presets::PHASE_LOOP),
         Lock::Phase(lp, Target::Nominal) => ("phase", lp),
@@ -285,12 +352,13 @@ where
 /// A tracker's settings from the flat dictionary (missing keys: the paper's values).
 /// The key `name` is allowed and ignored (a label).
 pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
+    let d = &renamed_keys(d)?;
     let mut known: Vec<&str> = TRACKER_FIELDS.to_vec();
     known.push("name");
     check_keys(d, "tracker", &known)?;
     let paper = resotrack_core::presets::PAPER;
     let method: String = get(d, "method", "forgetting".to_string())?;
-    let guard: String = get(d, "guard", "reject".to_string())?;
+    let guard: String = get(d, "stability_guard", "reject".to_string())?;
     let knobs = RpeKnobs {
         method: &method,
         forgetting_factor: get(d, "forgetting_factor", resotrack_core::rpe::PAPER_LAMBDA)?,
@@ -299,8 +367,8 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         drift_b: get(d, "drift_b", 0.0)?,
         drift_f: get(d, "drift_f", 0.0)?,
         max_trace: get(d, "max_trace", None)?,
-        guard: &guard,
-        rho: get(d, "rho", DEFAULT_RHO)?,
+        stability_guard: &guard,
+        stability_radius: get(d, "stability_radius", DEFAULT_STABILITY_RADIUS)?,
         a_posteriori: get(d, "a_posteriori", false)?,
         equation_error: get(d, "equation_error", false)?,
         outlier_gate: get(d, "outlier_gate", None)?,
@@ -319,8 +387,8 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         (None, None) => None,
         (lo, hi) => Some((lo.unwrap_or(0.0), hi.unwrap_or(f64::MAX))),
     };
-    let threshold: Option<f64> = off_or(get(d, "sensor_fault_threshold", None)?);
-    let max_hold: Option<f64> = off_or(get(d, "sensor_max_hold_s", None)?);
+    let threshold: Option<f64> = off_or(get(d, "sensor_guard_threshold", None)?);
+    let max_hold: Option<f64> = off_or(get(d, "sensor_guard_max_hold_s", None)?);
     let band: Option<(f64, f64)> = get(d, "prefilter_band", None)?;
     let lp = PhaseLoop {
         kp: get(d, "phase_kp", resotrack_core::presets::PHASE_LOOP.kp)?,
@@ -408,7 +476,8 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         reset: reset_period.map(|p| (p, how)),
         interval,
         rate_limit: off_or(get(d, "omega_rate_limit", None)?),
-        sensor_guard: threshold.map(|t| (t, max_hold)),
+        sensor_guard_threshold: threshold,
+        sensor_guard_max_hold_s: max_hold,
     })
 }
 

@@ -38,15 +38,15 @@ impl SensorGuard {
 
     /// Refuses a threshold that is not > 0 (NaN included), naming the field.
     pub fn validate(&self) -> Result<(), Error> {
-        if !(finite("sensor_fault_threshold", self.threshold)? > 0.0) {
+        if !(finite("sensor_guard_threshold", self.threshold)? > 0.0) {
             return Err(Error::OutOfRange {
-                field: "sensor_fault_threshold",
+                field: "sensor_guard_threshold",
                 expected: "> 0 V (or None: off)",
             });
         }
         if self.max_hold == Some(0) {
             return Err(Error::OutOfRange {
-                field: "sensor_max_hold",
+                field: "sensor_guard_max_hold_s",
                 expected: "> 0 samples (or None: no limit)",
             });
         }
