@@ -83,7 +83,30 @@ def test_the_enumerations_are_the_cores():
         _core.ClosedLoop(bench={"zz": 1}, plant={}, controller=k, noise={}, tracker={}, theta0=[0.0] * 6,
                          omega_start=1.0, seed=0)
     known = e.value.args[0].split("(known: ")[1].rstrip(")").split(", ")
-    assert list(_fields("BenchDict")) == known, f"BenchDict; {FIX}"
+    assert list(_fields("BenchDict")) == known == _core.BENCH_KEYS, f"BenchDict; {FIX}"
+
+
+def test_the_bench_keys_are_the_cores_one_list(monkeypatch):
+    """The bench's inputs are named once (core closed_loop.rs BENCH_KEYS): ClosedLoop takes
+    exactly them (above), every bench default is one, and build_loop fills exactly them,
+    each SimConfig field of that name read as it is."""
+    from resotrack import simulation
+
+    assert set(_core.BENCH_DEFAULTS) <= set(_core.BENCH_KEYS)
+    assert len(set(_core.BENCH_KEYS)) == len(_core.BENCH_KEYS)
+    seen = {}
+    real = _core.ClosedLoop
+
+    def spy(**kw):
+        seen.update(kw["bench"])
+        return real(**kw)
+
+    monkeypatch.setattr(simulation._core, "ClosedLoop", spy)
+    cfg = simulation.SimConfig(duration_s=0.1, u_limit=7.5, peaks_from_s=0.05)
+    simulation.build_loop(cfg)
+    assert list(seen) == _core.BENCH_KEYS
+    assert seen["u_limit"] == 7.5 and seen["peaks_from_s"] == 0.05 and seen["ts"] == _core.TS
+    assert seen["omega_nominal"] == cfg.device.resonance and seen["mode"] == cfg.mode
 
 
 def _stub_signatures():

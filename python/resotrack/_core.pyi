@@ -31,6 +31,8 @@ OMEGA_R_NOMINAL: float
 DEFAULT_TRACKER: PresetName
 """The default tracker, named once in the core's presets (resotrack-core presets::DEFAULT)."""
 TRACKER_FIELDS: list[str]
+BENCH_KEYS: list[str]
+"""The keys ClosedLoop(bench=...) takes, the core's one list (closed_loop.rs BENCH_KEYS)."""
 RENAMED_SETTINGS: dict[str, str]
 """{former name: name} of the renamed tracker settings: a former name is accepted for
 one release (a DeprecationWarning) and never written (resotrack-py settings.rs)."""

@@ -505,9 +505,11 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     dev = cfg.device
     check_controller_for(k, dev, TS)
     plant0 = dev.plant_at(float(dev.omega_r_at(cfg.profile.temperature(0.0))))
-    bench = dict(ts=TS, u_limit=cfg.u_limit, mode=cfg.mode,
-                 omega_nominal=dev.resonance, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
-                 peaks_from_s=cfg.peaks_from_s, omega_err_from_s=cfg.omega_err_from_s)
+    # The core's one list of bench inputs (_core.BENCH_KEYS): the loop's own three, and
+    # every other read from the SimConfig field of its name (a bench key the core adds
+    # is a SimConfig field, and nothing here changes).
+    loop_own = dict(ts=TS, mode=cfg.mode, omega_nominal=dev.resonance)
+    bench = {k: loop_own[k] if k in loop_own else getattr(cfg, k) for k in _core.BENCH_KEYS}
     plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
     return _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(TS),

@@ -63,6 +63,22 @@ pub const BENCH: BenchSettings = BenchSettings {
     omega_err_from_s: 30.0,
 };
 
+/// The bench's inputs by name, the one list (the names the core's errors give them):
+/// the loop's own (`ts`, `mode`, `omega_nominal`) and every field of [`BenchSettings`],
+/// times in s. The bindings read it (`resotrack._core.BENCH_KEYS`: the keys
+/// `ClosedLoop(bench=...)` takes, and what `resotrack.simulation.build_loop` fills).
+pub const BENCH_KEYS: [&str; 9] = [
+    "ts",
+    "u_limit",
+    "mode",
+    "omega_nominal",
+    "amplitude",
+    "ramp_s",
+    "ramp",
+    "peaks_from_s",
+    "omega_err_from_s",
+];
+
 /// The bench's settings (the tracker's are in its [`TrackerConfig`]); times in samples.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LoopConfig {

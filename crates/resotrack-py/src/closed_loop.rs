@@ -66,18 +66,6 @@ pub(crate) struct ClosedLoop {
     pub(crate) theta0: [f64; N_THETA],
 }
 
-pub(crate) const BENCH_KEYS: [&str; 9] = [
-    "ts",
-    "u_limit",
-    "mode",
-    "omega_nominal",
-    "amplitude",
-    "ramp_s",
-    "ramp",
-    "peaks_from_s",
-    "omega_err_from_s",
-];
-
 #[pymethods]
 impl ClosedLoop {
     #[new]
@@ -95,7 +83,7 @@ impl ClosedLoop {
         precision: &str,
     ) -> PyResult<Self> {
         let precision = settings::parse_precision(precision)?;
-        settings::check_keys(bench, "bench", &BENCH_KEYS)?;
+        settings::check_keys(bench, "bench", &resotrack_core::closed_loop::BENCH_KEYS)?;
         let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
             bench
                 .get_item(k)?

@@ -70,6 +70,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add("PRECISIONS", settings::PRECISIONS.to_vec())?;
     m.add("BENCH_DEFAULTS", settings::bench_to_dict(py, &BENCH)?)?;
+    m.add("BENCH_KEYS", resotrack_core::closed_loop::BENCH_KEYS.to_vec())?;
     let kinds = PyDict::new(py);
     for (name, bits) in Faults::KINDS {
         kinds.set_item(name, bits)?;
