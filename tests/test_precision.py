@@ -9,6 +9,7 @@ Deterministic (fixed seeds), no timing.
 
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 
@@ -142,7 +143,11 @@ def _loop_kwargs(cfg):
 
 
 def test_simconfig_refuses_float32_where_no_float32_tracker_runs():
-    with pytest.raises(ValueError, match=r"precision: the tracker 'hybrid' .*cannot run in float32; .*robust.*pll$"):
+    # the message lists the trackers that can, by the core's rule (not a list restated here)
+    from resotrack.simulation import float32_trackers
+
+    can = re.escape(", ".join(float32_trackers()))
+    with pytest.raises(ValueError, match=rf"precision: the tracker 'hybrid' .*cannot run in float32; .*: {can}$"):
         scenarios.make_config(tracker="hybrid", duration_s=1.0, precision="f32")
     with pytest.raises(ValueError, match="precision: 'f32' runs the adaptive loop's tracker; mode 'oracle'"):
         SimConfig(mode="oracle", duration_s=1.0, precision="f32")
