@@ -30,30 +30,33 @@
 use core::f64::consts::{FRAC_1_SQRT_2, PI};
 
 use crate::error::{all_finite, finite, Error};
+use crate::real::Real;
 
 /// One second-order section `H(z) = (b0 + b1 z⁻¹ + b2 z⁻²) / (1 + a1 z⁻¹ + a2 z⁻²)`
-/// (a0 = 1), run in transposed direct form II. The coefficients are dimensionless.
+/// (a0 = 1), run in transposed direct form II, in the float type `F` (float64 by
+/// default; the float32 tracker runs the float64 design rounded, [`Cascade::cast`]).
+/// The coefficients are dimensionless.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Biquad {
+pub struct Biquad<F = f64> {
     /// Numerator coefficient of z⁰.
-    pub b0: f64,
+    pub b0: F,
     /// Numerator coefficient of z⁻¹.
-    pub b1: f64,
+    pub b1: F,
     /// Numerator coefficient of z⁻².
-    pub b2: f64,
+    pub b2: F,
     /// Denominator coefficient of z⁻¹ (a0 = 1).
-    pub a1: f64,
+    pub a1: F,
     /// Denominator coefficient of z⁻² (a0 = 1).
-    pub a2: f64,
+    pub a2: F,
 }
 
-impl Biquad {
+impl<F: Real> Biquad<F> {
     /// The section that passes its input through unchanged (b0 = 1, all else 0).
-    pub const IDENTITY: Self = Self::from_array([1.0, 0.0, 0.0, 0.0, 0.0]);
+    pub const IDENTITY: Self = Self::from_array([F::ONE, F::ZERO, F::ZERO, F::ZERO, F::ZERO]);
 
     /// From `[b0, b1, b2, a1, a2]` (scipy's sos row divided by a0, a0 dropped).
     #[inline]
-    pub const fn from_array(c: [f64; 5]) -> Self {
+    pub const fn from_array(c: [F; 5]) -> Self {
         Self {
             b0: c[0],
             b1: c[1],
@@ -65,7 +68,7 @@ impl Biquad {
 
     /// `[b0, b1, b2, a1, a2]`.
     #[inline]
-    pub const fn to_array(&self) -> [f64; 5] {
+    pub const fn to_array(&self) -> [F; 5] {
         [self.b0, self.b1, self.b2, self.a1, self.a2]
     }
 
@@ -74,7 +77,7 @@ impl Biquad {
     /// depend on it bit for bit):
     /// `y = b0 v + z0; z0 = b1 v - a1 y + z1; z1 = b2 v - a2 y`.
     #[inline]
-    pub fn step(&self, z: &mut [f64; 2], v: f64) -> f64 {
+    pub fn step(&self, z: &mut [F; 2], v: F) -> F {
         let y = self.b0 * v + z[0];
         z[0] = self.b1 * v - self.a1 * y + z[1];
         z[1] = self.b2 * v - self.a2 * y;
@@ -82,32 +85,32 @@ impl Biquad {
     }
 }
 
-impl Default for Biquad {
+impl<F: Real> Default for Biquad<F> {
     fn default() -> Self {
         Self::IDENTITY
     }
 }
 
 /// The coefficients of `M` biquads in series, the first section applied first
-/// (scipy's sos row order). Immutable during filtering; the state is a
-/// [`CascadeState`].
+/// (scipy's sos row order), in the float type `F`. Immutable during filtering; the
+/// state is a [`CascadeState`] (or a [`PairState`] for two signals).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Cascade<const M: usize> {
+pub struct Cascade<const M: usize, F = f64> {
     /// The sections, applied in index order.
-    pub sections: [Biquad; M],
+    pub sections: [Biquad<F>; M],
 }
 
 /// The state of a [`Cascade`]: the two transposed-direct-form-II delay values of
 /// each section (in the units of the filtered signal). [`Default`] is all zeros.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CascadeState<const M: usize>(pub [[f64; 2]; M]);
+pub struct CascadeState<const M: usize, F = f64>(pub [[F; 2]; M]);
 
-impl<const M: usize> CascadeState<M> {
+impl<const M: usize, F: Real> CascadeState<M, F> {
     /// The rest state, all delays zero.
-    pub const ZERO: Self = Self([[0.0; 2]; M]);
+    pub const ZERO: Self = Self([[F::ZERO; 2]; M]);
 }
 
-impl<const M: usize> Default for CascadeState<M> {
+impl<const M: usize, F: Real> Default for CascadeState<M, F> {
     fn default() -> Self {
         Self::ZERO
     }
@@ -117,20 +120,20 @@ impl<const M: usize> Default for CascadeState<M> {
 /// prefilter), interleaved per delay so that both lanes update in one vector
 /// operation: `0[k][j][lane]`, lane 0 and 1.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PairState<const M: usize>(pub [[[f64; 2]; 2]; M]);
+pub struct PairState<const M: usize, F = f64>(pub [[[F; 2]; 2]; M]);
 
-impl<const M: usize> Default for PairState<M> {
+impl<const M: usize, F: Real> PairState<M, F> {
+    /// The rest state, all delays zero.
+    pub const ZERO: Self = Self([[[F::ZERO; 2]; 2]; M]);
+}
+
+impl<const M: usize, F: Real> Default for PairState<M, F> {
     fn default() -> Self {
-        Self([[[0.0; 2]; 2]; M])
+        Self::ZERO
     }
 }
 
 impl<const M: usize> Cascade<M> {
-    /// The cascade that passes its input through unchanged.
-    pub const IDENTITY: Self = Self {
-        sections: [Biquad::IDENTITY; M],
-    };
-
     /// `Ok(())` if every coefficient is finite and every section stable, else
     /// [`Error::NonFinite`] or [`Error::OutOfRange`] naming `field`. A section is
     /// stable when both roots of z² + a1 z + a2 lie strictly inside the unit
@@ -151,12 +154,26 @@ impl<const M: usize> Cascade<M> {
         Ok(())
     }
 
+    /// The coefficients rounded to the float type `G` (the float32 tracker's prefilter).
+    pub fn cast<G: Real>(&self) -> Cascade<M, G> {
+        Cascade {
+            sections: self.sections.map(|s| Biquad::from_array(s.to_array().map(G::of))),
+        }
+    }
+}
+
+impl<const M: usize, F: Real> Cascade<M, F> {
+    /// The cascade that passes its input through unchanged.
+    pub const IDENTITY: Self = Self {
+        sections: [Biquad::IDENTITY; M],
+    };
+
     /// Two signals through the cascade, lane by lane with exactly the arithmetic of
     /// [`Biquad::step`] (so each lane equals [`Cascade::filter`] bit for bit), WITHOUT
     /// storing the new state: returns the outputs and the state after the sample.
     #[inline(always)]
     #[must_use]
-    pub fn filter_pair(&self, state: &PairState<M>, v: [f64; 2]) -> ([f64; 2], PairState<M>) {
+    pub fn filter_pair(&self, state: &PairState<M, F>, v: [F; 2]) -> ([F; 2], PairState<M, F>) {
         let mut z = state.0;
         let mut y = v;
         for (c, zk) in self.sections.iter().zip(z.iter_mut()) {
@@ -177,7 +194,7 @@ impl<const M: usize> Cascade<M> {
     /// if the sample is accepted.
     #[inline]
     #[must_use]
-    pub fn filter(&self, state: &CascadeState<M>, v: f64) -> (f64, CascadeState<M>) {
+    pub fn filter(&self, state: &CascadeState<M, F>, v: F) -> (F, CascadeState<M, F>) {
         let mut next = *state;
         let y = self.step(&mut next, v);
         (y, next)
@@ -186,7 +203,7 @@ impl<const M: usize> Cascade<M> {
     /// Filters one sample `v` and stores the new state in `state`; equal to
     /// [`filter`](Self::filter) followed by the commit.
     #[inline]
-    pub fn step(&self, state: &mut CascadeState<M>, v: f64) -> f64 {
+    pub fn step(&self, state: &mut CascadeState<M, F>, v: F) -> F {
         let mut y = v;
         for (s, z) in self.sections.iter().zip(state.0.iter_mut()) {
             y = s.step(z, y);
@@ -195,7 +212,7 @@ impl<const M: usize> Cascade<M> {
     }
 }
 
-impl<const M: usize> Default for Cascade<M> {
+impl<const M: usize, F: Real> Default for Cascade<M, F> {
     fn default() -> Self {
         Self::IDENTITY
     }

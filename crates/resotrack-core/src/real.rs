@@ -23,6 +23,8 @@ pub trait Real:
 {
     /// 0.
     const ZERO: Self;
+    /// 1.
+    const ONE: Self;
     /// NaN.
     const NAN: Self;
     /// +∞.
@@ -53,6 +55,7 @@ pub const TAN_SATURATION: f64 = 1.4;
 
 impl Real for f64 {
     const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
     const NAN: Self = f64::NAN;
     const INFINITY: Self = f64::INFINITY;
     #[inline(always)]
@@ -95,6 +98,7 @@ impl Real for f64 {
 
 impl Real for f32 {
     const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
     const NAN: Self = f32::NAN;
     const INFINITY: Self = f32::INFINITY;
     #[inline(always)]

@@ -38,7 +38,8 @@ use nalgebra::{Complex, SMatrix};
 
 use crate::error::{all_finite, Error};
 use crate::pole::{complex_pole, is_stable, unit_pole};
-use crate::prefilter::Cascade;
+use crate::estimator::{Prefilter, PREFILTER_SECTIONS};
+use crate::prefilter::{Cascade, PairState};
 use crate::rpe::{Counts, Gain, Guard, Regressor, ResetTheta, RpeConfig};
 use crate::tracker::N_THETA;
 
@@ -932,52 +933,14 @@ impl Rpe32 {
 // The stage: prefilter + recursion
 // ---------------------------------------------------------------------------
 
-/// The second-order band-pass L(q) of [`crate::estimator`] in float32 (transposed
-/// direct form II, the float64 coefficients rounded), run on u and x.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Prefilter32 {
-    /// [b0, b1, b2, a1, a2] per section.
-    sections: [[f32; 5]; 2],
-}
-
-impl Prefilter32 {
-    /// The float64 cascade's coefficients in float32.
-    pub fn of(pf: &Cascade<2>) -> Self {
-        let mut sections = [[0.0f32; 5]; 2];
-        for (s, c) in sections.iter_mut().zip(pf.sections.iter()) {
-            for (v, w) in s.iter_mut().zip(c.to_array()) {
-                *v = w as f32;
-            }
-        }
-        Self { sections }
-    }
-
-    /// One sample of both lanes from `z` (not stored): outputs and the next state.
-    #[inline(always)]
-    fn filter_pair(&self, z: &[[[f32; 2]; 2]; 2], v: [f32; 2]) -> ([f32; 2], [[[f32; 2]; 2]; 2]) {
-        let mut z = *z;
-        let mut y = v;
-        for (c, zk) in self.sections.iter().zip(z.iter_mut()) {
-            let [b0, b1, b2, a1, a2] = *c;
-            let vin = y;
-            for l in 0..2 {
-                let out = b0 * vin[l] + zk[l][0];
-                zk[l][0] = b1 * vin[l] - a1 * out + zk[l][1];
-                zk[l][1] = b2 * vin[l] - a2 * out;
-                y[l] = out;
-            }
-        }
-        (y, z)
-    }
-}
-
-/// The float32 estimator stage: optional [`Prefilter32`] + [`Rpe32`] + the read-out
-/// [`Pole32`] around the same F₀.
+/// The float32 estimator stage: the optional prefilter L(q) of [`crate::estimator`]
+/// (the float64 design's coefficients rounded, run by the same [`Cascade`] code) +
+/// [`Rpe32`] + the read-out [`Pole32`] around the same F₀.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimator32 {
-    prefilter: Option<Prefilter32>,
-    /// Lane states [section][lane][delay].
-    pre: [[[f32; 2]; 2]; 2],
+    prefilter: Option<Cascade<PREFILTER_SECTIONS, f32>>,
+    /// The prefilter's states for u (lane 0) and x (lane 1).
+    pre: PairState<PREFILTER_SECTIONS, f32>,
     rpe: Rpe32,
     pole: Pole32,
 }
@@ -990,7 +953,7 @@ impl Estimator32 {
         cfg: RpeConfig,
         acc: Accumulation,
         factor: Factor,
-        prefilter: Option<&Cascade<2>>,
+        prefilter: Option<&Prefilter>,
         ts: f64,
         omega_start: f64,
     ) -> Result<Self, Error> {
@@ -1000,8 +963,8 @@ impl Estimator32 {
         let rpe = Rpe32::new(theta0, cfg, acc, factor)?;
         let pole = Pole32::around(rpe.base_f(), ts, omega_start)?;
         Ok(Self {
-            prefilter: prefilter.map(Prefilter32::of),
-            pre: [[[0.0; 2]; 2]; 2],
+            prefilter: prefilter.map(|p| p.cast()),
+            pre: PairState::ZERO,
             rpe,
             pole,
         })
@@ -1065,7 +1028,7 @@ impl Estimator32 {
 
     /// Back to the state right after construction (the prefilter at rest too).
     pub fn restart(&mut self) {
-        self.pre = [[[0.0; 2]; 2]; 2];
+        self.pre = PairState::ZERO;
         self.rpe.restart();
         self.pole.restart();
     }
@@ -1375,10 +1338,14 @@ impl Rpe32 {
 impl Estimator32 {
     /// Writes the state (not the configuration) as words.
     pub fn save_state(&self, out: &mut impl FnMut(u64)) {
-        use crate::snapshot::put_f32s;
-        for sec in &self.pre {
-            for lane in sec {
-                put_f32s(out, lane.iter());
+        use crate::snapshot::{put_f32, put_f32s};
+        // The layout of a [section][lane][delay] state (its order before the
+        // prefilter was the float64 cascade's code).
+        for sec in &self.pre.0 {
+            for lane in 0..2 {
+                for delay in sec {
+                    put_f32(out, delay[lane]);
+                }
             }
         }
         self.rpe.save_state(out);
@@ -1389,9 +1356,11 @@ impl Estimator32 {
     /// configuration.
     pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
         let mut n = *self;
-        for sec in n.pre.iter_mut() {
-            for lane in sec.iter_mut() {
-                *lane = r.f32s()?;
+        for sec in n.pre.0.iter_mut() {
+            for lane in 0..2 {
+                for delay in sec.iter_mut() {
+                    delay[lane] = r.f32()?;
+                }
             }
         }
         n.rpe.restore_state(r)?;
