@@ -224,7 +224,7 @@ def test_track_in_float32_follows_float64_on_a_recording(thermal_recording, name
 
 def test_tracker32_refuses_bad_input_with_nothing_changed():
     tr = scenarios.TRACKERS["robust"].build(precision="f32")
-    assert isinstance(tr, _core.Tracker32) and tr.precision == "f32"
+    assert type(tr) is _core.Tracker and tr.precision == "f32"
     tr.run(np.zeros(100), np.zeros(100))
     before = (tr.samples, tr.omega_ref, list(tr.theta))
     with pytest.raises(ValueError, match="^x"):

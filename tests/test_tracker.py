@@ -2,7 +2,9 @@
 with the u and x of a closed-loop run it reproduces that run bit for bit; refused
 input changes nothing; its prefilter is scipy's Butterworth band-pass."""
 
+import copy
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -156,7 +158,7 @@ def test_identifies_is_the_cores_one_rule_in_both_formats(name):
     t = _core.Tracker(settings, list(NOMINAL.theta()))
     assert t.identifies == (name != "pll")
     if _core.runs_in_float32(settings):
-        assert _core.Tracker32(settings, list(NOMINAL.theta())).identifies == t.identifies
+        assert _core.Tracker(settings, list(NOMINAL.theta()), precision="f32").identifies == t.identifies
 
 
 def _recording(seconds: float = 0.1):
@@ -236,3 +238,43 @@ def test_a_state_that_is_not_the_trackers_is_refused_with_nothing_changed(name, 
             t.__setstate__(state)
         assert _state(t) == before
     _same(expect, t.run(u[3000:4000], x[3000:4000], u_before=float(u[2999]), traces=True))
+
+
+def test_one_tracker_class_runs_both_formats_and_tracker32_is_its_float32_alias():
+    # Tracker(precision=...) is the one class; Tracker32 (kept one release) is it with
+    # precision "f32": the same read-outs to the bit, an instance of both, and it
+    # pickles and copies as itself.
+    u, x = _recording(0.04)
+    settings, th = scenarios.TRACKERS["robust"].settings(), list(NOMINAL.theta())
+    t64, t32 = _core.Tracker(settings, th), _core.Tracker(settings, th, precision="f32")
+    alias = _core.Tracker32(settings, th)
+    assert (t64.precision, t32.precision, alias.precision) == ("f64", "f32", "f32")
+    assert isinstance(alias, _core.Tracker) and type(alias) is _core.Tracker32
+    r32, ra = t32.run(u, x, traces=True), alias.run(u, x, traces=True)
+    _same(r32, ra)
+    r64 = t64.run(u, x, traces=True)
+    assert len(r64["sample"]) == len(r32["sample"]) > 0
+    assert not np.array_equal(r64["x_ref"], r32["x_ref"])  # another arithmetic
+    for c in (alias.copy(), pickle.loads(pickle.dumps(alias)), copy.deepcopy(alias)):
+        assert type(c) is _core.Tracker32 and _state(c) == _state(alias)
+    assert type(t32.copy()) is _core.Tracker and type(pickle.loads(pickle.dumps(t32))) is _core.Tracker
+    # a float64 state is not a Tracker32's; a Tracker32 of another precision is refused
+    before = _state(alias)
+    with pytest.raises(ValueError, match="^state"):
+        alias.__setstate__(t64.__getstate__())
+    assert _state(alias) == before
+    with pytest.raises(ValueError, match="^precision"):
+        _core.Tracker32(settings, th, precision="f64")
+    with pytest.raises(ValueError, match="^precision"):
+        _core.Tracker(settings, th, precision="f16")
+    with pytest.raises(ValueError, match="^lock"):
+        _core.Tracker(scenarios.TRACKERS["hybrid"].settings(), th, precision="f32")
+    # step accumulates the prediction error as run does, in both formats
+    a, b = _core.Tracker(settings, th, precision="f32"), _core.Tracker(settings, th, precision="f32")
+    for k in range(1299):
+        a.step(float(u[k - 1]) if k else 0.0, float(x[k]))
+    rb = b.run(u[:1299], x[:1299])
+    assert len(rb["sample"]) == 2 and _state(a) == _state(b)
+    assert a.__getstate__()[-1] == b.__getstate__()[-1]  # the stages and the Σ ε² since the read-out
+    assert np.isfinite(t32.damping) and np.isfinite(t64.damping)
+    assert abs(t32.damping - t64.damping) < 1e-2 * abs(t64.damping)

@@ -245,7 +245,9 @@ class TrackResult(TypedDict, total=False):
 
 
 class Tracker:
-    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, guard, reference."""
+    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, guard, reference,
+    in float64 or float32 (``precision="f32"``: the drive card's arithmetic, the pole locks
+    and the phase lock; inputs rounded to float32 going in)."""
 
     def __init__(
         self,
@@ -257,42 +259,7 @@ class Tracker:
         amplitude: float = 0.5,
         ramp_s: float = 4.0,
         ramp: RampShape = "raised-cosine",
-    ) -> None: ...
-    def step(self, u_prev: float, x: float) -> float: ...
-    def run(self, u: ArrayLike, x: ArrayLike, u_before: float = 0.0, traces: bool = False) -> TrackResult: ...
-    @property
-    def omega_ref(self) -> float: ...
-    @property
-    def omega_hat(self) -> float: ...
-    @property
-    def theta(self) -> Float1D: ...
-    @property
-    def samples(self) -> int: ...
-    def counts(self) -> dict[str, int]: ...
-    def copy(self) -> "Tracker": ...
-    def __getstate__(
-        self,
-    ) -> tuple[TrackerDict, list[float], float, float, float, float, RampShape, bytes]: ...
-    def __setstate__(
-        self, state: tuple[TrackerDict, list[float], float, float, float, float, RampShape, bytes]
-    ) -> None: ...
-    def __getnewargs_ex__(self) -> tuple[tuple[TrackerDict, list[float]], dict[str, float | str]]: ...
-
-
-class Tracker32:
-    """The tracker in float32 (the drive card's arithmetic), for a recording: the pole
-    lock and the phase lock; inputs rounded to float32 going in."""
-
-    def __init__(
-        self,
-        settings: TrackerDict | Mapping[str, object],
-        theta0: Sequence[float],
-        *,
-        ts: float = 1.6e-05,
-        omega_start: float = 72788.728864,
-        amplitude: float = 0.5,
-        ramp_s: float = 4.0,
-        ramp: RampShape = "raised-cosine",
+        precision: Precision = "f64",
     ) -> None: ...
     @property
     def precision(self) -> Precision: ...
@@ -308,15 +275,36 @@ class Tracker32:
     def damping(self) -> float: ...
     @property
     def samples(self) -> int: ...
+    @property
+    def identifies(self) -> bool: ...
     def counts(self) -> dict[str, int]: ...
-    def copy(self) -> "Tracker32": ...
+    def copy(self) -> "Tracker": ...
     def __getstate__(
         self,
-    ) -> tuple[TrackerDict, list[float], float, float, float, float, RampShape, bytes]: ...
+    ) -> tuple[TrackerDict, list[float], float, float, float, float, RampShape, Precision, bytes]: ...
     def __setstate__(
-        self, state: tuple[TrackerDict, list[float], float, float, float, float, RampShape, bytes]
+        self, state: tuple[TrackerDict, list[float], float, float, float, float, RampShape, Precision, bytes]
     ) -> None: ...
     def __getnewargs_ex__(self) -> tuple[tuple[TrackerDict, list[float]], dict[str, float | str]]: ...
+
+
+class Tracker32(Tracker):
+    """The former float32 class, kept for one release: ``Tracker(..., precision="f32")``
+    (the same results; an instance of both). Use ``Tracker(precision="f32")``."""
+
+    def __init__(
+        self,
+        settings: TrackerDict | Mapping[str, object],
+        theta0: Sequence[float],
+        *,
+        ts: float = 1.6e-05,
+        omega_start: float = 72788.728864,
+        amplitude: float = 0.5,
+        ramp_s: float = 4.0,
+        ramp: RampShape = "raised-cosine",
+        precision: Literal["f32"] = "f32",
+    ) -> None: ...
+    def copy(self) -> "Tracker32": ...
 
 
 class BlockStats:

@@ -205,14 +205,14 @@ class TrackerSettings:
 
     def build(self, theta0=None, *, ts: float = TS, omega_start: float = OMEGA_R_NOMINAL,
               amplitude: float | None = None, ramp_s: float | None = None, ramp: str | None = None,
-              precision: str = "f64") -> "_core.Tracker | _core.Tracker32":
+              precision: str = "f64") -> "_core.Tracker":
         """The core tracker unit with these settings, at rest.
 
         theta0 : the initial model (default: the nominal drive mass at ``ts``);
         omega_start : where the reference starts, rad/s; amplitude (V), ramp_s (s)
         and ramp: the reference of eq. (9) (default: the bench's); precision:
-        'f64', or 'f32' for the drive card's float32 tracker (``_core.Tracker32``;
-        see ``float32_trackers()``).
+        'f64', or 'f32' for the drive card's float32 tracker
+        (``_core.Tracker(precision='f32')``; see ``float32_trackers()``).
         """
         if precision not in _core.PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(map(repr, _core.PRECISIONS))}, got {precision!r}")
@@ -220,12 +220,11 @@ class TrackerSettings:
             raise ValueError(f"precision: the tracker {self.name!r} (lock={self.lock!r}) cannot run in float32; "
                              f"the trackers that can: {', '.join(float32_trackers())}")
         bench = _core.BENCH_DEFAULTS
-        cls = _core.Tracker32 if precision == "f32" else _core.Tracker
-        return cls(
+        return _core.Tracker(
             self.settings(), list(NOMINAL.theta(ts) if theta0 is None else theta0), ts=ts, omega_start=omega_start,
             amplitude=bench["amplitude"] if amplitude is None else amplitude,
             ramp_s=bench["ramp_s"] if ramp_s is None else ramp_s,
-            ramp=bench["ramp"] if ramp is None else ramp,
+            ramp=bench["ramp"] if ramp is None else ramp, precision=precision,
         )
 
 

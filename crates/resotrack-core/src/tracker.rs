@@ -674,6 +674,37 @@ impl Tracker {
     }
 }
 
+/// Reports of the model, computed when asked (a Newton solve each, not per
+/// sample): what the bindings (the C ABI, Python) read, written once here.
+impl Tracker {
+    /// The damping ratio ξ of the current model's complex pole (warm-started at the
+    /// last pole used); NaN for a tracker that identifies nothing (a phase lock at
+    /// the nominal target) and without a complex pole.
+    pub fn damping(&self) -> f64 {
+        if !self.identifies() {
+            return f64::NAN;
+        }
+        let z0 = match &self.phase_lock {
+            Some(pl) => pl.resonance().pole,
+            None => self.readout.pole(),
+        };
+        resonance_frequency(&self.estimator.f(), self.cfg.ts, z0)
+            .map_or(f64::NAN, |(_, p)| crate::pole::damping(p))
+    }
+
+    /// The gain |G| = |X/U| (V/V) at resonance: for a pole lock the current model's
+    /// |B/F| at its own resonance; for a phase lock the last |X/U| the lock-in
+    /// measured at the reference frequency (the initial model's at resonance before
+    /// the first reading). NaN without a complex pole.
+    pub fn gain(&self) -> f64 {
+        if let Some(pl) = &self.phase_lock {
+            return pl.gain();
+        }
+        let theta: [f64; N_THETA] = (*self.estimator.rpe().theta()).into();
+        model_response(&theta, self.cfg.ts, self.readout.pole()).map_or(f64::NAN, |r| r.gain)
+    }
+}
+
 /// Snapshots ([`crate::snapshot`]): the state of every stage (the estimator's whole
 /// snapshot, the read-out's, the guard's, the reference's, the lock-in's, the phase
 /// loop's, the level and the counts). The configuration is not written: a snapshot

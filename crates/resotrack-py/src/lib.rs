@@ -5,7 +5,7 @@
 //! One module per concept, as pydantic-core cuts its binding: `conversion`
 //! (Python values in and out), `estimator` (`RpeOe`), `pole` (eq. (8) and the
 //! model's pole), `controller`, `bench` (excitation, noise, plant), `tracker`
-//! (`Tracker`, `Tracker32`), `closed_loop` (`ClosedLoop`, `BlockStats`),
+//! (`Tracker`, either format; `Tracker32` its former float32 alias), `closed_loop` (`ClosedLoop`, `BlockStats`),
 //! `presets` (named trackers) and `settings` (the flat settings dicts). This file
 //! only declares them and exports their names.
 
