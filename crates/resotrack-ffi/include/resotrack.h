@@ -136,66 +136,6 @@
 #define RESOTRACK_TRACKER32_WORDS 144
 
 /**
- * A float64 tracker's state, allocated by the caller (static, stack or heap) and
- * initialised by `resotrack_tracker_init_preset` or `resotrack_tracker_init`.
- * Opaque: its bytes are the library's. Aligned as `uint64_t`. It may be copied
- * with memcpy (a snapshot of the tracker) but not moved while a call runs.
- */
-typedef struct {
-  /**
-   * The bytes (opaque).
-   */
-  uint64_t opaque[RESOTRACK_TRACKER_WORDS];
-} resotrack_tracker;
-
-/**
- * A drive mode (the device file's numbers, docs/device-file.md), for the presets
- * derived for it (`resotrack_tracker_init_device`): SI units.
- */
-typedef struct {
-  /**
-   * The sample rate, Hz (the paper: 62500).
-   */
-  double sample_rate;
-  /**
-   * The resonance omega_r, rad/s (below Nyquist, pi * sample_rate).
-   */
-  double resonance;
-  /**
-   * The damping ratio xi, in (0, 1/sqrt(2)).
-   */
-  double damping;
-  /**
-   * The static gain k, V/V (nonzero).
-   */
-  double gain;
-  /**
-   * Where the resonance can be, rad/s: low ...
-   */
-  double window_low;
-  /**
-   * ... and high (inside (0, Nyquist), holding `resonance`).
-   */
-  double window_high;
-  /**
-   * The resonance's fastest drift, rad/s per s (> 0).
-   */
-  double drift_rate;
-  /**
-   * The reference's amplitude A_x, V (> 0).
-   */
-  double drive_amplitude;
-  /**
-   * The actuator's rail, V (> 0).
-   */
-  double u_limit;
-  /**
-   * The read-out's white floor, V rms (0: unknown).
-   */
-  double noise_floor;
-} resotrack_device;
-
-/**
  * The commonly tuned settings of a tracker, in physical units (s, rad/s, V).
  *
  * Everything not here comes from the preset the lock kind starts from:
@@ -272,6 +212,66 @@ typedef struct {
 } resotrack_settings;
 
 /**
+ * A float64 tracker's state, allocated by the caller (static, stack or heap) and
+ * initialised by `resotrack_tracker_init_preset` or `resotrack_tracker_init`.
+ * Opaque: its bytes are the library's. Aligned as `uint64_t`. It may be copied
+ * with memcpy (a snapshot of the tracker) but not moved while a call runs.
+ */
+typedef struct {
+  /**
+   * The bytes (opaque).
+   */
+  uint64_t opaque[RESOTRACK_TRACKER_WORDS];
+} resotrack_tracker;
+
+/**
+ * A drive mode (the device file's numbers, docs/device-file.md), for the presets
+ * derived for it (`resotrack_tracker_init_device`): SI units.
+ */
+typedef struct {
+  /**
+   * The sample rate, Hz (the paper: 62500).
+   */
+  double sample_rate;
+  /**
+   * The resonance omega_r, rad/s (below Nyquist, pi * sample_rate).
+   */
+  double resonance;
+  /**
+   * The damping ratio xi, in (0, 1/sqrt(2)).
+   */
+  double damping;
+  /**
+   * The static gain k, V/V (nonzero).
+   */
+  double gain;
+  /**
+   * Where the resonance can be, rad/s: low ...
+   */
+  double window_low;
+  /**
+   * ... and high (inside (0, Nyquist), holding `resonance`).
+   */
+  double window_high;
+  /**
+   * The resonance's fastest drift, rad/s per s (> 0).
+   */
+  double drift_rate;
+  /**
+   * The reference's amplitude A_x, V (> 0).
+   */
+  double drive_amplitude;
+  /**
+   * The actuator's rail, V (> 0).
+   */
+  double u_limit;
+  /**
+   * The read-out's white floor, V rms (0: unknown).
+   */
+  double noise_floor;
+} resotrack_device;
+
+/**
  * A float32 tracker's state (a pole lock such as `robust` or the phase lock `pll`,
  * or settings with `RESOTRACK_LOCK_POLE` / `RESOTRACK_LOCK_PHASE`), allocated by
  * the caller; opaque, aligned as `uint64_t`.
@@ -294,8 +294,16 @@ extern "C" {
 const char *resotrack_error_message(int code);
 
 /**
- * Bytes of a `resotrack_tracker` (= `sizeof(resotrack_tracker)`), for a caller
- * that allocates the state itself.
+ * Fills `out` from the preset `name` when `resotrack_settings` can express it (the
+ * preset is its lock kind's base with only these fields changed: `robust`, `pll`
+ * and `hybrid` are; `paper`, `robust-oe`, `robust-unguarded`, `robust-project` are
+ * not: RESOTRACK_ERR_UNSUPPORTED). `init` with the result is then the preset.
+ */
+int resotrack_settings_from_preset(const char *name, resotrack_settings *out);
+
+/**
+ * Bytes of a `resotrack_tracker` (= `sizeof(resotrack_tracker)`), for a
+ * caller that allocates the state itself.
  */
 size_t resotrack_tracker_size(void);
 
@@ -305,29 +313,24 @@ size_t resotrack_tracker_size(void);
 size_t resotrack_tracker_align(void);
 
 /**
- * Bytes of the tracker the state holds (≤ `resotrack_tracker_size()`): the real
- * memory cost per tracker.
+ * Bytes of the float64 tracker the state holds (≤ `resotrack_tracker_size()`):
+ * the real memory cost per tracker.
  */
 size_t resotrack_tracker_used_size(void);
 
 /**
- * The NUL-terminated name of the field the last refusal of `init` or `step` on
- * this state named ("" if none; "state" when `state` itself was refused). The
- * pointer is into the state and valid while it is.
- */
-const char *resotrack_tracker_error_field(const resotrack_tracker *state);
-
-/**
- * Initialises `state` as the preset `name` (`"robust"`, `"pll"`, `"hybrid"`,
- * `"paper"`, ...: the core's `presets::PRESETS`) at sampling time `ts` (s), the
+ * Initialises `state` as a float64 tracker of the preset `name` (`"robust"`,
+ * `"pll"`, ...: the core's `presets::PRESETS`; a lock the format cannot run:
+ * RESOTRACK_ERR_OUT_OF_RANGE naming `lock`) at sampling time `ts` (s), the
  * reference starting at `omega_start` (rad/s) from phase 0, the initial model
  * `theta0` = (b1, b2, b3, f1, f2, f3) (6 doubles), the reference's amplitude A_x
- * `amplitude` (V) reached after a raised-cosine ramp of `ramp_s` (s).
+ * `amplitude` (V) reached after a raised-cosine ramp of `ramp_s` (s); computed
+ * once, in float64.
  *
  * The same tracker as Python's `TrackerSettings.preset(name).build(theta0,
- * ts=ts, omega_start=omega_start, amplitude=amplitude, ramp_s=ramp_s)`.
- * Returns RESOTRACK_OK or a negative code (the state is then uninitialised and
- * `resotrack_tracker_error_field` names the field).
+ * ts=ts, omega_start=omega_start, amplitude=amplitude, ramp_s=ramp_s,
+ * precision=...)`. Returns RESOTRACK_OK or a negative code (the state is then
+ * uninitialised and `error_field` names the field).
  */
 int resotrack_tracker_init_preset(resotrack_tracker *state,
                                   const char *name,
@@ -338,17 +341,18 @@ int resotrack_tracker_init_preset(resotrack_tracker *state,
                                   double ramp_s);
 
 /**
- * Initialises `state` as the preset `name` derived for `device` (the core's
- * `presets::for_device`: band, window, read-out period, rate limit, guard, random
- * walk, acquisition from the device's numbers; Ts = 1 / sample_rate; the reference's
- * amplitude the device's drive amplitude after a raised-cosine ramp in its
- * resonator's time constant), starting at `omega_start` (rad/s, inside the device's
- * window) from the model `theta0` (6 doubles, at the device's rate).
+ * Initialises `state` as a float64 tracker of the preset `name` derived for
+ * `device` (the core's `presets::for_device`: band, window, read-out period, rate
+ * limit, guard, random walk, acquisition from the device's numbers; Ts = 1 /
+ * sample_rate; the reference's amplitude the device's drive amplitude after a
+ * raised-cosine ramp in its resonator's time constant), starting at `omega_start`
+ * (rad/s, inside the device's window) from the model `theta0` (6 doubles, at the
+ * device's rate).
  *
  * The same tracker as Python's `TrackerSettings.preset(name, device)`. Returns
  * RESOTRACK_OK or a negative code (an `omega_start` outside the window:
  * RESOTRACK_ERR_OUT_OF_RANGE, field "omega_start"; the state is then
- * uninitialised and `resotrack_tracker_error_field` names the field).
+ * uninitialised and `error_field` names the field).
  */
 int resotrack_tracker_init_device(resotrack_tracker *state,
                                   const char *name,
@@ -357,16 +361,11 @@ int resotrack_tracker_init_device(resotrack_tracker *state,
                                   const double *theta0);
 
 /**
- * Fills `out` from the preset `name` when `resotrack_settings` can express it (the
- * preset is its lock kind's base with only these fields changed: `robust`, `pll`
- * and `hybrid` are; `paper`, `robust-oe`, `robust-unguarded`, `robust-project` are
- * not: RESOTRACK_ERR_UNSUPPORTED). `init` with the result is then the preset.
- */
-int resotrack_settings_from_preset(const char *name, resotrack_settings *out);
-
-/**
- * Initialises `state` from explicit `settings` (see `resotrack_settings` for what
- * they start from); the other arguments as `resotrack_tracker_init_preset`.
+ * Initialises `state` as a float64 tracker from explicit `settings` (see
+ * `resotrack_settings` for what they start from; an unknown lock kind:
+ * RESOTRACK_ERR_UNSUPPORTED naming `lock`; a lock the format cannot run:
+ * RESOTRACK_ERR_OUT_OF_RANGE naming `lock`, as from `init_preset`); the other
+ * arguments as `resotrack_tracker_init_preset`.
  */
 int resotrack_tracker_init(resotrack_tracker *state,
                            const resotrack_settings *settings,
@@ -377,61 +376,67 @@ int resotrack_tracker_init(resotrack_tracker *state,
                            double ramp_s);
 
 /**
- * One sample: `u_prev` = u(t−1), the actuation applied (after saturation), and
- * `x` = x(t), the measurement, both V. Writes the reference x_ref(t) (V) to
- * `*x_ref` (if not NULL) and returns a non-negative set of `RESOTRACK_STEP_*`
- * bits, or a negative code with nothing changed (NaN/Inf input, an overflowing
- * sample, a bad state).
+ * One sample in float64: `u_prev` = u(t−1), the actuation applied (after
+ * saturation), and `x` = x(t), the measurement, both V (`double`). Writes the
+ * reference x_ref(t) (V) to `*x_ref` (if not NULL) and returns a non-negative set
+ * of `RESOTRACK_STEP_*` bits, or a negative code with nothing changed (NaN/Inf
+ * input: RESOTRACK_ERR_NON_FINITE, an overflowing sample, a bad state;
+ * `error_field` names the field).
  */
 int resotrack_tracker_step(resotrack_tracker *state, double u_prev, double x, double *x_ref);
 
 /**
- * The frequency the next reference sample is generated at, rad/s (NaN for a bad state).
+ * The NUL-terminated name of the field the last refusal of `init`, `step` or
+ * `reset` on this state named ("" if none; "state" when `state` itself was
+ * refused). The pointer is into the state and valid while it is.
+ */
+const char *resotrack_tracker_error_field(const resotrack_tracker *state);
+
+/**
+ * The current model θ̂ = (b1, b2, b3, f1, f2, f3) in float64, written to
+ * `theta` (6 doubles); a tracker that identifies nothing (the phase lock at
+ * the nominal target) writes its θ₀.
+ */
+int resotrack_tracker_theta(const resotrack_tracker *state, double *theta);
+
+/**
+ * The frequency the next reference sample is generated at, rad/s (NaN for a
+ * bad state).
  */
 double resotrack_tracker_omega_ref(const resotrack_tracker *state);
 
 /**
- * The last resonance reading used, rad/s (omega_start before the first; NaN for a
- * bad state). No computation: the value the read-out stored.
+ * The last resonance reading used, rad/s (omega_start before the first; NaN
+ * for a bad state). No computation: the value the read-out stored.
  */
 double resotrack_tracker_omega_hat(const resotrack_tracker *state);
 
 /**
- * The resonance of the current model now, rad/s: the complex pole of θ̂ (a
- * Newton solve) for a pole lock, the last phase reading for a phase lock; NaN
- * without a complex pole or for a bad state.
- */
-double resotrack_tracker_omega_hat_now(const resotrack_tracker *state);
-
-/**
- * The reading of the last read-out, rad/s (used or refused; NaN if it was held,
- * if the model had no complex pole, before the first read-out, or for a bad state).
+ * The reading of the last read-out, rad/s (used or refused; NaN if it was
+ * held, if the model had no complex pole, before the first read-out, or for a
+ * bad state).
  */
 double resotrack_tracker_last_reading(const resotrack_tracker *state);
 
 /**
  * Damping ratio ξ of the current model's complex pole (RPE trackers: pole locks
- * and the hybrid; a Newton solve); NaN for a pure phase lock (no model), without a
- * complex pole, or for a bad state. The paper's drive mode: 5.9e-6.
+ * and the hybrid; a Newton solve), `double`; NaN for a pure phase lock (no
+ * model), without a complex pole, or for a bad state. The paper's drive mode:
+ * 5.9e-6.
  */
 double resotrack_tracker_damping(const resotrack_tracker *state);
 
 /**
- * The gain |G| = |X/U| (V/V) at resonance: for a pole lock the current model's
- * |B/F| at its own resonance (a Newton solve); for a phase lock (pll, hybrid) the
- * last |X/U| measured by the lock-in at the reference frequency (the initial
+ * The gain |G| = |X/U| (V/V, `double`) at resonance: for a pole lock the
+ * current model's |B/F| at its own resonance (a Newton solve); for a phase lock
+ * the last |X/U| measured by the lock-in at the reference frequency (the initial
  * model's at resonance before the first reading). NaN for a bad state or without
  * a complex pole.
  */
 double resotrack_tracker_gain(const resotrack_tracker *state);
 
 /**
- * The current model θ̂ = (b1, b2, b3, f1, f2, f3), written to `theta` (6 doubles).
- */
-int resotrack_tracker_theta(const resotrack_tracker *state, double *theta);
-
-/**
- * Samples run since init or the last reset.
+ * Samples run since init or the last reset (0 for a bad state).
  */
 uint64_t resotrack_tracker_samples(const resotrack_tracker *state);
 
@@ -442,7 +447,15 @@ uint64_t resotrack_tracker_samples(const resotrack_tracker *state);
 int resotrack_tracker_reset(resotrack_tracker *state);
 
 /**
- * Bytes of a `resotrack_tracker32`.
+ * The resonance of the current model now, rad/s: the complex pole of θ̂ (a
+ * Newton solve) for a pole lock, the last phase reading for a phase lock; NaN
+ * without a complex pole or for a bad state.
+ */
+double resotrack_tracker_omega_hat_now(const resotrack_tracker *state);
+
+/**
+ * Bytes of a `resotrack_tracker32` (= `sizeof(resotrack_tracker32)`), for a
+ * caller that allocates the state itself.
  */
 size_t resotrack_tracker32_size(void);
 
@@ -452,15 +465,24 @@ size_t resotrack_tracker32_size(void);
 size_t resotrack_tracker32_align(void);
 
 /**
- * Bytes of the float32 tracker the state holds (its real memory cost).
+ * Bytes of the float32 tracker the state holds (≤ `resotrack_tracker32_size()`):
+ * the real memory cost per tracker.
  */
 size_t resotrack_tracker32_used_size(void);
 
 /**
- * Initialises a float32 tracker as the preset `name` (a pole lock such as
- * `"robust"`, or the phase lock `"pll"`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE
- * naming `lock`).
- * Arguments as `resotrack_tracker_init_preset` (float64: computed once).
+ * Initialises `state` as a float32 tracker of the preset `name` (`"robust"`,
+ * `"pll"`, ...: the core's `presets::PRESETS`; a lock the format cannot run:
+ * RESOTRACK_ERR_OUT_OF_RANGE naming `lock`) at sampling time `ts` (s), the
+ * reference starting at `omega_start` (rad/s) from phase 0, the initial model
+ * `theta0` = (b1, b2, b3, f1, f2, f3) (6 doubles), the reference's amplitude A_x
+ * `amplitude` (V) reached after a raised-cosine ramp of `ramp_s` (s); computed
+ * once, in float64.
+ *
+ * The same tracker as Python's `TrackerSettings.preset(name).build(theta0,
+ * ts=ts, omega_start=omega_start, amplitude=amplitude, ramp_s=ramp_s,
+ * precision=...)`. Returns RESOTRACK_OK or a negative code (the state is then
+ * uninitialised and `error_field` names the field).
  */
 int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
                                     const char *name,
@@ -471,9 +493,18 @@ int resotrack_tracker32_init_preset(resotrack_tracker32 *state,
                                     double ramp_s);
 
 /**
- * Initialises a float32 tracker as the preset `name` derived for `device`; the
- * arguments as `resotrack_tracker_init_device` (an `omega_start` outside the
- * device's window: RESOTRACK_ERR_OUT_OF_RANGE).
+ * Initialises `state` as a float32 tracker of the preset `name` derived for
+ * `device` (the core's `presets::for_device`: band, window, read-out period, rate
+ * limit, guard, random walk, acquisition from the device's numbers; Ts = 1 /
+ * sample_rate; the reference's amplitude the device's drive amplitude after a
+ * raised-cosine ramp in its resonator's time constant), starting at `omega_start`
+ * (rad/s, inside the device's window) from the model `theta0` (6 doubles, at the
+ * device's rate).
+ *
+ * The same tracker as Python's `TrackerSettings.preset(name, device)`. Returns
+ * RESOTRACK_OK or a negative code (an `omega_start` outside the window:
+ * RESOTRACK_ERR_OUT_OF_RANGE, field "omega_start"; the state is then
+ * uninitialised and `error_field` names the field).
  */
 int resotrack_tracker32_init_device(resotrack_tracker32 *state,
                                     const char *name,
@@ -482,10 +513,11 @@ int resotrack_tracker32_init_device(resotrack_tracker32 *state,
                                     const double *theta0);
 
 /**
- * Initialises a float32 tracker from `settings` (lock `RESOTRACK_LOCK_POLE` or
- * `RESOTRACK_LOCK_PHASE`; the hybrid: RESOTRACK_ERR_OUT_OF_RANGE naming `lock`,
- * as `resotrack_tracker32_init_preset`; an unknown lock kind:
- * RESOTRACK_ERR_UNSUPPORTED).
+ * Initialises `state` as a float32 tracker from explicit `settings` (see
+ * `resotrack_settings` for what they start from; an unknown lock kind:
+ * RESOTRACK_ERR_UNSUPPORTED naming `lock`; a lock the format cannot run:
+ * RESOTRACK_ERR_OUT_OF_RANGE naming `lock`, as from `init_preset`); the other
+ * arguments as `resotrack_tracker32_init_preset`.
  */
 int resotrack_tracker32_init(resotrack_tracker32 *state,
                              const resotrack_settings *settings,
@@ -496,68 +528,80 @@ int resotrack_tracker32_init(resotrack_tracker32 *state,
                              double ramp_s);
 
 /**
- * One sample in float32: `u_prev` = u(t−1), `x` = x(t), V; writes x_ref(t) to
- * `*x_ref` (if not NULL). Returns the RESOTRACK_STEP_* bits, or a negative code
- * (NaN/Inf input: RESOTRACK_ERR_NON_FINITE, nothing changed).
+ * One sample in float32: `u_prev` = u(t−1), the actuation applied (after
+ * saturation), and `x` = x(t), the measurement, both V (`float`). Writes the
+ * reference x_ref(t) (V) to `*x_ref` (if not NULL) and returns a non-negative set
+ * of `RESOTRACK_STEP_*` bits, or a negative code with nothing changed (NaN/Inf
+ * input: RESOTRACK_ERR_NON_FINITE, an overflowing sample, a bad state;
+ * `error_field` names the field).
  */
 int resotrack_tracker32_step(resotrack_tracker32 *state, float u_prev, float x, float *x_ref);
 
 /**
- * The NUL-terminated name of the field the last refusal of `init` or `step` on
- * this float32 state named ("" if none; "state" when `state` itself was
- * refused), as `resotrack_tracker_error_field`.
+ * The NUL-terminated name of the field the last refusal of `init`, `step` or
+ * `reset` on this state named ("" if none; "state" when `state` itself was
+ * refused). The pointer is into the state and valid while it is.
  */
 const char *resotrack_tracker32_error_field(const resotrack_tracker32 *state);
 
 /**
  * The current model θ̂ = (b1, b2, b3, f1, f2, f3) in float64, written to
- * `theta` (6 doubles): the pole lock's estimate (θ₀ plus its compensated
- * deviation); the phase lock identifies nothing and writes θ₀.
+ * `theta` (6 doubles); a tracker that identifies nothing (the phase lock at
+ * the nominal target) writes its θ₀.
  */
 int resotrack_tracker32_theta(const resotrack_tracker32 *state, double *theta);
 
 /**
- * The reference frequency, rad/s (omega_start + its float32 offset; NaN: bad state).
+ * The frequency the next reference sample is generated at, rad/s (NaN for a
+ * bad state).
  */
 double resotrack_tracker32_omega_ref(const resotrack_tracker32 *state);
+
+/**
+ * The last resonance reading used, rad/s (omega_start before the first; NaN
+ * for a bad state). No computation: the value the read-out stored.
+ */
+double resotrack_tracker32_omega_hat(const resotrack_tracker32 *state);
+
+/**
+ * The reading of the last read-out, rad/s (used or refused; NaN if it was
+ * held, if the model had no complex pole, before the first read-out, or for a
+ * bad state).
+ */
+double resotrack_tracker32_last_reading(const resotrack_tracker32 *state);
+
+/**
+ * Damping ratio ξ of the current model's complex pole (RPE trackers: pole locks
+ * and the hybrid; a Newton solve), `float`; NaN for a pure phase lock (no
+ * model), without a complex pole, or for a bad state. The paper's drive mode:
+ * 5.9e-6.
+ */
+float resotrack_tracker32_damping(const resotrack_tracker32 *state);
+
+/**
+ * The gain |G| = |X/U| (V/V, `float`) at resonance: for a pole lock the
+ * current model's |B/F| at its own resonance (a Newton solve); for a phase lock
+ * the last |X/U| measured by the lock-in at the reference frequency (the initial
+ * model's at resonance before the first reading). NaN for a bad state or without
+ * a complex pole.
+ */
+float resotrack_tracker32_gain(const resotrack_tracker32 *state);
+
+/**
+ * Samples run since init or the last reset (0 for a bad state).
+ */
+uint64_t resotrack_tracker32_samples(const resotrack_tracker32 *state);
+
+/**
+ * Back to the state right after its `init` (same settings): the reference at
+ * phase 0 and omega_start, the model at theta0, every filter and counter at rest.
+ */
+int resotrack_tracker32_reset(resotrack_tracker32 *state);
 
 /**
  * The reference frequency's offset from omega_start, rad/s, float32 (NaN: bad state).
  */
 float resotrack_tracker32_omega_ref_offset(const resotrack_tracker32 *state);
-
-/**
- * The last resonance reading used, rad/s (NaN: bad state).
- */
-double resotrack_tracker32_omega_hat(const resotrack_tracker32 *state);
-
-/**
- * The last read-out's reading, rad/s (NaN: held, nothing measured, or bad state).
- */
-double resotrack_tracker32_last_reading(const resotrack_tracker32 *state);
-
-/**
- * The damping ratio of the model's pole (pole lock); NaN for the phase lock, which
- * has no model, and for a bad state.
- */
-float resotrack_tracker32_damping(const resotrack_tracker32 *state);
-
-/**
- * Phase lock: the last |X/U| measured at the reference frequency (the initial
- * model's at resonance before the first reading); pole lock: the model's |B/F| at
- * its resonance; V/V (NaN: bad state).
- */
-float resotrack_tracker32_gain(const resotrack_tracker32 *state);
-
-/**
- * Samples run since init or the last reset.
- */
-uint64_t resotrack_tracker32_samples(const resotrack_tracker32 *state);
-
-/**
- * Back to the state right after its `init`.
- */
-int resotrack_tracker32_reset(resotrack_tracker32 *state);
 
 #ifdef __cplusplus
 }  // extern "C"

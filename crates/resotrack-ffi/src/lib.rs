@@ -19,8 +19,11 @@
 //!   `init` writes; zero a state you have never initialised if you may call into
 //!   it before its `init`).
 //!
-//! f64 throughout (`resotrack_tracker_*`); the float32 phase lock is
-//! `resotrack_tracker32_*` (see [`f32lock`]).
+//! Two number formats, one set of functions: float64 (`resotrack_tracker_*`, the
+//! state `resotrack_tracker`) and float32 (`resotrack_tracker32_*`, the state
+//! `resotrack_tracker32`: the whole float32 ABI is [`float32`]), both declared by
+//! one macro over the shared bodies of [`abi`] (so both refuse alike and both
+//! have `error_field`, `theta`, `damping`, `gain`, ...).
 #![cfg_attr(not(feature = "std"), no_std)]
 #![allow(non_camel_case_types)]
 #![deny(missing_docs)]
@@ -29,19 +32,21 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use core::ffi::{c_char, c_int, CStr};
-use core::mem::{align_of, size_of, MaybeUninit};
 use core::ptr;
 
 use resotrack_core::phase_lock::{PhaseLoop, Target};
-use resotrack_core::pole::{damping, resonance_frequency};
 use resotrack_core::presets;
-use resotrack_core::readout::ReadoutEvent;
 use resotrack_core::reference::{Ramp, ReferenceConfig};
 use resotrack_core::rpe::Gain;
 use resotrack_core::tracker::{Lock, Tracker, TrackerConfig, TrackerSettings, N_THETA};
 use resotrack_core::Error;
 
-pub mod f32lock;
+pub mod abi;
+pub mod float32;
+/// The former name of [`float32`] (kept for one release): the whole float32 ABI.
+pub use float32 as f32lock;
+
+use abi::{status_bits, tracker_abi, AbiTracker, Step};
 
 #[cfg(all(feature = "panic-handler", not(feature = "std"), not(test)))]
 #[panic_handler]
@@ -181,41 +186,6 @@ pub struct resotrack_tracker {
     pub opaque: [u64; RESOTRACK_TRACKER_WORDS],
 }
 
-/// What the opaque bytes hold.
-#[repr(C)]
-struct State {
-    magic: u64,
-    /// The field the last refusal named, NUL-terminated ("" if none).
-    field: [u8; FIELD_LEN],
-    /// The last read-out's reading, rad/s (NaN: held, or no complex pole).
-    last_reading: f64,
-    tracker: MaybeUninit<Tracker>,
-}
-
-const _: () = assert!(size_of::<State>() <= size_of::<resotrack_tracker>());
-const _: () = assert!(size_of::<resotrack_tracker>() == RESOTRACK_TRACKER_SIZE);
-const _: () = assert!(align_of::<State>() <= align_of::<resotrack_tracker>());
-
-/// Bytes of a `resotrack_tracker` (= `sizeof(resotrack_tracker)`), for a caller
-/// that allocates the state itself.
-#[no_mangle]
-pub extern "C" fn resotrack_tracker_size() -> usize {
-    size_of::<resotrack_tracker>()
-}
-
-/// Alignment of a `resotrack_tracker`, bytes.
-#[no_mangle]
-pub extern "C" fn resotrack_tracker_align() -> usize {
-    align_of::<resotrack_tracker>()
-}
-
-/// Bytes of the tracker the state holds (≤ `resotrack_tracker_size()`): the real
-/// memory cost per tracker.
-#[no_mangle]
-pub extern "C" fn resotrack_tracker_used_size() -> usize {
-    size_of::<State>()
-}
-
 /// `field` as a NUL-terminated buffer (cut to FIELD_LEN − 1 bytes), for both states.
 pub(crate) fn field_buf(field: &str) -> [u8; FIELD_LEN] {
     let mut buf = [0u8; FIELD_LEN];
@@ -223,88 +193,6 @@ pub(crate) fn field_buf(field: &str) -> [u8; FIELD_LEN] {
         *d = b;
     }
     buf
-}
-
-fn set_field(s: *mut State, field: &str) {
-    // SAFETY: `s` is non-null and aligned (checked by the caller of set_field).
-    unsafe { ptr::addr_of_mut!((*s).field).write(field_buf(field)) };
-}
-
-/// The aligned, non-null state pointer, or the code refusing it.
-fn raw(state: *mut resotrack_tracker) -> Result<*mut State, c_int> {
-    if state.is_null() {
-        return Err(RESOTRACK_ERR_NULL);
-    }
-    if !(state as usize).is_multiple_of(align_of::<resotrack_tracker>()) {
-        return Err(RESOTRACK_ERR_ALIGN);
-    }
-    Ok(state.cast())
-}
-
-/// An initialised state, to read.
-unsafe fn get<'a>(state: *const resotrack_tracker) -> Result<&'a State, c_int> {
-    let s = raw(state as *mut resotrack_tracker)?;
-    // SAFETY: non-null and aligned; the caller's memory of sizeof(resotrack_tracker).
-    if unsafe { ptr::addr_of!((*s).magic).read() } != MAGIC {
-        return Err(RESOTRACK_ERR_UNINIT);
-    }
-    // SAFETY: the magic is written only after the tracker was.
-    Ok(unsafe { &*s })
-}
-
-/// An initialised state, to change.
-unsafe fn get_mut<'a>(state: *mut resotrack_tracker) -> Result<&'a mut State, c_int> {
-    unsafe { get(state) }?;
-    // SAFETY: as `get`; the caller passed a mutable state.
-    Ok(unsafe { &mut *state.cast::<State>() })
-}
-
-fn tracker(s: &State) -> &Tracker {
-    // SAFETY: only called on states whose magic says the tracker was written.
-    unsafe { s.tracker.assume_init_ref() }
-}
-fn tracker_mut(s: &mut State) -> &mut Tracker {
-    // SAFETY: as `tracker`.
-    unsafe { s.tracker.assume_init_mut() }
-}
-
-/// Writes a fresh tracker for `cfg` into `state`, or records the refusal.
-unsafe fn install(state: *mut resotrack_tracker, cfg: Result<TrackerConfig, Error>) -> c_int {
-    let s = match raw(state) {
-        Ok(s) => s,
-        Err(c) => return c,
-    };
-    // SAFETY: non-null, aligned, caller's memory; the old tracker (if any) is plain data.
-    unsafe { ptr::addr_of_mut!((*s).magic).write(0) };
-    match cfg.and_then(Tracker::new) {
-        Ok(t) => {
-            set_field(s, "");
-            unsafe {
-                ptr::addr_of_mut!((*s).last_reading).write(f64::NAN);
-                ptr::addr_of_mut!((*s).tracker).write(MaybeUninit::new(t));
-                ptr::addr_of_mut!((*s).magic).write(MAGIC);
-            }
-            RESOTRACK_OK
-        }
-        Err(e) => {
-            set_field(s, field_of(&e));
-            code_of(&e)
-        }
-    }
-}
-
-/// The NUL-terminated name of the field the last refusal of `init` or `step` on
-/// this state named ("" if none; "state" when `state` itself was refused). The
-/// pointer is into the state and valid while it is.
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_error_field(
-    state: *const resotrack_tracker,
-) -> *const c_char {
-    match raw(state as *mut resotrack_tracker) {
-        // SAFETY: aligned and non-null; the buffer is NUL-terminated by set_field.
-        Ok(s) => unsafe { ptr::addr_of!((*s).field).cast::<c_char>() },
-        Err(_) => c"state".as_ptr(),
-    }
 }
 
 pub(crate) unsafe fn read_name<'a>(name: *const c_char) -> Result<&'a str, c_int> {
@@ -329,66 +217,6 @@ pub(crate) unsafe fn read_theta(theta0: *const f64) -> Result<[f64; N_THETA], c_
 /// ramp of `ramp_s` s (the bench's shape).
 pub(crate) fn reference(amplitude: f64, ramp_s: f64, ts: f64) -> Result<ReferenceConfig, Error> {
     ReferenceConfig::from_physical(amplitude, ramp_s, Ramp::RaisedCosine, ts)
-}
-
-fn config(
-    s: &TrackerSettings,
-    ts: f64,
-    omega_start: f64,
-    theta0: [f64; N_THETA],
-    amplitude: f64,
-    ramp_s: f64,
-) -> Result<TrackerConfig, Error> {
-    let r = reference(amplitude, ramp_s, ts)?;
-    TrackerConfig::from_settings(s, ts, theta0, omega_start, r)
-}
-
-/// Initialises `state` as the preset `name` (`"robust"`, `"pll"`, `"hybrid"`,
-/// `"paper"`, ...: the core's `presets::PRESETS`) at sampling time `ts` (s), the
-/// reference starting at `omega_start` (rad/s) from phase 0, the initial model
-/// `theta0` = (b1, b2, b3, f1, f2, f3) (6 doubles), the reference's amplitude A_x
-/// `amplitude` (V) reached after a raised-cosine ramp of `ramp_s` (s).
-///
-/// The same tracker as Python's `TrackerSettings.preset(name).build(theta0,
-/// ts=ts, omega_start=omega_start, amplitude=amplitude, ramp_s=ramp_s)`.
-/// Returns RESOTRACK_OK or a negative code (the state is then uninitialised and
-/// `resotrack_tracker_error_field` names the field).
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_init_preset(
-    state: *mut resotrack_tracker,
-    name: *const c_char,
-    ts: f64,
-    omega_start: f64,
-    theta0: *const f64,
-    amplitude: f64,
-    ramp_s: f64,
-) -> c_int {
-    if let Err(c) = raw(state) {
-        return c;
-    }
-    let args = unsafe { read_name(name) }.and_then(|n| {
-        let p = presets::preset(n).ok_or(RESOTRACK_ERR_UNKNOWN_PRESET)?;
-        Ok((p, unsafe { read_theta(theta0) }?))
-    });
-    match args {
-        Ok((p, th)) => unsafe {
-            install(state, config(&p, ts, omega_start, th, amplitude, ramp_s))
-        },
-        Err(c) => {
-            if let Ok(s) = raw(state) {
-                unsafe { ptr::addr_of_mut!((*s).magic).write(0) };
-                set_field(
-                    s,
-                    if c == RESOTRACK_ERR_UNKNOWN_PRESET || c == RESOTRACK_ERR_BAD_NAME {
-                        "name"
-                    } else {
-                        "theta0"
-                    },
-                );
-            }
-            c
-        }
-    }
 }
 
 /// A drive mode (the device file's numbers, docs/device-file.md), for the presets
@@ -471,43 +299,6 @@ pub(crate) unsafe fn device_preset(
     d.check_start(omega_start).map_err(fail)?;
     let b = presets::bench_for_device(&d).map_err(fail)?;
     Ok((s, b.amplitude, b.ramp_s, d.ts))
-}
-
-/// Initialises `state` as the preset `name` derived for `device` (the core's
-/// `presets::for_device`: band, window, read-out period, rate limit, guard, random
-/// walk, acquisition from the device's numbers; Ts = 1 / sample_rate; the reference's
-/// amplitude the device's drive amplitude after a raised-cosine ramp in its
-/// resonator's time constant), starting at `omega_start` (rad/s, inside the device's
-/// window) from the model `theta0` (6 doubles, at the device's rate).
-///
-/// The same tracker as Python's `TrackerSettings.preset(name, device)`. Returns
-/// RESOTRACK_OK or a negative code (an `omega_start` outside the window:
-/// RESOTRACK_ERR_OUT_OF_RANGE, field "omega_start"; the state is then
-/// uninitialised and `resotrack_tracker_error_field` names the field).
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_init_device(
-    state: *mut resotrack_tracker,
-    name: *const c_char,
-    device: *const resotrack_device,
-    omega_start: f64,
-    theta0: *const f64,
-) -> c_int {
-    let s = match raw(state) {
-        Ok(s) => s,
-        Err(c) => return c,
-    };
-    let args = unsafe { device_preset(name, device, omega_start) }
-        .and_then(|a| Ok((a, unsafe { read_theta(theta0) }.map_err(|c| (c, "theta0"))?)));
-    match args {
-        Ok(((p, amplitude, ramp_s, ts), th)) => unsafe {
-            install(state, config(&p, ts, omega_start, th, amplitude, ramp_s))
-        },
-        Err((c, field)) => {
-            unsafe { ptr::addr_of_mut!((*s).magic).write(0) };
-            set_field(s, field);
-            c
-        }
-    }
 }
 
 // ---------------------------------------------------------------------------
@@ -668,106 +459,92 @@ pub unsafe extern "C" fn resotrack_settings_from_preset(
     RESOTRACK_OK
 }
 
-/// Initialises `state` from explicit `settings` (see `resotrack_settings` for what
-/// they start from); the other arguments as `resotrack_tracker_init_preset`.
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_init(
-    state: *mut resotrack_tracker,
-    settings: *const resotrack_settings,
-    ts: f64,
-    omega_start: f64,
-    theta0: *const f64,
-    amplitude: f64,
-    ramp_s: f64,
-) -> c_int {
-    let s = match raw(state) {
-        Ok(s) => s,
-        Err(c) => return c,
-    };
-    let fail = |c: c_int, field: &str| {
-        unsafe { ptr::addr_of_mut!((*s).magic).write(0) };
-        set_field(s, field);
-        c
-    };
-    if settings.is_null() {
-        return fail(RESOTRACK_ERR_NULL, "settings");
-    }
-    let th = match unsafe { read_theta(theta0) } {
-        Ok(t) => t,
-        Err(c) => return fail(c, "theta0"),
-    };
-    let Some(ts_) = settings_of(unsafe { &*settings }) else {
-        return fail(RESOTRACK_ERR_UNSUPPORTED, "lock");
-    };
-    unsafe { install(state, config(&ts_, ts, omega_start, th, amplitude, ramp_s)) }
+// ---------------------------------------------------------------------------
+// The float64 tracker and its functions
+// ---------------------------------------------------------------------------
+
+/// The float64 tracker as the C ABI holds it: the core's tracker and the last
+/// read-out's reading.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Abi64 {
+    tracker: Tracker,
+    /// The last read-out's reading, rad/s (NaN: held, or no complex pole).
+    last_reading: f64,
 }
 
-// ---------------------------------------------------------------------------
-// Per sample and read-outs
-// ---------------------------------------------------------------------------
-
-/// One sample: `u_prev` = u(t−1), the actuation applied (after saturation), and
-/// `x` = x(t), the measurement, both V. Writes the reference x_ref(t) (V) to
-/// `*x_ref` (if not NULL) and returns a non-negative set of `RESOTRACK_STEP_*`
-/// bits, or a negative code with nothing changed (NaN/Inf input, an overflowing
-/// sample, a bad state).
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_step(
-    state: *mut resotrack_tracker,
-    u_prev: f64,
-    x: f64,
-    x_ref: *mut f64,
-) -> c_int {
-    let s = match unsafe { get_mut(state) } {
-        Ok(s) => s,
-        Err(c) => return c,
-    };
-    match tracker_mut(s).step(u_prev, x) {
-        Ok(o) => {
-            let mut bits = 0;
-            if !o.status.learned {
-                bits |= RESOTRACK_STEP_NOT_LEARNED;
-            }
-            if o.status.acquiring {
-                bits |= RESOTRACK_STEP_ACQUIRING;
-            }
-            if let Some(ev) = o.status.readout {
-                bits |= RESOTRACK_STEP_READOUT;
-                s.last_reading = match ev {
-                    ReadoutEvent::Used(w) => {
-                        bits |= RESOTRACK_STEP_USED;
-                        w
-                    }
-                    ReadoutEvent::Refused(w) => w,
-                    ReadoutEvent::Held => {
-                        bits |= RESOTRACK_STEP_HELD;
-                        f64::NAN
-                    }
-                };
-            }
-            if !x_ref.is_null() {
-                unsafe { x_ref.write(o.x_ref) };
-            }
-            bits
-        }
-        Err(e) => {
-            set_field(s, field_of(&e));
-            code_of(&e)
-        }
+impl Abi64 {
+    /// The core's tracker.
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
     }
 }
 
-/// The frequency the next reference sample is generated at, rad/s (NaN for a bad state).
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_omega_ref(state: *const resotrack_tracker) -> f64 {
-    unsafe { get(state) }.map_or(f64::NAN, |s| tracker(s).omega_ref())
+impl AbiTracker for Abi64 {
+    type Real = f64;
+    fn from_settings(
+        settings: &TrackerSettings,
+        ts: f64,
+        omega_start: f64,
+        theta0: [f64; N_THETA],
+        amplitude: f64,
+        ramp_s: f64,
+    ) -> Result<Self, Error> {
+        let r = reference(amplitude, ramp_s, ts)?;
+        let cfg = TrackerConfig::from_settings(settings, ts, theta0, omega_start, r)?;
+        Ok(Self {
+            tracker: Tracker::new(cfg)?,
+            last_reading: f64::NAN,
+        })
+    }
+    #[inline(always)]
+    fn step(&mut self, u_prev: f64, x: f64) -> Result<Step<f64>, Error> {
+        let o = self.tracker.step(u_prev, x)?;
+        let (bits, reading) = status_bits(&o.status, f64::NAN);
+        if let Some(w) = reading {
+            self.last_reading = w;
+        }
+        Ok(Step { x_ref: o.x_ref, bits })
+    }
+    fn theta(&self) -> [f64; N_THETA] {
+        (*self.tracker.estimator().rpe().theta()).into()
+    }
+    fn omega_ref(&self) -> f64 {
+        self.tracker.omega_ref()
+    }
+    fn omega_hat(&self) -> f64 {
+        self.tracker.readout().omega_hat()
+    }
+    fn last_reading(&self) -> f64 {
+        self.last_reading
+    }
+    fn damping(&self) -> f64 {
+        self.tracker.damping()
+    }
+    fn gain(&self) -> f64 {
+        self.tracker.gain()
+    }
+    fn samples(&self) -> u64 {
+        self.tracker.samples()
+    }
+    fn reset(&mut self) -> Result<(), Error> {
+        self.tracker = Tracker::new(*self.tracker.config())?;
+        self.last_reading = f64::NAN;
+        Ok(())
+    }
 }
 
-/// The last resonance reading used, rad/s (omega_start before the first; NaN for a
-/// bad state). No computation: the value the read-out stored.
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_omega_hat(state: *const resotrack_tracker) -> f64 {
-    unsafe { get(state) }.map_or(f64::NAN, |s| tracker(s).readout().omega_hat())
+tracker_abi! {
+    format: "float64", c_float: "double", tracker: Abi64, real: f64,
+    state: resotrack_tracker, magic: MAGIC,
+    size: resotrack_tracker_size, align: resotrack_tracker_align,
+    used_size: resotrack_tracker_used_size,
+    init_preset: resotrack_tracker_init_preset, init_device: resotrack_tracker_init_device,
+    init: resotrack_tracker_init, step: resotrack_tracker_step,
+    error_field: resotrack_tracker_error_field, theta: resotrack_tracker_theta,
+    omega_ref: resotrack_tracker_omega_ref, omega_hat: resotrack_tracker_omega_hat,
+    last_reading: resotrack_tracker_last_reading, damping: resotrack_tracker_damping,
+    gain: resotrack_tracker_gain, samples: resotrack_tracker_samples,
+    reset: resotrack_tracker_reset,
 }
 
 /// The resonance of the current model now, rad/s: the complex pole of θ̂ (a
@@ -775,105 +552,6 @@ pub unsafe extern "C" fn resotrack_tracker_omega_hat(state: *const resotrack_tra
 /// without a complex pole or for a bad state.
 #[no_mangle]
 pub unsafe extern "C" fn resotrack_tracker_omega_hat_now(state: *const resotrack_tracker) -> f64 {
-    unsafe { get(state) }.map_or(f64::NAN, |s| tracker(s).omega_hat_now())
-}
-
-/// The reading of the last read-out, rad/s (used or refused; NaN if it was held,
-/// if the model had no complex pole, before the first read-out, or for a bad state).
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_last_reading(state: *const resotrack_tracker) -> f64 {
-    unsafe { get(state) }.map_or(f64::NAN, |s| s.last_reading)
-}
-
-/// The damping ratio of the model's complex pole now (warm-started at the last one used).
-fn model_damping(t: &Tracker) -> Option<f64> {
-    let z0 = match t.phase_lock() {
-        Some(pl) => pl.resonance().pole,
-        None => t.readout().pole(),
-    };
-    resonance_frequency(&t.estimator().f(), t.config().ts, z0)
-        .ok()
-        .map(|(_, p)| damping(p))
-}
-
-/// Damping ratio ξ of the current model's complex pole (RPE trackers: pole locks
-/// and the hybrid; a Newton solve); NaN for a pure phase lock (no model), without a
-/// complex pole, or for a bad state. The paper's drive mode: 5.9e-6.
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_damping(state: *const resotrack_tracker) -> f64 {
-    let Ok(s) = (unsafe { get(state) }) else {
-        return f64::NAN;
-    };
-    let t = tracker(s);
-    if !t.identifies() {
-        return f64::NAN;
-    }
-    model_damping(t).unwrap_or(f64::NAN)
-}
-
-/// The gain |G| = |X/U| (V/V) at resonance: for a pole lock the current model's
-/// |B/F| at its own resonance (a Newton solve); for a phase lock (pll, hybrid) the
-/// last |X/U| measured by the lock-in at the reference frequency (the initial
-/// model's at resonance before the first reading). NaN for a bad state or without
-/// a complex pole.
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_gain(state: *const resotrack_tracker) -> f64 {
-    let Ok(s) = (unsafe { get(state) }) else {
-        return f64::NAN;
-    };
-    let t = tracker(s);
-    if let Some(pl) = t.phase_lock() {
-        return pl.gain();
-    }
-    let theta: [f64; N_THETA] = (*t.estimator().rpe().theta()).into();
-    let z0 = t.readout().pole();
-    resotrack_core::phase_lock::model_response(&theta, t.config().ts, z0)
-        .map_or(f64::NAN, |r| r.gain)
-}
-
-/// The current model θ̂ = (b1, b2, b3, f1, f2, f3), written to `theta` (6 doubles).
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_theta(
-    state: *const resotrack_tracker,
-    theta: *mut f64,
-) -> c_int {
-    let s = match unsafe { get(state) } {
-        Ok(s) => s,
-        Err(c) => return c,
-    };
-    if theta.is_null() {
-        return RESOTRACK_ERR_NULL;
-    }
-    let th: [f64; N_THETA] = (*tracker(s).estimator().rpe().theta()).into();
-    unsafe { ptr::write_unaligned(theta.cast::<[f64; N_THETA]>(), th) };
-    RESOTRACK_OK
-}
-
-/// Samples run since init or the last reset.
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_samples(state: *const resotrack_tracker) -> u64 {
-    unsafe { get(state) }.map_or(0, |s| tracker(s).samples())
-}
-
-/// Back to the state right after its `init` (same settings): the reference at
-/// phase 0 and omega_start, the model at theta0, every filter and counter at rest.
-#[no_mangle]
-pub unsafe extern "C" fn resotrack_tracker_reset(state: *mut resotrack_tracker) -> c_int {
-    let s = match unsafe { get_mut(state) } {
-        Ok(s) => s,
-        Err(c) => return c,
-    };
-    let cfg = *tracker(s).config();
-    match Tracker::new(cfg) {
-        Ok(t) => {
-            *tracker_mut(s) = t;
-            s.last_reading = f64::NAN;
-            set_field(s, "");
-            RESOTRACK_OK
-        }
-        Err(e) => {
-            set_field(s, field_of(&e));
-            code_of(&e)
-        }
-    }
+    unsafe { abi::get::<resotrack_tracker, Abi64>(state, MAGIC) }
+        .map_or(f64::NAN, |t| t.tracker.omega_hat_now())
 }

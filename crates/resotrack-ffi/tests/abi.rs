@@ -256,6 +256,23 @@ fn float32_runs_the_pole_and_the_phase_lock_not_the_hybrid() {
             (c, field(&t).as_str()),
             (RESOTRACK_ERR_OUT_OF_RANGE, "lock")
         );
+        // ... and derived for a device: the same again (every float32 init refuses it alike).
+        let d = paper_device();
+        let c = resotrack_tracker32_init_device(
+            &mut *t,
+            c"hybrid".as_ptr(),
+            &d,
+            OMEGA_R_NOMINAL,
+            THETA0.as_ptr(),
+        );
+        assert_eq!(
+            (c, field(&t).as_str()),
+            (RESOTRACK_ERR_OUT_OF_RANGE, "lock")
+        );
+        assert_eq!(
+            resotrack_tracker32_step(&mut *t, 0.0, 0.0, core::ptr::null_mut()),
+            RESOTRACK_ERR_UNINIT
+        );
         let c = resotrack_tracker32_init_preset(
             &mut *t,
             c"robust".as_ptr(),

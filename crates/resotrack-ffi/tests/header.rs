@@ -1,5 +1,12 @@
 //! The checked-in header equals a fresh cbindgen generation, and compiles as C99.
 //!
+//! The C functions of both number formats are declared by one macro
+//! (`src/abi.rs`, `tracker_abi!`), which cbindgen cannot see through in the
+//! source: the header is generated from the crate as rustc expands it
+//! (`cargo rustc -- -Zunpretty=expanded`, allowed on a stable toolchain by
+//! RUSTC_BOOTSTRAP=1 for this one command, in its own target directory
+//! `target/header-expand` so that it never waits on the test's own build).
+//!
 //! Regenerate after changing the ABI: `RESOTRACK_BLESS=1 cargo test -p resotrack-ffi --test header`.
 
 use std::path::PathBuf;
@@ -9,16 +16,41 @@ fn crate_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The crate's source with its macros expanded (what cbindgen reads).
+fn expanded() -> PathBuf {
+    let dir = crate_dir();
+    let target = dir.join("../../target/header-expand");
+    let out = Command::new(env!("CARGO"))
+        .args(["rustc", "--quiet", "--lib", "--profile=check", "--manifest-path"])
+        .arg(dir.join("Cargo.toml"))
+        .args(["--", "-Zunpretty=expanded"])
+        .env("RUSTC_BOOTSTRAP", "1")
+        .env("CARGO_TARGET_DIR", &target)
+        .output()
+        .expect("cargo rustc runs");
+    assert!(
+        out.status.success() && !out.stdout.is_empty(),
+        "cargo rustc -Zunpretty=expanded failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::create_dir_all(&target).unwrap();
+    let path = target.join(format!("resotrack-ffi-expanded-{}.rs", std::process::id()));
+    std::fs::write(&path, out.stdout).unwrap();
+    path
+}
+
 fn generate() -> String {
     let dir = crate_dir();
     let config = cbindgen::Config::from_file(dir.join("cbindgen.toml")).expect("cbindgen.toml");
+    let src = expanded();
     let mut out = Vec::new();
     cbindgen::Builder::new()
         .with_config(config)
-        .with_src(dir.join("src/lib.rs")) // its `mod f32lock` is followed: one declaration each
+        .with_src(&src) // every module inline: one declaration each
         .generate()
         .expect("cbindgen generates the header")
         .write(&mut out);
+    let _ = std::fs::remove_file(&src);
     String::from_utf8(out).expect("utf-8 header")
 }
 
