@@ -183,6 +183,14 @@ def _parser(light=False):
         for name, text in COMMANDS.items():
             sub.add_parser(name, help=text)
         return p
+    for add in (_simulate_parser, _run_parser, _evaluate_parser, _sweep_parser, _track_parser, _trackers_parser,
+                _design_parser, _fig2_parser, _identify_parser):
+        add(sub)
+    return p
+
+
+def _simulate_parser(sub):
+    """The options of ``resotrack simulate``."""
     from . import _core, scenarios
 
     s = sub.add_parser("simulate", help=COMMANDS["simulate"])
@@ -225,6 +233,9 @@ def _parser(light=False):
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_device_options(s)
 
+
+def _run_parser(sub):
+    """The options of ``resotrack run``."""
     r = sub.add_parser("run", help=COMMANDS["run"])
     r.add_argument("--out", default="out", metavar="DIR", help="folder for figures and JSON (out)")
     r.add_argument("--duration", type=_positive, metavar="S", help="simulated time, s (default: the profile's)")
@@ -233,6 +244,11 @@ def _parser(light=False):
     r.add_argument("--seed", type=_seed, default=0, metavar="N")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_device_options(r, fields=False)
+
+
+def _evaluate_parser(sub):
+    """The options of ``resotrack evaluate``."""
+    from . import scenarios
 
     e = sub.add_parser("evaluate", help=COMMANDS["evaluate"])
     e.add_argument("--profiles", default="full-cycle,slow-cycle,range-ends",
@@ -247,6 +263,9 @@ def _parser(light=False):
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
     _add_device_options(e, fields=False)
 
+
+def _sweep_parser(sub):
+    """The options of ``resotrack sweep``."""
     w = sub.add_parser("sweep", help=COMMANDS["sweep"],
                        description="Runs the cross product of the spec's [grid] (times its [random] samples) on "
                                    "Dask distributed: a LocalCluster on 127.0.0.1 with one worker process per core, "
@@ -260,6 +279,11 @@ def _parser(light=False):
                    help="TLS for a tls:// scheduler: ca_file, cert, key (PEM paths, relative to the file)")
     w.add_argument("--no-figures", action="store_true", help="no figures")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _track_parser(sub):
+    """The options of ``resotrack track``."""
+    from . import _core, scenarios
 
     k = sub.add_parser("track", help=COMMANDS["track"])
     k.add_argument("file", help="recording: .npz/.npy (u, x), .csv (header u,x), .wav (2 channels), .h5 (u, x), "
@@ -283,11 +307,17 @@ def _parser(light=False):
     # the paper's at the paper's rate only), so every device option starts unset here.
     k.set_defaults(**{name: None for name in ("damping", "resonance", "temp_coeff", "gain", "extra_pole")})
 
+
+def _trackers_parser(sub):
+    """The options of ``resotrack trackers``."""
     t = sub.add_parser("trackers", help=COMMANDS["trackers"])
     t.add_argument("name", nargs="?", help="one tracker (default: all)")
     t.add_argument("--json", action="store_true", help="as JSON")
     _add_device_options(t)
 
+
+def _design_parser(sub):
+    """The options of ``resotrack design``."""
     d = sub.add_parser("design", help=COMMANDS["design"],
                        description="The synthesis of the shipped K_x (resotrack.synthesis) for the device, its "
                                    "weights scaled from the device's half-width, window and sample rate; checked "
@@ -306,9 +336,15 @@ def _parser(light=False):
     d.add_argument("--fig", metavar="FILE.png", help="also draw Fig. 2 (|G| and |K|) for the device here")
     _add_device_options(d)
 
+
+def _fig2_parser(sub):
+    """The options of ``resotrack fig2``."""
     f = sub.add_parser("fig2", help=COMMANDS["fig2"])
     f.add_argument("--out", default="out/fig2.png", metavar="FILE.png")
 
+
+def _identify_parser(sub):
+    """The options of ``resotrack identify``."""
     i = sub.add_parser("identify", help=COMMANDS["identify"],
                        description="A prediction-error fit of eq. (6)'s third-order model to recorded u and x "
                                    "(resotrack.identify); refused, with the numbers, when the data cannot tell "
@@ -326,7 +362,6 @@ def _parser(light=False):
     g.add_argument("--drive-amplitude", type=_positive, metavar="V", help="the reference's amplitude A_x, V")
     g.add_argument("--u-limit", type=_positive, metavar="V", help="the actuator's rail, V")
     g.add_argument("--name", default=None, help="the device's label (default: the file's stem)")
-    return p
 
 
 def _pair(text):

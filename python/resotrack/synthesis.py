@@ -370,49 +370,19 @@ def synthesize_controller(
     ImportError
         Without python-control or slycot.
     """
-    try:
-        import control as ct
-        import slycot  # noqa: F401  (control.mixsyn needs it)
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "resotrack.synthesis.synthesize_controller needs python-control and slycot: "
-            "pip install resotrack[design]"
-        ) from exc
-    import warnings
-
+    ct = _import_control()
     given = dict(order=order, w1_peak=w1_peak, w1_floor=w1_floor, w1_damping=w1_damping, w2_gain=w2_gain,
                  w2_ratio=w2_ratio, w2_damping=w2_damping, shift=shift, gamma_factor=gamma_factor)
     weights = {k: (v if given[k] is None else given[k]) for k, v in design_weights(target).items()}
-    order, w1_peak, w1_floor, w1_damping, w2_gain, w2_ratio, w2_damping, shift, gamma_factor = (
-        weights[k] for k in ("order", "w1_peak", "w1_floor", "w1_damping", "w2_gain", "w2_ratio", "w2_damping",
-                             "shift", "gamma_factor"))
+    order, shift = weights["order"], weights["shift"]
     ts = target.ts
     omega_r = target.resonance if omega_r is None else float(omega_r)
     w0 = float(prewarp(omega_r, ts))  # warped resonance (rad/s)
     alpha = (2.0 / ts) / w0  # bilinear constant of the scaled w plane
     Aw, Bw, Cw, Dw = discrete_to_w(*plant_modal(omega_r, ts, target.model()), alpha)
     G = ct.ss(Aw + shift * np.eye(3), Bw, Cw, Dw)
-    s = ct.tf("s")
-    zn = w1_damping * w1_peak / w1_floor
-    W1 = ct.ss(w1_floor * (s**2 + 2 * zn * s + 1) / (s**2 + 2 * w1_damping * s + 1))
-    za = w2_damping / w2_ratio
-    W2 = ct.ss(w2_gain * (s**2 + 2 * za * s + 1) / (s**2 + 2 * w2_damping * s + 1))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        K, _cl, info = ct.mixsyn(G, W1, W2, None)
-    gamma_opt = float(info[0])
-    if gamma_factor == 1.0:
-        gamma = gamma_opt
-        Ak, Bk, Ck, Dk = (np.asarray(M) for M in (K.A, K.B, K.C, K.D))
-    else:
-        from slycot import sb10ad
-
-        gamma = gamma_factor * gamma_opt
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            P = ct.augw(G, W1, W2, None)  # the generalised plant mixsyn uses
-        out = sb10ad(P.nstates, P.ninputs, P.noutputs, 1, 1, gamma, P.A, P.B, P.C, P.D, job=4)
-        Ak, Bk, Ck, Dk = out[1:5]
+    W1, W2 = _weighting_filters(ct, weights)
+    (Ak, Bk, Ck, Dk), gamma, gamma_opt = _central_controller(ct, G, W1, W2, weights["gamma_factor"])
     Ak = Ak - shift * np.eye(Ak.shape[0])
     if np.linalg.eigvals(Ak).real.max() >= 0:
         raise ValueError("synthesis: the full-order controller is not stable; balanced residualization "
@@ -420,26 +390,7 @@ def synthesize_controller(
     Ar, Br, Cr, Dr, hsv = balanced_residualization(Ak, Bk, Ck, Dk, order)
     Ad, Bd, Cd, Dd = w_to_discrete(Ar, Br, Cr, Dr, alpha)
     full = w_to_discrete(Ak, Bk, Ck, Dk, alpha)
-    design = {
-        "method": "H-infinity S/KS mixed sensitivity, control.mixsyn (slycot sb10ad), in the w plane",
-        "w_plane": "bilinear map z = (1 + w Ts/2)/(1 - w Ts/2) of the exact ZOH plant, w scaled by "
-        "w0 = (2/Ts) tan(omega_r Ts/2); controller mapped back by the inverse bilinear map",
-        "omega_r_design_rad_s": float(omega_r),
-        "w0_warped_rad_s": w0,
-        "W1": f"{w1_floor!r} (s^2 + 2*{zn!r} s + 1)/(s^2 + 2*{w1_damping!r} s + 1), s = w/w0 "
-        f"(peak {w1_peak!r} at wr, floor {w1_floor!r})",
-        "W2": f"{w2_gain!r} (s^2 + 2*{za!r} s + 1)/(s^2 + 2*{w2_damping!r} s + 1), s = w/w0 "
-        f"({w2_ratio!r}x smaller at wr than at low and high frequency)",
-        "shift": f"design on G_w(s - {shift!r}) (s = w/w0), controller shifted back: nominal "
-        f"closed-loop w-plane poles have Re(w) < -{shift * w0!r} rad/s",
-        "gamma_opt": gamma_opt,
-        "gamma": gamma,
-        "controller": f"central suboptimal H-infinity controller at gamma = {gamma_factor!r} * gamma_opt "
-        "(slycot sb10ad, job 4, on control.augw's generalised plant)",
-        "full_order": int(Ak.shape[0]),
-        "reduction": f"balanced residualization (DC-preserving) in the w plane to order {order}",
-        "hankel_singular_values_full": [float(x) for x in hsv],
-    }
+    design = _design_description(weights, omega_r, w0, gamma, gamma_opt, int(Ak.shape[0]), hsv)
     if target != PAPER_TARGET:
         design["weights"] = dict(weights)
         design["weights_in_device_units"] = relative_weights(weights, target)
@@ -460,9 +411,85 @@ def synthesize_controller(
     }
 
 
-# ---------------------------------------------------------------------------
-# The JSON record (python/resotrack/data/hinf_controller.json)
-# ---------------------------------------------------------------------------
+def _import_control():
+    """python-control (and slycot, which its mixsyn needs), or an ImportError saying how to install them."""
+    try:
+        import control as ct
+        import slycot  # noqa: F401  (control.mixsyn needs it)
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "resotrack.synthesis.synthesize_controller needs python-control and slycot: "
+            "pip install resotrack[design]"
+        ) from exc
+    return ct
+
+
+def _w1_zero_damping(w: dict) -> float:
+    """The damping of W1's zeros, d * peak / floor (dimensionless)."""
+    return w["w1_damping"] * w["w1_peak"] / w["w1_floor"]
+
+
+def _w2_zero_damping(w: dict) -> float:
+    """The damping of W2's zeros, zb / ratio (dimensionless)."""
+    return w["w2_damping"] / w["w2_ratio"]
+
+
+def _weighting_filters(ct, w: dict):
+    """W1 (on S) and W2 (on KS) of the weights ``w``, as python-control state space in the scaled w plane."""
+    s = ct.tf("s")
+    W1 = ct.ss(w["w1_floor"] * (s**2 + 2 * _w1_zero_damping(w) * s + 1) / (s**2 + 2 * w["w1_damping"] * s + 1))
+    W2 = ct.ss(w["w2_gain"] * (s**2 + 2 * _w2_zero_damping(w) * s + 1) / (s**2 + 2 * w["w2_damping"] * s + 1))
+    return W1, W2
+
+
+def _central_controller(ct, G, W1, W2, gamma_factor: float):
+    """The full-order H-infinity S/KS controller of the shifted plant ``G``: mixsyn's own at
+    ``gamma_factor`` 1, else the central suboptimal one at gamma_factor * gamma_opt (slycot sb10ad,
+    job 4, on control.augw's generalised plant). Returns ((A, B, C, D), gamma, gamma_opt)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        K, _cl, info = ct.mixsyn(G, W1, W2, None)
+    gamma_opt = float(info[0])
+    if gamma_factor == 1.0:
+        return tuple(np.asarray(M) for M in (K.A, K.B, K.C, K.D)), gamma_opt, gamma_opt
+    from slycot import sb10ad
+
+    gamma = gamma_factor * gamma_opt
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        P = ct.augw(G, W1, W2, None)  # the generalised plant mixsyn uses
+    out = sb10ad(P.nstates, P.ninputs, P.noutputs, 1, 1, gamma, P.A, P.B, P.C, P.D, job=4)
+    return tuple(out[1:5]), gamma, gamma_opt
+
+
+def _design_description(w: dict, omega_r: float, w0: float, gamma: float, gamma_opt: float, full_order: int,
+                        hsv) -> dict:
+    """The JSON-ready description of a synthesis (method, weights as formulas, gamma, reduction)."""
+    zn, za = _w1_zero_damping(w), _w2_zero_damping(w)
+    return {
+        "method": "H-infinity S/KS mixed sensitivity, control.mixsyn (slycot sb10ad), in the w plane",
+        "w_plane": "bilinear map z = (1 + w Ts/2)/(1 - w Ts/2) of the exact ZOH plant, w scaled by "
+        "w0 = (2/Ts) tan(omega_r Ts/2); controller mapped back by the inverse bilinear map",
+        "omega_r_design_rad_s": float(omega_r),
+        "w0_warped_rad_s": w0,
+        "W1": f"{w['w1_floor']!r} (s^2 + 2*{zn!r} s + 1)/(s^2 + 2*{w['w1_damping']!r} s + 1), s = w/w0 "
+        f"(peak {w['w1_peak']!r} at wr, floor {w['w1_floor']!r})",
+        "W2": f"{w['w2_gain']!r} (s^2 + 2*{za!r} s + 1)/(s^2 + 2*{w['w2_damping']!r} s + 1), s = w/w0 "
+        f"({w['w2_ratio']!r}x smaller at wr than at low and high frequency)",
+        "shift": f"design on G_w(s - {w['shift']!r}) (s = w/w0), controller shifted back: nominal "
+        f"closed-loop w-plane poles have Re(w) < -{w['shift'] * w0!r} rad/s",
+        "gamma_opt": gamma_opt,
+        "gamma": gamma,
+        "controller": f"central suboptimal H-infinity controller at gamma = {w['gamma_factor']!r} * gamma_opt "
+        "(slycot sb10ad, job 4, on control.augw's generalised plant)",
+        "full_order": full_order,
+        "reduction": f"balanced residualization (DC-preserving) in the w plane to order {w['order']}",
+        "hankel_singular_values_full": [float(x) for x in hsv],
+    }
+
+
 def build_record(result, seed: int = 0, n_grid: int = 161, floors=(1e-4, 1e-3), duration: float = RUN_DURATION):
     """JSON-ready record (dict) of a ``synthesize_controller`` result with its verification report.
 

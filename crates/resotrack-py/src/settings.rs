@@ -283,15 +283,45 @@ where
 }
 
 /// A tracker's settings from the flat dictionary (missing keys: the paper's values).
-/// The key `name` is allowed and ignored (a label).
+/// The key `name` is allowed and ignored (a label). The keys are read stage by
+/// stage, in this order (the first bad one is the one named): the estimator, the
+/// re-initialisation, the read-out's interval, the sensor guard, the prefilter,
+/// the lock, the excitation, the acquisition, then the read-out's period and
+/// rate limit.
 pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
     let mut known: Vec<&str> = TRACKER_FIELDS.to_vec();
     known.push("name");
     check_keys(d, "tracker", &known)?;
     let paper = resotrack_core::presets::PAPER;
+    let estimator = estimator_from_dict(d)?;
+    let reset = reset_from_dict(d, paper.reset.map(|r| r.0))?;
+    let interval = interval_from_dict(d)?;
+    let threshold: Option<f64> = off_or(get(d, "sensor_fault_threshold", None)?);
+    let max_hold: Option<f64> = off_or(get(d, "sensor_max_hold_s", None)?);
+    let band: Option<(f64, f64)> = get(d, "prefilter_band", None)?;
+    let lock = lock_from_dict(d)?;
+    let excitation = excitation_from_dict(d, paper.excitation)?;
+    let acquisition = acquisition_from_dict(d)?;
+    Ok(TrackerSettings {
+        acquisition,
+        lock,
+        excitation,
+        estimator,
+        prefilter_band: band,
+        readout_period_s: get(d, "readout_period_s", paper.readout_period_s)?,
+        reset,
+        interval,
+        rate_limit: off_or(get(d, "omega_rate_limit", None)?),
+        sensor_guard: threshold.map(|t| (t, max_hold)),
+    })
+}
+
+/// The estimator's configuration from the recursion's keys (`method`,
+/// `forgetting_factor`, ..., `max_step`).
+fn estimator_from_dict(d: &Bound<'_, PyDict>) -> PyResult<RpeConfig> {
     let method: String = get(d, "method", "forgetting".to_string())?;
     let guard: String = get(d, "guard", "reject".to_string())?;
-    let knobs = RpeKnobs {
+    RpeKnobs {
         method: &method,
         forgetting_factor: get(d, "forgetting_factor", resotrack_core::rpe::PAPER_LAMBDA)?,
         initial_covariance: get(d, "initial_covariance", resotrack_core::rpe::PAPER_P0)?,
@@ -307,21 +337,36 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         scale_time: get(d, "scale_time", DEFAULT_SCALE_TIME)?,
         sigma0: get(d, "sigma0", DEFAULT_SIGMA0)?,
         max_step: get(d, "max_step", None)?,
-    };
-    let estimator = knobs.config()?;
-    let reset_period: Option<f64> = get(d, "reset_period_s", paper.reset.map(|r| r.0))?;
+    }
+    .config()
+}
+
+/// The re-initialisation schedule (`reset_period_s`, default `paper_period`;
+/// `reset_keep_theta`, `reset_kind`): None for none.
+fn reset_from_dict(
+    d: &Bound<'_, PyDict>,
+    paper_period: Option<f64>,
+) -> PyResult<Option<(f64, ResetTheta)>> {
+    let reset_period: Option<f64> = get(d, "reset_period_s", paper_period)?;
     let keep: bool = get(d, "reset_keep_theta", true)?;
     let kind: String = get(d, "reset_kind", "all".to_string())?;
     let how = reset_how(keep, &kind)?;
+    Ok(reset_period.map(|p| (p, how)))
+}
+
+/// The interval of used readings (`omega_min`, `omega_max`, rad/s; either open).
+fn interval_from_dict(d: &Bound<'_, PyDict>) -> PyResult<Option<(f64, f64)>> {
     let omega_min: Option<f64> = off_or(get(d, "omega_min", None)?);
     let omega_max: Option<f64> = off_or(get(d, "omega_max", None)?);
-    let interval = match (omega_min, omega_max) {
+    Ok(match (omega_min, omega_max) {
         (None, None) => None,
         (lo, hi) => Some((lo.unwrap_or(0.0), hi.unwrap_or(f64::MAX))),
-    };
-    let threshold: Option<f64> = off_or(get(d, "sensor_fault_threshold", None)?);
-    let max_hold: Option<f64> = off_or(get(d, "sensor_max_hold_s", None)?);
-    let band: Option<(f64, f64)> = get(d, "prefilter_band", None)?;
+    })
+}
+
+/// The lock (`lock`: 'pole', 'phase' or 'hybrid'; a phase loop's `phase_kp`,
+/// `phase_ki`, validated).
+fn lock_from_dict(d: &Bound<'_, PyDict>) -> PyResult<Lock> {
     let lp = PhaseLoop {
         kp: get(d, "phase_kp", resotrack_core::presets::PHASE_LOOP.kp)?,
         ki: get(d, "phase_ki", resotrack_core::presets::PHASE_LOOP.ki)?,
@@ -341,7 +386,13 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
     if !matches!(lock, Lock::Pole) {
         lp.validate().map_err(err)?;
     }
-    let (paper_kind, paper_a) = match paper.excitation {
+    Ok(lock)
+}
+
+/// The excitation (`excitation`: 'rbs', 'narrowband' or None;
+/// `excitation_amplitude`, V; `excitation_hold_s`, s); missing keys: `paper`'s.
+fn excitation_from_dict(d: &Bound<'_, PyDict>, paper: Excitation) -> PyResult<Excitation> {
+    let (paper_kind, paper_a) = match paper {
         Excitation::Rbs { amplitude } => (Some("rbs".to_string()), amplitude),
         _ => (None, 0.0),
     };
@@ -354,7 +405,7 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         ));
     }
     let hold_s: f64 = get(d, "excitation_hold_s", DEFAULT_EXCITATION_HOLD_S)?;
-    let excitation = match kind.as_deref() {
+    Ok(match kind.as_deref() {
         None | Some("none") => Excitation::None,
         Some("rbs" | "narrowband") if amplitude == 0.0 => Excitation::None,
         Some("rbs") => Excitation::Rbs { amplitude },
@@ -373,43 +424,27 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
                 format!("must be 'rbs', 'narrowband' or None, got {other:?}"),
             ))
         }
-    };
-    let acquisition_amplitude: f64 = get(
-        d,
-        "acquisition_amplitude",
-        resotrack_core::presets::ACQUISITION.amplitude,
-    )?;
-    let acquisition_quiet_s: f64 = get(
-        d,
-        "acquisition_quiet_s",
-        resotrack_core::presets::ACQUISITION.quiet_s,
-    )?;
-    let acquisition_probe: f64 = get(
-        d,
-        "acquisition_probe",
-        resotrack_core::presets::ACQUISITION.probe,
-    )?;
-    let acquisition = off_or(get(d, "acquisition_rate", None)?).map(|rate| {
+    })
+}
+
+/// The phase lock's acquisition (`acquisition_rate`, rad/s per s: None or +inf
+/// for none; `acquisition_amplitude`, `acquisition_quiet_s`, `acquisition_probe`).
+fn acquisition_from_dict(
+    d: &Bound<'_, PyDict>,
+) -> PyResult<Option<resotrack_core::phase_lock::Acquisition>> {
+    let base = resotrack_core::presets::ACQUISITION;
+    let amplitude: f64 = get(d, "acquisition_amplitude", base.amplitude)?;
+    let quiet_s: f64 = get(d, "acquisition_quiet_s", base.quiet_s)?;
+    let probe: f64 = get(d, "acquisition_probe", base.probe)?;
+    Ok(off_or(get(d, "acquisition_rate", None)?).map(|rate| {
         resotrack_core::phase_lock::Acquisition {
             rate,
-            amplitude: acquisition_amplitude,
-            quiet_s: acquisition_quiet_s,
-            probe: acquisition_probe,
-            ..resotrack_core::presets::ACQUISITION
+            amplitude,
+            quiet_s,
+            probe,
+            ..base
         }
-    });
-    Ok(TrackerSettings {
-        acquisition,
-        lock,
-        excitation,
-        estimator,
-        prefilter_band: band,
-        readout_period_s: get(d, "readout_period_s", paper.readout_period_s)?,
-        reset: reset_period.map(|p| (p, how)),
-        interval,
-        rate_limit: off_or(get(d, "omega_rate_limit", None)?),
-        sensor_guard: threshold.map(|t| (t, max_hold)),
-    })
+    }))
 }
 
 /// What a re-initialisation does, from `reset_keep_theta` and `reset_kind`
