@@ -129,7 +129,7 @@ def test_another_device_gets_its_own_settings_and_simulate_refuses_its_rate(tmp_
     assert lo < 94200.0 and hi > 94300.0 and hi < np.pi * 250e3
     assert TrackerSettings.preset("paper", dev) == TrackerSettings.preset("paper")   # the paper's scheme as written
     assert cli.main(["simulate", "--device", str(p), "--duration", "1", "--quiet"]) == 2
-    assert "sampled at 250000 Hz" in capsys.readouterr().err
+    assert "shipped K_x" in (err := capsys.readouterr().err) and "at 250000 Hz: design one" in err
 
 
 def test_another_device_is_tracked_with_its_derived_settings():

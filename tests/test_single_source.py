@@ -203,4 +203,6 @@ def test_sweep_defaults_are_read_not_copied():
     d = sweep._defaults()
     assert {k: d[k] for k in NOMINAL_DEVICE.FIELDS} == {k: getattr(NOMINAL_DEVICE, k) for k in NOMINAL_DEVICE.FIELDS}
     assert d["device"] is None  # the paper's device file
-    assert d["u_limit"] == _core.BENCH_DEFAULTS["u_limit"] and d["tracker"] == _core.DEFAULT_TRACKER
+    # u_limit: None, the device's rail (keyed as its value), the bench's for the paper's device
+    assert d["u_limit"] is None and d["tracker"] == _core.DEFAULT_TRACKER
+    assert sweep.resolve({})[0]["u_limit"] == _core.BENCH_DEFAULTS["u_limit"] == NOMINAL_DEVICE.u_limit

@@ -11,7 +11,7 @@ from resotrack import cli, scenarios, sweep
 
 OUTPUT_OPTIONS = {"help", "json", "npz", "record", "figures", "quiet"}
 """``simulate``'s options that choose what is written, not what is run."""
-NOT_SWEPT_YET = {"controller": "a sweep runs the shipped K_x; --controller FILE.json is not a sweep key yet"}
+NOT_SWEPT_YET = {}
 """``simulate``'s inputs a sweep cannot set, each with the reason: a known gap, not a rule."""
 
 

@@ -2,14 +2,14 @@
 
     resotrack simulate [--scenario nominal|thermal] [--profile FILE.csv] [--duration S]
                        [--no-adapt | --oracle] [--noise-floor V] [--seed N] [--json FILE]
-                       [--precision f64|f32]
-    resotrack run [--out DIR]
+                       [--precision f64|f32] [--device FILE.toml --controller FILE.json]
+    resotrack run [--out DIR] [--device FILE.toml --controller FILE.json]
     resotrack track FILE [--rate HZ] [--tracker NAME] [--json OUT] [--out DIR] [--figures DIR] [--scale V]
                     [--resonance RAD_S --damping XI --gain K --extra-pole RAD_S]
     resotrack trackers [NAME] [--json]
     resotrack sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS [--security FILE.toml]]
     resotrack identify RECORDING [--rate HZ] --out DEVICE.toml [--json FILE] [--figures DIR]
-    resotrack design --out CONTROLLER.json --rate HZ (--window LO HI | --window-half-widths N) [device]
+    resotrack design --out CONTROLLER.json (--device FILE | --rate HZ (--window LO HI | --window-half-widths N)) [device]
 
 Errors are reported in one line on stderr (exit status 2), never as a traceback.
 Every JSON file is strict JSON (a number that is not finite is ``null``, with a
@@ -171,6 +171,22 @@ def _device(args):
     return base.with_overrides(**{k: getattr(args, k, None) for k in Device.FIELDS})
 
 
+def _controller(args):
+    """The drive controller of --controller FILE (``resotrack.controller.load``), or None
+    (the shipped K_x, refused at another rate than the paper's)."""
+    if getattr(args, "controller", None) is None:
+        return None
+    from .controller import load
+
+    return load(args.controller)
+
+
+def _add_controller_option(s):
+    s.add_argument("--controller", metavar="FILE.json",
+                   help="the drive controller's record (resotrack design --out; default the shipped K_x, the "
+                        "paper's device's at 62.5 kHz), refused if designed for another device or rate")
+
+
 def _parser(light=False):
     """The command line's parser. ``light``: the subcommands without their options, for
     ``resotrack --version``, ``--help`` and a missing or unknown command (imports nothing)."""
@@ -200,14 +216,12 @@ def _parser(light=False):
                    help="the float type the tracker runs in (f64): f32 is the drive card's float32 tracker "
                         "(pll, robust and the other pole locks but the hybrid; see resotrack.simulation.float32_trackers); "
                         "the plant, noise, controller and metrics stay float64")
-    s.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
-                   help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
-    u_limit = _core.BENCH_DEFAULTS["u_limit"]
-    s.add_argument("--u-limit", type=_positive, default=u_limit, metavar="V", help=f"actuator saturation, V ({u_limit:g})")
+    s.add_argument("--noise-floor", type=_noise_floor, default=None, metavar="V",
+                   help=f"white read-out floor, V rms (the device file's: the paper's 1e-4; at most {NOISE_FLOOR_MAX:g})")
+    s.add_argument("--u-limit", type=_positive, default=None, metavar="V",
+                   help="actuator saturation, V (the device file's u_limit: the paper's 10)")
     s.add_argument("--seed", type=_seed, default=0, metavar="N")
-    s.add_argument("--controller", metavar="FILE.json",
-                   help="the drive controller's record (resotrack design --out; default the shipped K_x), "
-                        "refused if designed for another device or rate")
+    _add_controller_option(s)
     s.add_argument("--rbs-amplitude", type=_nonneg, default=None, metavar="V",
                    help="the excitation's amplitude, V (default: the tracker's, 0.02 for the RPE trackers, "
                         "none for pll and hybrid; 0 turns it off)")
@@ -228,10 +242,11 @@ def _parser(light=False):
     r = sub.add_parser("run", help=COMMANDS["run"])
     r.add_argument("--out", default="out", metavar="DIR", help="folder for figures and JSON (out)")
     r.add_argument("--duration", type=_positive, metavar="S", help="simulated time, s (default: the profile's)")
-    r.add_argument("--noise-floor", type=_noise_floor, default=1e-4, metavar="V",
-                   help=f"white read-out floor, V rms (1e-4; at most {NOISE_FLOOR_MAX:g})")
+    r.add_argument("--noise-floor", type=_noise_floor, default=None, metavar="V",
+                   help=f"white read-out floor, V rms (the device file's: the paper's 1e-4; at most {NOISE_FLOOR_MAX:g})")
     r.add_argument("--seed", type=_seed, default=0, metavar="N")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_controller_option(r)
     _add_device_options(r, fields=False)
 
     e = sub.add_parser("evaluate", help=COMMANDS["evaluate"])
@@ -245,6 +260,7 @@ def _parser(light=False):
                    help="cut every profile to S seconds (more than the 30 s before the frequency error counts)")
     e.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel (2)")
     e.add_argument("--out", default="out/evaluate", metavar="DIR")
+    _add_controller_option(e)
     _add_device_options(e, fields=False)
 
     w = sub.add_parser("sweep", help=COMMANDS["sweep"],
@@ -294,10 +310,12 @@ def _parser(light=False):
                                    "over the window (resotrack.verification) and refused, naming the failed check, "
                                    "if one fails. Needs the design extra (python-control, slycot).")
     d.add_argument("--out", required=True, metavar="CONTROLLER.json", help="write the controller record here")
-    d.add_argument("--rate", type=_positive, required=True, metavar="HZ", help="the controller's sample rate, Hz")
-    wg = d.add_mutually_exclusive_group(required=True)
+    d.add_argument("--rate", type=_positive, default=None, metavar="HZ",
+                   help="the controller's sample rate, Hz (needed without --device; with it, the device file's)")
+    wg = d.add_mutually_exclusive_group()
     wg.add_argument("--window", type=_positive, nargs=2, metavar=("LO", "HI"),
-                    help="operating window of the resonance, rad/s: every plant in it must be stabilised")
+                    help="operating window of the resonance, rad/s: every plant in it must be stabilised "
+                         "(needed without --device; with it, the device file's window)")
     wg.add_argument("--window-half-widths", type=_positive, metavar="N",
                     help="operating window: the resonance +- N half-widths (xi omega_r)")
     d.add_argument("--duration", type=_positive, metavar="S",
@@ -372,7 +390,7 @@ def _simulate(args):
     cfg = scenarios.make_config(args.scenario, args.profile, args.duration, mode, args.noise_floor, args.seed,
                                 args.tracker or scenarios.DEFAULT_TRACKER, u_limit=args.u_limit, faults=faults,
                                 rbs_amplitude=args.rbs_amplitude, excitation=args.excitation, device=_device(args),
-                                precision=args.precision)
+                                precision=args.precision, controller=_controller(args))
     for f in faults:
         if f.end_s > cfg.duration:
             warnings.warn(f"--fault {f.kind}:{f.start_s:g}:{f.duration_s:g}: ends at {f.end_s:g} s, after the run "
@@ -381,15 +399,10 @@ def _simulate(args):
                                                      ("--record", args.record)) if v}
     if args.figures:
         _output("--figures", args.figures, folder=True)
-    controller = None
-    if args.controller:
-        from .controller import load
-
-        controller = load(args.controller)
-    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"), controller=controller)
+    res = simulate(cfg, progress=not args.quiet, record=paths.get("--record"))
     summary = res.summary()
     if args.controller:
-        summary["controller"] = str(args.controller)
+        summary["controller_file"] = str(args.controller)
     for note in summary.get("notes", []):
         warnings.warn(note)
     label = cfg.tracker.name if mode == "adaptive" else mode
@@ -430,8 +443,9 @@ def _run(args):
         "oracle": dict(mode="oracle"),
     }
     device = _device(args)
+    controller = _controller(args)
     cfgs = {k: scenarios.make_config("thermal", None, args.duration, noise_floor=args.noise_floor, seed=args.seed,
-                                     device=device, **v)
+                                     device=device, controller=controller, **v)
             for k, v in runs.items()}
     t0 = time.perf_counter()
     print(f"thermal scenario: {next(iter(cfgs.values())).profile.name}, "
@@ -481,11 +495,14 @@ def _evaluate(args):
             raise CliError(f"--trackers: unknown tracker {t!r} (known: fixed, oracle, {', '.join(scenarios.TRACKERS)})")
     if args.seeds < 1 or args.jobs < 1:
         raise CliError("--seeds and --jobs: must be >= 1")
-    _device(args)  # a bad device file is refused here, in one line, before anything runs
+    from .simulation import check_loop_controller
+
+    check_loop_controller(_controller(args), _device(args))  # a bad device or controller: one line, before any run
     out = _output("--out", args.out, folder=True)
     plot_key = lambda k: k.split("|")[2] == "0" and k.split("|")[3] != "fixed"
     runs, kept = evaluation.evaluate(profiles, floors, range(args.seeds), trackers, jobs=args.jobs, out=out,
-                                     keep_traces=plot_key, duration_s=args.duration, device=args.device)
+                                     keep_traces=plot_key, duration_s=args.duration, device=args.device,
+                                     controller=args.controller)
     rows = evaluation.summarise(runs)
     evaluation.print_table(rows)
     _write(out / "summary.json", _dumps(rows, indent=2) + "\n")
@@ -611,13 +628,25 @@ def _design(args):
     from .verification import RUN_DURATION, DesignTarget
 
     dev = _device(args)
+    from_file = args.device is not None
+    if args.rate is None and not from_file:
+        raise CliError("--rate: needed (the controller's sample rate, Hz), or --device FILE whose sample_rate is used")
+    if args.rate is not None and from_file and args.rate != dev.sample_rate:
+        raise CliError(f"--rate: {args.rate:g} Hz contradicts the device file {args.device}'s sample_rate "
+                       f"{dev.sample_rate:g} Hz; drop one")
+    rate = dev.sample_rate if args.rate is None else args.rate
     if args.window is not None:
         window = tuple(args.window)
-    else:
+    elif args.window_half_widths is not None:
         hw = dev.damping * dev.resonance * args.window_half_widths
         window = (dev.resonance - hw, dev.resonance + hw)
+    elif from_file:
+        window = dev.omega_window
+    else:
+        raise CliError("--window: needed (LO HI rad/s, or --window-half-widths N), or --device FILE whose window "
+                       "(or thermal law over its range) is used")
     try:
-        target = DesignTarget(dev, 1.0 / args.rate, window)
+        target = DesignTarget(dev, 1.0 / rate, window)
     except ValueError as exc:
         field, _, text = str(exc).partition(": ")
         flag = {"ts": "--rate", "window": "--window" if args.window is not None else "--window-half-widths"}[field]

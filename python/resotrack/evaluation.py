@@ -4,7 +4,7 @@ Every combination of profile x noise floor x seed x tracker is simulated; the
 oracle loop (reference at the true omega_r(t), no RBS) of the same profile,
 floor and seed is the yardstick. A run *diverges* if the actuator saturates or
 the reference frequency leaves the true resonance by more than 1 rad/s after
-the first 30 s.
+the first 30 s (on another device: the same number, 2.33, of its half-widths).
 """
 
 from __future__ import annotations
@@ -18,9 +18,12 @@ import numpy as np
 
 from . import scenarios
 from .jsonout import dumps
+from .simulation import PAPER_HALF_WIDTH
 from .scenarios import standard_profiles  # noqa: F401 (defined with the scenarios, where the sweep reads it)
 
 DIVERGENCE_RAD_S = 1.0
+"""A run diverges beyond this frequency error, rad/s on the paper's device; on any device
+the same number of its half-widths (``simulation.device_rad_s``, a row's ``half_width_rad_s``)."""
 
 
 def _key(profile, floor, seed, tracker):
@@ -29,7 +32,7 @@ def _key(profile, floor, seed, tracker):
 
 def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path | None = None,
              keep_traces=lambda key: False, log=None, duration_s: float | None = None, cluster=None,
-             device=None):
+             device=None, controller=None):
     """Runs the matrix as a preset sweep on the sweep engine (``resotrack.sweep``, Dask);
     returns ({key: metrics}, {key: traces kept for plots}).
 
@@ -41,7 +44,8 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
     ``log``: where progress lines go (default: ``sys.stderr`` at the time of the call).
     The kept traces are ``SimResult``s (the run's configuration, metrics and traces), what
     the figures of a ``simulate`` run are drawn from. ``device``: a device file's path
-    (the sweep's ``device`` key; None: the paper's).
+    (the sweep's ``device`` key; None: the paper's); ``controller``: a controller record's
+    path (the sweep's ``controller`` key; None: the shipped K_x).
     """
     from . import sweep
     from .simulation import SimResult
@@ -63,6 +67,8 @@ def evaluate(profiles: dict, floors, seeds, trackers, jobs: int = 2, out: Path |
                         raw["duration"] = float(duration_s)
                     if device is not None:
                         raw["device"] = str(device)
+                    if controller is not None:
+                        raw["controller"] = str(controller)
                     raws.append(raw)
                     inputs, cfg = sweep.resolve(raw)
                     key = sweep.key_of(inputs)
@@ -100,8 +106,9 @@ def summarise(runs: dict) -> list:
             if o:
                 ur.append(m["u_peak"] / o["u_peak"])
                 er.append(m["eps_peak"] / o["eps_peak"])
+            limit = DIVERGENCE_RAD_S * (m.get("half_width_rad_s") or PAPER_HALF_WIDTH) / PAPER_HALF_WIDTH
             if t != "oracle" and (m["saturated_samples"] > 0 or not math.isfinite(m["omega_err_peak"])
-                                  or m["omega_err_peak"] > DIVERGENCE_RAD_S):
+                                  or m["omega_err_peak"] > limit):
                 div += 1
         rows.append({
             "profile": p, "floor_V": float(floor), "tracker": t, "seeds": len(items),

@@ -11,6 +11,14 @@ v_x = low-frequency part + white floor:
   resonance would see noise-free data.
 
 Both are seeded; the same seed gives the same bits.
+
+For a device other than the paper's (``NoiseModel.for_device``) the floor is the
+device file's ``noise_floor`` (V rms) and the low-frequency part keeps its place
+relative to the device: its standard deviation the same fraction of the drive
+amplitude A_x (0.0027 V of 0.5 V, the paper's signal-to-noise ratio) and its
+cut-off the same fraction of the resonance (100 rad/s of 72788.73 rad/s, where
+the controller's weights put it: they are written in units of the resonance).
+For the paper's device both ratios are 1 and the model is ``NoiseModel()``, to the bit.
 """
 
 from __future__ import annotations
@@ -38,11 +46,31 @@ class NoiseModel:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"noise {name}: must be finite and >= 0, got {v!r}")
-        if self.band <= 0 or self.band >= np.pi / TS:
-            raise ValueError(f"noise band: must be in (0, pi/Ts) rad/s, got {self.band!r}")
+        if self.band <= 0:
+            raise ValueError(f"noise band: must be > 0 rad/s, got {self.band!r}")
+
+    @classmethod
+    def for_device(cls, device, floor: float | None = None) -> "NoiseModel":
+        """The bench's noise for ``device`` (``resotrack.device.Device``): the white floor
+        ``floor`` V rms (default the device file's ``noise_floor``), the low-frequency
+        part scaled to the device (the module's notes). Refuses a device that states no
+        floor when none is given, naming ``noise_floor``."""
+        from .device import NOMINAL_DEVICE
+
+        if floor is None:
+            floor = device.noise_floor
+        if floor is None:
+            raise ValueError(f"noise_floor: the device {device.name!r} states none (docs/device-file.md); give the "
+                             f"read-out's white floor, V rms (--noise-floor V)")
+        paper = cls()
+        return cls(sigma_lf=paper.sigma_lf * (device.drive_amplitude / NOMINAL_DEVICE.drive_amplitude),
+                   band=paper.band * (device.resonance / NOMINAL_DEVICE.resonance), floor=floor)
 
     def core_args(self, ts: float = TS) -> dict:
-        """Keyword arguments of the core's noise source (filter, gain, warm-up)."""
+        """Keyword arguments of the core's noise source (filter, gain, warm-up) at ``ts`` s;
+        refuses a cut-off at or above Nyquist, pi / ts."""
+        if self.band >= np.pi / ts:
+            raise ValueError(f"noise band: must be below Nyquist, pi/Ts = {np.pi / ts:.6g} rad/s, got {self.band!r}")
         b, a = signal.butter(2, self.band / (2 * np.pi), fs=1.0 / ts)
         b, a = b / a[0], a / a[0]
         h = signal.lfilter(b, a, np.r_[1.0, np.zeros(int(40 / (self.band * ts)))])

@@ -18,6 +18,25 @@ SCENARIOS = {
     "nominal": lambda: thermal.constant(30.0, 70.0),
     "thermal": thermal.thermal_default,
 }
+"""The paper's device's scenarios; for any device ``scenario_profile`` (the same ones
+from its thermal law: equal to these for the paper's)."""
+
+
+def scenario_profile(name: str, device: Device = NOMINAL_DEVICE) -> thermal.Profile:
+    """The scenario ``name`` for ``device``, from its thermal law: ``nominal`` 70 s at its
+    reference temperature; ``thermal`` 30 s there, up to the top of its range at its
+    ``max_temp_rate``, 30 s hold. For the paper's device (30 °C, -10..70 °C, 0.05 °C/s)
+    these are ``SCENARIOS``' profiles. A device without a thermal law (window and
+    drift rate only) has no temperature to hold: refused naming temp_coeff."""
+    if name not in SCENARIOS:
+        raise ValueError(f"scenario: must be one of {', '.join(SCENARIOS)}, got {name!r}")
+    if device.temperature_range is None:
+        raise ValueError(f"temp_coeff: the device {device.name!r} has no thermal law, so the scenario {name!r} "
+                         f"(a temperature profile) cannot move its resonance; give a device with one")
+    ref, top = device.reference_temperature, device.temperature_range[1]
+    if name == "nominal":
+        return thermal.constant(ref, 70.0)
+    return thermal.through([ref, top], hold_s=30.0, rate=device.max_temp_rate)
 
 PHYSICAL_INTERVAL = tuple(_core.PRESET_CONSTANTS["physical_interval"])
 """A read resonance outside this interval (rad/s) is not used by the robust trackers (the core's presets)."""
@@ -59,7 +78,7 @@ def make_config(
     profile_path=None,
     duration_s=None,
     mode: str = "adaptive",
-    noise_floor: float = 1e-4,
+    noise_floor: float | None = None,
     seed: int = 0,
     tracker: str | TrackerSettings = DEFAULT_TRACKER,
     device: Device | None = None,
@@ -68,7 +87,8 @@ def make_config(
     """A SimConfig for a named scenario, or for a CSV profile (``profile_path``) instead.
 
     ``duration_s`` (s) overrides the profile's length; ``noise_floor`` is the white
-    floor's rms (V); ``tracker`` names an entry of TRACKERS (its preset for the
+    floor's rms (V; default the device file's, refused if it states none; the
+    low-frequency part is scaled to the device: ``NoiseModel.for_device``); ``tracker`` names an entry of TRACKERS (its preset for the
     device: band-pass and window moved with the device's resonance) or is a
     TrackerSettings (used as given); ``device`` is the drive mode (default the
     paper's). ``plant=DriveMass(...)`` (at 30 °C) is accepted for ``device`` too.
@@ -84,9 +104,7 @@ def make_config(
     if profile_path is not None:
         profile = thermal.read_csv(profile_path)
     else:
-        if scenario not in SCENARIOS:
-            raise ValueError(f"scenario: must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
-        profile = SCENARIOS[scenario]()
+        profile = scenario_profile(scenario, device)
     bench = _core.bench_for_device(device.core_args())
     for k in ("amplitude", "ramp_s", "u_limit"):
         if overrides.get(k) is None:
@@ -99,7 +117,7 @@ def make_config(
         profile=profile,
         mode=mode,
         tracker=tracker,
-        noise=NoiseModel(floor=noise_floor),
+        noise=NoiseModel.for_device(device, noise_floor),
         seed=seed,
         duration_s=duration_s,
         device=device,
@@ -142,11 +160,22 @@ def fault_conditions() -> dict:
             "ramp 0.05 °C/s": thermal.Profile(ramp.times_s + (400.0,), ramp.temps_c + (40.0,), "ramp")}
 
 
-def standard_profiles() -> dict:
-    """The evaluation's profiles (all within 0.05 °C/s and -10..70 °C), by name:
-    the sweep's scenario names beside SCENARIOS."""
+def standard_profiles(device: Device = NOMINAL_DEVICE) -> dict:
+    """The evaluation's profiles for ``device`` (within its range and rate), by name, the
+    sweep's scenario names beside SCENARIOS; from its thermal law: ``full-cycle`` its
+    reference temperature -> top -> bottom of its range -> back at its ``max_temp_rate``;
+    ``slow-cycle`` halfway to the top, halfway to the bottom and back at half that rate;
+    ``range-ends`` to the top and the bottom with 200 s holds. For the paper's device
+    (30 °C, -10..70 °C, 0.05 °C/s) the profiles the evaluation has always run."""
+    if device.temperature_range is None:
+        raise ValueError(f"temp_coeff: the device {device.name!r} has no thermal law, so the evaluation's "
+                         "profiles (temperatures) cannot move its resonance; give a device with one")
+    ref, (lo, hi), rate = device.reference_temperature, device.temperature_range, device.max_temp_rate
+    up, down = ref + (hi - ref) / 2, ref - (ref - lo) / 2
     return {
-        "full-cycle": thermal.full_cycle(),
-        "slow-cycle": thermal.through([30.0, 50.0, 10.0, 30.0], rate=0.025, name="30 -> 50 -> 10 -> 30 °C at 0.025 °C/s"),
-        "range-ends": thermal.through([30.0, 70.0, -10.0, 30.0], hold_s=200.0, name="to 70 and -10 °C, 200 s holds"),
+        "full-cycle": thermal.through([ref, hi, lo, ref], rate=rate, name=f"full cycle at {rate:g} °C/s"),
+        "slow-cycle": thermal.through([ref, up, down, ref], rate=rate / 2,
+                                      name=f"{ref:g} -> {up:g} -> {down:g} -> {ref:g} °C at {rate / 2:g} °C/s"),
+        "range-ends": thermal.through([ref, hi, lo, ref], hold_s=200.0, rate=rate,
+                                      name=f"to {hi:g} and {lo:g} °C, 200 s holds"),
     }

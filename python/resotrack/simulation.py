@@ -21,7 +21,7 @@ from . import _core
 from .controller import DiscreteController, shipped
 from .controller import check_for as check_controller_for
 from .noise import NoiseModel
-from .device import NOMINAL_DEVICE, Device
+from .device import CONTROLLER_BAND, NOMINAL_DEVICE, Device
 from .device import warn as _warn_device
 from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
 from .thermal import Profile, constant
@@ -235,8 +235,36 @@ Tracker = TrackerSettings
 
 FAULT_BITS = dict(_core.FAULT_KINDS)
 """Fault kinds and their bits, from the core (freq-step, 0, moves the plant instead)."""
+
+PAPER_HALF_WIDTH = NOMINAL_DEVICE.half_width
+"""The paper's half-width xi omega_r, rad/s (0.4295): the bench's frequency rules were
+written in rad/s for the paper's device; on any device they are the same number of its
+half-widths (``device_rad_s``)."""
 FREQ_STEP = 5.0
-"""Jump of omega_r in a freq-step fault, rad/s."""
+"""Jump of omega_r in a freq-step fault on the paper's device, rad/s (11.64 half-widths;
+on another device ``device_rad_s(FREQ_STEP, device)``)."""
+LOCK_TOLERANCE = 1.0
+"""|omega_ref - omega_r| at most this counts as locked (``lock_s``) and as recovered
+(``recovery_time``), rad/s on the paper's device (2.328 half-widths; on another device
+``device_rad_s(LOCK_TOLERANCE, device)``)."""
+
+
+RECOVERY_WINDOW_S = 1.0
+"""A fault is recovered once a whole window this long (s) is within the rule (``recovery_time``)."""
+RECOVERY_U_FACTOR = 1.2
+"""... with max |u| at most this times its value in the window before the fault."""
+
+
+def device_rad_s(paper_rad_s: float, device: Device) -> float:
+    """A frequency rule written in rad/s for the paper's device, for ``device``: the same
+    number of the device's half-widths, in rad/s (``paper_rad_s`` itself, to the bit, for
+    the paper's device)."""
+    return paper_rad_s * (device.half_width / PAPER_HALF_WIDTH)
+
+
+def half_widths(paper_rad_s: float) -> float:
+    """A frequency rule written in rad/s for the paper's device, in half-widths."""
+    return paper_rad_s / PAPER_HALF_WIDTH
 
 
 @dataclass(frozen=True)
@@ -314,7 +342,16 @@ class SimConfig:
         plant, its thermal law, the tracker's starting model and where the
         reference starts. The tracker is used as given (absolute rad/s): a preset
         for the device is ``TrackerSettings.preset(name, device)``
-        (``scenarios.make_config`` does that for a tracker named).
+        (``scenarios.make_config`` does that for a tracker named). The loop runs at
+        the device's sample rate (``ts``).
+    noise : the bench's noise (default ``NoiseModel.for_device(device)``: the device
+        file's floor, the low-frequency part scaled to the device; the paper's
+        device: ``NoiseModel()``). A device that states no floor needs one given.
+    controller : the drive controller K_x (``resotrack.controller.load``, a record of
+        ``resotrack design``); default the shipped K_x, which is the paper's device's
+        at 62.5 kHz: a device at another rate without a controller is refused (one
+        line: design one), and one designed for another device or rate is refused
+        naming both (``resotrack.controller.check_for``).
 
     u_limit : actuator saturation, V. Default 10 V, a typical drive-electrode rail.
     amplitude : A_x, V (0.5). ramp_s : its ramp from 0, s (4). ramp : 'raised-cosine' or 'linear'.
@@ -340,7 +377,7 @@ class SimConfig:
     profile: Profile = field(default_factory=lambda: constant(30.0, 70.0))
     mode: str = "adaptive"
     tracker: TrackerSettings = DEFAULT
-    noise: NoiseModel = NoiseModel()
+    noise: NoiseModel | None = None
     seed: int = 0
     duration_s: float | None = None
     u_limit: float = _BENCH["u_limit"]
@@ -356,6 +393,7 @@ class SimConfig:
     faults: tuple = ()
     extra_pole_drift: float = 0.0
     precision: str = "f64"
+    controller: DiscreteController | None = field(default=None, compare=False)
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -387,10 +425,14 @@ class SimConfig:
             raise ValueError(f"excitation: must be 'rbs', 'narrowband' or 'none', got {self.excitation!r}")
         if not isinstance(self.device, Device):
             raise ValueError("device: must be a resotrack.device.Device")
-        if self.device.sample_period != TS:
-            raise ValueError(f"device: sampled at {self.device.sample_rate:g} Hz, but the simulated bench and its "
-                             f"shipped controller run at {1 / TS:g} Hz (the controller is designed for the paper's "
-                             f"device; one for this device: issue 22, resotrack design --device)")
+        if self.noise is None:
+            object.__setattr__(self, "noise", NoiseModel.for_device(self.device))
+        if not isinstance(self.noise, NoiseModel):
+            raise ValueError("noise: must be a resotrack.noise.NoiseModel")
+        self.noise.core_args(self.ts)  # a cut-off at or above the device's Nyquist is refused here
+        if self.controller is not None and not isinstance(self.controller, DiscreteController):
+            raise ValueError("controller: must be a resotrack.controller.DiscreteController (controller.load(FILE))")
+        check_loop_controller(self.controller, self.device)
         if self.precision not in _core.PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(map(repr, _core.PRECISIONS))}, "
                              f"got {self.precision!r}")
@@ -415,6 +457,16 @@ class SimConfig:
         return replace(t, excitation=kind, excitation_amplitude=amp)
 
     @property
+    def ts(self) -> float:
+        """The loop's sampling time, s: the device's (the paper's: 1.6e-5)."""
+        return self.device.sample_period
+
+    @property
+    def drive_controller(self) -> DiscreteController:
+        """The controller the loop runs: ``controller``, else the shipped K_x."""
+        return shipped() if self.controller is None else self.controller
+
+    @property
     def plant(self) -> DriveMass:
         """The device's drive mass at 30 °C."""
         return self.device.model()
@@ -434,19 +486,38 @@ def _samples(seconds: float, ts: float = TS) -> int:
     return int(round(seconds / ts))
 
 
+def check_loop_controller(controller: DiscreteController | None, device: Device) -> None:
+    """Refuse a loop whose controller cannot drive ``device``: a controller designed for
+    another device or rate (naming both, ``resotrack.controller.check_for``), or none
+    given for a device sampled at another rate than the shipped K_x's (the paper's
+    device's), with the command that designs one."""
+    if controller is not None:
+        check_controller_for(controller, device, device.sample_period)
+        return
+    k = shipped()
+    if not math.isclose(k.dt, device.sample_period, rel_tol=1e-9):
+        label = f"the device {device.name!r}" if device.name else "the device"
+        raise ValueError(f"controller: none given, and the shipped K_x (designed for the paper's device at "
+                         f"{1.0 / k.dt:g} Hz) cannot drive {label} at {device.sample_rate:g} Hz: design one "
+                         f"(resotrack design --device FILE --out K.json) and pass it (--controller K.json)")
+
+
 def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> "_core.ClosedLoop":
-    """The Rust closed loop for ``cfg`` (at rest, nothing run yet)."""
-    k = controller or shipped()
+    """The Rust closed loop for ``cfg`` at its device's sampling time (at rest, nothing
+    run yet); ``controller`` (default ``cfg``'s) is checked against the device."""
     dev = cfg.device
-    check_controller_for(k, dev, TS)
+    if controller is not None:
+        check_loop_controller(controller, dev)
+    k = controller or cfg.drive_controller
+    ts = cfg.ts
     plant0 = dev.plant_at(float(dev.omega_r_at(cfg.profile.temperature(0.0))))
-    bench = dict(ts=TS, u_limit=cfg.u_limit, mode=cfg.mode,
+    bench = dict(ts=ts, u_limit=cfg.u_limit, mode=cfg.mode,
                  omega_nominal=dev.resonance, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
                  peaks_from_s=cfg.peaks_from_s, omega_err_from_s=cfg.omega_err_from_s)
     plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
     return _core.ClosedLoop(
-        bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(TS),
-        tracker=cfg.effective_tracker().settings(), theta0=list(dev.theta(TS)), omega_start=dev.resonance,
+        bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(ts),
+        tracker=cfg.effective_tracker().settings(), theta0=list(dev.theta(ts)), omega_start=dev.resonance,
         seed=cfg.seed, precision=cfg.precision,
     )
 
@@ -538,8 +609,20 @@ class SimResult:
             "noise": asdict(c.noise),
             "u_limit": c.u_limit,
             "device": c.device.asdict(),
+            "rate_hz": c.device.sample_rate,
+            "controller": controller_description(c.drive_controller),
             "faults_injected": [asdict(f) for f in c.faults],
         }
+
+
+def controller_description(k: DiscreteController) -> dict:
+    """What drove the run, for the JSON: the shipped K_x, or the device and window a
+    designed controller's record names (``resotrack design``), with its sampling time."""
+    rec = k.info.get("device")
+    if rec is None:
+        return {"designed_for": "the paper's device (the shipped K_x)", "ts": k.dt, "window_rad_s": list(CONTROLLER_BAND)}
+    return {"designed_for": {f: rec.get(f) for f in ("resonance", "damping", "gain", "extra_pole")}, "ts": k.dt,
+            "window_rad_s": rec.get("window_rad_s")}
 
 
 def _block_edges(cfg: SimConfig, total: int, block: int) -> np.ndarray:
@@ -547,17 +630,20 @@ def _block_edges(cfg: SimConfig, total: int, block: int) -> np.ndarray:
     edges = set(range(0, total, block))
     for f in cfg.faults:
         for t in (f.start_s, f.end_s):
-            k = _samples(t)
+            k = _samples(t, cfg.ts)
             if 0 < k < total:
                 edges.add(k)
     return np.array(sorted(edges) + [total], dtype=np.int64)
 
 
-def recovery_time(res: "SimResult", fault: Fault, window_s: float = 1.0, omega_tol: float = 1.0,
-                  u_factor: float = 1.2):
+def recovery_time(res: "SimResult", fault: Fault, window_s: float = RECOVERY_WINDOW_S,
+                  omega_tol: float | None = None, u_factor: float = RECOVERY_U_FACTOR):
     """Seconds after ``fault`` ends until, over a whole ``window_s`` window, |omega_ref - omega_r|
     <= omega_tol and max |u| <= u_factor times its value in the ``window_s`` before the fault.
-    None if that never happens."""
+    None if that never happens. ``omega_tol`` (rad/s) defaults to ``LOCK_TOLERANCE`` in the
+    run's device's half-widths (1 rad/s on the paper's device)."""
+    if omega_tol is None:
+        omega_tol = device_rad_s(LOCK_TOLERANCE, res.config.device)
     t, u = res.t, np.maximum(np.abs(res.u_min), np.abs(res.u_max))
     err = np.abs(res.omega_ref - res.omega_r)
     pre = (t >= fault.start_s - window_s) & (t < fault.start_s)
@@ -577,7 +663,7 @@ def recovery_time(res: "SimResult", fault: Fault, window_s: float = 1.0, omega_t
     return None
 
 
-def lock_time(t, omega_ref, omega_r, tol: float = 1.0):
+def lock_time(t, omega_ref, omega_r, tol: float = LOCK_TOLERANCE):
     """The first block start (s) from which |omega_ref - omega_r| <= ``tol`` (rad/s)
     holds in every block to the end of the run; None if the last block is off."""
     off = np.flatnonzero(np.abs(np.asarray(omega_ref) - np.asarray(omega_r)) > tol)
@@ -597,29 +683,38 @@ def _loop_description(cfg: SimConfig) -> dict:
             "settings": cfg.effective_tracker().settings() if adaptive else None,
             "precision": cfg.precision, "device": dev.asdict(), "omega_start": dev.resonance,
             "amplitude": cfg.amplitude, "ramp_s": cfg.ramp_s, "ramp": cfg.ramp,
-            "theta0": [float(v) for v in dev.theta(TS)]}
+            "theta0": [float(v) for v in dev.theta(cfg.ts)]}
 
 
-def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None,
-             record=None) -> SimResult:
-    """Runs ``cfg`` and returns its traces and metrics. Deterministic for a given seed.
+@dataclass
+class _Plan:
+    """The blocks of a run and what each is handed: where they start (samples), the
+    chamber's temperature and the true resonance at their middles (rad/s, a freq-step
+    included), the fault bits, the instrumentation pole (rad/s) and the device warnings."""
 
-    record : path, optional
-        Also write the per-sample u (the actuation applied, after saturation, V)
-        and x (the measurement, V) with ts to this .npz, streamed as the run goes
-        (``resotrack track`` replays it).
-    """
-    cfg.profile.check()  # warns (ProfileWarning) if the profile leaves the device's range or rate
-    loop = build_loop(cfg, controller)
-    total = _samples(cfg.duration)
-    block = max(1, _samples(cfg.block_s))
-    edges = _block_edges(cfg, total, block)
+    total: int
+    edges: np.ndarray
+    lengths: np.ndarray
+    t: np.ndarray
+    temperature: np.ndarray
+    omega_r: np.ndarray
+    bits: np.ndarray
+    kf: np.ndarray
+    warnings: list
+
+
+def _plan(cfg: SimConfig, controller: DiscreteController | None) -> _Plan:
+    """The run's blocks and their inputs, at the device's sampling time; warns for a
+    resonance outside the band the controller was checked for."""
+    ts = cfg.ts
+    total = _samples(cfg.duration, ts)
+    edges = _block_edges(cfg, total, max(1, _samples(cfg.block_s, ts)))
     lengths = np.diff(edges)
-    t = edges[:-1] * TS
-    mid = t + 0.5 * lengths * TS
-    temperature = cfg.profile.temperature(mid)
+    t = edges[:-1] * ts
+    temperature = cfg.profile.temperature(t + 0.5 * lengths * ts)
     omega_r = cfg.device.omega_r_at(temperature)
-    designed = controller.info.get("device") if controller is not None else None  # resotrack design's record
+    k = controller if controller is not None else cfg.controller
+    designed = k.info.get("device") if k is not None else None  # resotrack design's record
     band = dict(band=tuple(designed["window_rad_s"]), controller="the controller") if designed else {}
     device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max()), **band) if len(omega_r) else []
     _warn_device(device_warnings)
@@ -627,33 +722,42 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     if not np.all(kf > 0):
         raise ValueError(f"extra_pole_drift: k_f must stay > 0 rad/s over the profile, got down to {kf.min():g}")
     bits = np.zeros(len(t), dtype=np.int64)
+    step = device_rad_s(FREQ_STEP, cfg.device)
     for f in cfg.faults:
         on = np.array([f.active(x) for x in t])
         if f.kind == "freq-step":
-            omega_r = omega_r + FREQ_STEP * on
+            omega_r = omega_r + step * on
         else:
             bits |= FAULT_BITS[f.kind] * on
-    stats = np.empty((len(t), 6))
+    return _Plan(total, edges, lengths, t, temperature, omega_r, bits, kf, device_warnings)
+
+
+def _run_blocks(loop, cfg: SimConfig, plan: _Plan, progress: bool, record) -> tuple:
+    """Runs every block of ``plan`` through ``loop``; the per-block stats (n, 6) and the
+    wall time, s. ``record``: the per-sample u and x streamed to this .npz (removed if
+    the run is interrupted)."""
+    stats = np.empty((len(plan.t), 6))
     label = cfg.tracker.name if cfg.mode == "adaptive" else cfg.mode
     bar = Progress(cfg.duration, f"simulate {label}", enabled=progress)
     writer = None
     if record is not None:
         from .recording import RecordingWriter
 
-        writer = RecordingWriter(record, total, TS, loop=_loop_description(cfg))
+        writer = RecordingWriter(record, plan.total, cfg.ts, loop=_loop_description(cfg))
     t0 = time.perf_counter()
     try:
-        for i in range(len(t)):
-            if cfg.extra_pole_drift and (i == 0 or kf[i] != kf[i - 1]):
-                loop.set_extra_pole(float(kf[i]))
+        for i in range(len(plan.t)):
+            if cfg.extra_pole_drift and (i == 0 or plan.kf[i] != plan.kf[i - 1]):
+                loop.set_extra_pole(float(plan.kf[i]))
+            n, w, bits = int(plan.lengths[i]), float(plan.omega_r[i]), int(plan.bits[i])
             if writer is None:
-                st = loop.run_block(int(lengths[i]), float(omega_r[i]), faults=int(bits[i]))
+                st = loop.run_block(n, w, faults=bits)
             else:
-                st, tr = loop.run_block(int(lengths[i]), float(omega_r[i]), traces=True, faults=int(bits[i]))
+                st, tr = loop.run_block(n, w, traces=True, faults=bits)
                 writer.write(tr["u"], tr["x"])
             stats[i] = st.as_tuple()
-            if i % 200 == 0 or i == len(t) - 1:
-                bar.update(edges[i + 1] * TS)
+            if i % 200 == 0 or i == len(plan.t) - 1:
+                bar.update(plan.edges[i + 1] * cfg.ts)
         if writer is not None:
             writer.close()
             writer = None
@@ -665,7 +769,11 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
                 pass
             writer.path.unlink(missing_ok=True)
     bar.close()
-    wall = time.perf_counter() - t0
+    return stats, time.perf_counter() - t0
+
+
+def _metrics(cfg: SimConfig, loop, plan: _Plan, stats: np.ndarray, wall: float) -> dict:
+    """The run's figures of merit (the JSON's), from the loop's and the per-block stats."""
     m = dict(loop.metrics())
     # The frequency the reference is handed at the end: the tracker's, or the mode's own.
     m["omega_ref_final"] = float(loop.omega_ref) if cfg.mode == "adaptive" else float(stats[-1, 4])
@@ -677,7 +785,7 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     notes = []
     for keys, name, from_s in ((("u_peak", "eps_peak"), "peaks_from_s", cfg.peaks_from_s),
                                (("omega_err_peak", "omega_err_rms"), "omega_err_from_s", cfg.omega_err_from_s)):
-        if total <= _samples(from_s):
+        if plan.total <= _samples(from_s, cfg.ts):
             for k in keys:
                 m[k] = float("nan")
             notes.append(f"{' and '.join(keys)}: no value, they count from {name} = {from_s:g} s "
@@ -686,7 +794,8 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
         m["notes"] = notes
     # Before the first injected fault (a spike is a reading beyond the range by design, and
     # a loop knocked off its resonance may pump x past it: the fault's doing, reported as such).
-    clean = t < min((f.start_s for f in cfg.faults), default=math.inf)
+    device_warnings = plan.warnings
+    clean = plan.t < min((f.start_s for f in cfg.faults), default=math.inf)
     eps_max = float(np.abs(stats[clean, 2:4]).max()) if clean.any() else 0.0
     if eps_max > cfg.u_limit:  # the card reads x within its rail: beyond it the run means nothing
         note = (f"x: the tracking error reached {eps_max:.4g} V, beyond the measurement range (the card's "
@@ -694,14 +803,44 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
                 f"are not measurements")
         device_warnings = [*device_warnings, note]
         _warn_device([note])
-    m["saturated_s"] = m["saturated_samples"] * TS
-    m["lock_s"] = lock_time(t, stats[:, 4], omega_r)
+    hw = cfg.device.half_width
+    tol = device_rad_s(LOCK_TOLERANCE, cfg.device)
+    m["saturated_s"] = m["saturated_samples"] * cfg.ts
+    m["lock_s"] = lock_time(plan.t, stats[:, 4], plan.omega_r, tol)
+    m["half_width_rad_s"] = hw
+    m["omega_err_peak_half_widths"] = m["omega_err_peak"] / hw
+    m["lock_tolerance_half_widths"] = half_widths(LOCK_TOLERANCE)
+    m["lock_tolerance_rad_s"] = tol
     m["warnings"] = device_warnings
-    res = SimResult(cfg, t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
-                    omega_r, temperature, m)
+    return m
+
+
+def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None,
+             record=None) -> SimResult:
+    """Runs ``cfg`` at its device's sampling time and returns its traces and metrics.
+    Deterministic for a given seed.
+
+    controller : DiscreteController, optional
+        The drive controller (default ``cfg.controller``, else the shipped K_x),
+        refused for another device or rate.
+    record : path, optional
+        Also write the per-sample u (the actuation applied, after saturation, V)
+        and x (the measurement, V) with ts to this .npz, streamed as the run goes
+        (``resotrack track`` replays it).
+    """
+    cfg.profile.check(cfg.device)  # warns (ProfileWarning) if the profile leaves the device's range or rate
+    loop = build_loop(cfg, controller)
+    plan = _plan(cfg, controller)
+    stats, wall = _run_blocks(loop, cfg, plan, progress, record)
+    m = _metrics(cfg, loop, plan, stats, wall)
+    res = SimResult(cfg, plan.t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
+                    plan.omega_r, plan.temperature, m)
     if cfg.faults:
         m["faults"] = [{"kind": f.kind, "start_s": f.start_s, "duration_s": f.duration_s,
                         "recovered_s": recovery_time(res, f)} for f in cfg.faults]
-        w = res.omega_ref[t >= min(f.start_s for f in cfg.faults)]
+        # the rule of recovered_s (recovery_time): its frequency tolerance is lock_tolerance_*
+        m["recovery_window_s"] = RECOVERY_WINDOW_S
+        m["recovery_u_factor"] = RECOVERY_U_FACTOR
+        w = res.omega_ref[plan.t >= min(f.start_s for f in cfg.faults)]
         m["omega_ref_range_after_faults"] = [float(w.min()), float(w.max())] if len(w) else None
     return res

@@ -99,13 +99,14 @@ def _defaults() -> dict:
         "mode": p["mode"].default,
         "tracker": p["tracker"].default,
         "noise_floor": p["noise_floor"].default,
-        "u_limit": sim["u_limit"],
+        "u_limit": None,  # the device's rail (its file's u_limit), keyed as its value
         "rbs_amplitude": sim["rbs_amplitude"],
         "seed": p["seed"].default,
         "faults": [],
         "precision": sim["precision"],
     }
     d["device"] = None  # a device file (docs/device-file.md); None: the paper's
+    d["controller"] = None  # a controller record (resotrack design --out); None: the shipped K_x
     d.update({k: getattr(NOMINAL_DEVICE, k) for k in NOMINAL_DEVICE.FIELDS})
     return d
 
@@ -119,16 +120,22 @@ CLI_OPTIONS = {"mode": ("no_adapt", "oracle"), "faults": ("fault",)}
 (argparse dests) they stand for. Every other key is the option with ``_`` for ``-``."""
 
 _STR = ("scenario", "mode", "tracker", "precision")
-_OPT_STR = ("profile", "device")
+_OPT_STR = ("profile", "device", "controller")
 _OPT_NUM = ("duration",)
 _INT = ("seed",)
 
 
-def _profiles() -> dict:
+def _profiles(device=None) -> dict:
+    """{name: profile factory} of the scenarios and the evaluation's profiles for ``device``
+    (default the paper's), from its thermal law (``scenarios.scenario_profile``)."""
     from . import scenarios
+    from .device import NOMINAL_DEVICE
 
-    return {**{k: f for k, f in scenarios.SCENARIOS.items()},
-            **{k: (lambda p=p: p) for k, p in scenarios.standard_profiles().items()}}
+    dev = NOMINAL_DEVICE if device is None else device
+    if dev.temperature_range is None:  # no thermal law: named profiles are refused by make_config
+        return dict(scenarios.SCENARIOS)
+    return {**{k: (lambda k=k: scenarios.scenario_profile(k, dev)) for k in scenarios.SCENARIOS},
+            **{k: (lambda p=p: p) for k, p in scenarios.standard_profiles(dev).items()}}
 
 
 def _check_type(where: str, key: str, v):
@@ -239,6 +246,12 @@ def parse_spec(data: dict, path: str = "spec") -> Spec:
                 raise SpecError(f"{path}: [random] {k}: bad parameters for {dist}: {d!r}")
             spec.random[k] = d
         spec.count, spec.random_seed = count, rs
+    for table, values in (("base", {k: [v] for k, v in spec.base.items()}), ("grid", spec.grid)):
+        for k in ("device", "controller"):
+            for v in values.get(k, ()):
+                if v is not None and not Path(v).is_file():
+                    raise SpecError(f"{path}: [{table}] {k}: no such file {v!r} (a path from the working "
+                                    f"directory, {Path.cwd()})")
     both = set(spec.grid) & set(spec.random)
     if both:
         raise SpecError(f"{path}: {sorted(both)[0]}: in both [grid] and [random]")
@@ -333,7 +346,7 @@ def resolve(raw: dict):
         if why is not None:
             raise ValueError(f"{k}: the tracker {d['tracker']!r} does not use it ({why}); "
                              f"drop the key or choose a tracker that uses it")
-    profiles = _profiles()
+    profiles = _profiles(dev)
     if d["profile"] is not None:
         prof = thermal.read_csv(d["profile"])
     elif d["scenario"] in profiles:
@@ -341,11 +354,23 @@ def resolve(raw: dict):
     else:
         raise ValueError(f"scenario: must be one of {', '.join(profiles)}, got {d['scenario']!r}")
     faults = tuple(Fault.parse(f) for f in d["faults"])
+    controller = None
+    if d["controller"] is not None:
+        from .controller import load
+
+        try:
+            controller = load(d["controller"])
+        except OSError as exc:
+            raise ValueError(f"controller: cannot read {d['controller']}: {exc.strerror or exc}") from None
+    if d["noise_floor"] is None:  # the device file's floor (keyed as its value, so a paper run's key is as before)
+        d["noise_floor"] = dev.noise_floor
     cfg = make_config(d["scenario"] if d["scenario"] in scenarios.SCENARIOS else "nominal", None, d["duration"],
                       d["mode"], d["noise_floor"], d["seed"], tracker, device=dev, u_limit=d["u_limit"],
-                      rbs_amplitude=d["rbs_amplitude"], faults=faults, precision=d["precision"])
+                      rbs_amplitude=d["rbs_amplitude"], faults=faults, precision=d["precision"],
+                      controller=controller)
     cfg = type(cfg)(**{**cfg.__dict__, "profile": prof})
     d["duration"] = cfg.duration
+    d["u_limit"] = cfg.u_limit
     inputs = {k: _jsonable(d[k]) for k in SIM_KEYS}
     inputs.update({k: _jsonable(v) for k, v in tracker.settings().items()})
     return inputs, cfg
@@ -452,7 +477,7 @@ def run_one(raw: dict, keep_traces: bool = False):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         inputs, cfg = resolve(raw)
-        profile_msgs = cfg.profile.check()
+        profile_msgs = cfg.profile.check(cfg.device)
         res = simulate(cfg, progress=False)
     del caught  # the messages are in the row
     m = dict(res.metrics)

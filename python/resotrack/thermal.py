@@ -91,16 +91,20 @@ class Profile:
             return 0.0
         return float(np.max(np.abs(np.diff(self.temps_c) / np.diff(self.times_s))))
 
-    def check(self) -> list:
-        """Warnings (as strings) for a profile outside the device's specification; also issued."""
+    def check(self, device=None) -> list:
+        """Warnings (as strings) for a profile outside the device's specification (its
+        ``temperature_range`` and ``max_temp_rate``; default the paper's); also issued."""
         msgs = []
+        t_min, t_max = (T_MIN, T_MAX) if device is None or device.temperature_range is None \
+            else device.temperature_range
+        max_rate = MAX_RATE if device is None or device.max_temp_rate is None else device.max_temp_rate
         lo, hi = min(self.temps_c), max(self.temps_c)
-        if lo < T_MIN or hi > T_MAX:
-            msgs.append(f"profile {self.name!r}: temperature {lo:g}..{hi:g} °C leaves the range {T_MIN:g}..{T_MAX:g} °C "
+        if lo < t_min or hi > t_max:
+            msgs.append(f"profile {self.name!r}: temperature {lo:g}..{hi:g} °C leaves the range {t_min:g}..{t_max:g} °C "
                         "the device and its resonance model are specified for")
         rate = self.max_rate()
-        if rate > MAX_RATE * (1 + 1e-9):
-            msgs.append(f"profile {self.name!r}: rate {rate:g} °C/s exceeds the specified {MAX_RATE:g} °C/s")
+        if rate > max_rate * (1 + 1e-9):
+            msgs.append(f"profile {self.name!r}: rate {rate:g} °C/s exceeds the specified {max_rate:g} °C/s")
         for m in msgs:
             warnings.warn(m, ProfileWarning, stacklevel=2)
         return msgs
