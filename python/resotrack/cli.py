@@ -435,7 +435,6 @@ def _run(args):
     from .figures import plot_omega, plot_runs
     from .simulation import simulate
 
-    out = _output("--out", args.out, folder=True)
     runs = {
         "fixed": dict(mode="fixed"),
         "paper": dict(mode="adaptive", tracker="paper"),
@@ -447,6 +446,7 @@ def _run(args):
     cfgs = {k: scenarios.make_config("thermal", None, args.duration, noise_floor=args.noise_floor, seed=args.seed,
                                      device=device, controller=controller, **v)
             for k, v in runs.items()}
+    out = _output("--out", args.out, folder=True)  # after the configurations: a refused one writes nothing
     t0 = time.perf_counter()
     print(f"thermal scenario: {next(iter(cfgs.values())).profile.name}, "
           f"{next(iter(cfgs.values())).duration:g} s simulated, seed {args.seed}", file=sys.stderr)
