@@ -1,7 +1,7 @@
 //! The simulated bench of Fig. 5 run sample by sample inside the core, a block at a
 //! time: plant, front end (noise and sensor faults: [`front_end`](crate::front_end)),
 //! controller K_x, excitation r, saturation, actuator faults and metrics around a
-//! [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), guard and the
+//! [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), sensor guard and the
 //! reference (9)), which sees nothing but u(t−1) and x(t).
 //!
 //! u(t) = sat(K_x(z)(x_ref(t) − x(t)) + r(t)), x(t) = x̆(t) + v_x(t).
@@ -62,6 +62,22 @@ pub const BENCH: BenchSettings = BenchSettings {
     peaks_from_s: 4.0,
     omega_err_from_s: 30.0,
 };
+
+/// The bench's inputs by name, the one list (the names the core's errors give them):
+/// the loop's own (`ts`, `mode`, `omega_nominal`) and every field of [`BenchSettings`],
+/// times in s. The bindings read it (`resotrack._core.BENCH_KEYS`: the keys
+/// `ClosedLoop(bench=...)` takes, and what `resotrack.simulation.build_loop` fills).
+pub const BENCH_KEYS: [&str; 9] = [
+    "ts",
+    "u_limit",
+    "mode",
+    "omega_nominal",
+    "amplitude",
+    "ramp_s",
+    "ramp",
+    "peaks_from_s",
+    "omega_err_from_s",
+];
 
 /// The bench's settings (the tracker's are in its [`TrackerConfig`]); times in samples.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -61,8 +61,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("OMEGA_R_NOMINAL", resotrack_core::OMEGA_R_NOMINAL)?;
     m.add("DEFAULT_TRACKER", resotrack_core::presets::DEFAULT)?;
     m.add("TRACKER_FIELDS", settings::TRACKER_FIELDS.to_vec())?;
+    m.add(
+        "RENAMED_SETTINGS",
+        settings::RENAMED_SETTINGS
+            .iter()
+            .copied()
+            .collect::<std::collections::BTreeMap<_, _>>(),
+    )?;
     m.add("PRECISIONS", settings::PRECISIONS.to_vec())?;
     m.add("BENCH_DEFAULTS", settings::bench_to_dict(py, &BENCH)?)?;
+    m.add("BENCH_KEYS", resotrack_core::closed_loop::BENCH_KEYS.to_vec())?;
     let kinds = PyDict::new(py);
     for (name, bits) in Faults::KINDS {
         kinds.set_item(name, bits)?;
