@@ -161,6 +161,18 @@ def _add_device_options(s, fields=True):
     g.add_argument("--gain", type=_finite, default=None, metavar="K", help=f"static gain k, V/V ({d.gain:g})")
     g.add_argument("--extra-pole", type=_positive, default=None, metavar="RAD_S",
                    help=f"instrumentation pole k_f, rad/s ({d.extra_pole:g})")
+    # The drifts of a real drive loop (docs/drifts.md): each the device file's key of the same name, 0 if absent.
+    g.add_argument("--delay", type=_nonneg, default=None, metavar="S",
+                   help="front-end delay at the reference temperature, s, any fraction of a sample (0)")
+    g.add_argument("--delay-temp-coeff", type=_finite, default=None, metavar="S_PER_C",
+                   help="d delay / dT, s per °C (0)")
+    g.add_argument("--feedthrough", type=_finite, default=None, metavar="R",
+                   help="direct coupling u -> x, a signed ratio of the motional |G| at resonance at the "
+                        "reference temperature, |R| < 0.5 (0)")
+    for name, what in (("feedthrough", "the feedthrough"), ("damping", "the damping xi"), ("gain", "the gain k"),
+                       ("extra-pole", "the instrumentation pole k_f")):
+        g.add_argument(f"--{name}-temp-coeff", type=_finite, default=None, metavar="PER_C",
+                       help=f"relative change of {what} per °C from the reference temperature (0)")
 
 
 def _device(args):

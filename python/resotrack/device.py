@@ -22,6 +22,14 @@ A device file (``resotrack ... --device FILE``, ``Device.load(path)``,
     u_limit = 10.0                   # actuator rail, V
     noise_floor = 1e-4               # V rms (optional: unknown)
     model_theta = [b1, b2, b3, f1, f2, f3]   # eq. (6) at sample_rate (optional: ZOH)
+    # the drifts of a real drive loop (optional, each 0 by default: docs/drifts.md)
+    delay = 0.0                      # front-end delay at reference_temperature, s
+    delay_temp_coeff = 0.0           # s per °C
+    feedthrough = 0.0                # u -> x coupling, a signed ratio of |G| at resonance
+    feedthrough_temp_coeff = 0.0     # relative, per °C
+    damping_temp_coeff = 0.0         # relative, per °C
+    gain_temp_coeff = 0.0            # relative, per °C
+    extra_pole_temp_coeff = 0.0      # relative, per °C
 
 The paper's device is ``resotrack/data/paper.toml`` (package data), the default
 of every command and of ``Device()``'s fields: read from there, nowhere else
@@ -85,6 +93,15 @@ with _PAPER_FILE.open("rb") as _f:
     _PAPER = tomllib.load(_f)
 
 _THERMAL = ("reference_temperature", "temp_coeff", "temperature_range", "max_temp_rate")
+DRIFTS = ("delay", "delay_temp_coeff", "feedthrough", "feedthrough_temp_coeff", "damping_temp_coeff",
+          "gain_temp_coeff", "extra_pole_temp_coeff")
+"""The drifts of a real drive loop (issue 23, ``docs/drifts.md``), each 0 (none) unless given."""
+MAX_DELAY_SAMPLES = 16
+"""The longest front-end delay the bench holds, samples (the core's ``front_end::MAX_DELAY_SAMPLES``)."""
+FEEDTHROUGH_LIMIT = 0.5
+"""|feedthrough ratio| at which the resonance's phase crossing disappears (|G_m + D| circle through 0)."""
+_TRIM_POINTS = 41
+"""Frequencies over the window the trimmed model is fitted at."""
 _PAIRS = ("temperature_range", "window")
 
 
@@ -126,7 +143,20 @@ class Device:
         The read-out's white floor, V rms (> 0; None: unknown).
     model_theta : tuple of 6 floats or None
         eq. (6)'s (b1, b2, b3, f1, f2, f3) at ``sample_rate`` (None: the ZOH of the
-        continuous model).
+        continuous model, with the delay and feedthrough below fitted into B).
+    delay : float
+        The front-end delay d at ``reference_temperature``, s, in [0, 16 samples]:
+        x(t) = y(t - d) + D u(t - d) (0: none).
+    delay_temp_coeff : float
+        d delay / dT, s per °C.
+    feedthrough : float
+        The direct coupling D from u to x as a signed ratio r of the motional
+        response's |G| at resonance at ``reference_temperature``: D = r sign(k) |G_r|;
+        |r| < 0.5 over the operating range (0: none).
+    feedthrough_temp_coeff : float
+        Relative change of D per °C, 1/°C.
+    damping_temp_coeff, gain_temp_coeff, extra_pole_temp_coeff : float
+        Relative change of xi, k and k_f per °C from ``reference_temperature``, 1/°C.
 
     Either the thermal law (its four fields) or ``window`` and ``drift_rate`` must
     be given; given both, the window and the drift rate win.
@@ -147,10 +177,18 @@ class Device:
     u_limit: float = _PAPER["u_limit"]
     noise_floor: float | None = _PAPER["noise_floor"]
     model_theta: tuple | None = None
+    delay: float = 0.0
+    delay_temp_coeff: float = 0.0
+    feedthrough: float = 0.0
+    feedthrough_temp_coeff: float = 0.0
+    damping_temp_coeff: float = 0.0
+    gain_temp_coeff: float = 0.0
+    extra_pole_temp_coeff: float = 0.0
     name: str = field(default="", compare=False)
 
-    FIELDS = ("damping", "resonance", "temp_coeff", "gain", "extra_pole")
-    """The fields the CLI's --damping/--resonance/--temp-coeff/--gain/--extra-pole and a sweep's keys override."""
+    FIELDS = ("damping", "resonance", "temp_coeff", "gain", "extra_pole") + DRIFTS
+    """The fields the CLI's --damping/--resonance/--temp-coeff/--gain/--extra-pole (and --delay, ...,
+    one option per drift) and a sweep's keys override."""
 
     def __post_init__(self):
         if not isinstance(self.name, str):
@@ -160,7 +198,7 @@ class Device:
                 continue
             v = getattr(self, f.name)
             if v is None and f.name not in ("damping", "resonance", "gain", "extra_pole", "sample_rate",
-                                             "drive_amplitude", "u_limit"):
+                                             "drive_amplitude", "u_limit") + DRIFTS:
                 continue
             n = 6 if f.name == "model_theta" else 2 if f.name in _PAIRS else 0
             if n:
@@ -210,6 +248,43 @@ class Device:
                              f"({nyq:.2f} rad/s at {self.sample_rate:g} Hz)")
         if not lo <= self.resonance <= hi:
             raise ValueError(f"resonance: {self.resonance:g} rad/s is outside the window {lo:g}..{hi:g} rad/s")
+        self._check_drifts()
+
+    def _check_drifts(self):
+        """Refuses drifts the bench cannot hold over the operating range, one line naming the field."""
+        if not any(getattr(self, k) for k in DRIFTS):
+            return
+        coeffs = [k for k in DRIFTS if k.endswith("_temp_coeff") and getattr(self, k)]
+        if coeffs and self.temperature_range is None:
+            raise ValueError(f"{coeffs[0]}: a drift with temperature needs the thermal law "
+                             f"({', '.join(_THERMAL)}); this device has none")
+        dmax = MAX_DELAY_SAMPLES * self.sample_period
+        if not 0.0 <= self.delay <= dmax:
+            raise ValueError(f"delay: must be in [0, {dmax:g}] s ({MAX_DELAY_SAMPLES} samples at "
+                             f"{self.sample_rate:g} Hz, the longest the bench holds), got {self.delay!r}")
+        if abs(self.feedthrough) >= FEEDTHROUGH_LIMIT:
+            raise ValueError(f"feedthrough: |r| must be < {FEEDTHROUGH_LIMIT} (at 0.5 the coupling removes the "
+                             f"resonance's phase crossing), got {self.feedthrough!r}")
+        temps = (np.linspace(*self.temperature_range, 81) if self.temperature_range is not None
+                 else np.array([0.0]))
+        d = self.drifts_at(temps)
+        for key, name, ok, what in (
+                ("damping_temp_coeff", "xi", (d["xi"] > 0) & (d["xi"] < 1 / math.sqrt(2)), "in (0, 0.7071)"),
+                ("gain_temp_coeff", "k", np.sign(d["k"]) == np.sign(self.gain), "nonzero with the sign of gain"),
+                ("extra_pole_temp_coeff", "k_f", d["kf"] > 0, "> 0 rad/s"),
+                ("delay_temp_coeff", "the delay", (d["delay"] >= 0) & (d["delay"] <= dmax), f"in [0, {dmax:g}] s")):
+            if not ok.all():
+                t = float(temps[np.flatnonzero(~ok)[0]])
+                raise ValueError(f"{key}: {name} must stay {what} over the operating range "
+                                 f"{self.temperature_range[0]:g}..{self.temperature_range[1]:g} °C, "
+                                 f"and does not at {t:g} °C")
+        if self.feedthrough:
+            ratio = np.abs(d["feedthrough_v"]) / self.resonant_gain(d["xi"], d["k"], d["kf"], d["omega_r"])
+            if not (ratio < FEEDTHROUGH_LIMIT).all():
+                t = float(temps[np.flatnonzero(ratio >= FEEDTHROUGH_LIMIT)[0]])
+                raise ValueError(f"feedthrough_temp_coeff: the feedthrough reaches {FEEDTHROUGH_LIMIT} of the "
+                                 f"motional response at resonance at {t:g} °C inside the operating range "
+                                 f"(there the resonance's phase crossing disappears)")
 
     # -- derived ----------------------------------------------------------------------------------
     @property
@@ -246,6 +321,94 @@ class Device:
                     window=self.omega_window, drift_rate=self.max_drift_rate, amplitude=self.drive_amplitude,
                     u_limit=self.u_limit, noise_floor=self.noise_floor)
 
+    # -- the drifts (issue 23) -------------------------------------------------------------------
+    @property
+    def coupled(self) -> bool:
+        """Whether the front end has a delay or a feedthrough at the reference temperature."""
+        return bool(self.delay or self.feedthrough)
+
+    @property
+    def drifting(self) -> bool:
+        """Whether any drift of ``DRIFTS`` is set."""
+        return any(getattr(self, k) for k in DRIFTS)
+
+    def resonant_gain(self, xi, k, kf, omega_r):
+        """|G(e^{j omega_r Ts})| of the sampled motional path with its read-out pole (V/V), arrays
+        broadcast: the continuous response at omega_r times the zero-order hold's sinc (the
+        images the hold adds are 1e-5 of it near a resonance this sharp)."""
+        xi, k, kf, w = (np.asarray(v, dtype=float) for v in (xi, k, kf, omega_r))
+        wn = w / np.sqrt(1.0 - 2.0 * xi * xi)
+        g = np.abs(k) / (np.abs(1.0 - (w / wn) ** 2 + 2j * xi * w / wn) * np.abs(1.0 + 1j * w / kf))
+        x = 0.5 * w * self.sample_period
+        return g * np.sin(x) / x
+
+    @property
+    def feedthrough_gain(self) -> float:
+        """D at the reference temperature, V/V: the ratio ``feedthrough`` of the motional |G| at
+        resonance (the exact sampled response), with the sign of the gain k."""
+        if not self.feedthrough:
+            return 0.0
+        m = self.model()
+        return float(self.feedthrough * math.copysign(abs(_response(m.theta(self.sample_period), self.resonance,
+                                                                    self.sample_period)), self.gain))
+
+    def drifts_at(self, temperature_c) -> dict:
+        """The drifting quantities at temperature(s) (°C): xi, k (V/V), kf (rad/s), delay (s),
+        feedthrough_v (D, V/V) and omega_r (rad/s); each ``x0 (1 + c (T - T_ref))`` (the delay:
+        ``d0 + c (T - T_ref)``). Without a thermal law (no drift allowed), the values at T_ref."""
+        t = np.asarray(temperature_c, dtype=float)
+        dt = t - (self.reference_temperature if self.reference_temperature is not None else 0.0)
+        w = self.omega_r_at(t) if self.temp_coeff is not None else np.full_like(t, self.resonance)
+        return dict(xi=self.damping * (1.0 + self.damping_temp_coeff * dt),
+                    k=self.gain * (1.0 + self.gain_temp_coeff * dt),
+                    kf=self.extra_pole * (1.0 + self.extra_pole_temp_coeff * dt),
+                    delay=self.delay + self.delay_temp_coeff * dt,
+                    feedthrough_v=self.feedthrough_gain * (1.0 + self.feedthrough_temp_coeff * dt),
+                    omega_r=w)
+
+    def response_at(self, temperature_c: float, omega: float) -> complex:
+        """The sampled response x/u at ``omega`` (rad/s) at ``temperature_c`` (°C), as the bench
+        forms it: the plant's G(e^{j omega Ts}) delayed by d, plus D z^-(m+1) (m whole samples
+        of d)."""
+        d = {k: float(np.asarray(v)) for k, v in self.drifts_at(temperature_c).items()}
+        ts = self.sample_period
+        m = DriveMass(xi=d["xi"], omega_n=d["omega_r"] / _rr(d["xi"]), k=d["k"], kf=d["kf"])
+        return _coupled(_response(m.theta(ts), omega, ts), omega, d["delay"], d["feedthrough_v"], ts)
+
+    def phase_at_resonance(self, temperature_c: float) -> float:
+        """The phase of x/u at the true resonance at ``temperature_c`` (°C), rad: what a phase
+        loop's target must be to lock there."""
+        w = float(self.omega_r_at(temperature_c)) if self.temp_coeff is not None else self.resonance
+        return float(np.angle(self.response_at(temperature_c, w)))
+
+    def _trimmed_theta(self, ts: float) -> np.ndarray:
+        """The model a trim at the reference temperature measures: the plant's F, and B fitted
+        (least squares in relative error over the window, ``_TRIM_POINTS`` frequencies, the
+        resonance itself weighted 1e6) to the response with the delay and the feedthrough in it:
+        its phase and gain at resonance are the true ones (what a phase loop's target needs);
+        away from resonance a feedthrough is beyond three real b's (it needs a fourth, b0 z^-1 F).
+        Refused if the phase at resonance is off by more than 1e-3 rad."""
+        th = self.model().theta(ts)
+        f = th[3:]
+        lo, hi = self.omega_window
+        ws = np.unique(np.r_[np.linspace(lo, hi, _TRIM_POINTS), self.resonance])
+        zi = np.exp(-1j * np.outer(ws * ts, [1.0, 2.0, 3.0]))
+        fz = 1.0 + zi @ f
+        h = np.array([_coupled(_response(th, w, ts), w, self.delay, self.feedthrough_gain, ts) for w in ws])
+        # The resonance weighs 1e6 times any other frequency: the trim's phase and gain at resonance
+        # are held exactly (a real 3-tap B cannot follow a feedthrough's slope across the window).
+        wgt = np.where(ws == self.resonance, 1e6, 1.0)
+        a = zi / (h * fz)[:, None] * wgt[:, None]
+        b, *_ = np.linalg.lstsq(np.r_[a.real, a.imag], np.r_[wgt, np.zeros(len(ws))], rcond=None)
+        out = np.r_[b, f]
+        err = abs(np.angle(_response(out, self.resonance, ts) / _coupled(_response(th, self.resonance, ts),
+                                                                          self.resonance, self.delay,
+                                                                          self.feedthrough_gain, ts)))
+        if not err < 1e-3:
+            raise ValueError(f"delay: the model's three b's cannot hold a delay of {self.delay:g} s with a "
+                             f"feedthrough of {self.feedthrough:g} (phase error {err:.3g} rad at resonance)")
+        return out
+
     # -- files ------------------------------------------------------------------------------------
     @classmethod
     def load(cls, path, **overrides) -> "Device":
@@ -258,11 +421,11 @@ class Device:
         for k in d:
             if k not in known:
                 raise ValueError(f"{k}: unknown device key in {path} (known: {', '.join(known)})")
-        optional = ("name", "window", "drift_rate", "noise_floor", "model_theta") + _THERMAL
+        optional = ("name", "window", "drift_rate", "noise_floor", "model_theta") + _THERMAL + DRIFTS
         for k in known:
             if k not in d and k not in optional:
                 raise ValueError(f"{k}: missing in {path}")
-        kw = {k: d.get(k) for k in known if k != "name"}
+        kw = {k: d.get(k) for k in known if k != "name" and (k in d or k not in DRIFTS)}
         kw["name"] = d.get("name", Path(path).stem)
         kw.update(overrides)
         return cls(**kw)
@@ -302,6 +465,8 @@ class Device:
         ts = self.sample_period if ts is None else ts
         if self.model_theta is not None and ts == self.sample_period:
             return np.array(self.model_theta)
+        if self.coupled:
+            return self._trimmed_theta(ts)
         return self.model().theta(ts)
 
     def omega_r_at(self, temperature_c):
@@ -332,6 +497,18 @@ class Device:
             return []
         return [f"device: resonance {omega_lo:.2f}..{omega_hi:.2f} rad/s leaves the band {controller} "
                 f"was checked for, {lo:.2f}..{hi:.2f} rad/s: results are outside its validation"]
+
+
+def _response(theta, omega: float, ts: float) -> complex:
+    """B/F of eq. (6)'s theta at e^{j omega Ts}."""
+    zi = np.exp(-1j * omega * ts * np.array([1.0, 2.0, 3.0]))
+    return complex(zi @ np.asarray(theta[:3]) / (1.0 + zi @ np.asarray(theta[3:])))
+
+
+def _coupled(g: complex, omega: float, delay: float, d: float, ts: float) -> complex:
+    """The front end's response from the plant's g at omega: g e^{-j omega delay} + D z^-(m+1)."""
+    m = math.floor(delay / ts + 1e-9)
+    return g * complex(np.exp(-1j * omega * delay)) + d * complex(np.exp(-1j * omega * ts * (m + 1)))
 
 
 PAPER_DEVICE_FILE = _PAPER_FILE

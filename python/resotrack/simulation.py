@@ -325,7 +325,9 @@ class SimConfig:
     peaks_from_s : u_peak and eps_peak count from here, s (4).
     omega_err_from_s : the frequency error counts from here, s (30).
     extra_pole_drift : relative change of the instrumentation pole k_f per °C from
-        30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts).
+        30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts). The former
+        name of the device's ``extra_pole_temp_coeff`` (set into the device here; the
+        device's other drifts, ``resotrack.device.DRIFTS``, have no other name).
     precision : the float type the loop's tracker runs in, 'f64' (default) or 'f32'
         (the float32 tracker of a drive card, the core's ``Tracker32``: the trackers
         ``_core.runs_in_float32`` accepts, listed by ``float32_trackers()``; adaptive
@@ -387,6 +389,13 @@ class SimConfig:
             raise ValueError(f"excitation: must be 'rbs', 'narrowband' or 'none', got {self.excitation!r}")
         if not isinstance(self.device, Device):
             raise ValueError("device: must be a resotrack.device.Device")
+        if self.extra_pole_drift:
+            c = self.device.extra_pole_temp_coeff
+            if c and c != self.extra_pole_drift:
+                raise ValueError(f"extra_pole_drift: {self.extra_pole_drift!r} conflicts with the device's "
+                                 f"extra_pole_temp_coeff {c!r} (the same drift; give one)")
+            object.__setattr__(self, "device", replace(self.device, extra_pole_temp_coeff=self.extra_pole_drift))
+            object.__setattr__(self, "extra_pole_drift", 0.0)
         if self.device.sample_period != TS:
             raise ValueError(f"device: sampled at {self.device.sample_rate:g} Hz, but the simulated bench and its "
                              f"shipped controller run at {1 / TS:g} Hz (the controller is designed for the paper's "
@@ -499,7 +508,10 @@ class SimResult:
     t : block start times, s. u_min/u_max, eps_min/eps_max : V over each block.
     omega_ref : frequency the reference was generated at, rad/s. omega_hat : the
     estimate of the current theta (rad/s, NaN if none). omega_r : true resonance, rad/s.
-    temperature : °C. metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
+    temperature : °C. damping_hat, gain_hat : the model's damping ratio and |G| at its
+    resonance (V/V) at each block's end, beside the true plant's damping and gain (NaN
+    for a tracker that identifies no model, and outside the adaptive mode).
+    metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
     omega_err_rms (rad/s, t >= 30 s), samples, wall_s, counters and warnings (a
     device outside the shipped controller's band, see ``resotrack.device``).
     """
@@ -515,8 +527,13 @@ class SimResult:
     omega_r: np.ndarray
     temperature: np.ndarray
     metrics: dict
+    damping_hat: np.ndarray | None = None
+    damping: np.ndarray | None = None
+    gain_hat: np.ndarray | None = None
+    gain: np.ndarray | None = None
 
-    TRACES = ("t", "u_min", "u_max", "eps_min", "eps_max", "omega_ref", "omega_hat", "omega_r", "temperature")
+    TRACES = ("t", "u_min", "u_max", "eps_min", "eps_max", "omega_ref", "omega_hat", "omega_r", "temperature",
+              "damping_hat", "damping", "gain_hat", "gain")
 
     def save_npz(self, path):
         """Writes the traces and the metrics (as strict JSON text) to an .npz file."""
@@ -623,9 +640,22 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     band = dict(band=tuple(designed["window_rad_s"]), controller="the controller") if designed else {}
     device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max()), **band) if len(omega_r) else []
     _warn_device(device_warnings)
-    kf = cfg.plant.kf * (1.0 + cfg.extra_pole_drift * (temperature - 30.0))
-    if not np.all(kf > 0):
-        raise ValueError(f"extra_pole_drift: k_f must stay > 0 rad/s over the profile, got down to {kf.min():g}")
+    dev = cfg.device
+    drift = dev.drifts_at(temperature) if dev.drifting else None
+    if drift is not None:
+        for key, name, bad in (("extra_pole_temp_coeff", "k_f", ~(drift["kf"] > 0)),
+                               ("damping_temp_coeff", "xi", ~((drift["xi"] > 0) & (drift["xi"] < 2 ** -0.5))),
+                               ("gain_temp_coeff", "k", np.sign(drift["k"]) != np.sign(dev.gain)),
+                               ("delay_temp_coeff", "the delay", ~((drift["delay"] >= 0) & (drift["delay"] <= 16 * TS)))):
+            if bad.any():
+                raise ValueError(f"{key}: {name} leaves its range over the profile (first at "
+                                 f"{float(temperature[np.flatnonzero(bad)[0]]):g} °C)")
+    coupling = (np.column_stack([drift["delay"], drift["feedthrough_v"]])
+                if drift is not None and (dev.coupled or dev.delay_temp_coeff or dev.feedthrough_temp_coeff) else None)
+    plant_drift = drift is not None and bool(dev.damping_temp_coeff or dev.gain_temp_coeff)
+    kf_drift = drift is not None and bool(dev.extra_pole_temp_coeff)
+    readout = cfg.mode == "adaptive"
+    reads = np.full((len(t), 6), np.nan)  # the model's (omega, xi, |G|) and the plant's beside them
     bits = np.zeros(len(t), dtype=np.int64)
     for f in cfg.faults:
         on = np.array([f.active(x) for x in t])
@@ -644,14 +674,25 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     t0 = time.perf_counter()
     try:
         for i in range(len(t)):
-            if cfg.extra_pole_drift and (i == 0 or kf[i] != kf[i - 1]):
-                loop.set_extra_pole(float(kf[i]))
+            if kf_drift and (i == 0 or drift["kf"][i] != drift["kf"][i - 1]):
+                loop.set_extra_pole(float(drift["kf"][i]))
+            if plant_drift and (i == 0 or drift["xi"][i] != drift["xi"][i - 1] or drift["k"][i] != drift["k"][i - 1]):
+                loop.set_damping_gain(float(drift["xi"][i]), float(drift["k"][i]))
+            if coupling is not None and (i == 0 or (coupling[i] != coupling[i - 1]).any()):
+                loop.set_coupling(float(coupling[i, 0]), float(coupling[i, 1]))
             if writer is None:
                 st = loop.run_block(int(lengths[i]), float(omega_r[i]), faults=int(bits[i]))
             else:
                 st, tr = loop.run_block(int(lengths[i]), float(omega_r[i]), traces=True, faults=int(bits[i]))
                 writer.write(tr["u"], tr["x"])
             stats[i] = st.as_tuple()
+            if readout:
+                r = loop.model_readout()
+                if r is None:  # a tracker that identifies no model (the phase loop)
+                    readout = False
+                else:
+                    reads[i, :3] = r
+                    reads[i, 3:] = loop.plant_readout()
             if i % 200 == 0 or i == len(t) - 1:
                 bar.update(edges[i + 1] * TS)
         if writer is not None:
@@ -694,11 +735,18 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
                 f"are not measurements")
         device_warnings = [*device_warnings, note]
         _warn_device([note])
+    # The model's damping and gain against the truth along the profile (relative), from the
+    # frequency error's start; no value (null) for a tracker that identifies no model.
+    late = t >= cfg.omega_err_from_s
+    for name, col in (("damping_err_peak", 1), ("gain_err_peak", 2)):
+        rel = np.abs(reads[late, col] / reads[late, col + 3] - 1.0)
+        m[name] = float(np.nanmax(rel)) if readout and late.any() and np.isfinite(rel).any() else None
     m["saturated_s"] = m["saturated_samples"] * TS
     m["lock_s"] = lock_time(t, stats[:, 4], omega_r)
     m["warnings"] = device_warnings
     res = SimResult(cfg, t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
-                    omega_r, temperature, m)
+                    omega_r, temperature, m, damping_hat=reads[:, 1], damping=reads[:, 4], gain_hat=reads[:, 2],
+                    gain=reads[:, 5])
     if cfg.faults:
         m["faults"] = [{"kind": f.kind, "start_s": f.start_s, "duration_s": f.duration_s,
                         "recovered_s": recovery_time(res, f)} for f in cfg.faults]

@@ -23,7 +23,9 @@ fn main() {
     let path = args.next().expect("FILE.f64");
     let name = args.next().unwrap_or_else(|| "robust".into());
     let s = presets::preset(&name).expect("a preset");
-    let pf = s.prefilter_band.map(|(lo, hi)| butter_bandpass(lo, hi, TS).unwrap());
+    let pf = s
+        .prefilter_band
+        .map(|(lo, hi)| butter_bandpass(lo, hi, TS).unwrap());
     let mut e64 = Estimator::<6>::new(fixture::THETA0, s.estimator, pf).unwrap();
     // The float64 stage on the data rounded to float32: what the data's rounding alone does.
     let mut e64r = e64.clone();
@@ -38,7 +40,18 @@ fn main() {
     ];
     let mut e32: Vec<Estimator32> = forms
         .iter()
-        .map(|&(a, fa)| Estimator32::new(fixture::THETA0, s.estimator, a, fa, pf.as_ref(), TS, OMEGA_R_NOMINAL).unwrap())
+        .map(|&(a, fa)| {
+            Estimator32::new(
+                fixture::THETA0,
+                s.estimator,
+                a,
+                fa,
+                pf.as_ref(),
+                TS,
+                OMEGA_R_NOMINAL,
+            )
+            .unwrap()
+        })
         .collect();
     let mut f = std::io::BufReader::with_capacity(1 << 20, std::fs::File::open(path).unwrap());
     let mut buf = vec![0u8; 16 * 625];
@@ -79,7 +92,11 @@ fn main() {
             worst_r = worst_r.max((wr - w64).abs());
             for i in 0..5 {
                 let d = (ws[i] - w64).abs();
-                worst[i] = if d.is_nan() { f64::INFINITY } else { worst[i].max(d) };
+                worst[i] = if d.is_nan() {
+                    f64::INFINITY
+                } else {
+                    worst[i].max(d)
+                };
                 sq[i] += d * d;
             }
         }
@@ -90,16 +107,29 @@ fn main() {
             for e in e32.iter().skip(1).take(3) {
                 let p = e.rpe().covariance();
                 let mut diff = 0.0f64;
-                for i in 0..6 { for j in 0..6 { diff = diff.max((p[(i, j)] as f64 - p64[(i, j)]).abs()); } }
+                for i in 0..6 {
+                    for j in 0..6 {
+                        diff = diff.max((p[(i, j)] as f64 - p64[(i, j)]).abs());
+                    }
+                }
                 let eig = p.map(|v| v as f64).symmetric_eigenvalues();
                 eprintln!("  max|dP| {diff:.3e}  eig {:?}", eig.as_slice());
             }
         }
         if block % 10000 == 0 {
-            eprintln!("t = {:.0} s: f64 {:.4}  f32 {:?}", block as f64 * 0.01, w64, ws.map(|w| w - w64));
+            eprintln!(
+                "t = {:.0} s: f64 {:.4}  f32 {:?}",
+                block as f64 * 0.01,
+                w64,
+                ws.map(|w| w - w64)
+            );
         }
     }
-    println!("preset {name}, {} s, omega_hat f64 at the end {:.4} rad/s", block as f64 * 0.01, last.0);
+    println!(
+        "preset {name}, {} s, omega_hat f64 at the end {:.4} rad/s",
+        block as f64 * 0.01,
+        last.0
+    );
     println!("float64 on the data rounded to float32: max {worst_r:.3e} rad/s");
     for i in 0..5 {
         println!(

@@ -16,7 +16,9 @@ fn main() {
     let n: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(200_000);
     let form = args.next().unwrap_or_else(|| "f64".into());
     let s = presets::ROBUST;
-    let pf = s.prefilter_band.map(|(lo, hi)| butter_bandpass(lo, hi, TS).unwrap());
+    let pf = s
+        .prefilter_band
+        .map(|(lo, hi)| butter_bandpass(lo, hi, TS).unwrap());
     let mut st = 1u32;
     let (u, x): (Vec<f64>, Vec<f64>) = (0..4096)
         .map(|t| {
@@ -31,7 +33,16 @@ fn main() {
         "solve32" => {
             // The float32 read-out alone (Newton in delta form, atan2f, log1pf), n
             // times on the state after 20,000 samples.
-            let mut e = Estimator32::new(fixture::THETA0, s.estimator, Accumulation::Compensated, Factor::Ud, pf.as_ref(), TS, OMEGA_R_NOMINAL).unwrap();
+            let mut e = Estimator32::new(
+                fixture::THETA0,
+                s.estimator,
+                Accumulation::Compensated,
+                Factor::Ud,
+                pf.as_ref(),
+                TS,
+                OMEGA_R_NOMINAL,
+            )
+            .unwrap();
             for t in 0..20_000 {
                 e.step(u[t & 4095] as f32, x[t & 4095] as f32, true);
             }
@@ -51,8 +62,21 @@ fn main() {
                 "f32-compensated" => Accumulation::Compensated,
                 _ => Accumulation::Delta,
             };
-            let mut e = Estimator32::new(fixture::THETA0, s.estimator, acc32, Factor::Ud, pf.as_ref(), TS, OMEGA_R_NOMINAL).unwrap();
-            let (u32s, x32s): (Vec<f32>, Vec<f32>) = u.iter().zip(&x).map(|(&a, &b)| (a as f32, b as f32)).unzip();
+            let mut e = Estimator32::new(
+                fixture::THETA0,
+                s.estimator,
+                acc32,
+                Factor::Ud,
+                pf.as_ref(),
+                TS,
+                OMEGA_R_NOMINAL,
+            )
+            .unwrap();
+            let (u32s, x32s): (Vec<f32>, Vec<f32>) = u
+                .iter()
+                .zip(&x)
+                .map(|(&a, &b)| (a as f32, b as f32))
+                .unzip();
             for t in 0..n {
                 acc += e.step(u32s[t & 4095], x32s[t & 4095], true).unwrap() as f64;
             }

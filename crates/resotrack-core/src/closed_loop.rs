@@ -14,7 +14,7 @@
 use crate::controller::Controller;
 use crate::error::{finite, Error};
 pub use crate::faults::{Faults, SPIKE_PERIOD, SPIKE_V};
-use crate::front_end::{FrontEnd, FrontEndConfig};
+use crate::front_end::{Coupling, FrontEnd, FrontEndConfig};
 use crate::plant::{DrivePlant, PlantParams};
 use crate::rbs::Rbs;
 use crate::reference::Reference;
@@ -354,8 +354,34 @@ impl ClosedLoop {
     /// Moves the plant's instrumentation pole to `kf` (rad/s), e.g. with temperature.
     pub fn set_extra_pole(&mut self, kf: f64) -> Result<(), Error> {
         match &mut self.inner {
-            Inner::F64(l) => l.plant.set_extra_pole(kf),
-            Inner::F32(l) => l.plant.set_extra_pole(kf),
+            Inner::F64(l) => l.replant(|p| p.set_extra_pole(kf)),
+            Inner::F32(l) => l.replant(|p| p.set_extra_pole(kf)),
+        }
+    }
+
+    /// Moves the plant's damping ratio to `xi` and its static gain to `k` (V/V), the
+    /// resonance kept, e.g. with temperature. A refused value changes nothing.
+    pub fn set_damping_gain(&mut self, xi: f64, k: f64) -> Result<(), Error> {
+        match &mut self.inner {
+            Inner::F64(l) => l.replant(|p| p.set_damping_gain(xi, k)),
+            Inner::F32(l) => l.replant(|p| p.set_damping_gain(xi, k)),
+        }
+    }
+
+    /// Sets the front end's delay and feedthrough ([`Coupling`]), e.g. with
+    /// temperature. A refused value changes nothing.
+    pub fn set_coupling(&mut self, coupling: Coupling) -> Result<(), Error> {
+        match &mut self.inner {
+            Inner::F64(l) => l.front_end.set_coupling(coupling, &l.plant),
+            Inner::F32(l) => l.front_end.set_coupling(coupling, &l.plant),
+        }
+    }
+
+    /// The front end's delay and feedthrough in use.
+    pub fn coupling(&self) -> Coupling {
+        match &self.inner {
+            Inner::F64(l) => l.front_end.coupling(),
+            Inner::F32(l) => l.front_end.coupling(),
         }
     }
 
@@ -390,6 +416,8 @@ impl<T: InLoop> Loop<T> {
     ) -> Result<Self, Error> {
         let rbs = Rbs::new(tc.excitation.amplitude(), seed ^ 0x5eed_0f_2b5);
         let plant = DrivePlant::new(plant, cfg.ts)?;
+        let mut front_end = FrontEnd::new(fe, seed);
+        front_end.set_coupling(fe.coupling, &plant)?;
         Ok(Self {
             cfg,
             plant,
@@ -400,11 +428,21 @@ impl<T: InLoop> Loop<T> {
             rbs,
             level: 0.0,
             level_left: 0,
-            front_end: FrontEnd::new(fe, seed),
+            front_end,
             u_prev: 0.0,
             t: 0,
             metrics: Metrics::default(),
         })
+    }
+
+    /// Changes the plant by `change`, then the front end's delay coefficients with it.
+    fn replant(
+        &mut self,
+        change: impl FnOnce(&mut DrivePlant) -> Result<(), Error>,
+    ) -> Result<(), Error> {
+        change(&mut self.plant)?;
+        self.front_end.replant(&self.plant);
+        Ok(())
     }
 
     /// [`ClosedLoop::run_block`].
@@ -432,7 +470,7 @@ impl<T: InLoop> Loop<T> {
             }
         }
         if omega_r != self.plant.params().omega_r() {
-            self.plant.set_omega_r(omega_r)?;
+            self.replant(|p| p.set_omega_r(omega_r))?;
         }
         let cfg = self.cfg;
         let adaptive = cfg.mode == RefMode::Adaptive;
@@ -451,7 +489,7 @@ impl<T: InLoop> Loop<T> {
         };
         let excite = adaptive && !faults.no_excitation;
         for i in 0..n {
-            let x = self.front_end.measure(self.plant.output(), self.t, faults);
+            let x = self.front_end.sense(&self.plant, self.t, faults);
             // The tracker's sample in two halves: the reference now, the estimator
             // once u is known (Tracker::observe).
             let (x_ref, omega) = match cfg.mode {
@@ -492,6 +530,7 @@ impl<T: InLoop> Loop<T> {
             if adaptive {
                 self.tracker.observe(self.u_prev, x, x_ref);
             }
+            self.front_end.push(&self.plant, u);
             self.plant.advance(u);
             self.u_prev = u;
 

@@ -4,8 +4,18 @@
 //! 1. the instrumentation: the read-out pole k_f, which stays inside the plant's
 //!    exact discretisation ([`DrivePlant::output`](crate::plant::DrivePlant::output)
 //!    is its output y(t));
-//! 2. the read-out noise v_x(t) ([`noise`](crate::noise)): x = y + v_x;
-//! 3. the sensor faults of a block ([`Faults`]): dropout (x reads 0), freeze (x holds
+//! 2. the front-end delay d (a charge amplifier's and ADC's group delay, any fraction
+//!    of a sample) and the capacitive feedthrough D (u coupled straight into x): the
+//!    signal entering the noise stage is y(t − d) + D u_h(t − d), where u_h is the
+//!    DAC's held u ([`Coupling`]). The delayed output is exact, not interpolated: the
+//!    plant's state s(k) and u(k) of the last [`MAX_DELAY_SAMPLES`] samples are kept,
+//!    and y(kTs + τ) = c(τ)·s(k) + g(τ) u(k) is the plant's own zero-order-hold
+//!    response over the fraction τ of a sample ([`DrivePlant::intersample`]); an
+//!    all-pass (Thiran) or Lagrange FIR would add a magnitude or phase error of its own
+//!    at 0.19 of the sample rate, which is the size of what the bench measures.
+//!    Idle (d = 0, D = 0) x(t) is y(t) to the bit;
+//! 3. the read-out noise v_x(t) ([`noise`](crate::noise)): x = y + v_x;
+//! 4. the sensor faults of a block ([`Faults`]): dropout (x reads 0), freeze (x holds
 //!    its last value), spikes (±[`SPIKE_V`] every [`SPIKE_PERIOD`] samples, alternating).
 //!
 //! Every loop that simulates a measurement calls [`FrontEnd::measure`] once per
@@ -15,21 +25,91 @@
 //! its setting a field of [`FrontEndConfig`] whose [`FrontEndConfig::new`] value
 //! leaves x unchanged, its line in [`FrontEnd::measure`] at its place in the chain.
 
+use crate::error::{finite, Error};
 use crate::faults::{Faults, SPIKE_PERIOD, SPIKE_V};
 use crate::noise::{Noise, NoiseConfig};
+use crate::plant::DrivePlant;
+
+/// The longest front-end delay the bench holds, samples (256 µs at 62.5 kHz).
+pub const MAX_DELAY_SAMPLES: usize = 16;
+
+/// The delay and feedthrough stage's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Coupling {
+    /// The front-end delay d, s, in [0, [`MAX_DELAY_SAMPLES`] Ts].
+    pub delay_s: f64,
+    /// The direct coupling D from u to x, V/V (signed).
+    pub feedthrough: f64,
+}
+
+impl Coupling {
+    /// No delay, no feedthrough: x(t) is y(t) to the bit.
+    pub const IDLE: Self = Self {
+        delay_s: 0.0,
+        feedthrough: 0.0,
+    };
+
+    /// Refuses a delay outside [0, [`MAX_DELAY_SAMPLES`] `ts`] or a non-finite value,
+    /// naming the field.
+    pub fn validate(&self, ts: f64) -> Result<(), Error> {
+        let d = finite("delay_s", self.delay_s)?;
+        if !(d >= 0.0 && d <= MAX_DELAY_SAMPLES as f64 * ts) {
+            return Err(Error::OutOfRange {
+                field: "delay_s",
+                expected: "in [0, 16 samples] (MAX_DELAY_SAMPLES)",
+            });
+        }
+        finite("feedthrough", self.feedthrough)?;
+        Ok(())
+    }
+
+    /// Whether the stage does anything.
+    pub fn is_idle(&self) -> bool {
+        self.delay_s == 0.0 && self.feedthrough == 0.0
+    }
+}
+
+/// The delay line: the plant's state and u of the last samples, and the coefficients
+/// of the delayed output.
+#[derive(Clone, Debug)]
+struct DelayLine {
+    /// (s1, s2, s3, u) of samples t−1, t−2, … (index 0 the newest), a ring.
+    hist: [[f64; 4]; MAX_DELAY_SAMPLES + 1],
+    /// Where index 0 is in `hist`.
+    head: usize,
+    /// Whole samples of delay m (d = (m + φ) Ts, 0 ≤ φ < 1).
+    whole: usize,
+    /// φ > 0: the output between samples t−m−1 and t−m.
+    fractional: bool,
+    /// c(τ) and g(τ) at τ = (1 − φ) Ts.
+    c: [f64; 3],
+    g: f64,
+}
+
+impl DelayLine {
+    #[inline(always)]
+    fn at(&self, back: usize) -> &[f64; 4] {
+        &self.hist[(self.head + back) % (MAX_DELAY_SAMPLES + 1)]
+    }
+}
 
 /// The front end's settings: one field per stage.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FrontEndConfig {
     /// The read-out noise v_x.
     pub noise: NoiseConfig,
+    /// The delay and the feedthrough ([`Coupling::IDLE`]: none).
+    pub coupling: Coupling,
 }
 
 impl FrontEndConfig {
     /// The front end with the noise `noise` and every other stage idle (x = y + v_x
     /// outside faults): a stage added later keeps this value's x unchanged.
     pub const fn new(noise: NoiseConfig) -> Self {
-        Self { noise }
+        Self {
+            noise,
+            coupling: Coupling::IDLE,
+        }
     }
 }
 
@@ -41,6 +121,10 @@ pub struct FrontEnd {
     x_last: f64,
     /// The sign of the next spike.
     spike_sign: f64,
+    /// The delay and feedthrough stage's settings.
+    coupling: Coupling,
+    /// Its memory (used when the stage is not idle).
+    line: DelayLine,
 }
 
 impl FrontEnd {
@@ -50,7 +134,98 @@ impl FrontEnd {
             noise: Noise::new(&cfg.noise, seed),
             x_last: 0.0,
             spike_sign: 1.0,
+            coupling: Coupling::IDLE,
+            line: DelayLine {
+                hist: [[0.0; 4]; MAX_DELAY_SAMPLES + 1],
+                head: 0,
+                whole: 0,
+                fractional: false,
+                c: [0.0; 3],
+                g: 0.0,
+            },
         }
+    }
+
+    /// The delay and feedthrough in use.
+    pub fn coupling(&self) -> Coupling {
+        self.coupling
+    }
+
+    /// Sets the delay and the feedthrough for `plant` (its coefficients are the
+    /// plant's: call again when the plant moves). A refused setting changes nothing.
+    pub fn set_coupling(&mut self, coupling: Coupling, plant: &DrivePlant) -> Result<(), Error> {
+        let ts = plant.ts();
+        coupling.validate(ts)?;
+        let samples = coupling.delay_s / ts;
+        let mut whole = libm::floor(samples);
+        let mut phi = samples - whole;
+        // A delay within 1e-9 of a whole number of samples is that number.
+        if phi > 1.0 - 1e-9 {
+            whole += 1.0;
+            phi = 0.0;
+        } else if phi < 1e-9 {
+            phi = 0.0;
+        }
+        let whole = (whole as usize).min(MAX_DELAY_SAMPLES);
+        let (c, g) = if phi > 0.0 {
+            plant.intersample((1.0 - phi) * ts)
+        } else {
+            ([0.0, 0.0, 1.0], 0.0)
+        };
+        self.coupling = coupling;
+        self.line.whole = whole;
+        self.line.fractional = phi > 0.0 && whole < MAX_DELAY_SAMPLES;
+        self.line.c = c;
+        self.line.g = g;
+        Ok(())
+    }
+
+    /// Re-reads the delay's coefficients from `plant` (after it moved).
+    pub fn replant(&mut self, plant: &DrivePlant) {
+        if !self.coupling.is_idle() {
+            // The setting was accepted for this ts: it is accepted again.
+            let _ = self.set_coupling(self.coupling, plant);
+        }
+    }
+
+    /// The signal entering the noise stage at sample `t`: y(t − d) + D u_h(t − d)
+    /// from the plant's output now and the delay line (the plant's own y(t) when the
+    /// stage is idle).
+    #[inline(always)]
+    pub fn coupled_output(&self, plant: &DrivePlant) -> f64 {
+        if self.coupling.is_idle() {
+            return plant.output();
+        }
+        let l = &self.line;
+        let y = if l.fractional {
+            let h = l.at(l.whole);
+            l.c[0] * h[0] + l.c[1] * h[1] + l.c[2] * h[2] + l.g * h[3]
+        } else if l.whole == 0 {
+            plant.output()
+        } else {
+            l.at(l.whole - 1)[2]
+        };
+        // The DAC's u held at t − d: u(t − m − 1).
+        y + self.coupling.feedthrough * l.at(l.whole.min(MAX_DELAY_SAMPLES))[3]
+    }
+
+    /// Stores the plant's state s(t) and the u(t) about to be applied (before the
+    /// plant advances); nothing to do when the stage is idle.
+    #[inline(always)]
+    pub fn push(&mut self, plant: &DrivePlant, u: f64) {
+        if self.coupling.is_idle() {
+            return;
+        }
+        let s = plant.state();
+        self.line.head = (self.line.head + MAX_DELAY_SAMPLES) % (MAX_DELAY_SAMPLES + 1);
+        self.line.hist[self.line.head] = [s[0], s[1], s[2], u];
+    }
+
+    /// [`FrontEnd::measure`] of [`FrontEnd::coupled_output`]: the measured x(t).
+    #[inline(always)]
+    pub fn sense(&mut self, plant: &DrivePlant, t: u64, faults: Faults) -> f64 {
+        let y = self.coupled_output(plant);
+        self.measure(y, t, faults)
     }
 
     /// The measured x(t) (V) from the plant's output `y` (V) at sample `t`, under the

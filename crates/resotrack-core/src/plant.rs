@@ -214,6 +214,55 @@ impl DrivePlant {
         Ok(())
     }
 
+    /// Moves the damping ratio to `xi` and the static gain to `k` (a temperature
+    /// drift), the resonance ω_r kept, and re-discretises; the state is kept. A
+    /// refused value (what [`PlantParams::validate`] refuses) changes nothing.
+    pub fn set_damping_gain(&mut self, xi: f64, k: f64) -> Result<(), Error> {
+        let omega_r = self.params.omega_r();
+        let probe = PlantParams {
+            xi,
+            k,
+            ..self.params
+        };
+        probe.validate()?;
+        let new = probe.with_omega_r(omega_r);
+        self.s[1] *= self.params.omega_n / new.omega_n;
+        self.params = new;
+        let (ad, bd) = zoh(&new, self.ts);
+        self.ad = ad;
+        self.bd = bd;
+        Ok(())
+    }
+
+    /// The output between samples: y(k Ts + τ) = c·s(k) + g u(k) for 0 ≤ τ ≤ Ts under
+    /// the zero-order hold, exactly (the third rows of the ZOH at τ): (c, g).
+    pub fn intersample(&self, tau: f64) -> ([f64; 3], f64) {
+        let (ad, bd) = zoh(&self.params, tau);
+        ([ad[(2, 0)], ad[(2, 1)], ad[(2, 2)]], bd[2])
+    }
+
+    /// The sampled response C (zI − A_d)⁻¹ B_d at z = e^{jωTs}, `omega` in rad/s
+    /// (the motional path and the read-out pole; no front-end delay or feedthrough).
+    pub fn response(&self, omega: f64) -> nalgebra::Complex<f64> {
+        use nalgebra::Complex;
+        let (s, c) = libm::sincos(omega * self.ts);
+        let z = Complex::new(c, s);
+        let m = SMatrix::<Complex<f64>, 3, 3>::from_fn(|i, j| {
+            let d = if i == j { z } else { Complex::new(0.0, 0.0) };
+            d - Complex::new(self.ad[(i, j)], 0.0)
+        });
+        let b = SVector::<Complex<f64>, 3>::from_fn(|i, _| Complex::new(self.bd[i], 0.0));
+        match m.lu().solve(&b) {
+            Some(v) => v[2],
+            None => Complex::new(f64::NAN, f64::NAN),
+        }
+    }
+
+    /// The sampling time Ts, s.
+    pub fn ts(&self) -> f64 {
+        self.ts
+    }
+
     /// The noise-free output x̆(t) in V (depends on u up to t−1 only).
     #[inline]
     pub fn output(&self) -> f64 {

@@ -697,7 +697,14 @@ impl<const N: usize> RpeOe<N> {
 /// towards the clipped ε² by `a` = 1/scale_time (an overflowing σ̂² is not stored).
 /// Returns the error the update uses.
 #[inline(always)]
-pub(crate) fn huber<F: Real>(eps: F, sigma2: &mut F, gate2: F, floor2: F, a: F, counts: &mut Counts) -> F {
+pub(crate) fn huber<F: Real>(
+    eps: F,
+    sigma2: &mut F,
+    gate2: F,
+    floor2: F,
+    a: F,
+    counts: &mut Counts,
+) -> F {
     let lim2 = gate2 * sigma2.max(floor2);
     let e2 = eps * eps;
     let (e_in, s_new) = if e2 > lim2 {

@@ -810,7 +810,8 @@ impl Rpe32 {
                         q[j][i] = v;
                         q[i][j] = v;
                     }
-                    q[j][j] = (p[j][j] - pp[j] * inv * pp[j]) * scale + if j < NB { q_b } else { q_f };
+                    q[j][j] =
+                        (p[j][j] - pp[j] * inv * pp[j]) * scale + if j < NB { q_b } else { q_f };
                 }
                 (pp, denom, Cov32::Dense(m))
             }
@@ -881,7 +882,11 @@ impl Rpe32 {
         }
         self.p = next;
         self.q_left = q_left;
-        let df = [d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]];
+        let df = [
+            d[NB] + cc[NB],
+            d[NB + 1] + cc[NB + 1],
+            d[NB + 2] + cc[NB + 2],
+        ];
         if self.stability.is_stable(df) {
             self.d = d;
             self.c = cc;
@@ -1082,7 +1087,9 @@ mod tests {
     use crate::pole::resonance_frequency;
     use crate::presets;
 
-    const THETA0: [f64; 6] = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+    const THETA0: [f64; 6] = [
+        -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
+    ];
 
     #[test]
     fn stability_in_delta_form_agrees_with_jury() {
@@ -1090,7 +1097,9 @@ mod tests {
         let s_plain = Stability32::around([0.0; 3]);
         let mut seed = 1u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
         let mut checked = 0;
@@ -1123,7 +1132,9 @@ mod tests {
     fn pole_in_delta_form_equals_float64() {
         let f0 = [THETA0[3], THETA0[4], THETA0[5]];
         let mut p = Pole32::around(f0, crate::TS, crate::OMEGA_R_NOMINAL).unwrap();
-        let (w0, _) = resonance_frequency(&f0, crate::TS, unit_pole(crate::OMEGA_R_NOMINAL, crate::TS)).unwrap();
+        let (w0, _) =
+            resonance_frequency(&f0, crate::TS, unit_pole(crate::OMEGA_R_NOMINAL, crate::TS))
+                .unwrap();
         assert!((p.omega0() - w0).abs() < 1e-9);
         // Move the pole by up to 60 rad/s: f of the moved model in float64, its
         // change from f0 in float32.
@@ -1135,12 +1146,21 @@ mod tests {
             let a0 = r * r;
             let f = [a1 - p3, a0 - p3 * a1, -p3 * a0];
             let (w, pz) = resonance_frequency(&f, crate::TS, unit_pole(w0, crate::TS)).unwrap();
-            let d = [(f[0] - f0[0]) as f32, (f[1] - f0[1]) as f32, (f[2] - f0[2]) as f32];
+            let d = [
+                (f[0] - f0[0]) as f32,
+                (f[1] - f0[1]) as f32,
+                (f[2] - f0[2]) as f32,
+            ];
             let got = p.read(d).unwrap();
             let err = p.omega0() + got.offset as f64 - w;
             assert!(err.abs() < 1e-5, "dw {dw}: {err}");
             let zeta = crate::pole::damping(pz);
-            assert!(((got.damping as f64) - zeta).abs() < 1e-3 * zeta + 1e-9, "{} {}", got.damping, zeta);
+            assert!(
+                ((got.damping as f64) - zeta).abs() < 1e-3 * zeta + 1e-9,
+                "{} {}",
+                got.damping,
+                zeta
+            );
         }
     }
 
@@ -1193,7 +1213,13 @@ mod tests {
             assert!((got[j] - want[j]).abs() < 1e-9, "{got:?} {want:?}");
         }
         // The rejecting guard keeps θ̂(t−1).
-        let mut e = Rpe32::new(THETA0, presets::ROBUST.estimator, Accumulation::Compensated, Factor::Ud).unwrap();
+        let mut e = Rpe32::new(
+            THETA0,
+            presets::ROBUST.estimator,
+            Accumulation::Compensated,
+            Factor::Ud,
+        )
+        .unwrap();
         let before = e.theta();
         e.unstable(d, [0.0; N]);
         assert_eq!(e.theta(), before);
@@ -1220,7 +1246,9 @@ mod tests {
         // rank-one update, against the dense formulas in float64.
         let mut seed = 7u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
         for _ in 0..50 {
@@ -1251,7 +1279,10 @@ mod tests {
             for i in 0..N {
                 for j in 0..N {
                     let want = p[i][j] - pp64[i] * pp64[j] / den64;
-                    assert!((p2[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()), "{i} {j}");
+                    assert!(
+                        (p2[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()),
+                        "{i} {j}"
+                    );
                 }
             }
             let (mut u3, mut d3) = (u2, d2);
@@ -1261,7 +1292,10 @@ mod tests {
             for i in 0..N {
                 for j in 0..N {
                     let want = p2[i][j] + if i == k && j == k { 0.3 } else { 0.0 };
-                    assert!((p3[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()), "{i} {j} k {k}");
+                    assert!(
+                        (p3[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()),
+                        "{i} {j} k {k}"
+                    );
                 }
             }
         }

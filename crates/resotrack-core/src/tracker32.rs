@@ -41,8 +41,8 @@ use nalgebra::Complex;
 use crate::error::Error;
 use crate::guard::{SensorGuard, SensorGuardState};
 use crate::phase_lock::{loop_update, LoopCoefficients, LoopState, Target, Thresholds};
-use crate::readout::{decide, too_much_held, ReadoutCounts, ReadoutEvent};
 use crate::readout::Reinit;
+use crate::readout::{decide, too_much_held, ReadoutCounts, ReadoutEvent};
 use crate::reference::{Ramp, ReferenceConfig};
 use crate::rpe32::{Accumulation, Estimator32, Factor};
 use crate::tracker::{Lock, LockConfig, Status, TrackerConfig, TrackerSettings, N_THETA};
@@ -431,18 +431,18 @@ impl Tracker32 {
         let lock = match cfg.lock {
             LockConfig::Phase(lp, _, r) => Lock32State::Phase(PhaseLock32::new(PhaseConfig32 {
                 loop_: LoopCoefficients {
-                kp: lp.kp as f32,
-                ki: lp.ki as f32,
-                sigma: r.sigma as f32,
-                phase: r.phase as f32,
-                gain: r.gain as f32,
-                acquisition: cfg.acquisition.map(|a| Thresholds {
-                    enter: a.settings.enter as f32,
-                    leave: a.settings.leave as f32,
-                    blocks: a.settings.blocks,
-                }),
-            },
-            acquire_step: cfg.acquisition.map_or(0.0, |a| a.step as f32),
+                    kp: lp.kp as f32,
+                    ki: lp.ki as f32,
+                    sigma: r.sigma as f32,
+                    phase: r.phase as f32,
+                    gain: r.gain as f32,
+                    acquisition: cfg.acquisition.map(|a| Thresholds {
+                        enter: a.settings.enter as f32,
+                        leave: a.settings.leave as f32,
+                        blocks: a.settings.blocks,
+                    }),
+                },
+                acquire_step: cfg.acquisition.map_or(0.0, |a| a.step as f32),
             })),
             LockConfig::Pole => {
                 let (acc, factor) = POLE_ACCUMULATION;
@@ -933,14 +933,19 @@ mod tests {
     #[test]
     fn the_pole_lock_refuses_bad_input_with_nothing_changed_and_resets() {
         let mut l =
-            Tracker32::from_settings(&presets::ROBUST, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0).unwrap();
+            Tracker32::from_settings(&presets::ROBUST, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 4.0)
+                .unwrap();
         let fresh = l;
         for k in 0..2000 {
             let ph = k as f32 * 1.1646;
             l.step(0.02 * libm::sinf(ph), 0.5 * libm::cosf(ph)).unwrap();
         }
         let before = l;
-        for (u, x) in [(f32::NAN, 0.0), (0.0, f32::INFINITY), (f32::NEG_INFINITY, 1.0)] {
+        for (u, x) in [
+            (f32::NAN, 0.0),
+            (0.0, f32::INFINITY),
+            (f32::NEG_INFINITY, 1.0),
+        ] {
             assert!(matches!(l.step(u, x), Err(Error::NonFinite(_))));
             assert_eq!(format!("{l:?}"), format!("{before:?}"));
         }
@@ -969,14 +974,25 @@ mod tests {
     fn a_ramp_too_short_for_the_acquisitions_levels_is_refused() {
         // ramp_s = 0 (one sample): the levels would round to 0 and never acquire.
         let e = Tracker32::from_settings(&presets::PLL, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.0);
-        assert!(matches!(e, Err(Error::OutOfRange { field: "ramp_s", .. })), "{e:?}");
+        assert!(
+            matches!(
+                e,
+                Err(Error::OutOfRange {
+                    field: "ramp_s",
+                    ..
+                })
+            ),
+            "{e:?}"
+        );
         // Without an acquisition any ramp runs; with the bench's 4 s it runs.
         let s = TrackerSettings {
             acquisition: None,
             ..presets::PLL
         };
         assert!(Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.0).is_ok());
-        assert!(Tracker32::from_settings(&presets::PLL, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).is_ok());
+        assert!(
+            Tracker32::from_settings(&presets::PLL, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).is_ok()
+        );
     }
 
     #[test]
@@ -1248,11 +1264,16 @@ mod snapshot_tests {
 
     /// A deterministic (u, x) pair per sample: a tone near resonance plus an LCG's noise.
     fn sample(k: u64) -> (f64, f64) {
-        let mut z = k.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut z = k
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         z ^= z >> 29;
         let noise = (z % 2001) as f64 / 1000.0 - 1.0;
         let ph = 73_000.0 * TS * k as f64;
-        (0.1 * libm::sin(ph) + 0.02 * noise, 0.3 * libm::cos(ph) + 1e-3 * noise)
+        (
+            0.1 * libm::sin(ph) + 0.02 * noise,
+            0.3 * libm::cos(ph) + 1e-3 * noise,
+        )
     }
 
     fn save(f: impl FnOnce(&mut dyn FnMut(u64))) -> ([u64; 2048], usize) {
@@ -1296,7 +1317,10 @@ mod snapshot_tests {
             // cut short, or onto a tracker of another lock: refused, nothing changed
             let fresh = Tracker::new(cfg).unwrap();
             let mut f = fresh.clone();
-            assert_eq!(f.restore_state(&mut Reader::new(&w[..n - 1])), Err(BAD_SNAPSHOT));
+            assert_eq!(
+                f.restore_state(&mut Reader::new(&w[..n - 1])),
+                Err(BAD_SNAPSHOT)
+            );
             assert_eq!(f, fresh);
 
             let Ok(mut t) = Tracker32::new(&cfg) else {
@@ -1319,7 +1343,10 @@ mod snapshot_tests {
             assert_eq!(r, t);
             let fresh = Tracker32::new(&cfg).unwrap();
             let mut f = fresh;
-            assert_eq!(f.restore_state(&mut Reader::new(&w[..n - 1])), Err(BAD_SNAPSHOT));
+            assert_eq!(
+                f.restore_state(&mut Reader::new(&w[..n - 1])),
+                Err(BAD_SNAPSHOT)
+            );
             assert_eq!(f, fresh);
         }
     }
@@ -1330,11 +1357,17 @@ mod snapshot_tests {
         let mut phase = Tracker32::new(&config(&presets::PLL)).unwrap();
         let before = phase;
         let (w, n) = save(|o| pole.save_state(&mut |x| o(x)));
-        assert_eq!(phase.restore_state(&mut Reader::new(&w[..n])), Err(BAD_SNAPSHOT));
+        assert_eq!(
+            phase.restore_state(&mut Reader::new(&w[..n])),
+            Err(BAD_SNAPSHOT)
+        );
         assert_eq!(phase, before);
         let mut t = Tracker::new(config(&presets::ROBUST)).unwrap();
         let t0 = t.clone();
-        assert_eq!(t.restore_state(&mut Reader::new(&w[..n])), Err(BAD_SNAPSHOT));
+        assert_eq!(
+            t.restore_state(&mut Reader::new(&w[..n])),
+            Err(BAD_SNAPSHOT)
+        );
         assert_eq!(t, t0);
     }
 }

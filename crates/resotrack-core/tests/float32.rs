@@ -11,8 +11,8 @@ use resotrack_core::estimator::Estimator;
 use resotrack_core::pole::{resonance_frequency, unit_pole};
 use resotrack_core::prefilter::butter_bandpass;
 use resotrack_core::presets;
-use resotrack_core::rpe32::{Accumulation, Estimator32, Factor};
 use resotrack_core::readout::ReadoutEvent;
+use resotrack_core::rpe32::{Accumulation, Estimator32, Factor};
 use resotrack_core::tracker::Tracker;
 use resotrack_core::tracker32::Tracker32;
 use resotrack_core::{OMEGA_R_NOMINAL, TS};
@@ -50,13 +50,23 @@ fn record() -> (Vec<f64>, Vec<f64>) {
 fn worst_difference(forms: &[(Accumulation, Factor)]) -> Vec<f64> {
     let (u, x) = recording();
     let s = presets::ROBUST;
-    let pf = s.prefilter_band.map(|(lo, hi)| butter_bandpass(lo, hi, TS).unwrap());
+    let pf = s
+        .prefilter_band
+        .map(|(lo, hi)| butter_bandpass(lo, hi, TS).unwrap());
     let mut e64 = Estimator::<6>::new(fixture::THETA0, s.estimator, pf).unwrap();
     let mut e32: Vec<_> = forms
         .iter()
         .map(|&(a, f)| {
-            Estimator32::new(fixture::THETA0, s.estimator, a, f, pf.as_ref(), TS, OMEGA_R_NOMINAL)
-                .unwrap()
+            Estimator32::new(
+                fixture::THETA0,
+                s.estimator,
+                a,
+                f,
+                pf.as_ref(),
+                TS,
+                OMEGA_R_NOMINAL,
+            )
+            .unwrap()
         })
         .collect();
     let mut warm = unit_pole(OMEGA_R_NOMINAL, TS);
@@ -72,7 +82,9 @@ fn worst_difference(forms: &[(Accumulation, Factor)]) -> Vec<f64> {
             let (w64, p) = resonance_frequency(&e64.f(), TS, warm).unwrap();
             warm = p;
             for (w, e) in worst.iter_mut().zip(e32.iter_mut()) {
-                let got = e.read().map_or(f64::INFINITY, |r| e.omega0() + r.offset as f64);
+                let got = e
+                    .read()
+                    .map_or(f64::INFINITY, |r| e.omega0() + r.offset as f64);
                 *w = w.max((got - w64).abs());
             }
         }
@@ -116,8 +128,17 @@ fn the_float32_robust_tracker_replays_like_the_float64_one() {
     let pole = resotrack_core::pole::unit_pole(f64t.omega_ref(), TS);
     let r64 = resotrack_core::phase_lock::model_response(&th, TS, pole).unwrap();
     let z64 = resotrack_core::pole::damping(r64.pole);
-    assert!((f32t.damping() as f64 / z64 - 1.0).abs() < 1e-2, "{} {z64}", f32t.damping());
-    assert!((f32t.gain() as f64 / r64.gain - 1.0).abs() < 1e-3, "{} {}", f32t.gain(), r64.gain);
+    assert!(
+        (f32t.damping() as f64 / z64 - 1.0).abs() < 1e-2,
+        "{} {z64}",
+        f32t.damping()
+    );
+    assert!(
+        (f32t.gain() as f64 / r64.gain - 1.0).abs() < 1e-3,
+        "{} {}",
+        f32t.gain(),
+        r64.gain
+    );
     assert!(!f32t.acquiring());
 }
 

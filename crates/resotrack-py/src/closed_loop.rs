@@ -9,7 +9,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use resotrack_core::closed_loop::{ClosedLoop as CoreLoop, Faults, LoopConfig, Traces};
-use resotrack_core::front_end::FrontEndConfig;
+use resotrack_core::front_end::{Coupling, FrontEndConfig};
 use resotrack_core::track::Track;
 use resotrack_core::tracker::{samples, N_THETA};
 
@@ -152,6 +152,53 @@ impl ClosedLoop {
     /// Moves the plant's instrumentation pole to kf (rad/s, > 0); the state is kept.
     fn set_extra_pole(&mut self, kf: f64) -> PyResult<()> {
         self.inner.set_extra_pole(kf).map_err(err)
+    }
+
+    /// Moves the plant's damping ratio to xi and its static gain to k (V/V), the
+    /// resonance kept; the state is kept. A refused value changes nothing.
+    fn set_damping_gain(&mut self, xi: f64, k: f64) -> PyResult<()> {
+        self.inner.set_damping_gain(xi, k).map_err(err)
+    }
+
+    /// Sets the front end's delay (s, in [0, 16 samples]) and its feedthrough D
+    /// from u to x (V/V): x(t) = y(t - delay_s) + D u_held(t - delay_s) + noise.
+    /// A refused value changes nothing.
+    fn set_coupling(&mut self, delay_s: f64, feedthrough: f64) -> PyResult<()> {
+        self.inner
+            .set_coupling(Coupling {
+                delay_s,
+                feedthrough,
+            })
+            .map_err(err)
+    }
+
+    /// The model's read-out now: (omega_hat rad/s, damping xi, |G| at its
+    /// resonance V/V) of the tracker's current theta (NaNs for a theta without a
+    /// damped complex pole), or None for a tracker that identifies no model.
+    fn model_readout(&self) -> Option<(f64, f64, f64)> {
+        let t = self.inner.tracker();
+        if !t.identifies() {
+            return None;
+        }
+        let nan = (f64::NAN, f64::NAN, f64::NAN);
+        let Some(theta) = t.theta() else {
+            return Some(nan);
+        };
+        let ts = self.inner.plant().ts();
+        let z0 = resotrack_core::pole::unit_pole(t.omega_ref(), ts);
+        Some(
+            resotrack_core::phase_lock::model_response(&theta, ts, z0)
+                .map(|r| (r.omega, resotrack_core::pole::damping(r.pole), r.gain))
+                .unwrap_or(nan),
+        )
+    }
+
+    /// The true plant now: (omega_r rad/s, damping xi, |G| at omega_r V/V of the
+    /// motional path with its read-out pole; no delay, no feedthrough).
+    fn plant_readout(&self) -> (f64, f64, f64) {
+        let p = self.inner.plant();
+        let w = p.params().omega_r();
+        (w, p.params().xi, p.response(w).norm())
     }
 
     /// Runs n samples at the true resonance omega_r (rad/s) with the faults of the

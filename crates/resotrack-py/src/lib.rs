@@ -25,7 +25,8 @@ use controller::Controller;
 use estimator::RpeOe;
 use pole::{complex_pole, damping, is_stable, resonance_frequency};
 use presets::{
-    bench_for_device, butter_bandpass, normalize_tracker, preset_constants, runs_in_float32, tracker_presets,
+    bench_for_device, butter_bandpass, normalize_tracker, preset_constants, runs_in_float32,
+    tracker_presets,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;

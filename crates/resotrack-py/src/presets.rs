@@ -84,8 +84,7 @@ pub(crate) fn normalize_tracker<'py>(
     };
     let (r, c) = (0.99999, (omega * ts).cos());
     let theta0 = [1.0, 0.0, 0.0, -2.0 * r * c, r * r, 0.0];
-    TrackerConfig::from_settings(&s, ts, theta0, omega, reference)
-    .map_err(err)?;
+    TrackerConfig::from_settings(&s, ts, theta0, omega, reference).map_err(err)?;
     settings::tracker_to_dict(py, &s)
 }
 

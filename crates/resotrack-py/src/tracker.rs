@@ -9,13 +9,13 @@ use numpy::PyArrayMethods;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use resotrack_core::snapshot::Reader;
-use resotrack_core::tracker::TrackerSettings;
 use resotrack_core::closed_loop::BENCH;
 use resotrack_core::readout::{ReadoutCounts, ReadoutEvent};
 use resotrack_core::reference::ReferenceConfig;
 use resotrack_core::rpe::Counts as EstimatorCounts;
+use resotrack_core::snapshot::Reader;
 use resotrack_core::track::Track;
+use resotrack_core::tracker::TrackerSettings;
 use resotrack_core::tracker::{Tracker as CoreTracker, TrackerConfig, N_THETA};
 use resotrack_core::tracker32::{Lock32State, Tracker32 as CoreTracker32};
 
@@ -141,7 +141,13 @@ impl Inputs {
     /// The configuration, validated as a new one.
     fn config(&self) -> PyResult<TrackerConfig> {
         let r = reference_config(self.amplitude, self.ramp_s, &self.ramp, self.ts)?;
-        config_from_settings(&self.settings, self.theta0.clone(), self.ts, self.omega_start, r)
+        config_from_settings(
+            &self.settings,
+            self.theta0.clone(),
+            self.ts,
+            self.omega_start,
+            r,
+        )
     }
     /// ((settings, theta0), {ts, omega_start, amplitude, ramp_s, ramp}).
     fn newargs<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
@@ -153,7 +159,13 @@ impl Inputs {
         kw.set_item("ramp", &self.ramp)?;
         let d = settings::tracker_to_dict(py, &self.settings)?;
         Ok((
-            PyTuple::new(py, [d.into_any(), self.theta0.clone().into_pyobject(py)?.into_any()])?,
+            PyTuple::new(
+                py,
+                [
+                    d.into_any(),
+                    self.theta0.clone().into_pyobject(py)?.into_any(),
+                ],
+            )?,
             kw,
         ))
     }
@@ -193,7 +205,9 @@ impl Inputs {
             t.get_item(3)?.extract().map_err(|_| bad_state(kind))?,
             t.get_item(4)?.extract().map_err(|_| bad_state(kind))?,
             t.get_item(5)?.extract().map_err(|_| bad_state(kind))?,
-            &t.get_item(6)?.extract::<String>().map_err(|_| bad_state(kind))?,
+            &t.get_item(6)?
+                .extract::<String>()
+                .map_err(|_| bad_state(kind))?,
         )
         .map_err(|e| in_state(state.py(), e))?;
         let words = bytes_to_words(&t.get_item(7)?)?;
@@ -348,7 +362,11 @@ impl Tracker {
     /// (settings, theta0, ts, omega_start, amplitude, ramp_s, ramp) and the state of
     /// every stage as bytes. A restored tracker continues bit for bit.
     fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        let mut words = vec![fingerprint(self.inner.config()), self.err2.0.to_bits(), self.err2.1];
+        let mut words = vec![
+            fingerprint(self.inner.config()),
+            self.err2.0.to_bits(),
+            self.err2.1,
+        ];
         self.inner.save_state(&mut |w| words.push(w));
         self.inputs.state(py, &words)
     }
@@ -519,7 +537,11 @@ impl Tracker32 {
 
     /// As Tracker.__getstate__ (the float32 stages' state).
     fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        let mut words = vec![fingerprint(self.inner.config()), self.err2.0.to_bits(), self.err2.1];
+        let mut words = vec![
+            fingerprint(self.inner.config()),
+            self.err2.0.to_bits(),
+            self.err2.1,
+        ];
         self.inner.save_state(&mut |w| words.push(w));
         self.inputs.state(py, &words)
     }
