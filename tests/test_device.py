@@ -71,8 +71,11 @@ def test_simulate_takes_the_device_and_warns_in_the_json(tmp_path, capsys):
                    "--temp-coeff", "-1.5", "--gain", "-5e-5", "--extra-pole", "60000", "--json", str(out)])
     assert rc == 0
     js = json.loads(out.read_text())
+    from resotrack.device import DRIFTS
+
     assert {k: js["device"][k] for k in Device.FIELDS} == {"damping": 7e-6, "resonance": 72900.0, "temp_coeff": -1.5,
-                                                          "gain": -5e-5, "extra_pole": 60000.0}
+                                                          "gain": -5e-5, "extra_pole": 60000.0,
+                                                          **{k: 0.0 for k in DRIFTS}}
     assert js["device"]["sample_rate"] == 62500.0 and js["device"]["name"] == "paper"
     assert len(js["warnings"]) == 1 and "72900.00" in js["warnings"][0]
     assert "leaves the band" in capsys.readouterr().err

@@ -287,3 +287,84 @@ def check_for(controller: DiscreteController, device, ts: float) -> None:
                          f"loop runs at ts {ts:.6g} s ({1.0 / ts:.6g} Hz)")
     raise ValueError(f"controller: designed for {_describe(rec, controller.dt)}; the run's device has "
                      f"{_describe(device, ts)}: design one for it (resotrack design)")
+
+
+def unstable_poles(controller: DiscreteController, device, temperature_c: float) -> int:
+    """Closed-loop poles outside the unit circle of the drive loop u = K (x_ref - x) around
+    ``device`` at ``temperature_c`` (°C), with its front-end delay and feedthrough: the
+    winding number of 1 + K H over the unit circle (Nyquist; K and the plant are stable),
+    H = ``device.response_at`` on 50001 frequencies to Nyquist (3.9 rad/s apart at 62.5 kHz,
+    70 across the controller's own resonance) and 4001 within 200 half-widths of the plant's.
+
+    A feedthrough D adds a broadband K D to the loop gain: the shipped K_x, a resonant
+    controller of gain 71 at resonance, loses stability at r = +0.0079 on the paper's
+    device (and at -0.035): ``docs/drifts.md``.
+    """
+    if not np.all(np.abs(np.roots(controller.tf()[1])) < 1.0):
+        raise ValueError("controller: has poles outside the unit circle, the Nyquist count assumes none")
+    ts = controller.dt
+    d = {k: float(np.asarray(v)) for k, v in device.drifts_at(temperature_c).items()}
+    w0, sigma = d["omega_r"], d["xi"] * d["omega_r"]
+    w = np.unique(np.r_[np.linspace(0.0, np.pi / ts, 50001), w0 + sigma * np.linspace(-200.0, 200.0, 4001)])
+    w = w[(w >= 0) & (w <= np.pi / ts)]
+    h = device.response_at(temperature_c, w)
+    num, den = controller.tf()
+    z = np.exp(1j * w * ts)
+    r = 1.0 + np.polyval(num, z) / np.polyval(den, z) * h
+    r = np.r_[np.conj(r[::-1]), r]  # -pi..pi
+    turns = (np.unwrap(np.angle(r))[-1] - np.unwrap(np.angle(r))[0]) / (2 * np.pi)
+    return int(round(-turns))
+
+
+def check_drifts_stable(controller: DiscreteController, device, temperatures) -> None:
+    """Refuses a device whose delay or feedthrough the drive loop with ``controller`` is
+    unstable with at any of ``temperatures`` (°C), one line naming the field and the range
+    the controller holds."""
+    if not (device.coupled or device.delay_temp_coeff or device.feedthrough_temp_coeff):
+        return
+    from dataclasses import replace
+
+    t_ref = device.reference_temperature if device.reference_temperature is not None else 30.0
+    for t in [t_ref, *temperatures]:
+        if unstable_poles(controller, device, float(t)) == 0:
+            continue
+        at_ref = t == t_ref
+        if device.feedthrough:
+            key = "feedthrough" if at_ref else "feedthrough_temp_coeff"
+            probe = replace(device, delay_temp_coeff=0.0, feedthrough_temp_coeff=0.0, damping_temp_coeff=0.0,
+                            gain_temp_coeff=0.0, extra_pole_temp_coeff=0.0)
+            lo, hi = _stable_range(controller, probe, "feedthrough", 0.49)
+            what = f"the controller holds a feedthrough r in ({lo:.3g}, {hi:.3g}) at {t_ref:g} °C"
+        else:
+            key = "delay" if at_ref else "delay_temp_coeff"
+            probe = replace(device, delay_temp_coeff=0.0, feedthrough_temp_coeff=0.0)
+            _, hi = _stable_range(controller, probe, "delay", 16 * device.sample_period, signed=False)
+            what = f"the controller holds a delay up to {hi:.3g} s"
+        raise ValueError(f"{key}: the drive loop is unstable at {t:g} °C ({what}; docs/drifts.md)")
+
+
+def _stable_range(controller, device, field: str, limit: float, signed: bool = True):
+    """The interval of ``field`` around 0 in which the loop is stable at the reference temperature:
+    the first unstable value of 64 steps out to ``limit`` on each side, then 12 bisections."""
+    from dataclasses import replace
+
+    t_ref = device.reference_temperature if device.reference_temperature is not None else 30.0
+
+    def edge(sign):
+        ok, bad = 0.0, None
+        for v in sign * limit * (np.arange(1, 65) / 64.0) ** 2:
+            if unstable_poles(controller, replace(device, **{field: float(v)}), t_ref):
+                bad = float(v)
+                break
+            ok = float(v)
+        if bad is None:
+            return ok
+        for _ in range(12):
+            mid = 0.5 * (ok + bad)
+            if unstable_poles(controller, replace(device, **{field: mid}), t_ref) == 0:
+                ok = mid
+            else:
+                bad = mid
+        return ok
+
+    return (edge(-1.0) if signed else 0.0), edge(1.0)

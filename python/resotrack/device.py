@@ -96,6 +96,8 @@ _THERMAL = ("reference_temperature", "temp_coeff", "temperature_range", "max_tem
 DRIFTS = ("delay", "delay_temp_coeff", "feedthrough", "feedthrough_temp_coeff", "damping_temp_coeff",
           "gain_temp_coeff", "extra_pole_temp_coeff")
 """The drifts of a real drive loop (issue 23, ``docs/drifts.md``), each 0 (none) unless given."""
+NO_DRIFT = 0.0
+"""Each drift's value when a device file leaves it out: none (the paper's device has none)."""
 MAX_DELAY_SAMPLES = 16
 """The longest front-end delay the bench holds, samples (the core's ``front_end::MAX_DELAY_SAMPLES``)."""
 FEEDTHROUGH_LIMIT = 0.5
@@ -177,13 +179,13 @@ class Device:
     u_limit: float = _PAPER["u_limit"]
     noise_floor: float | None = _PAPER["noise_floor"]
     model_theta: tuple | None = None
-    delay: float = 0.0
-    delay_temp_coeff: float = 0.0
-    feedthrough: float = 0.0
-    feedthrough_temp_coeff: float = 0.0
-    damping_temp_coeff: float = 0.0
-    gain_temp_coeff: float = 0.0
-    extra_pole_temp_coeff: float = 0.0
+    delay: float = NO_DRIFT
+    delay_temp_coeff: float = NO_DRIFT
+    feedthrough: float = NO_DRIFT
+    feedthrough_temp_coeff: float = NO_DRIFT
+    damping_temp_coeff: float = NO_DRIFT
+    gain_temp_coeff: float = NO_DRIFT
+    extra_pole_temp_coeff: float = NO_DRIFT
     name: str = field(default="", compare=False)
 
     FIELDS = ("damping", "resonance", "temp_coeff", "gain", "extra_pole") + DRIFTS
@@ -366,10 +368,11 @@ class Device:
                     feedthrough_v=self.feedthrough_gain * (1.0 + self.feedthrough_temp_coeff * dt),
                     omega_r=w)
 
-    def response_at(self, temperature_c: float, omega: float) -> complex:
-        """The sampled response x/u at ``omega`` (rad/s) at ``temperature_c`` (°C), as the bench
-        forms it: the plant's G(e^{j omega Ts}) delayed by d, plus D z^-(m+1) (m whole samples
-        of d)."""
+    def response_at(self, temperature_c: float, omega):
+        """The sampled response x/u at ``omega`` (rad/s, a number or an array) at ``temperature_c``
+        (°C), as the bench forms it: the plant's G(e^{j omega Ts}) delayed by d, plus D z^-(m+1)
+        (m whole samples of d). The delay's factor e^{-j omega d} is exact for the response's
+        fundamental; the hold's images it leaves out are 1e-5 of G near the resonance."""
         d = {k: float(np.asarray(v)) for k, v in self.drifts_at(temperature_c).items()}
         ts = self.sample_period
         m = DriveMass(xi=d["xi"], omega_n=d["omega_r"] / _rr(d["xi"]), k=d["k"], kf=d["kf"])
@@ -380,6 +383,28 @@ class Device:
         loop's target must be to lock there."""
         w = float(self.omega_r_at(temperature_c)) if self.temp_coeff is not None else self.resonance
         return float(np.angle(self.response_at(temperature_c, w)))
+
+    def phase_loop_lock(self, temperature_c: float, target_phase: float | None = None) -> float:
+        """Where a phase loop aimed at ``target_phase`` (rad; default: the trimmed model's phase at
+        its resonance, the ``pll``'s target) locks at ``temperature_c`` (°C): the frequency (rad/s)
+        near the resonance at which the bench's x/u has that phase (``scipy.optimize.brentq``
+        within 1.9 half-widths: a feedthrough r gives the phase a second crossing at 1/r
+        half-widths, beyond the one a loop starting at the resonance finds). Its distance from the resonance is the loop's predicted bias,
+        about xi omega_r tan(dphi) for a phase error dphi."""
+        from scipy.optimize import brentq
+
+        from .oracle import model_resonance
+
+        ts = self.sample_period
+        if target_phase is None:
+            target_phase = model_resonance(self.theta(ts), ts)[2]
+        w0 = float(self.omega_r_at(temperature_c)) if self.temp_coeff is not None else self.resonance
+        sigma = float(self.drifts_at(temperature_c)["xi"]) * w0
+
+        def err(w):
+            return float(np.angle(self.response_at(temperature_c, w) * np.exp(-1j * target_phase)))
+
+        return float(brentq(err, w0 - 1.9 * sigma, w0 + 1.9 * sigma, xtol=1e-9))
 
     def _trimmed_theta(self, ts: float) -> np.ndarray:
         """The model a trim at the reference temperature measures: the plant's F, and B fitted
@@ -499,16 +524,20 @@ class Device:
                 f"was checked for, {lo:.2f}..{hi:.2f} rad/s: results are outside its validation"]
 
 
-def _response(theta, omega: float, ts: float) -> complex:
-    """B/F of eq. (6)'s theta at e^{j omega Ts}."""
-    zi = np.exp(-1j * omega * ts * np.array([1.0, 2.0, 3.0]))
-    return complex(zi @ np.asarray(theta[:3]) / (1.0 + zi @ np.asarray(theta[3:])))
+def _response(theta, omega, ts: float):
+    """B/F of eq. (6)'s theta at e^{j omega Ts} (omega a number or an array, rad/s)."""
+    w = np.asarray(omega, dtype=float)
+    zi = np.exp(-1j * np.multiply.outer(w * ts, np.array([1.0, 2.0, 3.0])))
+    g = zi @ np.asarray(theta[:3]) / (1.0 + zi @ np.asarray(theta[3:]))
+    return complex(g) if g.ndim == 0 else g
 
 
-def _coupled(g: complex, omega: float, delay: float, d: float, ts: float) -> complex:
+def _coupled(g, omega, delay: float, d: float, ts: float):
     """The front end's response from the plant's g at omega: g e^{-j omega delay} + D z^-(m+1)."""
     m = math.floor(delay / ts + 1e-9)
-    return g * complex(np.exp(-1j * omega * delay)) + d * complex(np.exp(-1j * omega * ts * (m + 1)))
+    w = np.asarray(omega, dtype=float)
+    h = g * np.exp(-1j * w * delay) + d * np.exp(-1j * w * ts * (m + 1))
+    return complex(h) if np.ndim(h) == 0 else h
 
 
 PAPER_DEVICE_FILE = _PAPER_FILE

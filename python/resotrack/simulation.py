@@ -453,11 +453,19 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
                  omega_nominal=dev.resonance, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
                  peaks_from_s=cfg.peaks_from_s, omega_err_from_s=cfg.omega_err_from_s)
     plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
-    return _core.ClosedLoop(
+    loop = _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(TS),
         tracker=cfg.effective_tracker().settings(), theta0=list(dev.theta(TS)), omega_start=dev.resonance,
         seed=cfg.seed, precision=cfg.precision,
     )
+    if dev.drifting:  # the drifts at the profile's start (simulate moves them block by block)
+        d = {k: float(np.asarray(v)) for k, v in dev.drifts_at(cfg.profile.temperature(0.0)).items()}
+        if dev.extra_pole_temp_coeff:
+            loop.set_extra_pole(d["kf"])
+        if dev.damping_temp_coeff or dev.gain_temp_coeff:
+            loop.set_damping_gain(d["xi"], d["k"])
+        loop.set_coupling(d["delay"], d["feedthrough_v"])
+    return loop
 
 
 class Progress:
@@ -650,6 +658,14 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
             if bad.any():
                 raise ValueError(f"{key}: {name} leaves its range over the profile (first at "
                                  f"{float(temperature[np.flatnonzero(bad)[0]]):g} °C)")
+    if drift is not None:
+        from .controller import check_drifts_stable
+
+        # Over the device's operating range (a device the loop cannot hold there is refused, whatever
+        # the profile) and the profile's own span.
+        span = [*(np.linspace(*dev.temperature_range, 5) if dev.temperature_range is not None else []),
+                float(temperature.min()), float(temperature.max())]
+        check_drifts_stable(controller or shipped(), dev, span)
     coupling = (np.column_stack([drift["delay"], drift["feedthrough_v"]])
                 if drift is not None and (dev.coupled or dev.delay_temp_coeff or dev.feedthrough_temp_coeff) else None)
     plant_drift = drift is not None and bool(dev.damping_temp_coeff or dev.gain_temp_coeff)

@@ -270,6 +270,117 @@ mod tests {
         }
     }
 
+    const QUIET: NoiseConfig = NoiseConfig {
+        lp_b: [0.0, 0.0, 0.0],
+        lp_a: [0.0, 0.0],
+        lp_gain: 0.0,
+        floor_rms: 0.0,
+        warmup: 0,
+    };
+
+    /// x of a plant at `ts` under the front end with `coupling`, for the input sequence `u`.
+    fn run(coupling: Coupling, ts: f64, u: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let plant0 = DrivePlant::new(crate::plant::PlantParams::PAPER, ts).unwrap();
+        let mut plant = plant0.clone();
+        let mut fe = FrontEnd::new(&FrontEndConfig::new(QUIET), 1);
+        fe.set_coupling(coupling, &plant).unwrap();
+        let (mut xs, mut ys) = (Vec::new(), Vec::new());
+        for (t, &ut) in u.iter().enumerate() {
+            xs.push(fe.sense(&plant, t as u64, Faults::NONE));
+            ys.push(plant.output());
+            fe.push(&plant, ut);
+            plant.advance(ut);
+        }
+        (xs, ys)
+    }
+
+    fn input(n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|t| (t as f64 * 1.164).sin() + 0.3 * ((t * 7919) % 13) as f64 / 13.0)
+            .collect()
+    }
+
+    #[test]
+    fn an_idle_stage_leaves_x_the_plants_output_to_the_bit() {
+        let (x, y) = run(Coupling::IDLE, crate::TS, &input(500));
+        assert_eq!(x, y);
+    }
+
+    #[test]
+    fn a_whole_sample_delay_is_the_output_m_samples_back_and_feedthrough_adds_d_u() {
+        let u = input(400);
+        let (x, y) = run(
+            Coupling {
+                delay_s: 3.0 * crate::TS,
+                feedthrough: 0.25,
+            },
+            crate::TS,
+            &u,
+        );
+        for t in 4..u.len() {
+            assert_eq!(x[t], y[t - 3] + 0.25 * u[t - 4]);
+        }
+        assert_eq!(x[2], 0.0); // the plant at rest before the delay line fills
+    }
+
+    #[test]
+    fn a_fractional_delay_is_the_plant_between_samples_exactly() {
+        // The oracle: the same plant sampled twice as fast, each u held for two of its
+        // samples; half a sample of delay is its odd samples, a quarter its samples at
+        // a quarter rate (four times as fast).
+        let ts = crate::TS;
+        let u = input(300);
+        for (k, frac) in [(2usize, 0.5), (4, 0.25), (4, 1.75)] {
+            let fine: Vec<f64> = u.iter().flat_map(|&v| core::iter::repeat_n(v, k)).collect();
+            let (_, yf) = run(Coupling::IDLE, ts / k as f64, &fine);
+            let (x, _) = run(
+                Coupling {
+                    delay_s: frac * ts,
+                    feedthrough: 0.0,
+                },
+                ts,
+                &u,
+            );
+            let back = (frac * k as f64).round() as usize;
+            for t in 3..u.len() {
+                let want = yf[k * t - back];
+                assert!(
+                    (x[t] - want).abs() <= 1e-9 * want.abs().max(1e-6),
+                    "delay {frac} Ts, t {t}: {} against {want}",
+                    x[t]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_refused_coupling_changes_nothing() {
+        let plant = DrivePlant::new(crate::plant::PlantParams::PAPER, crate::TS).unwrap();
+        let mut fe = FrontEnd::new(&FrontEndConfig::new(QUIET), 1);
+        let ok = Coupling {
+            delay_s: 1e-6,
+            feedthrough: 0.1,
+        };
+        fe.set_coupling(ok, &plant).unwrap();
+        for bad in [
+            Coupling {
+                delay_s: -1e-9,
+                feedthrough: 0.0,
+            },
+            Coupling {
+                delay_s: 17.0 * crate::TS,
+                feedthrough: 0.0,
+            },
+            Coupling {
+                delay_s: 0.0,
+                feedthrough: f64::NAN,
+            },
+        ] {
+            assert!(fe.set_coupling(bad, &plant).is_err());
+            assert_eq!(fe.coupling(), ok);
+        }
+    }
+
     #[test]
     fn faults_act_on_x_and_keep_the_noise_in_step() {
         let cfg = FrontEndConfig::new(NOISE);
