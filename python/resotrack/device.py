@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import thermal
+from . import _core, thermal
 from .plant import NOMINAL, OMEGA_R_NOMINAL, DriveMass
 
 if sys.version_info >= (3, 11):
@@ -98,7 +98,7 @@ DRIFTS = ("delay", "delay_temp_coeff", "feedthrough", "feedthrough_temp_coeff", 
 """The drifts of a real drive loop (issue 23, ``docs/drifts.md``), each 0 (none) unless given."""
 NO_DRIFT = 0.0
 """Each drift's value when a device file leaves it out: none (the paper's device has none)."""
-MAX_DELAY_SAMPLES = 16
+MAX_DELAY_SAMPLES = _core.MAX_DELAY_SAMPLES
 """The longest front-end delay the bench holds, samples (the core's ``front_end::MAX_DELAY_SAMPLES``)."""
 FEEDTHROUGH_LIMIT = 0.5
 """|feedthrough ratio| at which the resonance's phase crossing disappears (|G_m + D| circle through 0)."""

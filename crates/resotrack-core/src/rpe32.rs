@@ -38,7 +38,8 @@ use nalgebra::{Complex, SMatrix};
 
 use crate::error::{all_finite, Error};
 use crate::pole::{complex_pole, is_stable, unit_pole};
-use crate::prefilter::Cascade;
+use crate::estimator::{Prefilter, PREFILTER_SECTIONS};
+use crate::prefilter::{Cascade, PairState};
 use crate::rpe::{Counts, Gain, Guard, Regressor, ResetTheta, RpeConfig};
 use crate::tracker::N_THETA;
 
@@ -810,8 +811,7 @@ impl Rpe32 {
                         q[j][i] = v;
                         q[i][j] = v;
                     }
-                    q[j][j] =
-                        (p[j][j] - pp[j] * inv * pp[j]) * scale + if j < NB { q_b } else { q_f };
+                    q[j][j] = (p[j][j] - pp[j] * inv * pp[j]) * scale + if j < NB { q_b } else { q_f };
                 }
                 (pp, denom, Cov32::Dense(m))
             }
@@ -882,11 +882,7 @@ impl Rpe32 {
         }
         self.p = next;
         self.q_left = q_left;
-        let df = [
-            d[NB] + cc[NB],
-            d[NB + 1] + cc[NB + 1],
-            d[NB + 2] + cc[NB + 2],
-        ];
+        let df = [d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]];
         if self.stability.is_stable(df) {
             self.d = d;
             self.c = cc;
@@ -937,52 +933,14 @@ impl Rpe32 {
 // The stage: prefilter + recursion
 // ---------------------------------------------------------------------------
 
-/// The second-order band-pass L(q) of [`crate::estimator`] in float32 (transposed
-/// direct form II, the float64 coefficients rounded), run on u and x.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Prefilter32 {
-    /// [b0, b1, b2, a1, a2] per section.
-    sections: [[f32; 5]; 2],
-}
-
-impl Prefilter32 {
-    /// The float64 cascade's coefficients in float32.
-    pub fn of(pf: &Cascade<2>) -> Self {
-        let mut sections = [[0.0f32; 5]; 2];
-        for (s, c) in sections.iter_mut().zip(pf.sections.iter()) {
-            for (v, w) in s.iter_mut().zip(c.to_array()) {
-                *v = w as f32;
-            }
-        }
-        Self { sections }
-    }
-
-    /// One sample of both lanes from `z` (not stored): outputs and the next state.
-    #[inline(always)]
-    fn filter_pair(&self, z: &[[[f32; 2]; 2]; 2], v: [f32; 2]) -> ([f32; 2], [[[f32; 2]; 2]; 2]) {
-        let mut z = *z;
-        let mut y = v;
-        for (c, zk) in self.sections.iter().zip(z.iter_mut()) {
-            let [b0, b1, b2, a1, a2] = *c;
-            let vin = y;
-            for l in 0..2 {
-                let out = b0 * vin[l] + zk[l][0];
-                zk[l][0] = b1 * vin[l] - a1 * out + zk[l][1];
-                zk[l][1] = b2 * vin[l] - a2 * out;
-                y[l] = out;
-            }
-        }
-        (y, z)
-    }
-}
-
-/// The float32 estimator stage: optional [`Prefilter32`] + [`Rpe32`] + the read-out
-/// [`Pole32`] around the same F₀.
+/// The float32 estimator stage: the optional prefilter L(q) of [`crate::estimator`]
+/// (the float64 design's coefficients rounded, run by the same [`Cascade`] code) +
+/// [`Rpe32`] + the read-out [`Pole32`] around the same F₀.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimator32 {
-    prefilter: Option<Prefilter32>,
-    /// Lane states [section][lane][delay].
-    pre: [[[f32; 2]; 2]; 2],
+    prefilter: Option<Cascade<PREFILTER_SECTIONS, f32>>,
+    /// The prefilter's states for u (lane 0) and x (lane 1).
+    pre: PairState<PREFILTER_SECTIONS, f32>,
     rpe: Rpe32,
     pole: Pole32,
 }
@@ -995,7 +953,7 @@ impl Estimator32 {
         cfg: RpeConfig,
         acc: Accumulation,
         factor: Factor,
-        prefilter: Option<&Cascade<2>>,
+        prefilter: Option<&Prefilter>,
         ts: f64,
         omega_start: f64,
     ) -> Result<Self, Error> {
@@ -1005,8 +963,8 @@ impl Estimator32 {
         let rpe = Rpe32::new(theta0, cfg, acc, factor)?;
         let pole = Pole32::around(rpe.base_f(), ts, omega_start)?;
         Ok(Self {
-            prefilter: prefilter.map(Prefilter32::of),
-            pre: [[[0.0; 2]; 2]; 2],
+            prefilter: prefilter.map(|p| p.cast()),
+            pre: PairState::ZERO,
             rpe,
             pole,
         })
@@ -1070,7 +1028,7 @@ impl Estimator32 {
 
     /// Back to the state right after construction (the prefilter at rest too).
     pub fn restart(&mut self) {
-        self.pre = [[[0.0; 2]; 2]; 2];
+        self.pre = PairState::ZERO;
         self.rpe.restart();
         self.pole.restart();
     }
@@ -1087,9 +1045,7 @@ mod tests {
     use crate::pole::resonance_frequency;
     use crate::presets;
 
-    const THETA0: [f64; 6] = [
-        -8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714,
-    ];
+    const THETA0: [f64; 6] = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
 
     #[test]
     fn stability_in_delta_form_agrees_with_jury() {
@@ -1097,9 +1053,7 @@ mod tests {
         let s_plain = Stability32::around([0.0; 3]);
         let mut seed = 1u64;
         let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
         let mut checked = 0;
@@ -1132,9 +1086,7 @@ mod tests {
     fn pole_in_delta_form_equals_float64() {
         let f0 = [THETA0[3], THETA0[4], THETA0[5]];
         let mut p = Pole32::around(f0, crate::TS, crate::OMEGA_R_NOMINAL).unwrap();
-        let (w0, _) =
-            resonance_frequency(&f0, crate::TS, unit_pole(crate::OMEGA_R_NOMINAL, crate::TS))
-                .unwrap();
+        let (w0, _) = resonance_frequency(&f0, crate::TS, unit_pole(crate::OMEGA_R_NOMINAL, crate::TS)).unwrap();
         assert!((p.omega0() - w0).abs() < 1e-9);
         // Move the pole by up to 60 rad/s: f of the moved model in float64, its
         // change from f0 in float32.
@@ -1146,21 +1098,12 @@ mod tests {
             let a0 = r * r;
             let f = [a1 - p3, a0 - p3 * a1, -p3 * a0];
             let (w, pz) = resonance_frequency(&f, crate::TS, unit_pole(w0, crate::TS)).unwrap();
-            let d = [
-                (f[0] - f0[0]) as f32,
-                (f[1] - f0[1]) as f32,
-                (f[2] - f0[2]) as f32,
-            ];
+            let d = [(f[0] - f0[0]) as f32, (f[1] - f0[1]) as f32, (f[2] - f0[2]) as f32];
             let got = p.read(d).unwrap();
             let err = p.omega0() + got.offset as f64 - w;
             assert!(err.abs() < 1e-5, "dw {dw}: {err}");
             let zeta = crate::pole::damping(pz);
-            assert!(
-                ((got.damping as f64) - zeta).abs() < 1e-3 * zeta + 1e-9,
-                "{} {}",
-                got.damping,
-                zeta
-            );
+            assert!(((got.damping as f64) - zeta).abs() < 1e-3 * zeta + 1e-9, "{} {}", got.damping, zeta);
         }
     }
 
@@ -1213,13 +1156,7 @@ mod tests {
             assert!((got[j] - want[j]).abs() < 1e-9, "{got:?} {want:?}");
         }
         // The rejecting guard keeps θ̂(t−1).
-        let mut e = Rpe32::new(
-            THETA0,
-            presets::ROBUST.estimator,
-            Accumulation::Compensated,
-            Factor::Ud,
-        )
-        .unwrap();
+        let mut e = Rpe32::new(THETA0, presets::ROBUST.estimator, Accumulation::Compensated, Factor::Ud).unwrap();
         let before = e.theta();
         e.unstable(d, [0.0; N]);
         assert_eq!(e.theta(), before);
@@ -1246,9 +1183,7 @@ mod tests {
         // rank-one update, against the dense formulas in float64.
         let mut seed = 7u64;
         let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
         for _ in 0..50 {
@@ -1279,10 +1214,7 @@ mod tests {
             for i in 0..N {
                 for j in 0..N {
                     let want = p[i][j] - pp64[i] * pp64[j] / den64;
-                    assert!(
-                        (p2[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()),
-                        "{i} {j}"
-                    );
+                    assert!((p2[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()), "{i} {j}");
                 }
             }
             let (mut u3, mut d3) = (u2, d2);
@@ -1292,10 +1224,7 @@ mod tests {
             for i in 0..N {
                 for j in 0..N {
                     let want = p2[i][j] + if i == k && j == k { 0.3 } else { 0.0 };
-                    assert!(
-                        (p3[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()),
-                        "{i} {j} k {k}"
-                    );
+                    assert!((p3[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()), "{i} {j} k {k}");
                 }
             }
         }
@@ -1409,10 +1338,14 @@ impl Rpe32 {
 impl Estimator32 {
     /// Writes the state (not the configuration) as words.
     pub fn save_state(&self, out: &mut impl FnMut(u64)) {
-        use crate::snapshot::put_f32s;
-        for sec in &self.pre {
-            for lane in sec {
-                put_f32s(out, lane.iter());
+        use crate::snapshot::{put_f32, put_f32s};
+        // The layout of a [section][lane][delay] state (its order before the
+        // prefilter was the float64 cascade's code).
+        for sec in &self.pre.0 {
+            for lane in 0..2 {
+                for delay in sec {
+                    put_f32(out, delay[lane]);
+                }
             }
         }
         self.rpe.save_state(out);
@@ -1423,9 +1356,11 @@ impl Estimator32 {
     /// configuration.
     pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
         let mut n = *self;
-        for sec in n.pre.iter_mut() {
-            for lane in sec.iter_mut() {
-                *lane = r.f32s()?;
+        for sec in n.pre.0.iter_mut() {
+            for lane in 0..2 {
+                for delay in sec.iter_mut() {
+                    delay[lane] = r.f32()?;
+                }
             }
         }
         n.rpe.restore_state(r)?;

@@ -5,7 +5,7 @@
 //! One module per concept, as pydantic-core cuts its binding: `conversion`
 //! (Python values in and out), `estimator` (`RpeOe`), `pole` (eq. (8) and the
 //! model's pole), `controller`, `bench` (excitation, noise, plant), `tracker`
-//! (`Tracker`, `Tracker32`), `closed_loop` (`ClosedLoop`, `BlockStats`),
+//! (`Tracker`, either format; `Tracker32` its former float32 alias), `closed_loop` (`ClosedLoop`, `BlockStats`),
 //! `presets` (named trackers) and `settings` (the flat settings dicts). This file
 //! only declares them and exports their names.
 
@@ -25,8 +25,7 @@ use controller::Controller;
 use estimator::RpeOe;
 use pole::{complex_pole, damping, is_stable, resonance_frequency};
 use presets::{
-    bench_for_device, butter_bandpass, normalize_tracker, preset_constants, runs_in_float32,
-    tracker_presets,
+    bench_for_device, butter_bandpass, normalize_tracker, preset_constants, runs_in_float32, tracker_presets,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -60,6 +59,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(runs_in_float32, m)?)?;
     m.add("TS", resotrack_core::TS)?;
     m.add("OMEGA_R_NOMINAL", resotrack_core::OMEGA_R_NOMINAL)?;
+    m.add(
+        "MAX_DELAY_SAMPLES",
+        resotrack_core::front_end::MAX_DELAY_SAMPLES,
+    )?;
     m.add("DEFAULT_TRACKER", resotrack_core::presets::DEFAULT)?;
     m.add("TRACKER_FIELDS", settings::TRACKER_FIELDS.to_vec())?;
     m.add("PRECISIONS", settings::PRECISIONS.to_vec())?;
