@@ -590,7 +590,10 @@ class SimResult:
     resonance (V/V) at each block's end, beside the true plant's damping and gain (NaN
     for a tracker that identifies no model, and outside the adaptive mode).
     metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
-    omega_err_rms (rad/s, t >= 30 s), samples, wall_s, counters and warnings (a
+    omega_err_rms (rad/s, t >= 30 s), damping_err_peak and gain_err_peak (the model's
+    damping ratio and abs(G) at its resonance against the true plant's, relative, largest
+    after t >= 30 s; None for a tracker that identifies no model), samples, wall_s,
+    counters and warnings (a
     device outside the shipped controller's band, see ``resotrack.device``).
     """
 
