@@ -280,3 +280,57 @@ impl DrivePlant {
         &self.s
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_damping_and_gain_drift_keeps_the_resonance_and_the_state() {
+        let mut p = DrivePlant::new(PlantParams::PAPER, crate::TS).unwrap();
+        for t in 0..500 {
+            p.advance((t as f64 * 1.164).sin());
+        }
+        let (w, q) = (p.params().omega_r(), p.state()[0]);
+        p.set_damping_gain(1.3 * PlantParams::PAPER.xi, 0.9 * PlantParams::PAPER.k)
+            .unwrap();
+        assert!((p.params().omega_r() - w).abs() < 1e-9 * w);
+        assert_eq!(p.state()[0], q);
+        assert_eq!(p.params().xi, 1.3 * PlantParams::PAPER.xi);
+        // The new ZOH is the one of the new parameters.
+        let fresh = DrivePlant::new(*p.params(), crate::TS).unwrap();
+        assert_eq!(p.discrete(), fresh.discrete());
+    }
+
+    #[test]
+    fn a_refused_drift_changes_nothing() {
+        let mut p = DrivePlant::new(PlantParams::PAPER, crate::TS).unwrap();
+        p.advance(1.0);
+        let before = p.clone();
+        assert!(p.set_damping_gain(0.0, PlantParams::PAPER.k).is_err());
+        assert!(p.set_damping_gain(PlantParams::PAPER.xi, 0.0).is_err());
+        assert!(p.set_damping_gain(f64::NAN, PlantParams::PAPER.k).is_err());
+        assert_eq!(p, before);
+    }
+
+    #[test]
+    fn the_response_at_resonance_is_the_continuous_one_through_the_hold() {
+        // G_d(e^{jwT}) = G(jw) (1 - e^{-jwT}) / (jwT) up to the hold's images, which are
+        // 1e-5 of it at a resonance this sharp.
+        use nalgebra::Complex;
+        let pp = PlantParams::PAPER;
+        let p = DrivePlant::new(pp, crate::TS).unwrap();
+        for w in [pp.omega_r(), pp.omega_r() + 2.0, pp.omega_r() - 5.0] {
+            let s = Complex::new(0.0, w);
+            let wn = pp.omega_n;
+            let g = Complex::new(pp.k, 0.0)
+                / ((s * s / (wn * wn) + s * (2.0 * pp.xi / wn) + 1.0) * (s / pp.kf + 1.0));
+            let (sn, cs) = libm::sincos(w * crate::TS);
+            let hold = (Complex::new(1.0, 0.0) - Complex::new(cs, -sn)) / (s * crate::TS);
+            let want = g * hold;
+            let got = p.response(w);
+            let rel = libm::sqrt((got - want).norm_sqr() / want.norm_sqr());
+            assert!(rel < 1e-4, "at {w} rad/s: {got} against {want}");
+        }
+    }
+}
