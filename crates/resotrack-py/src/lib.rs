@@ -59,6 +59,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(runs_in_float32, m)?)?;
     m.add("TS", resotrack_core::TS)?;
     m.add("OMEGA_R_NOMINAL", resotrack_core::OMEGA_R_NOMINAL)?;
+    m.add(
+        "MAX_DELAY_SAMPLES",
+        resotrack_core::front_end::MAX_DELAY_SAMPLES,
+    )?;
     m.add("DEFAULT_TRACKER", resotrack_core::presets::DEFAULT)?;
     m.add("TRACKER_FIELDS", settings::TRACKER_FIELDS.to_vec())?;
     m.add(
