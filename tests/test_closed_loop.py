@@ -7,7 +7,7 @@ from resotrack import oracle
 from resotrack.controller import DiscreteController
 from resotrack.noise import NoiseModel
 from resotrack.plant import NOMINAL, OMEGA_R_NOMINAL, TS
-from resotrack.simulation import SimConfig, Tracker, build_loop, simulate
+from resotrack.simulation import SimConfig, TrackerSettings, build_loop, simulate
 from resotrack.thermal import constant
 
 # A small stabilising controller (loop gain < 1 everywhere), enough to test the plumbing.
@@ -37,7 +37,7 @@ def run_both(mode, tracker, n, seed, controller=TEST_K, ramp="raised-cosine"):
 
 @pytest.mark.parametrize("ramp", ["raised-cosine", "linear"])
 def test_fixed_loop_matches_numpy(ramp):
-    _, rust, ref = run_both("fixed", Tracker(), 4000, seed=3, ramp=ramp)
+    _, rust, ref = run_both("fixed", TrackerSettings(), 4000, seed=3, ramp=ramp)
     for k in ("u", "x", "x_ref", "omega_ref"):
         np.testing.assert_allclose(rust[k], ref[k], rtol=1e-9, atol=1e-9 * np.abs(ref[k]).max(), err_msg=k)
 
@@ -45,7 +45,7 @@ def test_fixed_loop_matches_numpy(ramp):
 @pytest.mark.parametrize("keep", [True, False])
 def test_adaptive_loop_with_schedule_matches_numpy(keep):
     # Read every 500 samples, re-initialise every 1500: the staircase, compressed.
-    tr = Tracker(readout_period_s=500 * TS, reset_period_s=1500 * TS, reset_keep_theta=keep, omega_min=72000.0,
+    tr = TrackerSettings(readout_period_s=500 * TS, reset_period_s=1500 * TS, reset_keep_theta=keep, omega_min=72000.0,
                  omega_max=73600.0)
     loop, rust, ref = run_both("adaptive", tr, 4500, seed=11)
     for k in ("u", "x", "x_ref", "omega_ref"):
@@ -55,7 +55,7 @@ def test_adaptive_loop_with_schedule_matches_numpy(keep):
 
 def test_same_seed_same_bytes_different_seed_different_noise():
     cfg = SimConfig(profile=constant(35.0, 2.0), mode="adaptive", seed=5, omega_err_from_s=0.5, peaks_from_s=0.5,
-                    tracker=Tracker(readout_period_s=0.25, reset_period_s=1.0))
+                    tracker=TrackerSettings(readout_period_s=0.25, reset_period_s=1.0))
     a = simulate(cfg, progress=False, controller=TEST_K)
     b = simulate(cfg, progress=False, controller=TEST_K)
     for k in a.TRACES:
@@ -87,7 +87,7 @@ def test_bad_configuration_is_refused():
     with pytest.raises(ValueError, match="duration_s"):
         SimConfig(duration_s=float("nan"))
     with pytest.raises(ValueError, match="readout_period_s"):
-        SimConfig(tracker=Tracker(readout_period_s=0.0))
+        SimConfig(tracker=TrackerSettings(readout_period_s=0.0))
 
 
 def test_lock_and_saturation_times_are_reported():

@@ -205,13 +205,20 @@ def test_track_reports_acquisition_and_lock_of_a_cold_start(tmp_path):
 
 
 def test_a_phase_lock_reports_no_identified_model():
-    # lock='phase' runs no estimator: its damping, gain and prediction error are NaN, not the initial model's.
+    # lock='phase' runs no estimator: its damping, static gain and prediction error are NaN, not the initial model's.
     from resotrack.tracking import track
 
     rng = np.random.default_rng(3)
     u, x = 0.01 * rng.standard_normal(20_000), 0.01 * rng.standard_normal(20_000)
     r = track(u, x, "pll", ts=TS, replay=True)  # a phase lock runs only on its own loop's recording
-    assert len(r.sample) == 32 and np.all(np.isnan(r.damping)) and np.all(np.isnan(r.gain))
+    assert len(r.sample) == 32 and np.all(np.isnan(r.damping)) and np.all(np.isnan(r.static_gain))
     assert np.all(np.isnan(r.error_rms))
     h = track(u, x, "robust", ts=TS)
-    assert np.all(np.isfinite(h.gain))
+    assert np.all(np.isfinite(h.static_gain))
+    # B(1)/F(1) of each row's model; 'gain' (the core's |G| at resonance elsewhere) is its
+    # former name here, kept one release with a warning
+    th = h.theta
+    assert np.array_equal(h.static_gain, th[:, :3].sum(axis=1) / (1.0 + th[:, 3:].sum(axis=1)))
+    with pytest.warns(DeprecationWarning, match="static_gain"):
+        assert np.array_equal(h.gain, h.static_gain)
+    assert "static_gain" in h.columns() and "gain" not in h.columns()

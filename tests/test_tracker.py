@@ -278,3 +278,24 @@ def test_one_tracker_class_runs_both_formats_and_tracker32_is_its_float32_alias(
     assert a.__getstate__()[-1] == b.__getstate__()[-1]  # the stages and the Σ ε² since the read-out
     assert np.isfinite(t32.damping) and np.isfinite(t64.damping)
     assert abs(t32.damping - t64.damping) < 1e-2 * abs(t64.damping)
+
+
+def test_former_names_are_aliases_for_one_release():
+    # RpeOe runs the equation-error form too: RpeEstimator is its name, RpeOe the same class.
+    import warnings
+
+    import resotrack
+    from resotrack import simulation
+
+    assert _core.RpeOe is _core.RpeEstimator and resotrack.RpeOe is resotrack.RpeEstimator
+    assert issubclass(resotrack.RpeEstimator, _core.RpeEstimator)
+    # `Tracker` names the core's tracker unit; the settings' former alias warns and still works
+    assert resotrack.Tracker is _core.Tracker
+    for mod in (simulation, scenarios):
+        with pytest.warns(DeprecationWarning, match="TrackerSettings"):
+            assert mod.Tracker is TrackerSettings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert simulation.TrackerSettings is TrackerSettings  # the current name does not warn
+    with pytest.raises(AttributeError):
+        simulation.no_such_name

@@ -16,6 +16,7 @@ __all__ = [
     "TS",
     "Controller",
     "Rbs",
+    "RpeEstimator",
     "RpeOe",
     "Tracker",
     "TrackerSettings",
@@ -48,7 +49,7 @@ _LAZY = {
     **dict.fromkeys(("OMEGA_R_NOMINAL", "TS", "Rbs", "Tracker", "complex_pole", "damping", "is_stable",
                      "resonance_frequency"), "_core"),
     "Controller": "controller",
-    **dict.fromkeys(("RpeOe", "tf_to_theta", "theta_from", "theta_to_tf", "to_dlti"), "models"),
+    **dict.fromkeys(("RpeEstimator", "RpeOe", "tf_to_theta", "theta_from", "theta_to_tf", "to_dlti"), "models"),
     **dict.fromkeys(("track", "Tracking", "TrackResult"), "tracking"),
     "TrackerSettings": "simulation",
 }

@@ -39,7 +39,7 @@ ZERO_RTOL = 1e-12
 """A coefficient the model has no room for (b0; b3 when nb = 2) counts as zero when
 it is at most this fraction of the largest numerator coefficient."""
 
-__all__ = ["RpeOe", "theta_to_tf", "tf_to_theta", "to_dlti", "theta_from"]
+__all__ = ["RpeEstimator", "RpeOe", "theta_to_tf", "tf_to_theta", "to_dlti", "theta_from"]
 
 
 # ---------------------------------------------------------------- validation
@@ -410,11 +410,13 @@ def theta_from(obj, nb: int = 3, dt: float = TS, *, name: str = "theta0") -> np.
 # ------------------------------------------------------------------ estimator
 
 
-class RpeOe(_core.RpeOe):
-    """The recursive prediction-error estimator of eqs. (4)-(7), from a theta or a model.
+class RpeEstimator(_core.RpeEstimator):
+    """The recursive prediction-error estimator of eqs. (4)-(7) (the output-error model
+    as the paper writes it, or its equation-error form with ``equation_error=True``),
+    from a theta or a model. ``RpeOe`` is its former name, kept one release.
 
-    ``RpeOe(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *, ...)``
-    is ``resotrack._core.RpeOe`` (every argument and keyword as there), except
+    ``RpeEstimator(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *, ...)``
+    is ``resotrack._core.RpeEstimator`` (every argument and keyword as there), except
     that theta0 may also be a discrete model sampled at Ts = 1.6e-5 s: a
     ``scipy.signal.dlti`` or a python-control ``TransferFunction``/``StateSpace``
     of eq. (6), read by ``theta_from(theta0, nb=nb)``. For a model sampled at
@@ -425,11 +427,11 @@ class RpeOe(_core.RpeOe):
     theta0 : array_like or scipy.signal.dlti or control.TransferFunction or control.StateSpace
         Initial (b1, b2, [b3,] f1, f2, f3), or a model of eq. (6).
     forgetting_factor, initial_covariance, nb, **kwargs
-        As ``resotrack._core.RpeOe``.
+        As ``resotrack._core.RpeEstimator``.
 
     Notes
     -----
-    ``copy()`` is the core's and returns a ``resotrack._core.RpeOe``.
+    ``copy()`` is the core's and returns a ``resotrack._core.RpeEstimator``.
     """
 
     __slots__ = ()
@@ -440,3 +442,7 @@ class RpeOe(_core.RpeOe):
         # tells theta_from how many b coefficients to read.
         nb = args[2] if len(args) > 2 else kwargs.get("nb", 3)
         return super().__new__(cls, theta_from(theta0, nb=nb), *args, **kwargs)
+
+
+RpeOe = RpeEstimator
+"""The former name of RpeEstimator (kept one release): it runs the equation-error form too."""

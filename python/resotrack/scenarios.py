@@ -12,7 +12,6 @@ from .noise import NoiseModel  # noqa: F401 (re-exported for scripts)
 from . import _core
 from .simulation import PAPER, Fault, SimConfig, TrackerSettings
 
-Tracker = TrackerSettings  # the former name
 
 SCENARIOS = {
     "nominal": lambda: thermal.constant(30.0, 70.0),
@@ -150,3 +149,12 @@ def standard_profiles() -> dict:
         "slow-cycle": thermal.through([30.0, 50.0, 10.0, 30.0], rate=0.025, name="30 -> 50 -> 10 -> 30 °C at 0.025 °C/s"),
         "range-ends": thermal.through([30.0, 70.0, -10.0, 30.0], hold_s=200.0, name="to 70 and -10 °C, 200 s holds"),
     }
+
+
+def __getattr__(name):
+    # ``Tracker``: the former name of TrackerSettings, as in resotrack.simulation (kept one release).
+    if name == "Tracker":
+        from . import simulation
+
+        return simulation.__getattr__(name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -228,8 +228,18 @@ class TrackerSettings:
         )
 
 
-Tracker = TrackerSettings
-"""The former name of TrackerSettings."""
+def __getattr__(name):
+    # ``Tracker`` is the former name of TrackerSettings, kept one release with a warning: the name
+    # ``Tracker`` is the core's tracker unit (resotrack.Tracker, resotrack._core.Tracker), not its
+    # settings (docs/names.md).
+    if name == "Tracker":
+        import warnings
+
+        warnings.warn(f"{__name__}.Tracker is TrackerSettings (the settings of a tracker); the name Tracker "
+                      "is the core's tracker unit (resotrack.Tracker) and goes here in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return TrackerSettings
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 FAULT_BITS = dict(_core.FAULT_KINDS)

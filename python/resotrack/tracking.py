@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -119,13 +120,14 @@ class TrackResult:
     status : 0 used, 1 refused, 2 held (see STATUS).
     theta : the model (b1, b2, b3, f1, f2, f3) at the read-out, (K, 6).
     damping : its damping ratio xi (NaN without a complex pole).
-    gain : its static gain B(1)/F(1).
+    static_gain : its static gain B(1)/F(1), V/V (``gain`` is its former name, kept one
+        release: in the core and the C ABI "gain" is |G| at resonance).
     error_rms : rms of the estimator's prediction error since the previous read-out, V.
     acquiring : the phase loop was acquiring after the read-out (False for the
         pole-locked trackers).
     identifies : False for a phase lock with a fixed target (``lock='phase'``):
         it runs no estimator, so theta stays the initial model and damping,
-        gain and error_rms are NaN (nothing was identified).
+        static_gain and error_rms are NaN (nothing was identified).
     omega_ref_final : the frequency the tracker hands to the reference at the end, rad/s.
     drive : 'replayed' (the recording of this tracker's own loop: its reference
         was the drive) or 'observed' (a foreign drive: the sensor guard off).
@@ -165,10 +167,19 @@ class TrackResult:
         return _core.damping(self.theta, self.ts)
 
     @property
-    def gain(self) -> np.ndarray:
+    def static_gain(self) -> np.ndarray:
+        """The model's static gain B(1)/F(1) per read-out, V/V (NaN: nothing identified)."""
         if not self.identifies:
             return np.full(len(self.theta), np.nan)
         return static_gain(self.theta)
+
+    @property
+    def gain(self) -> np.ndarray:
+        """The former name of ``static_gain`` (B(1)/F(1)), kept for one release; "gain"
+        means |G| at resonance in the core and the C ABI."""
+        warnings.warn("TrackResult.gain is static_gain (B(1)/F(1)); the name 'gain' is the core's |G| at "
+                      "resonance and goes in the next release", DeprecationWarning, stacklevel=2)
+        return self.static_gain
 
     def summary(self) -> dict:
         """The JSON record: the final frequency, counts and the run's size and time."""
@@ -200,14 +211,15 @@ class TrackResult:
     def columns(self) -> dict:
         """The read-outs as named columns (SI units)."""
         return {"t": self.t, "sample": self.sample, "omega_hat": self.omega_hat, "omega_ref": self.omega_ref,
-                "status": self.status, "damping": self.damping, "gain": self.gain, "error_rms": self.error_rms}
+                "status": self.status, "damping": self.damping, "static_gain": self.static_gain,
+                "error_rms": self.error_rms}
 
     def save_csv(self, path):
-        """The read-outs as CSV (t_s, sample, omega_hat, omega_ref, status, damping, gain, error_rms)."""
+        """The read-outs as CSV (t_s, sample, omega_hat, omega_ref, status, damping, static_gain, error_rms)."""
         cols = self.columns()
-        header = "t_s,sample,omega_hat,omega_ref,status,damping,gain,error_rms"
+        header = "t_s,sample,omega_hat,omega_ref,status,damping,static_gain,error_rms"
         data = np.column_stack([cols[k] for k in ("t", "sample", "omega_hat", "omega_ref", "status", "damping",
-                                                   "gain", "error_rms")])
+                                                   "static_gain", "error_rms")])
         np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.17g")
 
     def save_json(self, path):

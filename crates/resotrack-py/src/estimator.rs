@@ -1,4 +1,5 @@
-//! `RpeOe`: the recursive prediction-error estimator on its own (eqs. (4)-(7)).
+//! `RpeEstimator` (formerly `RpeOe`, an alias kept one release): the recursive
+//! prediction-error estimator on its own (eqs. (4)-(7)), output-error or equation-error form.
 
 use crate::conversion::{
     bytes_to_words, check_finite, floats, parse_prefilter, real, same_length, unsigned, values,
@@ -31,9 +32,11 @@ macro_rules! rpe_dispatch {
     };
 }
 
-/// Recursive prediction-error estimator of the output-error model, eqs. (4)-(7).
+/// Recursive prediction-error estimator of eqs. (4)-(7): the output-error model as
+/// the paper writes it, or its equation-error (ARX) form (`equation_error=True`);
+/// `RpeOe`, its former name (it runs both forms), is kept one release as an alias.
 ///
-/// RpeOe(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3)
+/// RpeEstimator(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3)
 ///
 /// theta0: (b1, b2, [b3,] f1, f2, f3) of G(z) = B(z)/F(z), length nb + 3; F must be stable.
 /// forgetting_factor: λ in (0, 1]. initial_covariance: p0 > 0, P(0) = p0·I
@@ -51,14 +54,14 @@ macro_rules! rpe_dispatch {
 /// scale_time samples and floor sigma0 V); max_step
 /// (largest change of any f coefficient per update); equation_error=True (the
 /// ARX form: measured x in the regressor, no 1/F filtering).
-#[pyclass(module = "resotrack._core", name = "RpeOe", subclass)]
+#[pyclass(module = "resotrack._core", name = "RpeEstimator", subclass)]
 #[derive(Clone)]
-pub(crate) struct RpeOe {
+pub(crate) struct RpeEstimator {
     pub(crate) inner: Rpe,
 }
 
 #[pymethods]
-impl RpeOe {
+impl RpeEstimator {
     #[new]
     #[pyo3(signature = (theta0, forgetting_factor=PAPER_LAMBDA, initial_covariance=PAPER_P0, nb=3, *,
         method="forgetting", noise_variance=presets::DEFAULT_NOISE_VARIANCE, drift_b=0.0, drift_f=0.0,
@@ -332,7 +335,7 @@ impl RpeOe {
     fn __repr__(&self) -> String {
         let (n, cfg) = rpe_dispatch!(&self.inner, e => (e.rpe().theta().len(), e.rpe().config()));
         format!(
-            "RpeOe(nb={}, {:?}, initial_covariance={})",
+            "RpeEstimator(nb={}, {:?}, initial_covariance={})",
             n - 3,
             cfg.gain,
             cfg.p0

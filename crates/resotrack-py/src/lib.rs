@@ -3,7 +3,7 @@
 //! that name the field, and a refused call leaves every object as it was.
 //!
 //! One module per concept, as pydantic-core cuts its binding: `conversion`
-//! (Python values in and out), `estimator` (`RpeOe`), `pole` (eq. (8) and the
+//! (Python values in and out), `estimator` (`RpeEstimator`, alias `RpeOe`), `pole` (eq. (8) and the
 //! model's pole), `controller`, `bench` (excitation, noise, plant), `tracker`
 //! (`Tracker`, either format; `Tracker32` its former float32 alias), `closed_loop` (`ClosedLoop`, `BlockStats`),
 //! `presets` (named trackers) and `settings` (the flat settings dicts). This file
@@ -22,7 +22,7 @@ mod tracker;
 use bench::{noise_sequence, plant_dict, plant_zoh, Rbs};
 use closed_loop::{BlockStats, ClosedLoop};
 use controller::Controller;
-use estimator::RpeOe;
+use estimator::RpeEstimator;
 use pole::{complex_pole, damping, is_stable, resonance_frequency};
 use presets::{
     bench_for_device, butter_bandpass, normalize_tracker, preset_constants, runs_in_float32, tracker_presets,
@@ -35,7 +35,9 @@ use tracker::{Tracker, Tracker32};
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
-    m.add_class::<RpeOe>()?;
+    m.add_class::<RpeEstimator>()?;
+    // The former name (it runs the equation-error form too), kept one release.
+    m.add("RpeOe", m.getattr("RpeEstimator")?)?;
     m.add_class::<Controller>()?;
     m.add_class::<Rbs>()?;
     m.add_class::<Tracker>()?;

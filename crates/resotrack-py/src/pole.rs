@@ -84,7 +84,7 @@ fn stable_row(theta: &[f64; 3]) -> PyResult<()> {
 /// Resonance frequency ω̂ = arg(p)/Ts of eq. (8), in rad/s.
 ///
 /// theta: the model vector (its last three entries are f1, f2, f3), or an (N, n)
-/// array of them (e.g. RpeOe.run's), giving an (N,) array with NaN where F has no
+/// array of them (e.g. RpeEstimator.run's), giving an (N,) array with NaN where F has no
 /// complex pole or is unstable (a root on or outside the unit circle: no
 /// resonance of a damped resonator). A single unstable or pole-less model is a
 /// ValueError naming theta. ts: sampling time in s. z0: warm start of Newton's iteration

@@ -31,7 +31,7 @@ fn off_or(v: Option<f64>) -> Option<f64> {
     v.filter(|x| *x != f64::INFINITY)
 }
 
-/// The knobs of the recursion as Python names them (RpeOe's keywords, the
+/// The knobs of the recursion as Python names them (RpeEstimator's keywords, the
 /// tracker's fields).
 pub struct RpeKnobs<'a> {
     pub method: &'a str,
