@@ -71,21 +71,20 @@ pub trait AbiTracker: Sized {
     fn reset(&mut self) -> Result<(), Error>;
 }
 
-/// The RESOTRACK_STEP_* bits of a sample's status, and the read-out's reading if
-/// one was made (`nan`: held); written once for both formats.
+/// The RESOTRACK_STEP_* bits of a sample's status; a read-out's reading is
+/// written to `last` (`nan`: held). Written once for both formats.
 #[inline(always)]
-pub(crate) fn status_bits<R: Copy>(s: &Status<R>, nan: R) -> (c_int, Option<R>) {
-    let mut bits = if s.learned {
-        0
-    } else {
-        RESOTRACK_STEP_NOT_LEARNED
-    };
+pub(crate) fn status_bits<R: Copy>(s: &Status<R>, last: &mut R, nan: R) -> c_int {
+    let mut bits = 0;
+    if !s.learned {
+        bits |= RESOTRACK_STEP_NOT_LEARNED;
+    }
     if s.acquiring {
         bits |= RESOTRACK_STEP_ACQUIRING;
     }
-    let reading = s.readout.map(|ev| {
+    if let Some(ev) = s.readout {
         bits |= RESOTRACK_STEP_READOUT;
-        match ev {
+        *last = match ev {
             ReadoutEvent::Used(w) => {
                 bits |= RESOTRACK_STEP_USED;
                 w
@@ -95,9 +94,9 @@ pub(crate) fn status_bits<R: Copy>(s: &Status<R>, nan: R) -> (c_int, Option<R>) 
                 bits |= RESOTRACK_STEP_HELD;
                 nan
             }
-        }
-    });
-    (bits, reading)
+        };
+    }
+    bits
 }
 
 /// What the opaque bytes of a state hold (either format).

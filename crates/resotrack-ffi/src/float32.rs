@@ -63,13 +63,10 @@ impl Abi32 {
     }
     /// One sample: u(t−1) and x(t), V. Non-finite input is refused (the error
     /// names the field), nothing changed.
-    #[inline]
+    #[inline(always)]
     pub fn step(&mut self, u_prev: f32, x: f32) -> Result<Step32, Error> {
         let o = self.tracker.step(u_prev, x)?;
-        let (bits, reading) = status_bits(&o.status, f32::NAN);
-        if let Some(w) = reading {
-            self.last_reading = w;
-        }
+        let bits = status_bits(&o.status, &mut self.last_reading, f32::NAN);
         Ok(Step { x_ref: o.x_ref, bits })
     }
     /// The reference frequency, rad/s (omega_start + the float32 offset, in float64).

@@ -499,10 +499,7 @@ impl AbiTracker for Abi64 {
     #[inline(always)]
     fn step(&mut self, u_prev: f64, x: f64) -> Result<Step<f64>, Error> {
         let o = self.tracker.step(u_prev, x)?;
-        let (bits, reading) = status_bits(&o.status, f64::NAN);
-        if let Some(w) = reading {
-            self.last_reading = w;
-        }
+        let bits = status_bits(&o.status, &mut self.last_reading, f64::NAN);
         Ok(Step { x_ref: o.x_ref, bits })
     }
     fn theta(&self) -> [f64; N_THETA] {
