@@ -3,7 +3,7 @@
 //! iteration is one sample of a closed-loop recording (the median is ns/sample).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use resotrack::f32lock::*;
+use resotrack::float32::*;
 use resotrack::*;
 use resotrack_core::{OMEGA_R_NOMINAL, TS};
 use std::hint::black_box;

@@ -16,7 +16,7 @@
 #[path = "../../../benches/fixture.rs"]
 mod fixture;
 
-use resotrack::f32lock::Lock32;
+use resotrack::float32::Abi32;
 use resotrack_core::closed_loop::{Faults, RefMode, BENCH};
 use resotrack_core::controller::Controller;
 use resotrack_core::front_end::{FrontEnd, FrontEndConfig};
@@ -126,7 +126,7 @@ const FAULT_CASES: [(Fault, f64); 6] = [
 
 enum Trk {
     F64(Box<Tracker>),
-    F32(Box<Lock32>),
+    F32(Box<Abi32>),
 }
 
 impl Trk {
@@ -173,7 +173,7 @@ fn run(
     let theta0 = fixture::THETA0;
     let mut trk = if f32 {
         Trk::F32(Box::new(
-            Lock32::from_settings(
+            Abi32::from_settings(
                 &s,
                 TS,
                 OMEGA_R_NOMINAL,
