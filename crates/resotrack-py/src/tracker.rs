@@ -209,8 +209,10 @@ pub(crate) struct Float32 {
     theta0: [f64; N_THETA],
 }
 
-/// The core's tracker in the format chosen at construction.
+/// The core's tracker in the format chosen at construction (one per Python object,
+/// held inline: `run`'s loop reads the tracker without an indirection).
 #[derive(Clone)]
+#[allow(clippy::large_enum_variant)]
 pub(crate) enum Engine {
     /// float64: the core's `Tracker`.
     F64(CoreTracker),
