@@ -156,6 +156,29 @@ fn bench_closed_loop(c: &mut Criterion) {
     g.finish();
 }
 
+fn bench_closed_loop_rates(c: &mut Criterion) {
+    // Side by side in one run: the paper's device at 62.5 kHz and the lab12k device
+    // (benches/devices/lab12k.toml) at 160 kHz, 625 samples per iteration each (issue 22:
+    // the cost per sample at another rate).
+    let mut g = c.benchmark_group("closed_loop_rate_625_samples");
+    g.throughput(criterion::Throughput::Elements(625));
+    let lab = fixture::lab12k_device();
+    let cases = [
+        ("fixed_paper_62k5", closed_loop(RefMode::Fixed, &presets::PAPER), OMEGA_R_NOMINAL - 1.0),
+        ("fixed_lab12k_160k", fixture::lab12k_loop(RefMode::Fixed, "paper"), lab.omega_r + 1.0),
+        ("pll_paper_62k5", closed_loop(RefMode::Adaptive, &presets::PLL), OMEGA_R_NOMINAL - 1.0),
+        ("pll_lab12k_160k", fixture::lab12k_loop(RefMode::Adaptive, "pll"), lab.omega_r + 1.0),
+        ("robust_paper_62k5", closed_loop(RefMode::Adaptive, &presets::ROBUST), OMEGA_R_NOMINAL - 1.0),
+        ("robust_lab12k_160k", fixture::lab12k_loop(RefMode::Adaptive, "robust"), lab.omega_r + 1.0),
+    ];
+    for (name, mut lp, w) in cases {
+        g.bench_function(name, |b| {
+            b.iter(|| black_box(lp.run_block(625, black_box(w), Faults::NONE, None).unwrap()))
+        });
+    }
+    g.finish();
+}
+
 fn bench_controller(c: &mut Criterion) {
     // A fourth-order controller with poles near the unit circle.
     let mut k =
@@ -187,6 +210,7 @@ criterion_group!(
     bench_rpe_variants,
     bench_controller,
     bench_pole,
-    bench_closed_loop
+    bench_closed_loop,
+    bench_closed_loop_rates
 );
 criterion_main!(benches);

@@ -102,3 +102,96 @@ pub fn closed_loop_in(
     )
     .unwrap()
 }
+
+/// The controller `resotrack design --device benches/devices/lab12k.toml` made (its
+/// record names the device: 12 kHz, Q 20000, 160 kHz).
+const LAB12K_JSON: &str = include_str!("devices/lab12k-controller.json");
+
+/// The lab12k device of its controller's record, as the core takes it.
+pub fn lab12k_device() -> resotrack_core::presets::DeviceParams {
+    let v: serde_json::Value = serde_json::from_str(LAB12K_JSON).expect("controller JSON");
+    let d = &v["device"];
+    let f = |k: &str| d[k].as_f64().unwrap();
+    resotrack_core::presets::DeviceParams {
+        ts: f("ts"),
+        omega_r: f("resonance"),
+        xi: f("damping"),
+        k: f("gain"),
+        window: (
+            d["window_rad_s"][0].as_f64().unwrap(),
+            d["window_rad_s"][1].as_f64().unwrap(),
+        ),
+        drift_rate: f("temp_coeff").abs() * f("max_temp_rate"),
+        amplitude: f("drive_amplitude"),
+        u_limit: f("u_limit"),
+        noise_floor: Some(f("noise_floor")),
+    }
+}
+
+/// eq. (6)'s theta = (b1, b2, b3, f1, f2, f3) of the zero-order hold of `plant` at `ts`
+/// (its transfer function from the core's discretisation: the characteristic
+/// polynomial and the adjugate by Faddeev-LeVerrier, as scipy.signal.ss2tf gives it).
+pub fn zoh_theta(plant: PlantParams, ts: f64) -> [f64; 6] {
+    let p = resotrack_core::plant::DrivePlant::new(plant, ts).unwrap();
+    let (a, b) = p.discrete();
+    let (a, b) = (*a, *b);
+    let a2 = a * a;
+    let f1 = -a.trace();
+    let f2 = 0.5 * (a.trace() * a.trace() - a2.trace());
+    let f3 = -a.determinant();
+    // C adj(zI - A) B with adj = I z^2 + (A + f1 I) z + (A^2 + f1 A + f2 I), C = (0, 0, 1)
+    let (ab, a2b) = (a * b, a2 * b);
+    [b[2], ab[2] + f1 * b[2], a2b[2] + f1 * ab[2] + f2 * b[2], f1, f2, f3]
+}
+
+/// The lab12k device's drive mass at its reference temperature.
+pub fn lab12k_plant() -> PlantParams {
+    let d = lab12k_device();
+    let v: serde_json::Value = serde_json::from_str(LAB12K_JSON).unwrap();
+    PlantParams {
+        xi: d.xi,
+        omega_n: d.omega_r / (1.0 - 2.0 * d.xi * d.xi).sqrt(),
+        k: d.k,
+        kf: v["device"]["extra_pole"].as_f64().unwrap(),
+    }
+}
+
+/// Its model at 160 kHz, the trackers' start (Python's `Device.theta()`).
+pub fn lab12k_theta0() -> [f64; 6] {
+    zoh_theta(lab12k_plant(), lab12k_device().ts)
+}
+
+/// The closed loop of the lab12k device at its 160 kHz in `mode` around its preset
+/// `name` (`presets::for_device`), its designed controller, the bench's front end
+/// ([`FRONT_END`]: the same operations per sample whatever its coefficients), seed 1.
+pub fn lab12k_loop(mode: RefMode, name: &str) -> ClosedLoop {
+    let d = lab12k_device();
+    let v: serde_json::Value = serde_json::from_str(LAB12K_JSON).unwrap();
+    let nums = |k: &str| -> Vec<f64> {
+        match &v[k] {
+            serde_json::Value::Array(rows) => rows
+                .iter()
+                .flat_map(|r| match r {
+                    serde_json::Value::Array(xs) => {
+                        xs.iter().map(|x| x.as_f64().unwrap()).collect()
+                    }
+                    x => vec![x.as_f64().unwrap()],
+                })
+                .collect(),
+            x => vec![x.as_f64().unwrap()],
+        }
+    };
+    let k = Controller::<4>::from_ss(&nums("A"), &nums("B"), &nums("C"), nums("D")[0], 4).unwrap();
+    let s = resotrack_core::presets::for_device(name, &d).unwrap().unwrap();
+    let b = resotrack_core::presets::bench_for_device(&d).unwrap();
+    let reference = ReferenceConfig {
+        amplitude: b.amplitude,
+        ramp_samples: resotrack_core::tracker::samples("ramp_s", b.ramp_s, d.ts).unwrap(),
+        ramp: b.ramp,
+    };
+    let plant = lab12k_plant();
+    let tc = TrackerConfig::from_settings(&s, d.ts, lab12k_theta0(), d.omega_r, reference).unwrap();
+    let cfg = LoopConfig::bench(d.ts, mode, d.omega_r).unwrap();
+    ClosedLoop::with_precision(cfg, plant, k, &FRONT_END, tc, 1, Precision::F64).unwrap()
+}
+

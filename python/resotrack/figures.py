@@ -330,20 +330,37 @@ def plot_omega(result, path, title: str = ""):
     return _save(plt, fig, path, title)
 
 
+def _half_width(results) -> float:
+    """The half-width xi omega_r (rad/s) of the runs' device (the paper's without a config)."""
+    from .simulation import PAPER_HALF_WIDTH
+
+    cfg = getattr(results, "config", None)
+    return PAPER_HALF_WIDTH if cfg is None else cfg.device.half_width
+
+
 def plot_faults(results: dict, path, title: str = ""):
-    """One panel per fault kind: omega_ref - omega_r (rad/s) against time (s) for each
-    {label: SimResult} in ``results[kind]``, the fault window shaded."""
+    """One panel per fault kind: omega_ref - omega_r in the device's half-widths (xi omega_r)
+    against time (s) for each {label: SimResult} in ``results[kind]``, the fault window
+    shaded, the recovery tolerance (``simulation.LOCK_TOLERANCE``) dotted; the axis holds
+    1.2 freq-steps (``simulation.FREQ_STEP``), the same in half-widths on every device."""
+    from .simulation import FREQ_STEP, LOCK_TOLERANCE, half_widths
+
     plt = _plt()
     kinds = list(results)
     fig, axes = plt.subplots(len(kinds), 1, figsize=(8, 1.9 * len(kinds)), sharex=True, squeeze=False)
+    lim, tol = 1.2 * half_widths(FREQ_STEP), half_widths(LOCK_TOLERANCE)
     for ax, kind in zip(axes[:, 0], kinds):
+        hw = _half_width(next(iter(results[kind].values())))
         for label, res in results[kind].items():
-            ax.plot(res.t, res.omega_ref - res.omega_r, lw=0.9, label=label)
+            ax.plot(res.t, (res.omega_ref - res.omega_r) / hw, lw=0.9, label=label)
         f = next(iter(results[kind].values())).config.faults[0]
         ax.axvspan(f.start_s, f.end_s if f.duration_s > 0 else f.start_s + 0.2, color="0.85", zorder=0)
-        ax.set_ylim(-6, 6)
-        ax.set_ylabel("rad/s")
-        ax.set_title(f"{kind}: omega_ref - omega_r", fontsize=9, loc="left")
+        for y in (-tol, tol):
+            ax.axhline(y, color="0.5", lw=0.6, ls=":")
+        ax.set_ylim(-lim, lim)
+        ax.set_ylabel("half-widths")
+        ax.set_title(f"{kind}: (omega_ref - omega_r) / (xi omega_r), xi omega_r = {hw:.4g} rad/s; "
+                     f"dotted: recovered within ±{tol:.3g}", fontsize=9, loc="left")
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("t (s)")
@@ -402,4 +419,52 @@ def plot_track(results, path, title: str = "", device=None):
     ax[2].set_xlabel("time (s)")
     for a in ax:
         a.grid(alpha=0.3)
+    return _save(plt, fig, path, title)
+
+
+def plot_cold_start(results: dict, path, title: str = ""):
+    """Power-on off the resonance: max |u| and max |x_ref - x| per block (V, log) and
+    omega_ref - omega_r in the device's half-widths (xi omega_r) against the time since
+    power-on (s), for {label: SimResult} of one device and profile. The omega axis runs
+    from the start's offset (the device's resonance at the profile's first temperature
+    against the nominal its trackers start from, a margin beyond) to a few half-widths
+    past 0; the lock tolerance (``simulation.LOCK_TOLERANCE``) shaded, each run's
+    ``lock_s`` a dotted line, the device's rail dashed."""
+    from .simulation import LOCK_TOLERANCE, half_widths
+
+    plt = _plt()
+    first = next(iter(results.values()))
+    dev = first.config.device
+    hw = dev.half_width
+    start = float(first.omega_r[0] - dev.resonance) / hw  # where the resonance is, seen from the start
+    lo, hi = sorted((-start, 0.0))
+    pad = max(5.0, 0.12 * abs(start))
+    lim = (lo - pad, hi + pad)
+    tol = half_widths(LOCK_TOLERANCE)
+    fig, ax = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    for i, (label, r) in enumerate(results.items()):
+        c = f"C{i}"
+        ax[0].semilogy(r.t, np.maximum(np.abs(r.u_min), np.abs(r.u_max)), color=c, lw=1.2, label=label)
+        ax[1].semilogy(r.t, np.maximum(np.abs(r.eps_min), np.abs(r.eps_max)), color=c, lw=1.2, label=label)
+        d = (r.omega_ref - r.omega_r) / hw
+        ax[2].plot(r.t, np.clip(d, *lim), color=c, lw=1.2, label=f"{label}: omega_ref - omega_r", **STEPS)
+        _mark_beyond(ax[2], r.t, d, lim[0], lim[1], 0.0, c, label, "the panel")
+        lock = r.metrics.get("lock_s")
+        if lock is not None:
+            ax[2].axvline(lock, color=c, ls=":", lw=1)
+            ax[2].annotate(f"{label} locked at {lock:.2f} s", (lock, lim[0] + 0.1 * (lim[1] - lim[0])), color=c,
+                           fontsize=8, rotation=90, va="bottom")
+    u_limit = first.config.u_limit
+    ax[0].axhline(u_limit, color="r", ls="--", lw=0.8, label=f"actuator limit {u_limit:g} V")
+    ax[2].axhline(0.0, color="k", lw=0.8)
+    ax[2].axhspan(-tol, tol, color="k", alpha=0.08, label=f"±{tol:.3g} half-widths (locked)")
+    block_s = float(first.t[1] - first.t[0]) if len(first.t) > 1 else 0.01
+    ax[0].set_ylabel(f"max |u| per {1e3 * block_s:g} ms (V)")
+    ax[1].set_ylabel(f"max |x_ref - x|\nper {1e3 * block_s:g} ms (V)")
+    ax[2].set_ylabel(f"(omega_ref - omega_r) / (xi omega_r)\n(half-widths of {hw:.4g} rad/s)")
+    ax[2].set_ylim(*lim)
+    ax[2].set_xlabel("time since power-on (s)")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(loc="lower right", fontsize=8)
     return _save(plt, fig, path, title)
