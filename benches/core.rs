@@ -164,12 +164,36 @@ fn bench_closed_loop_rates(c: &mut Criterion) {
     g.throughput(criterion::Throughput::Elements(625));
     let lab = fixture::lab12k_device();
     let cases = [
-        ("fixed_paper_62k5", closed_loop(RefMode::Fixed, &presets::PAPER), OMEGA_R_NOMINAL - 1.0),
-        ("fixed_lab12k_160k", fixture::lab12k_loop(RefMode::Fixed, "paper"), lab.omega_r + 1.0),
-        ("pll_paper_62k5", closed_loop(RefMode::Adaptive, &presets::PLL), OMEGA_R_NOMINAL - 1.0),
-        ("pll_lab12k_160k", fixture::lab12k_loop(RefMode::Adaptive, "pll"), lab.omega_r + 1.0),
-        ("robust_paper_62k5", closed_loop(RefMode::Adaptive, &presets::ROBUST), OMEGA_R_NOMINAL - 1.0),
-        ("robust_lab12k_160k", fixture::lab12k_loop(RefMode::Adaptive, "robust"), lab.omega_r + 1.0),
+        (
+            "fixed_paper_62k5",
+            closed_loop(RefMode::Fixed, &presets::PAPER),
+            OMEGA_R_NOMINAL - 1.0,
+        ),
+        (
+            "fixed_lab12k_160k",
+            fixture::lab12k_loop(RefMode::Fixed, "paper"),
+            lab.omega_r + 1.0,
+        ),
+        (
+            "pll_paper_62k5",
+            closed_loop(RefMode::Adaptive, &presets::PLL),
+            OMEGA_R_NOMINAL - 1.0,
+        ),
+        (
+            "pll_lab12k_160k",
+            fixture::lab12k_loop(RefMode::Adaptive, "pll"),
+            lab.omega_r + 1.0,
+        ),
+        (
+            "robust_paper_62k5",
+            closed_loop(RefMode::Adaptive, &presets::ROBUST),
+            OMEGA_R_NOMINAL - 1.0,
+        ),
+        (
+            "robust_lab12k_160k",
+            fixture::lab12k_loop(RefMode::Adaptive, "robust"),
+            lab.omega_r + 1.0,
+        ),
     ];
     for (name, mut lp, w) in cases {
         g.bench_function(name, |b| {

@@ -141,7 +141,14 @@ pub fn zoh_theta(plant: PlantParams, ts: f64) -> [f64; 6] {
     let f3 = -a.determinant();
     // C adj(zI - A) B with adj = I z^2 + (A + f1 I) z + (A^2 + f1 A + f2 I), C = (0, 0, 1)
     let (ab, a2b) = (a * b, a2 * b);
-    [b[2], ab[2] + f1 * b[2], a2b[2] + f1 * ab[2] + f2 * b[2], f1, f2, f3]
+    [
+        b[2],
+        ab[2] + f1 * b[2],
+        a2b[2] + f1 * ab[2] + f2 * b[2],
+        f1,
+        f2,
+        f3,
+    ]
 }
 
 /// The lab12k device's drive mass at its reference temperature.
@@ -182,7 +189,9 @@ pub fn lab12k_loop(mode: RefMode, name: &str) -> ClosedLoop {
         }
     };
     let k = Controller::<4>::from_ss(&nums("A"), &nums("B"), &nums("C"), nums("D")[0], 4).unwrap();
-    let s = resotrack_core::presets::for_device(name, &d).unwrap().unwrap();
+    let s = resotrack_core::presets::for_device(name, &d)
+        .unwrap()
+        .unwrap();
     let b = resotrack_core::presets::bench_for_device(&d).unwrap();
     let reference = ReferenceConfig {
         amplitude: b.amplitude,
@@ -194,4 +203,3 @@ pub fn lab12k_loop(mode: RefMode, name: &str) -> ClosedLoop {
     let cfg = LoopConfig::bench(d.ts, mode, d.omega_r).unwrap();
     ClosedLoop::with_precision(cfg, plant, k, &FRONT_END, tc, 1, Precision::F64).unwrap()
 }
-

@@ -18,7 +18,10 @@ fn main() {
     if let Some(name) = which.strip_prefix("lab12k-") {
         let d = fixture::lab12k_device();
         let w = d.omega_r + 1.0;
-        eprintln!("lab12k theta0 (the ZOH at 160 kHz): {:?}", fixture::lab12k_theta0());
+        eprintln!(
+            "lab12k theta0 (the ZOH at 160 kHz): {:?}",
+            fixture::lab12k_theta0()
+        );
         let mut lp = match name {
             "fixed" => fixture::lab12k_loop(RefMode::Fixed, "paper"),
             n => fixture::lab12k_loop(RefMode::Adaptive, n),

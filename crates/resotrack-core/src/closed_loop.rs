@@ -245,6 +245,16 @@ enum Inner {
     F32(Loop<Tracker32>),
 }
 
+/// One sample's values: u(t) applied (V), ε = x_ref − x (V), the measured x (V),
+/// x_ref (V) and the frequency the reference used (rad/s).
+struct Sample {
+    u: f64,
+    e: f64,
+    x: f64,
+    x_ref: f64,
+    omega: f64,
+}
+
 /// The loop around a tracker `T`.
 #[derive(Clone, Debug)]
 struct Loop<T> {
@@ -407,7 +417,8 @@ impl<T: InLoop> Loop<T> {
         })
     }
 
-    /// [`ClosedLoop::run_block`].
+    /// [`ClosedLoop::run_block`]: the block's checks, then each sample
+    /// ([`Loop::sample`]) and its account ([`Loop::account`]).
     #[inline(always)]
     fn run_block(
         &mut self,
@@ -416,8 +427,46 @@ impl<T: InLoop> Loop<T> {
         faults: Faults,
         mut traces: Option<Traces<'_>>,
     ) -> Result<BlockStats, Error> {
+        self.start_block(n, omega_r, &traces)?;
+        let mut st = BlockStats {
+            u_min: f64::INFINITY,
+            u_max: f64::NEG_INFINITY,
+            eps_min: f64::INFINITY,
+            eps_max: f64::NEG_INFINITY,
+            ..BlockStats::default()
+        };
+        let mut m = self.metrics;
+        let u_limit = if faults.saturate {
+            0.1 * self.cfg.u_limit
+        } else {
+            self.cfg.u_limit
+        };
+        let excite = self.cfg.mode == RefMode::Adaptive && !faults.no_excitation;
+        for i in 0..n {
+            let s = self.sample(omega_r, faults, u_limit, excite, &mut m);
+            self.account(&s, omega_r, &mut st, &mut m);
+            if let Some(tr) = traces.as_mut() {
+                tr.u[i] = s.u;
+                tr.x[i] = s.x;
+                tr.x_ref[i] = s.x_ref;
+                tr.omega_ref[i] = s.omega;
+            }
+            self.t += 1;
+        }
+        self.metrics = m;
+        Ok(st)
+    }
+
+    /// Refuses a block that cannot run (a resonance not finite, traces shorter than
+    /// `n`) and moves the plant to `omega_r` (rad/s) if it moved.
+    fn start_block(
+        &mut self,
+        n: usize,
+        omega_r: f64,
+        traces: &Option<Traces<'_>>,
+    ) -> Result<(), Error> {
         finite("omega_r", omega_r)?;
-        if let Some(tr) = &traces {
+        if let Some(tr) = traces {
             let m =
                 tr.u.len()
                     .min(tr.x.len())
@@ -434,91 +483,99 @@ impl<T: InLoop> Loop<T> {
         if omega_r != self.plant.params().omega_r() {
             self.plant.set_omega_r(omega_r)?;
         }
+        Ok(())
+    }
+
+    /// One sample of the loop: the measurement, the reference of the mode, the
+    /// controller, the excitation (added when `excite`), the rail `u_limit` (V; a
+    /// saturated sample counted in `m`), the tracker's second half and the plant's step.
+    #[inline(always)]
+    fn sample(
+        &mut self,
+        omega_r: f64,
+        faults: Faults,
+        u_limit: f64,
+        excite: bool,
+        m: &mut Metrics,
+    ) -> Sample {
         let cfg = self.cfg;
         let adaptive = cfg.mode == RefMode::Adaptive;
-        let mut st = BlockStats {
-            u_min: f64::INFINITY,
-            u_max: f64::NEG_INFINITY,
-            eps_min: f64::INFINITY,
-            eps_max: f64::NEG_INFINITY,
-            ..BlockStats::default()
+        let x = self.front_end.measure(self.plant.output(), self.t, faults);
+        // The tracker's sample in two halves: the reference now, the estimator
+        // once u is known (Tracker::observe).
+        let (x_ref, omega) = match cfg.mode {
+            RefMode::Adaptive => self.tracker.reference_next(),
+            RefMode::Fixed => (
+                self.open_reference.next(cfg.omega_nominal, cfg.ts),
+                cfg.omega_nominal,
+            ),
+            RefMode::Oracle => (self.open_reference.next(omega_r, cfg.ts), omega_r),
         };
-        let mut m = self.metrics;
-        let u_limit = if faults.saturate {
-            0.1 * cfg.u_limit
-        } else {
-            cfg.u_limit
-        };
-        let excite = adaptive && !faults.no_excitation;
-        for i in 0..n {
-            let x = self.front_end.measure(self.plant.output(), self.t, faults);
-            // The tracker's sample in two halves: the reference now, the estimator
-            // once u is known (Tracker::observe).
-            let (x_ref, omega) = match cfg.mode {
-                RefMode::Adaptive => self.tracker.reference_next(),
-                RefMode::Fixed => (
-                    self.open_reference.next(cfg.omega_nominal, cfg.ts),
-                    cfg.omega_nominal,
-                ),
-                RefMode::Oracle => (self.open_reference.next(omega_r, cfg.ts), omega_r),
-            };
-            let e = x_ref - x;
-            let mut u = self.controller.step_finite(e);
-            if adaptive {
-                // The sequence runs on when switched off, so a fault does not shift it.
-                let r = match self.excitation {
-                    ExcitationConfig::None => 0.0,
-                    ExcitationConfig::Rbs(_) => self.rbs.next(),
-                    ExcitationConfig::NarrowBand(_, hold) => {
-                        if self.level_left == 0 {
-                            self.level = self.rbs.next();
-                            self.level_left = hold;
-                        }
-                        self.level_left -= 1;
-                        self.level * crate::trig::sincos(self.tracker.phase()).1
-                    }
-                };
-                if excite {
-                    u += r;
-                }
+        let e = x_ref - x;
+        let mut u = self.controller.step_finite(e);
+        if adaptive {
+            // The sequence runs on when switched off, so a fault does not shift it.
+            let r = self.excitation_next();
+            if excite {
+                u += r;
             }
-            if u > u_limit {
-                u = u_limit;
-                m.saturated += 1;
-            } else if u < -u_limit {
-                u = -u_limit;
-                m.saturated += 1;
-            }
-            if adaptive {
-                self.tracker.observe(self.u_prev, x, x_ref);
-            }
-            self.plant.advance(u);
-            self.u_prev = u;
-
-            st.u_min = st.u_min.min(u);
-            st.u_max = st.u_max.max(u);
-            st.eps_min = st.eps_min.min(e);
-            st.eps_max = st.eps_max.max(e);
-            if self.t >= cfg.peaks_from {
-                m.u_peak = m.u_peak.max(u.abs());
-                m.eps_peak = m.eps_peak.max(e.abs());
-            }
-            if self.t >= cfg.omega_err_from {
-                let d = omega - omega_r;
-                m.omega_err_peak = m.omega_err_peak.max(d.abs());
-                m.omega_err_sumsq += d * d;
-                m.omega_err_count += 1;
-            }
-            if let Some(tr) = traces.as_mut() {
-                tr.u[i] = u;
-                tr.x[i] = x;
-                tr.x_ref[i] = x_ref;
-                tr.omega_ref[i] = omega;
-            }
-            st.omega_ref = omega;
-            self.t += 1;
         }
-        self.metrics = m;
-        Ok(st)
+        if u > u_limit {
+            u = u_limit;
+            m.saturated += 1;
+        } else if u < -u_limit {
+            u = -u_limit;
+            m.saturated += 1;
+        }
+        if adaptive {
+            self.tracker.observe(self.u_prev, x, x_ref);
+        }
+        self.plant.advance(u);
+        self.u_prev = u;
+        Sample {
+            u,
+            e,
+            x,
+            x_ref,
+            omega,
+        }
+    }
+
+    /// The excitation's next value r(t), V (drawn whether or not it is added).
+    #[inline(always)]
+    fn excitation_next(&mut self) -> f64 {
+        match self.excitation {
+            ExcitationConfig::None => 0.0,
+            ExcitationConfig::Rbs(_) => self.rbs.next(),
+            ExcitationConfig::NarrowBand(_, hold) => {
+                if self.level_left == 0 {
+                    self.level = self.rbs.next();
+                    self.level_left = hold;
+                }
+                self.level_left -= 1;
+                self.level * crate::trig::sincos(self.tracker.phase()).1
+            }
+        }
+    }
+
+    /// A sample into the block's stats `st` and the run's metrics `m` (the peaks from
+    /// `peaks_from`, the frequency error against `omega_r` from `omega_err_from`).
+    #[inline(always)]
+    fn account(&self, s: &Sample, omega_r: f64, st: &mut BlockStats, m: &mut Metrics) {
+        st.u_min = st.u_min.min(s.u);
+        st.u_max = st.u_max.max(s.u);
+        st.eps_min = st.eps_min.min(s.e);
+        st.eps_max = st.eps_max.max(s.e);
+        if self.t >= self.cfg.peaks_from {
+            m.u_peak = m.u_peak.max(s.u.abs());
+            m.eps_peak = m.eps_peak.max(s.e.abs());
+        }
+        if self.t >= self.cfg.omega_err_from {
+            let d = s.omega - omega_r;
+            m.omega_err_peak = m.omega_err_peak.max(d.abs());
+            m.omega_err_sumsq += d * d;
+            m.omega_err_count += 1;
+        }
+        st.omega_ref = s.omega;
     }
 }
