@@ -122,7 +122,8 @@ def test_controller_run_refuses_bad_arrays_and_keeps_its_state():
     [
         (lambda: NoiseModel(floor=-1e-4), "floor"),
         (lambda: NoiseModel(sigma_lf=float("nan")), "sigma_lf"),
-        (lambda: NoiseModel(band=1e9), "band"),
+        (lambda: NoiseModel(band=0.0), "band"),
+        (lambda: SimConfig(profile=constant(30.0, 1.0), noise=NoiseModel(band=1e9)), "band"),  # above Nyquist
         (lambda: Fault("dropout", float("inf"), 1.0), "start_s"),
         (lambda: SimConfig(profile=constant(30.0, 1.0), seed=-1), "seed"),
         (lambda: SimConfig(profile=constant(30.0, 1.0), amplitude=float("nan")), "amplitude"),

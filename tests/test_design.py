@@ -139,8 +139,8 @@ def test_a_failed_design_is_refused_in_one_line_and_writes_nothing(tmp_path, cap
     (["--rate", "62500", "--window-half-widths", "1e6"], "--window-half-widths: must be finite with 0 <"),
     (["--rate", "62500", "--window", "72748", "72828", "--damping", "0.9"], "damping: must be in (0, 0.7071)"),
     (["--rate", "-5", "--window", "72748", "72828"], "argument --rate: must be finite and > 0"),
-    (["--window", "72748", "72828"], "the following arguments are required: --rate"),
-    (["--rate", "62500"], "one of the arguments --window --window-half-widths is required"),
+    (["--window", "72748", "72828"], "--rate: needed (the controller's sample rate, Hz), or --device FILE"),
+    (["--rate", "62500"], "--window: needed (LO HI rad/s, or --window-half-widths N), or --device FILE"),
 ])
 def test_bad_design_input_is_one_line_exit_2(tmp_path, capsys, args, message):
     out = tmp_path / "k.json"
@@ -201,7 +201,11 @@ def test_simulate_with_a_controller_file_is_the_shipped_run_to_the_bit(tmp_path)
     assert main([*base, "--json", str(a)]) == 0
     assert main([*base, "--json", str(b), "--controller", str(p)]) == 0
     da, db = json.loads(a.read_text()), json.loads(b.read_text())
-    assert db.pop("controller") == str(p)
+    assert db.pop("controller_file") == str(p)
+    # what drove each: the shipped K_x (no device in its record), the record naming the paper's device
+    ka, kb = da.pop("controller"), db.pop("controller")
+    assert ka["ts"] == kb["ts"] == TS and kb["window_rad_s"] == list(v.PAPER_TARGET.window)
+    assert kb["designed_for"]["resonance"] == v.PAPER_TARGET.asdict()["resonance"]
     da.pop("wall_s"), db.pop("wall_s")
     assert da == db
 
