@@ -28,6 +28,8 @@ TS: float
 """Sampling time of the paper's card, 1.6e-5 s."""
 OMEGA_R_NOMINAL: float
 """The nominal resonance at 30 °C, 72788.728864 rad/s."""
+MAX_DELAY_SAMPLES: int
+"""The longest front-end delay the bench holds, samples (front_end::MAX_DELAY_SAMPLES)."""
 DEFAULT_TRACKER: PresetName
 """The default tracker, named once in the core's presets (resotrack-core presets::DEFAULT)."""
 TRACKER_FIELDS: list[str]
@@ -144,9 +146,9 @@ class NoiseDict(TypedDict):
     warmup: int
 
 
-class RpeOe:
-    """Recursive prediction-error estimator of the output-error model, eqs. (4)-(7);
-    the defaults are the paper's algorithm."""
+class RpeEstimator:
+    """Recursive prediction-error estimator of eqs. (4)-(7), output-error (the paper's) or
+    equation-error form; the defaults are the paper's algorithm. ``RpeOe``: its former name."""
 
     def __init__(
         self,
@@ -204,7 +206,7 @@ class RpeOe:
     def step_hold(self, u_prev: float, x: float) -> float: ...
     def run(self, u: ArrayLike, x: ArrayLike, every: int = 1) -> npt.NDArray[np.float64]: ...
     def reset(self, keep_theta: bool = True, keep_states: bool = False) -> None: ...
-    def copy(self) -> "RpeOe": ...
+    def copy(self) -> "RpeEstimator": ...
     # pickle / copy.deepcopy: the whole state as bytes; a restored estimator continues bit for bit.
     def __getstate__(self) -> bytes: ...
     def __setstate__(self, state: bytes) -> None: ...
@@ -227,6 +229,10 @@ class Controller:
     def __getstate__(self) -> bytes: ...
     def __setstate__(self, state: bytes) -> None: ...
     def __getnewargs__(self) -> tuple[list[float], list[float]]: ...
+
+
+RpeOe = RpeEstimator
+"""The former name of RpeEstimator, kept one release."""
 
 
 class Rbs:
@@ -252,7 +258,9 @@ class TrackResult(TypedDict, total=False):
 
 
 class Tracker:
-    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, sensor guard, reference."""
+    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, sensor guard, reference,
+    in float64 or float32 (``precision="f32"``: the drive card's arithmetic, the pole locks
+    and the phase lock; inputs rounded to float32 going in)."""
 
     def __init__(
         self,
@@ -264,42 +272,7 @@ class Tracker:
         amplitude: float = 0.5,
         ramp_s: float = 4.0,
         ramp: RampShape = "raised-cosine",
-    ) -> None: ...
-    def step(self, u_prev: float, x: float) -> float: ...
-    def run(self, u: ArrayLike, x: ArrayLike, u_before: float = 0.0, traces: bool = False) -> TrackResult: ...
-    @property
-    def omega_ref(self) -> float: ...
-    @property
-    def omega_hat(self) -> float: ...
-    @property
-    def theta(self) -> Float1D: ...
-    @property
-    def samples(self) -> int: ...
-    def counts(self) -> dict[str, int]: ...
-    def copy(self) -> "Tracker": ...
-    def __getstate__(
-        self,
-    ) -> tuple[TrackerDict, list[float], float, float, float, float, RampShape, bytes]: ...
-    def __setstate__(
-        self, state: tuple[TrackerDict, list[float], float, float, float, float, RampShape, bytes]
-    ) -> None: ...
-    def __getnewargs_ex__(self) -> tuple[tuple[TrackerDict, list[float]], dict[str, float | str]]: ...
-
-
-class Tracker32:
-    """The tracker in float32 (the drive card's arithmetic), for a recording: the pole
-    lock and the phase lock; inputs rounded to float32 going in."""
-
-    def __init__(
-        self,
-        settings: TrackerDict | Mapping[str, object],
-        theta0: Sequence[float],
-        *,
-        ts: float = 1.6e-05,
-        omega_start: float = 72788.728864,
-        amplitude: float = 0.5,
-        ramp_s: float = 4.0,
-        ramp: RampShape = "raised-cosine",
+        precision: Precision = "f64",
     ) -> None: ...
     @property
     def precision(self) -> Precision: ...
@@ -315,15 +288,36 @@ class Tracker32:
     def damping(self) -> float: ...
     @property
     def samples(self) -> int: ...
+    @property
+    def identifies(self) -> bool: ...
     def counts(self) -> dict[str, int]: ...
-    def copy(self) -> "Tracker32": ...
+    def copy(self) -> "Tracker": ...
     def __getstate__(
         self,
-    ) -> tuple[TrackerDict, list[float], float, float, float, float, RampShape, bytes]: ...
+    ) -> tuple[TrackerDict, list[float], float, float, float, float, RampShape, Precision, bytes]: ...
     def __setstate__(
-        self, state: tuple[TrackerDict, list[float], float, float, float, float, RampShape, bytes]
+        self, state: tuple[TrackerDict, list[float], float, float, float, float, RampShape, Precision, bytes]
     ) -> None: ...
     def __getnewargs_ex__(self) -> tuple[tuple[TrackerDict, list[float]], dict[str, float | str]]: ...
+
+
+class Tracker32(Tracker):
+    """The former float32 class, kept for one release: ``Tracker(..., precision="f32")``
+    (the same results; an instance of both). Use ``Tracker(precision="f32")``."""
+
+    def __init__(
+        self,
+        settings: TrackerDict | Mapping[str, object],
+        theta0: Sequence[float],
+        *,
+        ts: float = 1.6e-05,
+        omega_start: float = 72788.728864,
+        amplitude: float = 0.5,
+        ramp_s: float = 4.0,
+        ramp: RampShape = "raised-cosine",
+        precision: Literal["f32"] = "f32",
+    ) -> None: ...
+    def copy(self) -> "Tracker32": ...
 
 
 class BlockStats:
@@ -361,6 +355,10 @@ class ClosedLoop:
     @property
     def precision(self) -> Precision: ...
     def set_extra_pole(self, kf: float) -> None: ...
+    def set_damping_gain(self, xi: float, k: float) -> None: ...
+    def set_coupling(self, delay_s: float, feedthrough: float) -> None: ...
+    def model_readout(self) -> tuple[float, float, float] | None: ...
+    def plant_readout(self) -> tuple[float, float, float]: ...
     @overload
     def run_block(self, n: int, omega_r: float, traces: Literal[False] = False, faults: int = 0) -> BlockStats: ...
     @overload
