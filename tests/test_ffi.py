@@ -4,7 +4,7 @@ the C example examples/track.c by the system C compiler, replays a recording mad
 per-sample reference exactly in float64; the float32 phase lock within a stated
 tolerance of the float64 one.
 
-The build is the one line of the example's comment (and of the README), run as it is
+The build is the one line of the example's comment (and of crates/resotrack-ffi/README.md), run as it is
 from the repository root; skipped only when gcc is missing. The cargo build is cached in
 target/ (the first build of the release profile takes a minute or two)."""
 
@@ -45,8 +45,8 @@ def build_command() -> str:
 
 
 def test_the_build_line_is_the_readmes():
-    """The example's comment and the README give the same command."""
-    readme = (ROOT / "README.md").read_text().splitlines()
+    """The example's comment and the drive card's README (crates/resotrack-ffi/README.md) give the same command."""
+    readme = (FFI / "README.md").read_text().splitlines()
     assert build_command() in (ln.strip() for ln in readme)
 
 

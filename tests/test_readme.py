@@ -256,7 +256,8 @@ def test_collector_finds_the_readmes_examples():
                      "resotrack track out/thermal.npz --tracker robust --precision f32"):
         assert expected in commands, expected
     assert {i.texts[0].split()[1] for i in readme if i.kind == "synopsis"} >= set(cli.COMMANDS) - {"track"}
-    assert set(SKIP) <= set(commands), "a SKIP entry the documents no longer hold"
+    everywhere = [c for i in ITEMS if i.kind == "commands" for c in i.texts]
+    assert set(SKIP) <= set(everywhere), "a SKIP entry the documents no longer hold"
     assert argv_of("resotrack evaluate --profiles a,b --floors 0,1e-4 --seeds 5") == \
         ["evaluate", "--profiles", "a", "--floors", "0", "--seeds", "1", "--duration", "35"]
 
@@ -268,3 +269,14 @@ def test_spec_loads(command):
 
     spec = sweep.load_spec(ROOT / shlex.split(command)[2])
     assert len(sweep.expand(spec)) > 0
+
+
+def test_the_readme_is_short_and_links_every_doc():
+    """issue 24 part 3: the README is what a newcomer reads in five minutes (at most 300
+    lines), and it says where everything else is: a link to every docs/*.md."""
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 300
+    unlinked = [p.name for p in sorted((ROOT / "docs").glob("*.md")) if f"](docs/{p.name})" not in text]
+    assert not unlinked, f"README.md links no {unlinked}: add a line to its 'Where everything else is'"
+    for other in ("CHANGELOG.md", "CONTRIBUTING.md", "crates/resotrack-ffi/README.md"):
+        assert f"]({other})" in text, other

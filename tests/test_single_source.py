@@ -108,9 +108,11 @@ def test_the_stub_names_every_public_name_of_the_module(stub):
 
 
 def test_readme_states_the_presets_numbers():
-    """The README's description of the trackers is prose, checked against the presets."""
-    text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Trackers"):text.index("## Results")]
+    """The description of the trackers (docs/trackers.md, moved from the README) is prose,
+    checked against the presets."""
+    text = (ROOT / "docs" / "trackers.md").read_text()
+    start = text.index("\n## Trackers\n")
+    section = text[start:text.index("\n## ", start + 1)]
     p, r = _core.tracker_presets()["paper"], _core.tracker_presets()["robust"]
 
     def g(v):  # 1e-06 -> 1e-6, as prose writes it
@@ -134,7 +136,7 @@ def test_readme_states_the_presets_numbers():
     ]
     flat = " ".join(section.split())
     missing = [w for w in wants if " ".join(w.split()) not in flat]
-    assert not missing, (f"README.md '## Trackers' no longer says {missing}: the prose states these presets' "
+    assert not missing, (f"docs/trackers.md '## Trackers' no longer says {missing}: the prose states these presets' "
                          "numbers (presets.rs); write each as given here, or change this test's list with the prose "
                          "(CONTRIBUTING.md, 'A tracker preset')")
 
