@@ -11,7 +11,8 @@ use core::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 
 /// A float type the tracker's shared logic runs in (f64 or f32).
 pub trait Real:
-    Copy
+    nalgebra::Scalar
+    + Copy
     + Debug
     + PartialOrd
     + Add<Output = Self>
@@ -31,6 +32,10 @@ pub trait Real:
     const INFINITY: Self;
     /// The nearest value of a float64 constant.
     fn of(v: f64) -> Self;
+    /// The value as float64 (exact).
+    fn to_f64(self) -> f64;
+    /// Neither infinite nor NaN.
+    fn is_finite(self) -> bool;
     /// |self|.
     fn abs(self) -> Self;
     /// self bounded to [lo, hi] (lo ≤ hi).
@@ -61,6 +66,14 @@ impl Real for f64 {
     #[inline(always)]
     fn of(v: f64) -> Self {
         v
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
     }
     #[inline(always)]
     fn abs(self) -> Self {
@@ -104,6 +117,14 @@ impl Real for f32 {
     #[inline(always)]
     fn of(v: f64) -> Self {
         v as f32
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f32::is_finite(self)
     }
     #[inline(always)]
     fn abs(self) -> Self {

@@ -245,51 +245,6 @@ pub enum ResetTheta {
     CovarianceOnly,
 }
 
-/// One sample's prediction, regressor and filter values, computed by
-/// `RpeOe::prepare` before anything is stored.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Prepared<const N: usize> {
-    x: f64,
-    u: [f64; 3],
-    uf: [f64; 3],
-    xf: [f64; 3],
-    psi: [f64; N],
-    xhat: f64,
-    eps: f64,
-}
-
-/// Filter histories of the state space (5): the last three values of u, x̂, u/F, x̂/F.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct History {
-    u: [f64; 3],
-    xhat: [f64; 3],
-    uf: [f64; 3],
-    xf: [f64; 3],
-}
-
-/// The OE version of RPE, exactly as eqs. (4)-(7) of the paper with [`RpeConfig::PAPER`].
-///
-/// ```
-/// use resotrack_core::rpe::{RpeOe, RpeConfig};
-/// let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
-/// let mut est = RpeOe::<6>::new(theta0, RpeConfig::PAPER).unwrap();
-/// let xhat = est.step(0.0, 0.01).unwrap();
-/// assert_eq!(xhat, 0.0); // x̂(0) = 0: all histories start at zero
-/// assert!(est.step(f64::NAN, 0.0).is_err()); // refused, nothing changed
-/// ```
-#[derive(Clone, Debug, PartialEq)]
-pub struct RpeOe<const N: usize> {
-    cfg: RpeConfig,
-    theta0: SVector<f64, N>,
-    theta: SVector<f64, N>,
-    p: SMatrix<f64, N, N>,
-    hist: History,
-    terms: GainTerms,
-    last_error: f64,
-    sigma2: f64,
-    counts: Counts,
-}
-
 /// What happened to the samples an estimator was given, one counter per event.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Counts {
@@ -307,98 +262,400 @@ pub struct Counts {
     pub refused: u64,
 }
 
-/// The gain update P(t) = (P − Pψψᵀ P / (c + ψᵀPψ))·scale + diag(q), precomputed
-/// from [`Gain`] so that a step does one division.
+// ---------------------------------------------------------------------------
+// The recursion, written once over the number format
+// ---------------------------------------------------------------------------
+
+/// The configuration's numbers in the recursion's float type, precomputed so that a
+/// step does one division: the gain update P(t) = (P − Pψψᵀ P / (c + ψᵀPψ))·scale +
+/// diag(q), the bounds (∞ for "none", so the per-sample path tests a float), the
+/// clip's constants and the forms.
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct GainTerms {
-    c: f64,
-    scale: f64,
-    q_b: f64,
-    q_f: f64,
-    /// The bounds as numbers, ∞ for "none", so the per-sample path tests a float.
-    max_trace: f64,
-    max_step: f64,
+pub struct Terms<F> {
+    /// λ (forgetting) or r (Kalman): the denominator's constant.
+    pub c: F,
+    /// 1/λ (forgetting) or 1 (Kalman).
+    pub scale: F,
+    /// The random walk per sample of each b and each f parameter (0: forgetting).
+    pub q_b: F,
+    /// See `q_b`.
+    pub q_f: F,
+    /// P(0) = p0·I.
+    pub p0: F,
+    /// The trace bound (∞: none).
+    pub max_trace: F,
+    /// The step bound (∞: none).
+    pub max_step: F,
+    /// gate², floor σ0², 1/scale_time (the Huber clip), or None.
+    pub clip: Option<(F, F, F)>,
+    /// σ̂² at the start, V².
+    pub sigma2_0: F,
+    /// The equation-error regressor.
+    pub equation_error: bool,
+    /// The a-posteriori output error: θ̂(t)ᵀφ(t) fed back into the regressor.
+    pub a_posteriori: bool,
+    /// The projecting guard's radius ρ (None: the paper's rejection).
+    pub project: Option<f64>,
 }
 
-impl GainTerms {
-    fn of(cfg: &RpeConfig) -> Self {
+impl<F: Real> Terms<F> {
+    /// The numbers of `cfg` (computed in float64, then rounded to `F` once).
+    pub fn of(cfg: &RpeConfig) -> Self {
         let (c, scale, q_b, q_f) = match cfg.gain {
             Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
             Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),
         };
+        let s0 = cfg.clip.map_or(SIGMA0_DEFAULT, |k| k.sigma0);
         Self {
-            c,
-            scale,
-            q_b,
-            q_f,
-            max_trace: cfg.max_trace.unwrap_or(f64::INFINITY),
-            max_step: cfg.max_step.unwrap_or(f64::INFINITY),
+            c: F::of(c),
+            scale: F::of(scale),
+            q_b: F::of(q_b),
+            q_f: F::of(q_f),
+            p0: F::of(cfg.p0),
+            max_trace: F::of(cfg.max_trace.unwrap_or(f64::INFINITY)),
+            max_step: F::of(cfg.max_step.unwrap_or(f64::INFINITY)),
+            clip: cfg.clip.map(|k| {
+                (
+                    F::of(k.gate * k.gate),
+                    F::of(k.sigma0 * k.sigma0),
+                    F::of(1.0 / k.scale_time),
+                )
+            }),
+            sigma2_0: F::of(s0 * s0),
+            equation_error: cfg.equation_error(),
+            a_posteriori: cfg.regressor == Regressor::OutputErrorAPosteriori,
+            project: match cfg.guard {
+                Guard::Project { rho } => Some(rho),
+                Guard::Reject => None,
+            },
         }
     }
 }
 
-impl<const N: usize> RpeOe<N> {
-    const NB: usize = N - 3;
-    const ORDER_OK: () = assert!(
-        N == 5 || N == 6,
-        "RpeOe<N>: N must be 5 (nb = 2) or 6 (nb = 3)"
-    );
+/// How θ̂ is held: plainly ([`Plain`], float64), or as a nominal θ₀ plus a
+/// compensated deviation (the float32 [`crate::rpe32::Split32`]). The store
+/// computes every product with θ̂ in its own arithmetic; the recursion around it is
+/// [`Rpe`]'s, written once.
+pub trait ThetaStore<F: Real, const N: usize>: Copy + core::fmt::Debug + PartialEq {
+    /// A proposed θ̂(t), not stored yet.
+    type Candidate: Copy;
+    /// The model's output Σ bᵢ u(t−i) − Σ fᵢ `xh`(t−i) with θ̂ now.
+    fn predict(&self, u: &[F; 3], xh: &[F; 3]) -> F;
+    /// One step of 1/F: `v` − Σ fᵢ `h`(t−i).
+    fn inverse_f(&self, v: F, h: &[F; 3]) -> F;
+    /// θ̂ + `pp`·`step` (the update (4), P(t)ψε = Pψ·step).
+    fn propose(&self, pp: &[F; N], step: F) -> Self::Candidate;
+    /// `sum` plus every number `c` is held in (finite only if each is).
+    fn add_to(c: &Self::Candidate, sum: F) -> F;
+    /// Whether F of `c` is stable (Jury's test, in the store's arithmetic).
+    fn is_stable(&self, c: &Self::Candidate) -> bool;
+    /// Stores `c` as θ̂(t).
+    fn accept(&mut self, c: Self::Candidate);
+    /// The projecting guard's rare path: reflects the unstable roots of F of `c`
+    /// into radius `rho` (in float64) and stores the result if it is stable;
+    /// otherwise θ̂(t−1) stays.
+    fn project(&mut self, c: Self::Candidate, rho: f64);
+    /// Back to θ̂(0).
+    fn restore_initial(&mut self);
+}
 
-    /// A new estimator at θ̂(0) = `theta0`, P(0) = p0·I, all histories zero.
-    ///
-    /// Refuses a bad configuration, a non-finite θ0 and an unstable F(θ0).
-    pub fn new(theta0: [f64; N], cfg: RpeConfig) -> Result<Self, Error> {
-        #[allow(clippy::let_unit_value)]
-        let () = Self::ORDER_OK;
-        cfg.validate()?;
-        all_finite("theta0", &theta0)?;
-        let f = [theta0[N - 3], theta0[N - 2], theta0[N - 1]];
-        if !is_stable(&f) {
-            return Err(Error::Unstable("theta0"));
-        }
+/// How P is held: the paper's dense update by the matrix-inversion lemma
+/// ([`DenseMil`]), or the float32 forms of [`crate::rpe32::Cov32`] (UD factors).
+pub trait CovStore<F: Real, const N: usize>: Copy + core::fmt::Debug + PartialEq {
+    /// The new P (or what it is computed from), not stored yet.
+    type Next;
+    /// P(t−1)ψ, c + ψᵀP(t−1)ψ and the new P; None when the denominator is not
+    /// positive and finite (nothing stored).
+    fn measure(&self, psi: &[F; N], t: &Terms<F>) -> Option<([F; N], F, Self::Next)>;
+    /// The step ε / (c + ψᵀPψ) the update multiplies P(t−1)ψ by.
+    fn step(next: &Self::Next, denom: F, eps: F) -> F;
+    /// A sum finite only if every number the new P is held in is.
+    fn finite_sum(next: &Self::Next) -> F;
+    /// Stores the new P (the trace bound applied).
+    fn commit(&mut self, pp: &[F; N], next: Self::Next, t: &Terms<F>);
+    /// P = p0·I.
+    fn reset(&mut self, p0: F);
+    /// P = p0·I and any schedule of the store back to its start.
+    fn restart(&mut self, p0: F) {
+        self.reset(p0);
+    }
+}
+
+/// θ̂ held plainly, in the float type `F` (float64: the paper's recursion), with θ̂(0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plain<F: Real, const N: usize> {
+    theta0: SVector<F, N>,
+    theta: SVector<F, N>,
+}
+
+impl<F: Real, const N: usize> Plain<F, N> {
+    /// θ̂ = θ̂(0) = `theta0`.
+    pub fn new(theta0: [F; N]) -> Self {
         let theta0 = SVector::from(theta0);
-        Ok(Self {
-            cfg,
+        Self {
             theta0,
             theta: theta0,
-            p: SMatrix::identity() * cfg.p0,
-            hist: History::default(),
-            terms: GainTerms::of(&cfg),
-            last_error: 0.0,
-            sigma2: {
-                let s0 = match cfg.clip {
-                    Some(c) => c.sigma0,
-                    None => SIGMA0_DEFAULT,
-                };
-                s0 * s0
-            },
+        }
+    }
+}
+
+impl<F: Real, const N: usize> ThetaStore<F, N> for Plain<F, N> {
+    type Candidate = SVector<F, N>;
+    #[inline(always)]
+    fn predict(&self, u: &[F; 3], xh: &[F; 3]) -> F {
+        let th = &self.theta;
+        let mut v = -th[N - 3] * xh[0] - th[N - 2] * xh[1] - th[N - 1] * xh[2];
+        for i in 0..N - 3 {
+            v += th[i] * u[i];
+        }
+        v
+    }
+    #[inline(always)]
+    fn inverse_f(&self, v: F, h: &[F; 3]) -> F {
+        let th = &self.theta;
+        v - th[N - 3] * h[0] - th[N - 2] * h[1] - th[N - 1] * h[2]
+    }
+    #[inline(always)]
+    fn propose(&self, pp: &[F; N], step: F) -> Self::Candidate {
+        let mut theta = self.theta;
+        for i in 0..N {
+            theta[i] += pp[i] * step;
+        }
+        theta
+    }
+    #[inline(always)]
+    fn add_to(c: &Self::Candidate, mut sum: F) -> F {
+        for v in c.iter() {
+            sum += *v;
+        }
+        sum
+    }
+    #[inline(always)]
+    fn is_stable(&self, c: &Self::Candidate) -> bool {
+        is_stable(&[c[N - 3].to_f64(), c[N - 2].to_f64(), c[N - 1].to_f64()])
+    }
+    #[inline(always)]
+    fn accept(&mut self, c: Self::Candidate) {
+        self.theta = c;
+    }
+    fn project(&mut self, mut c: Self::Candidate, rho: f64) {
+        let f = [c[N - 3].to_f64(), c[N - 2].to_f64(), c[N - 1].to_f64()];
+        if let Ok(fp) = project_stable(&f, rho) {
+            if is_stable(&fp) {
+                for j in 0..3 {
+                    c[N - 3 + j] = F::of(fp[j]);
+                }
+                self.theta = c;
+            }
+        }
+    }
+    fn restore_initial(&mut self) {
+        self.theta = self.theta0;
+    }
+}
+
+/// P held as a dense matrix, updated by the matrix-inversion lemma on its upper
+/// triangle and mirrored (eq. (7)): exactly symmetric.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DenseMil<F: Real, const N: usize> {
+    p: SMatrix<F, N, N>,
+}
+
+impl<F: Real, const N: usize> DenseMil<F, N> {
+    /// P = `p0`·I.
+    pub fn new(p0: F) -> Self {
+        let mut me = Self {
+            p: SMatrix::from_element(F::ZERO),
+        };
+        me.reset(p0);
+        me
+    }
+    /// P.
+    pub fn matrix(&self) -> &SMatrix<F, N, N> {
+        &self.p
+    }
+    /// P, to restore a snapshot.
+    pub(crate) fn matrix_mut(&mut self) -> &mut SMatrix<F, N, N> {
+        &mut self.p
+    }
+}
+
+/// What [`DenseMil`]'s update computes before anything is stored: 1 / (c + ψᵀPψ),
+/// the gain g = P(t−1)ψ / (c + ψᵀPψ), the new diagonal and its trace.
+#[derive(Clone, Copy, Debug)]
+pub struct MilNext<F, const N: usize> {
+    inv: F,
+    g: [F; N],
+    diag: [F; N],
+    trace: F,
+}
+
+impl<F: Real, const N: usize> CovStore<F, N> for DenseMil<F, N> {
+    type Next = MilNext<F, N>;
+    #[inline(always)]
+    fn measure(&self, psi: &[F; N], t: &Terms<F>) -> Option<([F; N], F, Self::Next)> {
+        // P is exactly symmetric, so P ψ is a sum of P's columns (contiguous in
+        // nalgebra's column-major storage).
+        let p: &[[F; N]; N] = &self.p.data.0; // p[j][i] = P(i, j), column-major
+        let mut pp = p[0].map(|v| v * psi[0]);
+        for j in 1..N {
+            for i in 0..N {
+                pp[i] += p[j][i] * psi[j];
+            }
+        }
+        let mut denom = t.c;
+        for i in 0..N {
+            denom += psi[i] * pp[i];
+        }
+        if !((denom > F::ZERO) & (denom < F::INFINITY)) {
+            return None;
+        }
+        let inv = F::ONE / denom;
+        let mut g = [F::ZERO; N];
+        for i in 0..N {
+            g[i] = pp[i] * inv;
+        }
+        // The new diagonal first: for a symmetric positive semi-definite P,
+        // |P_ij| ≤ √(P_ii P_jj), so a NaN or an overflow anywhere in the new P
+        // shows on its diagonal, and the update can be refused before P is touched.
+        let mut diag = [F::ZERO; N];
+        let mut trace = F::ZERO;
+        for j in 0..N {
+            let q = if j < N - 3 { t.q_b } else { t.q_f };
+            diag[j] = (p[j][j] - g[j] * pp[j]) * t.scale + q;
+            trace += diag[j];
+        }
+        Some((pp, denom, MilNext { inv, g, diag, trace }))
+    }
+    #[inline(always)]
+    fn step(next: &Self::Next, _denom: F, eps: F) -> F {
+        next.inv * eps
+    }
+    #[inline(always)]
+    fn finite_sum(next: &Self::Next) -> F {
+        next.trace
+    }
+    #[inline(always)]
+    fn commit(&mut self, pp: &[F; N], next: Self::Next, t: &Terms<F>) {
+        let MilNext { g, diag, trace, .. } = next;
+        // In place: each entry depends only on its own old value. Upper triangle
+        // computed, lower mirrored: exactly symmetric.
+        let p = &mut self.p.data.0;
+        for j in 0..N {
+            for i in 0..j {
+                let v = (p[j][i] - g[i] * pp[j]) * t.scale;
+                p[j][i] = v;
+                p[i][j] = v;
+            }
+            p[j][j] = diag[j];
+        }
+        if trace > t.max_trace {
+            // The trace bound: scale the whole P down (rare, so out of the common path).
+            let k = t.max_trace / trace;
+            for v in self.p.iter_mut() {
+                *v = *v * k;
+            }
+        }
+    }
+    fn reset(&mut self, p0: F) {
+        for (k, v) in self.p.iter_mut().enumerate() {
+            *v = if k % (N + 1) == 0 { p0 } else { F::ZERO };
+        }
+    }
+}
+
+/// One sample's prediction, regressor and filter values, computed by
+/// [`Rpe::prepare`] before anything is stored.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Prepared<F, const N: usize> {
+    x: F,
+    u: [F; 3],
+    uf: [F; 3],
+    xf: [F; 3],
+    psi: [F; N],
+    xhat: F,
+    eps: F,
+}
+
+/// Filter histories of the state space (5): the last three values of u, x̂ (x in
+/// the equation-error form), u/F, x̂/F.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct History<F> {
+    pub(crate) u: [F; 3],
+    pub(crate) xhat: [F; 3],
+    pub(crate) uf: [F; 3],
+    pub(crate) xf: [F; 3],
+}
+
+impl<F: Real> History<F> {
+    const ZERO: Self = Self {
+        u: [F::ZERO; 3],
+        xhat: [F::ZERO; 3],
+        uf: [F::ZERO; 3],
+        xf: [F::ZERO; 3],
+    };
+}
+
+/// The RPE recursion of eqs. (4)-(7) in the float type `F`, θ̂ held as `T` says and
+/// P as `C` says, `N` parameters (θ = (b…, f1, f2, f3), nb = N − 3). Written once:
+/// the predictor and the gradient filters of (5), the Huber clip, the gain, the
+/// bounds and the guard; the stores do the arithmetic their representation needs.
+/// [`RpeOe`] is the float64 instance (the paper's), [`crate::rpe32::Rpe32`] the
+/// float32 one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rpe<F: Real, T, C, const N: usize> {
+    cfg: RpeConfig,
+    terms: Terms<F>,
+    pub(crate) theta: T,
+    pub(crate) p: C,
+    pub(crate) hist: History<F>,
+    pub(crate) last_error: F,
+    pub(crate) sigma2: F,
+    pub(crate) counts: Counts,
+}
+
+/// The OE version of RPE, exactly as eqs. (4)-(7) of the paper with
+/// [`RpeConfig::PAPER`], in float64 (θ̂ plain, P dense by the matrix-inversion lemma).
+///
+/// ```
+/// use resotrack_core::rpe::{RpeOe, RpeConfig};
+/// let theta0 = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+/// let mut est = RpeOe::<6>::new(theta0, RpeConfig::PAPER).unwrap();
+/// let xhat = est.step(0.0, 0.01).unwrap();
+/// assert_eq!(xhat, 0.0); // x̂(0) = 0: all histories start at zero
+/// assert!(est.step(f64::NAN, 0.0).is_err()); // refused, nothing changed
+/// ```
+pub type RpeOe<const N: usize> = Rpe<f64, Plain<f64, N>, DenseMil<f64, N>, N>;
+
+impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize> Rpe<F, T, C, N> {
+    const NB: usize = N - 3;
+    const ORDER_OK: () = assert!(N == 5 || N == 6, "Rpe: N must be 5 (nb = 2) or 6 (nb = 3)");
+
+    /// The recursion over the stores `theta` (at θ̂(0)) and `p` (at P(0)), all
+    /// histories zero; `cfg` validated by the caller.
+    pub(crate) fn with_stores(cfg: RpeConfig, theta: T, p: C) -> Self {
+        #[allow(clippy::let_unit_value)]
+        let () = Self::ORDER_OK;
+        let terms = Terms::of(&cfg);
+        Self {
+            cfg,
+            terms,
+            theta,
+            p,
+            hist: History::ZERO,
+            last_error: F::ZERO,
+            sigma2: terms.sigma2_0,
             counts: Counts::default(),
-        })
+        }
     }
 
     /// The configuration.
     pub fn config(&self) -> RpeConfig {
         self.cfg
     }
-    /// The current estimate θ̂(t) = (b…, f1, f2, f3).
-    pub fn theta(&self) -> &SVector<f64, N> {
-        &self.theta
-    }
-    /// The initial estimate θ̂(0).
-    pub fn theta0(&self) -> &SVector<f64, N> {
-        &self.theta0
-    }
-    /// The denominator coefficients (f1, f2, f3) of θ̂(t).
-    pub fn f(&self) -> [f64; 3] {
-        [self.theta[N - 3], self.theta[N - 2], self.theta[N - 1]]
-    }
-    /// The covariance P(t) = R(t)⁻¹ (symmetric by construction).
-    pub fn covariance(&self) -> &SMatrix<f64, N, N> {
-        &self.p
-    }
     /// The last prediction error ε(t) = x(t) − x̂(t), in V (of the data the estimator was
     /// given: prefiltered if it sits behind a prefilter).
-    pub fn last_error(&self) -> f64 {
+    pub fn last_error(&self) -> F {
         self.last_error
     }
     /// What happened to the samples so far.
@@ -406,23 +663,228 @@ impl<const N: usize> RpeOe<N> {
         &self.counts
     }
     /// The running scale σ̂ of the prediction error used by the outlier clip, V.
-    pub fn error_scale(&self) -> f64 {
-        libm::sqrt(self.sigma2)
+    pub fn error_scale(&self) -> F {
+        self.sigma2.sqrt()
     }
 
     /// Re-initialises P = p0·I and the filter states of (5) (x̂ = 0, ψ = 0); θ̂ as
     /// `theta` says; [`ResetTheta::CovarianceOnly`] resets P alone. (A prefilter in
     /// front, a data path outside the recursion, keeps running.)
     pub fn reset(&mut self, theta: ResetTheta) {
-        self.p = SMatrix::identity() * self.cfg.p0;
+        self.p.reset(self.terms.p0);
         if theta == ResetTheta::CovarianceOnly {
             return;
         }
-        self.hist = History::default();
-        self.last_error = 0.0;
+        self.hist = History::ZERO;
+        self.last_error = F::ZERO;
         if theta == ResetTheta::Initial {
-            self.theta = self.theta0;
+            self.theta.restore_initial();
         }
+    }
+
+    /// Back to the state right after construction (θ̂(0), P(0), histories, σ̂, counts).
+    pub fn restart(&mut self) {
+        self.reset(ResetTheta::Initial);
+        self.p.restart(self.terms.p0);
+        self.sigma2 = self.terms.sigma2_0;
+        self.counts = Counts::default();
+    }
+
+    /// Counts a sample refused by [`Self::step_inner`] and skipped by its caller.
+    #[cold]
+    pub(crate) fn skipped(&mut self) {
+        self.counts.refused += 1;
+    }
+
+    /// One sample, `learn` = false for a sample known to be corrupt. `None`: the
+    /// prediction or a filter state would not be finite; the sample is refused
+    /// with the state unchanged (a caller that skips it counts it: [`Self::skipped`]).
+    // Always inlined: its callers (the estimator stage, the tracker, the loop) are
+    // one per-sample path, and a call here cost 7 % of the loop's instructions.
+    #[inline(always)]
+    pub(crate) fn step_inner(&mut self, u_prev: F, x: F, learn: bool) -> Option<F> {
+        let st = self.prepare(u_prev, x)?;
+        Some(self.apply(st, learn))
+    }
+
+    /// The first half of a step, which changes nothing: the prediction, the
+    /// regressor and the filters' next values from θ̂(t-1); `None` if the sample
+    /// must be refused (the prediction or a filter would overflow).
+    #[inline(always)]
+    pub(crate) fn prepare(&self, u_prev: F, x: F) -> Option<Prepared<F, N>> {
+        let h = &self.hist;
+        // State space (5) with θ̂(t-1): shift in u(t-1), filter by 1/F.
+        let u = [u_prev, h.u[0], h.u[1]];
+        let xhat = self.theta.predict(&u, &h.xhat);
+        let eps = x - xhat;
+        let mut psi = [F::ZERO; N];
+        let (uf, xf, check) = if self.terms.equation_error {
+            // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured
+            // x, and the 1/F filters, unused, do not run.
+            for i in 0..Self::NB {
+                psi[i] = u[i];
+            }
+            for j in 0..3 {
+                psi[Self::NB + j] = -h.xhat[j];
+            }
+            (h.uf, h.xf, eps + u_prev)
+        } else {
+            let uf0 = self.theta.inverse_f(u_prev, &h.uf);
+            let xf0 = self.theta.inverse_f(h.xhat[0], &h.xf);
+            let uf = [uf0, h.uf[0], h.uf[1]];
+            let xf = [xf0, h.xf[0], h.xf[1]];
+            for i in 0..Self::NB {
+                psi[i] = uf[i];
+            }
+            for j in 0..3 {
+                psi[Self::NB + j] = -xf[j];
+            }
+            (uf, xf, eps + uf0 + xf0)
+        };
+        // Finite input can still overflow the prediction or the filters (|x| near
+        // the float type's limit): refuse the sample before anything is stored.
+        if !(check.abs() < F::INFINITY) {
+            return None;
+        }
+        Some(Prepared {
+            x,
+            u,
+            uf,
+            xf,
+            psi,
+            xhat,
+            eps,
+        })
+    }
+
+    /// The second half: the update (4), (7) (unless `learn` is false) and the new
+    /// filter histories. Returns x̂(t).
+    #[inline(always)]
+    pub(crate) fn apply(&mut self, st: Prepared<F, N>, learn: bool) -> F {
+        let Prepared {
+            x,
+            u,
+            uf,
+            xf,
+            psi,
+            xhat,
+            eps,
+        } = st;
+        let h = self.hist;
+        if !learn {
+            self.counts.held += 1;
+        } else if let Some((gate2, floor2, a)) = self.terms.clip {
+            let e_in = huber(eps, &mut self.sigma2, gate2, floor2, a, &mut self.counts);
+            self.update(&psi, e_in);
+        } else {
+            self.update(&psi, eps);
+        }
+        // The value fed back into the regressor: x̂(t), or θ̂(t)ᵀφ(t) a posteriori.
+        let fed = if self.terms.equation_error {
+            x
+        } else if self.terms.a_posteriori {
+            let v = self.theta.predict(&u, &h.xhat);
+            if v.abs() < F::INFINITY {
+                v
+            } else {
+                xhat
+            }
+        } else {
+            xhat
+        };
+        self.hist = History {
+            u,
+            xhat: [fed, h.xhat[0], h.xhat[1]],
+            uf,
+            xf,
+        };
+        self.last_error = eps;
+        xhat
+    }
+
+    /// Eqs. (4) and (7): P ψ, the gain, θ̂ and P as their stores hold them; a
+    /// non-finite result keeps θ̂(t-1) and P(t-1), an unstable one goes to the guard.
+    /// Always inlined: the step is one path, and a call here cost the RPE step
+    /// a quarter of its time in the benchmark (callgrind showed it out of line).
+    #[inline(always)]
+    fn update(&mut self, psi: &[F; N], eps: F) {
+        let t = &self.terms;
+        let (pp, denom, next) = match self.p.measure(psi, t) {
+            Some(m) if eps.abs() < F::INFINITY => m,
+            _ => {
+                self.counts.degenerate += 1;
+                return;
+            }
+        };
+        let mut step = C::step(&next, denom, eps);
+        if t.max_step.is_finite() {
+            let mut big = F::ZERO;
+            for v in &pp[Self::NB..] {
+                big = big.max((*v * step).abs());
+            }
+            if big > t.max_step {
+                step = step * (t.max_step / big);
+            }
+        }
+        let theta = self.theta.propose(&pp, step);
+        // One test for θ and P: a sum is finite only if every term is (an overflow
+        // of the sum itself only refuses the update).
+        let sum = T::add_to(&theta, C::finite_sum(&next));
+        if !(sum.abs() < F::INFINITY) {
+            self.counts.degenerate += 1;
+            return;
+        }
+        self.p.commit(&pp, next, t);
+        if self.theta.is_stable(&theta) {
+            self.theta.accept(theta);
+            return;
+        }
+        self.unstable(theta);
+    }
+
+    /// The guard's rare path: θ̂(t) would make F unstable. The paper's guard keeps
+    /// θ̂(t−1); the projecting one reflects F's unstable roots into ρ. Kept out of
+    /// line so the common path of [`Self::update`] stays small.
+    #[cold]
+    #[inline(never)]
+    pub(crate) fn unstable(&mut self, theta: T::Candidate) {
+        self.counts.unstable += 1;
+        if let Some(rho) = self.terms.project {
+            self.theta.project(theta, rho);
+        }
+    }
+}
+
+impl<const N: usize> RpeOe<N> {
+    /// A new estimator at θ̂(0) = `theta0`, P(0) = p0·I, all histories zero.
+    ///
+    /// Refuses a bad configuration, a non-finite θ0 and an unstable F(θ0).
+    pub fn new(theta0: [f64; N], cfg: RpeConfig) -> Result<Self, Error> {
+        cfg.validate()?;
+        all_finite("theta0", &theta0)?;
+        let f = [theta0[N - 3], theta0[N - 2], theta0[N - 1]];
+        if !is_stable(&f) {
+            return Err(Error::Unstable("theta0"));
+        }
+        Ok(Self::with_stores(cfg, Plain::new(theta0), DenseMil::new(cfg.p0)))
+    }
+
+    /// The current estimate θ̂(t) = (b…, f1, f2, f3).
+    pub fn theta(&self) -> &SVector<f64, N> {
+        &self.theta.theta
+    }
+    /// The initial estimate θ̂(0).
+    pub fn theta0(&self) -> &SVector<f64, N> {
+        &self.theta.theta0
+    }
+    /// The denominator coefficients (f1, f2, f3) of θ̂(t).
+    pub fn f(&self) -> [f64; 3] {
+        let t = &self.theta.theta;
+        [t[N - 3], t[N - 2], t[N - 1]]
+    }
+    /// The covariance P(t) = R(t)⁻¹ (symmetric by construction).
+    pub fn covariance(&self) -> &SMatrix<f64, N, N> {
+        &self.p.p
     }
 
     /// One sample of the recursion: `u_prev` = u(t-1) in V, `x` = x(t) in V.
@@ -446,12 +908,6 @@ impl<const N: usize> RpeOe<N> {
         self.step_inner(u_prev, x, true)
     }
 
-    /// Counts a sample refused by [`Self::step_inner`] and skipped by its caller.
-    #[cold]
-    pub(crate) fn skipped(&mut self) {
-        self.counts.refused += 1;
-    }
-
     /// Runs the predictor and the filters on one sample without updating θ̂ or P
     /// (the sample is known to be corrupt). Refuses non-finite input like [`RpeOe::step`].
     #[inline]
@@ -460,235 +916,6 @@ impl<const N: usize> RpeOe<N> {
         finite("x", x)?;
         self.step_inner(u_prev, x, false)
             .ok_or(Error::Overflow("x_hat"))
-    }
-
-    /// One sample, `learn` = false for a sample known to be corrupt. `None`: the
-    /// prediction or a filter state would not be finite; the sample is refused
-    /// with the state unchanged (a caller that skips it counts it: [`Self::skipped`]).
-    // Always inlined: its callers (the estimator stage, the tracker, the loop) are
-    // one per-sample path, and a call here cost 7 % of the loop's instructions.
-    #[inline(always)]
-    pub(crate) fn step_inner(&mut self, u_prev: f64, x: f64, learn: bool) -> Option<f64> {
-        let st = self.prepare(u_prev, x)?;
-        Some(self.apply(st, learn))
-    }
-
-    /// The first half of a step, which changes nothing: the prediction, the
-    /// regressor and the filters' next values from θ̂(t-1); `None` if the sample
-    /// must be refused (the prediction or a filter would overflow).
-    #[inline(always)]
-    pub(crate) fn prepare(&self, u_prev: f64, x: f64) -> Option<Prepared<N>> {
-        let th = &self.theta;
-        let (f1, f2, f3) = (th[N - 3], th[N - 2], th[N - 1]);
-        let h = &self.hist;
-
-        // State space (5) with θ̂(t-1): shift in u(t-1), filter by 1/F.
-        let u = [u_prev, h.u[0], h.u[1]];
-        let mut xhat = -f1 * h.xhat[0] - f2 * h.xhat[1] - f3 * h.xhat[2];
-        for i in 0..Self::NB {
-            xhat += th[i] * u[i];
-        }
-        let uf0 = u_prev - f1 * h.uf[0] - f2 * h.uf[1] - f3 * h.uf[2];
-        let xf0 = h.xhat[0] - f1 * h.xf[0] - f2 * h.xf[1] - f3 * h.xf[2];
-        let uf = [uf0, h.uf[0], h.uf[1]];
-        let xf = [xf0, h.xf[0], h.xf[1]];
-        let mut psi = [0.0; N];
-        if self.cfg.equation_error() {
-            // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured x
-            // (the 1/F filters above run on, unused).
-            for i in 0..Self::NB {
-                psi[i] = u[i];
-            }
-            for j in 0..3 {
-                psi[Self::NB + j] = -h.xhat[j];
-            }
-        } else {
-            for i in 0..Self::NB {
-                psi[i] = uf[i];
-            }
-            for j in 0..3 {
-                psi[Self::NB + j] = -xf[j];
-            }
-        }
-        let eps = x - xhat;
-        // Finite input can still overflow the prediction or the filters (|x| near
-        // 1e300): refuse the sample before anything is stored.
-        if !((eps + uf0 + xf0).abs() < f64::INFINITY) {
-            return None;
-        }
-        Some(Prepared {
-            x,
-            u,
-            uf,
-            xf,
-            psi,
-            xhat,
-            eps,
-        })
-    }
-
-    /// The second half: the update (4), (7) (unless `learn` is false) and the new
-    /// filter histories. Returns x̂(t).
-    #[inline(always)]
-    pub(crate) fn apply(&mut self, st: Prepared<N>, learn: bool) -> f64 {
-        let Prepared {
-            x,
-            u,
-            uf,
-            xf,
-            psi,
-            xhat,
-            eps,
-        } = st;
-        let h = self.hist;
-        if !learn {
-            self.counts.held += 1;
-        } else if let Some(clip) = self.cfg.clip {
-            let (gate2, floor2, a) = (
-                clip.gate * clip.gate,
-                clip.sigma0 * clip.sigma0,
-                1.0 / clip.scale_time,
-            );
-            let e_in = huber(eps, &mut self.sigma2, gate2, floor2, a, &mut self.counts);
-            self.update(&psi, e_in);
-        } else {
-            self.update(&psi, eps);
-        }
-        // The value fed back into the regressor: x̂(t), or θ̂(t)ᵀφ(t) a posteriori.
-        let fed = if self.cfg.regressor == Regressor::EquationError {
-            x
-        } else if self.cfg.regressor == Regressor::OutputErrorAPosteriori {
-            let t = &self.theta;
-            let mut v = -t[N - 3] * h.xhat[0] - t[N - 2] * h.xhat[1] - t[N - 1] * h.xhat[2];
-            for i in 0..Self::NB {
-                v += t[i] * u[i];
-            }
-            if v.abs() < f64::INFINITY {
-                v
-            } else {
-                xhat
-            }
-        } else {
-            xhat
-        };
-        self.hist = History {
-            u,
-            xhat: [fed, h.xhat[0], h.xhat[1]],
-            uf,
-            xf,
-        };
-        self.last_error = eps;
-        xhat
-    }
-
-    /// Eqs. (4) and (7) with the matrix-inversion lemma, upper triangle mirrored.
-    /// Always inlined: the step is one path, and a call here cost the RPE step
-    /// a quarter of its time in the benchmark (callgrind showed it out of line).
-    #[inline(always)]
-    fn update(&mut self, psi: &[f64; N], eps: f64) {
-        let GainTerms {
-            c,
-            scale,
-            q_b,
-            q_f,
-            max_trace,
-            max_step,
-        } = self.terms;
-        // P is exactly symmetric, so P ψ is a sum of P's columns (contiguous in
-        // nalgebra's column-major storage).
-        let p: &[[f64; N]; N] = &self.p.data.0; // p[j][i] = P(i, j), column-major
-        let mut pp = p[0].map(|v| v * psi[0]);
-        for j in 1..N {
-            for i in 0..N {
-                pp[i] += p[j][i] * psi[j];
-            }
-        }
-        let mut denom = c;
-        for i in 0..N {
-            denom += psi[i] * pp[i];
-        }
-        if !((denom > 0.0) & (denom < f64::INFINITY) & (eps.abs() < f64::INFINITY)) {
-            self.counts.degenerate += 1;
-            return;
-        }
-        let inv = 1.0 / denom;
-        let mut step = inv * eps;
-        if max_step.is_finite() {
-            let mut big = 0.0f64;
-            for i in Self::NB..N {
-                big = big.max((pp[i] * step).abs());
-            }
-            if big > max_step {
-                step *= max_step / big;
-            }
-        }
-        let mut theta = self.theta;
-        let mut g = [0.0; N]; // the gain P(t-1)ψ / denom
-        for i in 0..N {
-            theta[i] += pp[i] * step; // θ + P(t) ψ ε, P(t)ψ = Pψ / denom
-            g[i] = pp[i] * inv;
-        }
-        // The new diagonal first: for a symmetric positive semi-definite P,
-        // |P_ij| ≤ √(P_ii P_jj), so a NaN or an overflow anywhere in the new P
-        // shows on its diagonal, and the update can be refused before P is touched.
-        let mut diag = [0.0; N];
-        let mut trace = 0.0;
-        for j in 0..N {
-            let q = if j < Self::NB { q_b } else { q_f };
-            diag[j] = (p[j][j] - g[j] * pp[j]) * scale + q;
-            trace += diag[j];
-        }
-        // One test for θ and the trace: a sum is finite only if every term is
-        // (an overflow of the sum itself only refuses the update).
-        let mut sum = trace;
-        for v in theta.iter() {
-            sum += v;
-        }
-        let ok = sum.abs() < f64::INFINITY;
-        if !ok {
-            self.counts.degenerate += 1;
-            return;
-        }
-        // In place: each entry depends only on its own old value. Upper triangle
-        // computed, lower mirrored: exactly symmetric.
-        let p = &mut self.p.data.0;
-        for j in 0..N {
-            for i in 0..j {
-                let v = (p[j][i] - g[i] * pp[j]) * scale;
-                p[j][i] = v;
-                p[i][j] = v;
-            }
-            p[j][j] = diag[j];
-        }
-        if trace > max_trace {
-            // The trace bound: scale the whole P down (rare, so out of the common path).
-            self.p *= max_trace / trace;
-        }
-        let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
-        if is_stable(&f) {
-            self.theta = theta;
-            return;
-        }
-        self.unstable(theta);
-    }
-
-    /// The guard's rare path: θ̂(t) would make F unstable. Kept out of line so the
-    /// common path of [`Self::update`] stays small.
-    #[cold]
-    #[inline(never)]
-    fn unstable(&mut self, mut theta: SVector<f64, N>) {
-        self.counts.unstable += 1;
-        if let Guard::Project { rho } = self.cfg.guard {
-            let f = [theta[N - 3], theta[N - 2], theta[N - 1]];
-            if let Ok(fp) = project_stable(&f, rho) {
-                if is_stable(&fp) {
-                    theta[N - 3] = fp[0];
-                    theta[N - 2] = fp[1];
-                    theta[N - 1] = fp[2];
-                    self.theta = theta;
-                }
-            }
-        }
     }
 }
 
@@ -724,9 +951,8 @@ impl<const N: usize> RpeOe<N> {
         // Every field named, so a field added later cannot be forgotten here.
         let Self {
             cfg,
-            theta0,
-            theta,
-            p,
+            theta: Plain { theta0, theta },
+            p: DenseMil { p },
             hist,
             terms: _,
             last_error,
@@ -765,8 +991,8 @@ impl<const N: usize> RpeOe<N> {
         let mut e = Self::new(theta0, cfg)?;
         let theta: [f64; N] = r.f64s()?;
         all_finite("state", &theta)?;
-        e.theta = SVector::from(theta);
-        for v in e.p.iter_mut() {
+        e.theta.theta = SVector::from(theta);
+        for v in e.p.p.iter_mut() {
             *v = r.f64()?;
         }
         e.hist = History {
@@ -942,7 +1168,7 @@ mod tests {
         assert_eq!(e.hist, before.hist);
         assert_eq!(e.last_error(), before.last_error());
         assert_eq!(full.covariance(), e.covariance());
-        assert_eq!(full.hist, History::default());
+        assert_eq!(full.hist, History::ZERO);
         // So the next prediction is the one the estimator would have made without
         // the reset, while the full reset predicts x̂ = 0 from zeroed states.
         let mut twin = before.clone();

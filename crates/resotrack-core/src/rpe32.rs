@@ -40,7 +40,7 @@ use crate::error::{all_finite, Error};
 use crate::pole::{complex_pole, is_stable, unit_pole};
 use crate::estimator::{Prefilter, PREFILTER_SECTIONS};
 use crate::prefilter::{Cascade, PairState};
-use crate::rpe::{Counts, Gain, Guard, Regressor, ResetTheta, RpeConfig};
+use crate::rpe::{CovStore, Counts, DenseMil, History, MilNext, ResetTheta, Rpe, RpeConfig, Terms, ThetaStore};
 use crate::tracker::N_THETA;
 
 const N: usize = N_THETA;
@@ -71,101 +71,82 @@ pub enum Factor {
     Ud,
 }
 
-/// P in float32 as [`Factor`] says.
+/// P = U D Uᵀ in float32 (the [`Factor::Ud`] form): u[j][i] = U(i, j) for i < j
+/// (column j above the unit diagonal), D held as d + dlo (its carried rounding error).
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum Cov32 {
-    Dense(SMatrix<f32, N, N>),
-    /// u[j][i] = U(i, j) for i < j (column j above the unit diagonal), D.
-    Ud {
-        u: [[f32; N]; N],
-        d: [f32; N],
-        /// D's carried rounding error (D = d + dlo).
-        dlo: [f32; N],
-    },
+pub struct Ud32 {
+    u: [[f32; N]; N],
+    d: [f32; N],
+    dlo: [f32; N],
 }
 
-impl Cov32 {
-    /// trace(P) (for the UD form Σ_j d_j (1 + Σ_{i<j} U(i, j)²)).
+impl Ud32 {
+    /// P = `p0`·I.
+    fn identity(p0: f32) -> Self {
+        Self {
+            u: [[0.0; N]; N],
+            d: [p0; N],
+            dlo: [0.0; N],
+        }
+    }
+
+    /// trace(P) = Σ_j d_j (1 + Σ_{i<j} U(i, j)²).
     #[inline(always)]
     fn trace(&self) -> f32 {
-        match self {
-            Self::Dense(p) => p.trace(),
-            Self::Ud { u, d, .. } => {
-                let mut t = 0.0;
-                for j in 0..N {
-                    let mut s = 1.0;
-                    for i in 0..j {
-                        s += u[j][i] * u[j][i];
-                    }
-                    t += d[j] * s;
-                }
-                t
+        let mut t = 0.0;
+        for j in 0..N {
+            let mut s = 1.0;
+            for i in 0..j {
+                s += self.u[j][i] * self.u[j][i];
             }
+            t += self.d[j] * s;
         }
+        t
     }
 
-    /// A sum that is finite only if every number P is held in is (P's diagonal
-    /// bounds its entries; U and D for the UD form).
+    /// A sum that is finite only if every number of U and D is.
     #[inline(always)]
     fn finite_sum(&self) -> f32 {
-        match self {
-            Self::Dense(p) => p.trace(),
-            Self::Ud { u, d, .. } => {
-                let mut t = 0.0;
-                for j in 0..N {
-                    t += d[j];
-                    for i in 0..j {
-                        t += u[j][i];
-                    }
-                }
-                t
+        let mut t = 0.0;
+        for j in 0..N {
+            t += self.d[j];
+            for i in 0..j {
+                t += self.u[j][i];
             }
         }
+        t
     }
 
-    fn scale(&mut self, k: f32) {
-        match self {
-            Self::Dense(p) => *p *= k,
-            Self::Ud { d, .. } => {
-                for v in d.iter_mut() {
-                    *v *= k;
-                }
-            }
-        }
-    }
-
-    fn identity(f: Factor, p0: f32) -> Self {
-        match f {
-            Factor::Dense => Self::Dense(SMatrix::identity() * p0),
-            Factor::Ud => Self::Ud {
-                u: [[0.0; N]; N],
-                d: [p0; N],
-                dlo: [0.0; N],
-            },
-        }
-    }
-
+    /// P multiplied out, P(i, j) = Σ_k U(i, k) d_k U(j, k), k ≥ max(i, j).
     fn matrix(&self) -> SMatrix<f32, N, N> {
-        match self {
-            Self::Dense(p) => *p,
-            Self::Ud { u, d, .. } => {
-                let mut m = SMatrix::<f32, N, N>::zeros();
-                for i in 0..N {
-                    for j in 0..N {
-                        // P(i, j) = Σ_k U(i, k) d_k U(j, k), k ≥ max(i, j).
-                        let mut v = 0.0;
-                        for k in i.max(j)..N {
-                            let uik = if i == k { 1.0 } else { u[k][i] };
-                            let ujk = if j == k { 1.0 } else { u[k][j] };
-                            v += uik * d[k] * ujk;
-                        }
-                        m[(i, j)] = v;
-                    }
-                }
-                m
+        let (u, d) = (&self.u, &self.d);
+        SMatrix::from_fn(|i, j| {
+            let mut v = 0.0;
+            for k in i.max(j)..N {
+                let uik = if i == k { 1.0 } else { u[k][i] };
+                let ujk = if j == k { 1.0 } else { u[k][j] };
+                v += uik * d[k] * ujk;
             }
-        }
+            v
+        })
     }
+}
+
+/// P's numbers in float32 as [`Factor`] says.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Form32 {
+    /// The float64 form's dense matrix-inversion-lemma update, in float32.
+    Dense(DenseMil<f32, N>),
+    Ud(Ud32),
+}
+
+/// What [`Cov32`]'s update computes before anything is stored.
+#[derive(Clone, Copy, Debug)]
+pub enum Next32 {
+    /// The dense form's (see [`DenseMil`]).
+    Dense(MilNext<f32, N>),
+    /// The new factors and the random walk's count-down.
+    Ud(Ud32, u32),
 }
 
 /// Bierman's measurement update of P = U D Uᵀ with regressor ψ and noise weight
@@ -466,45 +447,15 @@ impl Pole32 {
 }
 
 // ---------------------------------------------------------------------------
-// The recursion
+// The recursion: the float64 one (crate::rpe::Rpe) over the float32 stores
 // ---------------------------------------------------------------------------
 
-/// Filter histories of (5) in float32: the last three u, x̂ (or x), u/F, x̂/F.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct History32 {
-    u: [f32; 3],
-    xhat: [f32; 3],
-    uf: [f32; 3],
-    xf: [f32; 3],
-}
-
-/// The gain terms and options of [`RpeConfig`] in float32.
+/// θ̂ in float32 as [`Accumulation`] says: θ̂ = hi + lo + δ + c, θ₀ = hi + lo a
+/// float32 pair fixed at construction (zero for [`Accumulation::Plain`], which
+/// holds θ̂ in δ), δ and its carried rounding error c; the stability test around θ₀.
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct Terms32 {
-    c: f32,
-    scale: f32,
-    q_b: f32,
-    q_f: f32,
-    p0: f32,
-    max_trace: f32,
-    max_step: f32,
-    equation_error: bool,
-    /// The a-posteriori output error: θ̂(t)ᵀφ(t) fed back into the regressor.
-    a_posteriori: bool,
-    /// The projecting guard's radius ρ (None: the paper's rejection).
-    project: Option<f64>,
-    /// gate², floor σ0², 1/scale_time (the clip), or None.
-    clip: Option<(f32, f32, f32)>,
-    /// σ̂² at the start, V².
-    sigma2_0: f32,
-}
-
-/// The RPE recursion of [`crate::rpe::RpeOe`] (6 parameters) in float32.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Rpe32 {
-    terms: Terms32,
+pub struct Split32 {
     acc: Accumulation,
-    factor: Factor,
     /// θ₀ (hi, lo): the fixed part of θ̂ (zero for [`Accumulation::Plain`]).
     hi: [f32; N],
     lo: [f32; N],
@@ -515,14 +466,242 @@ pub struct Rpe32 {
     c: [f32; N],
     /// lo + δ + c, what the predictor multiplies beside hi.
     tail: [f32; N],
-    p: Cov32,
-    hist: History32,
-    q_left: u32,
     stability: Stability32,
-    last_error: f32,
-    sigma2: f32,
-    counts: Counts,
 }
+
+impl Split32 {
+    /// θ̂(0) = `theta0` (float64, split as `acc` says).
+    fn new(theta0: &[f64; N], acc: Accumulation) -> Self {
+        let mut hi = [0.0f32; N];
+        let mut lo = [0.0f32; N];
+        let mut d0 = [0.0f32; N];
+        for i in 0..N {
+            match acc {
+                Accumulation::Plain => d0[i] = theta0[i] as f32,
+                _ => (hi[i], lo[i]) = split(theta0[i]),
+            }
+        }
+        let base_f = match acc {
+            Accumulation::Plain => [0.0; 3],
+            _ => [theta0[NB], theta0[NB + 1], theta0[NB + 2]],
+        };
+        let mut me = Self {
+            acc,
+            hi,
+            lo,
+            d0,
+            d: d0,
+            c: [0.0; N],
+            tail: [0.0; N],
+            stability: Stability32::around(base_f),
+        };
+        me.refresh_tail();
+        me
+    }
+
+    #[inline(always)]
+    fn refresh_tail(&mut self) {
+        for i in 0..N {
+            self.tail[i] = self.lo[i] + (self.d[i] + self.c[i]);
+        }
+    }
+
+    /// (f1, f2, f3)ᵀ`v` as hiᵀv + tailᵀv: the large fixed part and the small moving one.
+    #[inline(always)]
+    fn fdot(&self, v: &[f32; 3]) -> f32 {
+        let (hi, tail) = (&self.hi, &self.tail);
+        (hi[NB] * v[0] + hi[NB + 1] * v[1] + hi[NB + 2] * v[2])
+            + (tail[NB] * v[0] + tail[NB + 1] * v[1] + tail[NB + 2] * v[2])
+    }
+
+    /// θ₀ + `d` + `cc` in float64.
+    fn sum64(&self, d: &[f32; N], cc: &[f32; N]) -> [f64; N] {
+        core::array::from_fn(|i| self.hi[i] as f64 + self.lo[i] as f64 + d[i] as f64 + cc[i] as f64)
+    }
+}
+
+impl ThetaStore<f32, N> for Split32 {
+    /// δ and c.
+    type Candidate = ([f32; N], [f32; N]);
+    #[inline(always)]
+    fn predict(&self, u: &[f32; 3], xh: &[f32; 3]) -> f32 {
+        let mut bu = 0.0f32;
+        for i in 0..NB {
+            bu += (self.hi[i] + self.tail[i]) * u[i];
+        }
+        bu - self.fdot(xh)
+    }
+    #[inline(always)]
+    fn inverse_f(&self, v: f32, h: &[f32; 3]) -> f32 {
+        v - self.fdot(h)
+    }
+    #[inline(always)]
+    fn propose(&self, pp: &[f32; N], step: f32) -> Self::Candidate {
+        let (mut d, mut cc) = (self.d, self.c);
+        for i in 0..N {
+            let inc = pp[i] * step;
+            match self.acc {
+                Accumulation::Compensated => (d[i], cc[i]) = two_sum(d[i], inc + cc[i]),
+                _ => d[i] += inc,
+            }
+        }
+        (d, cc)
+    }
+    #[inline(always)]
+    fn add_to((d, cc): &Self::Candidate, mut sum: f32) -> f32 {
+        for i in 0..N {
+            sum += d[i] + cc[i];
+        }
+        sum
+    }
+    #[inline(always)]
+    fn is_stable(&self, (d, cc): &Self::Candidate) -> bool {
+        self.stability
+            .is_stable([d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]])
+    }
+    #[inline(always)]
+    fn accept(&mut self, (d, cc): Self::Candidate) {
+        self.d = d;
+        self.c = cc;
+        self.refresh_tail();
+    }
+    /// In float64 (rare, so the card's software float64 is paid only then); the
+    /// result is kept if float32's test finds it stable too.
+    fn project(&mut self, (mut d, mut cc): Self::Candidate, rho: f64) {
+        let t = self.sum64(&d, &cc);
+        let Ok(fp) = crate::pole::project_stable(&[t[NB], t[NB + 1], t[NB + 2]], rho) else {
+            return;
+        };
+        if !is_stable(&fp) {
+            return;
+        }
+        for j in 0..3 {
+            let i = NB + j;
+            d[i] = (fp[j] - (self.hi[i] as f64 + self.lo[i] as f64)) as f32;
+            cc[i] = 0.0;
+        }
+        if self.stability.is_stable([d[NB], d[NB + 1], d[NB + 2]]) {
+            self.accept((d, cc));
+        }
+    }
+    fn restore_initial(&mut self) {
+        self.d = self.d0;
+        self.c = [0.0; N];
+        self.refresh_tail();
+    }
+}
+
+/// P in float32 as [`Factor`] says, and the UD form's count-down to the next
+/// random-walk lump ([`Q_LUMP`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cov32 {
+    form: Form32,
+    q_left: u32,
+}
+
+impl Cov32 {
+    fn new(factor: Factor, p0: f32) -> Self {
+        Self {
+            form: match factor {
+                Factor::Dense => Form32::Dense(DenseMil::new(p0)),
+                Factor::Ud => Form32::Ud(Ud32::identity(p0)),
+            },
+            q_left: 1,
+        }
+    }
+    fn factor(&self) -> Factor {
+        match self.form {
+            Form32::Dense(_) => Factor::Dense,
+            Form32::Ud(_) => Factor::Ud,
+        }
+    }
+}
+
+impl CovStore<f32, N> for Cov32 {
+    type Next = Next32;
+    #[inline(always)]
+    fn measure(&self, psi: &[f32; N], t: &Terms<f32>) -> Option<([f32; N], f32, Next32)> {
+        let ud = match &self.form {
+            Form32::Dense(m) => {
+                return m.measure(psi, t).map(|(pp, denom, n)| (pp, denom, Next32::Dense(n)));
+            }
+            Form32::Ud(ud) => ud,
+        };
+        let Terms {
+            c, scale, q_b, q_f, ..
+        } = *t;
+        let mut dlo = ud.dlo;
+        let (mut u, mut d, pp, denom) = bierman(&ud.u, &ud.d, &mut dlo, psi, c);
+        if !((denom > 0.0) & (denom < f32::INFINITY)) {
+            return None;
+        }
+        if scale != 1.0 {
+            for (v, lo) in d.iter_mut().zip(dlo.iter_mut()) {
+                *v *= scale;
+                *lo *= scale;
+            }
+        }
+        let mut q_left = self.q_left;
+        if q_left <= 1 {
+            for j in 0..N {
+                let q = if j < NB { q_b } else { q_f };
+                if q > 0.0 {
+                    add_diagonal(&mut u, &mut d, &mut dlo, j, q * Q_LUMP as f32);
+                }
+            }
+            q_left = Q_LUMP;
+        } else {
+            q_left -= 1;
+        }
+        Some((pp, denom, Next32::Ud(Ud32 { u, d, dlo }, q_left)))
+    }
+    /// ε / (c + ψᵀPψ) (both forms).
+    #[inline(always)]
+    fn step(_next: &Next32, denom: f32, eps: f32) -> f32 {
+        eps / denom
+    }
+    #[inline(always)]
+    fn finite_sum(next: &Next32) -> f32 {
+        match next {
+            Next32::Dense(n) => DenseMil::finite_sum(n),
+            Next32::Ud(ud, _) => ud.finite_sum(),
+        }
+    }
+    #[inline(always)]
+    fn commit(&mut self, pp: &[f32; N], next: Next32, t: &Terms<f32>) {
+        match (&mut self.form, next) {
+            (Form32::Dense(m), Next32::Dense(n)) => m.commit(pp, n, t),
+            (Form32::Ud(ud), Next32::Ud(mut n, q_left)) => {
+                if t.max_trace.is_finite() {
+                    let trace = n.trace();
+                    if trace > t.max_trace {
+                        let k = t.max_trace / trace;
+                        for v in n.d.iter_mut() {
+                            *v *= k;
+                        }
+                    }
+                }
+                *ud = n;
+                self.q_left = q_left;
+            }
+            _ => unreachable!("a covariance's update is of its own form"),
+        }
+    }
+    fn reset(&mut self, p0: f32) {
+        match &mut self.form {
+            Form32::Dense(m) => m.reset(p0),
+            Form32::Ud(ud) => *ud = Ud32::identity(p0),
+        }
+    }
+    fn restart(&mut self, p0: f32) {
+        self.reset(p0);
+        self.q_left = 1;
+    }
+}
+
+/// The RPE recursion of [`crate::rpe::RpeOe`] (6 parameters) in float32: the same
+/// recursion ([`Rpe`]) over θ̂ as [`Split32`] and P as [`Cov32`].
+pub type Rpe32 = Rpe<f32, Split32, Cov32, N>;
 
 impl Rpe32 {
     /// The recursion at θ̂(0) = `theta0` (float64, split as [`Accumulation`] says).
@@ -537,395 +716,54 @@ impl Rpe32 {
     ) -> Result<Self, Error> {
         cfg.validate()?;
         all_finite("theta0", &theta0)?;
-        let f0 = [theta0[N - 3], theta0[N - 2], theta0[N - 1]];
-        if !is_stable(&f0) {
+        if !is_stable(&[theta0[NB], theta0[NB + 1], theta0[NB + 2]]) {
             return Err(Error::Unstable("theta0"));
         }
-        let (c, scale, q_b, q_f) = match cfg.gain {
-            Gain::Forgetting { lambda } => (lambda, 1.0 / lambda, 0.0, 0.0),
-            Gain::Kalman { r, q_b, q_f } => (r, 1.0, q_b, q_f),
-        };
-        let s0 = cfg.clip.map_or(crate::rpe::SIGMA0_DEFAULT, |k| k.sigma0);
-        let terms = Terms32 {
-            sigma2_0: (s0 * s0) as f32,
-            c: c as f32,
-            scale: scale as f32,
-            q_b: q_b as f32,
-            q_f: q_f as f32,
-            p0: cfg.p0 as f32,
-            max_trace: cfg.max_trace.map_or(f32::INFINITY, |m| m as f32),
-            max_step: cfg.max_step.map_or(f32::INFINITY, |m| m as f32),
-            equation_error: cfg.equation_error(),
-            a_posteriori: cfg.regressor == Regressor::OutputErrorAPosteriori,
-            project: match cfg.guard {
-                Guard::Project { rho } => Some(rho),
-                Guard::Reject => None,
-            },
-            clip: cfg.clip.map(|k| {
-                (
-                    (k.gate * k.gate) as f32,
-                    (k.sigma0 * k.sigma0) as f32,
-                    (1.0 / k.scale_time) as f32,
-                )
-            }),
-        };
-        let mut hi = [0.0f32; N];
-        let mut lo = [0.0f32; N];
-        let mut d0 = [0.0f32; N];
-        for i in 0..N {
-            match acc {
-                Accumulation::Plain => d0[i] = theta0[i] as f32,
-                _ => (hi[i], lo[i]) = split(theta0[i]),
-            }
-        }
-        let base_f = match acc {
-            Accumulation::Plain => [0.0; 3],
-            _ => f0,
-        };
-        let mut me = Self {
-            terms,
-            acc,
-            factor,
-            hi,
-            lo,
-            d0,
-            d: d0,
-            c: [0.0; N],
-            tail: [0.0; N],
-            p: Cov32::identity(factor, terms.p0),
-            hist: History32::default(),
-            q_left: 1,
-            stability: Stability32::around(base_f),
-            last_error: 0.0,
-            sigma2: terms.sigma2_0,
-            counts: Counts::default(),
-        };
-        me.refresh_tail();
-        Ok(me)
-    }
-
-    #[inline(always)]
-    fn refresh_tail(&mut self) {
-        for i in 0..N {
-            self.tail[i] = self.lo[i] + (self.d[i] + self.c[i]);
-        }
+        Ok(Self::with_stores(
+            cfg,
+            Split32::new(&theta0, acc),
+            Cov32::new(factor, cfg.p0 as f32),
+        ))
     }
 
     /// How θ̂ is held.
     pub fn accumulation(&self) -> Accumulation {
-        self.acc
+        self.theta.acc
     }
     /// F₀ of the read-out and the stability test: θ₀'s (f1, f2, f3), or zero for the
     /// plain form.
     pub fn base_f(&self) -> [f64; 3] {
-        let mut f = [0.0; 3];
-        for (j, v) in f.iter_mut().enumerate() {
-            *v = self.hi[NB + j] as f64 + self.lo[NB + j] as f64;
-        }
-        f
+        let t = &self.theta;
+        core::array::from_fn(|j| t.hi[NB + j] as f64 + t.lo[NB + j] as f64)
     }
     /// The change of (f1, f2, f3) from [`Self::base_f`] (δ + c).
     #[inline]
     pub fn delta_f(&self) -> [f32; 3] {
-        [
-            self.d[NB] + self.c[NB],
-            self.d[NB + 1] + self.c[NB + 1],
-            self.d[NB + 2] + self.c[NB + 2],
-        ]
+        let t = &self.theta;
+        core::array::from_fn(|j| t.d[NB + j] + t.c[NB + j])
     }
     /// θ̂(t) in float64 (hi + lo + δ + c summed in float64; for reports).
     pub fn theta(&self) -> [f64; N] {
-        let mut t = [0.0; N];
-        for (i, v) in t.iter_mut().enumerate() {
-            *v = self.hi[i] as f64 + self.lo[i] as f64 + self.d[i] as f64 + self.c[i] as f64;
-        }
-        t
+        self.theta.sum64(&self.theta.d, &self.theta.c)
     }
     /// The covariance P(t) (multiplied out of its factors for the UD form).
     pub fn covariance(&self) -> SMatrix<f32, N, N> {
-        self.p.matrix()
+        match &self.p.form {
+            Form32::Dense(m) => *m.matrix(),
+            Form32::Ud(ud) => ud.matrix(),
+        }
     }
     /// How P is held.
     pub fn factor(&self) -> Factor {
-        self.factor
-    }
-    /// The last prediction error ε(t), V.
-    pub fn last_error(&self) -> f32 {
-        self.last_error
-    }
-    /// The clip's running scale σ̂, V.
-    pub fn error_scale(&self) -> f32 {
-        libm::sqrtf(self.sigma2)
-    }
-    /// What happened to the samples so far.
-    pub fn counts(&self) -> &Counts {
-        &self.counts
-    }
-
-    /// Back to the state right after construction (θ̂(0), P(0), histories, σ̂, counts).
-    pub fn restart(&mut self) {
-        self.reset(ResetTheta::Initial);
-        self.q_left = 1;
-        self.sigma2 = self.terms.sigma2_0;
-        self.counts = Counts::default();
-    }
-
-    /// Re-initialises as [`crate::rpe::RpeOe::reset`] does.
-    pub fn reset(&mut self, theta: ResetTheta) {
-        self.p = Cov32::identity(self.factor, self.terms.p0);
-        if theta == ResetTheta::CovarianceOnly {
-            return;
-        }
-        self.hist = History32::default();
-        self.last_error = 0.0;
-        if theta == ResetTheta::Initial {
-            self.d = self.d0;
-            self.c = [0.0; N];
-            self.refresh_tail();
-        }
-    }
-
-    /// (f1, f2, f3)ᵀ`v` as hiᵀv + tailᵀv: the large fixed part and the small moving one.
-    #[inline(always)]
-    fn fdot(&self, v: &[f32; 3]) -> f32 {
-        let (hi, tail) = (&self.hi, &self.tail);
-        (hi[NB] * v[0] + hi[NB + 1] * v[1] + hi[NB + 2] * v[2])
-            + (tail[NB] * v[0] + tail[NB + 1] * v[1] + tail[NB + 2] * v[2])
-    }
-
-    /// The model's output Σ bᵢ u(t−i) − Σ fᵢ `xh`(t−i) with θ̂ now.
-    #[inline(always)]
-    fn predict(&self, u: &[f32; 3], xh: &[f32; 3]) -> f32 {
-        let mut bu = 0.0f32;
-        for i in 0..NB {
-            bu += (self.hi[i] + self.tail[i]) * u[i];
-        }
-        bu - self.fdot(xh)
+        self.p.factor()
     }
 
     /// One sample, `u_prev` = u(t−1) and `x` = x(t) in V, `learn` = false for a
     /// sample known to be corrupt. Returns x̂(t), or None with nothing changed if
-    /// the input or the prediction is not finite.
+    /// the input, the prediction or a filter is not finite.
     #[inline]
     pub fn step(&mut self, u_prev: f32, x: f32, learn: bool) -> Option<f32> {
-        let h = self.hist;
-        let u = [u_prev, h.u[0], h.u[1]];
-        let xhat = self.predict(&u, &h.xhat);
-        let fdot = |v: &[f32; 3]| self.fdot(v);
-        let t = &self.terms;
-        let mut psi = [0.0f32; N];
-        let (uf, xf) = if t.equation_error {
-            for i in 0..NB {
-                psi[i] = u[i];
-                psi[NB + i] = -h.xhat[i];
-            }
-            (h.uf, h.xf)
-        } else {
-            let uf0 = u_prev - fdot(&h.uf);
-            let xf0 = h.xhat[0] - fdot(&h.xf);
-            let uf = [uf0, h.uf[0], h.uf[1]];
-            let xf = [xf0, h.xf[0], h.xf[1]];
-            for i in 0..NB {
-                psi[i] = uf[i];
-                psi[NB + i] = -xf[i];
-            }
-            (uf, xf)
-        };
-        let eps = x - xhat;
-        if !((eps + uf[0] + xf[0] + u_prev).abs() < f32::INFINITY) {
-            return None;
-        }
-        if !learn {
-            self.counts.held += 1;
-        } else {
-            let e_in = match t.clip {
-                None => eps,
-                Some((gate2, floor2, a)) => {
-                    crate::rpe::huber(eps, &mut self.sigma2, gate2, floor2, a, &mut self.counts)
-                }
-            };
-            self.update(&psi, e_in);
-        }
-        let fed = if self.terms.equation_error {
-            x
-        } else if self.terms.a_posteriori {
-            // θ̂(t)ᵀφ(t) with the updated θ̂ (x̂(t) if it would not be finite).
-            let v = self.predict(&u, &h.xhat);
-            if v.abs() < f32::INFINITY {
-                v
-            } else {
-                xhat
-            }
-        } else {
-            xhat
-        };
-        self.hist = History32 {
-            u,
-            xhat: [fed, h.xhat[0], h.xhat[1]],
-            uf,
-            xf,
-        };
-        self.last_error = eps;
-        Some(xhat)
-    }
-
-    /// Eqs. (4) and (7): P ψ, the gain, θ̂ (held as [`Accumulation`] says), P (as
-    /// [`Factor`] says). A non-finite or unstable result is refused as in float64.
-    #[inline(always)]
-    fn update(&mut self, psi: &[f32; N], eps: f32) {
-        let Terms32 {
-            c,
-            scale,
-            q_b,
-            q_f,
-            max_trace,
-            max_step,
-            ..
-        } = self.terms;
-        // P(t−1)ψ, c + ψᵀPψ and the new P (not stored yet, nor the random walk's
-        // count-down).
-        let mut q_left = self.q_left;
-        let (pp, denom, next) = match &self.p {
-            Cov32::Dense(pm) => {
-                let p: &[[f32; N]; N] = &pm.data.0;
-                let mut pp = p[0].map(|v| v * psi[0]);
-                for j in 1..N {
-                    for i in 0..N {
-                        pp[i] += p[j][i] * psi[j];
-                    }
-                }
-                let mut denom = c;
-                for i in 0..N {
-                    denom += psi[i] * pp[i];
-                }
-                if !((denom > 0.0) & (denom < f32::INFINITY)) {
-                    self.counts.degenerate += 1;
-                    return;
-                }
-                let inv = 1.0 / denom;
-                let mut m = *pm;
-                let q = &mut m.data.0;
-                for j in 0..N {
-                    for i in 0..j {
-                        let v = (p[j][i] - pp[i] * inv * pp[j]) * scale;
-                        q[j][i] = v;
-                        q[i][j] = v;
-                    }
-                    q[j][j] = (p[j][j] - pp[j] * inv * pp[j]) * scale + if j < NB { q_b } else { q_f };
-                }
-                (pp, denom, Cov32::Dense(m))
-            }
-            Cov32::Ud { u, d, dlo } => {
-                let mut dlo = *dlo;
-                let (mut u, mut d, pp, denom) = bierman(u, d, &mut dlo, psi, c);
-                if !((denom > 0.0) & (denom < f32::INFINITY)) {
-                    self.counts.degenerate += 1;
-                    return;
-                }
-                if scale != 1.0 {
-                    for (v, lo) in d.iter_mut().zip(dlo.iter_mut()) {
-                        *v *= scale;
-                        *lo *= scale;
-                    }
-                }
-                if q_left <= 1 {
-                    for j in 0..N {
-                        let q = if j < NB { q_b } else { q_f };
-                        if q > 0.0 {
-                            add_diagonal(&mut u, &mut d, &mut dlo, j, q * Q_LUMP as f32);
-                        }
-                    }
-                    q_left = Q_LUMP;
-                } else {
-                    q_left -= 1;
-                }
-                (pp, denom, Cov32::Ud { u, d, dlo })
-            }
-        };
-        if !(eps.abs() < f32::INFINITY) {
-            self.counts.degenerate += 1;
-            return;
-        }
-        let mut step = eps / denom;
-        if max_step.is_finite() {
-            let mut big = 0.0f32;
-            for v in &pp[NB..] {
-                big = big.max((v * step).abs());
-            }
-            if big > max_step {
-                step *= max_step / big;
-            }
-        }
-        let mut d = self.d;
-        let mut cc = self.c;
-        for i in 0..N {
-            let inc = pp[i] * step;
-            match self.acc {
-                Accumulation::Compensated => (d[i], cc[i]) = two_sum(d[i], inc + cc[i]),
-                _ => d[i] += inc,
-            }
-        }
-        let mut next = next;
-        let mut sum = next.finite_sum();
-        for i in 0..N {
-            sum += d[i] + cc[i];
-        }
-        if !(sum.abs() < f32::INFINITY) {
-            self.counts.degenerate += 1;
-            return;
-        }
-        if max_trace.is_finite() {
-            let trace = next.trace();
-            if trace > max_trace {
-                next.scale(max_trace / trace);
-            }
-        }
-        self.p = next;
-        self.q_left = q_left;
-        let df = [d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]];
-        if self.stability.is_stable(df) {
-            self.d = d;
-            self.c = cc;
-            self.refresh_tail();
-        } else {
-            self.unstable(d, cc);
-        }
-    }
-}
-
-impl Rpe32 {
-    /// The guard's rare path: the update would make F unstable. The paper's guard
-    /// keeps θ̂(t−1); the projecting one reflects F's unstable roots into ρ, in
-    /// float64 (rare, so the card's software float64 is paid only then), and keeps
-    /// the result if float32's test finds it stable too.
-    #[cold]
-    #[inline(never)]
-    fn unstable(&mut self, mut d: [f32; N], mut cc: [f32; N]) {
-        self.counts.unstable += 1;
-        let Some(rho) = self.terms.project else {
-            return;
-        };
-        let mut f = [0.0f64; 3];
-        for (j, v) in f.iter_mut().enumerate() {
-            let i = NB + j;
-            *v = self.hi[i] as f64 + self.lo[i] as f64 + d[i] as f64 + cc[i] as f64;
-        }
-        let Ok(fp) = crate::pole::project_stable(&f, rho) else {
-            return;
-        };
-        if !is_stable(&fp) {
-            return;
-        }
-        for j in 0..3 {
-            let i = NB + j;
-            d[i] = (fp[j] - (self.hi[i] as f64 + self.lo[i] as f64)) as f32;
-            cc[i] = 0.0;
-        }
-        if self.stability.is_stable([d[NB], d[NB + 1], d[NB + 2]]) {
-            self.d = d;
-            self.c = cc;
-            self.refresh_tail();
-        }
+        self.step_inner(u_prev, x, learn)
     }
 }
 
@@ -1023,7 +861,7 @@ impl Estimator32 {
     /// Counts a sample [`Estimator32::step`] refused and its caller skipped.
     #[cold]
     pub fn skipped(&mut self) {
-        self.rpe.counts.refused += 1;
+        self.rpe.skipped();
     }
 
     /// Back to the state right after construction (the prefilter at rest too).
@@ -1043,6 +881,7 @@ impl Estimator32 {
 mod tests {
     use super::*;
     use crate::pole::resonance_frequency;
+    use crate::rpe::{Guard, Regressor};
     use crate::presets;
 
     const THETA0: [f64; 6] = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
@@ -1146,7 +985,7 @@ mod tests {
         for j in 0..3 {
             d[NB + j] = (f[j] - THETA0[NB + j]) as f32;
         }
-        e.unstable(d, [0.0; N]);
+        e.unstable((d, [0.0; N]));
         assert_eq!(e.counts().unstable, 1);
         let th = e.theta();
         let got = [th[3], th[4], th[5]];
@@ -1158,7 +997,7 @@ mod tests {
         // The rejecting guard keeps θ̂(t−1).
         let mut e = Rpe32::new(THETA0, presets::ROBUST.estimator, Accumulation::Compensated, Factor::Ud).unwrap();
         let before = e.theta();
-        e.unstable(d, [0.0; N]);
+        e.unstable((d, [0.0; N]));
         assert_eq!(e.theta(), before);
     }
 
@@ -1245,15 +1084,16 @@ impl Rpe32 {
     /// Writes the state (not the configuration) as words.
     pub fn save_state(&self, out: &mut impl FnMut(u64)) {
         use crate::snapshot::{put_f32, put_f32s};
-        put_f32s(out, self.d.iter());
-        put_f32s(out, self.c.iter());
-        put_f32s(out, self.tail.iter());
-        match &self.p {
-            Cov32::Dense(p) => {
+        let t = &self.theta;
+        put_f32s(out, t.d.iter());
+        put_f32s(out, t.c.iter());
+        put_f32s(out, t.tail.iter());
+        match &self.p.form {
+            Form32::Dense(p) => {
                 out(0);
-                put_f32s(out, p.iter());
+                put_f32s(out, p.matrix().iter());
             }
-            Cov32::Ud { u, d, dlo } => {
+            Form32::Ud(Ud32 { u, d, dlo }) => {
                 out(1);
                 for col in u {
                     put_f32s(out, col.iter());
@@ -1266,10 +1106,10 @@ impl Rpe32 {
         for a in [&h.u, &h.xhat, &h.uf, &h.xf] {
             put_f32s(out, a.iter());
         }
-        out(self.q_left as u64);
-        put_f32s(out, self.stability.f.iter());
-        put_f32s(out, self.stability.margins.iter());
-        put_f32(out, self.stability.pair);
+        out(self.p.q_left as u64);
+        put_f32s(out, t.stability.f.iter());
+        put_f32s(out, t.stability.margins.iter());
+        put_f32(out, t.stability.pair);
         put_f32(out, self.last_error);
         put_f32(out, self.sigma2);
         let k = &self.counts;
@@ -1283,20 +1123,20 @@ impl Rpe32 {
     pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
         use crate::snapshot::BAD_SNAPSHOT;
         let mut n = *self;
-        n.d = r.f32s()?;
-        n.c = r.f32s()?;
-        n.tail = r.f32s()?;
+        n.theta.d = r.f32s()?;
+        n.theta.c = r.f32s()?;
+        n.theta.tail = r.f32s()?;
         let form = r.word()?;
-        match &mut n.p {
-            Cov32::Dense(p) => {
+        match &mut n.p.form {
+            Form32::Dense(p) => {
                 if form != 0 {
                     return Err(BAD_SNAPSHOT);
                 }
-                for v in p.iter_mut() {
+                for v in p.matrix_mut().iter_mut() {
                     *v = r.f32()?;
                 }
             }
-            Cov32::Ud { u, d, dlo } => {
+            Form32::Ud(Ud32 { u, d, dlo }) => {
                 if form != 1 {
                     return Err(BAD_SNAPSHOT);
                 }
@@ -1307,14 +1147,14 @@ impl Rpe32 {
                 *dlo = r.f32s()?;
             }
         }
-        n.hist = History32 {
+        n.hist = History {
             u: r.f32s()?,
             xhat: r.f32s()?,
             uf: r.f32s()?,
             xf: r.f32s()?,
         };
-        n.q_left = r.u32()?;
-        n.stability = Stability32 {
+        n.p.q_left = r.u32()?;
+        n.theta.stability = Stability32 {
             f: r.f32s()?,
             margins: r.f32s()?,
             pair: r.f32()?,
