@@ -603,8 +603,8 @@ impl<F: Real> History<F> {
 /// [`RpeOe`] is the float64 instance (the paper's), [`crate::rpe32::Rpe32`] the
 /// float32 one.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Rpe<F: Real, T, C, const N: usize> {
-    cfg: RpeConfig,
+pub struct Rpe<F: Real, T, C, const N: usize, K = RpeConfig> {
+    cfg: K,
     terms: Terms<F>,
     pub(crate) theta: T,
     pub(crate) p: C,
@@ -612,6 +612,25 @@ pub struct Rpe<F: Real, T, C, const N: usize> {
     pub(crate) last_error: F,
     pub(crate) sigma2: F,
     pub(crate) counts: Counts,
+}
+
+/// What a recursion keeps of its configuration besides its numbers ([`Terms`]):
+/// the whole [`RpeConfig`] (float64: [`RpeOe::config`] and its snapshots), or
+/// nothing (`()`, float32: its state fits the drive card's budget of
+/// `crate::tracker32`).
+pub trait KeepConfig: Copy + core::fmt::Debug + PartialEq {
+    /// What is kept of `cfg`.
+    fn keep(cfg: &RpeConfig) -> Self;
+}
+
+impl KeepConfig for RpeConfig {
+    fn keep(cfg: &RpeConfig) -> Self {
+        *cfg
+    }
+}
+
+impl KeepConfig for () {
+    fn keep(_: &RpeConfig) -> Self {}
 }
 
 /// The OE version of RPE, exactly as eqs. (4)-(7) of the paper with
@@ -627,7 +646,7 @@ pub struct Rpe<F: Real, T, C, const N: usize> {
 /// ```
 pub type RpeOe<const N: usize> = Rpe<f64, Plain<f64, N>, DenseMil<f64, N>, N>;
 
-impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize> Rpe<F, T, C, N> {
+impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepConfig> Rpe<F, T, C, N, K> {
     const NB: usize = N - 3;
     const ORDER_OK: () = assert!(N == 5 || N == 6, "Rpe: N must be 5 (nb = 2) or 6 (nb = 3)");
 
@@ -638,7 +657,7 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize> Rpe<F, T, 
         let () = Self::ORDER_OK;
         let terms = Terms::of(&cfg);
         Self {
-            cfg,
+            cfg: K::keep(&cfg),
             terms,
             theta,
             p,
@@ -649,10 +668,6 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize> Rpe<F, T, 
         }
     }
 
-    /// The configuration.
-    pub fn config(&self) -> RpeConfig {
-        self.cfg
-    }
     /// The last prediction error ε(t) = x(t) − x̂(t), in V (of the data the estimator was
     /// given: prefiltered if it sits behind a prefilter).
     pub fn last_error(&self) -> F {
@@ -869,6 +884,10 @@ impl<const N: usize> RpeOe<N> {
         Ok(Self::with_stores(cfg, Plain::new(theta0), DenseMil::new(cfg.p0)))
     }
 
+    /// The configuration.
+    pub fn config(&self) -> RpeConfig {
+        self.cfg
+    }
     /// The current estimate θ̂(t) = (b…, f1, f2, f3).
     pub fn theta(&self) -> &SVector<f64, N> {
         &self.theta.theta

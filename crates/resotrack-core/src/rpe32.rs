@@ -700,8 +700,9 @@ impl CovStore<f32, N> for Cov32 {
 }
 
 /// The RPE recursion of [`crate::rpe::RpeOe`] (6 parameters) in float32: the same
-/// recursion ([`Rpe`]) over θ̂ as [`Split32`] and P as [`Cov32`].
-pub type Rpe32 = Rpe<f32, Split32, Cov32, N>;
+/// recursion ([`Rpe`]) over θ̂ as [`Split32`] and P as [`Cov32`], keeping only the
+/// configuration's float32 numbers.
+pub type Rpe32 = Rpe<f32, Split32, Cov32, N, ()>;
 
 impl Rpe32 {
     /// The recursion at θ̂(0) = `theta0` (float64, split as [`Accumulation`] says).
