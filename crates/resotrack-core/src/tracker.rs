@@ -191,27 +191,9 @@ impl TrackerConfig {
         omega_start: f64,
         reference: ReferenceConfig,
     ) -> Result<Self, Error> {
-        if !(finite("ts", ts)? > 0.0) {
-            return Err(Error::OutOfRange {
-                field: "ts",
-                expected: "> 0 s",
-            });
-        }
-        let start = finite("omega_start", omega_start)?;
-        if !(start > 0.0 && start < core::f64::consts::PI / ts) {
-            return Err(Error::OutOfRange {
-                field: "omega_start",
-                expected: "> 0 and below Nyquist (pi/ts)",
-            });
-        }
-        if let Some((lo, hi)) = s.interval {
-            if !(lo <= start && start <= hi) {
-                return Err(Error::OutOfRange {
-                    field: "omega_start",
-                    expected: "inside the read-out interval (omega_min, omega_max)",
-                });
-            }
-        }
+        // Each part in turn, so the first bad field is the one named (the order of
+        // the checks is the settings' order).
+        check_start(s, ts, omega_start)?;
         let prefilter = match s.prefilter_band {
             None => None,
             Some((lo, hi)) => Some(butter_bandpass(lo, hi, ts)?),
@@ -222,40 +204,8 @@ impl TrackerConfig {
                 expected: "> 0 s",
             });
         }
-        let reinit = match s.reset {
-            None => None,
-            Some((period_s, theta)) => {
-                if !(finite("reset_period_s", period_s)? > 0.0) {
-                    return Err(Error::OutOfRange {
-                        field: "reset_period_s",
-                        expected: "> 0 s (or None: never)",
-                    });
-                }
-                Some(Reinit {
-                    period: samples("reset_period_s", period_s, ts)?,
-                    theta,
-                })
-            }
-        };
-        let guard = match s.sensor_guard {
-            None => None,
-            Some((threshold, max_hold_s)) => Some(SensorGuard {
-                threshold,
-                holdoff: samples("sensor_holdoff_s", SENSOR_HOLDOFF_S, ts)?,
-                max_hold: match max_hold_s {
-                    None => None,
-                    Some(h) => {
-                        if !(finite("sensor_max_hold_s", h)? > 0.0) {
-                            return Err(Error::OutOfRange {
-                                field: "sensor_max_hold_s",
-                                expected: "> 0 s (or None: no limit)",
-                            });
-                        }
-                        Some(samples("sensor_max_hold_s", h, ts)?)
-                    }
-                },
-            }),
-        };
+        let reinit = reinit_of(s.reset, ts)?;
+        let guard = sensor_guard_of(s.sensor_guard, ts)?;
         let lock = match s.lock {
             Lock::Pole => LockConfig::Pole,
             Lock::Phase(lp, target) => {
@@ -264,41 +214,9 @@ impl TrackerConfig {
                 LockConfig::Phase(lp, target, model_response(&theta0, ts, start)?)
             }
         };
-        let excitation = match s.excitation {
-            Excitation::None => ExcitationConfig::None,
-            Excitation::Rbs { amplitude } => ExcitationConfig::Rbs(amplitude),
-            Excitation::NarrowBand { amplitude, hold_s } => {
-                let hold = samples("excitation_hold_s", hold_s, ts)?;
-                if hold == 0 {
-                    return Err(Error::OutOfRange {
-                        field: "excitation_hold_s",
-                        expected: ">= one sample",
-                    });
-                }
-                ExcitationConfig::NarrowBand(amplitude, hold)
-            }
-        };
+        let excitation = excitation_of(s.excitation, ts)?;
         let period = samples("readout_period_s", s.readout_period_s, ts)?;
-        let acquisition = match s.acquisition {
-            None => None,
-            Some(a) => {
-                if matches!(lock, LockConfig::Pole) {
-                    return Err(Error::OutOfRange {
-                        field: "acquisition_rate",
-                        expected: "None with lock='pole' (the acquisition is the phase loop's)",
-                    });
-                }
-                a.validate()?;
-                Some(AcquisitionConfig {
-                    settings: a,
-                    step: a.rate * period as f64 * ts,
-                    level_step: 1.0 / reference.ramp_samples.max(1) as f64,
-                    hold_progress: reference.ramp.progress_at(a.amplitude),
-                    quiet: samples("acquisition_quiet_s", a.quiet_s, ts)?,
-                    probe_progress: reference.ramp.progress_at(a.probe),
-                })
-            }
-        };
+        let acquisition = acquisition_of(s.acquisition, &lock, period, ts, &reference)?;
         let cfg = Self {
             lock,
             excitation,
@@ -310,7 +228,7 @@ impl TrackerConfig {
             prefilter,
             readout: ReadoutConfig {
                 ts,
-                period: samples("readout_period_s", s.readout_period_s, ts)?,
+                period,
                 reinit,
                 interval: s.interval,
                 rate_limit: s.rate_limit,
@@ -345,6 +263,121 @@ impl TrackerConfig {
         }
         self.reference.validate()
     }
+}
+
+/// Refuses a sampling time that is not positive and an `omega_start` that is not
+/// positive, not below Nyquist or outside the read-out interval.
+fn check_start(s: &TrackerSettings, ts: f64, omega_start: f64) -> Result<(), Error> {
+    if !(finite("ts", ts)? > 0.0) {
+        return Err(Error::OutOfRange {
+            field: "ts",
+            expected: "> 0 s",
+        });
+    }
+    let start = finite("omega_start", omega_start)?;
+    if !(start > 0.0 && start < core::f64::consts::PI / ts) {
+        return Err(Error::OutOfRange {
+            field: "omega_start",
+            expected: "> 0 and below Nyquist (pi/ts)",
+        });
+    }
+    if let Some((lo, hi)) = s.interval {
+        if !(lo <= start && start <= hi) {
+            return Err(Error::OutOfRange {
+                field: "omega_start",
+                expected: "inside the read-out interval (omega_min, omega_max)",
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The re-initialisation schedule in samples of `ts` (None: never).
+fn reinit_of(reset: Option<(f64, ResetTheta)>, ts: f64) -> Result<Option<Reinit>, Error> {
+    let Some((period_s, theta)) = reset else {
+        return Ok(None);
+    };
+    if !(finite("reset_period_s", period_s)? > 0.0) {
+        return Err(Error::OutOfRange {
+            field: "reset_period_s",
+            expected: "> 0 s (or None: never)",
+        });
+    }
+    Ok(Some(Reinit {
+        period: samples("reset_period_s", period_s, ts)?,
+        theta,
+    }))
+}
+
+/// The sensor guard (threshold V, longest hold s) in samples of `ts` (None: off).
+fn sensor_guard_of(g: Option<(f64, Option<f64>)>, ts: f64) -> Result<Option<SensorGuard>, Error> {
+    let Some((threshold, max_hold_s)) = g else {
+        return Ok(None);
+    };
+    let max_hold = match max_hold_s {
+        None => None,
+        Some(h) => {
+            if !(finite("sensor_max_hold_s", h)? > 0.0) {
+                return Err(Error::OutOfRange {
+                    field: "sensor_max_hold_s",
+                    expected: "> 0 s (or None: no limit)",
+                });
+            }
+            Some(samples("sensor_max_hold_s", h, ts)?)
+        }
+    };
+    Ok(Some(SensorGuard {
+        threshold,
+        holdoff: samples("sensor_holdoff_s", SENSOR_HOLDOFF_S, ts)?,
+        max_hold,
+    }))
+}
+
+/// The excitation in samples of `ts`.
+fn excitation_of(e: Excitation, ts: f64) -> Result<ExcitationConfig, Error> {
+    Ok(match e {
+        Excitation::None => ExcitationConfig::None,
+        Excitation::Rbs { amplitude } => ExcitationConfig::Rbs(amplitude),
+        Excitation::NarrowBand { amplitude, hold_s } => {
+            let hold = samples("excitation_hold_s", hold_s, ts)?;
+            if hold == 0 {
+                return Err(Error::OutOfRange {
+                    field: "excitation_hold_s",
+                    expected: ">= one sample",
+                });
+            }
+            ExcitationConfig::NarrowBand(amplitude, hold)
+        }
+    })
+}
+
+/// The acquisition in samples (read-outs of `period` samples of `ts`, the levels
+/// as positions of `reference`'s ramp); refused with the pole lock.
+fn acquisition_of(
+    a: Option<Acquisition>,
+    lock: &LockConfig,
+    period: u64,
+    ts: f64,
+    reference: &ReferenceConfig,
+) -> Result<Option<AcquisitionConfig>, Error> {
+    let Some(a) = a else {
+        return Ok(None);
+    };
+    if matches!(lock, LockConfig::Pole) {
+        return Err(Error::OutOfRange {
+            field: "acquisition_rate",
+            expected: "None with lock='pole' (the acquisition is the phase loop's)",
+        });
+    }
+    a.validate()?;
+    Ok(Some(AcquisitionConfig {
+        settings: a,
+        step: a.rate * period as f64 * ts,
+        level_step: 1.0 / reference.ramp_samples.max(1) as f64,
+        hold_progress: reference.ramp.progress_at(a.amplitude),
+        quiet: samples("acquisition_quiet_s", a.quiet_s, ts)?,
+        probe_progress: reference.ramp.progress_at(a.probe),
+    }))
 }
 
 /// What happened in one sample (the read-out's reading in the tracker's float
