@@ -8,7 +8,8 @@
 
 use crate::error::{finite, Error};
 use crate::prefilter::{Cascade, PairState};
-use crate::rpe::{Counts, ResetTheta, RpeConfig, RpeOe};
+use crate::real::Real;
+use crate::rpe::{CovStore, Counts, DenseMil, KeepConfig, Plain, ResetTheta, Rpe, RpeConfig, RpeOe, ThetaStore};
 
 /// Sections of the prefilter cascade: a second-order band-pass is two biquads.
 pub const PREFILTER_SECTIONS: usize = 2;
@@ -16,53 +17,44 @@ pub const PREFILTER_SECTIONS: usize = 2;
 /// The prefilter's coefficients (see [`crate::prefilter::butter_bandpass`]).
 pub type Prefilter = Cascade<PREFILTER_SECTIONS>;
 
-/// Prefilter (optional) + RPE recursion, `N` parameters (6: nb = 3, 5: nb = 2).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Estimator<const N: usize> {
-    prefilter: Option<Prefilter>,
+/// Prefilter (optional) + RPE recursion, in the float type `F` (θ̂ held as `T`, P as
+/// `C`, `N` parameters, `K` what the recursion keeps of its configuration, see
+/// [`crate::rpe::Rpe`]): the stage both trackers run. [`Estimator`] is the float64
+/// one; the float32 [`crate::rpe32::Estimator32`] adds its pole read-out.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stage<F: Real, T, C, const N: usize, K> {
+    prefilter: Option<Cascade<PREFILTER_SECTIONS, F>>,
     /// The prefilter's states for u (lane 0) and x (lane 1).
-    pre: PairState<PREFILTER_SECTIONS>,
-    rpe: RpeOe<N>,
+    pub(crate) pre: PairState<PREFILTER_SECTIONS, F>,
+    pub(crate) rpe: Rpe<F, T, C, N, K>,
 }
 
-impl<const N: usize> Estimator<N> {
-    /// The recursion at θ̂(0) = `theta0` behind `prefilter` (None: the data as given).
-    ///
-    /// Refuses a bad configuration, a non-finite θ0, an unstable F(θ0) and a
-    /// non-finite prefilter, naming the field.
-    pub fn new(
-        theta0: [f64; N],
-        cfg: RpeConfig,
-        prefilter: Option<Prefilter>,
-    ) -> Result<Self, Error> {
-        if let Some(pf) = &prefilter {
-            pf.validate("prefilter")?;
-        }
-        Ok(Self {
+/// Prefilter (optional) + RPE recursion in float64, `N` parameters (6: nb = 3, 5: nb = 2).
+pub type Estimator<const N: usize> = Stage<f64, Plain<f64, N>, DenseMil<f64, N>, N, RpeConfig>;
+
+impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepConfig> Stage<F, T, C, N, K> {
+    /// The recursion `rpe` behind `prefilter` (validated by the caller), at rest.
+    pub(crate) fn of(prefilter: Option<Cascade<PREFILTER_SECTIONS, F>>, rpe: Rpe<F, T, C, N, K>) -> Self {
+        Self {
             prefilter,
-            pre: PairState::default(),
-            rpe: RpeOe::new(theta0, cfg)?,
-        })
+            pre: PairState::ZERO,
+            rpe,
+        }
     }
 
     /// The recursion.
     #[inline]
-    pub fn rpe(&self) -> &RpeOe<N> {
+    pub fn rpe(&self) -> &Rpe<F, T, C, N, K> {
         &self.rpe
     }
     /// The prefilter, if any.
-    pub fn prefilter(&self) -> Option<&Prefilter> {
+    pub fn prefilter(&self) -> Option<&Cascade<PREFILTER_SECTIONS, F>> {
         self.prefilter.as_ref()
     }
     /// What happened to the samples so far.
     #[inline]
     pub fn counts(&self) -> &Counts {
         self.rpe.counts()
-    }
-    /// The denominator (f1, f2, f3) of θ̂(t).
-    #[inline]
-    pub fn f(&self) -> [f64; 3] {
-        self.rpe.f()
     }
 
     /// Re-initialises the recursion (P, its filter states, θ̂ as `theta` says); the
@@ -71,22 +63,17 @@ impl<const N: usize> Estimator<N> {
         self.rpe.reset(theta);
     }
 
-    /// One sample: `u_prev` = u(t-1), `x` = x(t) in V; `learn` = false for a sample
-    /// known to be corrupt (the filters run, θ̂ and P stay). Returns x̂(t) in V.
-    /// Non-finite input, and finite input so large that a filter or the prediction
-    /// would overflow, is refused with nothing changed.
-    #[inline]
-    pub fn step(&mut self, u_prev: f64, x: f64, learn: bool) -> Result<f64, Error> {
-        finite("u_prev", u_prev)?;
-        finite("x", x)?;
-        self.step_finite(u_prev, x, learn)
-            .ok_or(Error::Overflow("x_hat"))
+    /// Back to the state right after construction (the prefilter at rest too).
+    pub fn restart(&mut self) {
+        self.pre = PairState::ZERO;
+        self.rpe.restart();
     }
 
-    /// [`Self::step`] for finite inputs; `None`: refused, nothing changed (the caller
-    /// that skips the sample counts it with [`Self::skipped`]).
+    /// One sample of finite inputs (V), `learn` = false for a sample known to be
+    /// corrupt; `None`: refused, nothing changed (the caller that skips the sample
+    /// counts it with [`Self::skipped`]).
     #[inline(always)]
-    pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64, learn: bool) -> Option<f64> {
+    pub(crate) fn step_finite(&mut self, u_prev: F, x: F, learn: bool) -> Option<F> {
         match &self.prefilter {
             None => self.rpe.step_inner(u_prev, x, learn),
             Some(pf) => {
@@ -107,6 +94,41 @@ impl<const N: usize> Estimator<N> {
     #[cold]
     pub(crate) fn skipped(&mut self) {
         self.rpe.skipped();
+    }
+}
+
+impl<const N: usize> Estimator<N> {
+    /// The recursion at θ̂(0) = `theta0` behind `prefilter` (None: the data as given).
+    ///
+    /// Refuses a bad configuration, a non-finite θ0, an unstable F(θ0) and a
+    /// non-finite prefilter, naming the field.
+    pub fn new(
+        theta0: [f64; N],
+        cfg: RpeConfig,
+        prefilter: Option<Prefilter>,
+    ) -> Result<Self, Error> {
+        if let Some(pf) = &prefilter {
+            pf.validate("prefilter")?;
+        }
+        Ok(Self::of(prefilter, RpeOe::new(theta0, cfg)?))
+    }
+
+    /// The denominator (f1, f2, f3) of θ̂(t).
+    #[inline]
+    pub fn f(&self) -> [f64; 3] {
+        self.rpe.f()
+    }
+
+    /// One sample: `u_prev` = u(t-1), `x` = x(t) in V; `learn` = false for a sample
+    /// known to be corrupt (the filters run, θ̂ and P stay). Returns x̂(t) in V.
+    /// Non-finite input, and finite input so large that a filter or the prediction
+    /// would overflow, is refused with nothing changed.
+    #[inline]
+    pub fn step(&mut self, u_prev: f64, x: f64, learn: bool) -> Result<f64, Error> {
+        finite("u_prev", u_prev)?;
+        finite("x", x)?;
+        self.step_finite(u_prev, x, learn)
+            .ok_or(Error::Overflow("x_hat"))
     }
 
     /// Runs a block: step t uses u(t−1) = `u[t−1]` (`u_before` for t = 0) and
@@ -202,11 +224,8 @@ impl<const N: usize> Estimator<N> {
                 *delay = r.f64s()?;
             }
         }
-        let rpe = RpeOe::restore(r)?;
-        Ok(Self {
-            prefilter,
-            pre,
-            rpe,
-        })
+        let mut e = Self::of(prefilter, RpeOe::restore(r)?);
+        e.pre = pre;
+        Ok(e)
     }
 }

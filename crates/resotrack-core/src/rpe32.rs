@@ -38,8 +38,7 @@ use nalgebra::{Complex, SMatrix};
 
 use crate::error::{all_finite, Error};
 use crate::pole::{complex_pole, is_stable, unit_pole};
-use crate::estimator::{Prefilter, PREFILTER_SECTIONS};
-use crate::prefilter::{Cascade, PairState};
+use crate::estimator::{Prefilter, Stage};
 use crate::rpe::{CovStore, Counts, DenseMil, History, MilNext, ResetTheta, Rpe, RpeConfig, Terms, ThetaStore};
 use crate::tracker::N_THETA;
 
@@ -777,10 +776,7 @@ impl Rpe32 {
 /// [`Rpe32`] + the read-out [`Pole32`] around the same F₀.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimator32 {
-    prefilter: Option<Cascade<PREFILTER_SECTIONS, f32>>,
-    /// The prefilter's states for u (lane 0) and x (lane 1).
-    pre: PairState<PREFILTER_SECTIONS, f32>,
-    rpe: Rpe32,
+    stage: Stage<f32, Split32, Cov32, N, ()>,
     pole: Pole32,
 }
 
@@ -802,16 +798,14 @@ impl Estimator32 {
         let rpe = Rpe32::new(theta0, cfg, acc, factor)?;
         let pole = Pole32::around(rpe.base_f(), ts, omega_start)?;
         Ok(Self {
-            prefilter: prefilter.map(|p| p.cast()),
-            pre: PairState::ZERO,
-            rpe,
+            stage: Stage::of(prefilter.map(|p| p.cast()), rpe),
             pole,
         })
     }
 
     /// The recursion.
     pub fn rpe(&self) -> &Rpe32 {
-        &self.rpe
+        self.stage.rpe()
     }
     /// ω₀ of the read-out, rad/s.
     pub fn omega0(&self) -> f64 {
@@ -824,29 +818,18 @@ impl Estimator32 {
         if !(u_prev.is_finite() && x.is_finite()) {
             return None;
         }
-        match &self.prefilter {
-            None => self.rpe.step(u_prev, x, learn),
-            Some(pf) => {
-                let ([uf, xf], next) = pf.filter_pair(&self.pre, [u_prev, x]);
-                if !(uf.is_finite() && xf.is_finite()) {
-                    return None;
-                }
-                let r = self.rpe.step(uf, xf, learn)?;
-                self.pre = next;
-                Some(r)
-            }
-        }
+        self.stage.step_finite(u_prev, x, learn)
     }
 
     /// Eq. (8) on θ̂(t): ω̂ − ω₀ (rad/s) and the damping; the next solve starts there.
     pub fn read(&mut self) -> Result<Reading32, Error> {
-        let d = self.rpe.delta_f();
+        let d = self.rpe().delta_f();
         self.pole.read(d)
     }
 
     /// Eq. (8) on θ̂(t) without moving the warm start (see [`Pole32::solve`]).
     pub fn solve(&self) -> Result<(Reading32, Complex<f32>), Error> {
-        self.pole.solve(self.rpe.delta_f())
+        self.pole.solve(self.rpe().delta_f())
     }
 
     /// Warm-starts the next solve at a used reading's w.
@@ -856,25 +839,24 @@ impl Estimator32 {
 
     /// What happened to the samples so far.
     pub fn counts(&self) -> &Counts {
-        self.rpe.counts()
+        self.stage.counts()
     }
 
     /// Counts a sample [`Estimator32::step`] refused and its caller skipped.
     #[cold]
     pub fn skipped(&mut self) {
-        self.rpe.skipped();
+        self.stage.skipped();
     }
 
     /// Back to the state right after construction (the prefilter at rest too).
     pub fn restart(&mut self) {
-        self.pre = PairState::ZERO;
-        self.rpe.restart();
+        self.stage.restart();
         self.pole.restart();
     }
 
     /// Re-initialises the recursion; the prefilter runs on.
     pub fn reset(&mut self, theta: ResetTheta) {
-        self.rpe.reset(theta);
+        self.stage.reset(theta);
     }
 }
 
@@ -1182,14 +1164,14 @@ impl Estimator32 {
         use crate::snapshot::{put_f32, put_f32s};
         // The layout of a [section][lane][delay] state (its order before the
         // prefilter was the float64 cascade's code).
-        for sec in &self.pre.0 {
+        for sec in &self.stage.pre.0 {
             for lane in 0..2 {
                 for delay in sec {
                     put_f32(out, delay[lane]);
                 }
             }
         }
-        self.rpe.save_state(out);
+        self.stage.rpe.save_state(out);
         put_f32s(out, [self.pole.w.re, self.pole.w.im].iter());
     }
 
@@ -1197,14 +1179,14 @@ impl Estimator32 {
     /// configuration.
     pub fn restore_state(&mut self, r: &mut crate::snapshot::Reader<'_>) -> Result<(), Error> {
         let mut n = *self;
-        for sec in n.pre.0.iter_mut() {
+        for sec in n.stage.pre.0.iter_mut() {
             for lane in 0..2 {
                 for delay in sec.iter_mut() {
                     delay[lane] = r.f32()?;
                 }
             }
         }
-        n.rpe.restore_state(r)?;
+        n.stage.rpe.restore_state(r)?;
         n.pole.w = Complex::new(r.f32()?, r.f32()?);
         *self = n;
         Ok(())
