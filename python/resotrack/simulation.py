@@ -271,8 +271,9 @@ class Fault:
     """A fault injected from ``start_s`` for ``duration_s`` seconds.
 
     kind : dropout (x reads 0), freeze (x holds its last value), spike (±5 V
-    outliers on x at 100 Hz), saturate (actuator limit / 10), freq-step
-    (omega_r + 5 rad/s; duration 0 means for the rest of the run),
+    outliers on x every 625 samples: 100 Hz at 62.5 kHz), saturate (actuator
+    limit / 10), freq-step (omega_r + 11.64 half-widths, ``FREQ_STEP``: 5 rad/s
+    on the paper's device; duration 0 means for the rest of the run),
     no-excitation (RBS off).
     """
 
