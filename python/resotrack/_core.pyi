@@ -13,7 +13,7 @@ ArrayLike = npt.ArrayLike
 Float1D = npt.NDArray[np.float64]
 
 Method = Literal["forgetting", "kalman"]
-GuardKind = Literal["reject", "project"]
+StabilityGuardKind = Literal["reject", "project"]
 RampShape = Literal["linear", "raised-cosine"]
 Mode = Literal["fixed", "oracle", "adaptive"]
 FaultKind = Literal["dropout", "freeze", "spike", "saturate", "no-excitation", "freq-step"]
@@ -28,9 +28,16 @@ TS: float
 """Sampling time of the paper's card, 1.6e-5 s."""
 OMEGA_R_NOMINAL: float
 """The nominal resonance at 30 °C, 72788.728864 rad/s."""
+MAX_DELAY_SAMPLES: int
+"""The longest front-end delay the bench holds, samples (front_end::MAX_DELAY_SAMPLES)."""
 DEFAULT_TRACKER: PresetName
 """The default tracker, named once in the core's presets (resotrack-core presets::DEFAULT)."""
 TRACKER_FIELDS: list[str]
+BENCH_KEYS: list[str]
+"""The keys ClosedLoop(bench=...) takes, the core's one list (closed_loop.rs BENCH_KEYS)."""
+RENAMED_SETTINGS: dict[str, str]
+"""{former name: name} of the renamed tracker settings: a former name is accepted for
+one release (a DeprecationWarning) and never written (resotrack-py settings.rs)."""
 PRECISIONS: list[Precision]
 """The float types the loop's tracker runs in, the default ("f64") first."""
 FAULT_KINDS: dict[FaultKind, int]
@@ -73,8 +80,8 @@ class TrackerDict(TypedDict, total=False):
     drift_b: float
     drift_f: float
     max_trace: float | None
-    guard: GuardKind
-    rho: float
+    stability_guard: StabilityGuardKind
+    stability_radius: float
     a_posteriori: bool
     prefilter_band: tuple[float, float] | None
     outlier_gate: float | None
@@ -82,8 +89,8 @@ class TrackerDict(TypedDict, total=False):
     sigma0: float
     max_step: float | None
     equation_error: bool
-    sensor_fault_threshold: float | None
-    sensor_max_hold_s: float | None
+    sensor_guard_threshold: float | None
+    sensor_guard_max_hold_s: float | None
     lock: Literal["pole", "phase", "hybrid"]
     phase_kp: float
     phase_ki: float
@@ -139,9 +146,9 @@ class NoiseDict(TypedDict):
     warmup: int
 
 
-class RpeOe:
-    """Recursive prediction-error estimator of the output-error model, eqs. (4)-(7);
-    the defaults are the paper's algorithm."""
+class RpeEstimator:
+    """Recursive prediction-error estimator of eqs. (4)-(7), output-error (the paper's) or
+    equation-error form; the defaults are the paper's algorithm. ``RpeOe``: its former name."""
 
     def __init__(
         self,
@@ -155,8 +162,8 @@ class RpeOe:
         drift_b: float = 0.0,
         drift_f: float = 0.0,
         max_trace: float | None = None,
-        guard: GuardKind = "reject",
-        rho: float = 0.999999,
+        stability_guard: StabilityGuardKind = "reject",
+        stability_radius: float = 0.999999,
         a_posteriori: bool = False,
         prefilter: Sequence[Sequence[float]] | None = None,
         outlier_gate: float | None = None,
@@ -164,6 +171,8 @@ class RpeOe:
         sigma0: float = 0.001,
         max_step: float | None = None,
         equation_error: bool = False,
+        guard: StabilityGuardKind | None = None,
+        rho: float | None = None,
     ) -> None: ...
     @property
     def theta(self) -> Float1D: ...
@@ -197,7 +206,7 @@ class RpeOe:
     def step_hold(self, u_prev: float, x: float) -> float: ...
     def run(self, u: ArrayLike, x: ArrayLike, every: int = 1) -> npt.NDArray[np.float64]: ...
     def reset(self, keep_theta: bool = True, keep_states: bool = False) -> None: ...
-    def copy(self) -> "RpeOe": ...
+    def copy(self) -> "RpeEstimator": ...
     # pickle / copy.deepcopy: the whole state as bytes; a restored estimator continues bit for bit.
     def __getstate__(self) -> bytes: ...
     def __setstate__(self, state: bytes) -> None: ...
@@ -220,6 +229,10 @@ class Controller:
     def __getstate__(self) -> bytes: ...
     def __setstate__(self, state: bytes) -> None: ...
     def __getnewargs__(self) -> tuple[list[float], list[float]]: ...
+
+
+RpeOe = RpeEstimator
+"""The former name of RpeEstimator, kept one release."""
 
 
 class Rbs:
@@ -245,7 +258,7 @@ class TrackResult(TypedDict, total=False):
 
 
 class Tracker:
-    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, guard, reference,
+    """The tracker of Fig. 5 as one unit: prefilter, estimator, read-out, sensor guard, reference,
     in float64 or float32 (``precision="f32"``: the drive card's arithmetic, the pole locks
     and the phase lock; inputs rounded to float32 going in)."""
 
@@ -342,6 +355,10 @@ class ClosedLoop:
     @property
     def precision(self) -> Precision: ...
     def set_extra_pole(self, kf: float) -> None: ...
+    def set_damping_gain(self, xi: float, k: float) -> None: ...
+    def set_coupling(self, delay_s: float, feedthrough: float) -> None: ...
+    def model_readout(self) -> tuple[float, float, float] | None: ...
+    def plant_readout(self) -> tuple[float, float, float]: ...
     @overload
     def run_block(self, n: int, omega_r: float, traces: Literal[False] = False, faults: int = 0) -> BlockStats: ...
     @overload

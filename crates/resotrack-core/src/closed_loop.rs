@@ -1,7 +1,7 @@
 //! The simulated bench of Fig. 5 run sample by sample inside the core, a block at a
 //! time: plant, front end (noise and sensor faults: [`front_end`](crate::front_end)),
 //! controller K_x, excitation r, saturation, actuator faults and metrics around a
-//! [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), guard and the
+//! [`Tracker`] (prefilter, estimator (4)-(7), read-out (8), sensor guard and the
 //! reference (9)), which sees nothing but u(t−1) and x(t).
 //!
 //! u(t) = sat(K_x(z)(x_ref(t) − x(t)) + r(t)), x(t) = x̆(t) + v_x(t).
@@ -14,7 +14,7 @@
 use crate::controller::Controller;
 use crate::error::{finite, Error};
 pub use crate::faults::{Faults, SPIKE_PERIOD, SPIKE_V};
-use crate::front_end::{FrontEnd, FrontEndConfig};
+use crate::front_end::{Coupling, FrontEnd, FrontEndConfig};
 use crate::plant::{DrivePlant, PlantParams};
 use crate::rbs::Rbs;
 use crate::reference::Reference;
@@ -62,6 +62,22 @@ pub const BENCH: BenchSettings = BenchSettings {
     peaks_from_s: 4.0,
     omega_err_from_s: 30.0,
 };
+
+/// The bench's inputs by name, the one list (the names the core's errors give them):
+/// the loop's own (`ts`, `mode`, `omega_nominal`) and every field of [`BenchSettings`],
+/// times in s. The bindings read it (`resotrack._core.BENCH_KEYS`: the keys
+/// `ClosedLoop(bench=...)` takes, and what `resotrack.simulation.build_loop` fills).
+pub const BENCH_KEYS: [&str; 9] = [
+    "ts",
+    "u_limit",
+    "mode",
+    "omega_nominal",
+    "amplitude",
+    "ramp_s",
+    "ramp",
+    "peaks_from_s",
+    "omega_err_from_s",
+];
 
 /// The bench's settings (the tracker's are in its [`TrackerConfig`]); times in samples.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -364,8 +380,34 @@ impl ClosedLoop {
     /// Moves the plant's instrumentation pole to `kf` (rad/s), e.g. with temperature.
     pub fn set_extra_pole(&mut self, kf: f64) -> Result<(), Error> {
         match &mut self.inner {
-            Inner::F64(l) => l.plant.set_extra_pole(kf),
-            Inner::F32(l) => l.plant.set_extra_pole(kf),
+            Inner::F64(l) => l.replant(|p| p.set_extra_pole(kf)),
+            Inner::F32(l) => l.replant(|p| p.set_extra_pole(kf)),
+        }
+    }
+
+    /// Moves the plant's damping ratio to `xi` and its static gain to `k` (V/V), the
+    /// resonance kept, e.g. with temperature. A refused value changes nothing.
+    pub fn set_damping_gain(&mut self, xi: f64, k: f64) -> Result<(), Error> {
+        match &mut self.inner {
+            Inner::F64(l) => l.replant(|p| p.set_damping_gain(xi, k)),
+            Inner::F32(l) => l.replant(|p| p.set_damping_gain(xi, k)),
+        }
+    }
+
+    /// Sets the front end's delay and feedthrough ([`Coupling`]), e.g. with
+    /// temperature. A refused value changes nothing.
+    pub fn set_coupling(&mut self, coupling: Coupling) -> Result<(), Error> {
+        match &mut self.inner {
+            Inner::F64(l) => l.front_end.set_coupling(coupling, &l.plant),
+            Inner::F32(l) => l.front_end.set_coupling(coupling, &l.plant),
+        }
+    }
+
+    /// The front end's delay and feedthrough in use.
+    pub fn coupling(&self) -> Coupling {
+        match &self.inner {
+            Inner::F64(l) => l.front_end.coupling(),
+            Inner::F32(l) => l.front_end.coupling(),
         }
     }
 
@@ -400,6 +442,8 @@ impl<T: InLoop> Loop<T> {
     ) -> Result<Self, Error> {
         let rbs = Rbs::new(tc.excitation.amplitude(), seed ^ 0x5eed_0f_2b5);
         let plant = DrivePlant::new(plant, cfg.ts)?;
+        let mut front_end = FrontEnd::new(fe, seed);
+        front_end.set_coupling(fe.coupling, &plant)?;
         Ok(Self {
             cfg,
             plant,
@@ -410,11 +454,21 @@ impl<T: InLoop> Loop<T> {
             rbs,
             level: 0.0,
             level_left: 0,
-            front_end: FrontEnd::new(fe, seed),
+            front_end,
             u_prev: 0.0,
             t: 0,
             metrics: Metrics::default(),
         })
+    }
+
+    /// Changes the plant by `change`, then the front end's delay coefficients with it.
+    fn replant(
+        &mut self,
+        change: impl FnOnce(&mut DrivePlant) -> Result<(), Error>,
+    ) -> Result<(), Error> {
+        change(&mut self.plant)?;
+        self.front_end.replant(&self.plant);
+        Ok(())
     }
 
     /// [`ClosedLoop::run_block`]: the block's checks, then each sample
@@ -481,7 +535,7 @@ impl<T: InLoop> Loop<T> {
             }
         }
         if omega_r != self.plant.params().omega_r() {
-            self.plant.set_omega_r(omega_r)?;
+            self.replant(|p| p.set_omega_r(omega_r))?;
         }
         Ok(())
     }
@@ -500,7 +554,7 @@ impl<T: InLoop> Loop<T> {
     ) -> Sample {
         let cfg = self.cfg;
         let adaptive = cfg.mode == RefMode::Adaptive;
-        let x = self.front_end.measure(self.plant.output(), self.t, faults);
+        let x = self.front_end.sense(&self.plant, self.t, faults);
         // The tracker's sample in two halves: the reference now, the estimator
         // once u is known (Tracker::observe).
         let (x_ref, omega) = match cfg.mode {
@@ -530,6 +584,7 @@ impl<T: InLoop> Loop<T> {
         if adaptive {
             self.tracker.observe(self.u_prev, x, x_ref);
         }
+        self.front_end.push(&self.plant, u);
         self.plant.advance(u);
         self.u_prev = u;
         Sample {
