@@ -3,7 +3,8 @@ the drifts of a real drive loop, at 0.3 mV, on the evaluation's profiles, agains
 oracle loop of the same cell, profile and seed; runs on the sweep engine (Dask), resumable.
 
     python benches/drifts.py [--seeds 5] [--profiles full-cycle,slow-cycle,range-ends,chamber-log]
-        [--trackers pll,robust,hybrid] [--cells all] [--out out/drifts] [--json benches/results/drifts.json]
+        [--trackers pll,robust,hybrid] [--cells all] [--set drift_b=1e-8] [--out out/drifts]
+        [--json benches/results/drifts.json]
 
 Cells (the device's drift keys; docs/drifts.md): the clean bench; a 2 us front-end delay
 trimmed at 30 °C drifting by 0, 0.5, 1, 2 us across the operating range (-10..70 °C);
@@ -44,9 +45,11 @@ NOT_RUN = {
 
 
 def profiles(names):
-    from resotrack.scenarios import standard_profiles
+    """{name: (the sweep's profile keys, the Profile or None for a CSV)}: the evaluation's
+    profiles, the scenarios (nominal, thermal), or a CSV of benches/profiles."""
+    from resotrack.scenarios import SCENARIOS, standard_profiles
 
-    std = standard_profiles()
+    std = {**standard_profiles(), **{k: f() for k, f in SCENARIOS.items()}}
     out = {}
     for n in names:
         out[n] = ({"scenario": n}, std[n]) if n in std else (
@@ -76,7 +79,10 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="out/drifts")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a tracker setting for every adaptive run (a sweep key, e.g. drift_b=1e-8)")
     args = ap.parse_args(argv)
+    over = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     cells = CELLS if args.cells == "all" else {c: CELLS[c] for c in args.cells.split(",")}
     profs = profiles(args.profiles.split(","))
     trackers = args.trackers.split(",")
@@ -86,7 +92,8 @@ def main(argv=None):
             for seed in range(args.seeds):
                 for t in ["oracle", *trackers]:
                     raw = {**src, **cell, "noise_floor": args.floor, "seed": seed,
-                           "mode": "oracle" if t == "oracle" else "adaptive", "tracker": "paper" if t == "oracle" else t}
+                           "mode": "oracle" if t == "oracle" else "adaptive", "tracker": "paper" if t == "oracle" else t,
+                           **({} if t == "oracle" else over)}
                     raws.append(raw)
                     index[sweep.key_of(sweep.resolve(raw)[0])] = (cname, pname, seed, t)
     res = sweep.run_sweep(raws, args.out, workers=args.workers)
