@@ -68,6 +68,30 @@ def test_sweep_identifies_another_device(sweep_other):
     assert ident.identify(r.u, r.x, r.ts) == m  # deterministic
 
 
+def test_to_device_carries_the_floor_and_asks_for_what_a_recording_cannot_tell(sweep_other):
+    """The device of an identified model: its fit's noise floor (not the paper's 0.1 mV),
+    and the window, drift rate, drive amplitude and rail refused when missing, by name."""
+    r = sweep_other
+    m = ident.identify(r.u, r.x, r.ts)
+    hw = m.half_width
+    told = dict(window=(m.resonance - 5 * hw, m.resonance + 5 * hw), drift_rate=0.1, drive_amplitude=0.5, u_limit=1.0)
+    d = m.to_device(**told)
+    assert d.noise_floor == m.noise_rms and d.noise_floor == pytest.approx(OTHER.noise, rel=0.05)
+    assert d.omega_window == told["window"] and d.max_drift_rate == 0.1 and d.temp_coeff is None
+    assert d.sample_rate == pytest.approx(OTHER.rate) and d.model_theta == tuple(m.theta)
+    assert m.to_device(**told, noise_floor=2e-3).noise_floor == 2e-3
+    for k in told:
+        with pytest.raises(ValueError, match=f"^{k}: required"):
+            m.to_device(**{j: v for j, v in told.items() if j != k})
+    law = dict(reference_temperature=30.0, temp_coeff=-1.0, temperature_range=(20.0, 40.0), max_temp_rate=0.01)
+    d = m.to_device(**law, drive_amplitude=0.5, u_limit=1.0)
+    assert d.max_drift_rate == pytest.approx(0.01) and d.window is None
+    with pytest.raises(ValueError, match="^max_temp_rate: required"):
+        m.to_device(**{**law, "max_temp_rate": None}, drive_amplitude=0.5, u_limit=1.0)
+    with pytest.raises(ValueError, match="^colour: not a device key"):
+        m.to_device(**told, colour=1)
+
+
 def test_paper_device_at_its_own_rate():
     r = gen.generate("sweep", 5.0, PAPER, seed=1)
     m = ident.identify(r.u, r.x, r.ts)

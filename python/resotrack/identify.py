@@ -186,10 +186,17 @@ class IdentifiedModel:
         """The ``resotrack.device.Device`` of this model; ``more`` gives what a recording cannot tell.
 
         A recording tells the resonance at its temperature, the damping, the gain, the
-        instrumentation pole, the rate and theta; how far and how fast the resonance
-        moves (the thermal law, or the window and drift rate), the drive's amplitude and
-        the actuator's limit are the user's to give. Keys the ``Device`` class does not
-        have are left out (today's Device has no sample rate or theta).
+        instrumentation pole, the rate, theta and the noise floor (``noise_rms``, unless
+        ``noise_floor`` is given); how far and how fast the resonance moves (``window``
+        and ``drift_rate``, or the thermal law: ``reference_temperature``, ``temp_coeff``,
+        ``temperature_range``, ``max_temp_rate``), the drive's amplitude
+        (``drive_amplitude``, V) and the actuator's limit (``u_limit``, V) are the user's
+        to give: each is required, none is taken from the paper's device.
+
+        Raises
+        ------
+        ValueError
+            A key the device does not have, or one of those missing (named).
         """
         from .device import Device
 
@@ -197,8 +204,14 @@ class IdentifiedModel:
         unknown = sorted(set(more) - known)
         if unknown:
             raise ValueError(f"{unknown[0]}: not a device key (known: {', '.join(sorted(known))})")
+        motion = ("window", "drift_rate") if ("window" in more or "drift_rate" in more
+                                              or not set(THERMAL_LAW) & set(more)) else THERMAL_LAW
+        for k in (*motion, "drive_amplitude", "u_limit"):
+            if more.get(k) is None:
+                raise ValueError(f"{k}: required (a recording cannot tell it; the paper's is not assumed)")
         kw = {k: v for k, v in self.device_fields().items() if k in known}
-        if "window" in more or "drift_rate" in more:
+        kw["noise_floor"] = self.noise_rms
+        if motion != THERMAL_LAW:
             # the window and drift rate describe the motion: no thermal law is known (none defaulted)
             kw.update({k: None for k in THERMAL_LAW if k in known})
         kw.update(more)
