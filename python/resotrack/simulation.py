@@ -9,10 +9,12 @@ hour of simulated time never holds an array per sample.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -21,12 +23,39 @@ from . import _core
 from .controller import DiscreteController, shipped
 from .controller import check_for as check_controller_for
 from .noise import NoiseModel
-from .device import CONTROLLER_BAND, NOMINAL_DEVICE, Device
+from .device import CONTROLLER_BAND, MAX_DELAY_SAMPLES, NOMINAL_DEVICE, Device
 from .device import warn as _warn_device
 from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
 from .thermal import Profile, constant
 
 MODES = ("fixed", "oracle", "adaptive")
+
+
+RENAMED_SETTINGS = dict(_core.RENAMED_SETTINGS)
+"""{former name: name} of the renamed tracker settings (the core's list, ``settings.rs``):
+a former name is accepted for one release and never written."""
+
+
+def _warn_renamed(old: str, new: str, stacklevel: int = 2):
+    warnings.warn(f"{old}: renamed to {new} (the former name is accepted for one release)",
+                  DeprecationWarning, stacklevel=stacklevel + 1)
+
+
+def renamed_settings(settings: dict, *, warn: bool = True) -> dict:
+    """``settings`` (a tracker's flat settings, or a sweep's inputs) with every former
+    name of ``RENAMED_SETTINGS`` replaced by its name: warned (``warn``) for a caller's
+    keyword, silent for a file written before the rename (a recording, a sweep's rows).
+    Both names given with different values: ValueError naming the former."""
+    out = dict(settings)
+    for old, new in RENAMED_SETTINGS.items():
+        if old in out:
+            v = out.pop(old)
+            if new in out and out[new] != v:
+                raise ValueError(f"{old}: the former name of {new}: give {new} alone")
+            if warn:
+                _warn_renamed(old, new, stacklevel=3)
+            out[new] = v
+    return out
 
 
 _PAPER = _core.tracker_presets()["paper"]
@@ -68,9 +97,9 @@ class TrackerSettings:
         sample of each b and f parameter).
     max_trace : float or None
         Bound on trace(P).
-    guard : {'reject', 'project'}
+    stability_guard : {'reject', 'project'}
         The paper's stability guard (keep theta(t-1)), or reflect unstable roots
-        into radius ``rho``.
+        into radius ``stability_radius``.
     a_posteriori : bool
         A-posteriori prediction in the output-error regressor (Ljung's RPE).
     equation_error : bool
@@ -84,10 +113,10 @@ class TrackerSettings:
         (V) set that scale.
     max_step : float or None
         Largest change of any f coefficient per update.
-    sensor_fault_threshold : float or None
+    sensor_guard_threshold : float or None
         A tracking error |x_ref - x| above this (V) marks the measurement corrupt;
         the estimator does not learn from it nor from the next 20 ms.
-    sensor_max_hold_s : float or None
+    sensor_guard_max_hold_s : float or None
         A tracking error that stays above the threshold longer than this (s) is
         taken for a loop off its resonance and learning resumes (None: no limit).
     lock : {'pole', 'phase', 'hybrid'}
@@ -123,6 +152,16 @@ class TrackerSettings:
         amplitude goes down to ``acquisition_probe``.
     acquisition_probe : float
         The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
+
+    Notes
+    -----
+    Renamed settings (``RENAMED_SETTINGS``, the core's list): ``guard`` is now
+    ``stability_guard``, ``rho`` ``stability_radius``, ``sensor_fault_threshold``
+    ``sensor_guard_threshold`` and ``sensor_max_hold_s`` ``sensor_guard_max_hold_s``.
+    A former name is accepted for one release as a keyword argument and read as an
+    attribute, with a DeprecationWarning naming the new one; it is never written.
+    Given with its new name (as ``dataclasses.replace`` does, passing every field),
+    the former name's value is taken.
     """
 
     name: str = "paper"
@@ -140,8 +179,8 @@ class TrackerSettings:
     drift_b: float = _PAPER["drift_b"]
     drift_f: float = _PAPER["drift_f"]
     max_trace: float | None = _PAPER["max_trace"]
-    guard: str = _PAPER["guard"]
-    rho: float = _PAPER["rho"]
+    stability_guard: str = _PAPER["stability_guard"]
+    stability_radius: float = _PAPER["stability_radius"]
     a_posteriori: bool = _PAPER["a_posteriori"]
     prefilter_band: tuple | None = _PAPER["prefilter_band"]
     outlier_gate: float | None = _PAPER["outlier_gate"]
@@ -149,8 +188,8 @@ class TrackerSettings:
     sigma0: float = _PAPER["sigma0"]
     max_step: float | None = _PAPER["max_step"]
     equation_error: bool = _PAPER["equation_error"]
-    sensor_fault_threshold: float | None = _PAPER["sensor_fault_threshold"]
-    sensor_max_hold_s: float | None = _PAPER["sensor_max_hold_s"]
+    sensor_guard_threshold: float | None = _PAPER["sensor_guard_threshold"]
+    sensor_guard_max_hold_s: float | None = _PAPER["sensor_guard_max_hold_s"]
     lock: str = _PAPER["lock"]
     phase_kp: float = _PAPER["phase_kp"]
     phase_ki: float = _PAPER["phase_ki"]
@@ -197,7 +236,8 @@ class TrackerSettings:
         return dict(
             forgetting_factor=self.forgetting_factor, initial_covariance=self.initial_covariance,
             method=self.method, noise_variance=self.noise_variance, drift_b=self.drift_b,
-            drift_f=self.drift_f, max_trace=self.max_trace, guard=self.guard, rho=self.rho,
+            drift_f=self.drift_f, max_trace=self.max_trace,
+            stability_guard=self.stability_guard, stability_radius=self.stability_radius,
             a_posteriori=self.a_posteriori, prefilter=self.prefilter_sections(ts),
             outlier_gate=self.outlier_gate, scale_time=self.scale_time, sigma0=self.sigma0,
             max_step=self.max_step, equation_error=self.equation_error,
@@ -228,8 +268,44 @@ class TrackerSettings:
         )
 
 
-Tracker = TrackerSettings
-"""The former name of TrackerSettings."""
+def _renamed_init(init):
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        for old, new in RENAMED_SETTINGS.items():
+            if old in kwargs:
+                _warn_renamed(old, new, stacklevel=3)
+                kwargs[new] = kwargs.pop(old)
+        init(self, *args, **kwargs)
+
+    return __init__
+
+
+def _former(old, new):
+    def get(self):
+        _warn_renamed(old, new, stacklevel=3)
+        return getattr(self, new)
+
+    return property(get, doc=f"The former name of ``{new}`` (deprecated; accepted for one release).")
+
+
+TrackerSettings.__init__ = _renamed_init(TrackerSettings.__init__)
+for _old, _new in RENAMED_SETTINGS.items():
+    setattr(TrackerSettings, _old, _former(_old, _new))
+del _old, _new
+
+
+def __getattr__(name):
+    # ``Tracker`` is the former name of TrackerSettings, kept one release with a warning: the name
+    # ``Tracker`` is the core's tracker unit (resotrack.Tracker, resotrack._core.Tracker), not its
+    # settings (docs/names.md).
+    if name == "Tracker":
+        import warnings
+
+        warnings.warn(f"{__name__}.Tracker is TrackerSettings (the settings of a tracker); the name Tracker "
+                      "is the core's tracker unit (resotrack.Tracker) and goes here in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return TrackerSettings
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 FAULT_BITS = dict(_core.FAULT_KINDS)
@@ -361,7 +437,9 @@ class SimConfig:
     peaks_from_s : u_peak and eps_peak count from here, s (4).
     omega_err_from_s : the frequency error counts from here, s (30).
     extra_pole_drift : relative change of the instrumentation pole k_f per °C from
-        30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts).
+        30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts). The former
+        name of the device's ``extra_pole_temp_coeff`` (set into the device here; the
+        device's other drifts, ``resotrack.device.DRIFTS``, have no other name).
     precision : the float type the loop's tracker runs in, 'f64' (default) or 'f32'
         (the float32 tracker of a drive card, the core's ``Tracker32``: the trackers
         ``_core.runs_in_float32`` accepts, listed by ``float32_trackers()``; adaptive
@@ -424,6 +502,13 @@ class SimConfig:
             raise ValueError(f"excitation: must be 'rbs', 'narrowband' or 'none', got {self.excitation!r}")
         if not isinstance(self.device, Device):
             raise ValueError("device: must be a resotrack.device.Device")
+        if self.extra_pole_drift:
+            c = self.device.extra_pole_temp_coeff
+            if c and c != self.extra_pole_drift:
+                raise ValueError(f"extra_pole_drift: {self.extra_pole_drift!r} conflicts with the device's "
+                                 f"extra_pole_temp_coeff {c!r} (the same drift; give one)")
+            object.__setattr__(self, "device", replace(self.device, extra_pole_temp_coeff=self.extra_pole_drift))
+            object.__setattr__(self, "extra_pole_drift", 0.0)
         if self.noise is None:
             object.__setattr__(self, "noise", NoiseModel.for_device(self.device))
         if not isinstance(self.noise, NoiseModel):
@@ -510,15 +595,25 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     k = controller or cfg.drive_controller
     ts = cfg.ts
     plant0 = dev.plant_at(float(dev.omega_r_at(cfg.profile.temperature(0.0))))
-    bench = dict(ts=ts, u_limit=cfg.u_limit, mode=cfg.mode,
-                 omega_nominal=dev.resonance, amplitude=cfg.amplitude, ramp_s=cfg.ramp_s, ramp=cfg.ramp,
-                 peaks_from_s=cfg.peaks_from_s, omega_err_from_s=cfg.omega_err_from_s)
+    # The core's one list of bench inputs (_core.BENCH_KEYS): the loop's own three, and
+    # every other read from the SimConfig field of its name (a bench key the core adds
+    # is a SimConfig field, and nothing here changes).
+    loop_own = dict(ts=ts, mode=cfg.mode, omega_nominal=dev.resonance)
+    bench = {k: loop_own[k] if k in loop_own else getattr(cfg, k) for k in _core.BENCH_KEYS}
     plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
-    return _core.ClosedLoop(
+    loop = _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(ts),
         tracker=cfg.effective_tracker().settings(), theta0=list(dev.theta(ts)), omega_start=dev.resonance,
         seed=cfg.seed, precision=cfg.precision,
     )
+    if dev.drifting:  # the drifts at the profile's start (simulate moves them block by block)
+        d = {k: float(np.asarray(v)) for k, v in dev.drifts_at(cfg.profile.temperature(0.0)).items()}
+        if dev.extra_pole_temp_coeff:
+            loop.set_extra_pole(d["kf"])
+        if dev.damping_temp_coeff or dev.gain_temp_coeff:
+            loop.set_damping_gain(d["xi"], d["k"])
+        loop.set_coupling(d["delay"], d["feedthrough_v"])
+    return loop
 
 
 class Progress:
@@ -569,8 +664,14 @@ class SimResult:
     t : block start times, s. u_min/u_max, eps_min/eps_max : V over each block.
     omega_ref : frequency the reference was generated at, rad/s. omega_hat : the
     estimate of the current theta (rad/s, NaN if none). omega_r : true resonance, rad/s.
-    temperature : °C. metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
-    omega_err_rms (rad/s, t >= 30 s), samples, wall_s, counters and warnings (a
+    temperature : °C. damping_hat, gain_hat : the model's damping ratio and |G| at its
+    resonance (V/V) at each block's end, beside the true plant's damping and gain (NaN
+    for a tracker that identifies no model, and outside the adaptive mode).
+    metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
+    omega_err_rms (rad/s, t >= 30 s), damping_err_peak and gain_err_peak (the model's
+    damping ratio and abs(G) at its resonance against the true plant's, relative, largest
+    after t >= 30 s; None for a tracker that identifies no model), samples, wall_s,
+    counters and warnings (a
     device outside the shipped controller's band, see ``resotrack.device``).
     """
 
@@ -585,8 +686,13 @@ class SimResult:
     omega_r: np.ndarray
     temperature: np.ndarray
     metrics: dict
+    damping_hat: np.ndarray | None = None
+    damping: np.ndarray | None = None
+    gain_hat: np.ndarray | None = None
+    gain: np.ndarray | None = None
 
-    TRACES = ("t", "u_min", "u_max", "eps_min", "eps_max", "omega_ref", "omega_hat", "omega_r", "temperature")
+    TRACES = ("t", "u_min", "u_max", "eps_min", "eps_max", "omega_ref", "omega_hat", "omega_r", "temperature",
+              "damping_hat", "damping", "gain_hat", "gain")
 
     def save_npz(self, path):
         """Writes the traces and the metrics (as strict JSON text) to an .npz file."""
@@ -700,6 +806,12 @@ class _Plan:
     bits: np.ndarray
     kf: np.ndarray
     warnings: list
+    drift: dict | None = None
+    """The device's drifting quantities at each block (``Device.drifts_at``), None without drifts."""
+    coupling: np.ndarray | None = None
+    """(delay s, feedthrough V/V) per block when the front end has either, else None."""
+    plant_drift: bool = False
+    kf_drift: bool = False
 
 
 def _plan(cfg: SimConfig, controller: DiscreteController | None) -> _Plan:
@@ -717,9 +829,28 @@ def _plan(cfg: SimConfig, controller: DiscreteController | None) -> _Plan:
     band = dict(band=tuple(designed["window_rad_s"]), controller="the controller") if designed else {}
     device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max()), **band) if len(omega_r) else []
     _warn_device(device_warnings)
-    kf = cfg.plant.kf * (1.0 + cfg.extra_pole_drift * (temperature - 30.0))
-    if not np.all(kf > 0):
-        raise ValueError(f"extra_pole_drift: k_f must stay > 0 rad/s over the profile, got down to {kf.min():g}")
+    dev = cfg.device
+    drift = dev.drifts_at(temperature) if dev.drifting else None
+    if drift is not None:
+        for key, name, bad in (("extra_pole_temp_coeff", "k_f", ~(drift["kf"] > 0)),
+                               ("damping_temp_coeff", "xi", ~((drift["xi"] > 0) & (drift["xi"] < 2 ** -0.5))),
+                               ("gain_temp_coeff", "k", np.sign(drift["k"]) != np.sign(dev.gain)),
+                               ("delay_temp_coeff", "the delay",
+                                ~((drift["delay"] >= 0) & (drift["delay"] <= MAX_DELAY_SAMPLES * ts)))):
+            if bad.any():
+                raise ValueError(f"{key}: {name} leaves its range over the profile (first at "
+                                 f"{float(temperature[np.flatnonzero(bad)[0]]):g} °C)")
+    if drift is not None:
+        from .controller import check_drifts_stable
+
+        # Over the device's operating range (a device the loop cannot hold there is refused, whatever
+        # the profile) and the profile's own span.
+        span = [*(np.linspace(*dev.temperature_range, 5) if dev.temperature_range is not None else []),
+                float(temperature.min()), float(temperature.max())]
+        check_drifts_stable(controller or cfg.drive_controller, dev, span)
+    coupling = (np.column_stack([drift["delay"], drift["feedthrough_v"]])
+                if drift is not None and (dev.coupled or dev.delay_temp_coeff or dev.feedthrough_temp_coeff) else None)
+    kf = drift["kf"] if drift is not None else np.full(len(t), cfg.plant.kf)
     bits = np.zeros(len(t), dtype=np.int64)
     step = device_rad_s(FREQ_STEP, cfg.device)
     for f in cfg.faults:
@@ -728,14 +859,19 @@ def _plan(cfg: SimConfig, controller: DiscreteController | None) -> _Plan:
             omega_r = omega_r + step * on
         else:
             bits |= FAULT_BITS[f.kind] * on
-    return _Plan(total, edges, lengths, t, temperature, omega_r, bits, kf, device_warnings)
+    return _Plan(total, edges, lengths, t, temperature, omega_r, bits, kf, device_warnings, drift=drift,
+                 coupling=coupling, plant_drift=drift is not None and bool(dev.damping_temp_coeff or dev.gain_temp_coeff),
+                 kf_drift=drift is not None and bool(dev.extra_pole_temp_coeff))
 
 
 def _run_blocks(loop, cfg: SimConfig, plan: _Plan, progress: bool, record) -> tuple:
-    """Runs every block of ``plan`` through ``loop``; the per-block stats (n, 6) and the
-    wall time, s. ``record``: the per-sample u and x streamed to this .npz (removed if
+    """Runs every block of ``plan`` through ``loop``; the per-block stats (n, 6), the model's
+    read-out beside the plant's (n, 6: omega, xi, |G| of each; NaN for a tracker that
+    identifies no model) and the wall time, s. ``record``: the per-sample u and x streamed to this .npz (removed if
     the run is interrupted)."""
     stats = np.empty((len(plan.t), 6))
+    readout = cfg.mode == "adaptive"
+    reads = np.full((len(plan.t), 6), np.nan)  # the model's (omega, xi, |G|) and the plant's beside them
     label = cfg.tracker.name if cfg.mode == "adaptive" else cfg.mode
     bar = Progress(cfg.duration, f"simulate {label}", enabled=progress)
     writer = None
@@ -746,8 +882,14 @@ def _run_blocks(loop, cfg: SimConfig, plan: _Plan, progress: bool, record) -> tu
     t0 = time.perf_counter()
     try:
         for i in range(len(plan.t)):
-            if cfg.extra_pole_drift and (i == 0 or plan.kf[i] != plan.kf[i - 1]):
+            if plan.kf_drift and (i == 0 or plan.kf[i] != plan.kf[i - 1]):
                 loop.set_extra_pole(float(plan.kf[i]))
+            xi, k = (plan.drift["xi"], plan.drift["k"]) if plan.plant_drift else (None, None)
+            if plan.plant_drift and (i == 0 or xi[i] != xi[i - 1] or k[i] != k[i - 1]):
+                loop.set_damping_gain(float(xi[i]), float(k[i]))
+            c = plan.coupling
+            if c is not None and (i == 0 or (c[i] != c[i - 1]).any()):
+                loop.set_coupling(float(c[i, 0]), float(c[i, 1]))
             n, w, bits = int(plan.lengths[i]), float(plan.omega_r[i]), int(plan.bits[i])
             if writer is None:
                 st = loop.run_block(n, w, faults=bits)
@@ -755,6 +897,13 @@ def _run_blocks(loop, cfg: SimConfig, plan: _Plan, progress: bool, record) -> tu
                 st, tr = loop.run_block(n, w, traces=True, faults=bits)
                 writer.write(tr["u"], tr["x"])
             stats[i] = st.as_tuple()
+            if readout:
+                r = loop.model_readout()
+                if r is None:  # a tracker that identifies no model (the phase loop)
+                    readout = False
+                else:
+                    reads[i, :3] = r
+                    reads[i, 3:] = loop.plant_readout()
             if i % 200 == 0 or i == len(plan.t) - 1:
                 bar.update(plan.edges[i + 1] * cfg.ts)
         if writer is not None:
@@ -768,10 +917,10 @@ def _run_blocks(loop, cfg: SimConfig, plan: _Plan, progress: bool, record) -> tu
                 pass
             writer.path.unlink(missing_ok=True)
     bar.close()
-    return stats, time.perf_counter() - t0
+    return stats, reads, time.perf_counter() - t0
 
 
-def _metrics(cfg: SimConfig, loop, plan: _Plan, stats: np.ndarray, wall: float) -> dict:
+def _metrics(cfg: SimConfig, loop, plan: _Plan, stats: np.ndarray, reads: np.ndarray, wall: float) -> dict:
     """The run's figures of merit (the JSON's), from the loop's and the per-block stats."""
     m = dict(loop.metrics())
     # The frequency the reference is handed at the end: the tracker's, or the mode's own.
@@ -811,6 +960,12 @@ def _metrics(cfg: SimConfig, loop, plan: _Plan, stats: np.ndarray, wall: float) 
     m["lock_tolerance_half_widths"] = half_widths(LOCK_TOLERANCE)
     m["lock_tolerance_rad_s"] = tol
     m["warnings"] = device_warnings
+    # The model's damping and gain against the truth along the profile (relative), from the
+    # frequency error's start; no value (null) for a tracker that identifies no model.
+    late = plan.t >= cfg.omega_err_from_s
+    for name, col in (("damping_err_peak", 1), ("gain_err_peak", 2)):
+        rel = np.abs(reads[late, col] / reads[late, col + 3] - 1.0)
+        m[name] = float(np.nanmax(rel)) if late.any() and np.isfinite(rel).any() else None
     return m
 
 
@@ -830,10 +985,11 @@ def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteControll
     cfg.profile.check(cfg.device)  # warns (ProfileWarning) if the profile leaves the device's range or rate
     loop = build_loop(cfg, controller)
     plan = _plan(cfg, controller)
-    stats, wall = _run_blocks(loop, cfg, plan, progress, record)
-    m = _metrics(cfg, loop, plan, stats, wall)
+    stats, reads, wall = _run_blocks(loop, cfg, plan, progress, record)
+    m = _metrics(cfg, loop, plan, stats, reads, wall)
     res = SimResult(cfg, plan.t, stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4], stats[:, 5],
-                    plan.omega_r, plan.temperature, m)
+                    plan.omega_r, plan.temperature, m, damping_hat=reads[:, 1], damping=reads[:, 4],
+                    gain_hat=reads[:, 2], gain=reads[:, 5])
     if cfg.faults:
         m["faults"] = [{"kind": f.kind, "start_s": f.start_s, "duration_s": f.duration_s,
                         "recovered_s": recovery_time(res, f)} for f in cfg.faults]
