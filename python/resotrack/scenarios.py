@@ -12,7 +12,6 @@ from .noise import NoiseModel  # noqa: F401 (re-exported for scripts)
 from . import _core
 from .simulation import PAPER, Fault, SimConfig, TrackerSettings
 
-Tracker = TrackerSettings  # the former name
 
 SCENARIOS = {
     "nominal": lambda: thermal.constant(30.0, 70.0),
@@ -179,3 +178,12 @@ def standard_profiles(device: Device = NOMINAL_DEVICE) -> dict:
         "range-ends": thermal.through([ref, hi, lo, ref], hold_s=200.0, rate=rate,
                                       name=f"to {hi:g} and {lo:g} °C, 200 s holds"),
     }
+
+
+def __getattr__(name):
+    # ``Tracker``: the former name of TrackerSettings, as in resotrack.simulation (kept one release).
+    if name == "Tracker":
+        from . import simulation
+
+        return simulation.__getattr__(name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -214,6 +214,55 @@ impl DrivePlant {
         Ok(())
     }
 
+    /// Moves the damping ratio to `xi` and the static gain to `k` (a temperature
+    /// drift), the resonance ω_r kept, and re-discretises; the state is kept. A
+    /// refused value (what [`PlantParams::validate`] refuses) changes nothing.
+    pub fn set_damping_gain(&mut self, xi: f64, k: f64) -> Result<(), Error> {
+        let omega_r = self.params.omega_r();
+        let probe = PlantParams {
+            xi,
+            k,
+            ..self.params
+        };
+        probe.validate()?;
+        let new = probe.with_omega_r(omega_r);
+        self.s[1] *= self.params.omega_n / new.omega_n;
+        self.params = new;
+        let (ad, bd) = zoh(&new, self.ts);
+        self.ad = ad;
+        self.bd = bd;
+        Ok(())
+    }
+
+    /// The output between samples: y(k Ts + τ) = c·s(k) + g u(k) for 0 ≤ τ ≤ Ts under
+    /// the zero-order hold, exactly (the third rows of the ZOH at τ): (c, g).
+    pub fn intersample(&self, tau: f64) -> ([f64; 3], f64) {
+        let (ad, bd) = zoh(&self.params, tau);
+        ([ad[(2, 0)], ad[(2, 1)], ad[(2, 2)]], bd[2])
+    }
+
+    /// The sampled response C (zI − A_d)⁻¹ B_d at z = e^{jωTs}, `omega` in rad/s
+    /// (the motional path and the read-out pole; no front-end delay or feedthrough).
+    pub fn response(&self, omega: f64) -> nalgebra::Complex<f64> {
+        use nalgebra::Complex;
+        let (s, c) = libm::sincos(omega * self.ts);
+        let z = Complex::new(c, s);
+        let m = SMatrix::<Complex<f64>, 3, 3>::from_fn(|i, j| {
+            let d = if i == j { z } else { Complex::new(0.0, 0.0) };
+            d - Complex::new(self.ad[(i, j)], 0.0)
+        });
+        let b = SVector::<Complex<f64>, 3>::from_fn(|i, _| Complex::new(self.bd[i], 0.0));
+        match m.lu().solve(&b) {
+            Some(v) => v[2],
+            None => Complex::new(f64::NAN, f64::NAN),
+        }
+    }
+
+    /// The sampling time Ts, s.
+    pub fn ts(&self) -> f64 {
+        self.ts
+    }
+
     /// The noise-free output x̆(t) in V (depends on u up to t−1 only).
     #[inline]
     pub fn output(&self) -> f64 {
@@ -229,5 +278,59 @@ impl DrivePlant {
     /// The state (q, q̇/ωn, y).
     pub fn state(&self) -> &SVector<f64, 3> {
         &self.s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_damping_and_gain_drift_keeps_the_resonance_and_the_state() {
+        let mut p = DrivePlant::new(PlantParams::PAPER, crate::TS).unwrap();
+        for t in 0..500 {
+            p.advance((t as f64 * 1.164).sin());
+        }
+        let (w, q) = (p.params().omega_r(), p.state()[0]);
+        p.set_damping_gain(1.3 * PlantParams::PAPER.xi, 0.9 * PlantParams::PAPER.k)
+            .unwrap();
+        assert!((p.params().omega_r() - w).abs() < 1e-9 * w);
+        assert_eq!(p.state()[0], q);
+        assert_eq!(p.params().xi, 1.3 * PlantParams::PAPER.xi);
+        // The new ZOH is the one of the new parameters.
+        let fresh = DrivePlant::new(*p.params(), crate::TS).unwrap();
+        assert_eq!(p.discrete(), fresh.discrete());
+    }
+
+    #[test]
+    fn a_refused_drift_changes_nothing() {
+        let mut p = DrivePlant::new(PlantParams::PAPER, crate::TS).unwrap();
+        p.advance(1.0);
+        let before = p.clone();
+        assert!(p.set_damping_gain(0.0, PlantParams::PAPER.k).is_err());
+        assert!(p.set_damping_gain(PlantParams::PAPER.xi, 0.0).is_err());
+        assert!(p.set_damping_gain(f64::NAN, PlantParams::PAPER.k).is_err());
+        assert_eq!(p, before);
+    }
+
+    #[test]
+    fn the_response_at_resonance_is_the_continuous_one_through_the_hold() {
+        // G_d(e^{jwT}) = G(jw) (1 - e^{-jwT}) / (jwT) up to the hold's images, which are
+        // 1e-5 of it at a resonance this sharp.
+        use nalgebra::Complex;
+        let pp = PlantParams::PAPER;
+        let p = DrivePlant::new(pp, crate::TS).unwrap();
+        for w in [pp.omega_r(), pp.omega_r() + 2.0, pp.omega_r() - 5.0] {
+            let s = Complex::new(0.0, w);
+            let wn = pp.omega_n;
+            let g = Complex::new(pp.k, 0.0)
+                / ((s * s / (wn * wn) + s * (2.0 * pp.xi / wn) + 1.0) * (s / pp.kf + 1.0));
+            let (sn, cs) = libm::sincos(w * crate::TS);
+            let hold = (Complex::new(1.0, 0.0) - Complex::new(cs, -sn)) / (s * crate::TS);
+            let want = g * hold;
+            let got = p.response(w);
+            let rel = libm::sqrt((got - want).norm_sqr() / want.norm_sqr());
+            assert!(rel < 1e-4, "at {w} rad/s: {got} against {want}");
+        }
     }
 }

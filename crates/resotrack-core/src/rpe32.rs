@@ -864,7 +864,7 @@ impl Estimator32 {
 mod tests {
     use super::*;
     use crate::pole::resonance_frequency;
-    use crate::rpe::{Guard, Regressor};
+    use crate::rpe::{Regressor, StabilityGuard};
     use crate::presets;
 
     const THETA0: [f64; 6] = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
@@ -931,30 +931,30 @@ mod tests {
 
     #[test]
     fn writes_every_form_and_refuses_a_bad_configuration_naming_the_field() {
-        for (regressor, guard) in [
-            (Regressor::OutputErrorAPosteriori, Guard::Reject),
-            (Regressor::OutputError, Guard::Project { rho: 0.9999 }),
-            (Regressor::EquationError, Guard::Reject),
+        for (regressor, stability_guard) in [
+            (Regressor::OutputErrorAPosteriori, StabilityGuard::Reject),
+            (Regressor::OutputError, StabilityGuard::Project { stability_radius: 0.9999 }),
+            (Regressor::EquationError, StabilityGuard::Reject),
         ] {
             let cfg = RpeConfig {
                 regressor,
-                guard,
+                stability_guard,
                 ..presets::ROBUST.estimator
             };
             assert!(Rpe32::new(THETA0, cfg, Accumulation::Compensated, Factor::Ud).is_ok());
         }
         let mut cfg = presets::ROBUST.estimator;
-        cfg.guard = Guard::Project { rho: 1.5 };
+        cfg.stability_guard = StabilityGuard::Project { stability_radius: 1.5 };
         assert!(matches!(
             Rpe32::new(THETA0, cfg, Accumulation::Delta, Factor::Ud),
-            Err(Error::OutOfRange { field: "rho", .. })
+            Err(Error::OutOfRange { field: "stability_radius", .. })
         ));
     }
 
     #[test]
     fn the_projecting_guard_reflects_an_unstable_update_as_float64_does() {
         let cfg = RpeConfig {
-            guard: Guard::Project { rho: 0.9999 },
+            stability_guard: StabilityGuard::Project { stability_radius: 0.9999 },
             ..presets::ROBUST.estimator
         };
         let mut e = Rpe32::new(THETA0, cfg, Accumulation::Compensated, Factor::Ud).unwrap();

@@ -1,11 +1,12 @@
-//! `RpeOe`: the recursive prediction-error estimator on its own (eqs. (4)-(7)).
+//! `RpeEstimator` (formerly `RpeOe`, an alias kept one release): the recursive
+//! prediction-error estimator on its own (eqs. (4)-(7)), output-error or equation-error form.
 
 use crate::conversion::{
     bytes_to_words, check_finite, floats, parse_prefilter, real, same_length, unsigned, values,
     words_to_bytes,
 };
 use crate::settings;
-use crate::settings::{err, RpeKnobs};
+use crate::settings::{err, one_of, RpeKnobs};
 use numpy::PyArrayMethods;
 use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
@@ -31,9 +32,11 @@ macro_rules! rpe_dispatch {
     };
 }
 
-/// Recursive prediction-error estimator of the output-error model, eqs. (4)-(7).
+/// Recursive prediction-error estimator of eqs. (4)-(7): the output-error model as
+/// the paper writes it, or its equation-error (ARX) form (`equation_error=True`);
+/// `RpeOe`, its former name (it runs both forms), is kept one release as an alias.
 ///
-/// RpeOe(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3)
+/// RpeEstimator(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3)
 ///
 /// theta0: (b1, b2, [b3,] f1, f2, f3) of G(z) = B(z)/F(z), length nb + 3; F must be stable.
 /// forgetting_factor: λ in (0, 1]. initial_covariance: p0 > 0, P(0) = p0·I
@@ -42,8 +45,10 @@ macro_rules! rpe_dispatch {
 ///
 /// Keyword-only variants (none is the paper's): method='kalman' with
 /// noise_variance r (V²), drift_b and drift_f (random-walk variance per sample of
-/// each b and f parameter); max_trace (bound on trace P); guard='project' with
-/// rho (reflect unstable roots into radius rho instead of rejecting);
+/// each b and f parameter); max_trace (bound on trace P); stability_guard='project'
+/// with stability_radius (reflect unstable roots into that radius instead of
+/// rejecting; the former names guard and rho are accepted for one release, with a
+/// DeprecationWarning);
 /// a_posteriori=True (a-posteriori prediction in the regressor); prefilter
 /// (1 or 2 biquad sections (b0, b1, b2, a1, a2) applied to u and x);
 /// outlier_gate (Huber clip: an error beyond outlier_gate·σ̂ enters the update
@@ -51,22 +56,22 @@ macro_rules! rpe_dispatch {
 /// scale_time samples and floor sigma0 V); max_step
 /// (largest change of any f coefficient per update); equation_error=True (the
 /// ARX form: measured x in the regressor, no 1/F filtering).
-#[pyclass(module = "resotrack._core", name = "RpeOe", subclass)]
+#[pyclass(module = "resotrack._core", name = "RpeEstimator", subclass)]
 #[derive(Clone)]
-pub(crate) struct RpeOe {
+pub(crate) struct RpeEstimator {
     pub(crate) inner: Rpe,
 }
 
 #[pymethods]
-impl RpeOe {
+impl RpeEstimator {
     #[new]
     #[pyo3(signature = (theta0, forgetting_factor=PAPER_LAMBDA, initial_covariance=PAPER_P0, nb=3, *,
         method="forgetting", noise_variance=presets::DEFAULT_NOISE_VARIANCE, drift_b=0.0, drift_f=0.0,
-        max_trace=None, guard="reject", rho=presets::DEFAULT_RHO, a_posteriori=false, prefilter=None,
+        max_trace=None, stability_guard=None, stability_radius=None, a_posteriori=false, prefilter=None,
         outlier_gate=None, scale_time=presets::DEFAULT_SCALE_TIME, sigma0=presets::DEFAULT_SIGMA0,
-        max_step=None, equation_error=false),
+        max_step=None, equation_error=false, guard=None, rho=None),
         // The defaults spelt out for help() and inspect (tests/test_single_source.py checks them).
-        text_signature = "(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *, method='forgetting', noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None, guard='reject', rho=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None, scale_time=62500.0, sigma0=0.001, max_step=None, equation_error=False)")]
+        text_signature = "(theta0, forgetting_factor=0.99998, initial_covariance=100.0, nb=3, *, method='forgetting', noise_variance=1.0, drift_b=0.0, drift_f=0.0, max_trace=None, stability_guard='reject', stability_radius=0.999999, a_posteriori=False, prefilter=None, outlier_gate=None, scale_time=62500.0, sigma0=0.001, max_step=None, equation_error=False, guard=None, rho=None)")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         theta0: &Bound<'_, PyAny>,
@@ -78,8 +83,8 @@ impl RpeOe {
         drift_b: f64,
         drift_f: f64,
         max_trace: Option<f64>,
-        guard: &str,
-        rho: f64,
+        stability_guard: Option<String>,
+        stability_radius: Option<f64>,
         a_posteriori: bool,
         prefilter: Option<Vec<Vec<f64>>>,
         outlier_gate: Option<f64>,
@@ -87,7 +92,14 @@ impl RpeOe {
         sigma0: f64,
         max_step: Option<f64>,
         equation_error: bool,
+        guard: Option<String>,
+        rho: Option<f64>,
     ) -> PyResult<Self> {
+        let py = theta0.py();
+        let stability_guard = one_of(py, "guard", guard, "stability_guard", stability_guard)?
+            .unwrap_or_else(|| "reject".into());
+        let stability_radius = one_of(py, "rho", rho, "stability_radius", stability_radius)?
+            .unwrap_or(presets::DEFAULT_STABILITY_RADIUS);
         let cfg = RpeKnobs {
             method,
             forgetting_factor,
@@ -96,8 +108,8 @@ impl RpeOe {
             drift_b,
             drift_f,
             max_trace,
-            guard,
-            rho,
+            stability_guard: &stability_guard,
+            stability_radius,
             a_posteriori,
             equation_error,
             outlier_gate,
@@ -332,7 +344,7 @@ impl RpeOe {
     fn __repr__(&self) -> String {
         let (n, cfg) = rpe_dispatch!(&self.inner, e => (e.rpe().theta().len(), e.rpe().config()));
         format!(
-            "RpeOe(nb={}, {:?}, initial_covariance={})",
+            "RpeEstimator(nb={}, {:?}, initial_covariance={})",
             n - 3,
             cfg.gain,
             cfg.p0
