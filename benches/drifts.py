@@ -39,7 +39,7 @@ CELLS = {
     "extra pole 0.5 %/°C": {"extra_pole_temp_coeff": 0.005},
 }
 NOT_RUN = {
-    "feedthrough +40 dB (r = +0.01), -20 dB, -10 dB (0 and 1 %/°C)":
+    "feedthrough -40 dB at r = +0.01, and -20 dB, -10 dB of either sign (0 and 1 %/°C)":
         "the drive loop with the shipped K_x is unstable (it holds r in (-0.0172, 0.0070)); refused by simulate",
 }
 
