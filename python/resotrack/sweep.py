@@ -848,6 +848,9 @@ METRIC_UNITS = {"u_peak": "V", "eps_peak": "V", "omega_err_peak": "rad/s", "omeg
 PARAM_UNITS = {
     "duration": "s", "noise_floor": "V rms", "u_limit": "V", "rbs_amplitude": "V", "seed": "",
     "damping": "1", "resonance": "rad/s", "temp_coeff": "rad/s per °C", "gain": "V/V", "extra_pole": "rad/s",
+    "delay": "s", "delay_temp_coeff": "s per °C", "feedthrough": "of abs(G) at resonance",
+    "feedthrough_temp_coeff": "per °C", "damping_temp_coeff": "per °C", "gain_temp_coeff": "per °C",
+    "extra_pole_temp_coeff": "per °C",
     "forgetting_factor": "1", "initial_covariance": "1", "reset_period_s": "s", "readout_period_s": "s",
     "omega_min": "rad/s", "omega_max": "rad/s", "omega_rate_limit": "rad/s per s", "noise_variance": "V²",
     "drift_b": "per sample", "drift_f": "per sample", "max_trace": "1", "stability_radius": "1", "outlier_gate": "scales",
