@@ -24,9 +24,9 @@ def window(device, half_widths):
     return (device.resonance - hw, device.resonance + hw)
 
 
-Q30K = Device(damping=1.6667e-5, resonance=94247.78)
-Q100K = Device(damping=5e-6, resonance=150000.0)
-Q10K = Device(damping=5e-5, resonance=50000.0)
+Q30K = Device.paper(damping=1.6667e-5, resonance=94247.78)
+Q100K = Device.paper(damping=5e-6, resonance=150000.0)
+Q10K = Device.paper(damping=5e-5, resonance=50000.0)
 CASES = {
     "paper, 62.5 kHz, 72748..72828": v.PAPER_TARGET,
     "94247.78 rad/s Q 30k, 250 kHz, +-60 hw": v.DesignTarget(Q30K, 1 / 250e3, window(Q30K, 60)),

@@ -58,7 +58,7 @@ def predicted_bias(cell: dict, profile) -> float:
     """The largest |lock point - omega_r| of a fixed-target phase loop along ``profile`` (rad/s)."""
     from resotrack.device import NOMINAL_DEVICE, Device
 
-    dev = Device(**cell) if cell else NOMINAL_DEVICE
+    dev = Device.paper(**cell) if cell else NOMINAL_DEVICE
     t = np.linspace(0.0, profile.duration_s, 400)
     temps = np.unique(np.round(profile.temperature(t), 1))
     return max(abs(dev.phase_loop_lock(float(T)) - float(dev.omega_r_at(float(T)))) for T in temps)

@@ -13,7 +13,7 @@ from resotrack.controller import check_for, load, shipped
 from resotrack.device import NOMINAL_DEVICE, Device
 from resotrack.plant import TS
 
-OTHER = Device(damping=1.6667e-5, resonance=94247.78)  # Q = 30000, not the paper's
+OTHER = Device.paper(damping=1.6667e-5, resonance=94247.78)  # Q = 30000, not the paper's
 OTHER_RATE = 250e3
 
 

@@ -32,7 +32,7 @@ def test_another_plant_is_simulated_at_its_own_resonance():
 
 @pytest.mark.parametrize("mode", ["fixed", "oracle"])
 def test_the_fixed_and_oracle_loops_follow_the_device(mode):
-    dev = Device(resonance=72800.0, temp_coeff=-2.0)
+    dev = Device.paper(resonance=72800.0, temp_coeff=-2.0)
     cfg = scenarios.make_config("thermal", duration_s=1.0, mode=mode, device=dev)
     res = simulate(cfg, progress=False)
     np.testing.assert_array_equal(res.omega_r, dev.omega_r_at(res.temperature))
@@ -42,7 +42,7 @@ def test_the_fixed_and_oracle_loops_follow_the_device(mode):
 
 
 def test_the_starting_model_is_the_devices():
-    dev = Device(damping=8e-6, resonance=72810.0)
+    dev = Device.paper(damping=8e-6, resonance=72810.0)
     m = dev.model()
     assert m.omega_r == pytest.approx(72810.0, abs=1e-4) and m.xi == 8e-6
     assert not np.array_equal(dev.theta(), NOMINAL.theta())
@@ -62,7 +62,18 @@ def test_the_controller_band_is_the_nominal_device_over_the_operating_range():
 ])
 def test_a_bad_device_is_refused_naming_the_field(kw, msg):
     with pytest.raises(ValueError, match=msg):
-        Device(**kw)
+        Device.paper(**kw)
+
+
+def test_a_device_without_its_sample_rate_is_refused_unless_it_is_the_papers():
+    """No rate is assumed: Device() names sample_rate; Device.paper() is the paper's at 62.5 kHz."""
+    for kw in ({}, dict(resonance=94247.78, damping=1.6667e-5)):
+        with pytest.raises(ValueError, match="^sample_rate: required"):
+            Device(**kw)
+    assert Device.paper() == NOMINAL_DEVICE and NOMINAL_DEVICE.sample_rate == 62500.0
+    moved = Device.paper(resonance=72810.0)
+    assert moved.resonance == 72810.0 and moved.sample_rate == 62500.0 and moved.damping == NOMINAL_DEVICE.damping
+    assert Device(sample_rate=250e3, resonance=94247.78, damping=1.6667e-5).sample_rate == 250e3
 
 
 def test_simulate_takes_the_device_and_warns_in_the_json(tmp_path, capsys):

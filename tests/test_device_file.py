@@ -32,7 +32,7 @@ def test_a_device_file_reads_back_equal(dev, tmp_path):
 
 
 def test_the_papers_file_is_the_default_and_its_model_the_zoh():
-    assert Device.load(PAPER_DEVICE_FILE) == NOMINAL_DEVICE == Device()
+    assert Device.load(PAPER_DEVICE_FILE) == NOMINAL_DEVICE == Device.paper()
     assert NOMINAL_DEVICE.omega_window == pytest.approx((72748.728864, 72828.728864), abs=0)
     assert NOMINAL_DEVICE.max_drift_rate == 0.05
     other = Device(**OTHER, model_theta=(1e-5, 1e-5, 0.0, -2.0, 1.0, 0.0))

@@ -45,19 +45,19 @@ def test_the_phase_at_resonance_falls_by_omega_r_times_the_delay(delay):
     """Closed form: a front-end delay d rotates x/u at resonance by -omega_r d, any fraction of a sample
     (in the closed loop, so delays the shipped controller tolerates; longer ones: the core's front_end tests)."""
     p0 = _phase_at_resonance(NOMINAL_DEVICE)
-    p = _phase_at_resonance(Device(delay=delay))
+    p = _phase_at_resonance(Device.paper(delay=delay))
     assert math.remainder(p - p0 + OMEGA * delay, 2 * math.pi) == pytest.approx(0.0, abs=2e-4)
     # The device's own law says the same (the trim's and the matrix's prediction).
-    assert Device(delay=delay).phase_at_resonance(30.0) - NOMINAL_DEVICE.phase_at_resonance(30.0) \
+    assert Device.paper(delay=delay).phase_at_resonance(30.0) - NOMINAL_DEVICE.phase_at_resonance(30.0) \
         == pytest.approx(-OMEGA * delay, abs=1e-9)
 
 
 def test_a_trimmed_model_holds_the_phase_at_resonance():
     """The trackers' starting model (the trim at 30 °C) has the delay's and the feedthrough's phase in it."""
     for kw in (dict(delay=2e-6), dict(feedthrough=0.1), dict(delay=5e-6, feedthrough=-0.3)):
-        d = Device(**kw)
+        d = Device.paper(**kw)
         assert model_resonance(d.theta(), TS)[2] == pytest.approx(d.phase_at_resonance(30.0), abs=1e-5)
-    assert np.array_equal(Device().theta(), NOMINAL_DEVICE.model().theta(TS))  # no drift: the ZOH, to the bit
+    assert np.array_equal(Device.paper().theta(), NOMINAL_DEVICE.model().theta(TS))  # no drift: the ZOH, to the bit
 
 
 def _pll_offset(device, coupling=None, seconds=60.0, temperature=30.0):
@@ -83,7 +83,7 @@ def test_an_untrimmed_feedthrough_moves_the_phase_loops_lock_point_by_r_sigma(r)
     x / (1 + x^2) = Im c (x in half-widths), c = D z^-1 / G at resonance (the coupling's share in
     quadrature with the motional response; 0.948 r on the paper's device, whose G is 0.08 rad and
     whose D arrives a sample late): about r xi omega_r. The bench's pll lands there."""
-    dev = Device(feedthrough=r)
+    dev = Device.paper(feedthrough=r)
     measured = _pll_offset(NOMINAL_DEVICE, coupling=(0.0, dev.feedthrough_gain))
     target = model_resonance(NOMINAL_DEVICE.theta(), TS)[2]
     exact = dev.phase_loop_lock(30.0, target) - OMEGA
@@ -99,7 +99,7 @@ def test_an_untrimmed_feedthrough_moves_the_phase_loops_lock_point_by_r_sigma(r)
 
 def test_a_delay_drift_biases_the_phase_loop_by_sigma_tan_dphi():
     """A delay that drifts after the trim: the pll's bias is the predicted xi omega_r tan(omega_r dd)."""
-    dev = Device(delay=2e-6, delay_temp_coeff=2e-6 / 80)  # +1 us at 70 °C
+    dev = Device.paper(delay=2e-6, delay_temp_coeff=2e-6 / 80)  # +1 us at 70 °C
     dphi = -OMEGA * 1e-6
     predicted = dev.phase_loop_lock(70.0) - float(dev.omega_r_at(70.0))
     assert abs(predicted) == pytest.approx(SIGMA * abs(math.tan(dphi)), rel=0.05)
@@ -107,7 +107,7 @@ def test_a_delay_drift_biases_the_phase_loop_by_sigma_tan_dphi():
 
 
 def test_the_plant_follows_the_damping_and_gain_drifts_and_the_model_is_read_beside_it():
-    dev = Device(damping_temp_coeff=0.01, gain_temp_coeff=-0.005)
+    dev = Device.paper(damping_temp_coeff=0.01, gain_temp_coeff=-0.005)
     prof = thermal.through([30.0, 31.5], start_hold_s=2.0)
     cfg = SimConfig(profile=prof, tracker=TrackerSettings.preset("robust"), device=dev, duration_s=40.0,
                     noise=NoiseModel(floor=3e-4))
@@ -123,7 +123,7 @@ def test_the_plant_follows_the_damping_and_gain_drifts_and_the_model_is_read_bes
 
 
 def test_no_drift_leaves_the_paper_device_and_its_key_as_they_were():
-    assert Device() == NOMINAL_DEVICE and not NOMINAL_DEVICE.drifting
+    assert Device.paper() == NOMINAL_DEVICE and not NOMINAL_DEVICE.drifting
     from resotrack import sweep
 
     assert sweep.key_of(sweep.resolve({"delay": 0.0, "feedthrough": 0.0})[0]) == sweep.key_of(sweep.resolve({})[0])
@@ -155,12 +155,12 @@ def test_the_stability_check_counts_the_loops_unstable_poles():
 
     k = shipped()
     assert unstable_poles(k, NOMINAL_DEVICE, 30.0) == 0
-    assert unstable_poles(k, Device(feedthrough=0.01), 30.0) == 2
-    assert unstable_poles(k, Device(feedthrough=-0.01), 30.0) == 0
+    assert unstable_poles(k, Device.paper(feedthrough=0.01), 30.0) == 2
+    assert unstable_poles(k, Device.paper(feedthrough=-0.01), 30.0) == 0
     for r, rails in ((0.01, True), (-0.01, False)):
         cfg = SimConfig(profile=thermal.constant(30.0, 6.0), mode="oracle", noise=NoiseModel(floor=0.0))
         loop = build_loop(cfg)
-        loop.set_coupling(0.0, Device(feedthrough=r).feedthrough_gain)
+        loop.set_coupling(0.0, Device.paper(feedthrough=r).feedthrough_gain)
         for _ in range(600):
             loop.run_block(625, OMEGA)
         assert (loop.metrics()["u_peak"] >= cfg.u_limit) == rails

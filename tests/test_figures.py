@@ -77,7 +77,7 @@ def test_thermal_figure_shows_the_oracle_on_top_and_the_best_trackers_error_line
 
 
 def test_the_frame_is_read_from_the_device(drawn, tmp_path):
-    dev = Device(resonance=72810.0)
+    dev = Device.paper(resonance=72810.0)
     cfg = scenarios.make_config("nominal", duration_s=0.5, mode="oracle", device=dev)
     plot_omega(simulate(cfg, progress=False), tmp_path / "o.png")
     (fig,) = drawn
@@ -97,7 +97,7 @@ def test_a_phase_lock_on_a_recording_is_named_not_drawn_empty(drawn, tmp_path):
     simulate(cfg, progress=False, record=rec)
     with np.load(rec) as z:
         res = resotrack.track(z["u"], z["x"], tracker="pll", ts=float(z["ts"]), replay=True)
-    plot_track(res, tmp_path / "t.png", device=Device(resonance=72810.0))
+    plot_track(res, tmp_path / "t.png", device=Device.paper(resonance=72810.0))
     (fig,) = drawn
     assert fig.axes[0].get_ylabel() == "omega - 72810.00 (rad/s)"
     for ax in fig.axes[1:]:

@@ -147,7 +147,7 @@ def test_device_defaults_are_the_plant_and_thermal_constants():
     from resotrack.device import NOMINAL_DEVICE, Device
     from resotrack.plant import NOMINAL
 
-    d = Device()
+    d = Device.paper()
     assert (d.damping, d.gain, d.extra_pole) == (NOMINAL.xi, NOMINAL.k, NOMINAL.kf)
     assert d.resonance == _core.OMEGA_R_NOMINAL and d.temp_coeff == thermal.SENSITIVITY
     assert d.model() == NOMINAL
@@ -166,7 +166,7 @@ def test_presets_for_the_nominal_device_are_todays():
 
     for name, d in _core.tracker_presets(NOMINAL_DEVICE.core_args()).items():
         assert d == _core.tracker_presets()[name] == scenarios.TRACKERS[name].settings(), name
-    dev = Device(resonance=_core.OMEGA_R_NOMINAL + 10.0)
+    dev = Device.paper(resonance=_core.OMEGA_R_NOMINAL + 10.0)
     moved = _core.tracker_presets(dev.core_args())["robust"]
     lo, hi = scenarios.BAND
     (wlo, whi), (plo, phi) = dev.omega_window, NOMINAL_DEVICE.omega_window
@@ -181,7 +181,7 @@ def test_the_papers_device_file_is_the_cores_paper_device():
     from resotrack.device import NOMINAL_DEVICE, PAPER_DEVICE_FILE, Device
     from resotrack.plant import NOMINAL
 
-    assert NOMINAL_DEVICE == Device() == Device.load(PAPER_DEVICE_FILE)
+    assert NOMINAL_DEVICE == Device.paper() == Device.load(PAPER_DEVICE_FILE)
     assert NOMINAL_DEVICE.core_args() == _core.PAPER_DEVICE
     assert (NOMINAL_DEVICE.damping, NOMINAL_DEVICE.gain, NOMINAL_DEVICE.extra_pole) == (NOMINAL.xi, NOMINAL.k, NOMINAL.kf)
     assert NOMINAL_DEVICE.resonance == _core.OMEGA_R_NOMINAL and NOMINAL_DEVICE.sample_period == _core.TS

@@ -76,7 +76,7 @@ def test_a_small_grid_gives_the_runs_of_simulate_one_by_one(grid_run, tmp_path):
             assert js[k] == row[k], k
         assert js["u_peak"] is None and row["u_peak"] is None and row["omega_err_rms"] is None
         assert row["duration"] == 1.5 and row["damping"] == js["device"]["damping"]
-        want = TrackerSettings.preset("robust", Device(resonance=raw["resonance"])).prefilter_band  # the core's rule
+        want = TrackerSettings.preset("robust", Device.paper(resonance=raw["resonance"])).prefilter_band  # the core's rule
         assert tuple(row["prefilter_band"]) == want
 
 

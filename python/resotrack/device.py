@@ -32,7 +32,9 @@ A device file (``resotrack ... --device FILE``, ``Device.load(path)``,
     extra_pole_temp_coeff = 0.0      # relative, per °C
 
 The paper's device is ``resotrack/data/paper.toml`` (package data), the default
-of every command and of ``Device()``'s fields: read from there, nowhere else
+of every command, ``Device.paper(**overrides)``, and the default of ``Device()``'s
+fields but its ``sample_rate``, which ``Device()`` requires (a rate is never assumed
+for a device that is not named the paper's): read from there, nowhere else
 (``tests/test_single_source.py`` checks the core's constants equal it). Unknown
 keys are refused by name; impossible values naming the conflict (a resonance at or
 above Nyquist, a damping outside (0, 1/sqrt(2)), a window crossing zero or Nyquist
@@ -116,7 +118,8 @@ class Device:
     name : str
         A label.
     sample_rate : float
-        The rate u and x are sampled at, Hz (the paper: 62500).
+        The rate u and x are sampled at, Hz (required: ``Device.paper()`` is the
+        paper's device at its 62500 Hz).
     resonance : float
         omega_r at ``reference_temperature``, rad/s; below Nyquist, pi * sample_rate.
     damping : float
@@ -169,7 +172,7 @@ class Device:
     temp_coeff: float | None = _PAPER["temp_coeff"]
     gain: float = _PAPER["gain"]
     extra_pole: float = _PAPER["extra_pole"]
-    sample_rate: float = _PAPER["sample_rate"]
+    sample_rate: float | None = None
     reference_temperature: float | None = _PAPER["reference_temperature"]
     temperature_range: tuple | None = tuple(_PAPER["temperature_range"])
     max_temp_rate: float | None = _PAPER["max_temp_rate"]
@@ -193,6 +196,9 @@ class Device:
     one option per drift) and a sweep's keys override."""
 
     def __post_init__(self):
+        if self.sample_rate is None:
+            raise ValueError("sample_rate: required, the rate u and x are sampled at (Hz); "
+                             f"Device.paper(...) is the paper's device at its {_PAPER['sample_rate']:g} Hz")
         if not isinstance(self.name, str):
             raise ValueError(f"name: must be a string, got {self.name!r}")
         for f in fields(self):
@@ -470,9 +476,12 @@ class Device:
     # -- the model --------------------------------------------------------------------------------
     @classmethod
     def from_plant(cls, plant: DriveMass, temp_coeff: float = thermal.SENSITIVITY) -> "Device":
-        """The device of a DriveMass at 30 °C (the inverse of ``model``)."""
+        """The device of a DriveMass at 30 °C (the inverse of ``model``): the paper's device
+        (its rate, thermal range, drive) with the plant's parameters, the bench a
+        ``plant=`` override runs on."""
         resonance = OMEGA_R_NOMINAL * (plant.omega_r / NOMINAL.omega_r)
-        return cls(damping=plant.xi, resonance=resonance, temp_coeff=temp_coeff, gain=plant.k, extra_pole=plant.kf)
+        return cls.paper(damping=plant.xi, resonance=resonance, temp_coeff=temp_coeff, gain=plant.k,
+                         extra_pole=plant.kf)
 
     def model(self) -> DriveMass:
         """The drive mass at the reference temperature: what the trackers start from.
@@ -504,6 +513,13 @@ class Device:
     def plant_at(self, omega_r: float) -> DriveMass:
         """The drive mass with its resonance at ``omega_r`` rad/s."""
         return self.model().with_omega_r(omega_r)
+
+    @classmethod
+    def paper(cls, **overrides) -> "Device":
+        """The paper's device (``resotrack/data/paper.toml``, 62500 Hz), with the fields in
+        ``overrides`` replaced and validated again (e.g. ``Device.paper(resonance=72810.0)``:
+        the paper's design at another resonance)."""
+        return replace(NOMINAL_DEVICE, **overrides) if overrides else NOMINAL_DEVICE
 
     def with_overrides(self, **kw) -> "Device":
         """This device with the fields in ``kw`` replaced (None values ignored), validated again."""

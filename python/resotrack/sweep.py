@@ -470,7 +470,7 @@ def input_defaults(inputs: dict) -> dict:
     from .simulation import TrackerSettings
 
     d = _defaults()
-    dev = Device(**{k: inputs.get(k, d[k]) for k in Device.FIELDS})
+    dev = Device.paper(**{k: inputs.get(k, d[k]) for k in Device.FIELDS})
     preset = TrackerSettings.preset(inputs.get("tracker", d["tracker"]), dev).settings()
     return {**{k: _jsonable(v) for k, v in d.items()}, **{k: _jsonable(v) for k, v in preset.items()}}
 

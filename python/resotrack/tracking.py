@@ -292,7 +292,8 @@ class Tracking:
             if not math.isclose(ts, TS, rel_tol=1e-9):
                 raise ValueError(f"device: the data are sampled at {1.0 / ts:.6g} Hz and no device is given; the "
                                  f"paper's device is only the default at its own {1.0 / TS:.6g} Hz: give yours "
-                                 "(device=Device(resonance=..., damping=..., gain=..., extra_pole=...), "
+                                 "(device=Device(sample_rate=..., resonance=..., damping=..., gain=..., "
+                                 "extra_pole=...), "
                                  "or --resonance/--damping/--gain/--extra-pole)")
             source = device_source or "paper (none given)"
         if tracker is None:

@@ -141,7 +141,7 @@ def target_of(controller: DiscreteController) -> DesignTarget:
     if rec is None:
         return PAPER_TARGET
     try:
-        dev = Device(**{f: rec[f] for f in Device.FIELDS})
+        dev = Device.paper(**{f: rec[f] for f in Device.FIELDS})
         return DesignTarget(dev, rec["ts"], tuple(rec["window_rad_s"]))
     except (KeyError, TypeError) as exc:
         raise ValueError(f"device: the controller's record lacks {exc} (needs {', '.join(Device.FIELDS)}, "
