@@ -154,6 +154,18 @@ def test_version_and_help_import_nothing_heavy(flag):
     assert "resotrack.cli" in loaded
 
 
+def test_track_imports_no_scipy(tmp_path):
+    """`resotrack track` of a recording runs on numpy and the core alone (docs/cli-timings.md)."""
+    rec = tmp_path / "r.npz"
+    np.savez(rec, u=np.zeros(2000), x=np.zeros(2000), ts=1.6e-5)
+    code = ("import sys\nfrom resotrack.cli import main\nassert main(['track', %r, '--quiet']) == 0\n"
+            "print(' '.join(sorted(sys.modules)))" % str(rec))
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    loaded = p.stdout.split()
+    assert "resotrack._core" in loaded and not [m for m in loaded if m.split(".")[0] == "scipy"]
+
+
 def test_the_light_parser_lists_what_the_full_one_runs():
     def commands(parser):
         action = next(a for a in parser._actions if a.dest == "command")

@@ -69,3 +69,13 @@ def test_the_plant_is_read_from_the_core():
     src = (Path(__file__).resolve().parents[1] / "python" / "resotrack" / "plant.py").read_text()
     copied = re.findall(r"^\s+\w+: float = [-+.\d]", src, re.M)
     assert not copied, f"plant.py writes a default as a number: {copied}; read it from _core.PAPER_PLANT"
+
+
+@pytest.mark.parametrize("ts", [TS, 4e-6, 1e-5])
+def test_transfer_function_is_scipys_ss2tf_to_the_bit(ts):
+    """DriveMass.transfer_function writes ss2tf's formula with numpy (no scipy at `track`)."""
+    for p in (NOMINAL, NOMINAL.with_omega_r(94247.78)):
+        Ad, Bd = p.zoh(ts)
+        num, den = signal.ss2tf(Ad, Bd.reshape(3, 1), np.array([[0.0, 0.0, 1.0]]), np.zeros((1, 1)))
+        b, f = p.transfer_function(ts)
+        assert np.array_equal(b, np.ravel(num)[1:] / den[0]) and np.array_equal(f, den[1:] / den[0])

@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from . import _core
 from .plant import TS
@@ -71,6 +70,8 @@ class NoiseModel:
         refuses a cut-off at or above Nyquist, pi / ts."""
         if self.band >= np.pi / ts:
             raise ValueError(f"noise band: must be below Nyquist, pi/Ts = {np.pi / ts:.6g} rad/s, got {self.band!r}")
+        from scipy import signal  # here, not at import: `resotrack track` needs no scipy (docs/cli-timings.md)
+
         b, a = signal.butter(2, self.band / (2 * np.pi), fs=1.0 / ts)
         b, a = b / a[0], a / a[0]
         h = signal.lfilter(b, a, np.r_[1.0, np.zeros(int(40 / (self.band * ts)))])

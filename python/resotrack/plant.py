@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import signal
 
 from . import _core
 
@@ -73,8 +72,11 @@ class DriveMass:
         Returns (b, f), each of length 3.
         """
         Ad, Bd = self.zoh(ts)
-        num, den = signal.ss2tf(Ad, Bd.reshape(3, 1), np.array([[0.0, 0.0, 1.0]]), np.zeros((1, 1)))
-        num = np.ravel(num)
+        # scipy.signal.ss2tf's own formula (D = 0): den = poly(A), num = poly(A - B C) - den,
+        # written with numpy so that `resotrack track` does not import scipy (docs/cli-timings.md);
+        # equal to ss2tf to the bit (tests/test_plant.py)
+        den = np.poly(Ad)
+        num = np.poly(Ad - np.outer(Bd, np.array([0.0, 0.0, 1.0]))) + (0.0 - 1.0) * den
         return num[1:] / den[0], den[1:] / den[0]
 
     def theta(self, ts: float = TS, nb: int = 3) -> np.ndarray:
