@@ -15,6 +15,9 @@ from resotrack.noise import NoiseModel
 from resotrack.simulation import Fault, SimConfig, simulate
 from resotrack.thermal import constant
 
+AT_PAPER = dict(ts=_core.TS, omega_start=_core.OMEGA_R_NOMINAL)
+"""The paper's rate and resonance: _core.Tracker asks for both."""
+
 
 def estimator_state(e):
     return (e.theta.tobytes(), e.covariance.tobytes(), e.last_error, e.rejected, e.gated, e.clipped)
@@ -157,7 +160,7 @@ def test_bad_tracker_settings_are_refused_before_running(override, field):
     with pytest.raises(ValueError, match=field):
         _core.normalize_tracker(settings)
     with pytest.raises(ValueError, match=field):
-        _core.Tracker(settings, list(NOMINAL.theta()))
+        _core.Tracker(settings, list(NOMINAL.theta()), **AT_PAPER)
 
 
 @pytest.mark.parametrize("every", [-1, 0, 1.5, "2", True, [2], 2**64, np.float64(2.0)])

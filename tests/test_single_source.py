@@ -59,8 +59,8 @@ def test_oracle_and_rpeoe_defaults_are_the_papers():
 
 def test_tracker_defaults_are_the_benchs():
     t = inspect.signature(_core.Tracker).parameters
-    assert t["ts"].default == _core.TS
-    assert t["omega_start"].default == _core.OMEGA_R_NOMINAL
+    for k in ("ts", "omega_start"):  # no rate or resonance assumed (TrackerSettings.build names the paper's)
+        assert t[k].default is inspect.Parameter.empty and t[k].kind is inspect.Parameter.KEYWORD_ONLY, k
     for k in ("amplitude", "ramp_s", "ramp"):
         assert t[k].default == _core.BENCH_DEFAULTS[k], k
 

@@ -15,6 +15,9 @@ from resotrack.plant import NOMINAL, TS
 from resotrack.simulation import Fault, SimConfig, TrackerSettings, build_loop
 from resotrack.thermal import through
 
+AT_PAPER = dict(ts=_core.TS, omega_start=_core.OMEGA_R_NOMINAL)
+"""The paper's rate and resonance: _core.Tracker asks for both."""
+
 
 def _loop_run(cfg: SimConfig, seconds: float, faults=()):
     """The loop's per-sample traces over ``seconds`` (10 ms blocks along a ramp)."""
@@ -143,11 +146,11 @@ def test_bad_band_is_refused_naming_the_field(band):
 
 def test_tracker_needs_the_full_model():
     with pytest.raises(ValueError, match="theta0"):
-        _core.Tracker(scenarios.ROBUST.settings(), list(NOMINAL.theta(nb=2)))
+        _core.Tracker(scenarios.ROBUST.settings(), list(NOMINAL.theta(nb=2)), **AT_PAPER)
     with pytest.raises(ValueError, match="bogus"):
-        _core.Tracker({"bogus": 1.0}, list(NOMINAL.theta()))
+        _core.Tracker({"bogus": 1.0}, list(NOMINAL.theta()), **AT_PAPER)
     with pytest.raises(ValueError, match="a_posteriori"):
-        _core.Tracker({"equation_error": True, "a_posteriori": True}, list(NOMINAL.theta()))
+        _core.Tracker({"equation_error": True, "a_posteriori": True}, list(NOMINAL.theta()), **AT_PAPER)
 
 
 @pytest.mark.parametrize("name", sorted(scenarios.TRACKERS))
@@ -155,10 +158,10 @@ def test_identifies_is_the_cores_one_rule_in_both_formats(name):
     # The phase lock at the nominal target identifies nothing: its model stays theta0
     # and its estimator counts nothing; every other tracker runs the estimator.
     settings = scenarios.TRACKERS[name].settings()
-    t = _core.Tracker(settings, list(NOMINAL.theta()))
+    t = _core.Tracker(settings, list(NOMINAL.theta()), **AT_PAPER)
     assert t.identifies == (name != "pll")
     if _core.runs_in_float32(settings):
-        assert _core.Tracker(settings, list(NOMINAL.theta()), precision="f32").identifies == t.identifies
+        assert _core.Tracker(settings, list(NOMINAL.theta()), precision="f32", **AT_PAPER).identifies == t.identifies
 
 
 def _recording(seconds: float = 0.1):
@@ -246,8 +249,8 @@ def test_one_tracker_class_runs_both_formats_and_tracker32_is_its_float32_alias(
     # pickles and copies as itself.
     u, x = _recording(0.04)
     settings, th = scenarios.TRACKERS["robust"].settings(), list(NOMINAL.theta())
-    t64, t32 = _core.Tracker(settings, th), _core.Tracker(settings, th, precision="f32")
-    alias = _core.Tracker32(settings, th)
+    t64, t32 = _core.Tracker(settings, th, **AT_PAPER), _core.Tracker(settings, th, precision="f32", **AT_PAPER)
+    alias = _core.Tracker32(settings, th, **AT_PAPER)
     assert (t64.precision, t32.precision, alias.precision) == ("f64", "f32", "f32")
     assert isinstance(alias, _core.Tracker) and type(alias) is _core.Tracker32
     r32, ra = t32.run(u, x, traces=True), alias.run(u, x, traces=True)
@@ -264,13 +267,13 @@ def test_one_tracker_class_runs_both_formats_and_tracker32_is_its_float32_alias(
         alias.__setstate__(t64.__getstate__())
     assert _state(alias) == before
     with pytest.raises(ValueError, match="^precision"):
-        _core.Tracker32(settings, th, precision="f64")
+        _core.Tracker32(settings, th, precision="f64", **AT_PAPER)
     with pytest.raises(ValueError, match="^precision"):
-        _core.Tracker(settings, th, precision="f16")
+        _core.Tracker(settings, th, precision="f16", **AT_PAPER)
     with pytest.raises(ValueError, match="^lock"):
-        _core.Tracker(scenarios.TRACKERS["hybrid"].settings(), th, precision="f32")
+        _core.Tracker(scenarios.TRACKERS["hybrid"].settings(), th, precision="f32", **AT_PAPER)
     # step accumulates the prediction error as run does, in both formats
-    a, b = _core.Tracker(settings, th, precision="f32"), _core.Tracker(settings, th, precision="f32")
+    a, b = _core.Tracker(settings, th, precision="f32", **AT_PAPER), _core.Tracker(settings, th, precision="f32", **AT_PAPER)
     for k in range(1299):
         a.step(float(u[k - 1]) if k else 0.0, float(x[k]))
     rb = b.run(u[:1299], x[:1299])

@@ -378,12 +378,13 @@ macro_rules! on_engine {
 /// and the reference of eq. (9), in float64 or float32. It sees nothing but u(t−1)
 /// and x(t).
 ///
-/// Tracker(settings, theta0, *, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=0.5,
+/// Tracker(settings, theta0, *, ts, omega_start, amplitude=0.5,
 /// ramp_s=4.0, ramp="raised-cosine", precision="f64")
 ///
 /// settings: the flat dict of a tracker (resotrack.scenarios.TRACKERS[name].settings(),
 /// or tracker_presets()[name]); theta0: the initial model (b1, b2, b3, f1, f2, f3);
-/// ts in s; omega_start: where the reference starts, rad/s; amplitude in V; ramp_s in s;
+/// ts in s and omega_start, where the reference starts, rad/s (both required: the
+/// paper's are resotrack_core::TS and OMEGA_R_NOMINAL); amplitude in V; ramp_s in s;
 /// precision: "f64", or "f32" for the drive card's float32 arithmetic
 /// (`resotrack_core::tracker32`: the pole locks and the phase lock at the nominal
 /// target; the hybrid is refused naming `lock`; inputs are rounded to float32 going
@@ -434,10 +435,12 @@ impl Tracker {
 #[pymethods]
 impl Tracker {
     #[new]
-    #[pyo3(signature = (settings, theta0, *, ts=resotrack_core::TS, omega_start=resotrack_core::OMEGA_R_NOMINAL,
+    // ts and omega_start have no default: no rate or resonance is assumed for the
+    // device a tracker is built for (TrackerSettings.build names the paper's).
+    #[pyo3(signature = (settings, theta0, *, ts, omega_start,
         amplitude=BENCH.amplitude, ramp_s=BENCH.ramp_s, ramp=settings::ramp_name(BENCH.ramp), precision=settings::PRECISIONS[0]),
         // The defaults spelt out for help() and inspect (tests/test_single_source.py checks them).
-        text_signature = "(settings, theta0, *, ts=1.6e-05, omega_start=72788.728864, amplitude=0.5, ramp_s=4.0, ramp='raised-cosine', precision='f64')")]
+        text_signature = "(settings, theta0, *, ts, omega_start, amplitude=0.5, ramp_s=4.0, ramp='raised-cosine', precision='f64')")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         settings: &Bound<'_, PyDict>,
@@ -604,9 +607,9 @@ pub(crate) struct Tracker32;
 #[pymethods]
 impl Tracker32 {
     #[new]
-    #[pyo3(signature = (settings, theta0, *, ts=resotrack_core::TS, omega_start=resotrack_core::OMEGA_R_NOMINAL,
+    #[pyo3(signature = (settings, theta0, *, ts, omega_start,
         amplitude=BENCH.amplitude, ramp_s=BENCH.ramp_s, ramp=settings::ramp_name(BENCH.ramp), precision="f32"),
-        text_signature = "(settings, theta0, *, ts=1.6e-05, omega_start=72788.728864, amplitude=0.5, ramp_s=4.0, ramp='raised-cosine', precision='f32')")]
+        text_signature = "(settings, theta0, *, ts, omega_start, amplitude=0.5, ramp_s=4.0, ramp='raised-cosine', precision='f32')")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         settings: &Bound<'_, PyDict>,
