@@ -393,9 +393,10 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 ///
 /// - frequencies, in half-widths ξω_r beyond the window: the band-pass and the read-out
 ///   interval keep their margins beyond the window, scaled by ξω_r;
-/// - times, in the resonator's time constant 1/(ξω_r): the read-out period, the sensor
-///   guard's longest hold, the acquisition's quiet time (and the reference's ramp,
-///   [`bench_for_device`]);
+/// - times, in the resonator's time constant 1/(ξω_r): the read-out period, the
+///   acquisition's quiet time (and the reference's ramp, [`bench_for_device`]); the
+///   sensor guard's longest hold, the longest sensor fault it rides out, stays the
+///   paper's 15 s and grows by 1/(ξω_r) only for a resonator slower than the paper's;
 /// - the rate limit by the drift rate; the acquisition's rate by (ξω_r)² (a sweep
 ///   the resonator follows); its probe level by 1/|G(jω_r)| ∝ ξ/|k| (the same open-loop
 ///   response), at most the acquisition's amplitude;
@@ -466,7 +467,12 @@ pub fn derive(
         sensor_guard_threshold: s
             .sensor_guard_threshold
             .map(|th| th * (d.amplitude / p.amplitude)),
-        sensor_guard_max_hold_s: s.sensor_guard_max_hold_s.map(|h| h * time),
+        // The longest hold is the longest sensor fault the guard rides out (a property
+        // of the read-out chain, in seconds: the paper's 15 s over the 10 s faults of
+        // benches/faults.py), and a loop off resonance only needs it finite; only a
+        // resonator slower than the paper's needs it longer (its amplitude settles
+        // after the fault in its time constant).
+        sensor_guard_max_hold_s: s.sensor_guard_max_hold_s.map(|h| h * time.max(1.0)),
         acquisition: s.acquisition.map(|a| Acquisition {
             rate: a.rate * (width * width),
             quiet_s: a.quiet_s * time,
@@ -533,7 +539,15 @@ mod tests {
         assert!(close(s.readout_period_s, 0.01 / hw));
         assert!(close(s.rate_limit.unwrap(), 1.0 * 0.2 / 0.05));
         assert!(close(s.sensor_guard_threshold.unwrap(), 0.25));
-        assert!(close(s.sensor_guard_max_hold_s.unwrap(), 15.0 / hw));
+        // A faster resonator keeps the paper's 15 s hold; a slower one, 15 s in its time constant.
+        assert!(hw > 1.0 && close(s.sensor_guard_max_hold_s.unwrap(), 15.0));
+        let slow = DeviceParams {
+            xi: d.xi / 10.0,
+            ..d
+        };
+        let h = for_device("robust", &slow).unwrap().unwrap();
+        let ratio = DeviceParams::PAPER.half_width() / slow.half_width();
+        assert!(ratio > 1.0 && close(h.sensor_guard_max_hold_s.unwrap(), 15.0 * ratio));
         let c = s.estimator.clip.unwrap();
         assert!(close(c.scale_time, 31250.0 * 4.0) && close(c.sigma0, 5e-6));
         let pll = for_device("pll", &d).unwrap().unwrap();
