@@ -15,9 +15,10 @@ use resotrack_core::{OMEGA_R_NOMINAL, TS};
 /// The shipped H-infinity controller, read from the file the Python package ships.
 const CONTROLLER_JSON: &str = include_str!("../python/resotrack/data/hinf_controller.json");
 
-/// The shipped controller's (A row-major, B, C, D).
-pub fn shipped_controller() -> (Vec<f64>, Vec<f64>, Vec<f64>, f64) {
-    let v: serde_json::Value = serde_json::from_str(CONTROLLER_JSON).expect("controller JSON");
+/// A controller record's (A row-major, B, C, D), from its JSON (the shipped one's
+/// layout, which `resotrack design` writes too).
+fn controller_ss(json: &str) -> (Vec<f64>, Vec<f64>, Vec<f64>, f64) {
+    let v: serde_json::Value = serde_json::from_str(json).expect("controller JSON");
     let nums = |k: &str| -> Vec<f64> {
         let a = &v[k];
         match a {
@@ -34,6 +35,11 @@ pub fn shipped_controller() -> (Vec<f64>, Vec<f64>, Vec<f64>, f64) {
         }
     };
     (nums("A"), nums("B"), nums("C"), nums("D")[0])
+}
+
+/// The shipped controller's (A row-major, B, C, D).
+pub fn shipped_controller() -> (Vec<f64>, Vec<f64>, Vec<f64>, f64) {
+    controller_ss(CONTROLLER_JSON)
 }
 
 /// A model near the nominal one (rounded; a test input, not a setting).
@@ -173,31 +179,13 @@ pub fn lab12k_theta0() -> [f64; 6] {
 /// ([`FRONT_END`]: the same operations per sample whatever its coefficients), seed 1.
 pub fn lab12k_loop(mode: RefMode, name: &str) -> ClosedLoop {
     let d = lab12k_device();
-    let v: serde_json::Value = serde_json::from_str(LAB12K_JSON).unwrap();
-    let nums = |k: &str| -> Vec<f64> {
-        match &v[k] {
-            serde_json::Value::Array(rows) => rows
-                .iter()
-                .flat_map(|r| match r {
-                    serde_json::Value::Array(xs) => {
-                        xs.iter().map(|x| x.as_f64().unwrap()).collect()
-                    }
-                    x => vec![x.as_f64().unwrap()],
-                })
-                .collect(),
-            x => vec![x.as_f64().unwrap()],
-        }
-    };
-    let k = Controller::<4>::from_ss(&nums("A"), &nums("B"), &nums("C"), nums("D")[0], 4).unwrap();
+    let (ka, kb, kc, kd) = controller_ss(LAB12K_JSON);
+    let k = Controller::<4>::from_ss(&ka, &kb, &kc, kd, 4).unwrap();
     let s = resotrack_core::presets::for_device(name, &d)
         .unwrap()
         .unwrap();
     let b = resotrack_core::presets::bench_for_device(&d).unwrap();
-    let reference = ReferenceConfig {
-        amplitude: b.amplitude,
-        ramp_samples: resotrack_core::tracker::samples("ramp_s", b.ramp_s, d.ts).unwrap(),
-        ramp: b.ramp,
-    };
+    let reference = ReferenceConfig::from_physical(b.amplitude, b.ramp_s, b.ramp, d.ts).unwrap();
     let plant = lab12k_plant();
     let tc = TrackerConfig::from_settings(&s, d.ts, lab12k_theta0(), d.omega_r, reference).unwrap();
     let cfg = LoopConfig::bench(d.ts, mode, d.omega_r).unwrap();
