@@ -24,7 +24,9 @@ PAPER_TEXT = PAPER_DEVICE_FILE.read_text()
 
 
 @pytest.mark.parametrize("dev", [NOMINAL_DEVICE, Device(**OTHER),
-                                 Device(**OTHER, noise_floor=3e-4, model_theta=tuple(Device(**OTHER).theta()))])
+                                 Device(**OTHER, noise_floor=3e-4, model_theta=tuple(Device(**OTHER).theta())),
+                                 Device(**OTHER, noise_floor=3e-4, model_theta=tuple(Device(**OTHER).theta()),
+                                        model_theta_sd=(1e-10, 2e-10, 1e-10, 3e-6, 5e-6, 3e-6))])
 def test_a_device_file_reads_back_equal(dev, tmp_path):
     back = Device.load(dev.to_toml(tmp_path / "d.toml"))
     assert back == dev and back.name == dev.name
@@ -46,6 +48,9 @@ def _edit(key, value):
     return "\n".join(lines + ([] if value is None else [f"{key} = {value}"])) + "\n"
 
 
+_THETA = "[" + ", ".join(repr(float(v)) for v in NOMINAL_DEVICE.theta()) + "]"
+"""The paper's model as a device file's model_theta."""
+
 BAD_FILES = [
     (_edit("resonanse", "72800.0"), r"^resonanse: unknown device key"),                  # a typo
     (_edit("resonance", "2e5"), r"^resonance: 200000 rad/s is at or above Nyquist"),
@@ -60,6 +65,14 @@ BAD_FILES = [
     (_edit("drift_rate", "0.0"), r"^drift_rate: must be > 0"),
     (_edit("noise_floor", "'1e-4'"), r"^noise_floor: must be a finite number"),
     (_edit("model_theta", "[1.0, 2.0]"), r"^model_theta: must be 6 numbers"),
+    (_edit("model_theta_sd", "[1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6]"), r"^model_theta_sd: given without model_theta"),
+    (_edit("model_theta", _THETA) + "model_theta_sd = [1e-9, 1e-9]\n", r"^model_theta_sd: must be 6 numbers"),
+    (_edit("model_theta", _THETA) + "model_theta_sd = [-1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6]\n",
+     r"^model_theta_sd: must be standard deviations >= 0, not all 0"),
+    (_edit("model_theta", _THETA) + "model_theta_sd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n",
+     r"^model_theta_sd: must be standard deviations >= 0, not all 0"),
+    (_edit("model_theta", _THETA) + "model_theta_sd = [1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 'x']\n",
+     r"^model_theta_sd: must be finite numbers"),
     (PAPER_TEXT + "resonance = = 1\n", r"not a device file \(TOML"),
 ]
 

@@ -199,7 +199,7 @@ def test_the_papers_scenarios_and_profiles_come_from_its_thermal_law():
 class _Device(ctypes.Structure):
     _fields_ = [(n, ctypes.c_double) for n in ("sample_rate", "resonance", "damping", "gain", "window_low",
                                                 "window_high", "drift_rate", "drive_amplitude", "u_limit",
-                                                "noise_floor")]
+                                                "noise_floor")] + [("model_theta_sd", ctypes.c_double * 6)]
 
 
 @pytest.mark.parametrize("name", ["robust", "pll"])

@@ -68,6 +68,21 @@ def test_sweep_identifies_another_device(sweep_other):
     assert ident.identify(r.u, r.x, r.ts) == m  # deterministic
 
 
+def test_thetas_standard_deviations_are_the_scatter_over_seeds():
+    """The fit's Cov(theta) against six independent 3 s sweeps of the same device: each
+    coefficient's predicted standard deviation (mean over the seeds) within a factor 2 of the
+    seeds' scatter (measured 0.71-0.96 with eight seeds; F's scatter is kf's, 1e-4 of it)."""
+    th, sd = [], []
+    for seed in range(6):
+        r = gen.generate("sweep", 3.0, OTHER, seed=seed)
+        m = ident.identify(r.u, r.x, r.ts)
+        th.append(m.theta)
+        sd.append(m.sd_theta)
+    ratio = np.std(th, axis=0, ddof=1) / np.mean(sd, axis=0)
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+    assert all(len(s) == 6 and min(s) > 0 for s in sd)
+
+
 def test_to_device_carries_the_floor_and_asks_for_what_a_recording_cannot_tell(sweep_other):
     """The device of an identified model: its fit's noise floor (not the paper's 0.1 mV),
     and the window, drift rate, drive amplitude and rail refused when missing, by name."""
@@ -79,6 +94,7 @@ def test_to_device_carries_the_floor_and_asks_for_what_a_recording_cannot_tell(s
     assert d.noise_floor == m.noise_rms and d.noise_floor == pytest.approx(OTHER.noise, rel=0.05)
     assert d.omega_window == told["window"] and d.max_drift_rate == 0.1 and d.temp_coeff is None
     assert d.sample_rate == pytest.approx(OTHER.rate) and d.model_theta == tuple(m.theta)
+    assert d.model_theta_sd == tuple(m.sd_theta)  # how well it is known: the trackers' P(0) follows
     assert m.to_device(**told, noise_floor=2e-3).noise_floor == 2e-3
     for k in told:
         with pytest.raises(ValueError, match=f"^{k}: required"):
@@ -191,6 +207,15 @@ def test_identify_writes_the_device_file_track_reads(tmp_path, sweep_other, caps
     assert main(["identify", str(sweep), "--out", str(dev_file), "--window", "59900,60100", "--drift-rate", "1",
                  "--drive-amplitude", "0.5", "--u-limit", "10"]) == 0
     dev = Device.load(dev_file)
+    assert dev.model_theta_sd is not None and len(dev.model_theta_sd) == 6
+    from resotrack.simulation import TrackerSettings
+
+    # P(0) in the estimator's units: the largest coefficient variance over the floor^2 (r = 1)
+    assert TrackerSettings.preset("robust", dev).initial_covariance == pytest.approx(
+        max(dev.model_theta_sd) ** 2 / dev.noise_floor ** 2, rel=1e-12)
+    nominal = Device(**{**dev.asdict(), "model_theta_sd": None})
+    assert TrackerSettings.preset("robust", nominal).initial_covariance == TrackerSettings.preset(
+        "robust").initial_covariance
     hw = OTHER.xi * OTHER.resonance
     assert abs(dev.resonance - OTHER.resonance) < 0.1 * hw
     assert abs(dev.damping / OTHER.xi - 1) < 0.03

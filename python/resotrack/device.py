@@ -22,6 +22,8 @@ A device file (``resotrack ... --device FILE``, ``Device.load(path)``,
     u_limit = 10.0                   # actuator rail, V
     noise_floor = 1e-4               # V rms (optional: unknown)
     model_theta = [b1, b2, b3, f1, f2, f3]   # eq. (6) at sample_rate (optional: ZOH)
+    model_theta_sd = [...]           # its 6 standard deviations (optional: written by
+                                     # resotrack identify; the trackers' P(0) follows)
     # the drifts of a real drive loop (optional, each 0 by default: docs/drifts.md)
     delay = 0.0                      # front-end delay at reference_temperature, s
     delay_temp_coeff = 0.0           # s per °C
@@ -149,6 +151,12 @@ class Device:
     model_theta : tuple of 6 floats or None
         eq. (6)'s (b1, b2, b3, f1, f2, f3) at ``sample_rate`` (None: the ZOH of the
         continuous model, with the delay and feedthrough below fitted into B).
+    model_theta_sd : tuple of 6 floats or None
+        How well ``model_theta`` is known: its coefficients' standard deviations
+        (dimensionless, >= 0, not all 0), from the fit that identified it (``resotrack
+        identify`` writes them). The derived trackers start from P(0) = the largest
+        variance over ``noise_floor``^2 (the core's ``DeviceParams::initial_covariance``);
+        None (a nominal model, e.g. a data sheet's): the preset's P(0). Needs ``model_theta``.
     delay : float
         The front-end delay d at ``reference_temperature``, s, in [0, 16 samples]:
         x(t) = y(t - d) + D u(t - d) (0: none).
@@ -182,6 +190,7 @@ class Device:
     u_limit: float = _PAPER["u_limit"]
     noise_floor: float | None = _PAPER["noise_floor"]
     model_theta: tuple | None = None
+    model_theta_sd: tuple | None = None
     delay: float = NO_DRIFT
     delay_temp_coeff: float = NO_DRIFT
     feedthrough: float = NO_DRIFT
@@ -208,7 +217,7 @@ class Device:
             if v is None and f.name not in ("damping", "resonance", "gain", "extra_pole", "sample_rate",
                                              "drive_amplitude", "u_limit") + DRIFTS:
                 continue
-            n = 6 if f.name == "model_theta" else 2 if f.name in _PAIRS else 0
+            n = 6 if f.name in ("model_theta", "model_theta_sd") else 2 if f.name in _PAIRS else 0
             if n:
                 if isinstance(v, (str, bytes)) or not hasattr(v, "__len__") or len(v) != n:
                     raise ValueError(f"{f.name}: must be {n} numbers, got {v!r}")
@@ -233,6 +242,12 @@ class Device:
             raise ValueError("gain: must be nonzero")
         if self.extra_pole <= 0:
             raise ValueError(f"extra_pole: must be > 0 rad/s, got {self.extra_pole!r}")
+        if self.model_theta_sd is not None:
+            if self.model_theta is None:
+                raise ValueError("model_theta_sd: given without model_theta (the standard deviations of which model?)")
+            if min(self.model_theta_sd) < 0 or max(self.model_theta_sd) == 0:
+                raise ValueError(f"model_theta_sd: must be standard deviations >= 0, not all 0, "
+                                 f"got {self.model_theta_sd!r}")
         for k in ("drive_amplitude", "u_limit", "noise_floor", "max_temp_rate", "drift_rate"):
             v = getattr(self, k)
             if v is not None and not v > 0:
@@ -327,7 +342,7 @@ class Device:
         """The device as the core takes it (``_core.tracker_presets(device=...)``, ``presets::DeviceParams``)."""
         return dict(ts=self.sample_period, omega_r=self.resonance, xi=self.damping, k=self.gain,
                     window=self.omega_window, drift_rate=self.max_drift_rate, amplitude=self.drive_amplitude,
-                    u_limit=self.u_limit, noise_floor=self.noise_floor)
+                    u_limit=self.u_limit, noise_floor=self.noise_floor, model_theta_sd=self.model_theta_sd)
 
     # -- the drifts (issue 23) -------------------------------------------------------------------
     @property
@@ -452,7 +467,7 @@ class Device:
         for k in d:
             if k not in known:
                 raise ValueError(f"{k}: unknown device key in {path} (known: {', '.join(known)})")
-        optional = ("name", "window", "drift_rate", "noise_floor", "model_theta") + _THERMAL + DRIFTS
+        optional = ("name", "window", "drift_rate", "noise_floor", "model_theta", "model_theta_sd") + _THERMAL + DRIFTS
         for k in known:
             if k not in d and k not in optional:
                 raise ValueError(f"{k}: missing in {path}")

@@ -120,6 +120,10 @@ class IdentifiedModel:
     misfit : float
         The residual's power in the data's band over the noise floor's (about 1 for a
         model the data does not contradict).
+    sd_theta : tuple of 6 floats
+        Standard deviations of ``theta``'s coefficients from the fit's covariance
+        (dimensionless, as theta): how well the starting model is known (the device
+        file's ``model_theta_sd``, from which the trackers' P(0) is derived).
     """
 
     resonance: float
@@ -135,6 +139,7 @@ class IdentifiedModel:
     band: tuple
     noise_rms: float
     misfit: float
+    sd_theta: tuple
 
     @property
     def natural_frequency(self) -> float:
@@ -171,7 +176,7 @@ class IdentifiedModel:
     def summary(self) -> dict:
         """The fit as plain numbers (for JSON)."""
         d = asdict(self)
-        d.update(theta=list(self.theta), band=list(self.band), half_width=self.half_width,
+        d.update(theta=list(self.theta), band=list(self.band), sd_theta=list(self.sd_theta), half_width=self.half_width,
                  natural_frequency=self.natural_frequency, sample_rate=self.sample_rate, duration=self.duration,
                  sd_resonance_half_widths=self.sd_resonance / self.half_width,
                  sd_damping_relative=self.sd_damping / self.damping)
@@ -180,7 +185,7 @@ class IdentifiedModel:
     def device_fields(self) -> dict:
         """What the recording tells of the device, as ``resotrack.device.Device`` keys."""
         return dict(resonance=self.resonance, damping=self.damping, gain=self.gain, extra_pole=self.extra_pole,
-                    sample_rate=self.sample_rate, model_theta=tuple(self.theta))
+                    sample_rate=self.sample_rate, model_theta=tuple(self.theta), model_theta_sd=tuple(self.sd_theta))
 
     def to_device(self, **more):
         """The ``resotrack.device.Device`` of this model; ``more`` gives what a recording cannot tell.
@@ -369,20 +374,69 @@ def _projected(band: _Band, ts):
     zi, U, X = band.zi, band.U, band.X
     Z = np.stack([np.ones_like(zi), zi, zi * zi])  # the transient's columns (times 1/A)
 
-    def solve(wn, xi, kf):
+    y = np.concatenate([X.real, X.imag])
+
+    def columns(wn, xi, kf):
+        """The linear problem's columns at (wn, xi, kf): k's (B U / A) and T's (z^-i / A), (2M, 4)."""
         th = _theta(wn, xi, 1.0, kf, ts)
         B = th[0] * zi + th[1] * zi ** 2 + th[2] * zi ** 3
         A = 1.0 + th[3] * zi + th[4] * zi ** 2 + th[5] * zi ** 3
         cols = np.vstack([B * U, Z]) / A  # (4, M)
-        M = np.hstack([cols.real, cols.imag]).T  # (2M, 4)
-        y = np.concatenate([X.real, X.imag])
+        return np.hstack([cols.real, cols.imag]).T, th
+
+    def solve(wn, xi, kf):
+        M, th = columns(wn, xi, kf)
         sc = np.sqrt(np.sum(M * M, axis=0))
         sc[sc == 0] = 1.0
         c, *_ = np.linalg.lstsq(M / sc, y, rcond=None)
         c = c / sc
         return y - M @ c, c, th
 
+    solve.columns = columns
     return solve
+
+
+THETA_STEP = 1e-4
+"""The central differences' step of the theta covariance, in each parameter's own scale (a
+half-width for omega_n, relative for xi, kf and k)."""
+
+
+def _theta_covariance(solve, unpack, p, c, s2, ts) -> np.ndarray:
+    """Cov(theta) (6 x 6) of the fit at the reduced parameters ``p`` and the linear ones ``c``.
+
+    The full problem's Jacobian over (p, k, T) (p = (omega_n offset in half-widths, log xi,
+    log kf); k and T enter linearly, so their columns are the problem's own) gives
+    Cov = s^2 (J^T J)^-1; theta = (k b(omega_n, xi, kf), f(omega_n, xi, kf)) is mapped through
+    its Jacobian G (central differences over p, exact in k): Cov(theta) = G Cov[:4, :4] G^T.
+    """
+    def mc(q):
+        return solve.columns(*unpack(q))[0] @ c
+
+    n = len(p)
+    cols = []
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = THETA_STEP
+        cols.append(-(mc(p + d) - mc(p - d)) / (2 * THETA_STEP))
+    M, _ = solve.columns(*unpack(p))
+    J = np.column_stack(cols + [-M])
+    sc = np.sqrt(np.sum(J * J, axis=0))
+    sc[sc == 0] = 1.0
+    Js = J / sc
+    cov = s2 * np.linalg.pinv(Js.T @ Js) / np.outer(sc, sc)
+
+    def th(q):
+        wn, xi, kf = unpack(q)
+        return _theta(wn, xi, 1.0, kf, ts)
+
+    gain = np.r_[c[0], c[0], c[0], 1.0, 1.0, 1.0]  # theta = (k b, f): B scales with k, F does not
+    G = np.zeros((6, n + 1))
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = THETA_STEP
+        G[:, i] = (th(p + d) - th(p - d)) / (2 * THETA_STEP) * gain
+    G[:3, n] = th(p)[:3]  # d theta / d k: B at unit gain
+    return G @ cov[:n + 1, :n + 1] @ G.T
 
 
 def _time_domain(u, x, theta):
@@ -492,6 +546,8 @@ def identify(u, x, ts, *, max_sd_resonance: float = MAX_SD_RESONANCE, max_sd_dam
     # omega_r = wn sqrt(1 - 2 xi^2): d/dp0 = hw0 rr, d/dp1 = -2 xi^2 wn / rr
     gvec = np.array([hw0 * rr, -2.0 * xi * xi * wn / rr, 0.0])
     ok = np.all(np.isfinite(cov))
+    cov_theta = _theta_covariance(solve, unpack, sol.x, c, s2, ts) if ok else np.full((6, 6), np.inf)
+    sd_theta = tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(cov_theta))
     sd_w = float(math.sqrt(max(gvec @ cov @ gvec, 0.0))) if ok else math.inf
     sd_xi = float(xi * math.sqrt(max(cov[1, 1], 0.0))) if ok else math.inf
     # the band's residual against the noise floor: a model the data contradicts (a drifting
@@ -503,7 +559,7 @@ def identify(u, x, ts, *, max_sd_resonance: float = MAX_SD_RESONANCE, max_sd_dam
                             theta=tuple(float(t) for t in theta), ts=ts, samples=len(u),
                             variance_explained=1.0 - float(np.var(e)) / var_x if var_x > 0 else 0.0,
                             sd_resonance=sd_w, sd_damping=sd_xi, band=band.band,
-                            noise_rms=float(np.sqrt(np.mean(e * e))), misfit=misfit)
+                            noise_rms=float(np.sqrt(np.mean(e * e))), misfit=misfit, sd_theta=sd_theta)
     hw = model.half_width
     sds = (f"resonance {omega_r:.3f} +- {sd_w:.3g} rad/s ({sd_w / hw:.3g} half-widths, at most "
            f"{max_sd_resonance:g}), damping {xi:.4g} +- {sd_xi / xi:.3g} relative (at most {max_sd_damping:g})")

@@ -85,14 +85,17 @@ def _device_ts(device):
 
 
 def _at_rate(device, ts: float):
-    """``device`` with its ``sample_rate`` set to 1 / ts (its ``model_theta``, at the old rate, dropped:
-    the model is then the ZOH at ts); the device itself if it states no rate or that one."""
+    """``device`` with its ``sample_rate`` set to 1 / ts (its ``model_theta``, at the old rate, dropped
+    with its standard deviations: the model is then the ZOH at ts, a nominal one); the device itself if
+    it states no rate or that one."""
     dts = _device_ts(device)
     if dts is None or math.isclose(dts, ts, rel_tol=1e-9):
         return device
     changes = {"sample_rate": 1.0 / ts}
     if getattr(device, "model_theta", None) is not None:
         changes["model_theta"] = None
+        if getattr(device, "model_theta_sd", None) is not None:
+            changes["model_theta_sd"] = None
     return replace(device, **changes)
 
 

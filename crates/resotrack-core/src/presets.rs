@@ -264,6 +264,11 @@ pub struct DeviceParams {
     /// The read-out's white floor, V rms (> 0; None: unknown, taken as the paper's
     /// relative to the drive amplitude, [`DeviceParams::noise`]).
     pub noise_floor: Option<f64>,
+    /// How well the starting model is known: the standard deviations of its
+    /// coefficients (b1, b2, b3, f1, f2, f3; dimensionless, as θ), from the fit that
+    /// identified it (the device file's `model_theta_sd`, written by `resotrack
+    /// identify`). None: a nominal model (a data sheet's), P(0) stays the preset's.
+    pub model_theta_sd: Option<[f64; 6]>,
 }
 
 impl DeviceParams {
@@ -280,6 +285,7 @@ impl DeviceParams {
         amplitude: crate::closed_loop::BENCH.amplitude,
         u_limit: crate::closed_loop::BENCH.u_limit,
         noise_floor: Some(1e-4),
+        model_theta_sd: None,
     };
 
     /// Refuses a device that cannot be, naming the field and the conflict.
@@ -328,6 +334,25 @@ impl DeviceParams {
                 expected: "inside the window",
             });
         }
+        if let Some(sd) = self.model_theta_sd {
+            let mut largest = 0.0f64;
+            for v in sd {
+                let v = finite("model_theta_sd", v)?;
+                if !(v >= 0.0) {
+                    return Err(Error::OutOfRange {
+                        field: "model_theta_sd",
+                        expected: ">= 0 (standard deviations)",
+                    });
+                }
+                largest = largest.max(v);
+            }
+            if !(largest > 0.0) {
+                return Err(Error::OutOfRange {
+                    field: "model_theta_sd",
+                    expected: "not all 0 (a model known exactly gives no P(0))",
+                });
+            }
+        }
         for (field, v) in [
             ("drift_rate", self.drift_rate),
             ("drive_amplitude", self.amplitude),
@@ -362,6 +387,18 @@ impl DeviceParams {
     /// fastest drift, ∂f/∂ω·drift·Ts ∝ drift·Ts²·sin(ω_r Ts), over the noise floor.
     fn walk(&self) -> f64 {
         self.drift_rate * self.ts * self.ts * libm::sin(self.omega_r * self.ts) / self.noise()
+    }
+
+    /// P(0) of a starting model whose coefficients' standard deviations are known
+    /// ([`DeviceParams::model_theta_sd`]): the largest variance over the noise floor²,
+    /// in the estimator's units (its r = 1, as q's rule in [`derive`]); None for a
+    /// nominal model.
+    pub fn initial_covariance(&self) -> Option<f64> {
+        self.model_theta_sd.map(|sd| {
+            let largest = sd.iter().fold(0.0f64, |m, v| m.max(*v));
+            let n = self.noise();
+            (largest * largest) / (n * n)
+        })
     }
 
     /// Refuses a reference start outside the device's window, or at or above Nyquist.
@@ -403,10 +440,13 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 /// - the sensor guard's threshold by the drive amplitude;
 /// - the random walk's q by (drift·Ts²·sin(ω_r Ts) / noise floor)²: the per-sample
 ///   change of F's coefficients at the fastest drift over the noise;
-/// - the Huber clip's scale time kept in seconds (samples by Ts), its σ₀ by the noise floor.
+/// - the Huber clip's scale time kept in seconds (samples by Ts), its σ₀ by the noise floor;
+/// - P(0) from how well the starting model is known, when the device says so
+///   ([`DeviceParams::initial_covariance`]: an identified model's largest coefficient
+///   variance over the floor²); a nominal model keeps the preset's P(0).
 ///
 /// Unchanged: the phase loop's gains (already in half-widths per read-out), the
-/// acquisition's phase thresholds, λ, P(0), the excitation. `as_written` (the
+/// acquisition's phase thresholds, λ, the excitation. `as_written` (the
 /// paper's scheme, [`AS_WRITTEN`]): `s` unchanged, as section III writes it.
 pub fn derive(
     s: TrackerSettings,
@@ -447,6 +487,7 @@ pub fn derive(
     Ok(TrackerSettings {
         estimator: RpeConfig {
             gain,
+            p0: d.initial_covariance().unwrap_or(s.estimator.p0),
             clip: s.estimator.clip.map(|c| Clip {
                 scale_time: c.scale_time * (p.ts / d.ts),
                 sigma0: c.sigma0 * (d.noise() / p.noise()),
@@ -580,6 +621,73 @@ mod tests {
                 cfg.is_ok() || matches!(cfg, Err(Error::NoComplexPole | Error::Unstable(_))),
                 "{name}: {cfg:?}"
             );
+        }
+    }
+
+    #[test]
+    fn an_identified_model_sets_p0_from_its_standard_deviations_and_a_nominal_one_keeps_the_presets() {
+        let d = other();
+        let sd = [1e-11, 2e-11, 1e-12, 3e-9, 2e-9, 1e-9];
+        let id = DeviceParams {
+            noise_floor: Some(1e-3),
+            model_theta_sd: Some(sd),
+            ..d
+        };
+        let p0 = (3e-9f64 * 3e-9) / (1e-3 * 1e-3);
+        assert_eq!(id.initial_covariance(), Some(p0));
+        assert_eq!(d.initial_covariance(), None);
+        for (name, preset) in PRESETS {
+            let s = for_device(name, &id).unwrap().unwrap();
+            let nominal = for_device(
+                name,
+                &DeviceParams {
+                    model_theta_sd: None,
+                    ..id
+                },
+            )
+            .unwrap()
+            .unwrap();
+            // P(0) is the one setting the model's provenance changes, and only where derived.
+            let expect = if AS_WRITTEN.contains(&name) {
+                preset.estimator.p0
+            } else {
+                p0
+            };
+            assert_eq!(s.estimator.p0, expect, "{name}");
+            assert_eq!(nominal.estimator.p0, preset.estimator.p0, "{name}");
+            let same = TrackerSettings {
+                estimator: RpeConfig {
+                    p0: nominal.estimator.p0,
+                    ..s.estimator
+                },
+                ..s
+            };
+            assert_eq!(same, nominal, "{name}");
+        }
+        // Unknown floor: the paper's relative to the drive amplitude (the same noise() as q's).
+        let unknown = DeviceParams {
+            noise_floor: None,
+            ..id
+        };
+        let n = unknown.noise();
+        assert_eq!(unknown.initial_covariance(), Some((3e-9 * 3e-9) / (n * n)));
+        // Bad standard deviations are refused by name.
+        for bad in [
+            [0.0; 6],
+            [-1e-9, 0.0, 0.0, 1e-9, 0.0, 0.0],
+            [f64::NAN, 0.0, 0.0, 1e-9, 0.0, 0.0],
+            [f64::INFINITY, 0.0, 0.0, 1e-9, 0.0, 0.0],
+        ] {
+            let dev = DeviceParams {
+                model_theta_sd: Some(bad),
+                ..d
+            };
+            match for_device("robust", &dev).unwrap() {
+                Err(Error::OutOfRange { field, .. }) | Err(Error::NonFinite(field)) => {
+                    assert_eq!(field, "model_theta_sd", "{bad:?}")
+                }
+                other => panic!("{bad:?}: {other:?}"),
+            }
         }
     }
 

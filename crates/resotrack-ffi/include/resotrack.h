@@ -278,6 +278,11 @@ typedef struct {
    * The read-out's white floor, V rms (0: unknown).
    */
   double noise_floor;
+  /**
+   * The starting model's standard deviations (b1, b2, b3, f1, f2, f3), as the
+   * device file's `model_theta_sd` (all 0: a nominal model, P(0) the preset's).
+   */
+  double model_theta_sd[6];
 } resotrack_device;
 
 /**

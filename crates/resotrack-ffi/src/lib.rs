@@ -244,6 +244,9 @@ pub struct resotrack_device {
     pub u_limit: f64,
     /// The read-out's white floor, V rms (0: unknown).
     pub noise_floor: f64,
+    /// The starting model's standard deviations (b1, b2, b3, f1, f2, f3), as the
+    /// device file's `model_theta_sd` (all 0: a nominal model, P(0) the preset's).
+    pub model_theta_sd: [f64; 6],
 }
 
 /// The core's device of a `resotrack_device` (Ts = 1 / sample_rate), validated.
@@ -277,6 +280,11 @@ pub(crate) unsafe fn read_device(
             None
         } else {
             Some(d.noise_floor)
+        },
+        model_theta_sd: if d.model_theta_sd == [0.0; 6] {
+            None
+        } else {
+            Some(d.model_theta_sd)
         },
     };
     p.validate()?;

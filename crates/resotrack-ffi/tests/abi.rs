@@ -351,6 +351,7 @@ fn paper_device() -> resotrack_device {
         drive_amplitude: 0.5,
         u_limit: 10.0,
         noise_floor: 1e-4,
+        model_theta_sd: [0.0; 6],
     }
 }
 

@@ -680,7 +680,7 @@ pub fn noise_config(
 }
 
 /// The keys of a device as the core takes it (`resotrack.device.Device.core_args()`).
-pub const DEVICE_FIELDS: [&str; 9] = [
+pub const DEVICE_FIELDS: [&str; 10] = [
     "ts",
     "omega_r",
     "xi",
@@ -690,10 +690,11 @@ pub const DEVICE_FIELDS: [&str; 9] = [
     "amplitude",
     "u_limit",
     "noise_floor",
+    "model_theta_sd",
 ];
 
 /// The device (`presets::DeviceParams`) from its dict: every key of DEVICE_FIELDS
-/// (noise_floor may be None), validated; a refusal names the key.
+/// (noise_floor and model_theta_sd may be None), validated; a refusal names the key.
 pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
     check_keys(d, "device", &DEVICE_FIELDS)?;
     let item = |k: &str| -> PyResult<Bound<'_, PyAny>> {
@@ -711,6 +712,9 @@ pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
     let noise_floor: Option<f64> = item("noise_floor")?
         .extract()
         .map_err(|e| bad("noise_floor", format!("wrong type ({e})")))?;
+    let model_theta_sd: Option<[f64; 6]> = item("model_theta_sd")?
+        .extract()
+        .map_err(|e| bad("model_theta_sd", format!("must be 6 numbers or None ({e})")))?;
     let dev = DeviceParams {
         ts: num("ts")?,
         omega_r: num("omega_r")?,
@@ -721,6 +725,7 @@ pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
         amplitude: num("amplitude")?,
         u_limit: num("u_limit")?,
         noise_floor,
+        model_theta_sd,
     };
     dev.validate().map_err(err)?;
     Ok(dev)
@@ -738,5 +743,6 @@ pub fn device_to_dict<'py>(py: Python<'py>, d: &DeviceParams) -> PyResult<Bound<
     out.set_item("amplitude", d.amplitude)?;
     out.set_item("u_limit", d.u_limit)?;
     out.set_item("noise_floor", d.noise_floor)?;
+    out.set_item("model_theta_sd", d.model_theta_sd)?;
     Ok(out)
 }
