@@ -42,6 +42,7 @@ import resotrack
 from resotrack import scenarios, thermal
 from resotrack.plant import NOMINAL, TS
 from resotrack.simulation import TrackerSettings, simulate
+from resotrack.device import Device
 
 ROOT = Path(__file__).resolve().parent.parent
 THETA0 = np.array(NOMINAL.theta(TS))
@@ -129,7 +130,7 @@ def part1(floors, lengths, seed=0, log=print):
 def replay(u, x, **settings):
     """The paper's tracker (or a variant) on recorded u, x with omega_hat read every 10 ms.
     Returns (sample, omega_hat, theta (K, 6), counts)."""
-    tr = replace(PAPER, readout_period_s=0.01, **settings).build()
+    tr = replace(PAPER, readout_period_s=0.01, **settings).build(Device.paper())
     o = tr.run(u, x, traces=True)
     theta = np.asarray(o["theta"])
     return np.asarray(o["sample"]), np.asarray(resotrack.resonance_frequency(theta, TS)), theta, tr.counts()

@@ -123,9 +123,9 @@ def test_omega_start_outside_the_window_is_refused(omega_start, field):
     with pytest.raises(ValueError, match=f"^{field}: "):
         Tracking("robust", device=NOMINAL_DEVICE, omega_start=omega_start)
     with pytest.raises(ValueError, match=f"^{field}: "):  # the core: outside the read-out interval
-        TrackerSettings.preset("robust").build(omega_start=omega_start)
+        TrackerSettings.preset("robust").build(NOMINAL_DEVICE, omega_start=omega_start)
     with pytest.raises(ValueError, match="^omega_start: must be > 0 and below Nyquist"):  # no interval: Nyquist
-        TrackerSettings.preset("paper").build(omega_start=2e5)
+        TrackerSettings.preset("paper").build(NOMINAL_DEVICE, omega_start=2e5)
 
 
 def test_another_device_gets_its_own_settings_and_simulate_refuses_its_rate(tmp_path, capsys):
@@ -175,3 +175,26 @@ def test_core_device_refusals_name_the_field():
     with pytest.raises(ValueError, match="^window: "):
         _core.tracker_presets({**args, "window": (0.0, 72800.0)})
     assert replace(NOMINAL_DEVICE, name="x") == NOMINAL_DEVICE  # the name is a label
+
+
+@pytest.mark.parametrize("device", [None, "paper", OTHER])
+def test_a_tracker_is_built_for_a_device_never_for_a_default_one(device):
+    """TrackerSettings.build takes the device (its rate, model, resonance, drive): no paper's value
+    filled in silently for another device; anything but a Device is refused naming the field."""
+    with pytest.raises(ValueError, match="^device: must be a resotrack.device.Device"):
+        TrackerSettings.preset("robust").build(device)
+
+
+def test_a_built_tracker_starts_from_its_devices_model_rate_and_resonance():
+    dev = Device(**OTHER)
+    tr = TrackerSettings.preset("robust", dev).build(dev)
+    assert tr.omega_ref == dev.resonance and tr.samples == 0
+    assert np.array_equal(tr.theta, dev.theta())
+    ref = TrackerSettings.preset("robust", dev).build(dev, dev.theta(), ts=dev.sample_period,
+                                                      omega_start=dev.resonance)
+    u = np.random.default_rng(1).standard_normal(2000) * 1e-2
+    x = signal.lfilter(np.r_[0.0, dev.theta()[:3]], np.r_[1.0, dev.theta()[3:]], u)
+    a, b = tr.run(u, x), ref.run(u, x)
+    assert np.array_equal(a["omega_hat"], b["omega_hat"]) and len(a["omega_hat"]) > 0
+    paper = TrackerSettings.preset("robust").build(Device.paper())
+    assert paper.omega_ref == NOMINAL_DEVICE.resonance

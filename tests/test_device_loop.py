@@ -223,9 +223,7 @@ def test_the_c_abi_tracker_of_the_device_is_pythons_at_160_khz(track_exe, tmp_pa
     lib.resotrack_tracker_omega_ref.argtypes = [ctypes.c_void_p]
     lib.resotrack_tracker_omega_ref.restype = ctypes.c_double
     assert lib.resotrack_tracker_init_device(state, name.encode(), ctypes.byref(dev), DEV.resonance, theta) == 0
-    bench = scenarios._core.bench_for_device(DEV.core_args())
-    py = TrackerSettings.preset(name, DEV).build(DEV.theta(), ts=DEV.sample_period, omega_start=DEV.resonance,
-                                                 amplitude=bench["amplitude"], ramp_s=bench["ramp_s"])
+    py = TrackerSettings.preset(name, DEV).build(DEV)  # the device's model, rate, resonance and bench
     want = py.run(u, x, traces=True)["x_ref"]
     xr = ctypes.c_double()
     got = np.empty(len(u))

@@ -22,6 +22,7 @@ from resotrack import _core
 from resotrack.plant import NOMINAL, OMEGA_R_NOMINAL, TS
 from resotrack.simulation import Fault, SimConfig, TrackerSettings, simulate
 from resotrack.thermal import through
+from resotrack.device import Device
 
 ROOT = Path(__file__).resolve().parents[1]
 FFI = ROOT / "crates" / "resotrack-ffi"
@@ -105,7 +106,7 @@ def _run_c(exe, d, name, *extra):
 @pytest.mark.parametrize("name", ["robust", "pll"])
 def test_c_example_equals_the_python_tracker_exactly(track_exe, recordings, name):
     d, u, x = recordings[name]
-    tr = TrackerSettings.preset(name).build()
+    tr = TrackerSettings.preset(name).build(Device.paper())
     py = tr.run(u, x, traces=True)
     r, final, xref = _run_c(track_exe, d, name)
     # per sample, bit for bit

@@ -9,6 +9,7 @@ from resotrack import _core, oracle, scenarios
 from resotrack.plant import NOMINAL, OMEGA_R_NOMINAL, TS
 from resotrack.simulation import Fault, SimConfig, TrackerSettings, simulate
 from resotrack.thermal import constant, through
+from resotrack.device import Device
 
 from test_tracker import _loop_run
 
@@ -35,7 +36,7 @@ def test_core_matches_the_numpy_oracle(kp, ki, acquisition):
     faults = (Fault("dropout", 1.2, 0.05),)
     cfg = SimConfig(profile=profile, tracker=tr, seed=2, faults=faults, ramp_s=0.2)
     _, rec = _loop_run(cfg, 2.0, faults)
-    core = tr.build(ramp_s=0.2).run(rec["u"], rec["x"], traces=True)
+    core = tr.build(Device.paper(), ramp_s=0.2).run(rec["u"], rec["x"], traces=True)
     ref = _oracle_run(tr, rec["u"], rec["x"], cfg.amplitude, 0.2, cfg.ramp)
     assert np.abs(core["omega"] - OMEGA_R_NOMINAL).max() > 1e-3  # it moved
     # The same loop to rounding (numpy's roots and exp against the core's Newton
@@ -87,7 +88,7 @@ def test_conflicting_settings_are_refused_naming_the_field(changes, field):
 
 
 def test_a_refused_sample_changes_nothing():
-    tr = TrackerSettings.preset("pll").build()
+    tr = TrackerSettings.preset("pll").build(Device.paper())
     for _ in range(700):
         tr.step(0.01, 0.02)
     before = (tr.omega_ref, tr.samples, tr.counts())

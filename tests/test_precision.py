@@ -22,6 +22,7 @@ from resotrack.cli import main
 from resotrack.plant import TS
 from resotrack.simulation import SimConfig, build_loop, float32_trackers, simulate
 from resotrack.thermal import through
+from resotrack.device import Device
 
 OMEGA_TOL = 0.01
 """rad/s: |omega_err_peak f32 - f64| (the issue's aim)."""
@@ -228,7 +229,7 @@ def test_track_in_float32_follows_float64_on_a_recording(thermal_recording, name
 
 
 def test_tracker32_refuses_bad_input_with_nothing_changed():
-    tr = scenarios.TRACKERS["robust"].build(precision="f32")
+    tr = scenarios.TRACKERS["robust"].build(Device.paper(), precision="f32")
     assert type(tr) is _core.Tracker and tr.precision == "f32"
     tr.run(np.zeros(100), np.zeros(100))
     before = (tr.samples, tr.omega_ref, list(tr.theta))
@@ -240,9 +241,9 @@ def test_tracker32_refuses_bad_input_with_nothing_changed():
         tr.step(float("inf"), 0.0)
     assert (tr.samples, tr.omega_ref, list(tr.theta)) == before
     with pytest.raises(ValueError, match="^precision: the tracker 'hybrid'"):
-        scenarios.TRACKERS["hybrid"].build(precision="f32")
+        scenarios.TRACKERS["hybrid"].build(Device.paper(), precision="f32")
     with pytest.raises(ValueError, match="^precision: must be one of"):
-        scenarios.TRACKERS["pll"].build(precision="f16")
+        scenarios.TRACKERS["pll"].build(Device.paper(), precision="f16")
 
 
 def test_cli_track_precision_f32(thermal_recording, tmp_path):

@@ -22,6 +22,7 @@ from resotrack.plant import NOMINAL
 from resotrack.recording import write_npz
 from resotrack.simulation import Fault, SimConfig, simulate
 from resotrack.thermal import ProfileWarning, constant
+from resotrack.device import Device
 
 
 def cli(capsys, *args):
@@ -293,7 +294,7 @@ def test_step_refuses_what_is_not_one_real_number_and_changes_nothing(warm, u, x
         with pytest.raises(ValueError, match=rf"^{field}\b"):
             call(u, x)
         assert est_state(warm) == before
-    t = scenarios.ROBUST.build()
+    t = scenarios.ROBUST.build(Device.paper())
     with pytest.raises(ValueError, match=rf"^{field}\b"):
         t.step(u, x)
     assert t.samples == 0

@@ -14,6 +14,7 @@ from resotrack import _core, scenarios
 from resotrack.plant import NOMINAL, TS
 from resotrack.simulation import Fault, SimConfig, TrackerSettings, build_loop
 from resotrack.thermal import through
+from resotrack.device import Device
 
 AT_PAPER = dict(ts=_core.TS, omega_start=_core.OMEGA_R_NOMINAL)
 """The paper's rate and resonance: _core.Tracker asks for both."""
@@ -47,7 +48,7 @@ def test_tracker_alone_reproduces_the_loop_bit_for_bit(name, seconds):
     faults = (Fault("spike", 0.8, 0.3), Fault("dropout", 1.5, 0.1), Fault("saturate", 1.9, 0.1))
     cfg = SimConfig(profile=profile, tracker=scenarios.TRACKERS[name], seed=5, faults=faults)
     loop, tr = _loop_run(cfg, seconds, faults)
-    tracker = cfg.tracker.build()
+    tracker = cfg.tracker.build(Device.paper())
     out = tracker.run(tr["u"], tr["x"], traces=True)
     # the reference the tracker generates, sample by sample, is the loop's
     assert np.array_equal(out["x_ref"], tr["x_ref"])
@@ -80,8 +81,8 @@ def test_step_equals_run_and_refusals_change_nothing():
     ph = np.arange(n) * 72788.7 * TS
     u = 0.2 * np.sin(ph) + 0.02 * np.sign(rng.standard_normal(n))
     x = 0.5 * np.cos(ph) + 1e-4 * rng.standard_normal(n)
-    a = scenarios.ROBUST.build()
-    b = scenarios.ROBUST.build()
+    a = scenarios.ROBUST.build(Device.paper())
+    b = scenarios.ROBUST.build(Device.paper())
     out = a.run(u, x, traces=True)
     xr = []
     up = 0.0
@@ -102,7 +103,7 @@ def test_step_equals_run_and_refusals_change_nothing():
 
 @pytest.mark.parametrize("name", ["paper", "paper-restore", "kalman"])
 def test_overflowing_sample_is_refused_by_step_with_nothing_changed(name):
-    tr = TrackerSettings.preset(name).build()
+    tr = TrackerSettings.preset(name).build(Device.paper())
     for _ in range(5):
         tr.step(0.1, 0.2)
     for _ in range(20):
@@ -120,7 +121,7 @@ def test_overflowing_sample_is_refused_by_step_with_nothing_changed(name):
 
 
 def test_run_refuses_bad_input_before_any_step():
-    tr = scenarios.ROBUST.build()
+    tr = scenarios.ROBUST.build(Device.paper())
     for u, x, field in (([0.0, np.nan], [0.0, 0.0], "u"), ([0.0, 0.0], [0.0], "x"), ([[0.0]], [0.0], "u")):
         with pytest.raises(ValueError, match=field):
             tr.run(u, x)
@@ -194,7 +195,7 @@ def test_tracker_pickles_and_continues_bit_for_bit(name, precision):
     import pickle
 
     u, x = _recording()
-    t = scenarios.TRACKERS[name].build(precision=precision)
+    t = scenarios.TRACKERS[name].build(Device.paper(), precision=precision)
     t.run(u[:3000], x[:3000])
     for restored in (pickle.loads(pickle.dumps(t)), copy.deepcopy(t)):
         assert type(restored) is type(t)
@@ -214,12 +215,12 @@ def test_tracker_pickles_and_continues_bit_for_bit(name, precision):
 @pytest.mark.parametrize("name, precision", PICKLE_CASES)
 def test_a_state_that_is_not_the_trackers_is_refused_with_nothing_changed(name, precision):
     u, x = _recording()
-    t = scenarios.TRACKERS[name].build(precision=precision)
+    t = scenarios.TRACKERS[name].build(Device.paper(), precision=precision)
     t.run(u[:3000], x[:3000])
-    other = scenarios.TRACKERS["kalman" if name != "kalman" else "robust"].build(precision=precision)
+    other = scenarios.TRACKERS["kalman" if name != "kalman" else "robust"].build(Device.paper(), precision=precision)
     other.run(u[:1000], x[:1000])
     foreign = scenarios.TRACKERS[name if name != "hybrid" else "robust"].build(
-        precision="f32" if precision == "f64" else "f64")
+        Device.paper(), precision="f32" if precision == "f64" else "f64")
     foreign.run(u[:3000], x[:3000])
     good = t.__getstate__()
     words = good[-1]

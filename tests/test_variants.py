@@ -9,6 +9,7 @@ import resotrack
 from resotrack.oracle import OracleRpeOe
 from resotrack.plant import NOMINAL, OMEGA_R_NOMINAL, TS
 from resotrack.scenarios import ROBUST
+from resotrack.device import Device
 
 from conftest import random_stable_system
 
@@ -149,7 +150,7 @@ def test_reset_kind_is_a_tracker_setting():
     from resotrack.simulation import TrackerSettings
 
     assert TrackerSettings.preset("paper").reset_kind == "all"
-    assert TrackerSettings(reset_kind="covariance").build() is not None
+    assert TrackerSettings(reset_kind="covariance").build(Device.paper()) is not None
     with pytest.raises(ValueError, match="reset_keep_theta"):
         TrackerSettings(reset_kind="covariance", reset_keep_theta=False)
     with pytest.raises(ValueError, match="reset_kind"):

@@ -243,25 +243,44 @@ class TrackerSettings:
             max_step=self.max_step, equation_error=self.equation_error,
         )
 
-    def build(self, theta0=None, *, ts: float = TS, omega_start: float = OMEGA_R_NOMINAL,
+    def build(self, device: Device, theta0=None, *, ts: float | None = None, omega_start: float | None = None,
               amplitude: float | None = None, ramp_s: float | None = None, ramp: str | None = None,
               precision: str = "f64") -> "_core.Tracker":
-        """The core tracker unit with these settings, at rest.
+        """The core tracker unit with these settings, at rest, for ``device``.
 
-        theta0 : the initial model (default: the nominal drive mass at ``ts``);
-        omega_start : where the reference starts, rad/s; amplitude (V), ramp_s (s)
-        and ramp: the reference of eq. (9) (default: the bench's); precision:
-        'f64', or 'f32' for the drive card's float32 tracker
-        (``_core.Tracker(precision='f32')``; see ``float32_trackers()``).
+        Parameters
+        ----------
+        device : resotrack.device.Device
+            The drive mode the tracker runs on (required: its rate, model, resonance and
+            drive are what a default would get wrong for another device); ``Device.paper()``
+            is the paper's.
+        theta0 : array_like, optional
+            The initial model (default: the device's at ``ts``, ``Device.theta``).
+        ts : float, optional
+            The sampling time, s (default: the device's, 1 / sample_rate).
+        omega_start : float, optional
+            Where the reference starts, rad/s (default: the device's resonance).
+        amplitude, ramp_s, ramp : optional
+            The reference of eq. (9): amplitude (V), ramp time (s) and shape (default: the
+            bench for the device, the core's ``presets::bench_for_device``: its drive
+            amplitude, the ramp in its time constant; the paper's device gets the bench's).
+        precision : {'f64', 'f32'}
+            'f64', or 'f32' for the drive card's float32 tracker
+            (``_core.Tracker(precision='f32')``; see ``float32_trackers()``).
         """
+        if not isinstance(device, Device):
+            raise ValueError(f"device: must be a resotrack.device.Device (Device.paper() for the paper's), "
+                             f"got {device!r}")
         if precision not in _core.PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(map(repr, _core.PRECISIONS))}, got {precision!r}")
         if precision == "f32" and not _core.runs_in_float32(self.settings()):
             raise ValueError(f"precision: the tracker {self.name!r} (lock={self.lock!r}) cannot run in float32; "
                              f"the trackers that can: {', '.join(float32_trackers())}")
-        bench = _core.BENCH_DEFAULTS
+        ts = device.sample_period if ts is None else ts
+        bench = _core.bench_for_device(device.core_args())
         return _core.Tracker(
-            self.settings(), list(NOMINAL.theta(ts) if theta0 is None else theta0), ts=ts, omega_start=omega_start,
+            self.settings(), list(device.theta(ts) if theta0 is None else theta0), ts=ts,
+            omega_start=device.resonance if omega_start is None else omega_start,
             amplitude=bench["amplitude"] if amplitude is None else amplitude,
             ramp_s=bench["ramp_s"] if ramp_s is None else ramp_s,
             ramp=bench["ramp"] if ramp is None else ramp, precision=precision,

@@ -37,7 +37,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import _core
-from .plant import NOMINAL, OMEGA_R_NOMINAL, TS
+from .plant import TS
+from .device import Device
 from .simulation import TrackerSettings
 
 FOREIGN_DEFAULT = "robust"
@@ -267,8 +268,8 @@ class Tracking:
         default): a foreign drive observed: the sensor guard is off and the
         phase locks are refused (see the module docstring).
     amplitude, ramp_s, ramp : optional
-        The reference of eq. (9) (default: the bench's), as in
-        ``TrackerSettings.build``; a replay uses the loop's.
+        The reference of eq. (9) (default: the bench for the device, as in
+        ``TrackerSettings.build``); a replay uses the loop's.
 
     Raises
     ------
@@ -315,16 +316,14 @@ class Tracking:
         self.precision = precision
         self.drive = "replayed" if replay else "observed"
         self.device_source = source
-        if theta0 is None:
-            theta0 = (NOMINAL.theta(ts) if device is None else device.theta(ts))
-        if omega_start is None:
-            omega_start = OMEGA_R_NOMINAL if device is None else device.resonance
-        if device is not None:
+        if omega_start is not None and device is not None:
             lo, hi = device.omega_window
             if not lo <= omega_start <= hi:
                 raise ValueError(f"omega_start: {omega_start:g} rad/s is outside the device's window "
                                  f"{lo:g}..{hi:g} rad/s")
-        self._tr = self.settings.build(theta0, ts=ts, omega_start=omega_start, precision=precision,
+        # no device: the paper's (at the paper's rate, or with the caller's theta0 at theirs)
+        self._tr = self.settings.build(Device.paper() if device is None else device, theta0, ts=ts,
+                                       omega_start=omega_start, precision=precision,
                                        amplitude=amplitude, ramp_s=ramp_s, ramp=ramp)
         self._parts = []
         self._u_last = 0.0
