@@ -110,11 +110,20 @@ def test_an_override_that_makes_the_device_impossible_exits_2(argv, msg, tmp_pat
     assert len(err) == 1 and msg in err[0] and not out.exists()
 
 
-def test_a_gain_that_leaves_the_measurement_range_is_warned_about(tmp_path, capsys):
+@pytest.mark.parametrize("gain, poles", [("1e3", 2), ("-1e-3", 4)])
+def test_a_gain_the_shipped_controller_cannot_hold_is_refused_naming_the_limit(gain, poles, tmp_path, capsys):
+    """--gain 1e3 (the issue's: eps_peak 6.3e8 V with exit 0) and ten times the paper's: the drive
+    loop with the shipped K_x is unstable (its closed-loop poles counted), refused before the run in
+    one line naming the gain and the interval K_x holds (the paper's -5.46e-5 V/V inside it)."""
     out = tmp_path / "s.json"
-    assert cli.main(["simulate", "--duration", "1", "--quiet", "--gain", "1e3", "--json", str(out)]) == 0
-    assert "beyond the measurement range" in capsys.readouterr().err
-    assert any("beyond the measurement range" in w for w in json.loads(out.read_text())["warnings"])
+    assert cli.main(["simulate", "--duration", "1", "--quiet", "--gain", gain, "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and not out.exists(), err
+    m = __import__("re").search(r"gain: (\S+) V/V makes the drive loop with the shipped K_x unstable \((\d) "
+                                r"closed-loop poles .* holds gains between (\S+) and (\S+) V/V", err[0])
+    assert m and float(m[1]) == float(gain) and int(m[2]) == poles, err[0]
+    lo, hi = float(m[3]), float(m[4])
+    assert lo < NOMINAL_DEVICE.gain < hi <= 0.0 and not lo <= float(gain) <= hi
 
 
 @pytest.mark.parametrize("omega_start, field", [(1e9, "omega_start"), (72900.5, "omega_start"),

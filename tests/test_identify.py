@@ -225,3 +225,21 @@ def test_identify_writes_the_device_file_track_reads(tmp_path, sweep_other, caps
     t = json.loads(summary.read_text())
     assert t["drive"] == "observed" and t["rate_hz"] == pytest.approx(OTHER.rate, rel=1e-12) and t["device"] == "given"
     assert t["readouts_used"] > 0 and 59900.0 < t["omega_ref_final"] < 60100.0
+
+
+@pytest.mark.parametrize("check, name, value, message", [
+    ("signal", "u", [1.0, 2j], "u: must be real numbers (complex values)"),
+    ("signal", "u", [[1.0, 2.0]], "u: must be 1-D, got shape (1, 2)"),
+    ("signal", "x", [0.0, np.nan, 0.0], "x: NaN or Inf at sample 1"),
+    ("vector", "theta", [1.0, 2j], "theta: expected a 1-D sequence of real numbers, got list (complex values)"),
+    ("vector", "theta", [[1.0, 2.0]], "theta: expected a 1-D sequence of real numbers, got shape (1, 2)"),
+    ("vector", "den", [1.0, 0.5, np.inf], "den: must be finite (NaN or Inf at index 2)"),
+])
+def test_one_vector_check_keeps_both_wordings(check, name, value, message):
+    """identify's signals and models' coefficients share one check (models._vector), each with its
+    own pinned one-line message."""
+    from resotrack import models
+
+    with pytest.raises(ValueError) as e:
+        ident._signal(name, value) if check == "signal" else models._vector(name, value)
+    assert str(e.value) == message

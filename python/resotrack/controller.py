@@ -343,6 +343,62 @@ def check_drifts_stable(controller: DiscreteController, device, temperatures) ->
         raise ValueError(f"{key}: the drive loop is unstable at {t:g} °C ({what}; docs/drifts.md)")
 
 
+GAIN_SEARCH_DECADES = (-9.0, 3.0)
+"""The static gains |k| (V/V, decades) searched for the interval a controller holds (a refusal's message)."""
+
+
+def check_gain_stable(controller: DiscreteController, device, design_gain: float) -> None:
+    """Refuses a static gain the drive loop with ``controller`` is unstable with at the
+    device's reference temperature (closed-loop poles by ``unstable_poles``), one line naming
+    ``gain`` and the gains the controller holds for the device (else, when the device is
+    unstable whatever its gain, ``device``). ``design_gain`` (V/V) is the gain the controller
+    was designed for: the device with it is the reference the message compares with.
+    """
+    from dataclasses import replace
+
+    t_ref = device.reference_temperature if device.reference_temperature is not None else 30.0
+    n = unstable_poles(controller, device, t_ref)
+    if n == 0:
+        return
+    label = "the controller" if controller.info.get("device") else "the shipped K_x"
+    if unstable_poles(controller, replace(device, gain=design_gain), t_ref):
+        raise ValueError(f"device: the drive loop with {label} is unstable for this device ({n} closed-loop poles "
+                         f"outside the unit circle at {t_ref:g} °C): design a controller for it (resotrack design)")
+
+    def stable(g):
+        return unstable_poles(controller, replace(device, gain=float(g)), t_ref) == 0
+
+    sign = math.copysign(1.0, design_gain)
+    grid = sign * 10.0 ** np.arange(GAIN_SEARCH_DECADES[0], GAIN_SEARCH_DECADES[1] + 0.25, 0.5)
+    ok = np.array([stable(g) for g in grid])
+    j = int(np.argmin(np.abs(np.log(np.abs(grid) / abs(design_gain)))))
+    if not ok[j]:
+        j = int(np.flatnonzero(ok)[0]) if ok.any() else j
+
+    def edge(step):
+        i = j
+        while 0 <= i + step < len(grid) and ok[i + step]:
+            i += step
+        if not 0 <= i + step < len(grid):
+            return float(grid[i])
+        good, bad = math.log(abs(grid[i])), math.log(abs(grid[i + step]))
+        for _ in range(12):
+            mid = 0.5 * (good + bad)
+            if stable(sign * math.exp(mid)):
+                good = mid
+            else:
+                bad = mid
+        return sign * math.exp(good)
+
+    small, large = edge(-1), edge(1)  # |k| ascending along the grid
+    # a loop stable down to the search's smallest gain holds any gain of that sign below the largest
+    a = 0.0 if small == grid[0] else small
+    a, b = sorted((a, large))
+    raise ValueError(f"gain: {device.gain:g} V/V makes the drive loop with {label} unstable ({n} closed-loop poles "
+                     f"outside the unit circle at {t_ref:g} °C); it holds gains between {a:.3g} and {b:.3g} V/V "
+                     f"(another gain needs its own controller: resotrack design)")
+
+
 def _stable_range(controller, device, field: str, limit: float, signed: bool = True):
     """The interval of ``field`` around 0 in which the loop is stable at the reference temperature:
     the first unstable value of 64 steps out to ``limit`` on each side, then 12 bisections."""

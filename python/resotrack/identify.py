@@ -227,18 +227,11 @@ class IdentifiedModel:
 
 
 def _signal(name: str, a) -> np.ndarray:
-    try:
-        if np.iscomplexobj(a):
-            raise TypeError("complex values")
-        a = np.asarray(a, dtype=float)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{name}: must be real numbers ({e})") from None
-    if a.ndim != 1:
-        raise ValueError(f"{name}: must be 1-D, got shape {a.shape}")
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise ValueError(f"{name}: NaN or Inf at sample {bad[0]}")
-    return a
+    """A recorded signal as a finite 1-D float64 array (``resotrack.models._vector``, the one check,
+    with its signal messages)."""
+    from .models import SIGNAL_MESSAGES, _vector
+
+    return _vector(name, a, SIGNAL_MESSAGES)
 
 
 def _check(u, x, ts):

@@ -45,19 +45,35 @@ __all__ = ["RpeEstimator", "RpeOe", "theta_to_tf", "tf_to_theta", "to_dlti", "th
 # ---------------------------------------------------------------- validation
 
 
-def _vector(name: str, value) -> np.ndarray:
-    """``value`` as a finite 1-D float64 array, or a ValueError naming ``name``."""
+VECTOR_MESSAGES = dict(
+    type="{name}: expected a 1-D sequence of real numbers, got {kind} ({exc})",
+    shape="{name}: expected a 1-D sequence of real numbers, got shape {shape}",
+    finite="{name}: must be finite (NaN or Inf at index {index})",
+)
+"""The refusals of a vector of coefficients (theta, num, den)."""
+SIGNAL_MESSAGES = dict(
+    type="{name}: must be real numbers ({exc})",
+    shape="{name}: must be 1-D, got shape {shape}",
+    finite="{name}: NaN or Inf at sample {index}",
+)
+"""The refusals of a recorded signal (u, x: ``resotrack.identify``), in samples."""
+
+
+def _vector(name: str, value, messages: dict = VECTOR_MESSAGES) -> np.ndarray:
+    """``value`` as a finite 1-D float64 array, or a ValueError naming ``name`` (one line,
+    worded by ``messages``: ``VECTOR_MESSAGES`` for coefficients, ``SIGNAL_MESSAGES`` for
+    signals)."""
     try:
         if np.iscomplexobj(value):
             raise TypeError("complex values")
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected a 1-D sequence of real numbers, got {type(value).__name__} ({exc})") from None
+        raise ValueError(messages["type"].format(name=name, kind=type(value).__name__, exc=exc)) from None
     if a.ndim != 1:
-        raise ValueError(f"{name}: expected a 1-D sequence of real numbers, got shape {a.shape}")
+        raise ValueError(messages["shape"].format(name=name, shape=a.shape))
     bad = np.flatnonzero(~np.isfinite(a))
     if bad.size:
-        raise ValueError(f"{name}: must be finite (NaN or Inf at index {bad[0]})")
+        raise ValueError(messages["finite"].format(name=name, index=bad[0]))
     return a
 
 

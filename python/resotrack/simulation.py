@@ -848,8 +848,13 @@ def _plan(cfg: SimConfig, controller: DiscreteController | None) -> _Plan:
     designed = k.info.get("device") if k is not None else None  # resotrack design's record
     band = dict(band=tuple(designed["window_rad_s"]), controller="the controller") if designed else {}
     device_warnings = cfg.device.warnings(float(omega_r.min()), float(omega_r.max()), **band) if len(omega_r) else []
-    _warn_device(device_warnings)
     dev = cfg.device
+    design_gain = float(designed["gain"]) if designed else NOMINAL_DEVICE.gain
+    if dev.gain != design_gain:  # a gain the controller was not designed for: refused if its loop is unstable
+        from .controller import check_gain_stable
+
+        check_gain_stable(controller or cfg.drive_controller, dev, design_gain)
+    _warn_device(device_warnings)
     drift = dev.drifts_at(temperature) if dev.drifting else None
     if drift is not None:
         for key, name, bad in (("extra_pole_temp_coeff", "k_f", ~(drift["kf"] > 0)),
