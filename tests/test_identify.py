@@ -243,3 +243,19 @@ def test_one_vector_check_keeps_both_wordings(check, name, value, message):
     with pytest.raises(ValueError) as e:
         ident._signal(name, value) if check == "signal" else models._vector(name, value)
     assert str(e.value) == message
+
+
+def test_the_information_limit_bench_agrees_with_its_closed_forms():
+    """benches/information_limit.py: the RBS's information about omega_r by quadrature equals
+    a^2 |G_r|^2 Ts / (2 xi omega_r) / sigma^2; the smoother's optimum gain is (4 delta^2 J)^(1/3)
+    for a small gain, and a simulated smoother at it has the closed form's rms error."""
+    import information_limit as il
+
+    dev = gen.LabDevice()
+    assert il.rbs_information(dev, dev.resonance) == pytest.approx(il.rbs_closed_form(dev), rel=1e-3)
+    rms, lag, k, q = il.smoother_optimum(1e-6, 1e-3)
+    assert k == pytest.approx((4 * 1e-12 * 1e-3) ** (1 / 3), rel=0.01) and q == pytest.approx(k * k / 1e-3, rel=0.01)
+    assert rms > lag > 0
+    assert il.check(1e-3, 1.0, n=400_000) == pytest.approx(1.0, abs=0.05)  # a time constant of 60 samples
+    m = il.fisher(dev, dev.resonance, dev.resonance)  # the drive at resonance: omega_r and xi orthogonal
+    assert abs(m[0, 1]) < 1e-4 * math.sqrt(m[0, 0] * m[1, 1])
