@@ -76,7 +76,8 @@ def dg_domega(dev: gen.LabDevice, nu, omega_r):
 def dg_dlogxi(dev: gen.LabDevice, nu, omega_r):
     """dG(j nu)/d ln xi (central difference of 1e-4), omega_r held."""
     h = 1e-4
-    return (response(dev, nu, omega_r, dev.xi * math.exp(h)) - response(dev, nu, omega_r, dev.xi * math.exp(-h))) / (2 * h)
+    up, down = (response(dev, nu, omega_r, dev.xi * math.exp(s * h)) for s in (1.0, -1.0))
+    return (up - down) / (2 * h)
 
 
 def fisher(dev: gen.LabDevice, nu, omega_r, rbs_only: bool = False) -> np.ndarray:

@@ -25,7 +25,7 @@ from .controller import check_for as check_controller_for
 from .noise import NoiseModel
 from .device import CONTROLLER_BAND, MAX_DELAY_SAMPLES, NOMINAL_DEVICE, Device
 from .device import warn as _warn_device
-from .plant import NOMINAL, OMEGA_R_NOMINAL, TS, DriveMass
+from .plant import NOMINAL, TS, DriveMass
 from .thermal import Profile, constant
 
 MODES = ("fixed", "oracle", "adaptive")

@@ -625,7 +625,7 @@ mod tests {
     }
 
     #[test]
-    fn an_identified_model_sets_p0_from_its_standard_deviations_and_a_nominal_one_keeps_the_presets() {
+    fn an_identified_models_sd_sets_p0_and_a_nominal_one_keeps_the_presets() {
         let d = other();
         let sd = [1e-11, 2e-11, 1e-12, 3e-9, 2e-9, 1e-9];
         let id = DeviceParams {
