@@ -207,3 +207,15 @@ def test_a_built_tracker_starts_from_its_devices_model_rate_and_resonance():
     assert np.array_equal(a["omega_hat"], b["omega_hat"]) and len(a["omega_hat"]) > 0
     paper = TrackerSettings.preset("robust").build(Device.paper())
     assert paper.omega_ref == NOMINAL_DEVICE.resonance
+
+
+@pytest.mark.parametrize("sd, msg", [
+    ([-1e-9, 0.0, 0.0, 1e-6, 0.0, 0.0], "must be >= 0"),
+    ([0.0] * 6, "not all 0"),
+    ([float("nan")] + [1e-6] * 5, "must be finite"),
+    ([1e-9, 1e-9], "must be 6 numbers"),
+])
+def test_the_cores_device_refuses_bad_standard_deviations_by_name(sd, msg):
+    """The core's own check (a caller of _core.tracker_presets without a Device)."""
+    with pytest.raises(ValueError, match=f"^model_theta_sd: .*{msg}"):
+        _core.tracker_presets({**NOMINAL_DEVICE.core_args(), "model_theta_sd": sd})

@@ -464,6 +464,22 @@ fn a_device_gives_its_presets_and_refuses_a_start_outside_its_window() {
             (c, field(&t).as_str()),
             (RESOTRACK_ERR_OUT_OF_RANGE, "device")
         );
+        // Standard deviations that cannot be are refused by name; none (all 0) is a nominal model.
+        for sd in [[-1e-9, 0.0, 0.0, 1e-6, 0.0, 0.0], [f64::NAN, 0.0, 0.0, 1e-6, 0.0, 0.0]] {
+            let bad = resotrack_device {
+                model_theta_sd: sd,
+                ..d
+            };
+            let c = resotrack_tracker_init_device(
+                &mut *t,
+                c"robust".as_ptr(),
+                &bad,
+                OMEGA_R_NOMINAL,
+                THETA0.as_ptr(),
+            );
+            assert_eq!(field(&t).as_str(), "model_theta_sd", "{sd:?}");
+            assert_ne!(c, RESOTRACK_OK);
+        }
         // Another device at 250 kHz: its presets run there, float64 and float32.
         let other = resotrack_device {
             sample_rate: 250e3,
