@@ -374,8 +374,10 @@ pub trait CovStore<F: Real, const N: usize>: Copy + core::fmt::Debug + PartialEq
     /// The new P (or what it is computed from), not stored yet.
     type Next;
     /// P(t−1)ψ, c + ψᵀP(t−1)ψ and the new P; None when the denominator is not
-    /// positive and finite (nothing stored).
-    fn measure(&self, psi: &[F; N], t: &Terms<F>) -> Option<([F; N], F, Self::Next)>;
+    /// positive and finite (nothing stored). A store may compute the new P into a
+    /// spare of its own (`&mut`: the UD form's, so that no factor is copied), but P
+    /// is what it was until [`CovStore::commit`].
+    fn measure(&mut self, psi: &[F; N], t: &Terms<F>) -> Option<([F; N], F, Self::Next)>;
     /// The step ε / (c + ψᵀPψ) the update multiplies P(t−1)ψ by.
     fn step(next: &Self::Next, denom: F, eps: F) -> F;
     /// A sum finite only if every number the new P is held in is.
@@ -502,7 +504,7 @@ pub struct MilNext<F, const N: usize> {
 impl<F: Real, const N: usize> CovStore<F, N> for DenseMil<F, N> {
     type Next = MilNext<F, N>;
     #[inline(always)]
-    fn measure(&self, psi: &[F; N], t: &Terms<F>) -> Option<([F; N], F, Self::Next)> {
+    fn measure(&mut self, psi: &[F; N], t: &Terms<F>) -> Option<([F; N], F, Self::Next)> {
         // P is exactly symmetric, so P ψ is a sum of P's columns (contiguous in
         // nalgebra's column-major storage).
         let p: &[[F; N]; N] = &self.p.data.0; // p[j][i] = P(i, j), column-major

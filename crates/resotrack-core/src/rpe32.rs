@@ -70,11 +70,23 @@ pub enum Factor {
     Ud,
 }
 
-/// P = U D Uᵀ in float32 (the [`Factor::Ud`] form): u[j][i] = U(i, j) for i < j
-/// (column j above the unit diagonal), D held as d + dlo (its carried rounding error).
+/// Entries of U above its unit diagonal (U is N × N unit upper triangular).
+const NU: usize = N * (N - 1) / 2;
+
+/// Where column `j` of U starts in [`Ud32`]'s packed entries: U(i, j) (i < j) is
+/// `u[col(j) + i]`.
+#[inline(always)]
+const fn col(j: usize) -> usize {
+    (j * j - j) / 2
+}
+
+/// P = U D Uᵀ in float32 (the [`Factor::Ud`] form): U's entries above its unit
+/// diagonal packed column by column (U(i, j), i < j, at `u[col(j) + i]`: 15 numbers
+/// for N = 6 where a square array held 36), D held as d + dlo (its carried rounding
+/// error).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ud32 {
-    u: [[f32; N]; N],
+    u: [f32; NU],
     d: [f32; N],
     dlo: [f32; N],
 }
@@ -83,10 +95,16 @@ impl Ud32 {
     /// P = `p0`·I.
     fn identity(p0: f32) -> Self {
         Self {
-            u: [[0.0; N]; N],
+            u: [0.0; NU],
             d: [p0; N],
             dlo: [0.0; N],
         }
+    }
+
+    /// U(i, j) for i < j.
+    #[inline(always)]
+    fn at(&self, i: usize, j: usize) -> f32 {
+        self.u[col(j) + i]
     }
 
     /// trace(P) = Σ_j d_j (1 + Σ_{i<j} U(i, j)²).
@@ -96,21 +114,22 @@ impl Ud32 {
         for j in 0..N {
             let mut s = 1.0;
             for i in 0..j {
-                s += self.u[j][i] * self.u[j][i];
+                s += self.at(i, j) * self.at(i, j);
             }
             t += self.d[j] * s;
         }
         t
     }
 
-    /// A sum that is finite only if every number of U and D is.
+    /// A sum that is finite only if every number of U and D is (in the order
+    /// [`bierman`] adds them as it computes them).
     #[inline(always)]
     fn finite_sum(&self) -> f32 {
         let mut t = 0.0;
         for j in 0..N {
             t += self.d[j];
             for i in 0..j {
-                t += self.u[j][i];
+                t += self.at(i, j);
             }
         }
         t
@@ -118,16 +137,86 @@ impl Ud32 {
 
     /// P multiplied out, P(i, j) = Σ_k U(i, k) d_k U(j, k), k ≥ max(i, j).
     fn matrix(&self) -> SMatrix<f32, N, N> {
-        let (u, d) = (&self.u, &self.d);
         SMatrix::from_fn(|i, j| {
             let mut v = 0.0;
             for k in i.max(j)..N {
-                let uik = if i == k { 1.0 } else { u[k][i] };
-                let ujk = if j == k { 1.0 } else { u[k][j] };
-                v += uik * d[k] * ujk;
+                let uik = if i == k { 1.0 } else { self.at(i, k) };
+                let ujk = if j == k { 1.0 } else { self.at(j, k) };
+                v += uik * self.d[k] * ujk;
             }
             v
         })
+    }
+
+    /// U in the square layout of the snapshots (column j: U(i, j) for i < j, zero
+    /// elsewhere).
+    fn square(&self) -> [[f32; N]; N] {
+        core::array::from_fn(|j| core::array::from_fn(|i| if i < j { self.at(i, j) } else { 0.0 }))
+    }
+
+    /// U from [`Ud32::square`]'s layout; None if an entry outside the strict upper
+    /// triangle is not zero (not a unit upper triangular U).
+    fn from_square(&mut self, sq: &[[f32; N]; N]) -> Option<()> {
+        for (j, c) in sq.iter().enumerate() {
+            for (i, &v) in c.iter().enumerate() {
+                if i < j {
+                    self.u[col(j) + i] = v;
+                } else if v != 0.0 {
+                    return None;
+                }
+            }
+        }
+        Some(())
+    }
+}
+
+/// The UD form's factors twice: P(t−1) (`f[cur]`) and the spare an update is
+/// computed into, committed by switching `cur`, so no factor is copied (the copies
+/// of the new U and D into and out of the update were 230 of the float32 `robust`
+/// sample's 1,350 x86-64 instructions). Only P(t−1) is the state: equality and the
+/// snapshots see it alone.
+#[derive(Clone, Copy, Debug)]
+struct UdPair {
+    f: [Ud32; 2],
+    cur: usize,
+}
+
+impl PartialEq for UdPair {
+    fn eq(&self, other: &Self) -> bool {
+        self.now() == other.now()
+    }
+}
+
+impl UdPair {
+    fn identity(p0: f32) -> Self {
+        Self {
+            f: [Ud32::identity(p0); 2],
+            cur: 0,
+        }
+    }
+    /// P(t−1)'s factors.
+    #[inline(always)]
+    fn now(&self) -> &Ud32 {
+        &self.f[self.cur & 1]
+    }
+    #[inline(always)]
+    fn now_mut(&mut self) -> &mut Ud32 {
+        &mut self.f[self.cur & 1]
+    }
+    /// P(t−1)'s factors and the spare.
+    #[inline(always)]
+    fn split(&mut self) -> (&Ud32, &mut Ud32) {
+        let [a, b] = &mut self.f;
+        if self.cur & 1 == 0 {
+            (a, b)
+        } else {
+            (b, a)
+        }
+    }
+    /// The spare (the update computed into it) becomes P.
+    #[inline(always)]
+    fn flip(&mut self) {
+        self.cur = (self.cur & 1) ^ 1;
     }
 }
 
@@ -136,39 +225,35 @@ impl Ud32 {
 enum Form32 {
     /// The float64 form's dense matrix-inversion-lemma update, in float32.
     Dense(DenseMil<f32, N>),
-    Ud(Ud32),
+    Ud(UdPair),
 }
 
-/// What [`Cov32`]'s update computes before anything is stored.
+/// What [`Cov32`]'s update computes besides the new factors (which the UD form
+/// writes into its spare).
 #[derive(Clone, Copy, Debug)]
 pub enum Next32 {
     /// The dense form's (see [`DenseMil`]).
     Dense(MilNext<f32, N>),
-    /// The new factors and the random walk's count-down.
-    Ud(Ud32, u32),
+    /// A sum finite only if every new factor is, and the random walk's count-down.
+    Ud(f32, u32),
 }
 
-/// Bierman's measurement update of P = U D Uᵀ with regressor ψ and noise weight
-/// `c`: the new U and D (for P − PψψᵀP/(c + ψᵀPψ)), P(t−1)ψ and c + ψᵀPψ.
+/// Bierman's measurement update of P = U D Uᵀ (`old`) with regressor ψ and noise
+/// weight `c`, written into `new` (U and D for P − PψψᵀP/(c + ψᵀPψ)); returns
+/// P(t−1)ψ, c + ψᵀPψ and a sum finite only if every new number of U and D is.
 /// One reciprocal per parameter. D is held as d + dlo (TwoSum), since its
 /// per-sample changes in P's poorly excited directions are below a float32 step
 /// of d: measured on the thermal recording, |ω̂32 − ω̂64| at most 2.2e-3 rad/s with
 /// d alone, 2.1e-4 with d + dlo (as with P in float64: 2.3e-4).
 #[inline(always)]
-fn bierman(
-    u: &[[f32; N]; N],
-    d: &[f32; N],
-    dlo: &mut [f32; N],
-    psi: &[f32; N],
-    c: f32,
-) -> ([[f32; N]; N], [f32; N], [f32; N], f32) {
-    let mut u = *u;
-    let mut d = *d;
+fn bierman(old: &Ud32, new: &mut Ud32, psi: &[f32; N], c: f32) -> ([f32; N], f32, f32) {
+    let (u, d, dlo) = (&old.u, &old.d, &old.dlo);
     // f = Uᵀψ, v = D f.
     let mut f = *psi;
     for j in 1..N {
+        let cj = col(j);
         for i in 0..j {
-            f[j] += u[j][i] * psi[i];
+            f[j] += u[cj + i] * psi[i];
         }
     }
     let mut v = [0.0f32; N];
@@ -179,7 +264,8 @@ fn bierman(
     let mut alpha = c + v[0] * f[0];
     let mut inv_prev = 1.0 / alpha;
     let dec = d[0] * (v[0] * f[0]) * inv_prev;
-    (d[0], dlo[0]) = two_sum(d[0], dlo[0] - dec);
+    (new.d[0], new.dlo[0]) = two_sum(d[0], dlo[0] - dec);
+    let mut sum = new.d[0];
     k[0] = v[0];
     for j in 1..N {
         let a_new = alpha + v[j] * f[j];
@@ -188,22 +274,27 @@ fn bierman(
         // d_j α_{j−1}/α_j = d_j − d_j v_j f_j/α_j: the decrement (1e-7 of d_j and
         // less in P's poorly excited directions) added by TwoSum into d + dlo.
         let dec = d[j] * (v[j] * f[j]) * inv;
-        (d[j], dlo[j]) = two_sum(d[j], dlo[j] - dec);
+        (new.d[j], new.dlo[j]) = two_sum(d[j], dlo[j] - dec);
+        sum += new.d[j];
+        let cj = col(j);
         for i in 0..j {
-            let uij = u[j][i];
-            u[j][i] = uij + lambda * k[i];
+            let uij = u[cj + i];
+            let un = uij + lambda * k[i];
+            new.u[cj + i] = un;
+            sum += un;
             k[i] += v[j] * uij;
         }
         k[j] = v[j];
         alpha = a_new;
         inv_prev = inv;
     }
-    (u, d, k, alpha)
+    (k, alpha, sum)
 }
 
 /// Agee-Turner's rank-one update U D Uᵀ + q e_j e_jᵀ (q > 0), in place.
 #[inline(always)]
-fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], dlo: &mut [f32; N], j: usize, q: f32) {
+fn add_diagonal(ud: &mut Ud32, j: usize, q: f32) {
+    let Ud32 { u, d, dlo } = ud;
     let mut a = [0.0f32; N];
     a[j] = 1.0;
     let mut c = q;
@@ -215,9 +306,10 @@ fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], dlo: &mut [f32; N], j: 
         let beta = s * b;
         c = b * d[k];
         (d[k], dlo[k]) = two_sum(d[k], dlo[k] + inc);
+        let ck = col(k);
         for i in 0..k {
-            a[i] -= s * u[k][i];
-            u[k][i] += beta * a[i];
+            a[i] -= s * u[ck + i];
+            u[ck + i] += beta * a[i];
         }
     }
     let inc = c * a[0] * a[0];
@@ -603,7 +695,7 @@ impl Cov32 {
         Self {
             form: match factor {
                 Factor::Dense => Form32::Dense(DenseMil::new(p0)),
-                Factor::Ud => Form32::Ud(Ud32::identity(p0)),
+                Factor::Ud => Form32::Ud(UdPair::identity(p0)),
             },
             q_left: 1,
         }
@@ -618,41 +710,51 @@ impl Cov32 {
 
 impl CovStore<f32, N> for Cov32 {
     type Next = Next32;
+    /// The UD form writes the new factors into its spare (not the state: nothing
+    /// is seen to change until [`CovStore::commit`]).
     #[inline(always)]
-    fn measure(&self, psi: &[f32; N], t: &Terms<f32>) -> Option<([f32; N], f32, Next32)> {
-        let ud = match &self.form {
+    fn measure(&mut self, psi: &[f32; N], t: &Terms<f32>) -> Option<([f32; N], f32, Next32)> {
+        let pair = match &mut self.form {
             Form32::Dense(m) => {
                 return m.measure(psi, t).map(|(pp, denom, n)| (pp, denom, Next32::Dense(n)));
             }
-            Form32::Ud(ud) => ud,
+            Form32::Ud(pair) => pair,
         };
         let Terms {
             c, scale, q_b, q_f, ..
         } = *t;
-        let mut dlo = ud.dlo;
-        let (mut u, mut d, pp, denom) = bierman(&ud.u, &ud.d, &mut dlo, psi, c);
+        let (old, new) = pair.split();
+        let (pp, denom, mut sum) = bierman(old, new, psi, c);
         if !((denom > 0.0) & (denom < f32::INFINITY)) {
             return None;
         }
+        // Bierman's sum covers U and D as computed; scaling or a lump changes them,
+        // and then the sum is taken again.
+        let mut again = false;
         if scale != 1.0 {
-            for (v, lo) in d.iter_mut().zip(dlo.iter_mut()) {
+            for (v, lo) in new.d.iter_mut().zip(new.dlo.iter_mut()) {
                 *v *= scale;
                 *lo *= scale;
             }
+            again = true;
         }
         let mut q_left = self.q_left;
         if q_left <= 1 {
             for j in 0..N {
                 let q = if j < NB { q_b } else { q_f };
                 if q > 0.0 {
-                    add_diagonal(&mut u, &mut d, &mut dlo, j, q * Q_LUMP as f32);
+                    add_diagonal(new, j, q * Q_LUMP as f32);
                 }
             }
             q_left = Q_LUMP;
+            again = true;
         } else {
             q_left -= 1;
         }
-        Some((pp, denom, Next32::Ud(Ud32 { u, d, dlo }, q_left)))
+        if again {
+            sum = new.finite_sum();
+        }
+        Some((pp, denom, Next32::Ud(sum, q_left)))
     }
     /// ε / (c + ψᵀPψ) (both forms).
     #[inline(always)]
@@ -663,14 +765,15 @@ impl CovStore<f32, N> for Cov32 {
     fn finite_sum(next: &Next32) -> f32 {
         match next {
             Next32::Dense(n) => DenseMil::finite_sum(n),
-            Next32::Ud(ud, _) => ud.finite_sum(),
+            Next32::Ud(sum, _) => *sum,
         }
     }
     #[inline(always)]
     fn commit(&mut self, pp: &[f32; N], next: Next32, t: &Terms<f32>) {
         match (&mut self.form, next) {
             (Form32::Dense(m), Next32::Dense(n)) => m.commit(pp, n, t),
-            (Form32::Ud(ud), Next32::Ud(mut n, q_left)) => {
+            (Form32::Ud(pair), Next32::Ud(_, q_left)) => {
+                let (_, n) = pair.split();
                 if t.max_trace.is_finite() {
                     let trace = n.trace();
                     if trace > t.max_trace {
@@ -680,7 +783,7 @@ impl CovStore<f32, N> for Cov32 {
                         }
                     }
                 }
-                *ud = n;
+                pair.flip();
                 self.q_left = q_left;
             }
             _ => unreachable!("a covariance's update is of its own form"),
@@ -689,7 +792,7 @@ impl CovStore<f32, N> for Cov32 {
     fn reset(&mut self, p0: f32) {
         match &mut self.form {
             Form32::Dense(m) => m.reset(p0),
-            Form32::Ud(ud) => *ud = Ud32::identity(p0),
+            Form32::Ud(pair) => *pair = UdPair::identity(p0),
         }
     }
     fn restart(&mut self, p0: f32) {
@@ -750,7 +853,7 @@ impl Rpe32 {
     pub fn covariance(&self) -> SMatrix<f32, N, N> {
         match &self.p.form {
             Form32::Dense(m) => *m.matrix(),
-            Form32::Ud(ud) => ud.matrix(),
+            Form32::Ud(pair) => pair.now().matrix(),
         }
     }
     /// How P is held.
@@ -985,7 +1088,8 @@ mod tests {
     }
 
     /// U D Uᵀ in float64.
-    fn ud64(u: &[[f32; N]; N], d: &[f32; N]) -> [[f64; N]; N] {
+    fn ud64(ud: &Ud32) -> [[f64; N]; N] {
+        let (u, d) = (ud.square(), ud.d);
         let mut m = [[0.0; N]; N];
         for i in 0..N {
             for j in 0..N {
@@ -1018,9 +1122,16 @@ mod tests {
                 }
             }
             let psi: [f32; N] = core::array::from_fn(|_| rnd() as f32);
-            let p = ud64(&u, &d);
+            let mut ud = Ud32::identity(1.0);
+            ud.from_square(&u).unwrap();
+            ud.d = d;
+            let p = ud64(&ud);
             let c = 0.7f32;
-            let (u2, d2, pp, denom) = bierman(&u, &d, &mut [0.0; N], &psi, c);
+            let mut ud2 = Ud32::identity(f32::NAN);
+            let (pp, denom, sum) = bierman(&ud, &mut ud2, &psi, c);
+            // Bierman writes every number of the new factors, and its sum is theirs.
+            assert_eq!(sum, ud2.finite_sum());
+            assert!(ud2.dlo.iter().all(|v| v.is_finite()));
             let mut pp64 = [0.0; N];
             for i in 0..N {
                 for j in 0..N {
@@ -1032,17 +1143,18 @@ mod tests {
             for i in 0..N {
                 assert!(((pp[i] as f64) - pp64[i]).abs() < 1e-5 * (1.0 + pp64[i].abs()));
             }
-            let p2 = ud64(&u2, &d2);
+            let p2 = ud64(&ud2);
             for i in 0..N {
                 for j in 0..N {
                     let want = p[i][j] - pp64[i] * pp64[j] / den64;
                     assert!((p2[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()), "{i} {j}");
                 }
             }
-            let (mut u3, mut d3) = (u2, d2);
+            ud2.dlo = [0.0; N];
+            let mut ud3 = ud2;
             let k = (rnd().abs() * 5.99) as usize;
-            add_diagonal(&mut u3, &mut d3, &mut [0.0; N], k, 0.3);
-            let p3 = ud64(&u3, &d3);
+            add_diagonal(&mut ud3, k, 0.3);
+            let p3 = ud64(&ud3);
             for i in 0..N {
                 for j in 0..N {
                     let want = p2[i][j] + if i == k && j == k { 0.3 } else { 0.0 };
@@ -1076,13 +1188,14 @@ impl Rpe32 {
                 out(0);
                 put_f32s(out, p.matrix().iter());
             }
-            Form32::Ud(Ud32 { u, d, dlo }) => {
+            Form32::Ud(pair) => {
                 out(1);
-                for col in u {
+                let ud = pair.now();
+                for col in ud.square() {
                     put_f32s(out, col.iter());
                 }
-                put_f32s(out, d.iter());
-                put_f32s(out, dlo.iter());
+                put_f32s(out, ud.d.iter());
+                put_f32s(out, ud.dlo.iter());
             }
         }
         let h = &self.hist;
@@ -1119,15 +1232,18 @@ impl Rpe32 {
                     *v = r.f32()?;
                 }
             }
-            Form32::Ud(Ud32 { u, d, dlo }) => {
+            Form32::Ud(pair) => {
                 if form != 1 {
                     return Err(BAD_SNAPSHOT);
                 }
-                for col in u.iter_mut() {
+                let mut sq = [[0.0f32; N]; N];
+                for col in sq.iter_mut() {
                     *col = r.f32s()?;
                 }
-                *d = r.f32s()?;
-                *dlo = r.f32s()?;
+                let ud = pair.now_mut();
+                ud.from_square(&sq).ok_or(BAD_SNAPSHOT)?;
+                ud.d = r.f32s()?;
+                ud.dlo = r.f32s()?;
             }
         }
         n.hist = History {
