@@ -178,7 +178,7 @@ impl Ud32 {
 #[derive(Clone, Copy, Debug)]
 struct UdPair {
     f: [Ud32; 2],
-    cur: usize,
+    cur: u32,
 }
 
 impl PartialEq for UdPair {
@@ -197,11 +197,11 @@ impl UdPair {
     /// P(t−1)'s factors.
     #[inline(always)]
     fn now(&self) -> &Ud32 {
-        &self.f[self.cur & 1]
+        &self.f[(self.cur & 1) as usize]
     }
     #[inline(always)]
     fn now_mut(&mut self) -> &mut Ud32 {
-        &mut self.f[self.cur & 1]
+        &mut self.f[(self.cur & 1) as usize]
     }
     /// P(t−1)'s factors and the spare.
     #[inline(always)]
@@ -248,43 +248,43 @@ pub enum Next32 {
 #[inline(always)]
 fn bierman(old: &Ud32, new: &mut Ud32, psi: &[f32; N], c: f32) -> ([f32; N], f32, f32) {
     let (u, d, dlo) = (&old.u, &old.d, &old.dlo);
-    // f = Uᵀψ, v = D f.
-    let mut f = *psi;
-    for j in 1..N {
-        let cj = col(j);
-        for i in 0..j {
-            f[j] += u[cj + i] * psi[i];
-        }
-    }
-    let mut v = [0.0f32; N];
-    for j in 0..N {
-        v[j] = d[j] * f[j];
-    }
+    // Column by column: f_j = (Uᵀψ)_j and v_j = d_j f_j from U's old column j, then
+    // that column's update from the same loaded numbers (U read once, no f or v
+    // held across columns).
     let mut k = [0.0f32; N];
-    let mut alpha = c + v[0] * f[0];
+    let f0 = psi[0];
+    let v0 = d[0] * f0;
+    let mut alpha = c + v0 * f0;
     let mut inv_prev = 1.0 / alpha;
-    let dec = d[0] * (v[0] * f[0]) * inv_prev;
-    (new.d[0], new.dlo[0]) = two_sum(d[0], dlo[0] - dec);
+    let dec = d[0] * (v0 * f0) * inv_prev;
+    // The decrement is at most d_j (d_j f_j² ≤ α_j), so |d_j| ≥ |dlo_j − dec| and
+    // Fast2Sum is exact (the same numbers as TwoSum, half the operations).
+    (new.d[0], new.dlo[0]) = fast_two_sum(d[0], dlo[0] - dec);
     let mut sum = new.d[0];
-    k[0] = v[0];
+    k[0] = v0;
     for j in 1..N {
-        let a_new = alpha + v[j] * f[j];
-        let inv = 1.0 / a_new;
-        let lambda = -f[j] * inv_prev;
-        // d_j α_{j−1}/α_j = d_j − d_j v_j f_j/α_j: the decrement (1e-7 of d_j and
-        // less in P's poorly excited directions) added by TwoSum into d + dlo.
-        let dec = d[j] * (v[j] * f[j]) * inv;
-        (new.d[j], new.dlo[j]) = two_sum(d[j], dlo[j] - dec);
-        sum += new.d[j];
         let cj = col(j);
+        let mut fj = psi[j];
+        for i in 0..j {
+            fj += u[cj + i] * psi[i];
+        }
+        let vj = d[j] * fj;
+        let a_new = alpha + vj * fj;
+        let inv = 1.0 / a_new;
+        let lambda = -fj * inv_prev;
+        // d_j α_{j−1}/α_j = d_j − d_j v_j f_j/α_j: the decrement (1e-7 of d_j and
+        // less in P's poorly excited directions) added into d + dlo.
+        let dec = d[j] * (vj * fj) * inv;
+        (new.d[j], new.dlo[j]) = fast_two_sum(d[j], dlo[j] - dec);
+        sum += new.d[j];
         for i in 0..j {
             let uij = u[cj + i];
             let un = uij + lambda * k[i];
             new.u[cj + i] = un;
             sum += un;
-            k[i] += v[j] * uij;
+            k[i] += vj * uij;
         }
-        k[j] = v[j];
+        k[j] = vj;
         alpha = a_new;
         inv_prev = inv;
     }
@@ -332,6 +332,15 @@ fn split(v: f64) -> (f32, f32) {
     (hi, (v - hi as f64) as f32)
 }
 
+/// Error-free sum for |a| ≥ |b| (more precisely: a's exponent at least b's):
+/// s + e = a + b exactly, s and e the same numbers as [`two_sum`]'s (Dekker's
+/// Fast2Sum, 3 operations).
+#[inline(always)]
+fn fast_two_sum(a: f32, b: f32) -> (f32, f32) {
+    let s = a + b;
+    (s, b - (s - a))
+}
+
 /// Error-free sum: s + e = a + b exactly (Knuth's TwoSum, 6 operations).
 #[inline(always)]
 fn two_sum(a: f32, b: f32) -> (f32, f32) {
@@ -377,7 +386,7 @@ impl Stability32 {
     }
 
     /// `true` if F₀ + `d` is stable (`d` the change of (f1, f2, f3)).
-    #[inline]
+    #[inline(always)]
     pub fn is_stable(&self, d: [f32; 3]) -> bool {
         let [d1, d2, d3] = d;
         let [f1, _, f3] = self.f;
@@ -1169,6 +1178,26 @@ mod tests {
         let (s, e) = two_sum(1.0, 1e-9);
         assert_eq!(s, 1.0);
         assert_eq!(e as f64, 1e-9f32 as f64);
+    }
+
+    #[test]
+    fn fast_two_sum_equals_two_sum_where_it_applies() {
+        // |a| ≥ |b|, b of any sign and down to 2^-40 of a: the same s and e, and
+        // s + e = a + b exactly (in float64, which holds both).
+        let mut seed = 3u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for k in 0..20000 {
+            let a = ((0.5 + rnd()) * libm::exp2(40.0 * rnd() - 20.0)) as f32;
+            let m = if k % 3 == 0 { rnd() } else { libm::exp2(-40.0 * rnd()) };
+            let b = (a as f64 * m * if k % 2 == 0 { 1.0 } else { -1.0 }) as f32;
+            let (b, a) = if b.abs() > a.abs() { (a, b) } else { (b, a) };
+            let fast = fast_two_sum(a, b);
+            assert_eq!(fast, two_sum(a, b), "{a} {b}");
+            assert_eq!(fast.0 as f64 + fast.1 as f64, a as f64 + b as f64);
+        }
     }
 }
 
