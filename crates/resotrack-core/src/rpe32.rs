@@ -234,19 +234,20 @@ enum Form32 {
 pub enum Next32 {
     /// The dense form's (see [`DenseMil`]).
     Dense(MilNext<f32, N>),
-    /// A sum finite only if every new factor is, and the random walk's count-down.
-    Ud(f32, u32),
+    /// 1/(c + ψᵀPψ) (Bierman's last reciprocal), a sum finite only if every new
+    /// factor is, and the random walk's count-down.
+    Ud(f32, f32, u32),
 }
 
 /// Bierman's measurement update of P = U D Uᵀ (`old`) with regressor ψ and noise
 /// weight `c`, written into `new` (U and D for P − PψψᵀP/(c + ψᵀPψ)); returns
-/// P(t−1)ψ, c + ψᵀPψ and a sum finite only if every new number of U and D is.
-/// One reciprocal per parameter. D is held as d + dlo (TwoSum), since its
+/// P(t−1)ψ, c + ψᵀPψ, its reciprocal and a sum finite only if every new number of
+/// U and D is. One reciprocal per parameter, the last one shared with the gain's step. D is held as d + dlo (TwoSum), since its
 /// per-sample changes in P's poorly excited directions are below a float32 step
 /// of d: measured on the thermal recording, |ω̂32 − ω̂64| at most 2.2e-3 rad/s with
 /// d alone, 2.1e-4 with d + dlo (as with P in float64: 2.3e-4).
 #[inline(always)]
-fn bierman(old: &Ud32, new: &mut Ud32, psi: &[f32; N], c: f32) -> ([f32; N], f32, f32) {
+fn bierman(old: &Ud32, new: &mut Ud32, psi: &[f32; N], c: f32) -> ([f32; N], f32, f32, f32) {
     let (u, d, dlo) = (&old.u, &old.d, &old.dlo);
     // Column by column: f_j = (Uᵀψ)_j and v_j = d_j f_j from U's old column j, then
     // that column's update from the same loaded numbers (U read once, no f or v
@@ -288,7 +289,7 @@ fn bierman(old: &Ud32, new: &mut Ud32, psi: &[f32; N], c: f32) -> ([f32; N], f32
         alpha = a_new;
         inv_prev = inv;
     }
-    (k, alpha, sum)
+    (k, alpha, inv_prev, sum)
 }
 
 /// Agee-Turner's rank-one update U D Uᵀ + q e_j e_jᵀ (q > 0), in place.
@@ -733,7 +734,7 @@ impl CovStore<f32, N> for Cov32 {
             c, scale, q_b, q_f, ..
         } = *t;
         let (old, new) = pair.split();
-        let (pp, denom, mut sum) = bierman(old, new, psi, c);
+        let (pp, denom, inv, mut sum) = bierman(old, new, psi, c);
         if !((denom > 0.0) & (denom < f32::INFINITY)) {
             return None;
         }
@@ -763,25 +764,29 @@ impl CovStore<f32, N> for Cov32 {
         if again {
             sum = new.finite_sum();
         }
-        Some((pp, denom, Next32::Ud(sum, q_left)))
+        Some((pp, denom, Next32::Ud(inv, sum, q_left)))
     }
-    /// ε / (c + ψᵀPψ) (both forms).
+    /// ε·(1/(c + ψᵀPψ)) with Bierman's last reciprocal (the UD form: no division
+    /// of its own, as in float64), ε / (c + ψᵀPψ) in the dense form (as it was).
     #[inline(always)]
-    fn step(_next: &Next32, denom: f32, eps: f32) -> f32 {
-        eps / denom
+    fn step(next: &Next32, denom: f32, eps: f32) -> f32 {
+        match next {
+            Next32::Ud(inv, ..) => *inv * eps,
+            Next32::Dense(_) => eps / denom,
+        }
     }
     #[inline(always)]
     fn finite_sum(next: &Next32) -> f32 {
         match next {
             Next32::Dense(n) => DenseMil::finite_sum(n),
-            Next32::Ud(sum, _) => *sum,
+            Next32::Ud(_, sum, _) => *sum,
         }
     }
     #[inline(always)]
     fn commit(&mut self, pp: &[f32; N], next: Next32, t: &Terms<f32>) {
         match (&mut self.form, next) {
             (Form32::Dense(m), Next32::Dense(n)) => m.commit(pp, n, t),
-            (Form32::Ud(pair), Next32::Ud(_, q_left)) => {
+            (Form32::Ud(pair), Next32::Ud(_, _, q_left)) => {
                 let (_, n) = pair.split();
                 if t.max_trace.is_finite() {
                     let trace = n.trace();
@@ -1137,7 +1142,8 @@ mod tests {
             let p = ud64(&ud);
             let c = 0.7f32;
             let mut ud2 = Ud32::identity(f32::NAN);
-            let (pp, denom, sum) = bierman(&ud, &mut ud2, &psi, c);
+            let (pp, denom, inv, sum) = bierman(&ud, &mut ud2, &psi, c);
+            assert_eq!(inv, 1.0 / denom);
             // Bierman writes every number of the new factors, and its sum is theirs.
             assert_eq!(sum, ud2.finite_sum());
             assert!(ud2.dlo.iter().all(|v| v.is_finite()));
