@@ -565,7 +565,10 @@ pub struct Split32 {
     /// δ and its carried rounding error c.
     d: [f32; N],
     c: [f32; N],
-    /// lo + δ + c, what the predictor multiplies beside hi.
+    /// What the predictor multiplies: for the b entries θ̂ itself, hi + (lo + δ)
+    /// (b is ~1e-5: float32 resolves it whole), for the f entries lo + δ beside hi.
+    /// c is left out: it is below half a float32 step of δ (Fast2Sum's error), so
+    /// δ + c rounds to δ.
     tail: [f32; N],
     stability: Stability32,
 }
@@ -603,7 +606,8 @@ impl Split32 {
     #[inline(always)]
     fn refresh_tail(&mut self) {
         for i in 0..N {
-            self.tail[i] = self.lo[i] + (self.d[i] + self.c[i]);
+            let t = self.lo[i] + self.d[i];
+            self.tail[i] = if i < NB { self.hi[i] + t } else { t };
         }
     }
 
@@ -621,14 +625,23 @@ impl Split32 {
     }
 }
 
+/// A proposed θ̂(t) of [`Split32`]: δ, c and the sum of their numbers (finite
+/// only if each is), added as they are computed.
+#[derive(Clone, Copy, Debug)]
+pub struct Proposal32 {
+    d: [f32; N],
+    c: [f32; N],
+    sum: f32,
+}
+
 impl ThetaStore<f32, N> for Split32 {
     /// δ and c.
-    type Candidate = ([f32; N], [f32; N]);
+    type Candidate = Proposal32;
     #[inline(always)]
     fn predict(&self, u: &[f32; 3], xh: &[f32; 3]) -> f32 {
         let mut bu = 0.0f32;
         for i in 0..NB {
-            bu += (self.hi[i] + self.tail[i]) * u[i];
+            bu += self.tail[i] * u[i];
         }
         bu - self.fdot(xh)
     }
@@ -637,38 +650,42 @@ impl ThetaStore<f32, N> for Split32 {
         v - self.fdot(h)
     }
     #[inline(always)]
+    /// The compensated form adds each increment by Fast2Sum (3 operations, not
+    /// TwoSum's 6): exact while |δ| ≥ |increment + c|, which holds but for the few
+    /// samples where δ crosses zero, and there the error is within a float32 step of
+    /// the new δ, which is then as small as one increment.
     fn propose(&self, pp: &[f32; N], step: f32) -> Self::Candidate {
         let (mut d, mut cc) = (self.d, self.c);
+        let mut sum = 0.0f32;
         for i in 0..N {
             let inc = pp[i] * step;
             match self.acc {
-                Accumulation::Compensated => (d[i], cc[i]) = two_sum(d[i], inc + cc[i]),
+                Accumulation::Compensated => (d[i], cc[i]) = fast_two_sum(d[i], inc + cc[i]),
                 _ => d[i] += inc,
             }
-        }
-        (d, cc)
-    }
-    #[inline(always)]
-    fn add_to((d, cc): &Self::Candidate, mut sum: f32) -> f32 {
-        for i in 0..N {
             sum += d[i] + cc[i];
         }
-        sum
+        Proposal32 { d, c: cc, sum }
     }
     #[inline(always)]
-    fn is_stable(&self, (d, cc): &Self::Candidate) -> bool {
+    fn add_to(p: &Self::Candidate, sum: f32) -> f32 {
+        p.sum + sum
+    }
+    #[inline(always)]
+    fn is_stable(&self, p: &Self::Candidate) -> bool {
+        let (d, cc) = (&p.d, &p.c);
         self.stability
             .is_stable([d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]])
     }
     #[inline(always)]
-    fn accept(&mut self, (d, cc): Self::Candidate) {
-        self.d = d;
-        self.c = cc;
+    fn accept(&mut self, p: Self::Candidate) {
+        self.d = p.d;
+        self.c = p.c;
         self.refresh_tail();
     }
     /// In float64 (rare, so the card's software float64 is paid only then); the
     /// result is kept if float32's test finds it stable too.
-    fn project(&mut self, (mut d, mut cc): Self::Candidate, rho: f64) {
+    fn project(&mut self, Proposal32 { mut d, c: mut cc, .. }: Self::Candidate, rho: f64) {
         let t = self.sum64(&d, &cc);
         let Ok(fp) = crate::pole::project_stable(&[t[NB], t[NB + 1], t[NB + 2]], rho) else {
             return;
@@ -682,7 +699,7 @@ impl ThetaStore<f32, N> for Split32 {
             cc[i] = 0.0;
         }
         if self.stability.is_stable([d[NB], d[NB + 1], d[NB + 2]]) {
-            self.accept((d, cc));
+            self.accept(Proposal32 { d, c: cc, sum: 0.0 });
         }
     }
     fn restore_initial(&mut self) {
@@ -1085,7 +1102,7 @@ mod tests {
         for j in 0..3 {
             d[NB + j] = (f[j] - THETA0[NB + j]) as f32;
         }
-        e.unstable((d, [0.0; N]));
+        e.unstable(Proposal32 { d, c: [0.0; N], sum: 0.0 });
         assert_eq!(e.counts().unstable, 1);
         let th = e.theta();
         let got = [th[3], th[4], th[5]];
@@ -1097,7 +1114,7 @@ mod tests {
         // The rejecting guard keeps θ̂(t−1).
         let mut e = Rpe32::new(THETA0, presets::ROBUST.estimator, Accumulation::Compensated, Factor::Ud).unwrap();
         let before = e.theta();
-        e.unstable((d, [0.0; N]));
+        e.unstable(Proposal32 { d, c: [0.0; N], sum: 0.0 });
         assert_eq!(e.theta(), before);
     }
 
@@ -1256,7 +1273,9 @@ impl Rpe32 {
         let mut n = *self;
         n.theta.d = r.f32s()?;
         n.theta.c = r.f32s()?;
-        n.theta.tail = r.f32s()?;
+        // The predictor's tail is derived from δ (in this build's definition), not read.
+        let _tail: [f32; N] = r.f32s()?;
+        n.theta.refresh_tail();
         let form = r.word()?;
         match &mut n.p.form {
             Form32::Dense(p) => {
