@@ -323,8 +323,10 @@ fn add_diagonal(ud: &mut Ud32, j: usize, q: f32) {
 /// 860 s thermal recording (examples/replay32, `robust`, D without its dlo):
 /// |ω̂32 − ω̂64| at most 4.2e-3 rad/s adding Q every sample, 2.2e-3 every 16, 2.5e-3
 /// every 256; with dlo, 2.2e-3 every sample and 2.1e-4 every 16. The float64 form
-/// adds it every sample.
+/// adds it every sample. Each parameter's lump comes on a sample of its own (the
+/// count-down at j + 1), so no sample carries more than one rank-one update.
 pub const Q_LUMP: u32 = 16;
+const _: () = assert!(Q_LUMP as usize >= N, "one lump per parameter per Q_LUMP samples");
 
 /// A float64 value as the sum of two float32 (hi + lo, about 48 bits).
 #[inline]
@@ -765,19 +767,18 @@ impl CovStore<f32, N> for Cov32 {
             }
             again = true;
         }
-        let mut q_left = self.q_left;
-        if q_left <= 1 {
-            for j in 0..N {
-                let q = if j < NB { q_b } else { q_f };
-                if q > 0.0 {
-                    add_diagonal(new, j, q * Q_LUMP as f32);
-                }
+        // Parameter j's lump when the count-down is at j + 1: one rank-one update on
+        // a sample at most (the sample's worst case), each once per Q_LUMP samples.
+        let q_left = self.q_left;
+        let j = (q_left - 1) as usize;
+        if j < N {
+            let q = if j < NB { q_b } else { q_f };
+            if q > 0.0 {
+                add_diagonal(new, j, q * Q_LUMP as f32);
+                again = true;
             }
-            q_left = Q_LUMP;
-            again = true;
-        } else {
-            q_left -= 1;
         }
+        let q_left = if q_left <= 1 { Q_LUMP } else { q_left - 1 };
         if again {
             sum = new.finite_sum();
         }
