@@ -3,7 +3,8 @@
 //! estimator stage of a preset and through the float32 stage in each
 //! accumulation form, reading ω̂ every 10 ms, and prints how far each float32
 //! form's ω̂ is from the float64 one's:
-//! `cargo run --release --example replay32 -- FILE.f64 [preset]`. On stderr, every
+//! `cargo run --release --example replay32 -- FILE.f64 [preset] [--tracker-form]`
+//! (`--tracker-form`: the tracker's form alone, compensated δ with UD). On stderr, every
 //! 200 s: ω̂ of each form, and P's eigenvalues in float64 beside the float32 forms'
 //! (the evidence that a dense float32 P loses its poorly excited directions).
 #[path = "../../../benches/fixture.rs"]
@@ -22,6 +23,9 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let path = args.next().expect("FILE.f64");
     let name = args.next().unwrap_or_else(|| "robust".into());
+    let only_tracker = args.next().as_deref() == Some("--tracker-form");
+    // The tracker's form is forms[3].
+    let run = |i: usize| !only_tracker || i == 3;
     let s = presets::preset(&name).expect("a preset");
     let pf = s.prefilter_band.map(|(lo, hi)| butter_bandpass(lo, hi, TS).unwrap());
     let mut e64 = Estimator::<6>::new(fixture::THETA0, s.estimator, pf).unwrap();
@@ -55,8 +59,10 @@ fn main() {
             let x = f64::from_le_bytes(buf[16 * k + 8..16 * k + 16].try_into().unwrap());
             e64.step(up, x, true).unwrap();
             e64r.step(up as f32 as f64, x as f32 as f64, true).unwrap();
-            for e in e32.iter_mut() {
-                e.step(up as f32, x as f32, true);
+            for (i, e) in e32.iter_mut().enumerate() {
+                if run(i) {
+                    e.step(up as f32, x as f32, true);
+                }
             }
             up = u;
         }
@@ -67,6 +73,9 @@ fn main() {
         warm_r = pr;
         let mut ws = [0.0; 5];
         for (i, e) in e32.iter_mut().enumerate() {
+            if !run(i) {
+                continue;
+            }
             ws[i] = match e.read() {
                 Ok(r) => e.omega0() + r.offset as f64,
                 Err(_) => f64::NAN,
@@ -83,7 +92,7 @@ fn main() {
                 sq[i] += d * d;
             }
         }
-        if block % 20000 == 0 {
+        if block % 20000 == 0 && !only_tracker {
             let p64 = e64.rpe().covariance();
             let eig64 = p64.symmetric_eigenvalues();
             eprintln!("P f64 eig {:?}", eig64.as_slice());
@@ -101,7 +110,7 @@ fn main() {
     }
     println!("preset {name}, {} s, omega_hat f64 at the end {:.4} rad/s", block as f64 * 0.01, last.0);
     println!("float64 on the data rounded to float32: max {worst_r:.3e} rad/s");
-    for i in 0..5 {
+    for i in (0..5).filter(|&i| run(i)) {
         println!(
             "{:?}: |f32 - f64| max {:.3e} rms {:.3e} rad/s (after 30 s); counts {:?}",
             forms[i],

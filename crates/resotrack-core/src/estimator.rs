@@ -22,7 +22,7 @@ pub type Prefilter = Cascade<PREFILTER_SECTIONS>;
 /// [`crate::rpe::Rpe`]): the stage both trackers run. [`Estimator`] is the float64
 /// one; the float32 [`crate::rpe32::Estimator32`] adds its pole read-out.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Stage<F: Real, T, C, const N: usize, K> {
+pub struct Stage<F: Real, T: ThetaStore<F, N>, C, const N: usize, K> {
     prefilter: Option<Cascade<PREFILTER_SECTIONS, F>>,
     /// The prefilter's states for u (lane 0) and x (lane 1).
     pub(crate) pre: PairState<PREFILTER_SECTIONS, F>,

@@ -348,10 +348,21 @@ impl<F: Real> Terms<F> {
 pub trait ThetaStore<F: Real, const N: usize>: Copy + core::fmt::Debug + PartialEq {
     /// A proposed θ̂(t), not stored yet.
     type Candidate: Copy;
-    /// The model's output Σ bᵢ u(t−i) − Σ fᵢ `xh`(t−i) with θ̂ now.
+    /// The low part the store keeps beside each value of a recursive history (the
+    /// output-error model's x̂ and the 1/F filters' outputs, whose pole at radius
+    /// 0.999993 amplifies every rounding by ~270): `()` where a value is held whole
+    /// (float64), a float32 carry in [`crate::rpe32::Split32`].
+    type Lo: Copy + core::fmt::Debug + PartialEq;
+    /// The low part of a value held whole (a measured x, a history at rest).
+    const LO_ZERO: Self::Lo;
+    /// The model's output Σ bᵢ u(t−i) − Σ fᵢ `xh`(t−i) with θ̂ now, on a measured
+    /// history (the equation-error form: no recursion).
     fn predict(&self, u: &[F; 3], xh: &[F; 3]) -> F;
-    /// One step of 1/F: `v` − Σ fᵢ `h`(t−i).
-    fn inverse_f(&self, v: F, h: &[F; 3]) -> F;
+    /// The output-error model's x̂(t) = Σ bᵢ u(t−i) − Σ fᵢ x̂(t−i), a recursion on
+    /// its own history (`xh` and its low parts `xl`): x̂(t) and its low part.
+    fn predict_recursive(&self, u: &[F; 3], xh: &[F; 3], xl: &[Self::Lo; 3]) -> (F, Self::Lo);
+    /// One step of 1/F: (`v` + `vl`) − Σ fᵢ (`h` + `hl`)(t−i), and its low part.
+    fn inverse_f(&self, v: F, vl: Self::Lo, h: &[F; 3], hl: &[Self::Lo; 3]) -> (F, Self::Lo);
     /// θ̂ + `pp`·`step` (the update (4), P(t)ψε = Pψ·step).
     fn propose(&self, pp: &[F; N], step: F) -> Self::Candidate;
     /// `sum` plus every number `c` is held in (finite only if each is).
@@ -412,6 +423,8 @@ impl<F: Real, const N: usize> Plain<F, N> {
 
 impl<F: Real, const N: usize> ThetaStore<F, N> for Plain<F, N> {
     type Candidate = SVector<F, N>;
+    type Lo = ();
+    const LO_ZERO: () = ();
     #[inline(always)]
     fn predict(&self, u: &[F; 3], xh: &[F; 3]) -> F {
         let th = &self.theta;
@@ -422,9 +435,13 @@ impl<F: Real, const N: usize> ThetaStore<F, N> for Plain<F, N> {
         v
     }
     #[inline(always)]
-    fn inverse_f(&self, v: F, h: &[F; 3]) -> F {
+    fn predict_recursive(&self, u: &[F; 3], xh: &[F; 3], _: &[(); 3]) -> (F, ()) {
+        (self.predict(u, xh), ())
+    }
+    #[inline(always)]
+    fn inverse_f(&self, v: F, _: (), h: &[F; 3], _: &[(); 3]) -> (F, ()) {
         let th = &self.theta;
-        v - th[N - 3] * h[0] - th[N - 2] * h[1] - th[N - 1] * h[2]
+        (v - th[N - 3] * h[0] - th[N - 2] * h[1] - th[N - 1] * h[2], ())
     }
     #[inline(always)]
     fn propose(&self, pp: &[F; N], step: F) -> Self::Candidate {
@@ -578,33 +595,46 @@ impl<F: Real, const N: usize> CovStore<F, N> for DenseMil<F, N> {
 /// One sample's prediction, regressor and filter values, computed by
 /// [`Rpe::prepare`] before anything is stored.
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct Prepared<F, const N: usize> {
+pub(crate) struct Prepared<F, L, const N: usize> {
     x: F,
     u: [F; 3],
     uf: [F; 3],
     xf: [F; 3],
+    uf_lo: [L; 3],
+    xf_lo: [L; 3],
     psi: [F; N],
     xhat: F,
+    xhat_lo: L,
     eps: F,
 }
 
 /// Filter histories of the state space (5): the last three values of u, x̂ (x in
-/// the equation-error form), u/F, x̂/F.
+/// the equation-error form), u/F, x̂/F, and the low parts `L` the θ̂ store keeps
+/// beside the recursive ones (`()` in float64: see [`ThetaStore::Lo`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct History<F> {
+pub(crate) struct History<F, L> {
     pub(crate) u: [F; 3],
     pub(crate) xhat: [F; 3],
     pub(crate) uf: [F; 3],
     pub(crate) xf: [F; 3],
+    pub(crate) xhat_lo: [L; 3],
+    pub(crate) uf_lo: [L; 3],
+    pub(crate) xf_lo: [L; 3],
 }
 
-impl<F: Real> History<F> {
-    const ZERO: Self = Self {
-        u: [F::ZERO; 3],
-        xhat: [F::ZERO; 3],
-        uf: [F::ZERO; 3],
-        xf: [F::ZERO; 3],
-    };
+impl<F: Real, L: Copy> History<F, L> {
+    /// Every history at rest (`lo` the store's zero low part).
+    pub(crate) const fn zero(lo: L) -> Self {
+        Self {
+            u: [F::ZERO; 3],
+            xhat: [F::ZERO; 3],
+            uf: [F::ZERO; 3],
+            xf: [F::ZERO; 3],
+            xhat_lo: [lo; 3],
+            uf_lo: [lo; 3],
+            xf_lo: [lo; 3],
+        }
+    }
 }
 
 /// The RPE recursion of eqs. (4)-(7) in the float type `F`, θ̂ held as `T` says and
@@ -614,12 +644,12 @@ impl<F: Real> History<F> {
 /// [`RpeOe`] is the float64 instance (the paper's), [`crate::rpe32::Rpe32`] the
 /// float32 one.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Rpe<F: Real, T, C, const N: usize, K = RpeConfig> {
+pub struct Rpe<F: Real, T: ThetaStore<F, N>, C, const N: usize, K = RpeConfig> {
     cfg: K,
     terms: Terms<F>,
     pub(crate) theta: T,
     pub(crate) p: C,
-    pub(crate) hist: History<F>,
+    pub(crate) hist: History<F, T::Lo>,
     pub(crate) last_error: F,
     pub(crate) sigma2: F,
     pub(crate) counts: Counts,
@@ -672,7 +702,7 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
             terms,
             theta,
             p,
-            hist: History::ZERO,
+            hist: History::zero(T::LO_ZERO),
             last_error: F::ZERO,
             sigma2: terms.sigma2_0,
             counts: Counts::default(),
@@ -701,7 +731,7 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
         if theta == ResetTheta::CovarianceOnly {
             return;
         }
-        self.hist = History::ZERO;
+        self.hist = History::zero(T::LO_ZERO);
         self.last_error = F::ZERO;
         if theta == ResetTheta::Initial {
             self.theta.restore_initial();
@@ -737,14 +767,18 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
     /// regressor and the filters' next values from θ̂(t-1); `None` if the sample
     /// must be refused (the prediction or a filter would overflow).
     #[inline(always)]
-    pub(crate) fn prepare(&self, u_prev: F, x: F) -> Option<Prepared<F, N>> {
+    pub(crate) fn prepare(&self, u_prev: F, x: F) -> Option<Prepared<F, T::Lo, N>> {
         let h = &self.hist;
         // State space (5) with θ̂(t-1): shift in u(t-1), filter by 1/F.
         let u = [u_prev, h.u[0], h.u[1]];
-        let xhat = self.theta.predict(&u, &h.xhat);
+        let (xhat, xhat_lo) = if self.terms.equation_error {
+            (self.theta.predict(&u, &h.xhat), T::LO_ZERO)
+        } else {
+            self.theta.predict_recursive(&u, &h.xhat, &h.xhat_lo)
+        };
         let eps = x - xhat;
         let mut psi = [F::ZERO; N];
-        let (uf, xf, check) = if self.terms.equation_error {
+        let (uf, xf, uf_lo, xf_lo, check) = if self.terms.equation_error {
             // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured
             // x, and the 1/F filters, unused, do not run.
             for i in 0..Self::NB {
@@ -753,19 +787,23 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
             for j in 0..3 {
                 psi[Self::NB + j] = -h.xhat[j];
             }
-            (h.uf, h.xf, eps + u_prev)
+            (h.uf, h.xf, h.uf_lo, h.xf_lo, eps + u_prev)
         } else {
-            let uf0 = self.theta.inverse_f(u_prev, &h.uf);
-            let xf0 = self.theta.inverse_f(h.xhat[0], &h.xf);
+            // (A store's low parts are within its values' rounding: a non-finite low
+            // part makes its value non-finite, which the test below refuses.)
+            let (uf0, ufl) = self.theta.inverse_f(u_prev, T::LO_ZERO, &h.uf, &h.uf_lo);
+            let (xf0, xfl) = self.theta.inverse_f(h.xhat[0], h.xhat_lo[0], &h.xf, &h.xf_lo);
             let uf = [uf0, h.uf[0], h.uf[1]];
             let xf = [xf0, h.xf[0], h.xf[1]];
+            let uf_lo = [ufl, h.uf_lo[0], h.uf_lo[1]];
+            let xf_lo = [xfl, h.xf_lo[0], h.xf_lo[1]];
             for i in 0..Self::NB {
                 psi[i] = uf[i];
             }
             for j in 0..3 {
                 psi[Self::NB + j] = -xf[j];
             }
-            (uf, xf, eps + uf0 + xf0)
+            (uf, xf, uf_lo, xf_lo, eps + uf0 + xf0)
         };
         // Finite input can still overflow the prediction or the filters (|x| near
         // the float type's limit): refuse the sample before anything is stored.
@@ -777,8 +815,11 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
             u,
             uf,
             xf,
+            uf_lo,
+            xf_lo,
             psi,
             xhat,
+            xhat_lo,
             eps,
         })
     }
@@ -786,14 +827,17 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
     /// The second half: the update (4), (7) (unless `learn` is false) and the new
     /// filter histories. Returns x̂(t).
     #[inline(always)]
-    pub(crate) fn apply(&mut self, st: Prepared<F, N>, learn: bool) -> F {
+    pub(crate) fn apply(&mut self, st: Prepared<F, T::Lo, N>, learn: bool) -> F {
         let Prepared {
             x,
             u,
             uf,
             xf,
+            uf_lo,
+            xf_lo,
             psi,
             xhat,
+            xhat_lo,
             eps,
         } = st;
         let h = self.hist;
@@ -806,24 +850,29 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
             self.update(&psi, eps);
         }
         // The value fed back into the regressor: x̂(t), or θ̂(t)ᵀφ(t) a posteriori.
-        let fed = if self.terms.equation_error {
-            x
+        let (fed, fed_lo) = if self.terms.equation_error {
+            (x, T::LO_ZERO)
         } else if self.terms.a_posteriori {
-            let v = self.theta.predict(&u, &h.xhat);
+            let (v, vl) = self.theta.predict_recursive(&u, &h.xhat, &h.xhat_lo);
             if v.abs() < F::INFINITY {
-                v
+                (v, vl)
             } else {
-                xhat
+                (xhat, xhat_lo)
             }
         } else {
-            xhat
+            (xhat, xhat_lo)
         };
-        self.hist = History {
-            u,
-            xhat: [fed, h.xhat[0], h.xhat[1]],
-            uf,
-            xf,
-        };
+        let hist = &mut self.hist;
+        hist.u = u;
+        hist.xhat = [fed, h.xhat[0], h.xhat[1]];
+        // The filters (and the low parts) move in the output-error forms only.
+        if !self.terms.equation_error {
+            hist.uf = uf;
+            hist.xf = xf;
+            hist.xhat_lo = [fed_lo, h.xhat_lo[0], h.xhat_lo[1]];
+            hist.uf_lo = uf_lo;
+            hist.xf_lo = xf_lo;
+        }
         self.last_error = eps;
         xhat
     }
@@ -994,7 +1043,7 @@ impl<const N: usize> RpeOe<N> {
         put_f64s(out, theta0.iter());
         put_f64s(out, theta.iter());
         put_f64s(out, p.iter());
-        let History { u, xhat, uf, xf } = hist;
+        let History { u, xhat, uf, xf, .. } = hist;
         for h in [u, xhat, uf, xf] {
             put_f64s(out, h.iter());
         }
@@ -1030,6 +1079,7 @@ impl<const N: usize> RpeOe<N> {
             xhat: r.f64s()?,
             uf: r.f64s()?,
             xf: r.f64s()?,
+            ..History::zero(())
         };
         e.last_error = r.f64()?;
         e.sigma2 = r.f64()?;
@@ -1238,7 +1288,7 @@ mod tests {
         assert_eq!(e.hist, before.hist);
         assert_eq!(e.last_error(), before.last_error());
         assert_eq!(full.covariance(), e.covariance());
-        assert_eq!(full.hist, History::ZERO);
+        assert_eq!(full.hist, History::zero(()));
         // So the next prediction is the one the estimator would have made without
         // the reset, while the full reset predicts x̂ = 0 from zeroed states.
         let mut twin = before.clone();

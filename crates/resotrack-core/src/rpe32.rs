@@ -335,6 +335,24 @@ fn split(v: f64) -> (f32, f32) {
     (hi, (v - hi as f64) as f32)
 }
 
+/// Veltkamp's splitter for float32, 2¹² + 1: a = hi + lo with 12 bits each.
+const SPLITTER: f32 = 4097.0;
+
+/// Error-free product (Dekker, no fused multiply-add assumed): p + e = a·b exactly
+/// (17 operations; for |a|, |b| below 8e34, where the split cannot overflow).
+#[inline(always)]
+fn two_prod(a: f32, b: f32) -> (f32, f32) {
+    let p = a * b;
+    let split = |x: f32| {
+        let t = SPLITTER * x;
+        let h = t - (t - x);
+        (h, x - h)
+    };
+    let (ah, al) = split(a);
+    let (bh, bl) = split(b);
+    (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
+}
+
 /// Error-free sum for |a| ≥ |b| (more precisely: a's exponent at least b's):
 /// s + e = a + b exactly, s and e the same numbers as [`two_sum`]'s (Dekker's
 /// Fast2Sum, 3 operations).
@@ -621,6 +639,27 @@ impl Split32 {
             + (tail[NB] * v[0] + tail[NB + 1] * v[1] + tail[NB + 2] * v[2])
     }
 
+    /// One step of a recursion y(t) = (v + vl) − Σ fᵢ (h + hl)(t−i) of the
+    /// output-error form (its x̂ and its 1/F filters, pole at radius 0.999993: a
+    /// rounding of y is remembered for ~10⁵ samples, ~270 times its size), with each
+    /// value held as a float32 pair (y, yl): the three large products hiᵢ·hᵢ exact
+    /// ([`two_prod`]) and summed by TwoSum, the small terms (tailᵢ·hᵢ, hiᵢ·hlᵢ, vl
+    /// and those errors) in float32 beside them, then renormalised. A non-finite
+    /// carry makes y non-finite (refused by the recursion's overflow test).
+    #[inline(always)]
+    fn recur(&self, v: f32, vl: f32, h: &[f32; 3], hl: &[f32; 3]) -> (f32, f32) {
+        let (hi, tail) = (&self.hi, &self.tail);
+        let mut s = v;
+        let mut lo = vl;
+        for i in 0..3 {
+            let (p, e) = two_prod(hi[NB + i], h[i]);
+            let (s2, e2) = two_sum(s, -p);
+            s = s2;
+            lo += (e2 - e) - (tail[NB + i] * h[i] + hi[NB + i] * hl[i]);
+        }
+        fast_two_sum(s, lo)
+    }
+
     /// θ₀ + `d` + `cc` in float64.
     fn sum64(&self, d: &[f32; N], cc: &[f32; N]) -> [f64; N] {
         core::array::from_fn(|i| self.hi[i] as f64 + self.lo[i] as f64 + d[i] as f64 + cc[i] as f64)
@@ -637,8 +676,12 @@ pub struct Proposal32 {
 }
 
 impl ThetaStore<f32, N> for Split32 {
-    /// δ and c.
+    /// δ and c (and their sum).
     type Candidate = Proposal32;
+    /// The compensated form's carry beside each value of a recursive history (the
+    /// other forms keep it zero).
+    type Lo = f32;
+    const LO_ZERO: f32 = 0.0;
     #[inline(always)]
     fn predict(&self, u: &[f32; 3], xh: &[f32; 3]) -> f32 {
         let mut bu = 0.0f32;
@@ -648,8 +691,22 @@ impl ThetaStore<f32, N> for Split32 {
         bu - self.fdot(xh)
     }
     #[inline(always)]
-    fn inverse_f(&self, v: f32, h: &[f32; 3]) -> f32 {
-        v - self.fdot(h)
+    fn predict_recursive(&self, u: &[f32; 3], xh: &[f32; 3], xl: &[f32; 3]) -> (f32, f32) {
+        if self.acc != Accumulation::Compensated {
+            return (self.predict(u, xh), 0.0);
+        }
+        let mut bu = 0.0f32;
+        for i in 0..NB {
+            bu += self.tail[i] * u[i];
+        }
+        self.recur(bu, 0.0, xh, xl)
+    }
+    #[inline(always)]
+    fn inverse_f(&self, v: f32, vl: f32, h: &[f32; 3], hl: &[f32; 3]) -> (f32, f32) {
+        if self.acc != Accumulation::Compensated {
+            return (v - self.fdot(h), 0.0);
+        }
+        self.recur(v, vl, h, hl)
     }
     #[inline(always)]
     /// The compensated form adds each increment by Fast2Sum (3 operations, not
@@ -1205,6 +1262,49 @@ mod tests {
     }
 
     #[test]
+    fn two_prod_is_exact() {
+        let mut seed = 5u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for _ in 0..20000 {
+            let a = (rnd() * libm::exp2(60.0 * rnd())) as f32;
+            let b = (rnd() * libm::exp2(60.0 * rnd())) as f32;
+            let (p, e) = two_prod(a, b);
+            assert_eq!(p as f64 + e as f64, a as f64 * b as f64, "{a} {b}");
+        }
+    }
+
+    #[test]
+    fn compensated_recursions_follow_float64() {
+        // The 1/F filter of θ₀ (pole radius 0.999993) driven at its resonance for
+        // 0.8 s: float32 pairs against float64, and the plain float32 recursion.
+        let th64 = crate::rpe::Plain::new(THETA0);
+        let comp = Split32::new(&THETA0, Accumulation::Compensated);
+        let plain = Split32::new(&THETA0, Accumulation::Delta);
+        let (mut h64, mut hc, mut hl, mut hp) = ([0.0f64; 3], [0.0f32; 3], [0.0f32; 3], [0.0f32; 3]);
+        let (mut err_c, mut err_p, mut peak) = (0.0f64, 0.0f64, 0.0f64);
+        let w = crate::OMEGA_R_NOMINAL * crate::TS;
+        for t in 0..50_000 {
+            let v = libm::sin(w * t as f64) as f32;
+            let (y64, ()) = th64.inverse_f(v as f64, (), &h64, &[(); 3]);
+            let (yc, ycl) = comp.inverse_f(v, 0.0, &hc, &hl);
+            let (yp, _) = plain.inverse_f(v, 0.0, &hp, &[0.0; 3]);
+            h64 = [y64, h64[0], h64[1]];
+            hc = [yc, hc[0], hc[1]];
+            hl = [ycl, hl[0], hl[1]];
+            hp = [yp, hp[0], hp[1]];
+            err_c = err_c.max((yc as f64 + ycl as f64 - y64).abs());
+            err_p = err_p.max((yp as f64 - y64).abs());
+            peak = peak.max(y64.abs());
+        }
+        assert!(peak > 1e3, "{peak}");
+        assert!(err_p > 1e-5 * peak, "plain {err_p} of {peak}");
+        assert!(err_c < 1e-3 * err_p, "compensated {err_c}, plain {err_p}");
+    }
+
+    #[test]
     fn fast_two_sum_equals_two_sum_where_it_applies() {
         // |a| ≥ |b|, b of any sign and down to 2^-40 of a: the same s and e, and
         // s + e = a + b exactly (in float64, which holds both).
@@ -1252,7 +1352,7 @@ impl Rpe32 {
             }
         }
         let h = &self.hist;
-        for a in [&h.u, &h.xhat, &h.uf, &h.xf] {
+        for a in [&h.u, &h.xhat, &h.uf, &h.xf, &h.xhat_lo, &h.uf_lo, &h.xf_lo] {
             put_f32s(out, a.iter());
         }
         out(self.p.q_left as u64);
@@ -1306,6 +1406,9 @@ impl Rpe32 {
             xhat: r.f32s()?,
             uf: r.f32s()?,
             xf: r.f32s()?,
+            xhat_lo: r.f32s()?,
+            uf_lo: r.f32s()?,
+            xf_lo: r.f32s()?,
         };
         n.p.q_left = r.u32()?;
         n.theta.stability = Stability32 {

@@ -1104,7 +1104,7 @@ mod tests {
 /// written: a snapshot is restored onto a tracker built by [`Tracker32::new`] from
 /// the same configuration.
 impl Tracker32 {
-    const TAG: u64 = crate::snapshot::tag(b"TRK32 v1");
+    const TAG: u64 = crate::snapshot::tag(b"TRK32 v2"); // v2: the recursions' low parts (rpe32)
 
     /// Writes the state (not the configuration) as words;
     /// [`Tracker32::restore_state`] reads it back.
