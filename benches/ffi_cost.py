@@ -18,6 +18,17 @@ count is known; joined with ``objdump -d`` it gives, per sample:
 
 From those counts a Cortex-M4F estimate (168 MHz, 62.5 kHz: 2,688 cycles per
 sample), under the assumptions written in ASSUME below.
+
+The per-sample distribution is measured too, not added up: the harness
+``benches/ffi_cost_samples.c`` replays the same recording with callgrind's client
+requests (``CALLGRIND_TOGGLE_COLLECT`` around each step of two read-out periods,
+``CALLGRIND_DUMP_STATS`` after it), so each sample's instructions are a dump of
+their own and get the same Cortex-M4F estimate. Per preset and precision the JSON
+has ``typical_sample_cycles`` (the median), ``worst_sample_cycles`` (the largest,
+with its sample), percentiles, a histogram and the samples around each read-out,
+for two read-out periods during the reference's ramp and two after it; the figure
+(``--figure``, default benches/results/ffi_cost.png) draws the histograms, one
+panel per preset/precision, with the 1,500-cycle aim and the 2,688-cycle budget.
 """
 
 from __future__ import annotations
@@ -42,6 +53,9 @@ from resotrack.thermal import through
 ROOT = Path(__file__).resolve().parents[1]
 FFI = ROOT / "crates" / "resotrack-ffi"
 BUDGET = 2688  # cycles per sample: 168 MHz / 62.5 kHz
+AIM = 1500  # the most cycles any float32 sample may take (issue 26: 56 % of the budget)
+PERIOD = 625  # samples per read-out of the presets measured (10 ms at 62.5 kHz)
+HARNESS = ROOT / "benches" / "ffi_cost_samples.c"
 
 # Cortex-M4F cycle assumptions (ARMv7E-M with FPv4-SP, single precision only):
 ASSUME = {
@@ -88,9 +102,10 @@ def build(tmp: Path) -> Path:
     env = dict(os.environ, CARGO_TARGET_DIR=str(SCALAR_TARGET), RUSTFLAGS=SCALAR_FLAGS)
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "resotrack-ffi"], cwd=ROOT, check=True, env=env)
     exe = tmp / "track"
-    subprocess.run(["gcc", "-std=c99", "-O2", "-g", "-I", str(FFI / "include"), str(FFI / "examples" / "track.c"),
-                    str(SCALAR_TARGET / "release" / "libresotrack.a"), "-lm", "-lpthread", "-ldl", "-o", str(exe)],
-                   check=True)
+    for src, out in ((FFI / "examples" / "track.c", exe), (HARNESS, tmp / "samples")):
+        subprocess.run(["gcc", "-std=c99", "-O2", "-g", "-I", str(FFI / "include"), str(src),
+                        str(SCALAR_TARGET / "release" / "libresotrack.a"), "-lm", "-lpthread", "-ldl", "-o", str(out)],
+                       check=True)
     return exe
 
 
@@ -130,12 +145,15 @@ READ_FNS = re.compile(r"Tracker32::read$|Lock32::read$|Readout::read$|Tracker::f
 INCLUSIVE: Counter = Counter()
 
 
-def parse_callgrind(path: Path, exe: Path) -> tuple[Counter, int, set]:
+def parse_callgrind(path: Path, exe: Path, harness: str | None = None) -> tuple[Counter, int, set]:
     """Self Ir per instruction address of `exe` (other objects' under -1), total Ir,
-    and the functions seen. Needs --dump-instr=yes --compress-pos=no --compress-strings=no."""
+    and the functions seen; the self cost of the function `harness` (the caller's
+    loop around the step) left out. Needs --dump-instr=yes --compress-pos=no
+    --compress-strings=no."""
     per_addr: Counter = Counter()
     fns = set()
     ob = None
+    fn = None
     cfn = None
     skip_next = False
     for line in path.read_text().splitlines():
@@ -149,7 +167,8 @@ def parse_callgrind(path: Path, exe: Path) -> tuple[Counter, int, set]:
             skip_next = True  # the next cost line is the call's inclusive cost
             continue
         if line.startswith("fn="):
-            fns.add(line[3:])
+            fn = line[3:]
+            fns.add(fn)
             continue
         if not line.startswith("0x"):
             continue
@@ -158,6 +177,8 @@ def parse_callgrind(path: Path, exe: Path) -> tuple[Counter, int, set]:
             skip_next = False
             if READ_FNS.search(cfn or ""):
                 INCLUSIVE[cfn] += int(parts[-1])
+            continue
+        if fn == harness:
             continue
         addr = int(parts[0], 16) if ob == str(exe) else -1
         per_addr[addr] += int(parts[-1])
@@ -182,18 +203,8 @@ def measure(exe: Path, d: Path, name: str, f32: bool) -> dict:
     readouts = samples // 625
     read_ir = sum(INCLUSIVE.values()) / max(readouts, 1)
     table = mnemonics(exe)
-    kinds: dict[str, Counter] = defaultdict(Counter)
-    unknown = Counter()
-    for addr, n in per_addr.items():
-        mn = table.get(addr, ("?", ""))[0] if addr >= 0 else "?"
-        width = "f32" if ("ss" in mn or "ps" in mn) and "sd" not in mn else "f64" if ("sd" in mn or "pd" in mn) else None
-        for k, rx in FP_CLASSES.items():
-            if rx.match(mn):
-                kinds[width or "f64"][k] += n
-                break
-        else:
-            if mn == "?":
-                unknown["?"] += n
+    kinds = classify(per_addr, table)
+    unknown = Counter({"?": sum(n for addr, n in per_addr.items() if table.get(addr, ("?",))[0] == "?")})
     per = {w: {k: v / samples for k, v in c.items()} for w, c in kinds.items()}
     fp_total = sum(sum(c.values()) for c in kinds.values())
     ir = total / samples
@@ -207,6 +218,83 @@ def measure(exe: Path, d: Path, name: str, f32: bool) -> dict:
         "functions_called": libm_calls, "unmapped_ir": unknown.get("?", 0),
         "_raw": {"samples": samples, "ir": total, "kinds": {w: dict(c) for w, c in kinds.items()}},
     }
+
+
+def classify(per_addr: Counter, table: dict) -> dict[str, Counter]:
+    """FP operations by width and kind (FP_CLASSES) of per-address Ir counts."""
+    kinds: dict[str, Counter] = defaultdict(Counter)
+    for addr, n in per_addr.items():
+        mn = table.get(addr, ("?", ""))[0] if addr >= 0 else "?"
+        width = "f32" if ("ss" in mn or "ps" in mn) and "sd" not in mn else "f64" if ("sd" in mn or "pd" in mn) else None
+        for k, rx in FP_CLASSES.items():
+            if rx.match(mn):
+                kinds[width or "f64"][k] += n
+                break
+    return kinds
+
+
+def per_sample(samples_exe: Path, table: dict, d: Path, name: str, f32: bool, first: int, count: int) -> dict:
+    """Each of samples first .. first+count-1 measured alone (one callgrind dump each,
+    benches/ffi_cost_samples.c): its Ir and Cortex-M4F estimate; the read-outs among them."""
+    out = d / f"samples.{'f32' if f32 else 'f64'}.{first}" / "cg.out"
+    out.parent.mkdir()
+    args = [str(samples_exe), name, str(d / "u.bin"), str(d / "x.bin"), str(d / "theta.bin"), repr(TS),
+            repr(OMEGA_R_NOMINAL), repr(_core.BENCH_DEFAULTS["amplitude"]), repr(_core.BENCH_DEFAULTS["ramp_s"]),
+            str(first), str(count)] + (["--f32"] if f32 else [])
+    p = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--collect-atstart=no",
+                        "--dump-instr=yes", "--compress-pos=no", "--compress-strings=no", *args],
+                       capture_output=True, text=True, check=True)
+    readouts = [int(ln.split()[1]) for ln in p.stdout.splitlines() if ln.startswith("readout")]
+    irs, cyc = [], []
+    for k in range(1, count + 1):
+        per_addr, total, _ = parse_callgrind(out.parent / f"cg.out.{k}", samples_exe, harness="main")
+        kinds = classify(per_addr, table)
+        irs.append(total)
+        cyc.append(cycles(total, {w: dict(c) for w, c in kinds.items()}))
+    INCLUSIVE.clear()
+    cyc = np.array(cyc)
+    worst = int(np.argmax(cyc))
+    edges = np.arange(0, max(BUDGET, cyc.max()) + 50, 50)
+    counts, _ = np.histogram(cyc, bins=edges)
+    around = {str(t): [round(float(c)) for c in cyc[max(t - first - 15, 0):t - first + 3]] for t in readouts}
+    return {
+        "first_sample": first, "samples": count, "readout_samples": readouts,
+        "typical_sample_cycles": round(float(np.median(cyc))),
+        "worst_sample_cycles": round(float(cyc[worst])), "worst_sample": first + worst,
+        "worst_sample_ir": irs[worst], "worst_is_readout": first + worst in readouts,
+        "samples_over_aim": int(np.sum(cyc > AIM)), "samples_over_budget": int(np.sum(cyc > BUDGET)),
+        "cycles_percentiles": {q: round(float(np.percentile(cyc, int(q)))) for q in ("50", "90", "99", "100")},
+        "histogram": {"bin_cycles": 50, "counts": [int(c) for c in counts]},
+        "around_readouts": {"from": -15, "to": 2, "cycles": around},
+        "_cycles": cyc,
+    }
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    """Histograms of per-sample estimated cycles, one panel per preset/precision."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(rows), 1, figsize=(7, 1.9 * len(rows)), sharex=False)
+    for ax, r in zip(np.atleast_1d(axes), rows):
+        for w, colour in (("ramp", "tab:orange"), ("steady", "tab:blue")):
+            ps = r["per_sample"][w]
+            ax.hist(ps["_cycles"], bins=np.arange(0, max(BUDGET, ps["_cycles"].max()) + 50, 50), color=colour,
+                    alpha=0.6, label=f"{w}: median {ps['typical_sample_cycles']}, worst {ps['worst_sample_cycles']}")
+        ax.axvline(AIM, color="k", ls="--", lw=1)
+        ax.axvline(BUDGET, color="r", lw=1)
+        ax.set_yscale("log")
+        ax.set_title(f"{r['preset']} {r['precision']}", fontsize=9, loc="left")
+        ax.legend(fontsize=7, loc="upper right")
+        ax.set_ylabel("samples")
+        if r["precision"] == "f64" and r["preset"] != "pll":
+            ax.set_xscale("log")
+    np.atleast_1d(axes)[-1].set_xlabel("estimated Cortex-M4F cycles per sample (dashed: 1,500 aim; red: 2,688 budget)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def cycles(ir: float, per: dict) -> float:
@@ -237,6 +325,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=8.0, help="recording length, s (> 2 x the 4 s ramp)")
     ap.add_argument("--out", default=str(ROOT / "benches" / "results" / "ffi_cost.json"))
+    ap.add_argument("--figure", default=str(ROOT / "benches" / "results" / "ffi_cost.png"))
     a = ap.parse_args()
     for tool in ("cargo", "gcc", "valgrind", "objdump"):
         if shutil.which(tool) is None:
@@ -244,6 +333,11 @@ def main():
     with tempfile.TemporaryDirectory() as t:
         tmp = Path(t)
         exe = build(tmp)
+        table = mnemonics(tmp / "samples")
+        # Two read-out periods in the ramp (from a quarter of the recording: 2 s of
+        # 8 s) and two after it (from three quarters: 6 s), each sample measured alone.
+        n = int(round(a.seconds / TS))
+        windows = {"ramp": n // 4 // PERIOD * PERIOD, "steady": 3 * n // 4 // PERIOD * PERIOD}
         rows = []
         recs = {}
         for name, f32 in (("robust", False), ("robust", True), ("hybrid", False), ("pll", False), ("pll", True)):
@@ -254,9 +348,23 @@ def main():
             r = {k: v for k, v in first.items() if k != "_raw"}
             r["window"] = f"first {a.seconds / 2:g} s (the reference's 4 s ramp)"
             r["steady"] = dict(steady(full, first), window=f"{a.seconds / 2:g}-{a.seconds:g} s (after the ramp)")
+            r["per_sample"] = {w: dict(per_sample(tmp / "samples", table, d, name, f32, at, 2 * PERIOD),
+                                       window=f"samples {at}-{at + 2 * PERIOD - 1} ({at * TS:g} s on)")
+                               for w, at in windows.items()}
+            ps = r["per_sample"]
+            r["typical_sample_cycles"] = ps["steady"]["typical_sample_cycles"]
+            r["worst_sample_cycles"] = max(ps[w]["worst_sample_cycles"] for w in ps)
             rows.append(r)
-            print(json.dumps(r))
-    res = {"assumptions": ASSUME, "seconds": a.seconds, "rows": rows}
+            print(json.dumps({k: v for k, v in r.items() if k != "per_sample"}))
+            print({w: {k: v for k, v in p.items() if k in ("typical_sample_cycles", "worst_sample_cycles", "worst_sample",
+                                                             "worst_is_readout", "samples_over_aim")}
+                   for w, p in ps.items()})
+        figure(rows, Path(a.figure))
+        print(f"wrote {a.figure}")
+    for r in rows:
+        for p in r["per_sample"].values():
+            p.pop("_cycles")
+    res = {"assumptions": ASSUME, "seconds": a.seconds, "aim_cycles": AIM, "rows": rows}
     Path(a.out).write_text(json.dumps(res, indent=1) + "\n")
     print(f"wrote {a.out}")
 

@@ -389,49 +389,32 @@ impl Pole32 {
     }
 
     /// [`Pole32::read`] without moving the warm start: the reading and its w
-    /// (hand it to [`Pole32::accept`] once the reading is used).
+    /// (hand it to [`Pole32::accept`] once the reading is used). All of
+    /// [`Pole32::begin`]'s pieces at once: the same arithmetic as the spread solve.
     pub fn solve(&self, d: [f32; 3]) -> Result<(Reading32, Complex<f32>), Error> {
+        let mut s = self.begin(d);
+        while !s.advance(self) {}
+        s.result().unwrap_or(Err(Error::NoComplexPole))
+    }
+
+    /// A solve from the change `d` of (f1, f2, f3) (the θ̂ snapshot) and the warm
+    /// start now, to be run one piece per call of [`Solve32::advance`] (on a card,
+    /// one piece per sample: see [`SOLVE32_PIECES`]). Forms Newton's polynomial
+    /// (a few float32 operations).
+    pub fn begin(&self, d: [f32; 3]) -> Solve32 {
         let [d1, d2, d3] = d;
         let z0 = self.z0;
         // P(w) = ((w + k2) w + k1) w + k0.
         let k0 = self.c[0] + self.z0sq * d1 + z0 * d2 + Complex::new(d3, 0.0);
         let k1 = self.c[1] + z0 * (2.0 * d1) + Complex::new(d2, 0.0);
         let k2 = self.c[2] + Complex::new(d1, 0.0);
-        let mut w = self.w;
-        let mut converged = false;
-        for _ in 0..NEWTON32_MAX_ITER {
-            let val = ((w + k2) * w + k1) * w + k0;
-            let der = (w * 3.0 + k2 * 2.0) * w + k1;
-            let dn = der.norm_sqr();
-            if !(dn > 0.0) {
-                break;
-            }
-            let dw = val * der.conj() / dn;
-            w -= dw;
-            if !(w.re.is_finite() && w.im.is_finite()) {
-                break;
-            }
-            // Converged when the step is within float32's rounding of w, or below
-            // 1e-10 (6e-6 rad/s at 62.5 kHz) when w itself is that small.
-            if dw.norm_sqr() <= 1e-13 * w.norm_sqr() + 1e-20 {
-                converged = true;
-                break;
-            }
+        Solve32 {
+            k: [k0, k1, k2],
+            w: self.w,
+            v: Complex::new(0.0, 0.0),
+            angle: 0.0,
+            stage: SolveStage::Newton(0),
         }
-        if !(converged && (z0.im + w.im) > 0.0) {
-            return Err(Error::NoComplexPole);
-        }
-        let v = w / z0;
-        let angle = libm::atan2f(v.im, 1.0 + v.re);
-        let ln_r = self.ln_r0 + 0.5 * libm::log1pf(2.0 * v.re + v.norm_sqr());
-        let arg = self.arg0 + angle;
-        Ok((
-            Reading32 {
-                offset: angle / self.ts,
-                damping: -ln_r / libm::hypotf(ln_r, arg),
-            },
-            w,
-        ))
     }
 
     /// Warm-starts the next solve at `w` (a used reading's).
@@ -442,6 +425,160 @@ impl Pole32 {
     /// Forgets the warm start (back to F₀'s pole).
     pub fn restart(&mut self) {
         self.w = Complex::new(0.0, 0.0);
+    }
+}
+
+/// The most pieces a [`Solve32`] takes ([`Solve32::advance`] calls until it
+/// returns the reading): [`NEWTON32_MAX_ITER`] Newton iterations, the angle
+/// (`atan2f`) and the damping (`log1pf`, `hypotf`). Fewer when Newton converges
+/// sooner (from the last used pole: 2-3 iterations).
+pub const SOLVE32_PIECES: usize = NEWTON32_MAX_ITER + 2;
+
+/// Where a [`Solve32`] is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SolveStage {
+    /// Newton, so many iterations run.
+    Newton(u8),
+    /// Converged: the angle next.
+    Angle,
+    /// The angle known: the damping next.
+    Damping,
+    /// Finished: the reading (its pole's w is the solve's), or None: Newton did not
+    /// converge to a pole in the upper half plane ([`Error::NoComplexPole`]).
+    Done(Option<Reading32>),
+}
+
+/// A [`Pole32`] solve spread over calls (on a card: over samples), from one θ̂
+/// snapshot and warm start ([`Pole32::begin`]); the pieces run the arithmetic of
+/// the at-once [`Pole32::solve`] in the same order (it is this, run to the end),
+/// so the reading is the same to the bit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solve32 {
+    /// Newton's polynomial P(w) = ((w + k2) w + k1) w + k0.
+    k: [Complex<f32>; 3],
+    w: Complex<f32>,
+    /// w / z₀ and the pole's angle from z₀, rad (after [`SolveStage::Angle`]).
+    v: Complex<f32>,
+    /// See `v`.
+    angle: f32,
+    stage: SolveStage,
+}
+
+impl Solve32 {
+    /// Where it is.
+    pub fn stage(&self) -> SolveStage {
+        self.stage
+    }
+
+    /// True once every piece has run (further [`Solve32::advance`] calls do nothing).
+    #[inline(always)]
+    pub fn is_done(&self) -> bool {
+        matches!(self.stage, SolveStage::Done(_))
+    }
+
+    /// The reading once finished (None: pieces left).
+    pub fn result(&self) -> Option<Result<(Reading32, Complex<f32>), Error>> {
+        match self.stage {
+            SolveStage::Done(r) => Some(r.map(|r| (r, self.w)).ok_or(Error::NoComplexPole)),
+            _ => None,
+        }
+    }
+
+    /// Runs the next piece (`pole`: the read-out it was begun from, unchanged since);
+    /// true once finished ([`Solve32::result`] has the reading).
+    pub fn advance(&mut self, pole: &Pole32) -> bool {
+        match self.stage {
+            SolveStage::Newton(i) => self.stage = self.newton(pole, i),
+            SolveStage::Angle => {
+                let v = self.w / pole.z0;
+                self.v = v;
+                self.angle = libm::atan2f(v.im, 1.0 + v.re);
+                self.stage = SolveStage::Damping;
+            }
+            SolveStage::Damping => {
+                let v = self.v;
+                let ln_r = pole.ln_r0 + 0.5 * libm::log1pf(2.0 * v.re + v.norm_sqr());
+                let arg = pole.arg0 + self.angle;
+                self.stage = SolveStage::Done(Some(Reading32 {
+                    offset: self.angle / pole.ts,
+                    damping: -ln_r / libm::hypotf(ln_r, arg),
+                }));
+            }
+            SolveStage::Done(_) => {}
+        }
+        self.is_done()
+    }
+
+    /// Writes the solve's state as words ([`crate::snapshot`]).
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::put_f32s;
+        let [k0, k1, k2] = self.k;
+        put_f32s(out, [k0.re, k0.im, k1.re, k1.im, k2.re, k2.im].iter());
+        put_f32s(out, [self.w.re, self.w.im, self.v.re, self.v.im, self.angle].iter());
+        let (stage, a, b) = match self.stage {
+            SolveStage::Newton(i) => (i as u64, 0.0, 0.0),
+            SolveStage::Angle => (100, 0.0, 0.0),
+            SolveStage::Damping => (101, 0.0, 0.0),
+            SolveStage::Done(Some(r)) => (102, r.offset, r.damping),
+            SolveStage::Done(None) => (103, 0.0, 0.0),
+        };
+        out(stage);
+        put_f32s(out, [a, b].iter());
+    }
+
+    /// Reads what [`Solve32::save_state`] wrote (refused: a stage no solve reaches).
+    pub fn restore_state(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
+        let [a, b, c, d, e, f] = r.f32s()?;
+        let [wr, wi, vr, vi, angle] = r.f32s()?;
+        let (w, v) = (Complex::new(wr, wi), Complex::new(vr, vi));
+        let stage = r.word()?;
+        let [x, y] = r.f32s()?;
+        let stage = match stage {
+            i if (i as usize) < NEWTON32_MAX_ITER => SolveStage::Newton(i as u8),
+            100 => SolveStage::Angle,
+            101 => SolveStage::Damping,
+            102 => SolveStage::Done(Some(Reading32 { offset: x, damping: y })),
+            103 => SolveStage::Done(None),
+            _ => return Err(crate::snapshot::BAD_SNAPSHOT),
+        };
+        Ok(Self {
+            k: [Complex::new(a, b), Complex::new(c, d), Complex::new(e, f)],
+            w,
+            v,
+            angle,
+            stage,
+        })
+    }
+
+    /// Newton's iteration `i` (0-based) on w; what follows it.
+    fn newton(&mut self, pole: &Pole32, i: u8) -> SolveStage {
+        let [k0, k1, k2] = self.k;
+        let w = self.w;
+        let val = ((w + k2) * w + k1) * w + k0;
+        let der = (w * 3.0 + k2 * 2.0) * w + k1;
+        let dn = der.norm_sqr();
+        let fail = SolveStage::Done(None);
+        if !(dn > 0.0) {
+            return fail;
+        }
+        let dw = val * der.conj() / dn;
+        self.w = w - dw;
+        if !(self.w.re.is_finite() && self.w.im.is_finite()) {
+            return fail;
+        }
+        // Converged when the step is within float32's rounding of w, or below
+        // 1e-10 (6e-6 rad/s at 62.5 kHz) when w itself is that small.
+        if dw.norm_sqr() <= 1e-13 * self.w.norm_sqr() + 1e-20 {
+            return if (pole.z0.im + self.w.im) > 0.0 {
+                SolveStage::Angle
+            } else {
+                fail
+            };
+        }
+        if i as usize + 1 >= NEWTON32_MAX_ITER {
+            return fail;
+        }
+        SolveStage::Newton(i + 1)
     }
 }
 
@@ -830,6 +967,16 @@ impl Estimator32 {
     /// Eq. (8) on θ̂(t) without moving the warm start (see [`Pole32::solve`]).
     pub fn solve(&self) -> Result<(Reading32, Complex<f32>), Error> {
         self.pole.solve(self.rpe().delta_f())
+    }
+
+    /// Eq. (8) on θ̂(t) as a solve to spread over calls (see [`Pole32::begin`]).
+    pub fn begin(&self) -> Solve32 {
+        self.pole.begin(self.rpe().delta_f())
+    }
+
+    /// The read-out (what a [`Solve32`] from [`Estimator32::begin`] advances on).
+    pub fn pole(&self) -> &Pole32 {
+        &self.pole
     }
 
     /// Warm-starts the next solve at a used reading's w.

@@ -44,7 +44,7 @@ use crate::phase_lock::{loop_update, LoopCoefficients, LoopState, Target, Thresh
 use crate::readout::{decide, too_much_held, ReadoutCounts, ReadoutEvent};
 use crate::readout::Reinit;
 use crate::reference::{Ramp, ReferenceConfig};
-use crate::rpe32::{Accumulation, Estimator32, Factor};
+use crate::rpe32::{Accumulation, Estimator32, Factor, Solve32, SOLVE32_PIECES};
 use crate::tracker::{Lock, LockConfig, Status, TrackerConfig, TrackerSettings, N_THETA};
 use crate::trig::sincos_turn;
 
@@ -70,6 +70,17 @@ pub fn runs_in_float32(settings: &TrackerSettings) -> bool {
 /// thermal recording (`examples/replay32`, `benches/results/replay32.txt`).
 pub const POLE_ACCUMULATION: (Accumulation, Factor) = (Accumulation::Compensated, Factor::Ud);
 
+/// The pole lock's read-out is spread over the samples before it: the θ̂ snapshot
+/// (and Newton's polynomial) is taken `READOUT32_LEAD` samples before the read-out
+/// is due, the [`SOLVE32_PIECES`] pieces of the pole solve ([`Solve32`]: Newton
+/// iterations, the angle, the damping) run one per sample after it, and at the
+/// read-out sample itself only the decision (held share, interval, rate limit, the
+/// NCO's increment). The reading applied at sample t is θ̂(t − 11)'s: a latency of
+/// 11 samples, 176 µs at 62.5 kHz (11·Ts), the same for every decision. A read-out
+/// period of at most `READOUT32_LEAD` samples solves at the read-out, at once.
+/// The float64 tracker solves at once from θ̂(t) (the paper's read-out).
+pub const READOUT32_LEAD: u32 = SOLVE32_PIECES as u32 + 1;
+
 /// The acquisition's levels as positions of the reference's ramp of `ramp_n` samples.
 fn hold_of(cfg: &TrackerConfig, ramp_n: u32) -> Option<Hold32> {
     cfg.acquisition.map(|a| Hold32 {
@@ -90,6 +101,9 @@ pub struct PoleLock32 {
     reinit: Option<Reinit>,
     /// The last solved pole's w, handed to the read-out's warm start once used.
     pending: Option<Complex<f32>>,
+    /// The next read-out's pole solve, begun [`READOUT32_LEAD`] samples before it
+    /// (None: not begun).
+    solve: Option<Solve32>,
 }
 
 impl PoleLock32 {
@@ -114,7 +128,36 @@ impl PoleLock32 {
         let mut p = *self;
         p.est.restart();
         p.pending = None;
+        p.solve = None;
         p
+    }
+
+    /// The read-out's pieces before it is due, `to_go` samples from it: the θ̂
+    /// snapshot at [`READOUT32_LEAD`], then one piece of the solve per sample.
+    #[inline(always)]
+    fn spread(&mut self, to_go: u32) {
+        if to_go == READOUT32_LEAD {
+            self.solve = Some(self.est.begin());
+        } else if let Some(s) = &mut self.solve {
+            if !s.is_done() {
+                s.advance(self.est.pole());
+            }
+        }
+    }
+
+    /// The pole solve for the read-out due now: the spread one, its pieces left
+    /// run now (none unless the period is shorter than [`READOUT32_LEAD`]: then the
+    /// snapshot is θ̂ now).
+    #[cold]
+    fn finish_solve(&mut self) -> Result<(crate::rpe32::Reading32, Complex<f32>), Error> {
+        let mut s = self.solve.take().unwrap_or_else(|| self.est.begin());
+        while !s.advance(self.est.pole()) {}
+        s.result().unwrap_or(Err(Error::NoComplexPole))
+    }
+
+    /// The solve under way (None: none begun).
+    pub fn solve_in_progress(&self) -> Option<&Solve32> {
+        self.solve.as_ref()
     }
 }
 
@@ -342,11 +385,12 @@ impl Lock32State {
             Self::Pole(p) => {
                 p.pending = None;
                 if held {
+                    p.solve = None;
                     return None;
                 }
                 // The reading is a proposal like the phase loop's: ω̂ itself, at the
-                // rate limit (the float64 read-out's rule).
-                let (r, w) = p.est.solve().ok()?;
+                // rate limit (the float64 read-out's rule), of the spread solve.
+                let (r, w) = p.finish_solve().ok()?;
                 p.pending = Some(w);
                 let w_hat = p.origin + r.offset;
                 Some((w_hat, w_hat, max_step))
@@ -460,6 +504,7 @@ impl Tracker32 {
                     est,
                     reinit: cfg.readout.reinit,
                     pending: None,
+                    solve: None,
                 })
             }
         };
@@ -747,6 +792,11 @@ impl Tracker32 {
             if self.readout.to_readout == 0 {
                 self.readout.to_readout = c.period;
                 readout = Some(self.read());
+            } else if POLE {
+                // The pole solve's pieces, one per sample before the read-out.
+                if let Lock32State::Pole(p) = &mut self.lock {
+                    p.spread(self.readout.to_readout);
+                }
             }
         }
         // The re-initialisation schedule (pole lock; 0: none), after the read-out.
@@ -857,6 +907,134 @@ mod tests {
         th[4] = rad * rad + 2.0 * q * rad * c;
         th[5] = -q * rad * rad;
         th
+    }
+
+    /// u(t) a tone near resonance plus an LCG's noise, x the nominal model's output
+    /// to it (float64), with a little measurement noise: a model with a complex pole.
+    fn model_data(n: usize) -> (Vec<f32>, Vec<f32>) {
+        let [b1, b2, b3, f1, f2, f3] = THETA0;
+        let (mut u, mut x) = (vec![0.0f64; n], vec![0.0f64; n]);
+        let mut z = 12345u64;
+        let mut noise = || {
+            z = z.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((z >> 33) % 2001) as f64 / 1000.0 - 1.0
+        };
+        for t in 0..n {
+            u[t] = 0.02 * libm::sin(72_790.0 * TS * t as f64) + 0.02 * noise();
+            let at = |v: &[f64], k: usize| if t >= k { v[t - k] } else { 0.0 };
+            x[t] = -f1 * at(&x, 1) - f2 * at(&x, 2) - f3 * at(&x, 3)
+                + b1 * at(&u, 1)
+                + b2 * at(&u, 2)
+                + b3 * at(&u, 3);
+        }
+        let x = x.iter().map(|&v| (v + 1e-4 * noise()) as f32).collect();
+        (u.iter().map(|&v| v as f32).collect(), x)
+    }
+
+    #[test]
+    fn the_spread_read_out_equals_the_solve_at_once_from_its_snapshot() {
+        // Every preset that reads a pole, with a 10 ms read-out (the paper's 15 s
+        // made short) and a re-initialisation 620 samples apart, so that it falls
+        // between a read-out's snapshot and the read-out (a reset of θ̂ there must
+        // not change the reading); no sensor guard (the data is not a closed loop).
+        let (u, x) = model_data(625 * 8);
+        let mut checked = 0;
+        for (name, s) in presets::PRESETS {
+            if !matches!(s.lock, Lock::Pole) {
+                continue;
+            }
+            let s = TrackerSettings {
+                readout_period_s: 625.0 * TS,
+                reset: s.reset.map(|(_, th)| (620.0 * TS, th)),
+                sensor_guard_threshold: None,
+                sensor_guard_max_hold_s: None,
+                ..s
+            };
+            let mut tr = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
+            let mut snapshot: Option<Tracker32> = None;
+            let (mut reads, mut used) = (0, 0);
+            for (t, (&up, &xt)) in core::iter::once(&0.0).chain(&u).zip(&x).enumerate() {
+                let before = tr;
+                let o = tr.step(up, xt).unwrap();
+                let to_go = tr.readout().to_readout;
+                let p = tr.pole_lock().unwrap();
+                if to_go == READOUT32_LEAD {
+                    // The snapshot: θ̂ after this sample, the warm start now.
+                    snapshot = Some(tr);
+                    assert!(p.solve_in_progress().is_some(), "{name}");
+                } else if o.status.readout.is_none() {
+                    // Between: the reference has not moved, the warm start neither.
+                    assert_eq!(tr.readout().d_ref, before.readout().d_ref, "{name} {t}");
+                }
+                let Some(snap) = snapshot else { continue };
+                let sp = snap.pole_lock().unwrap();
+                let at_once = sp.estimator().solve();
+                if to_go == 1 {
+                    // Every piece has run: the same reading, damping and pole, to the bit.
+                    let spread = p.solve_in_progress().unwrap().result().unwrap();
+                    assert_eq!(spread, at_once, "{name} {t}");
+                }
+                if let Some(ev) = o.status.readout {
+                    reads += 1;
+                    assert_eq!(t as u32 + 1, 625 * reads, "{name}: the read-out's sample");
+                    let want = at_once.map(|(r, _)| sp.origin + r.offset);
+                    match (ev, want) {
+                        (ReadoutEvent::Used(w), Ok(v)) => {
+                            used += 1;
+                            assert_eq!(w.to_bits(), v.to_bits(), "{name} {t}");
+                            // The warm start moved to the spread solve's pole.
+                            let mut pole = *sp.estimator().pole();
+                            pole.accept(at_once.unwrap().1);
+                            assert_eq!(tr.pole_lock().unwrap().estimator().pole(), &pole);
+                        }
+                        (ReadoutEvent::Refused(w), Ok(v)) => assert_eq!(w.to_bits(), v.to_bits()),
+                        (ReadoutEvent::Refused(w), Err(_)) => assert!(w.is_nan()),
+                        other => panic!("{name} {t}: {other:?}"),
+                    }
+                    assert!(tr.pole_lock().unwrap().solve_in_progress().is_none());
+                    snapshot = None;
+                    checked += 1;
+                }
+            }
+            assert_eq!(reads, 8, "{name}");
+            assert!(used >= 4, "{name}: {used} of {reads} used");
+        }
+        assert!(checked >= 8 * 6, "{checked}");
+    }
+
+    #[test]
+    fn a_snapshot_taken_mid_solve_continues_bit_for_bit() {
+        let (u, x) = model_data(700);
+        let s = TrackerSettings {
+            sensor_guard_threshold: None,
+            sensor_guard_max_hold_s: None,
+            ..presets::ROBUST
+        };
+        let mut tr = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
+        let mut up = 0.0;
+        for k in 0..619 {
+            tr.step(up, x[k]).unwrap();
+            up = u[k];
+        }
+        // 619 samples: the snapshot was taken at 614, four pieces have run.
+        assert!(tr.pole_lock().unwrap().solve_in_progress().is_some());
+        let mut words = [0u64; 1024];
+        let mut n = 0;
+        tr.save_state(&mut |w| {
+            words[n] = w;
+            n += 1;
+        });
+        let mut r = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
+        let mut rd = crate::snapshot::Reader::new(&words[..n]);
+        r.restore_state(&mut rd).unwrap();
+        rd.finish().unwrap();
+        assert_eq!(r, tr);
+        for k in 619..700 {
+            assert_eq!(tr.step(up, x[k]), r.step(up, x[k]));
+            up = u[k];
+        }
+        assert_eq!(r, tr);
+        assert_eq!(tr.readout().counts.used + tr.readout().counts.refused, 1);
     }
 
     #[test]
@@ -1104,7 +1282,7 @@ mod tests {
 /// written: a snapshot is restored onto a tracker built by [`Tracker32::new`] from
 /// the same configuration.
 impl Tracker32 {
-    const TAG: u64 = crate::snapshot::tag(b"TRK32 v1");
+    const TAG: u64 = crate::snapshot::tag(b"TRK32 v2");
 
     /// Writes the state (not the configuration) as words;
     /// [`Tracker32::restore_state`] reads it back.
@@ -1144,6 +1322,10 @@ impl Tracker32 {
                 out(p.pending.is_some() as u64);
                 let w = p.pending.unwrap_or(Complex::new(0.0, 0.0));
                 put_f32s(out, [w.re, w.im].iter());
+                out(p.solve.is_some() as u64);
+                if let Some(s) = &p.solve {
+                    s.save_state(out);
+                }
             }
         }
         out(self.t);
@@ -1221,6 +1403,7 @@ impl Tracker32 {
                 let some = r.bool()?;
                 let w = Complex::new(r.f32()?, r.f32()?);
                 p.pending = some.then_some(w);
+                p.solve = if r.bool()? { Some(Solve32::restore_state(r)?) } else { None };
             }
         }
         n.t = r.word()?;
