@@ -133,6 +133,10 @@ def test_c_example_equals_the_python_tracker_exactly(track_exe, recordings, name
 # The float32 pole lock (robust: theta as a compensated deviation from theta0, P as UD
 # factors; crates/resotrack-core/src/rpe32.rs) against float64 on the same recording.
 F32_POLE_OMEGA_TOL = 2e-3  # rad/s (the issue's aim for the loop: 0.01)
+# V, every sample's x_ref: the float32 pole lock's read-out is spread over the 11 samples
+# before it (its reading is of theta 11 samples older than float64's), so its reference
+# phase wanders from float64's by more than the phase lock's (measured: 1.2e-4 V here).
+F32_POLE_XREF_TOL = 5e-4
 
 
 @pytest.mark.parametrize("name", ["pll", "robust"])
@@ -146,7 +150,7 @@ def test_float32_tracker_within_tolerance_of_float64(track_exe, recordings, name
     assert np.array_equal(r32[:, 1], r64[:, 1])  # the same decisions: used / refused / held
     assert np.max(np.abs(r32[:, 3] - r64[:, 3])) < tol
     assert abs(f32[0] - f64[0]) < tol
-    assert np.max(np.abs(x32 - x64)) < F32_XREF_TOL
+    assert np.max(np.abs(x32 - x64)) < (F32_XREF_TOL if name == "pll" else F32_POLE_XREF_TOL)
     assert f32[4] == f64[4] == len(u)
     if name == "robust":
         # damping and gain of the float32 model near the float64 one's

@@ -32,6 +32,15 @@
 //! ([`runs_in_float32`]). Each sample branches once on the lock and runs a body
 //! with that lock's code only.
 //!
+//! The pole lock's read-out is spread over samples so that no sample carries it
+//! whole ([`READOUT32_LEAD`]): the θ̂ snapshot 11 samples before the read-out is
+//! due, one piece of the pole solve per sample after it ([`crate::rpe32::Solve32`]:
+//! the Newton iterations, the angle, the damping), the decision at the read-out's
+//! sample. The reading is the at-once solve's from that snapshot, to the bit; its
+//! latency is 11 samples (176 µs at 62.5 kHz), the read-outs' samples are the
+//! float64 tracker's. This is the float32 tracker's behaviour; the float64 tracker
+//! (the paper's algorithm) solves at once from θ̂ at the read-out.
+//!
 //! Initialisation (the model at resonance, the increment of omega_start, θ₀'s pole
 //! and margins) runs once in float64; nothing per sample does (the projecting
 //! guard's rare path aside, see [`crate::rpe32`]).
@@ -909,10 +918,11 @@ mod tests {
         th
     }
 
-    /// u(t) a tone near resonance plus an LCG's noise, x the nominal model's output
-    /// to it (float64), with a little measurement noise: a model with a complex pole.
-    fn model_data(n: usize) -> (Vec<f32>, Vec<f32>) {
-        let [b1, b2, b3, f1, f2, f3] = THETA0;
+    /// u(t) a tone at `omega` (rad/s) plus an LCG's noise, x the output of the model
+    /// `theta` to it (float64), with a little measurement noise: data of a model
+    /// with a complex pole, sampled at `ts` (s).
+    fn model_data(theta: [f64; 6], ts: f64, omega: f64, n: usize) -> (Vec<f32>, Vec<f32>) {
+        let [b1, b2, b3, f1, f2, f3] = theta;
         let (mut u, mut x) = (vec![0.0f64; n], vec![0.0f64; n]);
         let mut z = 12345u64;
         let mut noise = || {
@@ -920,7 +930,7 @@ mod tests {
             ((z >> 33) % 2001) as f64 / 1000.0 - 1.0
         };
         for t in 0..n {
-            u[t] = 0.02 * libm::sin(72_790.0 * TS * t as f64) + 0.02 * noise();
+            u[t] = 0.02 * libm::sin(omega * ts * t as f64) + 0.02 * noise();
             let at = |v: &[f64], k: usize| if t >= k { v[t - k] } else { 0.0 };
             x[t] = -f1 * at(&x, 1) - f2 * at(&x, 2) - f3 * at(&x, 3)
                 + b1 * at(&u, 1)
@@ -931,14 +941,72 @@ mod tests {
         (u.iter().map(|&v| v as f32).collect(), x)
     }
 
+    /// Runs `s` (its read-out every `period` samples) on (u, x) and checks every
+    /// read-out against the at-once solve from the θ̂ snapshot READOUT32_LEAD
+    /// samples before it: the same reading, damping and pole to the bit, applied at
+    /// the read-out's sample. Returns (read-outs, used).
+    fn check_spread(
+        name: &str,
+        tr: &mut Tracker32,
+        u: &[f32],
+        x: &[f32],
+        period: u32,
+    ) -> (u32, u32) {
+        let mut snapshot: Option<Tracker32> = None;
+        let (mut reads, mut used) = (0, 0);
+        for (t, (&up, &xt)) in core::iter::once(&0.0).chain(u).zip(x).enumerate() {
+            let before = *tr;
+            let o = tr.step(up, xt).unwrap();
+            let to_go = tr.readout().to_readout;
+            let p = tr.pole_lock().unwrap();
+            if to_go == READOUT32_LEAD {
+                // The snapshot: θ̂ after this sample, the warm start now.
+                snapshot = Some(*tr);
+                assert!(p.solve_in_progress().is_some(), "{name}");
+            } else if o.status.readout.is_none() {
+                // Between: the reference has not moved.
+                assert_eq!(tr.readout().d_ref, before.readout().d_ref, "{name} {t}");
+            }
+            let Some(snap) = snapshot else { continue };
+            let sp = snap.pole_lock().unwrap();
+            let at_once = sp.estimator().solve();
+            if to_go == 1 {
+                // Every piece has run: the same reading, damping and pole, to the bit.
+                let spread = p.solve_in_progress().unwrap().result().unwrap();
+                assert_eq!(spread, at_once, "{name} {t}");
+            }
+            if let Some(ev) = o.status.readout {
+                reads += 1;
+                assert_eq!(t as u32 + 1, period * reads, "{name}: the read-out's sample");
+                let want = at_once.map(|(r, _)| sp.origin + r.offset);
+                match (ev, want) {
+                    (ReadoutEvent::Used(w), Ok(v)) => {
+                        used += 1;
+                        assert_eq!(w.to_bits(), v.to_bits(), "{name} {t}");
+                        // The warm start moved to the spread solve's pole.
+                        let mut pole = *sp.estimator().pole();
+                        pole.accept(at_once.unwrap().1);
+                        assert_eq!(tr.pole_lock().unwrap().estimator().pole(), &pole);
+                    }
+                    (ReadoutEvent::Refused(w), Ok(v)) => assert_eq!(w.to_bits(), v.to_bits()),
+                    (ReadoutEvent::Refused(w), Err(_)) => assert!(w.is_nan()),
+                    other => panic!("{name} {t}: {other:?}"),
+                }
+                assert!(tr.pole_lock().unwrap().solve_in_progress().is_none());
+                snapshot = None;
+            }
+        }
+        (reads, used)
+    }
+
     #[test]
     fn the_spread_read_out_equals_the_solve_at_once_from_its_snapshot() {
         // Every preset that reads a pole, with a 10 ms read-out (the paper's 15 s
         // made short) and a re-initialisation 620 samples apart, so that it falls
         // between a read-out's snapshot and the read-out (a reset of θ̂ there must
         // not change the reading); no sensor guard (the data is not a closed loop).
-        let (u, x) = model_data(625 * 8);
-        let mut checked = 0;
+        let (u, x) = model_data(THETA0, TS, 72_790.0, 625 * 8);
+        let mut presets_checked = 0;
         for (name, s) in presets::PRESETS {
             if !matches!(s.lock, Lock::Pole) {
                 continue;
@@ -951,60 +1019,77 @@ mod tests {
                 ..s
             };
             let mut tr = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
-            let mut snapshot: Option<Tracker32> = None;
-            let (mut reads, mut used) = (0, 0);
-            for (t, (&up, &xt)) in core::iter::once(&0.0).chain(&u).zip(&x).enumerate() {
-                let before = tr;
-                let o = tr.step(up, xt).unwrap();
-                let to_go = tr.readout().to_readout;
-                let p = tr.pole_lock().unwrap();
-                if to_go == READOUT32_LEAD {
-                    // The snapshot: θ̂ after this sample, the warm start now.
-                    snapshot = Some(tr);
-                    assert!(p.solve_in_progress().is_some(), "{name}");
-                } else if o.status.readout.is_none() {
-                    // Between: the reference has not moved, the warm start neither.
-                    assert_eq!(tr.readout().d_ref, before.readout().d_ref, "{name} {t}");
-                }
-                let Some(snap) = snapshot else { continue };
-                let sp = snap.pole_lock().unwrap();
-                let at_once = sp.estimator().solve();
-                if to_go == 1 {
-                    // Every piece has run: the same reading, damping and pole, to the bit.
-                    let spread = p.solve_in_progress().unwrap().result().unwrap();
-                    assert_eq!(spread, at_once, "{name} {t}");
-                }
-                if let Some(ev) = o.status.readout {
-                    reads += 1;
-                    assert_eq!(t as u32 + 1, 625 * reads, "{name}: the read-out's sample");
-                    let want = at_once.map(|(r, _)| sp.origin + r.offset);
-                    match (ev, want) {
-                        (ReadoutEvent::Used(w), Ok(v)) => {
-                            used += 1;
-                            assert_eq!(w.to_bits(), v.to_bits(), "{name} {t}");
-                            // The warm start moved to the spread solve's pole.
-                            let mut pole = *sp.estimator().pole();
-                            pole.accept(at_once.unwrap().1);
-                            assert_eq!(tr.pole_lock().unwrap().estimator().pole(), &pole);
-                        }
-                        (ReadoutEvent::Refused(w), Ok(v)) => assert_eq!(w.to_bits(), v.to_bits()),
-                        (ReadoutEvent::Refused(w), Err(_)) => assert!(w.is_nan()),
-                        other => panic!("{name} {t}: {other:?}"),
-                    }
-                    assert!(tr.pole_lock().unwrap().solve_in_progress().is_none());
-                    snapshot = None;
-                    checked += 1;
-                }
-            }
+            let (reads, used) = check_spread(name, &mut tr, &u, &x, 625);
             assert_eq!(reads, 8, "{name}");
             assert!(used >= 4, "{name}: {used} of {reads} used");
+            presets_checked += 1;
         }
-        assert!(checked >= 8 * 6, "{checked}");
+        assert!(presets_checked >= 6, "{presets_checked}");
+    }
+
+    #[test]
+    fn the_spread_read_out_on_another_device_and_a_period_shorter_than_its_lead() {
+        // A 15 kHz resonator at Q 50,000 sampled at 250 kHz: a 10 ms read-out is
+        // 2,500 samples, the latency the same 11 samples (44 µs).
+        let (ts, omega) = (4e-6, core::f64::consts::TAU * 15_000.0);
+        let (rad, q) = (libm::exp(-1e-5 * omega * ts), 0.3);
+        let c = libm::cos(omega * ts);
+        let theta = [
+            2e-4,
+            -1e-4,
+            -0.5e-4,
+            -2.0 * rad * c - q,
+            rad * rad + 2.0 * q * rad * c,
+            -q * rad * rad,
+        ];
+        let (u, x) = model_data(theta, ts, omega + 3.0, 2500 * 4);
+        for (name, s) in [("robust", presets::ROBUST), ("kalman", presets::KALMAN)] {
+            let s = TrackerSettings {
+                prefilter_band: s.prefilter_band.map(|_| (omega - 2000.0, omega + 2000.0)),
+                interval: Some((omega - 100.0, omega + 100.0)),
+                sensor_guard_threshold: None,
+                sensor_guard_max_hold_s: None,
+                ..s
+            };
+            let mut tr = Tracker32::from_settings(&s, ts, omega, theta, 0.5, 0.01).unwrap();
+            assert_eq!(tr.config().period, 2500);
+            let (reads, used) = check_spread(name, &mut tr, &u, &x, 2500);
+            assert_eq!(reads, 4, "{name}");
+            assert!(used >= 2, "{name}: {used} of {reads} used");
+        }
+        // A read-out every 8 samples (shorter than the lead): solved at once from θ̂
+        // at the read-out, as the tracker whose spread never begins.
+        let s = TrackerSettings {
+            readout_period_s: 8.0 * TS,
+            sensor_guard_threshold: None,
+            sensor_guard_max_hold_s: None,
+            ..presets::ROBUST
+        };
+        let mut tr = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
+        let (u, x) = model_data(THETA0, TS, 72_790.0, 800);
+        let mut up = 0.0;
+        for (k, &xt) in x.iter().enumerate() {
+            let at_once = tr;
+            let o = tr.step(up, xt).unwrap();
+            assert!(tr.pole_lock().unwrap().solve_in_progress().is_none());
+            if let Some(ReadoutEvent::Used(w)) = o.status.readout {
+                // The same sample on a copy, then eq. (8) on its θ̂ at once.
+                let mut p = match at_once.lock {
+                    Lock32State::Pole(p) => p,
+                    _ => unreachable!(),
+                };
+                assert!(p.sample(up, xt, true));
+                let (r, _) = p.estimator().solve().unwrap();
+                assert_eq!(w.to_bits(), (p.origin + r.offset).to_bits(), "{k}");
+            }
+            up = u[k];
+        }
+        assert!(tr.readout().counts.used >= 50, "{:?}", tr.readout().counts);
     }
 
     #[test]
     fn a_snapshot_taken_mid_solve_continues_bit_for_bit() {
-        let (u, x) = model_data(700);
+        let (u, x) = model_data(THETA0, TS, 72_790.0, 700);
         let s = TrackerSettings {
             sensor_guard_threshold: None,
             sensor_guard_max_hold_s: None,

@@ -110,7 +110,10 @@ fn the_float32_robust_tracker_replays_like_the_float64_one() {
     assert_eq!(reads, 4000);
     assert!(same >= 3990, "{same}");
     assert!(worst < 2e-3, "{worst}");
-    assert!(worst_x < 1e-4, "{worst_x}");
+    // The float32 read-out is spread over the 11 samples before it (its reading is
+    // θ̂ 11 samples older than float64's): the reference phases wander apart by
+    // 2.4e-4 V over the 40 s (6.4e-5 V when it solved at once at the read-out).
+    assert!(worst_x < 5e-4, "{worst_x}");
     // The model's damping and gain as float64's, no acquisition.
     let th: [f64; 6] = (*f64t.estimator().rpe().theta()).into();
     let pole = resotrack_core::pole::unit_pole(f64t.omega_ref(), TS);
