@@ -499,9 +499,13 @@ impl Solve32 {
                 let v = self.v;
                 let ln_r = pole.ln_r0 + 0.5 * libm::log1pf(2.0 * v.re + v.norm_sqr());
                 let arg = pole.arg0 + self.angle;
+                // |s| Ts = √(ln²r + arg²) in float32 (libm's hypotf squares in
+                // float64 when the two are within 2²⁵ of each other, as here:
+                // ln r ≈ −7e-6, arg ≈ 1.16; nothing here can overflow: |ln r| < 104
+                // for a finite float32 pole, |arg| < 2π).
                 self.stage = SolveStage::Done(Some(Reading32 {
                     offset: self.angle / pole.ts,
-                    damping: -ln_r / libm::hypotf(ln_r, arg),
+                    damping: -ln_r / libm::sqrtf(ln_r * ln_r + arg * arg),
                 }));
             }
             SolveStage::Done(_) => {}
