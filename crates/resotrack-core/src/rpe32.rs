@@ -409,11 +409,11 @@ impl Pole32 {
         let k1 = self.c[1] + z0 * (2.0 * d1) + Complex::new(d2, 0.0);
         let k2 = self.c[2] + Complex::new(d1, 0.0);
         Solve32 {
-            k: [k0, k1, k2],
             w: self.w,
-            v: Complex::new(0.0, 0.0),
-            angle: 0.0,
-            stage: SolveStage::Newton(0),
+            stage: SolveStage::Newton {
+                iter: 0,
+                k: [k0, k1, k2],
+            },
         }
     }
 
@@ -434,15 +434,26 @@ impl Pole32 {
 /// sooner (from the last used pole: 2-3 iterations).
 pub const SOLVE32_PIECES: usize = NEWTON32_MAX_ITER + 2;
 
-/// Where a [`Solve32`] is.
+/// Where a [`Solve32`] is, with what the next piece needs (the state of a card's
+/// read-out between samples: 36 bytes with the solve's w).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SolveStage {
-    /// Newton, so many iterations run.
-    Newton(u8),
+    /// Newton, `iter` iterations run, on P(w) = ((w + k2) w + k1) w + k0 (`k`).
+    Newton {
+        /// Iterations run.
+        iter: u8,
+        /// (k0, k1, k2).
+        k: [Complex<f32>; 3],
+    },
     /// Converged: the angle next.
     Angle,
     /// The angle known: the damping next.
-    Damping,
+    Damping {
+        /// w / z₀.
+        v: Complex<f32>,
+        /// The pole's angle from z₀, rad.
+        angle: f32,
+    },
     /// Finished: the reading (its pole's w is the solve's), or None: Newton did not
     /// converge to a pole in the upper half plane ([`Error::NoComplexPole`]).
     Done(Option<Reading32>),
@@ -454,13 +465,8 @@ pub enum SolveStage {
 /// so the reading is the same to the bit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Solve32 {
-    /// Newton's polynomial P(w) = ((w + k2) w + k1) w + k0.
-    k: [Complex<f32>; 3],
+    /// Newton's w (the warm start, then each iterate).
     w: Complex<f32>,
-    /// w / z₀ and the pole's angle from z₀, rad (after [`SolveStage::Angle`]).
-    v: Complex<f32>,
-    /// See `v`.
-    angle: f32,
     stage: SolveStage,
 }
 
@@ -487,76 +493,72 @@ impl Solve32 {
     /// Runs the next piece (`pole`: the read-out it was begun from, unchanged since);
     /// true once finished ([`Solve32::result`] has the reading).
     pub fn advance(&mut self, pole: &Pole32) -> bool {
-        match self.stage {
-            SolveStage::Newton(i) => self.stage = self.newton(pole, i),
+        self.stage = match self.stage {
+            SolveStage::Newton { iter, k } => self.newton(pole, iter, k),
             SolveStage::Angle => {
                 let v = self.w / pole.z0;
-                self.v = v;
-                self.angle = libm::atan2f(v.im, 1.0 + v.re);
-                self.stage = SolveStage::Damping;
+                SolveStage::Damping {
+                    v,
+                    angle: libm::atan2f(v.im, 1.0 + v.re),
+                }
             }
-            SolveStage::Damping => {
-                let v = self.v;
+            SolveStage::Damping { v, angle } => {
                 let ln_r = pole.ln_r0 + 0.5 * libm::log1pf(2.0 * v.re + v.norm_sqr());
-                let arg = pole.arg0 + self.angle;
+                let arg = pole.arg0 + angle;
                 // |s| Ts = √(ln²r + arg²) in float32 (libm's hypotf squares in
                 // float64 when the two are within 2²⁵ of each other, as here:
                 // ln r ≈ −7e-6, arg ≈ 1.16; nothing here can overflow: |ln r| < 104
                 // for a finite float32 pole, |arg| < 2π).
-                self.stage = SolveStage::Done(Some(Reading32 {
-                    offset: self.angle / pole.ts,
+                SolveStage::Done(Some(Reading32 {
+                    offset: angle / pole.ts,
                     damping: -ln_r / libm::sqrtf(ln_r * ln_r + arg * arg),
-                }));
+                }))
             }
-            SolveStage::Done(_) => {}
-        }
+            done @ SolveStage::Done(_) => done,
+        };
         self.is_done()
     }
 
     /// Writes the solve's state as words ([`crate::snapshot`]).
     pub fn save_state(&self, out: &mut impl FnMut(u64)) {
         use crate::snapshot::put_f32s;
-        let [k0, k1, k2] = self.k;
-        put_f32s(out, [k0.re, k0.im, k1.re, k1.im, k2.re, k2.im].iter());
-        put_f32s(out, [self.w.re, self.w.im, self.v.re, self.v.im, self.angle].iter());
-        let (stage, a, b) = match self.stage {
-            SolveStage::Newton(i) => (i as u64, 0.0, 0.0),
-            SolveStage::Angle => (100, 0.0, 0.0),
-            SolveStage::Damping => (101, 0.0, 0.0),
-            SolveStage::Done(Some(r)) => (102, r.offset, r.damping),
-            SolveStage::Done(None) => (103, 0.0, 0.0),
+        put_f32s(out, [self.w.re, self.w.im].iter());
+        let (stage, v): (u64, [f32; 6]) = match self.stage {
+            SolveStage::Newton { iter, k: [a, b, c] } => (iter as u64, [a.re, a.im, b.re, b.im, c.re, c.im]),
+            SolveStage::Angle => (100, [0.0; 6]),
+            SolveStage::Damping { v, angle } => (101, [v.re, v.im, angle, 0.0, 0.0, 0.0]),
+            SolveStage::Done(Some(r)) => (102, [r.offset, r.damping, 0.0, 0.0, 0.0, 0.0]),
+            SolveStage::Done(None) => (103, [0.0; 6]),
         };
         out(stage);
-        put_f32s(out, [a, b].iter());
+        put_f32s(out, v.iter());
     }
 
     /// Reads what [`Solve32::save_state`] wrote (refused: a stage no solve reaches).
     pub fn restore_state(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
-        let [a, b, c, d, e, f] = r.f32s()?;
-        let [wr, wi, vr, vi, angle] = r.f32s()?;
-        let (w, v) = (Complex::new(wr, wi), Complex::new(vr, vi));
+        let w = Complex::new(r.f32()?, r.f32()?);
         let stage = r.word()?;
-        let [x, y] = r.f32s()?;
+        let [a, b, c, d, e, f] = r.f32s()?;
         let stage = match stage {
-            i if (i as usize) < NEWTON32_MAX_ITER => SolveStage::Newton(i as u8),
+            i if (i as usize) < NEWTON32_MAX_ITER => SolveStage::Newton {
+                iter: i as u8,
+                k: [Complex::new(a, b), Complex::new(c, d), Complex::new(e, f)],
+            },
             100 => SolveStage::Angle,
-            101 => SolveStage::Damping,
-            102 => SolveStage::Done(Some(Reading32 { offset: x, damping: y })),
+            101 => SolveStage::Damping {
+                v: Complex::new(a, b),
+                angle: c,
+            },
+            102 => SolveStage::Done(Some(Reading32 { offset: a, damping: b })),
             103 => SolveStage::Done(None),
             _ => return Err(crate::snapshot::BAD_SNAPSHOT),
         };
-        Ok(Self {
-            k: [Complex::new(a, b), Complex::new(c, d), Complex::new(e, f)],
-            w,
-            v,
-            angle,
-            stage,
-        })
+        Ok(Self { w, stage })
     }
 
     /// Newton's iteration `i` (0-based) on w; what follows it.
-    fn newton(&mut self, pole: &Pole32, i: u8) -> SolveStage {
-        let [k0, k1, k2] = self.k;
+    fn newton(&mut self, pole: &Pole32, i: u8, k: [Complex<f32>; 3]) -> SolveStage {
+        let [k0, k1, k2] = k;
         let w = self.w;
         let val = ((w + k2) * w + k1) * w + k0;
         let der = (w * 3.0 + k2 * 2.0) * w + k1;
@@ -582,7 +584,7 @@ impl Solve32 {
         if i as usize + 1 >= NEWTON32_MAX_ITER {
             return fail;
         }
-        SolveStage::Newton(i + 1)
+        SolveStage::Newton { iter: i + 1, k }
     }
 }
 

@@ -108,10 +108,8 @@ pub struct PoleLock32 {
     /// ω₀ of the read-out − omega_start, rad/s.
     origin: f32,
     reinit: Option<Reinit>,
-    /// The last solved pole's w, handed to the read-out's warm start once used.
-    pending: Option<Complex<f32>>,
     /// The next read-out's pole solve, begun [`READOUT32_LEAD`] samples before it
-    /// (None: not begun).
+    /// (None: not begun); its pole warm-starts the solve after it once used.
     solve: Option<Solve32>,
 }
 
@@ -136,7 +134,6 @@ impl PoleLock32 {
     fn restart(&self) -> Self {
         let mut p = *self;
         p.est.restart();
-        p.pending = None;
         p.solve = None;
         p
     }
@@ -159,8 +156,9 @@ impl PoleLock32 {
     /// snapshot is θ̂ now).
     #[cold]
     fn finish_solve(&mut self) -> Result<(crate::rpe32::Reading32, Complex<f32>), Error> {
-        let mut s = self.solve.take().unwrap_or_else(|| self.est.begin());
-        while !s.advance(self.est.pole()) {}
+        let est = &self.est;
+        let s = self.solve.get_or_insert_with(|| est.begin());
+        while !s.advance(est.pole()) {}
         s.result().unwrap_or(Err(Error::NoComplexPole))
     }
 
@@ -367,11 +365,14 @@ impl Lock32State {
         }
     }
 
-    /// The proposal was used: the pole lock's next solve starts from its pole.
-    fn used(&mut self) {
+    /// The read-out's decision made (`used`: its proposal was): a used pole
+    /// reading warm-starts the next solve; the solve is over either way.
+    fn decided(&mut self, used: bool) {
         if let Self::Pole(p) = self {
-            if let Some(w) = p.pending.take() {
-                p.est.accept(w);
+            if let Some(Some(Ok((_, w)))) = p.solve.take().map(|s| s.result()) {
+                if used {
+                    p.est.accept(w);
+                }
             }
         }
     }
@@ -392,15 +393,13 @@ impl Lock32State {
                 g.and_then(|g| loop_update(&mut p.state, &c, g, d_ref, max_step, step))
             }
             Self::Pole(p) => {
-                p.pending = None;
                 if held {
                     p.solve = None;
                     return None;
                 }
                 // The reading is a proposal like the phase loop's: ω̂ itself, at the
                 // rate limit (the float64 read-out's rule), of the spread solve.
-                let (r, w) = p.finish_solve().ok()?;
-                p.pending = Some(w);
+                let (r, _) = p.finish_solve().ok()?;
                 let w_hat = p.origin + r.offset;
                 Some((w_hat, w_hat, max_step))
             }
@@ -512,7 +511,6 @@ impl Tracker32 {
                     origin: (est.omega0() - omega_start) as f32,
                     est,
                     reinit: cfg.readout.reinit,
-                    pending: None,
                     solve: None,
                 })
             }
@@ -847,8 +845,9 @@ impl Tracker32 {
             &mut r.d_hat,
             &mut r.counts,
         );
-        if let ReadoutEvent::Used(_) = ev {
-            self.lock.used();
+        let used = matches!(ev, ReadoutEvent::Used(_));
+        self.lock.decided(used);
+        if used {
             r.last_used = self.t;
             self.nco.inc = c
                 .inc0
@@ -1404,9 +1403,6 @@ impl Tracker32 {
             Lock32State::Pole(p) => {
                 out(1);
                 p.est.save_state(out);
-                out(p.pending.is_some() as u64);
-                let w = p.pending.unwrap_or(Complex::new(0.0, 0.0));
-                put_f32s(out, [w.re, w.im].iter());
                 out(p.solve.is_some() as u64);
                 if let Some(s) = &p.solve {
                     s.save_state(out);
@@ -1485,9 +1481,6 @@ impl Tracker32 {
                     return Err(BAD_SNAPSHOT);
                 }
                 p.est.restore_state(r)?;
-                let some = r.bool()?;
-                let w = Complex::new(r.f32()?, r.f32()?);
-                p.pending = some.then_some(w);
                 p.solve = if r.bool()? { Some(Solve32::restore_state(r)?) } else { None };
             }
         }
