@@ -51,6 +51,7 @@ class AcquisitionDict(TypedDict):
     blocks: int
     quiet_s: float
     probe: float
+    crossing: float
 
 
 class PresetConstants(TypedDict):
@@ -101,6 +102,7 @@ class TrackerDict(TypedDict, total=False):
     acquisition_amplitude: float
     acquisition_quiet_s: float
     acquisition_probe: float
+    acquisition_crossing: float
 
 
 class BenchDict(TypedDict):

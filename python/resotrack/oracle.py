@@ -298,7 +298,10 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
     acquiring; it toggles after ``blocks`` read-outs in a row with |e| > enter
     (locked) or |e| < leave (acquiring); while acquiring the proposal is the
     Newton step omega + sigma tan(clip(e, +-1.4)) at most rate * period * ts away
-    and the integral is 0. The reference's ramp is then the tracker's: its
+    times the sweep's share (at least max_step, or the full step if smaller), and
+    the integral is 0; the share is 1 on entering the acquisition and is multiplied
+    by ``crossing`` (default 1) when, while acquiring, e has the other sign than the
+    two read-outs before it. The reference's ramp is then the tracker's: its
     progress p moves by 1/ramp_samples per sample towards 1 when locked and
     towards the acquisition amplitude's progress when acquiring, and towards the
     ``probe``'s when no reading was used for ``quiet_s``; x_ref is
@@ -309,6 +312,7 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
     max_step = rate_limit * readout_period * ts
     shape = (lambda s: s) if ramp == "linear" else (lambda s: 0.5 * (1 - np.cos(np.pi * s)))
     acquiring, streak, level, progress, last_used = acquisition is not None, 0, 1.0, 0.0, 0
+    sweep, run, e_last = 1.0, 0, 0.0
     if acquisition is not None:
         level = 0.0
         a = acquisition["amplitude"]
@@ -362,6 +366,7 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
                 continue
             e = (np.angle(g) - phase_r + np.pi) % (2 * np.pi) - np.pi
             step = max_step
+            was_acquiring, previous, e_last = acquiring, e_last, e
             if acquisition is not None:
                 switch = abs(e) < acquisition["leave"] if acquiring else abs(e) > acquisition["enter"]
                 streak = streak + 1 if switch else 0
@@ -369,8 +374,16 @@ def phase_lock_track(u, x, theta0, *, ts, omega_start, amplitude, ramp_samples, 
                     acquiring, streak = not acquiring, 0
             if acquiring:
                 integral = 0.0
+                if not was_acquiring:
+                    sweep, run = 1.0, 0
+                elif previous * e < 0:
+                    if run >= 2:
+                        sweep *= acquisition.get("crossing", 1.0)
+                    run = 1
+                else:
+                    run += 1
                 w = omega + sigma * np.tan(np.clip(e, -1.4, 1.4))
-                step = acquire_step
+                step = max(acquire_step * sweep, min(max_step, acquire_step))
             else:
                 integral = float(np.clip(integral + ki * sigma * e, -max_step, max_step))
                 w = omega + kp * sigma * e + integral

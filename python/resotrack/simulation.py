@@ -152,6 +152,12 @@ class TrackerSettings:
         amplitude goes down to ``acquisition_probe``.
     acquisition_probe : float
         The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
+    acquisition_crossing : float
+        The share of the acquisition's step kept each time its sweep crosses the
+        resonance (the phase error's sign turns after two read-outs of one sign), in
+        (0, 1]: 1 a fixed step (the presets, measured with the paper's drive loop),
+        0.5 a bisection (the presets for any other plant: it converges whatever the
+        drive loop's delay; docs/device-loop.md).
 
     Notes
     -----
@@ -200,6 +206,7 @@ class TrackerSettings:
     acquisition_amplitude: float = _PAPER["acquisition_amplitude"]
     acquisition_quiet_s: float = _PAPER["acquisition_quiet_s"]
     acquisition_probe: float = _PAPER["acquisition_probe"]
+    acquisition_crossing: float = _PAPER["acquisition_crossing"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:

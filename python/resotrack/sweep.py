@@ -414,12 +414,12 @@ def unused_settings(settings: dict) -> dict:
 
     if s["lock"] == "pole":
         unused(("phase_kp", "phase_ki", "acquisition_rate", "acquisition_amplitude", "acquisition_quiet_s",
-                "acquisition_probe"),
+                "acquisition_probe", "acquisition_crossing"),
                "lock='pole': it follows the model's pole, it runs no phase loop")
     if s["lock"] == "phase":
         unused(_ESTIMATOR_KEYS, "lock='phase': a phase lock with a fixed target runs no estimator")
     if s["acquisition_rate"] is None:
-        unused(("acquisition_amplitude", "acquisition_quiet_s", "acquisition_probe"),
+        unused(("acquisition_amplitude", "acquisition_quiet_s", "acquisition_probe", "acquisition_crossing"),
                "acquisition_rate is off: no acquisition")
     if s["reset_period_s"] is None:
         unused(("reset_keep_theta", "reset_kind"), "reset_period_s is off: no re-initialisation")
@@ -858,6 +858,7 @@ PARAM_UNITS = {
     "sensor_guard_max_hold_s": "s", "phase_kp": "half-widths per rad", "phase_ki": "half-widths per rad",
     "excitation_amplitude": "V", "excitation_hold_s": "s", "acquisition_rate": "rad/s per s",
     "acquisition_amplitude": "of A_x", "acquisition_quiet_s": "s", "acquisition_probe": "of A_x",
+    "acquisition_crossing": "of the step",
 }
 """The unit of each numeric setting a sweep may vary (the docs of SimConfig, Device and
 TrackerSettings), for the figures' axes."""

@@ -83,6 +83,9 @@ pub struct Acquisition {
     pub quiet_s: f64,
     /// The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
     pub probe: f64,
+    /// The share of the sweep's step kept each time the sweep crosses the resonance,
+    /// in (0, 1] (1: a fixed step; [`loop_update`]).
+    pub crossing: f64,
 }
 
 impl Acquisition {
@@ -128,6 +131,13 @@ impl Acquisition {
             return Err(Error::OutOfRange {
                 field: "acquisition_quiet_s",
                 expected: "> 0 s",
+            });
+        }
+        let c = finite("acquisition_crossing", self.crossing)?;
+        if !(c > 0.0 && c <= 1.0) {
+            return Err(Error::OutOfRange {
+                field: "acquisition_crossing",
+                expected: "in (0, 1] (the share of the sweep's step kept at a crossing; 1: none)",
             });
         }
         Ok(())
@@ -313,7 +323,8 @@ pub fn resonance_of<F: Real>(g: (F, F), omega: F, sigma: F, phase: F) -> (F, F) 
 
 /// The phase loop's running state, in the tracker's float type: the integral (a
 /// frequency step per read-out, rad/s), the last phase error (rad) and measured
-/// |G| (V/V), and the acquisition's mode and streak ([`acquisition_mode`]).
+/// |G| (V/V), the acquisition's mode and streak ([`acquisition_mode`]), and the
+/// share of the acquisition's step the sweep is allowed now ([`loop_update`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LoopState<F> {
     /// rad/s per read-out.
@@ -326,10 +337,16 @@ pub struct LoopState<F> {
     pub acquiring: bool,
     /// Read-outs in a row that ask for the other mode.
     pub streak: u32,
+    /// The acquisition's step now, a share of its full step in (0, 1]: 1 on entering
+    /// the acquisition, times the crossing share each time the sweep crosses the resonance.
+    pub sweep: F,
+    /// Read-outs in a row, while acquiring, whose phase error had the sign of the last.
+    pub run: u32,
 }
 
 impl<F: Real> LoopState<F> {
-    /// At rest: no integral, no error, the model's `gain`; acquiring if `acquiring`.
+    /// At rest: no integral, no error, the model's `gain`; acquiring if `acquiring`
+    /// (at the acquisition's full step).
     pub fn new(gain: F, acquiring: bool) -> Self {
         Self {
             integral: F::ZERO,
@@ -337,9 +354,16 @@ impl<F: Real> LoopState<F> {
             gain,
             acquiring,
             streak: 0,
+            sweep: F::ONE,
+            run: 0,
         }
     }
 }
+
+/// The read-outs of one sign in a row that make the next reading of the other sign a
+/// crossing ([`loop_update`]): a single reading of the other sign between (noise, or the
+/// drive loop's start-up) is not one.
+pub const CROSSING_RUN: u32 = 2;
 
 /// The acquisition's thresholds in the tracker's float type: |e| above `enter`
 /// rad, below `leave` rad, for `blocks` read-outs in a row ([`Acquisition`]).
@@ -351,6 +375,8 @@ pub struct Thresholds<F> {
     pub leave: F,
     /// Read-outs.
     pub blocks: u32,
+    /// The share of the sweep's step kept at a crossing ([`Acquisition::crossing`]).
+    pub crossing: F,
 }
 
 /// The phase loop's coefficients at one read-out, in the tracker's float type.
@@ -375,9 +401,21 @@ pub struct LoopCoefficients<F> {
 /// ([`PhaseLock::update`]): from the measured `g` = X/U as (re, im) at the reference's
 /// `omega` (rad/s; the float32 tracker passes offsets from its omega_start), the
 /// proposed next reference frequency, the resonance it points at and the largest
-/// step allowed now: `max_step` while locked, `acquire_step` while acquiring. The
-/// integral is bounded by `max_step` and cleared while acquiring. A reading below
+/// step allowed now: `max_step` while locked, while acquiring `acquire_step` times
+/// the sweep's share (`LoopState::sweep`; at least `max_step`, or `acquire_step` if smaller). The integral is
+/// bounded by `max_step` and cleared while acquiring. A reading below
 /// [`MIN_GAIN_SHARE`] of the model's gain is refused (None) and changes nothing.
+///
+/// The sweep's share is 1 on entering the acquisition and is multiplied by the
+/// acquisition's `crossing` share whenever, while acquiring, a phase error has the
+/// other sign than the [`CROSSING_RUN`] read-outs before it (the sweep crossed the
+/// resonance). The phase read through the
+/// drive loop lags the reference's frequency by the loop's settling (a few
+/// read-outs on a designed controller at Q 20,000), and a sweep at a fixed step
+/// then circles the resonance with that lag times the step (measured: ±1.3
+/// half-widths, phase errors up to 0.95 rad, never below the leave threshold);
+/// shrinking the step at each crossing (a bisection at 0.5) shrinks that circle
+/// until the loop locks. A crossing share of 1 is the fixed step.
 #[inline]
 pub fn loop_update<F: Real>(
     st: &mut LoopState<F>,
@@ -393,9 +431,11 @@ pub fn loop_update<F: Real>(
         return None;
     }
     let (w_hat, e) = resonance_of(g, omega, c.sigma, c.phase);
+    let previous = st.error;
     st.error = e;
     st.gain = g2.sqrt();
     if let Some(a) = c.acquisition {
+        let was_acquiring = st.acquiring;
         (st.acquiring, st.streak) = acquisition_mode(
             st.acquiring,
             st.streak,
@@ -405,7 +445,18 @@ pub fn loop_update<F: Real>(
         );
         if st.acquiring {
             st.integral = F::ZERO;
-            return Some((w_hat, w_hat, acquire_step));
+            if !was_acquiring {
+                (st.sweep, st.run) = (F::ONE, 0);
+            } else if previous * e < F::ZERO {
+                if st.run >= CROSSING_RUN {
+                    st.sweep = st.sweep * a.crossing;
+                }
+                st.run = 1;
+            } else {
+                st.run = st.run.saturating_add(1);
+            }
+            let least = if max_step < acquire_step { max_step } else { acquire_step };
+            return Some((w_hat, w_hat, (acquire_step * st.sweep).max(least)));
         }
     }
     st.integral = (st.integral + c.ki * c.sigma * e).bound(-max_step, max_step);
@@ -541,6 +592,7 @@ impl PhaseLock {
                 enter: a.enter,
                 leave: a.leave,
                 blocks: a.blocks,
+                crossing: a.crossing,
             }),
         };
         loop_update(
@@ -652,6 +704,7 @@ mod tests {
             blocks: 3,
             quiet_s: 2.0,
             probe: 0.01,
+            crossing: 1.0,
         };
         let mut pl = PhaseLock::new(
             PhaseLoop { kp: 0.1, ki: 0.002 },
@@ -760,6 +813,8 @@ impl PhaseLock {
         put_f64(out, self.state.gain);
         out(self.state.acquiring as u64);
         out(self.state.streak as u64);
+        put_f64(out, self.state.sweep);
+        out(self.state.run as u64);
         put_f64(out, self.nominal_phase);
         put_opt_f64(out, self.model_phase0);
         put_f64(out, self.model_phase);
@@ -774,6 +829,11 @@ impl PhaseLock {
         let gain = r.f64()?;
         let acquiring = r.bool()?;
         let streak = u32::try_from(r.word()?).map_err(|_| crate::snapshot::BAD_SNAPSHOT)?;
+        let sweep = r.f64()?;
+        if !(sweep > 0.0 && sweep <= 1.0) {
+            return Err(crate::snapshot::BAD_SNAPSHOT);
+        }
+        let run = u32::try_from(r.word()?).map_err(|_| crate::snapshot::BAD_SNAPSHOT)?;
         let nominal_phase = r.f64()?;
         let model_phase0 = r.opt_f64()?;
         let model_phase = r.f64()?;
@@ -784,6 +844,8 @@ impl PhaseLock {
             gain,
             acquiring,
             streak,
+            sweep,
+            run,
         };
         self.nominal_phase = nominal_phase;
         self.model_phase0 = model_phase0;

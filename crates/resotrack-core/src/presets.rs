@@ -34,7 +34,12 @@ pub const ACQUISITION: Acquisition = Acquisition {
     blocks: 5,
     quiet_s: 2.0,
     probe: 0.01,
+    crossing: 1.0,
 };
+
+/// The acquisition's crossing share for a device other than the paper's ([`derive`]):
+/// a bisection, the sweep's step halved each time it crosses the resonance.
+pub const BISECTION: f64 = 0.5;
 
 /// Pass band of the robust trackers' prefilter L(q), rad/s.
 pub const BAND: (f64, f64) = (72000.0, 73600.0);
@@ -400,6 +405,12 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 /// - the rate limit by the drift rate; the acquisition's rate by (ξω_r)² (a sweep
 ///   the resonator follows); its probe level by 1/|G(jω_r)| ∝ ξ/|k| (the same open-loop
 ///   response), at most the acquisition's amplitude;
+/// - the acquisition's sweep: the presets' fixed step (crossing share 1) was measured
+///   with the paper's drive loop (the shipped K_x on the paper's plant, whose phase
+///   reading lags the reference by about 1.2 read-outs); any other plant has its own
+///   drive controller, whose lag the presets cannot see (lab12k's designed loop: 2.4-3
+///   read-outs), and there the sweep bisects ([`BISECTION`]), which converges
+///   whatever the lag (docs/device-loop.md, "pll at high Q");
 /// - the sensor guard's threshold by the drive amplitude;
 /// - the random walk's q by (drift·Ts²·sin(ω_r Ts) / noise floor)²: the per-sample
 ///   change of F's coefficients at the fastest drift over the noise;
@@ -477,6 +488,11 @@ pub fn derive(
             rate: a.rate * (width * width),
             quiet_s: a.quiet_s * time,
             probe: (a.probe * ((p.k.abs() / p.xi) / (d.k.abs() / d.xi))).min(a.amplitude),
+            crossing: if (d.ts, d.omega_r, d.xi, d.k) == (p.ts, p.omega_r, p.xi, p.k) {
+                a.crossing
+            } else {
+                BISECTION
+            },
             ..a
         }),
         ..s
@@ -554,6 +570,14 @@ mod tests {
         let acq = pll.acquisition.unwrap();
         assert!(close(acq.rate, 20.0 * hw * hw) && close(acq.quiet_s, 2.0 / hw));
         assert!(acq.probe > 0.0 && acq.probe <= acq.amplitude);
+        // Another plant bisects its sweep; the paper's plant at another floor keeps the fixed step.
+        assert_eq!((ACQUISITION.crossing, acq.crossing), (1.0, BISECTION));
+        let floor = DeviceParams {
+            noise_floor: Some(3e-4),
+            ..DeviceParams::PAPER
+        };
+        let same = for_device("pll", &floor).unwrap().unwrap();
+        assert_eq!(same.acquisition.unwrap().crossing, 1.0);
         assert_eq!(pll.lock, PLL.lock);
         // The paper's scheme stays as written.
         assert_eq!(for_device("paper", &d), Some(Ok(PAPER)));

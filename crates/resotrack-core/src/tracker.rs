@@ -752,7 +752,7 @@ impl Tracker {
 /// is restored onto a tracker built by [`Tracker::new`] from the same configuration,
 /// and an estimator of another configuration is refused.
 impl Tracker {
-    const TAG: u64 = crate::snapshot::tag(b"TRK v1  ");
+    const TAG: u64 = crate::snapshot::tag(b"TRK v2  ");
 
     /// Writes the state (not the configuration) as words; [`Tracker::restore_state`]
     /// reads it back.

@@ -440,6 +440,7 @@ impl Tracker32 {
                     enter: a.settings.enter as f32,
                     leave: a.settings.leave as f32,
                     blocks: a.settings.blocks,
+                    crossing: a.settings.crossing as f32,
                 }),
             },
             acquire_step: cfg.acquisition.map_or(0.0, |a| a.step as f32),
@@ -1104,7 +1105,7 @@ mod tests {
 /// written: a snapshot is restored onto a tracker built by [`Tracker32::new`] from
 /// the same configuration.
 impl Tracker32 {
-    const TAG: u64 = crate::snapshot::tag(b"TRK32 v1");
+    const TAG: u64 = crate::snapshot::tag(b"TRK32 v2");
 
     /// Writes the state (not the configuration) as words;
     /// [`Tracker32::restore_state`] reads it back.
@@ -1137,6 +1138,8 @@ impl Tracker32 {
                 put_f32s(out, [s.integral, s.error, s.gain].iter());
                 out(s.acquiring as u64);
                 out(s.streak as u64);
+                put_f32s(out, [s.sweep].iter());
+                out(s.run as u64);
             }
             Lock32State::Pole(p) => {
                 out(1);
@@ -1211,6 +1214,14 @@ impl Tracker32 {
                     gain,
                     acquiring: r.bool()?,
                     streak: r.u32()?,
+                    sweep: {
+                        let [sweep] = r.f32s()?;
+                        if !(sweep > 0.0 && sweep <= 1.0) {
+                            return Err(BAD_SNAPSHOT);
+                        }
+                        sweep
+                    },
+                    run: r.u32()?,
                 };
             }
             Lock32State::Pole(p) => {

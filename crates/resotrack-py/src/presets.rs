@@ -122,6 +122,7 @@ pub(crate) fn preset_constants(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     acq.set_item("blocks", a.blocks)?;
     acq.set_item("quiet_s", a.quiet_s)?;
     acq.set_item("probe", a.probe)?;
+    acq.set_item("crossing", a.crossing)?;
     lim.set_item("acquisition", acq)?;
     Ok(lim)
 }

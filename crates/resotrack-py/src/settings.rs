@@ -139,7 +139,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 35] = [
+pub const TRACKER_FIELDS: [&str; 36] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -175,6 +175,7 @@ pub const TRACKER_FIELDS: [&str; 35] = [
     "acquisition_amplitude",
     "acquisition_quiet_s",
     "acquisition_probe",
+    "acquisition_crossing",
 ];
 
 /// The settings renamed (issue 27: one name per concept), as (former name, name). A
@@ -317,6 +318,7 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("acquisition_amplitude", acq.amplitude)?;
     d.set_item("acquisition_quiet_s", acq.quiet_s)?;
     d.set_item("acquisition_probe", acq.probe)?;
+    d.set_item("acquisition_crossing", acq.crossing)?;
     Ok(d)
 }
 
@@ -497,7 +499,8 @@ fn excitation_from_dict(d: &Bound<'_, PyDict>, paper: Excitation) -> PyResult<Ex
 }
 
 /// The phase lock's acquisition (`acquisition_rate`, rad/s per s: None or +inf
-/// for none; `acquisition_amplitude`, `acquisition_quiet_s`, `acquisition_probe`).
+/// for none; `acquisition_amplitude`, `acquisition_quiet_s`, `acquisition_probe`,
+/// `acquisition_crossing`).
 fn acquisition_from_dict(
     d: &Bound<'_, PyDict>,
 ) -> PyResult<Option<resotrack_core::phase_lock::Acquisition>> {
@@ -505,12 +508,14 @@ fn acquisition_from_dict(
     let amplitude: f64 = get(d, "acquisition_amplitude", base.amplitude)?;
     let quiet_s: f64 = get(d, "acquisition_quiet_s", base.quiet_s)?;
     let probe: f64 = get(d, "acquisition_probe", base.probe)?;
+    let crossing: f64 = get(d, "acquisition_crossing", base.crossing)?;
     Ok(off_or(get(d, "acquisition_rate", None)?).map(|rate| {
         resotrack_core::phase_lock::Acquisition {
             rate,
             amplitude,
             quiet_s,
             probe,
+            crossing,
             ..base
         }
     }))
