@@ -65,6 +65,25 @@ def test_float32_runs_at_the_devices_rate(tracker):
     assert r.metrics["omega_err_peak_half_widths"] < 0.02 and r.metrics["lock_s"] is not None
 
 
+@pytest.mark.parametrize("end", [0, 1])
+def test_pll_started_cold_at_either_end_locks_through_the_designed_loop(end):
+    # The tracker starts at the 25 °C resonance, 19.8 half-widths below the truth at 0 °C and
+    # 27.9 above it at 60 °C; the designed loop's phase lags ~3 read-outs, so a fixed-step
+    # sweep circles the resonance (±1.3 half-widths, u held at the acquisition's tenth), the
+    # derived bisection locks (docs/device-loop.md, "pll at high Q").
+    c = _cfg("pll", 3.0, temperature=DEV.temperature_range[end])
+    assert c.tracker.acquisition_crossing == 0.5
+    r = simulate(c, progress=False)
+    m = r.metrics
+    assert m["lock_s"] < 1.0 and m["omega_err_peak_half_widths"] < 0.01, m
+    assert r.u_max[-1] > 0.3  # the full drive (0.323 V at resonance), not the acquisition's tenth
+    if end == 1:
+        fixed = dataclasses.replace(c, tracker=dataclasses.replace(c.tracker, acquisition_crossing=1.0))
+        f = simulate(fixed, progress=False)
+        err = np.abs(f.omega_ref - f.omega_r)[f.t >= 2.0].max() / DEV.half_width
+        assert err > 0.5 and f.u_max[-1] < 0.1, (err, f.u_max[-1])
+
+
 def test_the_fixed_and_oracle_loops_use_the_device():
     cold = DEV.temperature_range[0]  # the resonance 25 °C x 1.5 rad/s above the nominal
     for mode in ("fixed", "oracle"):

@@ -2,6 +2,8 @@
 must do in the loop: lock without excitation, follow a ramp, hold through a
 dropout, refuse bad gains."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -17,7 +19,8 @@ def _oracle_run(tr: TrackerSettings, u, x, amplitude, ramp_s, ramp):
     n = lambda s: int(round(s / TS))
     acq = _core.PRESET_CONSTANTS["acquisition"]
     acquisition = None if tr.acquisition_rate is None else {**acq, "rate": tr.acquisition_rate,
-                                                            "amplitude": tr.acquisition_amplitude}
+                                                            "amplitude": tr.acquisition_amplitude,
+                                                            "crossing": tr.acquisition_crossing}
     return oracle.phase_lock_track(
         u, x, NOMINAL.theta(TS), acquisition=acquisition, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=amplitude,
         ramp_samples=n(ramp_s), ramp=ramp, readout_period=n(tr.readout_period_s), kp=tr.phase_kp, ki=tr.phase_ki,
@@ -45,6 +48,22 @@ def test_core_matches_the_numpy_oracle(kp, ki, acquisition):
     assert np.array_equal(core["omega"], rec["omega_ref"])  # and the loop's, bit for bit
 
 
+def test_a_bisecting_sweep_matches_the_numpy_oracle():
+    # Started 10 rad/s (23 half-widths) above the resonance (20 °C): the sweep crosses it,
+    # and with a crossing share of 0.5 its step shrinks there (the oracle with the fixed
+    # step on the same record goes elsewhere), the core and the oracle alike.
+    tr = dataclasses.replace(TrackerSettings.preset("pll"), acquisition_crossing=0.5)
+    cfg = SimConfig(profile=constant(20.0, 2.0), tracker=tr, seed=2, ramp_s=0.2)
+    _, rec = _loop_run(cfg, 1.5)
+    core = tr.build(ramp_s=0.2).run(rec["u"], rec["x"], traces=True)
+    ref = _oracle_run(tr, rec["u"], rec["x"], cfg.amplitude, 0.2, cfg.ramp)
+    fixed = _oracle_run(dataclasses.replace(tr, acquisition_crossing=1.0), rec["u"], rec["x"], cfg.amplitude, 0.2,
+                        cfg.ramp)
+    assert np.abs(ref["omega"] - fixed["omega"]).max() > 1e-3
+    np.testing.assert_allclose(core["omega"], ref["omega"], rtol=0, atol=1e-7)
+    assert np.array_equal(core["omega"], rec["omega_ref"])
+
+
 def test_locks_without_excitation_and_follows_a_ramp():
     cfg = scenarios.make_config(tracker="pll", noise_floor=3e-4, seed=1)
     cfg = SimConfig(**{**cfg.__dict__, "profile": through([30.0, 27.0], start_hold_s=30.0)})
@@ -66,6 +85,7 @@ def test_recovers_from_a_frequency_step():
 @pytest.mark.parametrize("field, value", [
     ("phase_kp", -0.1), ("phase_ki", float("nan")), ("lock", "pll"), ("acquisition_rate", -5.0),
     ("acquisition_rate", 0.0), ("acquisition_amplitude", 0.0), ("acquisition_amplitude", 1.5),
+    ("acquisition_crossing", 0.0), ("acquisition_crossing", 1.5),
     ("excitation", "white"), ("excitation_amplitude", -0.01), ("excitation_amplitude", float("inf")),
 ])
 def test_bad_settings_refused_naming_the_field(field, value):

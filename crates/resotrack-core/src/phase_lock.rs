@@ -455,7 +455,11 @@ pub fn loop_update<F: Real>(
             } else {
                 st.run = st.run.saturating_add(1);
             }
-            let least = if max_step < acquire_step { max_step } else { acquire_step };
+            let least = if max_step < acquire_step {
+                max_step
+            } else {
+                acquire_step
+            };
             return Some((w_hat, w_hat, (acquire_step * st.sweep).max(least)));
         }
     }
@@ -749,6 +753,68 @@ mod tests {
         }
         .validate()
         .is_err());
+    }
+
+    /// Acquires from 20 half-widths below through a drive loop whose reading is the
+    /// response at the reference's frequency `lag` read-outs ago; (still acquiring,
+    /// |ω − ω_r| in half-widths) after `n` read-outs.
+    fn acquire_through_a_lag(crossing: f64, lag: usize, n: usize) -> (bool, f64) {
+        let sigma = 0.43;
+        let th = model(OMEGA_R_NOMINAL, sigma);
+        let r = model_response(&th, TS, crate::pole::unit_pole(OMEGA_R_NOMINAL, TS)).unwrap();
+        let a = Acquisition {
+            crossing,
+            ..crate::presets::ACQUISITION
+        };
+        let mut pl = PhaseLock::new(PHASE_LOOP_TEST, Target::Nominal, r, Some(a)).unwrap();
+        let mut w = vec![r.omega - 20.0 * sigma; lag + 1];
+        let (acquire_step, max_step) = (0.47 * sigma, 0.01 * sigma);
+        for _ in 0..n {
+            let now = *w.last().unwrap();
+            let seen = w[w.len() - 1 - lag];
+            let (next, _, step) = pl
+                .update(
+                    frequency_response(&th, seen, TS),
+                    now,
+                    max_step,
+                    acquire_step,
+                )
+                .unwrap();
+            w.push(now + (next - now).clamp(-step, step));
+        }
+        (pl.acquiring(), (w.last().unwrap() - r.omega).abs() / sigma)
+    }
+
+    const PHASE_LOOP_TEST: PhaseLoop = crate::presets::PHASE_LOOP;
+
+    #[test]
+    fn a_bisecting_sweep_locks_through_a_lagging_drive_loop_where_a_fixed_step_circles() {
+        // A reading one read-out old: the fixed step locks (the paper's drive loop).
+        let (acquiring, err) = acquire_through_a_lag(1.0, 1, 400);
+        assert!(!acquiring && err < 0.05, "{err}");
+        // Three read-outs old (lab12k's designed loop): the fixed step circles the
+        // resonance for good, the bisection locks.
+        let (acquiring, err) = acquire_through_a_lag(1.0, 3, 2000);
+        assert!(acquiring && err > 0.3, "{err}");
+        let (acquiring, err) = acquire_through_a_lag(crate::presets::BISECTION, 3, 400);
+        assert!(!acquiring && err < 0.05, "{err}");
+        // A crossing share outside (0, 1] is refused, naming it.
+        for c in [0.0, 1.5, f64::NAN] {
+            let a = Acquisition {
+                crossing: c,
+                ..crate::presets::ACQUISITION
+            };
+            assert!(
+                matches!(
+                    a.validate(),
+                    Err(Error::OutOfRange {
+                        field: "acquisition_crossing",
+                        ..
+                    }) | Err(Error::NonFinite("acquisition_crossing"))
+                ),
+                "{c}"
+            );
+        }
     }
 
     #[test]
