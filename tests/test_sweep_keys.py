@@ -66,8 +66,10 @@ KNOWN_KEYS = [
     # A device other than the paper's: its robust settings are derived from its half-width since
     # issue 21 (presets::for_device; before, only shifted to its resonance), so the run is another
     # run and its key moved on purpose (was 6196dbe438bbbe72926e): an old row must not be reused.
+    # Again on 2026-12-16 (was 9250e1d2350fefa5186a): its RBS is the paper's share of its drive at
+    # resonance (issue 22, presets::derive), 0.017 V here, not the absolute 0.02 V.
     ({"scenario": "thermal", "tracker": "robust", "seed": 0, "resonance": 72796.00245834558,
-      "damping": 5.021954455945879e-06}, "9250e1d2350fefa5186a"),
+      "damping": 5.021954455945879e-06}, "21330029075a6e448ddf"),
     ({"tracker": "robust", "forgetting_factor": 0.9999, "omega_rate_limit": math.inf}, "eaa117925f4a5d00dfdb"),
     ({"mode": "oracle", "faults": ["dropout:10:1"], "noise_floor": 0.001}, "9ff8a716b7a93e2f52a6"),
     ({"tracker": "paper", "duration": 5.0, "prefilter_band": [72000.0, 73600.0], "precision": "f64"},

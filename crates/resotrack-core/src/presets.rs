@@ -412,12 +412,16 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 ///   read-outs), and there the sweep bisects ([`BISECTION`]), which converges
 ///   whatever the lag (docs/device-loop.md, "pll at high Q");
 /// - the sensor guard's threshold by the drive amplitude;
+/// - the excitation's amplitude (the RBS's ±0.02 V, added to u) by the drive at
+///   resonance, A_x/|G(jω_r)| ∝ A_x ξ/|k|: the paper's ±0.02 V are 10.8 % of its
+///   0.186 V at resonance, and every device gets that share (an absolute 0.02 V is
+///   6 % of lab12k's 0.325 V, 200 % of a 10 mV drive); the narrow band's hold stays;
 /// - the random walk's q by (drift·Ts²·sin(ω_r Ts) / noise floor)²: the per-sample
 ///   change of F's coefficients at the fastest drift over the noise;
 /// - the Huber clip's scale time kept in seconds (samples by Ts), its σ₀ by the noise floor.
 ///
 /// Unchanged: the phase loop's gains (already in half-widths per read-out), the
-/// acquisition's phase thresholds, λ, P(0), the excitation. `as_written` (the
+/// acquisition's phase thresholds, λ, P(0). `as_written` (the
 /// paper's scheme, [`AS_WRITTEN`]): `s` unchanged, as section III writes it.
 pub fn derive(
     s: TrackerSettings,
@@ -432,6 +436,8 @@ pub fn derive(
     let width = d.half_width() / p.half_width();
     let time = p.half_width() / d.half_width();
     let walk = d.walk() / p.walk();
+    // The drive at resonance, A_x / |G(jω_r)| with |G(jω_r)| ∝ |k|/ξ, over the paper's.
+    let drive = (d.amplitude / p.amplitude) * ((d.xi / d.k.abs()) / (p.xi / p.k.abs()));
     let nyquist = core::f64::consts::PI / d.ts;
     let around = |field: &'static str, (lo, hi): (f64, f64)| {
         let b = (
@@ -475,6 +481,16 @@ pub fn derive(
             .map(|b| around("omega_interval", b))
             .transpose()?,
         rate_limit: s.rate_limit.map(|r| r * (d.drift_rate / p.drift_rate)),
+        excitation: match s.excitation {
+            Excitation::None => Excitation::None,
+            Excitation::Rbs { amplitude } => Excitation::Rbs {
+                amplitude: amplitude * drive,
+            },
+            Excitation::NarrowBand { amplitude, hold_s } => Excitation::NarrowBand {
+                amplitude: amplitude * drive,
+                hold_s,
+            },
+        },
         sensor_guard_threshold: s
             .sensor_guard_threshold
             .map(|th| th * (d.amplitude / p.amplitude)),
@@ -555,6 +571,32 @@ mod tests {
         assert!(close(s.readout_period_s, 0.01 / hw));
         assert!(close(s.rate_limit.unwrap(), 1.0 * 0.2 / 0.05));
         assert!(close(s.sensor_guard_threshold.unwrap(), 0.25));
+        // The RBS: the paper's share of the drive at resonance (∝ A_x ξ/|k|; here ξ is 2.8
+        // times the paper's, A_x and k the paper's).
+        let p = DeviceParams::PAPER;
+        let share = (d.xi / d.k.abs()) / (p.xi / p.k.abs());
+        assert_eq!(
+            s.excitation,
+            Excitation::Rbs {
+                amplitude: 0.02 * share
+            }
+        );
+        assert!(close(share, (1.0 / 60000.0) / p.xi) && share > 2.8);
+        let half = DeviceParams {
+            amplitude: 0.25,
+            ..d
+        };
+        let h = for_device("robust", &half).unwrap().unwrap();
+        assert_eq!(
+            h.excitation,
+            Excitation::Rbs {
+                amplitude: 0.02 * (0.25 / 0.5) * share
+            }
+        );
+        assert_eq!(
+            for_device("pll", &d).unwrap().unwrap().excitation,
+            Excitation::None
+        );
         // A faster resonator keeps the paper's 15 s hold; a slower one, 15 s in its time constant.
         assert!(hw > 1.0 && close(s.sensor_guard_max_hold_s.unwrap(), 15.0));
         let slow = DeviceParams {
