@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from resotrack import cli, scenarios, thermal
+from resotrack import _core, cli, scenarios, thermal
 from resotrack.controller import load, shipped
 from resotrack.device import NOMINAL_DEVICE, Device
 from resotrack.noise import NoiseModel
 from resotrack.simulation import (FREQ_STEP, LOCK_TOLERANCE, PAPER_HALF_WIDTH, Fault, SimConfig, TrackerSettings,
-                                  device_rad_s, simulate)
+                                  build_loop, device_rad_s, simulate)
 
 from test_ffi import track_exe  # noqa: F401 (the fixture: builds the C library)
 
@@ -82,6 +82,19 @@ def test_pll_started_cold_at_either_end_locks_through_the_designed_loop(end):
         f = simulate(fixed, progress=False)
         err = np.abs(f.omega_ref - f.omega_r)[f.t >= 2.0].max() / DEV.half_width
         assert err > 0.5 and f.u_max[-1] < 0.1, (err, f.u_max[-1])
+
+
+@pytest.mark.parametrize("device, controller, period", [(DEV, K, 1600), (NOMINAL_DEVICE, None, 625)])
+def test_the_spike_fault_is_every_10_ms_at_ten_times_the_drive(device, controller, period):
+    # 10 ms and 10 A_x: the paper's 625 samples and 5 V to the bit, lab12k's 1600 samples.
+    c = scenarios.make_config(tracker="pll", mode="fixed", device=device, controller=controller, duration_s=1.0)
+    loop = build_loop(c)
+    loop.run_block(int(round(0.05 / c.ts)), float(device.resonance))  # |x| within A_x = 0.5 V
+    _, tr = loop.run_block(4 * period, float(device.resonance), traces=True, faults=_core.FAULT_KINDS["spike"])
+    at = np.flatnonzero(np.abs(tr["x"]) > 3.0)
+    assert len(at) == 4 and np.all(np.diff(at) == period), at
+    assert np.allclose(np.abs(tr["x"][at]), 10 * device.drive_amplitude, atol=0.6)
+    assert np.all(np.sign(tr["x"][at][1:]) == -np.sign(tr["x"][at][:-1]))  # alternating
 
 
 def test_the_fixed_and_oracle_loops_use_the_device():

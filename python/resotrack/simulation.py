@@ -353,8 +353,9 @@ def half_widths(paper_rad_s: float) -> float:
 class Fault:
     """A fault injected from ``start_s`` for ``duration_s`` seconds.
 
-    kind : dropout (x reads 0), freeze (x holds its last value), spike (±5 V
-    outliers on x every 625 samples: 100 Hz at 62.5 kHz), saturate (actuator
+    kind : dropout (x reads 0), freeze (x holds its last value), spike (±10 A_x
+    outliers on x every 10 ms, alternating: the paper's ±5 V every 625 samples;
+    the core's ``faults::Spikes``), saturate (actuator
     limit / 10), freq-step (omega_r + 11.64 half-widths, ``FREQ_STEP``: 5 rad/s
     on the paper's device; duration 0 means for the rest of the run),
     no-excitation (RBS off).

@@ -444,6 +444,8 @@ impl<T: InLoop> Loop<T> {
         let plant = DrivePlant::new(plant, cfg.ts)?;
         let mut front_end = FrontEnd::new(fe, seed);
         front_end.set_coupling(fe.coupling, &plant)?;
+        // The spike fault in the bench's units: every 10 ms, 10 A_x (the paper's 625 samples, 5 V).
+        front_end.set_spikes(crate::faults::Spikes::of(cfg.ts, tc.reference.amplitude)?);
         Ok(Self {
             cfg,
             plant,

@@ -16,7 +16,8 @@
 //!    Idle (d = 0, D = 0) x(t) is y(t) to the bit;
 //! 3. the read-out noise v_x(t) ([`noise`](crate::noise)): x = y + v_x;
 //! 4. the sensor faults of a block ([`Faults`]): dropout (x reads 0), freeze (x holds
-//!    its last value), spikes (±[`SPIKE_V`] every [`SPIKE_PERIOD`] samples, alternating).
+//!    its last value), spikes ([`Spikes`]: ±10 A_x every 10 ms, alternating; the paper's
+//!    ±[`SPIKE_V`] every [`SPIKE_PERIOD`] samples).
 //!
 //! Every loop that simulates a measurement calls [`FrontEnd::measure`] once per
 //! sample: the core's [`ClosedLoop`](crate::closed_loop::ClosedLoop), the C ABI's
@@ -26,7 +27,9 @@
 //! leaves x unchanged, its line in [`FrontEnd::measure`] at its place in the chain.
 
 use crate::error::{finite, Error};
-use crate::faults::{Faults, SPIKE_PERIOD, SPIKE_V};
+use crate::faults::{Faults, Spikes};
+#[cfg(test)]
+use crate::faults::{SPIKE_PERIOD, SPIKE_V};
 use crate::noise::{Noise, NoiseConfig};
 use crate::plant::DrivePlant;
 
@@ -121,6 +124,8 @@ pub struct FrontEnd {
     x_last: f64,
     /// The sign of the next spike.
     spike_sign: f64,
+    /// The spike fault's period and amplitude.
+    spikes: Spikes,
     /// The delay and feedthrough stage's settings.
     coupling: Coupling,
     /// Its memory (used when the stage is not idle).
@@ -134,6 +139,7 @@ impl FrontEnd {
             noise: Noise::new(&cfg.noise, seed),
             x_last: 0.0,
             spike_sign: 1.0,
+            spikes: Spikes::PAPER,
             coupling: Coupling::IDLE,
             line: DelayLine {
                 hist: [[0.0; 4]; MAX_DELAY_SAMPLES + 1],
@@ -149,6 +155,12 @@ impl FrontEnd {
     /// The delay and feedthrough in use.
     pub fn coupling(&self) -> Coupling {
         self.coupling
+    }
+
+    /// Sets the spike fault's period and amplitude (a new front end has the paper's,
+    /// [`Spikes::PAPER`]; the closed loop sets its bench's, [`Spikes::of`]).
+    pub fn set_spikes(&mut self, spikes: Spikes) {
+        self.spikes = spikes;
     }
 
     /// Sets the delay and the feedthrough for `plant` (its coefficients are the
@@ -239,8 +251,8 @@ impl FrontEnd {
         } else if faults.freeze {
             x = self.x_last;
         }
-        if faults.spike && t % SPIKE_PERIOD == 0 {
-            x += self.spike_sign * SPIKE_V;
+        if faults.spike && t % self.spikes.period == 0 {
+            x += self.spike_sign * self.spikes.amplitude;
             self.spike_sign = -self.spike_sign;
         }
         self.x_last = x;
