@@ -97,6 +97,17 @@ def test_the_spike_fault_is_every_10_ms_at_ten_times_the_drive(device, controlle
     assert np.all(np.sign(tr["x"][at][1:]) == -np.sign(tr["x"][at][:-1]))  # alternating
 
 
+def test_peaks_count_from_the_devices_ramp_end():
+    # The paper's 4 s ramp and peaks_from_s in the resonator's time constant: lab12k's 0.911 s.
+    c = _cfg("pll", 2.0)
+    ratio = PAPER_HALF_WIDTH / DEV.half_width
+    assert c.peaks_from_s == c.ramp_s == pytest.approx(4.0 * ratio, rel=1e-12) and c.omega_err_from_s == 2.0
+    paper = scenarios.make_config(tracker="pll")
+    assert paper.peaks_from_s == 4.0 and paper.ramp_s == 4.0
+    m = simulate(c, progress=False).metrics
+    assert m["peaks_from_s"] == c.peaks_from_s and math.isfinite(m["u_peak"])
+
+
 def test_the_fixed_and_oracle_loops_use_the_device():
     cold = DEV.temperature_range[0]  # the resonance 25 °C x 1.5 rad/s above the nominal
     for mode in ("fixed", "oracle"):

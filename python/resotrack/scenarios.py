@@ -91,9 +91,9 @@ def make_config(
     device: band-pass and window moved with the device's resonance) or is a
     TrackerSettings (used as given); ``device`` is the drive mode (default the
     paper's). ``plant=DriveMass(...)`` (at 30 °C) is accepted for ``device`` too.
-    ``amplitude``, ``ramp_s`` and ``u_limit`` not given (or None) are the device's
-    (``_core.bench_for_device``: its drive amplitude and rail, the ramp in its
-    resonator's time constant; the paper's device: 0.5 V, 4 s, 10 V).
+    ``amplitude``, ``ramp_s``, ``u_limit`` and ``peaks_from_s`` not given (or None) are the
+    device's (``_core.bench_for_device``: its drive amplitude and rail, the ramp and the
+    peaks' start in its resonator's time constant; the paper's device: 0.5 V, 4 s, 10 V, 4 s).
     """
     if "plant" in overrides:
         if device is not None:
@@ -105,7 +105,7 @@ def make_config(
     else:
         profile = scenario_profile(scenario, device)
     bench = _core.bench_for_device(device.core_args())
-    for k in ("amplitude", "ramp_s", "u_limit"):
+    for k in ("amplitude", "ramp_s", "u_limit", "peaks_from_s"):
         if overrides.get(k) is None:
             overrides[k] = bench[k]
     if isinstance(tracker, str):

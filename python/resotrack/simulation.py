@@ -443,7 +443,8 @@ class SimConfig:
     excitation : 'rbs', 'narrowband' or 'none' (None: the tracker's). Both override
         the tracker's ``excitation`` settings (``effective_tracker``).
     block_s : simulated time per core call, s (at most 0.01).
-    peaks_from_s : u_peak and eps_peak count from here, s (4).
+    peaks_from_s : u_peak and eps_peak count from here, s (4; ``make_config``: the device's,
+        4 s in its resonator's time constant, ``_core.bench_for_device``; the JSON's ``peaks_from_s``).
     omega_err_from_s : the frequency error counts from here, s (30).
     extra_pole_drift : relative change of the instrumentation pole k_f per °C from
         30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts). The former
@@ -968,6 +969,7 @@ def _metrics(cfg: SimConfig, loop, plan: _Plan, stats: np.ndarray, reads: np.nda
     m["omega_err_peak_half_widths"] = m["omega_err_peak"] / hw
     m["lock_tolerance_half_widths"] = half_widths(LOCK_TOLERANCE)
     m["lock_tolerance_rad_s"] = tol
+    m["peaks_from_s"] = cfg.peaks_from_s  # u_peak's and eps_peak's start (the device's: bench_for_device)
     m["warnings"] = device_warnings
     # The model's damping and gain against the truth along the profile (relative), from the
     # frequency error's start; no value (null) for a tracker that identifies no model.

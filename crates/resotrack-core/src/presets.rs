@@ -516,14 +516,19 @@ pub fn derive(
 }
 
 /// The bench for the device `d`: its drive amplitude and rail, the reference's ramp
-/// in the resonator's time constant (the paper's 4 s for the paper's device).
+/// in the resonator's time constant (the paper's 4 s for the paper's device), and
+/// u_peak and eps_peak counted from the ramp's end likewise (the paper's 4 s: the
+/// peaks of the locked loop, not of its start). The frequency error's start (30 s)
+/// stays in seconds (a time of the scenarios' holds, not of the resonator).
 pub fn bench_for_device(d: &DeviceParams) -> Result<BenchSettings, Error> {
     d.validate()?;
     let p = &DeviceParams::PAPER;
+    let time = p.half_width() / d.half_width();
     Ok(BenchSettings {
         amplitude: d.amplitude,
         u_limit: d.u_limit,
-        ramp_s: BENCH.ramp_s * (p.half_width() / d.half_width()),
+        ramp_s: BENCH.ramp_s * time,
+        peaks_from_s: BENCH.peaks_from_s * time,
         ..BENCH
     })
 }
@@ -624,7 +629,8 @@ mod tests {
         // The paper's scheme stays as written.
         assert_eq!(for_device("paper", &d), Some(Ok(PAPER)));
         let b = bench_for_device(&d).unwrap();
-        assert!(close(b.ramp_s, 4.0 / hw));
+        assert!(close(b.ramp_s, 4.0 / hw) && close(b.peaks_from_s, 4.0 / hw));
+        assert_eq!(b.omega_err_from_s, BENCH.omega_err_from_s);
         // Every derived preset builds a tracker at the device's rate.
         for (name, _) in PRESETS {
             let s = for_device(name, &d).unwrap().unwrap();
