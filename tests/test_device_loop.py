@@ -108,6 +108,24 @@ def test_peaks_count_from_the_devices_ramp_end():
     assert m["peaks_from_s"] == c.peaks_from_s and math.isfinite(m["u_peak"])
 
 
+def test_a_sweeps_yield_is_in_its_devices_units():
+    from resotrack import sweep
+    from resotrack.verification import DesignTarget, limits
+
+    paper_file = str(ROOT / "python" / "resotrack" / "data" / "paper.toml")
+    assert sweep.yield_limits(None) == sweep.yield_limits(paper_file) == sweep.YIELD  # to the bit
+    lim = sweep.yield_limits(str(DEVICE_FILE))
+    assert lim["u_peak"] == pytest.approx(limits(DesignTarget(DEV, DEV.sample_period, DEV.omega_window))["u_max"])
+    assert lim["u_peak"] == pytest.approx(0.4381, abs=1e-4) and lim["eps_peak"] == 0.02
+    assert lim["omega_err_peak"] / DEV.half_width == pytest.approx(0.05 / PAPER_HALF_WIDTH, rel=1e-12)
+    # lab12k's locked drive, 0.325 V, fails the paper's 0.25 V and meets its own 0.438 V
+    row = {"tracker": "pll", "mode": "adaptive", "key": "k", "u_peak": 0.325, "eps_peak": 0.015,
+           "omega_err_peak": 0.01}
+    assert not sweep.meets(row) and sweep.meets({**row, "device": str(DEVICE_FILE)})
+    s = sweep.summarise([{**row, "device": str(DEVICE_FILE)}])["pll"]
+    assert s["yield"] == 1.0 and s["yield_limits"] == {str(DEVICE_FILE): lim} and "u_peak" in s["yield_units"]
+
+
 def test_the_fixed_and_oracle_loops_use_the_device():
     cold = DEV.temperature_range[0]  # the resonance 25 °C x 1.5 rad/s above the nominal
     for mode in ("fixed", "oracle"):

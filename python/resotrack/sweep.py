@@ -40,6 +40,7 @@ only here.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import itertools
@@ -60,7 +61,12 @@ FORMAT = "resotrack-sweep-1"
 """Goes into every key: a change of what a row means changes it."""
 
 YIELD = {"u_peak": 0.25, "eps_peak": 0.02, "omega_err_peak": 0.05}
-"""A run meets the specification when each of these metrics is at most this (V, V, rad/s)."""
+"""The specification on the paper's device (V, V, rad/s); another sweep device's is ``yield_limits``."""
+
+YIELD_UNITS = {"u_peak": "V at the paper's 1/|G(e^{j omega_r Ts})| (verification.limits' u_max)",
+               "eps_peak": "V (kept: verification.limits' eps_max)",
+               "omega_err_peak": "rad/s at the paper's half-width (0.1164 half-widths)"}
+"""How each limit of ``YIELD`` is carried to the sweep's device (``yield_limits``; summary.json)."""
 
 METRICS = ("u_peak", "eps_peak", "omega_err_peak", "omega_err_rms")
 """The metrics the summary and the figures show."""
@@ -800,9 +806,33 @@ def label_of(row) -> str:
     return row["tracker"] if row["mode"] == "adaptive" else row["mode"]
 
 
+@functools.lru_cache(maxsize=64)
+def yield_limits(device_path: str | None = None) -> dict:
+    """``YIELD`` for the sweep's ``device`` (a file; None: the paper's, ``YIELD`` to the bit): u_peak
+    and eps_peak as ``verification.limits`` carries the nominal run's limits (u_max by the
+    device's 1/|G(e^{j omega_r Ts})|, eps_max kept), omega_err_peak by the half-width
+    (``YIELD_UNITS``). A row's overrides of the device (a population's damping, gain, ...) are
+    samples of that design, held to its specification."""
+    if device_path is None:
+        return dict(YIELD)
+    from .device import Device
+    from .verification import PAPER_LIMITS, DesignTarget, limits
+    from .simulation import PAPER_HALF_WIDTH
+
+    dev = Device.load(device_path)
+    lim = limits(DesignTarget(dev, dev.sample_period, dev.omega_window))
+    return {"u_peak": YIELD["u_peak"] * (lim["u_max"] / PAPER_LIMITS["u_max"]),
+            "eps_peak": YIELD["eps_peak"] * (lim["eps_max"] / PAPER_LIMITS["eps_max"]),
+            "omega_err_peak": YIELD["omega_err_peak"] * (dev.half_width / PAPER_HALF_WIDTH)}
+
+
+def _limits_of(row) -> dict:
+    return yield_limits(row.get("device"))
+
+
 def meets(row) -> bool:
-    """The run meets the specification (YIELD)."""
-    for k, lim in YIELD.items():
+    """The run meets the specification (``yield_limits`` of its device)."""
+    for k, lim in _limits_of(row).items():
         v = row.get(k)
         if v is None or not (v <= lim):
             return False
@@ -817,12 +847,15 @@ def summarise(rows: list) -> dict:
     out = {}
     for name, rs in groups.items():
         s = {"runs": len(rs), "yield": sum(meets(r) for r in rs) / len(rs),
-             "warnings": sum(1 for r in rs if r.get("warnings"))}
+             "warnings": sum(1 for r in rs if r.get("warnings")),
+             "yield_limits": {str(d or "paper"): yield_limits(d) for d in sorted({r.get("device") for r in rs},
+                                                                                   key=str)},
+             "yield_units": YIELD_UNITS}
         for m in METRICS:
             v = np.array([np.nan if r.get(m) is None else r[m] for r in rs], dtype=float)
             s[f"{m}_worst"] = float(np.nanmax(v)) if np.isfinite(v).any() else float("nan")
             s[f"{m}_median"] = float(np.nanmedian(v)) if np.isfinite(v).any() else float("nan")
-        worst = max(rs, key=lambda r: max((r.get(k) or 0) / lim for k, lim in YIELD.items()))
+        worst = max(rs, key=lambda r: max((r.get(k) or 0) / lim for k, lim in _limits_of(r).items()))
         s["worst_key"] = worst["key"]
         out[name] = s
     return out
@@ -830,8 +863,11 @@ def summarise(rows: list) -> dict:
 
 def print_summary(summary: dict, file=None):
     file = sys.stdout if file is None else file
-    crit = ", ".join(f"{k} <= {v:g}" for k, v in YIELD.items())
-    print(f"yield: the fraction of runs with {crit} (V, V, rad/s)", file=file)
+    devices = {d: lim for s in summary.values() for d, lim in s.get("yield_limits", {"paper": YIELD}).items()}
+    for d, lim in devices.items():
+        crit = ", ".join(f"{k} <= {v:.4g}" for k, v in lim.items())
+        print(f"yield: the fraction of runs with {crit} (V, V, rad/s{'' if d == 'paper' else f'; the device {d}'})",
+              file=file)
     hdr = ["tracker", "runs", "yield"] + [f"{m} worst/median" for m in METRICS] + ["warned"]
     print("| " + " | ".join(hdr) + " |", file=file)
     print("|" + "---|" * len(hdr), file=file)
@@ -916,8 +952,8 @@ def plot_sweep(rows: list, swept: list, figdir) -> list:
             v = v[np.isfinite(v)]
             if len(v):
                 ax.hist(v, bins=edges, alpha=0.6, label=name)
-        if m in YIELD:
-            ax.axvline(YIELD[m], color="r", ls="--", lw=1, label=f"limit {YIELD[m]:g} {METRIC_UNITS[m]}")
+        for lim in {_limits_of(r)[m] for r in rows} if m in YIELD else ():
+            ax.axvline(lim, color="r", ls="--", lw=1, label=f"limit {lim:.4g} {METRIC_UNITS[m]}")
         _no_value_note(ax, rows, m)
         ax.set_xlabel(_axis_label(m, METRIC_UNITS))
         ax.set_ylabel("runs")
@@ -957,8 +993,8 @@ def plot_sweep(rows: list, swept: list, figdir) -> list:
                 else:
                     x = [np.nan if r.get(param) is None else r[param] - (offset or 0.0) for r in rs]
                 ax.plot(x, y, "o", ms=4, alpha=0.7, label=name)
-            if m in YIELD:
-                ax.axhline(YIELD[m], color="r", ls="--", lw=1, label=f"limit {YIELD[m]:g} {METRIC_UNITS[m]}")
+            for lim in {_limits_of(r)[m] for r in rows} if m in YIELD else ():
+                ax.axhline(lim, color="r", ls="--", lw=1, label=f"limit {lim:.4g} {METRIC_UNITS[m]}")
             _no_value_note(ax, rows, m)
             if categorical:
                 ax.set_xticks(range(len(cats)))
