@@ -152,6 +152,12 @@ class TrackerSettings:
         amplitude goes down to ``acquisition_probe``.
     acquisition_probe : float
         The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
+    acquisition_crossing : float
+        The share of the acquisition's step kept each time its sweep crosses the
+        resonance (the phase error's sign turns after two read-outs of one sign), in
+        (0, 1]: 1 a fixed step (the presets, measured with the paper's drive loop),
+        0.5 a bisection (the presets for any other plant: it converges whatever the
+        drive loop's delay; docs/device-loop.md).
 
     Notes
     -----
@@ -200,6 +206,7 @@ class TrackerSettings:
     acquisition_amplitude: float = _PAPER["acquisition_amplitude"]
     acquisition_quiet_s: float = _PAPER["acquisition_quiet_s"]
     acquisition_probe: float = _PAPER["acquisition_probe"]
+    acquisition_crossing: float = _PAPER["acquisition_crossing"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:
@@ -365,8 +372,9 @@ def half_widths(paper_rad_s: float) -> float:
 class Fault:
     """A fault injected from ``start_s`` for ``duration_s`` seconds.
 
-    kind : dropout (x reads 0), freeze (x holds its last value), spike (±5 V
-    outliers on x every 625 samples: 100 Hz at 62.5 kHz), saturate (actuator
+    kind : dropout (x reads 0), freeze (x holds its last value), spike (±10 A_x
+    outliers on x every 10 ms, alternating: the paper's ±5 V every 625 samples;
+    the core's ``faults::Spikes``), saturate (actuator
     limit / 10), freq-step (omega_r + 11.64 half-widths, ``FREQ_STEP``: 5 rad/s
     on the paper's device; duration 0 means for the rest of the run),
     no-excitation (RBS off).
@@ -454,7 +462,8 @@ class SimConfig:
     excitation : 'rbs', 'narrowband' or 'none' (None: the tracker's). Both override
         the tracker's ``excitation`` settings (``effective_tracker``).
     block_s : simulated time per core call, s (at most 0.01).
-    peaks_from_s : u_peak and eps_peak count from here, s (4).
+    peaks_from_s : u_peak and eps_peak count from here, s (4; ``make_config``: the device's,
+        4 s in its resonator's time constant, ``_core.bench_for_device``; the JSON's ``peaks_from_s``).
     omega_err_from_s : the frequency error counts from here, s (30).
     extra_pole_drift : relative change of the instrumentation pole k_f per °C from
         30 °C, 1/°C (0: fixed; a bench where the phase at resonance drifts). The former
@@ -984,6 +993,7 @@ def _metrics(cfg: SimConfig, loop, plan: _Plan, stats: np.ndarray, reads: np.nda
     m["omega_err_peak_half_widths"] = m["omega_err_peak"] / hw
     m["lock_tolerance_half_widths"] = half_widths(LOCK_TOLERANCE)
     m["lock_tolerance_rad_s"] = tol
+    m["peaks_from_s"] = cfg.peaks_from_s  # u_peak's and eps_peak's start (the device's: bench_for_device)
     m["warnings"] = device_warnings
     # The model's damping and gain against the truth along the profile (relative), from the
     # frequency error's start; no value (null) for a tracker that identifies no model.

@@ -34,7 +34,12 @@ pub const ACQUISITION: Acquisition = Acquisition {
     blocks: 5,
     quiet_s: 2.0,
     probe: 0.01,
+    crossing: 1.0,
 };
+
+/// The acquisition's crossing share for a device other than the paper's ([`derive`]):
+/// a bisection, the sweep's step halved each time it crosses the resonance.
+pub const BISECTION: f64 = 0.5;
 
 /// Pass band of the robust trackers' prefilter L(q), rad/s.
 pub const BAND: (f64, f64) = (72000.0, 73600.0);
@@ -437,7 +442,17 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 /// - the rate limit by the drift rate; the acquisition's rate by (ξω_r)² (a sweep
 ///   the resonator follows); its probe level by 1/|G(jω_r)| ∝ ξ/|k| (the same open-loop
 ///   response), at most the acquisition's amplitude;
+/// - the acquisition's sweep: the presets' fixed step (crossing share 1) was measured
+///   with the paper's drive loop (the shipped K_x on the paper's plant, whose phase
+///   reading lags the reference by about 1.2 read-outs); any other plant has its own
+///   drive controller, whose lag the presets cannot see (lab12k's designed loop: 2.4-3
+///   read-outs), and there the sweep bisects ([`BISECTION`]), which converges
+///   whatever the lag (docs/device-loop.md, "pll at high Q");
 /// - the sensor guard's threshold by the drive amplitude;
+/// - the excitation's amplitude (the RBS's ±0.02 V, added to u) by the drive at
+///   resonance, A_x/|G(jω_r)| ∝ A_x ξ/|k|: the paper's ±0.02 V are 10.8 % of its
+///   0.186 V at resonance, and every device gets that share (an absolute 0.02 V is
+///   6 % of lab12k's 0.325 V, 200 % of a 10 mV drive); the narrow band's hold stays;
 /// - the random walk's q by (drift·Ts²·sin(ω_r Ts) / noise floor)²: the per-sample
 ///   change of F's coefficients at the fastest drift over the noise;
 /// - the Huber clip's scale time kept in seconds (samples by Ts), its σ₀ by the noise floor;
@@ -446,7 +461,7 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 ///   variance over the floor²); a nominal model keeps the preset's P(0).
 ///
 /// Unchanged: the phase loop's gains (already in half-widths per read-out), the
-/// acquisition's phase thresholds, λ, the excitation. `as_written` (the
+/// acquisition's phase thresholds, λ, the excitation, P(0). `as_written` (the
 /// paper's scheme, [`AS_WRITTEN`]): `s` unchanged, as section III writes it.
 pub fn derive(
     s: TrackerSettings,
@@ -461,6 +476,8 @@ pub fn derive(
     let width = d.half_width() / p.half_width();
     let time = p.half_width() / d.half_width();
     let walk = d.walk() / p.walk();
+    // The drive at resonance, A_x / |G(jω_r)| with |G(jω_r)| ∝ |k|/ξ, over the paper's.
+    let drive = (d.amplitude / p.amplitude) * ((d.xi / d.k.abs()) / (p.xi / p.k.abs()));
     let nyquist = core::f64::consts::PI / d.ts;
     let around = |field: &'static str, (lo, hi): (f64, f64)| {
         let b = (
@@ -505,6 +522,16 @@ pub fn derive(
             .map(|b| around("omega_interval", b))
             .transpose()?,
         rate_limit: s.rate_limit.map(|r| r * (d.drift_rate / p.drift_rate)),
+        excitation: match s.excitation {
+            Excitation::None => Excitation::None,
+            Excitation::Rbs { amplitude } => Excitation::Rbs {
+                amplitude: amplitude * drive,
+            },
+            Excitation::NarrowBand { amplitude, hold_s } => Excitation::NarrowBand {
+                amplitude: amplitude * drive,
+                hold_s,
+            },
+        },
         sensor_guard_threshold: s
             .sensor_guard_threshold
             .map(|th| th * (d.amplitude / p.amplitude)),
@@ -518,6 +545,11 @@ pub fn derive(
             rate: a.rate * (width * width),
             quiet_s: a.quiet_s * time,
             probe: (a.probe * ((p.k.abs() / p.xi) / (d.k.abs() / d.xi))).min(a.amplitude),
+            crossing: if (d.ts, d.omega_r, d.xi, d.k) == (p.ts, p.omega_r, p.xi, p.k) {
+                a.crossing
+            } else {
+                BISECTION
+            },
             ..a
         }),
         ..s
@@ -525,14 +557,19 @@ pub fn derive(
 }
 
 /// The bench for the device `d`: its drive amplitude and rail, the reference's ramp
-/// in the resonator's time constant (the paper's 4 s for the paper's device).
+/// in the resonator's time constant (the paper's 4 s for the paper's device), and
+/// u_peak and eps_peak counted from the ramp's end likewise (the paper's 4 s: the
+/// peaks of the locked loop, not of its start). The frequency error's start (30 s)
+/// stays in seconds (a time of the scenarios' holds, not of the resonator).
 pub fn bench_for_device(d: &DeviceParams) -> Result<BenchSettings, Error> {
     d.validate()?;
     let p = &DeviceParams::PAPER;
+    let time = p.half_width() / d.half_width();
     Ok(BenchSettings {
         amplitude: d.amplitude,
         u_limit: d.u_limit,
-        ramp_s: BENCH.ramp_s * (p.half_width() / d.half_width()),
+        ramp_s: BENCH.ramp_s * time,
+        peaks_from_s: BENCH.peaks_from_s * time,
         ..BENCH
     })
 }
@@ -580,6 +617,32 @@ mod tests {
         assert!(close(s.readout_period_s, 0.01 / hw));
         assert!(close(s.rate_limit.unwrap(), 1.0 * 0.2 / 0.05));
         assert!(close(s.sensor_guard_threshold.unwrap(), 0.25));
+        // The RBS: the paper's share of the drive at resonance (∝ A_x ξ/|k|; here ξ is 2.8
+        // times the paper's, A_x and k the paper's).
+        let p = DeviceParams::PAPER;
+        let share = (d.xi / d.k.abs()) / (p.xi / p.k.abs());
+        assert_eq!(
+            s.excitation,
+            Excitation::Rbs {
+                amplitude: 0.02 * share
+            }
+        );
+        assert!(close(share, (1.0 / 60000.0) / p.xi) && share > 2.8);
+        let half = DeviceParams {
+            amplitude: 0.25,
+            ..d
+        };
+        let h = for_device("robust", &half).unwrap().unwrap();
+        assert_eq!(
+            h.excitation,
+            Excitation::Rbs {
+                amplitude: 0.02 * (0.25 / 0.5) * share
+            }
+        );
+        assert_eq!(
+            for_device("pll", &d).unwrap().unwrap().excitation,
+            Excitation::None
+        );
         // A faster resonator keeps the paper's 15 s hold; a slower one, 15 s in its time constant.
         assert!(hw > 1.0 && close(s.sensor_guard_max_hold_s.unwrap(), 15.0));
         let slow = DeviceParams {
@@ -595,11 +658,20 @@ mod tests {
         let acq = pll.acquisition.unwrap();
         assert!(close(acq.rate, 20.0 * hw * hw) && close(acq.quiet_s, 2.0 / hw));
         assert!(acq.probe > 0.0 && acq.probe <= acq.amplitude);
+        // Another plant bisects its sweep; the paper's plant at another floor keeps the fixed step.
+        assert_eq!((ACQUISITION.crossing, acq.crossing), (1.0, BISECTION));
+        let floor = DeviceParams {
+            noise_floor: Some(3e-4),
+            ..DeviceParams::PAPER
+        };
+        let same = for_device("pll", &floor).unwrap().unwrap();
+        assert_eq!(same.acquisition.unwrap().crossing, 1.0);
         assert_eq!(pll.lock, PLL.lock);
         // The paper's scheme stays as written.
         assert_eq!(for_device("paper", &d), Some(Ok(PAPER)));
         let b = bench_for_device(&d).unwrap();
-        assert!(close(b.ramp_s, 4.0 / hw));
+        assert!(close(b.ramp_s, 4.0 / hw) && close(b.peaks_from_s, 4.0 / hw));
+        assert_eq!(b.omega_err_from_s, BENCH.omega_err_from_s);
         // Every derived preset builds a tracker at the device's rate.
         for (name, _) in PRESETS {
             let s = for_device(name, &d).unwrap().unwrap();
