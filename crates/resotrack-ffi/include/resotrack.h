@@ -135,12 +135,12 @@
 /**
  * Bytes of a `resotrack_tracker32`.
  */
-#define RESOTRACK_TRACKER32_SIZE 1152
+#define RESOTRACK_TRACKER32_SIZE 1280
 
 /**
  * `RESOTRACK_TRACKER32_SIZE` in 8-byte words.
  */
-#define RESOTRACK_TRACKER32_WORDS 144
+#define RESOTRACK_TRACKER32_WORDS 160
 
 /**
  * The commonly tuned settings of a tracker, in physical units (s, rad/s, V).
