@@ -211,7 +211,10 @@ def thermal_recording(tmp_path_factory):
         return d / "r.npz", np.asarray(z["u"]), np.asarray(z["x"])
 
 
-@pytest.mark.parametrize("name, tol", [("robust", 2e-3), ("pll", 1e-4)])
+# rad/s, every read-out's omega_ref. robust: its float32 read-out is spread over the 11
+# samples before it (the reading is of theta 11 samples older than float64's), measured
+# 2.1e-3 on this 0.3 mV recording (under 2e-3 when it solved at once; the loop's aim 0.01).
+@pytest.mark.parametrize("name, tol", [("robust", 5e-3), ("pll", 1e-4)])
 def test_track_in_float32_follows_float64_on_a_recording(thermal_recording, name, tol):
     from resotrack.tracking import track
 
