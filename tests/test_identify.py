@@ -68,6 +68,21 @@ def test_sweep_identifies_another_device(sweep_other):
     assert ident.identify(r.u, r.x, r.ts) == m  # deterministic
 
 
+def test_thetas_standard_deviations_are_the_scatter_over_seeds():
+    """The fit's Cov(theta) against six independent 3 s sweeps of the same device: each
+    coefficient's predicted standard deviation (mean over the seeds) within a factor 2 of the
+    seeds' scatter (measured 0.71-0.96 with eight seeds; F's scatter is kf's, 1e-4 of it)."""
+    th, sd = [], []
+    for seed in range(6):
+        r = gen.generate("sweep", 3.0, OTHER, seed=seed)
+        m = ident.identify(r.u, r.x, r.ts)
+        th.append(m.theta)
+        sd.append(m.sd_theta)
+    ratio = np.std(th, axis=0, ddof=1) / np.mean(sd, axis=0)
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+    assert all(len(s) == 6 and min(s) > 0 for s in sd)
+
+
 def test_to_device_carries_the_floor_and_asks_for_what_a_recording_cannot_tell(sweep_other):
     """The device of an identified model: its fit's noise floor (not the paper's 0.1 mV),
     and the window, drift rate, drive amplitude and rail refused when missing, by name."""
@@ -79,6 +94,7 @@ def test_to_device_carries_the_floor_and_asks_for_what_a_recording_cannot_tell(s
     assert d.noise_floor == m.noise_rms and d.noise_floor == pytest.approx(OTHER.noise, rel=0.05)
     assert d.omega_window == told["window"] and d.max_drift_rate == 0.1 and d.temp_coeff is None
     assert d.sample_rate == pytest.approx(OTHER.rate) and d.model_theta == tuple(m.theta)
+    assert d.model_theta_sd == tuple(m.sd_theta)  # how well it is known: the trackers' P(0) follows
     assert m.to_device(**told, noise_floor=2e-3).noise_floor == 2e-3
     for k in told:
         with pytest.raises(ValueError, match=f"^{k}: required"):
@@ -191,6 +207,15 @@ def test_identify_writes_the_device_file_track_reads(tmp_path, sweep_other, caps
     assert main(["identify", str(sweep), "--out", str(dev_file), "--window", "59900,60100", "--drift-rate", "1",
                  "--drive-amplitude", "0.5", "--u-limit", "10"]) == 0
     dev = Device.load(dev_file)
+    assert dev.model_theta_sd is not None and len(dev.model_theta_sd) == 6
+    from resotrack.simulation import TrackerSettings
+
+    # P(0) in the estimator's units: the largest coefficient variance over the floor^2 (r = 1)
+    assert TrackerSettings.preset("robust", dev).initial_covariance == pytest.approx(
+        max(dev.model_theta_sd) ** 2 / dev.noise_floor ** 2, rel=1e-12)
+    nominal = Device(**{**dev.asdict(), "model_theta_sd": None})
+    assert TrackerSettings.preset("robust", nominal).initial_covariance == TrackerSettings.preset(
+        "robust").initial_covariance
     hw = OTHER.xi * OTHER.resonance
     assert abs(dev.resonance - OTHER.resonance) < 0.1 * hw
     assert abs(dev.damping / OTHER.xi - 1) < 0.03
@@ -200,3 +225,37 @@ def test_identify_writes_the_device_file_track_reads(tmp_path, sweep_other, caps
     t = json.loads(summary.read_text())
     assert t["drive"] == "observed" and t["rate_hz"] == pytest.approx(OTHER.rate, rel=1e-12) and t["device"] == "given"
     assert t["readouts_used"] > 0 and 59900.0 < t["omega_ref_final"] < 60100.0
+
+
+@pytest.mark.parametrize("check, name, value, message", [
+    ("signal", "u", [1.0, 2j], "u: must be real numbers (complex values)"),
+    ("signal", "u", [[1.0, 2.0]], "u: must be 1-D, got shape (1, 2)"),
+    ("signal", "x", [0.0, np.nan, 0.0], "x: NaN or Inf at sample 1"),
+    ("vector", "theta", [1.0, 2j], "theta: expected a 1-D sequence of real numbers, got list (complex values)"),
+    ("vector", "theta", [[1.0, 2.0]], "theta: expected a 1-D sequence of real numbers, got shape (1, 2)"),
+    ("vector", "den", [1.0, 0.5, np.inf], "den: must be finite (NaN or Inf at index 2)"),
+])
+def test_one_vector_check_keeps_both_wordings(check, name, value, message):
+    """identify's signals and models' coefficients share one check (models._vector), each with its
+    own pinned one-line message."""
+    from resotrack import models
+
+    with pytest.raises(ValueError) as e:
+        ident._signal(name, value) if check == "signal" else models._vector(name, value)
+    assert str(e.value) == message
+
+
+def test_the_information_limit_bench_agrees_with_its_closed_forms():
+    """benches/information_limit.py: the RBS's information about omega_r by quadrature equals
+    a^2 |G_r|^2 Ts / (2 xi omega_r) / sigma^2; the smoother's optimum gain is (4 delta^2 J)^(1/3)
+    for a small gain, and a simulated smoother at it has the closed form's rms error."""
+    import information_limit as il
+
+    dev = gen.LabDevice()
+    assert il.rbs_information(dev, dev.resonance) == pytest.approx(il.rbs_closed_form(dev), rel=1e-3)
+    rms, lag, k, q = il.smoother_optimum(1e-6, 1e-3)
+    assert k == pytest.approx((4 * 1e-12 * 1e-3) ** (1 / 3), rel=0.01) and q == pytest.approx(k * k / 1e-3, rel=0.01)
+    assert rms > lag > 0
+    assert il.check(1e-3, 1.0, n=400_000) == pytest.approx(1.0, abs=0.05)  # a time constant of 60 samples
+    m = il.fisher(dev, dev.resonance, dev.resonance)  # the drive at resonance: omega_r and xi orthogonal
+    assert abs(m[0, 1]) < 1e-4 * math.sqrt(m[0, 0] * m[1, 1])

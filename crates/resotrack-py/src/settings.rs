@@ -139,7 +139,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 35] = [
+pub const TRACKER_FIELDS: [&str; 36] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -175,6 +175,7 @@ pub const TRACKER_FIELDS: [&str; 35] = [
     "acquisition_amplitude",
     "acquisition_quiet_s",
     "acquisition_probe",
+    "acquisition_crossing",
 ];
 
 /// The settings renamed (issue 27: one name per concept), as (former name, name). A
@@ -317,6 +318,7 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("acquisition_amplitude", acq.amplitude)?;
     d.set_item("acquisition_quiet_s", acq.quiet_s)?;
     d.set_item("acquisition_probe", acq.probe)?;
+    d.set_item("acquisition_crossing", acq.crossing)?;
     Ok(d)
 }
 
@@ -497,7 +499,8 @@ fn excitation_from_dict(d: &Bound<'_, PyDict>, paper: Excitation) -> PyResult<Ex
 }
 
 /// The phase lock's acquisition (`acquisition_rate`, rad/s per s: None or +inf
-/// for none; `acquisition_amplitude`, `acquisition_quiet_s`, `acquisition_probe`).
+/// for none; `acquisition_amplitude`, `acquisition_quiet_s`, `acquisition_probe`,
+/// `acquisition_crossing`).
 fn acquisition_from_dict(
     d: &Bound<'_, PyDict>,
 ) -> PyResult<Option<resotrack_core::phase_lock::Acquisition>> {
@@ -505,12 +508,14 @@ fn acquisition_from_dict(
     let amplitude: f64 = get(d, "acquisition_amplitude", base.amplitude)?;
     let quiet_s: f64 = get(d, "acquisition_quiet_s", base.quiet_s)?;
     let probe: f64 = get(d, "acquisition_probe", base.probe)?;
+    let crossing: f64 = get(d, "acquisition_crossing", base.crossing)?;
     Ok(off_or(get(d, "acquisition_rate", None)?).map(|rate| {
         resotrack_core::phase_lock::Acquisition {
             rate,
             amplitude,
             quiet_s,
             probe,
+            crossing,
             ..base
         }
     }))
@@ -680,7 +685,7 @@ pub fn noise_config(
 }
 
 /// The keys of a device as the core takes it (`resotrack.device.Device.core_args()`).
-pub const DEVICE_FIELDS: [&str; 9] = [
+pub const DEVICE_FIELDS: [&str; 10] = [
     "ts",
     "omega_r",
     "xi",
@@ -690,10 +695,11 @@ pub const DEVICE_FIELDS: [&str; 9] = [
     "amplitude",
     "u_limit",
     "noise_floor",
+    "model_theta_sd",
 ];
 
 /// The device (`presets::DeviceParams`) from its dict: every key of DEVICE_FIELDS
-/// (noise_floor may be None), validated; a refusal names the key.
+/// (noise_floor and model_theta_sd may be None), validated; a refusal names the key.
 pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
     check_keys(d, "device", &DEVICE_FIELDS)?;
     let item = |k: &str| -> PyResult<Bound<'_, PyAny>> {
@@ -711,6 +717,9 @@ pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
     let noise_floor: Option<f64> = item("noise_floor")?
         .extract()
         .map_err(|e| bad("noise_floor", format!("wrong type ({e})")))?;
+    let model_theta_sd: Option<[f64; 6]> = item("model_theta_sd")?
+        .extract()
+        .map_err(|e| bad("model_theta_sd", format!("must be 6 numbers or None ({e})")))?;
     let dev = DeviceParams {
         ts: num("ts")?,
         omega_r: num("omega_r")?,
@@ -721,6 +730,7 @@ pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
         amplitude: num("amplitude")?,
         u_limit: num("u_limit")?,
         noise_floor,
+        model_theta_sd,
     };
     dev.validate().map_err(err)?;
     Ok(dev)
@@ -738,5 +748,6 @@ pub fn device_to_dict<'py>(py: Python<'py>, d: &DeviceParams) -> PyResult<Bound<
     out.set_item("amplitude", d.amplitude)?;
     out.set_item("u_limit", d.u_limit)?;
     out.set_item("noise_floor", d.noise_floor)?;
+    out.set_item("model_theta_sd", d.model_theta_sd)?;
     Ok(out)
 }
