@@ -598,6 +598,12 @@ impl Solve32 {
         self.stage
     }
 
+    /// Newton's w now (the pole z₀ + w once finished).
+    #[inline(always)]
+    pub fn w(&self) -> Complex<f32> {
+        self.w
+    }
+
     /// True once every piece has run (further [`Solve32::advance`] calls do nothing).
     #[inline(always)]
     pub fn is_done(&self) -> bool {

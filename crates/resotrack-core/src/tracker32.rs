@@ -45,7 +45,6 @@
 //! and margins) runs once in float64; nothing per sample does (the projecting
 //! guard's rare path aside, see [`crate::rpe32`]).
 
-use nalgebra::Complex;
 
 use crate::error::Error;
 use crate::sensor_guard::{SensorGuard, SensorGuardState};
@@ -154,12 +153,15 @@ impl PoleLock32 {
     /// The pole solve for the read-out due now: the spread one, its pieces left
     /// run now (none unless the period is shorter than [`READOUT32_LEAD`]: then the
     /// snapshot is θ̂ now).
-    #[cold]
-    fn finish_solve(&mut self) -> Result<(crate::rpe32::Reading32, Complex<f32>), Error> {
+    #[inline]
+    fn finish_solve(&mut self) -> Option<crate::rpe32::Reading32> {
         let est = &self.est;
         let s = self.solve.get_or_insert_with(|| est.begin());
         while !s.advance(est.pole()) {}
-        s.result().unwrap_or(Err(Error::NoComplexPole))
+        match s.stage() {
+            crate::rpe32::SolveStage::Done(r) => r,
+            _ => None,
+        }
     }
 
     /// The solve under way (None: none begun).
@@ -369,11 +371,10 @@ impl Lock32State {
     /// reading warm-starts the next solve; the solve is over either way.
     fn decided(&mut self, used: bool) {
         if let Self::Pole(p) = self {
-            if let Some(Some(Ok((_, w)))) = p.solve.take().map(|s| s.result()) {
-                if used {
-                    p.est.accept(w);
-                }
+            if let (true, Some(s)) = (used, &p.solve) {
+                p.est.accept(s.w());
             }
+            p.solve = None;
         }
     }
 
@@ -399,7 +400,7 @@ impl Lock32State {
                 }
                 // The reading is a proposal like the phase loop's: ω̂ itself, at the
                 // rate limit (the float64 read-out's rule), of the spread solve.
-                let (r, _) = p.finish_solve().ok()?;
+                let r = p.finish_solve()?;
                 let w_hat = p.origin + r.offset;
                 Some((w_hat, w_hat, max_step))
             }
