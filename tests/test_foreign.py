@@ -65,8 +65,10 @@ def test_observing_a_foreign_drive_at_250_khz_identifies_the_resonance(drifting)
 
 def test_the_guard_would_hold_a_foreign_recording_so_observing_turns_it_off(drifting):
     # the guard compares x with the tracker's own reference, which did not drive this recording
+    # (here the paper's bench's, ramped over 4 s; with the device's 0.61 s ramp its phase happens to
+    # stay within the threshold of x's for this 1 s recording, with 0.3 s and 2 s it does not)
     u, x, _ = drifting
-    forced = track(u, x, FOREIGN_DEFAULT, ts=DEV.ts, device=NOMINAL, replay=True)
+    forced = track(u, x, FOREIGN_DEFAULT, ts=DEV.ts, device=NOMINAL, replay=True, amplitude=0.5, ramp_s=4.0)
     assert forced.counts["readouts_held"] > 50 and forced.counts["estimator_held"] > 100_000
     observed = Tracking(FOREIGN_DEFAULT, ts=DEV.ts, device=NOMINAL)
     assert observed.settings.sensor_guard_threshold is None
