@@ -32,6 +32,15 @@
 //! ([`runs_in_float32`]). Each sample branches once on the lock and runs a body
 //! with that lock's code only.
 //!
+//! The pole lock's read-out is spread over samples so that no sample carries it
+//! whole ([`READOUT32_LEAD`]): the θ̂ snapshot 11 samples before the read-out is
+//! due, one piece of the pole solve per sample after it ([`crate::rpe32::Solve32`]:
+//! the Newton iterations, the angle, the damping), the decision at the read-out's
+//! sample. The reading is the at-once solve's from that snapshot, to the bit; its
+//! latency is 11 samples (176 µs at 62.5 kHz), the read-outs' samples are the
+//! float64 tracker's. This is the float32 tracker's behaviour; the float64 tracker
+//! (the paper's algorithm) solves at once from θ̂ at the read-out.
+//!
 //! Initialisation (the model at resonance, the increment of omega_start, θ₀'s pole
 //! and margins) runs once in float64; nothing per sample does (the projecting
 //! guard's rare path aside, see [`crate::rpe32`]).
@@ -44,7 +53,7 @@ use crate::phase_lock::{loop_update, LoopCoefficients, LoopState, Target, Thresh
 use crate::readout::{decide, too_much_held, ReadoutCounts, ReadoutEvent};
 use crate::readout::Reinit;
 use crate::reference::{Ramp, ReferenceConfig};
-use crate::rpe32::{Accumulation, Estimator32, Factor};
+use crate::rpe32::{Accumulation, Estimator32, Factor, Solve32, SOLVE32_PIECES};
 use crate::tracker::{Lock, LockConfig, Status, TrackerConfig, TrackerSettings, N_THETA};
 use crate::trig::sincos_turn;
 
@@ -70,6 +79,17 @@ pub fn runs_in_float32(settings: &TrackerSettings) -> bool {
 /// thermal recording (`examples/replay32`, `benches/results/replay32.txt`).
 pub const POLE_ACCUMULATION: (Accumulation, Factor) = (Accumulation::Compensated, Factor::Ud);
 
+/// The pole lock's read-out is spread over the samples before it: the θ̂ snapshot
+/// (and Newton's polynomial) is taken `READOUT32_LEAD` samples before the read-out
+/// is due, the [`SOLVE32_PIECES`] pieces of the pole solve ([`Solve32`]: Newton
+/// iterations, the angle, the damping) run one per sample after it, and at the
+/// read-out sample itself only the decision (held share, interval, rate limit, the
+/// NCO's increment). The reading applied at sample t is θ̂(t − 11)'s: a latency of
+/// 11 samples, 176 µs at 62.5 kHz (11·Ts), the same for every decision. A read-out
+/// period of at most `READOUT32_LEAD` samples solves at the read-out, at once.
+/// The float64 tracker solves at once from θ̂(t) (the paper's read-out).
+pub const READOUT32_LEAD: u32 = SOLVE32_PIECES as u32 + 1;
+
 /// The acquisition's levels as positions of the reference's ramp of `ramp_n` samples.
 fn hold_of(cfg: &TrackerConfig, ramp_n: u32) -> Option<Hold32> {
     cfg.acquisition.map(|a| Hold32 {
@@ -88,8 +108,9 @@ pub struct PoleLock32 {
     /// ω₀ of the read-out − omega_start, rad/s.
     origin: f32,
     reinit: Option<Reinit>,
-    /// The last solved pole's w, handed to the read-out's warm start once used.
-    pending: Option<Complex<f32>>,
+    /// The next read-out's pole solve, begun [`READOUT32_LEAD`] samples before it
+    /// (None: not begun); its pole warm-starts the solve after it once used.
+    solve: Option<Solve32>,
 }
 
 impl PoleLock32 {
@@ -113,8 +134,37 @@ impl PoleLock32 {
     fn restart(&self) -> Self {
         let mut p = *self;
         p.est.restart();
-        p.pending = None;
+        p.solve = None;
         p
+    }
+
+    /// The read-out's pieces before it is due, `to_go` samples from it: the θ̂
+    /// snapshot at [`READOUT32_LEAD`], then one piece of the solve per sample.
+    #[inline(always)]
+    fn spread(&mut self, to_go: u32) {
+        if to_go == READOUT32_LEAD {
+            self.solve = Some(self.est.begin());
+        } else if let Some(s) = &mut self.solve {
+            if !s.is_done() {
+                s.advance(self.est.pole());
+            }
+        }
+    }
+
+    /// The pole solve for the read-out due now: the spread one, its pieces left
+    /// run now (none unless the period is shorter than [`READOUT32_LEAD`]: then the
+    /// snapshot is θ̂ now).
+    #[cold]
+    fn finish_solve(&mut self) -> Result<(crate::rpe32::Reading32, Complex<f32>), Error> {
+        let est = &self.est;
+        let s = self.solve.get_or_insert_with(|| est.begin());
+        while !s.advance(est.pole()) {}
+        s.result().unwrap_or(Err(Error::NoComplexPole))
+    }
+
+    /// The solve under way (None: none begun).
+    pub fn solve_in_progress(&self) -> Option<&Solve32> {
+        self.solve.as_ref()
     }
 }
 
@@ -315,11 +365,14 @@ impl Lock32State {
         }
     }
 
-    /// The proposal was used: the pole lock's next solve starts from its pole.
-    fn used(&mut self) {
+    /// The read-out's decision made (`used`: its proposal was): a used pole
+    /// reading warm-starts the next solve; the solve is over either way.
+    fn decided(&mut self, used: bool) {
         if let Self::Pole(p) = self {
-            if let Some(w) = p.pending.take() {
-                p.est.accept(w);
+            if let Some(Some(Ok((_, w)))) = p.solve.take().map(|s| s.result()) {
+                if used {
+                    p.est.accept(w);
+                }
             }
         }
     }
@@ -340,14 +393,13 @@ impl Lock32State {
                 g.and_then(|g| loop_update(&mut p.state, &c, g, d_ref, max_step, step))
             }
             Self::Pole(p) => {
-                p.pending = None;
                 if held {
+                    p.solve = None;
                     return None;
                 }
                 // The reading is a proposal like the phase loop's: ω̂ itself, at the
-                // rate limit (the float64 read-out's rule).
-                let (r, w) = p.est.solve().ok()?;
-                p.pending = Some(w);
+                // rate limit (the float64 read-out's rule), of the spread solve.
+                let (r, _) = p.finish_solve().ok()?;
                 let w_hat = p.origin + r.offset;
                 Some((w_hat, w_hat, max_step))
             }
@@ -440,6 +492,7 @@ impl Tracker32 {
                     enter: a.settings.enter as f32,
                     leave: a.settings.leave as f32,
                     blocks: a.settings.blocks,
+                    crossing: a.settings.crossing as f32,
                 }),
             },
             acquire_step: cfg.acquisition.map_or(0.0, |a| a.step as f32),
@@ -459,7 +512,7 @@ impl Tracker32 {
                     origin: (est.omega0() - omega_start) as f32,
                     est,
                     reinit: cfg.readout.reinit,
-                    pending: None,
+                    solve: None,
                 })
             }
         };
@@ -747,6 +800,11 @@ impl Tracker32 {
             if self.readout.to_readout == 0 {
                 self.readout.to_readout = c.period;
                 readout = Some(self.read());
+            } else if POLE {
+                // The pole solve's pieces, one per sample before the read-out.
+                if let Lock32State::Pole(p) = &mut self.lock {
+                    p.spread(self.readout.to_readout);
+                }
             }
         }
         // The re-initialisation schedule (pole lock; 0: none), after the read-out.
@@ -788,8 +846,9 @@ impl Tracker32 {
             &mut r.d_hat,
             &mut r.counts,
         );
-        if let ReadoutEvent::Used(_) = ev {
-            self.lock.used();
+        let used = matches!(ev, ReadoutEvent::Used(_));
+        self.lock.decided(used);
+        if used {
             r.last_used = self.t;
             self.nco.inc = c
                 .inc0
@@ -857,6 +916,210 @@ mod tests {
         th[4] = rad * rad + 2.0 * q * rad * c;
         th[5] = -q * rad * rad;
         th
+    }
+
+    /// u(t) a tone at `omega` (rad/s) plus an LCG's noise, x the output of the model
+    /// `theta` to it (float64), with a little measurement noise: data of a model
+    /// with a complex pole, sampled at `ts` (s).
+    fn model_data(theta: [f64; 6], ts: f64, omega: f64, n: usize) -> (Vec<f32>, Vec<f32>) {
+        let [b1, b2, b3, f1, f2, f3] = theta;
+        let (mut u, mut x) = (vec![0.0f64; n], vec![0.0f64; n]);
+        let mut z = 12345u64;
+        let mut noise = || {
+            z = z.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((z >> 33) % 2001) as f64 / 1000.0 - 1.0
+        };
+        for t in 0..n {
+            u[t] = 0.02 * libm::sin(omega * ts * t as f64) + 0.02 * noise();
+            let at = |v: &[f64], k: usize| if t >= k { v[t - k] } else { 0.0 };
+            x[t] = -f1 * at(&x, 1) - f2 * at(&x, 2) - f3 * at(&x, 3)
+                + b1 * at(&u, 1)
+                + b2 * at(&u, 2)
+                + b3 * at(&u, 3);
+        }
+        let x = x.iter().map(|&v| (v + 1e-4 * noise()) as f32).collect();
+        (u.iter().map(|&v| v as f32).collect(), x)
+    }
+
+    /// Runs `s` (its read-out every `period` samples) on (u, x) and checks every
+    /// read-out against the at-once solve from the θ̂ snapshot READOUT32_LEAD
+    /// samples before it: the same reading, damping and pole to the bit, applied at
+    /// the read-out's sample. Returns (read-outs, used).
+    fn check_spread(
+        name: &str,
+        tr: &mut Tracker32,
+        u: &[f32],
+        x: &[f32],
+        period: u32,
+    ) -> (u32, u32) {
+        let mut snapshot: Option<Tracker32> = None;
+        let (mut reads, mut used) = (0, 0);
+        for (t, (&up, &xt)) in core::iter::once(&0.0).chain(u).zip(x).enumerate() {
+            let before = *tr;
+            let o = tr.step(up, xt).unwrap();
+            let to_go = tr.readout().to_readout;
+            let p = tr.pole_lock().unwrap();
+            if to_go == READOUT32_LEAD {
+                // The snapshot: θ̂ after this sample, the warm start now.
+                snapshot = Some(*tr);
+                assert!(p.solve_in_progress().is_some(), "{name}");
+            } else if o.status.readout.is_none() {
+                // Between: the reference has not moved.
+                assert_eq!(tr.readout().d_ref, before.readout().d_ref, "{name} {t}");
+            }
+            let Some(snap) = snapshot else { continue };
+            let sp = snap.pole_lock().unwrap();
+            let at_once = sp.estimator().solve();
+            if to_go == 1 {
+                // Every piece has run: the same reading, damping and pole, to the bit.
+                let spread = p.solve_in_progress().unwrap().result().unwrap();
+                assert_eq!(spread, at_once, "{name} {t}");
+            }
+            if let Some(ev) = o.status.readout {
+                reads += 1;
+                assert_eq!(t as u32 + 1, period * reads, "{name}: the read-out's sample");
+                let want = at_once.map(|(r, _)| sp.origin + r.offset);
+                match (ev, want) {
+                    (ReadoutEvent::Used(w), Ok(v)) => {
+                        used += 1;
+                        assert_eq!(w.to_bits(), v.to_bits(), "{name} {t}");
+                        // The warm start moved to the spread solve's pole.
+                        let mut pole = *sp.estimator().pole();
+                        pole.accept(at_once.unwrap().1);
+                        assert_eq!(tr.pole_lock().unwrap().estimator().pole(), &pole);
+                    }
+                    (ReadoutEvent::Refused(w), Ok(v)) => assert_eq!(w.to_bits(), v.to_bits()),
+                    (ReadoutEvent::Refused(w), Err(_)) => assert!(w.is_nan()),
+                    other => panic!("{name} {t}: {other:?}"),
+                }
+                assert!(tr.pole_lock().unwrap().solve_in_progress().is_none());
+                snapshot = None;
+            }
+        }
+        (reads, used)
+    }
+
+    #[test]
+    fn the_spread_read_out_equals_the_solve_at_once_from_its_snapshot() {
+        // Every preset that reads a pole, with a 10 ms read-out (the paper's 15 s
+        // made short) and a re-initialisation 620 samples apart, so that it falls
+        // between a read-out's snapshot and the read-out (a reset of θ̂ there must
+        // not change the reading); no sensor guard (the data is not a closed loop).
+        let (u, x) = model_data(THETA0, TS, 72_790.0, 625 * 8);
+        let mut presets_checked = 0;
+        for (name, s) in presets::PRESETS {
+            if !matches!(s.lock, Lock::Pole) {
+                continue;
+            }
+            let s = TrackerSettings {
+                readout_period_s: 625.0 * TS,
+                reset: s.reset.map(|(_, th)| (620.0 * TS, th)),
+                sensor_guard_threshold: None,
+                sensor_guard_max_hold_s: None,
+                ..s
+            };
+            let mut tr = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
+            let (reads, used) = check_spread(name, &mut tr, &u, &x, 625);
+            assert_eq!(reads, 8, "{name}");
+            assert!(used >= 4, "{name}: {used} of {reads} used");
+            presets_checked += 1;
+        }
+        assert!(presets_checked >= 6, "{presets_checked}");
+    }
+
+    #[test]
+    fn the_spread_read_out_on_another_device_and_a_period_shorter_than_its_lead() {
+        // A 15 kHz resonator at Q 50,000 sampled at 250 kHz: a 10 ms read-out is
+        // 2,500 samples, the latency the same 11 samples (44 µs).
+        let (ts, omega) = (4e-6, core::f64::consts::TAU * 15_000.0);
+        let (rad, q) = (libm::exp(-1e-5 * omega * ts), 0.3);
+        let c = libm::cos(omega * ts);
+        let theta = [
+            2e-4,
+            -1e-4,
+            -0.5e-4,
+            -2.0 * rad * c - q,
+            rad * rad + 2.0 * q * rad * c,
+            -q * rad * rad,
+        ];
+        let (u, x) = model_data(theta, ts, omega + 3.0, 2500 * 4);
+        for (name, s) in [("robust", presets::ROBUST), ("kalman", presets::KALMAN)] {
+            let s = TrackerSettings {
+                prefilter_band: s.prefilter_band.map(|_| (omega - 2000.0, omega + 2000.0)),
+                interval: Some((omega - 100.0, omega + 100.0)),
+                sensor_guard_threshold: None,
+                sensor_guard_max_hold_s: None,
+                ..s
+            };
+            let mut tr = Tracker32::from_settings(&s, ts, omega, theta, 0.5, 0.01).unwrap();
+            assert_eq!(tr.config().period, 2500);
+            let (reads, used) = check_spread(name, &mut tr, &u, &x, 2500);
+            assert_eq!(reads, 4, "{name}");
+            assert!(used >= 2, "{name}: {used} of {reads} used");
+        }
+        // A read-out every 8 samples (shorter than the lead): solved at once from θ̂
+        // at the read-out, as the tracker whose spread never begins.
+        let s = TrackerSettings {
+            readout_period_s: 8.0 * TS,
+            sensor_guard_threshold: None,
+            sensor_guard_max_hold_s: None,
+            ..presets::ROBUST
+        };
+        let mut tr = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
+        let (u, x) = model_data(THETA0, TS, 72_790.0, 800);
+        let mut up = 0.0;
+        for (k, &xt) in x.iter().enumerate() {
+            let at_once = tr;
+            let o = tr.step(up, xt).unwrap();
+            assert!(tr.pole_lock().unwrap().solve_in_progress().is_none());
+            if let Some(ReadoutEvent::Used(w)) = o.status.readout {
+                // The same sample on a copy, then eq. (8) on its θ̂ at once.
+                let mut p = match at_once.lock {
+                    Lock32State::Pole(p) => p,
+                    _ => unreachable!(),
+                };
+                assert!(p.sample(up, xt, true));
+                let (r, _) = p.estimator().solve().unwrap();
+                assert_eq!(w.to_bits(), (p.origin + r.offset).to_bits(), "{k}");
+            }
+            up = u[k];
+        }
+        assert!(tr.readout().counts.used >= 50, "{:?}", tr.readout().counts);
+    }
+
+    #[test]
+    fn a_snapshot_taken_mid_solve_continues_bit_for_bit() {
+        let (u, x) = model_data(THETA0, TS, 72_790.0, 700);
+        let s = TrackerSettings {
+            sensor_guard_threshold: None,
+            sensor_guard_max_hold_s: None,
+            ..presets::ROBUST
+        };
+        let mut tr = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
+        let mut up = 0.0;
+        for k in 0..619 {
+            tr.step(up, x[k]).unwrap();
+            up = u[k];
+        }
+        // 619 samples: the snapshot was taken at 614, four pieces have run.
+        assert!(tr.pole_lock().unwrap().solve_in_progress().is_some());
+        let mut words = [0u64; 1024];
+        let mut n = 0;
+        tr.save_state(&mut |w| {
+            words[n] = w;
+            n += 1;
+        });
+        let mut r = Tracker32::from_settings(&s, TS, OMEGA_R_NOMINAL, THETA0, 0.5, 0.01).unwrap();
+        let mut rd = crate::snapshot::Reader::new(&words[..n]);
+        r.restore_state(&mut rd).unwrap();
+        rd.finish().unwrap();
+        assert_eq!(r, tr);
+        for k in 619..700 {
+            assert_eq!(tr.step(up, x[k]), r.step(up, x[k]));
+            up = u[k];
+        }
+        assert_eq!(r, tr);
+        assert_eq!(tr.readout().counts.used + tr.readout().counts.refused, 1);
     }
 
     #[test]
@@ -1104,7 +1367,7 @@ mod tests {
 /// written: a snapshot is restored onto a tracker built by [`Tracker32::new`] from
 /// the same configuration.
 impl Tracker32 {
-    const TAG: u64 = crate::snapshot::tag(b"TRK32 v1");
+    const TAG: u64 = crate::snapshot::tag(b"TRK32 v4"); // changed layouts: v2 the recursions' low parts (rpe32), v3 the spread read-out, v4 the acquisition's crossing state
 
     /// Writes the state (not the configuration) as words;
     /// [`Tracker32::restore_state`] reads it back.
@@ -1137,13 +1400,16 @@ impl Tracker32 {
                 put_f32s(out, [s.integral, s.error, s.gain].iter());
                 out(s.acquiring as u64);
                 out(s.streak as u64);
+                put_f32s(out, [s.sweep].iter());
+                out(s.run as u64);
             }
             Lock32State::Pole(p) => {
                 out(1);
                 p.est.save_state(out);
-                out(p.pending.is_some() as u64);
-                let w = p.pending.unwrap_or(Complex::new(0.0, 0.0));
-                put_f32s(out, [w.re, w.im].iter());
+                out(p.solve.is_some() as u64);
+                if let Some(s) = &p.solve {
+                    s.save_state(out);
+                }
             }
         }
         out(self.t);
@@ -1211,6 +1477,14 @@ impl Tracker32 {
                     gain,
                     acquiring: r.bool()?,
                     streak: r.u32()?,
+                    sweep: {
+                        let [sweep] = r.f32s()?;
+                        if !(sweep > 0.0 && sweep <= 1.0) {
+                            return Err(BAD_SNAPSHOT);
+                        }
+                        sweep
+                    },
+                    run: r.u32()?,
                 };
             }
             Lock32State::Pole(p) => {
@@ -1218,9 +1492,7 @@ impl Tracker32 {
                     return Err(BAD_SNAPSHOT);
                 }
                 p.est.restore_state(r)?;
-                let some = r.bool()?;
-                let w = Complex::new(r.f32()?, r.f32()?);
-                p.pending = some.then_some(w);
+                p.solve = if r.bool()? { Some(Solve32::restore_state(r)?) } else { None };
             }
         }
         n.t = r.word()?;
