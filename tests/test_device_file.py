@@ -207,6 +207,11 @@ def test_a_built_tracker_starts_from_its_devices_model_rate_and_resonance():
     assert np.array_equal(a["omega_hat"], b["omega_hat"]) and len(a["omega_hat"]) > 0
     paper = TrackerSettings.preset("robust").build(Device.paper())
     assert paper.omega_ref == NOMINAL_DEVICE.resonance
+    # the reference of eq. (9): the bench for the device (its drive, the ramp in its time constant)
+    bench = _core.bench_for_device(dev.core_args())
+    assert tr.__getstate__()[2:6] == (dev.sample_period, dev.resonance, bench["amplitude"], bench["ramp_s"])
+    assert bench["ramp_s"] < _core.BENCH_DEFAULTS["ramp_s"]  # a faster resonator than the paper's
+    assert paper.__getstate__()[4:6] == (_core.BENCH_DEFAULTS["amplitude"], _core.BENCH_DEFAULTS["ramp_s"])
 
 
 @pytest.mark.parametrize("sd, msg", [
