@@ -14,7 +14,8 @@ Prints three Markdown tables (docs/device-loop.md holds them):
    at both ends, the device's max_temp_rate), each starting cold at one end of the range
    (the tracker starts at the device's nominal resonance): per tracker and precision
    omega_err_peak in half-widths (from 30 s, the bench's omega_err_from_s), u_peak
-   against the oracle loop's on the same profile and seed (from 4 s, and from 30 s),
+   against the oracle loop's on the same profile and seed (from the bench's peaks_from_s:
+   the paper's 4 s in the device's resonator time constant, and from 30 s),
    lock_s and saturated_s;
 2. the faults (``scenarios.FAULT_CASES``) at the reference temperature and along a ramp
    at max_temp_rate from 30 s: the worst recovered_s over the seeds;
@@ -120,8 +121,9 @@ def main(argv=None):
         v, met = worst.get(aim, (-float("inf"), True))
         worst[aim] = (max(v, value), met and ok)
 
-    print("\n| ramp | tracker | precision | seed | omega_err_peak (half-widths) | u_peak (V) | u_peak / oracle's "
-          "(from 4 s) | from 30 s | lock_s | saturated_s | warnings |")
+    peaks_from = cfg(ramps(dev)["up"], "pll").peaks_from_s
+    print(f"\n| ramp | tracker | precision | seed | omega_err_peak (half-widths) | u_peak (V) | u_peak / oracle's "
+          f"(from peaks_from_s = {peaks_from:.3g} s) | from 30 s | lock_s | saturated_s | warnings |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for key, r in res.items():
         if key[0] != "ramp" or key[2] == "oracle":
@@ -136,7 +138,7 @@ def main(argv=None):
         print(f"| {rname} | {t} | {prec} | {seed} | {err:.4f} | {m['u_peak']:.4f} | {ratio4:.4f} | {ratio30:.4f} | "
               f"{'never' if lock is None else f'{lock:.2f}'} | {m['saturated_s']:.3f} | {len(m['warnings'])} |")
         note("omega_err_peak <= 0.01 half-widths", err, err <= 0.01)
-        note("u_peak <= 1.02 oracle's (from 4 s)", ratio4, ratio4 <= 1.02)
+        note("u_peak <= 1.02 oracle's (from peaks_from_s)", ratio4, ratio4 <= 1.02)
         note("u_peak <= 1.02 oracle's (from 30 s)", ratio30, ratio30 <= 1.02)
         note("lock_s <= 10 s", float("inf") if lock is None else lock, lock is not None and lock <= 10.0)
         note("saturated_s <= 1 s", m["saturated_s"], m["saturated_s"] <= 1.0)
