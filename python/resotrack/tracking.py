@@ -37,7 +37,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import _core
-from .plant import NOMINAL, OMEGA_R_NOMINAL, TS
+from .plant import TS
+from .device import Device
 from .simulation import TrackerSettings
 
 FOREIGN_DEFAULT = "robust"
@@ -85,14 +86,17 @@ def _device_ts(device):
 
 
 def _at_rate(device, ts: float):
-    """``device`` with its ``sample_rate`` set to 1 / ts (its ``model_theta``, at the old rate, dropped:
-    the model is then the ZOH at ts); the device itself if it states no rate or that one."""
+    """``device`` with its ``sample_rate`` set to 1 / ts (its ``model_theta``, at the old rate, dropped
+    with its standard deviations: the model is then the ZOH at ts, a nominal one); the device itself if
+    it states no rate or that one."""
     dts = _device_ts(device)
     if dts is None or math.isclose(dts, ts, rel_tol=1e-9):
         return device
     changes = {"sample_rate": 1.0 / ts}
     if getattr(device, "model_theta", None) is not None:
         changes["model_theta"] = None
+        if getattr(device, "model_theta_sd", None) is not None:
+            changes["model_theta_sd"] = None
     return replace(device, **changes)
 
 
@@ -264,8 +268,8 @@ class Tracking:
         default): a foreign drive observed: the sensor guard is off and the
         phase locks are refused (see the module docstring).
     amplitude, ramp_s, ramp : optional
-        The reference of eq. (9) (default: the bench's), as in
-        ``TrackerSettings.build``; a replay uses the loop's.
+        The reference of eq. (9) (default: the bench for the device, as in
+        ``TrackerSettings.build``); a replay uses the loop's.
 
     Raises
     ------
@@ -312,16 +316,14 @@ class Tracking:
         self.precision = precision
         self.drive = "replayed" if replay else "observed"
         self.device_source = source
-        if theta0 is None:
-            theta0 = (NOMINAL.theta(ts) if device is None else device.theta(ts))
-        if omega_start is None:
-            omega_start = OMEGA_R_NOMINAL if device is None else device.resonance
-        if device is not None:
+        if omega_start is not None and device is not None:
             lo, hi = device.omega_window
             if not lo <= omega_start <= hi:
                 raise ValueError(f"omega_start: {omega_start:g} rad/s is outside the device's window "
                                  f"{lo:g}..{hi:g} rad/s")
-        self._tr = self.settings.build(theta0, ts=ts, omega_start=omega_start, precision=precision,
+        # no device: the paper's (at the paper's rate, or with the caller's theta0 at theirs)
+        self._tr = self.settings.build(Device.paper() if device is None else device, theta0, ts=ts,
+                                       omega_start=omega_start, precision=precision,
                                        amplitude=amplitude, ramp_s=ramp_s, ramp=ramp)
         self._parts = []
         self._u_last = 0.0
