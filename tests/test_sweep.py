@@ -213,6 +213,28 @@ def test_the_local_cluster_listens_on_the_loopback_interface_only(cluster2):
     assert all(w["nthreads"] == 1 for w in info["workers"].values())
 
 
+def test_the_workers_run_with_the_engines_quiet_settings(monkeypatch):
+    """A worker process has the engine's intervals (not Dask's 20 ms tick and 100 ms memory
+    monitor, no profiler) and Dask's worker environment but its malloc trim threshold."""
+    # (a Dask nanny leaves its environment in this process: none left from an earlier cluster)
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    want = {k: v for k, v in sweep.WORKER_CONFIG.items() if k != "distributed.scheduler.worker-saturation"}
+    assert want["distributed.admin.tick.interval"] != dask.config.get("distributed.admin.tick.interval")
+
+    def settings():
+        import os
+
+        import dask
+
+        return {k: dask.config.get(k) for k in want}, {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_",
+                                                                                      "OMP_NUM_THREADS")}
+
+    with sweep.Cluster(workers=1) as c:
+        (cfg, env), = c.client.run(settings).values()
+    assert cfg == want
+    assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"}
+
+
 def test_the_command_prints_the_summary_and_draws_the_figures(grid_run, capsys):
     d, _, _ = grid_run
     rc = cli.main(["sweep", str(d / "spec.toml"), "--out", str(d / "out"), "--quiet"])

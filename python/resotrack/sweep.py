@@ -648,6 +648,32 @@ def _warm():
     return os.getpid()
 
 
+WORKER_CONFIG = {
+    # Two runs per worker thread (one running, one waiting), so that no worker idles for the
+    # scheduler's round trip between runs; a worker that dies sends both back to be retried.
+    "distributed.scheduler.worker-saturation": 2.0,
+    # What a worker process does beside its run, each needing the GIL that the run's block
+    # loop releases and takes back at every block (10 ms simulated, tens of us): the statistical profiler (every thread's stack
+    # every 10 ms), the event loop's watchdog tick (every 20 ms), the memory monitor (every
+    # 100 ms), the system monitor (every 500 ms; the dashboard's plots) and, when gilknocker
+    # is installed, its GIL probe (every 1 ms). Off or at most once a second: an idle
+    # worker used 20.6 ms of CPU per second with Dask's intervals, 3.9 with these
+    # (docs/benchmarks.md, "The sweep worker's overhead").
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+}
+"""The Dask settings a :class:`Cluster` starts its scheduler, nannies and workers with."""
+
+WORKER_ENVIRON = {"MALLOC_TRIM_THRESHOLD_": None}
+"""Changes to the environment Dask's nannies give a worker process (``None``: not set), over
+Dask's own (``distributed.nanny.pre-spawn-environ``: one thread for OpenMP, MKL and OpenBLAS,
+kept). Dask's 64 KiB malloc trim threshold hands a run's freed arrays back to the system, and
+the next run faults them in again: about 1,000 page faults per run more than a direct call."""
+
+
 class Cluster:
     """A Dask client: a LocalCluster on the loopback interface (one single-threaded worker
     process per core by default), or an existing scheduler (tcp:// or tls://)."""
@@ -661,12 +687,8 @@ class Cluster:
         import logging
 
         self.cluster = None
-        # Two runs per worker thread (one running, one waiting), so that no worker idles for the
-        # scheduler's round trip between runs; a worker that dies sends both back to be retried.
-        # The worker's statistical profiler samples every thread's stack every 10 ms, holding
-        # the GIL the block loop needs (one measurement: runs 11 % slower with it, 3 % without).
-        with dask.config.set({"distributed.scheduler.worker-saturation": 2.0,
-                              "distributed.worker.profile.enabled": False}):
+        environ = {**dask.config.get("distributed.nanny.pre-spawn-environ"), **WORKER_ENVIRON}
+        with dask.config.set({**WORKER_CONFIG, "distributed.nanny.pre-spawn-environ": environ}):
             if scheduler is None:
                 n = workers or os.cpu_count() or 1
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",

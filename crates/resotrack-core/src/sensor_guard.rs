@@ -27,6 +27,15 @@ pub struct SensorGuard<F = f64> {
 }
 
 impl SensorGuard {
+    /// No guard: an error is never above an infinite threshold (nor is a NaN), so
+    /// every sample is learnt from, as without a guard (the tracker's per-sample path
+    /// runs this one rather than branch on an `Option`).
+    pub const OFF: SensorGuard = SensorGuard {
+        threshold: f64::INFINITY,
+        holdoff: 0,
+        max_hold: None,
+    };
+
     /// The same guard with its threshold in float32.
     pub fn to_f32(&self) -> SensorGuard<f32> {
         SensorGuard {

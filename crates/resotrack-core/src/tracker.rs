@@ -434,14 +434,29 @@ pub struct Tracker {
     level_progress: f64,
     /// The sample of the last used reading (phase lock).
     last_used: u64,
+    /// The first sample at which the level can move ([`Tracker::level_due`], a
+    /// function of the state above: no snapshot word).
+    level_due: u64,
     t: u64,
+    /// The configuration as the per-sample path reads it, resolved once by [`Tracker::new`].
+    plan: SamplePlan,
+}
+
+/// What the per-sample path reads of a [`TrackerConfig`], resolved from it once, so
+/// that a sample branches on no `Option` or `enum` of the configuration: the sensor
+/// guard (when off, [`SensorGuard::OFF`], which never holds) and whether the
+/// estimator runs ([`Tracker::identifies`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SamplePlan {
+    guard: SensorGuard,
+    identifies: bool,
 }
 
 impl Tracker {
     /// A tracker at rest.
     pub fn new(cfg: TrackerConfig) -> Result<Self, Error> {
         cfg.validate()?;
-        Ok(Self {
+        let mut tracker = Self {
             estimator: Estimator::new(cfg.theta0, cfg.estimator, cfg.prefilter)?,
             readout: Readout::new(cfg.readout, cfg.omega_start)?,
             guard_state: SensorGuardState::default(),
@@ -465,9 +480,16 @@ impl Tracker {
             level: if cfg.acquisition.is_some() { 0.0 } else { 1.0 },
             level_progress: 0.0,
             last_used: 0,
+            level_due: 0,
             t: 0,
+            plan: SamplePlan {
+                guard: cfg.sensor_guard.unwrap_or(SensorGuard::OFF),
+                identifies: Self::identifies_with(&cfg.lock),
+            },
             cfg,
-        })
+        };
+        tracker.level_due = tracker.level_due();
+        Ok(tracker)
     }
 
     /// The coefficients.
@@ -572,7 +594,7 @@ impl Tracker {
     /// Whether the estimator runs (all but a phase loop with a fixed target).
     #[inline(always)]
     fn runs_estimator(&self) -> bool {
-        self.identifies()
+        self.plan.identifies
     }
 
     /// Whether the tracker identifies a model, i.e. runs the RPE estimator: every
@@ -580,7 +602,12 @@ impl Tracker {
     /// read it through [`crate::track::Track::identifies`]).
     #[inline(always)]
     pub fn identifies(&self) -> bool {
-        !matches!(self.cfg.lock, LockConfig::Phase(_, Target::Nominal, _))
+        Self::identifies_with(&self.cfg.lock)
+    }
+
+    /// [`Tracker::identifies`] for the lock `lock`.
+    fn identifies_with(lock: &LockConfig) -> bool {
+        !matches!(lock, LockConfig::Phase(_, Target::Nominal, _))
     }
 
     /// The lock-in's sample (phase-locked trackers only).
@@ -595,39 +622,17 @@ impl Tracker {
     /// updates its state).
     #[inline(always)]
     fn sensor_guard(&mut self, x: f64, x_ref: f64) -> bool {
-        match &self.cfg.sensor_guard {
-            None => true,
-            Some(g) => g.learn(&mut self.guard_state, self.t, x_ref - x),
-        }
+        self.plan
+            .guard
+            .learn(&mut self.guard_state, self.t, x_ref - x)
     }
 
     /// The end of every sample: count it, run the read-out schedule.
     #[inline(always)]
     fn finish(&mut self, learn: bool, refused: bool) -> Status {
         self.t += 1;
-        if let Some(a) = &self.cfg.acquisition {
-            // The ramp goes on towards 1 once locked; while acquiring, towards the
-            // acquisition's amplitude, and without a used reading for `quiet`
-            // samples, towards the probe's (from either side), at the ramp's pace.
-            let acquiring = self.phase_lock.as_ref().is_some_and(|p| p.acquiring());
-            let quiet = self.t - self.last_used > a.quiet;
-            let p = self.level_progress;
-            let target = if quiet {
-                a.probe_progress
-            } else if acquiring {
-                a.hold_progress
-            } else {
-                1.0
-            };
-            if p != target {
-                let p = if p < target {
-                    (p + a.level_step).min(target)
-                } else {
-                    (p - a.level_step).max(target)
-                };
-                self.level_progress = p;
-                self.level = self.cfg.reference.ramp.at(p);
-            }
+        if self.t >= self.level_due {
+            self.move_level();
         }
         let readout = match self.phase_lock.as_mut() {
             None => self.readout.tick(&mut self.estimator),
@@ -658,11 +663,67 @@ impl Tracker {
                 ev
             }
         };
+        if readout.is_some() {
+            self.level_due = self.level_due(); // the read-out moves the level's target
+        }
         Status {
             learned: learn && !refused,
             refused,
             readout,
             acquiring: self.phase_lock.as_ref().is_some_and(|p| p.acquiring()),
+        }
+    }
+
+    /// The acquisition's level target for sample `t`: towards 1 once locked; while
+    /// acquiring, towards the acquisition's amplitude, and without a used reading for
+    /// `quiet` samples, towards the probe's (from either side).
+    #[inline(always)]
+    fn level_target(&self, a: &AcquisitionConfig, t: u64) -> f64 {
+        let acquiring = self.phase_lock.as_ref().is_some_and(|p| p.acquiring());
+        if t - self.last_used > a.quiet {
+            a.probe_progress
+        } else if acquiring {
+            a.hold_progress
+        } else {
+            1.0
+        }
+    }
+
+    /// One step of the level towards its target at the ramp's pace (sample `self.t`),
+    /// then the next sample at which it can move.
+    #[cold]
+    fn move_level(&mut self) {
+        if let Some(a) = &self.cfg.acquisition {
+            let (p, target) = (self.level_progress, self.level_target(a, self.t));
+            if p != target {
+                let p = if p < target {
+                    (p + a.level_step).min(target)
+                } else {
+                    (p - a.level_step).max(target)
+                };
+                self.level_progress = p;
+                self.level = self.cfg.reference.ramp.at(p);
+            }
+        }
+        self.level_due = self.level_due();
+    }
+
+    /// The first sample after `self.t` at which the level can move, if no read-out
+    /// comes first (a read-out recomputes it): the next while it is off its target;
+    /// else the first quiet sample if that is still to come; else never. A function of
+    /// the state only, so a restored tracker holds the value the running one did.
+    fn level_due(&self) -> u64 {
+        let Some(a) = &self.cfg.acquisition else {
+            return u64::MAX;
+        };
+        let next = self.t + 1;
+        let first_quiet = self.last_used.saturating_add(a.quiet).saturating_add(1);
+        if self.level_progress != self.level_target(a, next) {
+            next
+        } else if first_quiet >= next {
+            first_quiet
+        } else {
+            u64::MAX
         }
     }
 
@@ -793,6 +854,9 @@ impl Tracker {
         n.estimator = est;
         n.readout.restore_state(r)?;
         n.guard_state = SensorGuardState::restore(r)?;
+        if n.cfg.sensor_guard.is_none() && n.guard_state != SensorGuardState::default() {
+            return Err(BAD_SNAPSHOT); // a guarded tracker's: another configuration
+        }
         n.reference.restore_state(r)?;
         n.detector = PhaseDetector::restore(r)?;
         if r.bool()? != n.phase_lock.is_some() {
@@ -805,6 +869,7 @@ impl Tracker {
         n.level_progress = r.f64()?;
         n.last_used = r.word()?;
         n.t = r.word()?;
+        n.level_due = n.level_due();
         *self = n;
         Ok(())
     }
