@@ -2,6 +2,8 @@
 must do in the loop: lock without excitation, follow a ramp, hold through a
 dropout, refuse bad gains."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from resotrack import _core, oracle, scenarios
 from resotrack.plant import NOMINAL, OMEGA_R_NOMINAL, TS
 from resotrack.simulation import Fault, SimConfig, TrackerSettings, simulate
 from resotrack.thermal import constant, through
+from resotrack.device import Device
 
 from test_tracker import _loop_run
 
@@ -17,7 +20,8 @@ def _oracle_run(tr: TrackerSettings, u, x, amplitude, ramp_s, ramp):
     n = lambda s: int(round(s / TS))
     acq = _core.PRESET_CONSTANTS["acquisition"]
     acquisition = None if tr.acquisition_rate is None else {**acq, "rate": tr.acquisition_rate,
-                                                            "amplitude": tr.acquisition_amplitude}
+                                                            "amplitude": tr.acquisition_amplitude,
+                                                            "crossing": tr.acquisition_crossing}
     return oracle.phase_lock_track(
         u, x, NOMINAL.theta(TS), acquisition=acquisition, ts=TS, omega_start=OMEGA_R_NOMINAL, amplitude=amplitude,
         ramp_samples=n(ramp_s), ramp=ramp, readout_period=n(tr.readout_period_s), kp=tr.phase_kp, ki=tr.phase_ki,
@@ -35,7 +39,7 @@ def test_core_matches_the_numpy_oracle(kp, ki, acquisition):
     faults = (Fault("dropout", 1.2, 0.05),)
     cfg = SimConfig(profile=profile, tracker=tr, seed=2, faults=faults, ramp_s=0.2)
     _, rec = _loop_run(cfg, 2.0, faults)
-    core = tr.build(ramp_s=0.2).run(rec["u"], rec["x"], traces=True)
+    core = tr.build(Device.paper(), ramp_s=0.2).run(rec["u"], rec["x"], traces=True)
     ref = _oracle_run(tr, rec["u"], rec["x"], cfg.amplitude, 0.2, cfg.ramp)
     assert np.abs(core["omega"] - OMEGA_R_NOMINAL).max() > 1e-3  # it moved
     # The same loop to rounding (numpy's roots and exp against the core's Newton
@@ -43,6 +47,22 @@ def test_core_matches_the_numpy_oracle(kp, ki, acquisition):
     np.testing.assert_allclose(core["omega"], ref["omega"], rtol=0, atol=1e-7)
     np.testing.assert_allclose(core["x_ref"], ref["x_ref"], rtol=0, atol=1e-7)
     assert np.array_equal(core["omega"], rec["omega_ref"])  # and the loop's, bit for bit
+
+
+def test_a_bisecting_sweep_matches_the_numpy_oracle():
+    # Started 10 rad/s (23 half-widths) above the resonance (20 °C): the sweep crosses it,
+    # and with a crossing share of 0.5 its step shrinks there (the oracle with the fixed
+    # step on the same record goes elsewhere), the core and the oracle alike.
+    tr = dataclasses.replace(TrackerSettings.preset("pll"), acquisition_crossing=0.5)
+    cfg = SimConfig(profile=constant(20.0, 2.0), tracker=tr, seed=2, ramp_s=0.2)
+    _, rec = _loop_run(cfg, 1.5)
+    core = tr.build(ramp_s=0.2).run(rec["u"], rec["x"], traces=True)
+    ref = _oracle_run(tr, rec["u"], rec["x"], cfg.amplitude, 0.2, cfg.ramp)
+    fixed = _oracle_run(dataclasses.replace(tr, acquisition_crossing=1.0), rec["u"], rec["x"], cfg.amplitude, 0.2,
+                        cfg.ramp)
+    assert np.abs(ref["omega"] - fixed["omega"]).max() > 1e-3
+    np.testing.assert_allclose(core["omega"], ref["omega"], rtol=0, atol=1e-7)
+    assert np.array_equal(core["omega"], rec["omega_ref"])
 
 
 def test_locks_without_excitation_and_follows_a_ramp():
@@ -66,6 +86,7 @@ def test_recovers_from_a_frequency_step():
 @pytest.mark.parametrize("field, value", [
     ("phase_kp", -0.1), ("phase_ki", float("nan")), ("lock", "pll"), ("acquisition_rate", -5.0),
     ("acquisition_rate", 0.0), ("acquisition_amplitude", 0.0), ("acquisition_amplitude", 1.5),
+    ("acquisition_crossing", 0.0), ("acquisition_crossing", 1.5),
     ("excitation", "white"), ("excitation_amplitude", -0.01), ("excitation_amplitude", float("inf")),
 ])
 def test_bad_settings_refused_naming_the_field(field, value):
@@ -87,7 +108,7 @@ def test_conflicting_settings_are_refused_naming_the_field(changes, field):
 
 
 def test_a_refused_sample_changes_nothing():
-    tr = TrackerSettings.preset("pll").build()
+    tr = TrackerSettings.preset("pll").build(Device.paper())
     for _ in range(700):
         tr.step(0.01, 0.02)
     before = (tr.omega_ref, tr.samples, tr.counts())
