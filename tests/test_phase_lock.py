@@ -56,7 +56,7 @@ def test_a_bisecting_sweep_matches_the_numpy_oracle():
     tr = dataclasses.replace(TrackerSettings.preset("pll"), acquisition_crossing=0.5)
     cfg = SimConfig(profile=constant(20.0, 2.0), tracker=tr, seed=2, ramp_s=0.2)
     _, rec = _loop_run(cfg, 1.5)
-    core = tr.build(ramp_s=0.2).run(rec["u"], rec["x"], traces=True)
+    core = tr.build(Device.paper(), ramp_s=0.2).run(rec["u"], rec["x"], traces=True)
     ref = _oracle_run(tr, rec["u"], rec["x"], cfg.amplitude, 0.2, cfg.ramp)
     fixed = _oracle_run(dataclasses.replace(tr, acquisition_crossing=1.0), rec["u"], rec["x"], cfg.amplitude, 0.2,
                         cfg.ramp)
