@@ -2,6 +2,7 @@
 
     python benches/sweep.py [--runs 16] [--duration 60] [--tracker NAME] [--repeat 3] [--json FILE]
     python benches/sweep.py --arms [ARM ...] [--runs 16] [--duration 60] [--tracker NAME] [--repeat 5] [--json FILE]
+    python benches/sweep.py --idle [--repeat 3]
 
 Scaling (the default): 16 runs of 60 s simulated time (the thermal scenario's first
 minute, the default tracker or --tracker, seeds 0..15), called directly in this process
@@ -30,6 +31,9 @@ task, the process CPU time of the process that ran them and its minor page fault
 - ``worker-dask``: the same with Dask's intervals and worker environment (the engine before
   2026-12-16: only the profiler off);
 - ``worker-trim``: ``worker`` with Dask's ``MALLOC_TRIM_THRESHOLD_`` back in the worker's environment.
+
+Idle (``--idle``): the CPU time per second of an idle 1-worker cluster's worker process, with
+the engine's settings (``worker``) and with Dask's (``worker-dask``).
 
 Run it in the quietest window found: ``uptime`` is printed beside it.
 """
@@ -204,6 +208,26 @@ def arms_main(args):
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
 
 
+def idle_main(args):
+    """CPU time an idle 1-worker cluster's worker process uses per second (ms/s), with the
+    engine's settings and with Dask's, --repeat times each, interleaved."""
+    res = {a: [] for a in ("worker", "worker-dask")}
+    for _ in range(args.repeat):
+        for a in res:
+            cl = start_cluster(a)
+            try:
+                time.sleep(1.0)
+                (c0, _), = cl.client.run(process_usage).values()
+                time.sleep(5.0)
+                (c1, _), = cl.client.run(process_usage).values()
+            finally:
+                cl.close()
+            res[a].append((c1 - c0) / 5.0 * 1000)
+    for a, v in res.items():
+        print(f"idle {a}: {statistics.median(v):.1f} ms of CPU per s [{min(v):.1f}, {max(v):.1f}]")
+    print(f"load: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
+
+
 def scaling_main(args):
     from resotrack import sweep
 
@@ -265,7 +289,11 @@ def main():
     ap.add_argument("--repeat", type=int, default=None, help="rounds (default 3; 5 with --arms)")
     ap.add_argument("--arms", nargs="*", default=None, help=f"side by side: some of {', '.join(ARMS)} (none: all)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--idle", action="store_true", help="an idle worker's CPU per second, the engine's and Dask's settings")
     args = ap.parse_args()
+    if args.idle:
+        args.repeat = args.repeat or 3
+        return idle_main(args)
     if args.arms is not None:
         args.repeat = args.repeat or 5
         return arms_main(args)
