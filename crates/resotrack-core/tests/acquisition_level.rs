@@ -13,7 +13,7 @@ use resotrack_core::controller::Controller;
 use resotrack_core::plant::PlantParams;
 use resotrack_core::presets::{ACQUISITION, PLL};
 use resotrack_core::reference::{Ramp, ReferenceConfig};
-use resotrack_core::snapshot::Reader;
+use resotrack_core::snapshot::{Reader, BAD_SNAPSHOT};
 use resotrack_core::track::AnyTracker;
 use resotrack_core::tracker::{Tracker, TrackerConfig, TrackerSettings};
 use resotrack_core::{OMEGA_R_NOMINAL, TS};
@@ -53,7 +53,7 @@ fn level_follows_the_per_sample_rule_and_restores() {
     // The rule's own state: the progress, the last used reading and the mode before
     // this sample's read-out.
     let (mut p, mut last_used, mut acquiring) = (0.0f64, 0u64, true);
-    let mut used = 0;
+    let (mut used, mut held) = (0, 0);
     let (mut seen_quiet, mut seen_locked, mut moves) = (false, false, 0);
     let dropout = Faults {
         dropout: true,
@@ -61,7 +61,11 @@ fn level_follows_the_per_sample_rule_and_restores() {
     };
     let n = 40_000u64;
     for s in 1..=n {
-        let faults = if (20_000..26_000).contains(&s) { dropout } else { Faults::NONE };
+        let faults = if (20_000..26_000).contains(&s) {
+            dropout
+        } else {
+            Faults::NONE
+        };
         lp.run_block(1, OMEGA_R_NOMINAL, faults, None).unwrap();
         let t = tracker_of(&lp);
         let quiet = s - last_used > a.quiet;
@@ -97,8 +101,30 @@ fn level_follows_the_per_sample_rule_and_restores() {
             let mut r = Tracker::new(*t.config()).unwrap();
             r.restore_state(&mut Reader::new(&words)).unwrap();
             assert_eq!(&r, t, "sample {s}");
+            if s > 20_000 {
+                // A guarded tracker's snapshot after the dropout tripped its guard, onto
+                // one without a guard (whose guard never holds): refused, unchanged.
+                let unguarded = TrackerConfig {
+                    sensor_guard: None,
+                    ..*t.config()
+                };
+                let (mut u, fresh) = (
+                    Tracker::new(unguarded).unwrap(),
+                    Tracker::new(unguarded).unwrap(),
+                );
+                assert_eq!(u.restore_state(&mut Reader::new(&words)), Err(BAD_SNAPSHOT));
+                assert_eq!(u, fresh);
+                held += 1;
+            }
         }
     }
-    assert!(seen_locked && seen_quiet, "locked {seen_locked}, quiet {seen_quiet}");
-    assert!(moves > 3_000 && moves < n / 2, "the level moved on {moves} samples");
+    assert!(
+        seen_locked && seen_quiet,
+        "locked {seen_locked}, quiet {seen_quiet}"
+    );
+    assert!(held > 0, "no snapshot taken after the guard tripped");
+    assert!(
+        moves > 3_000 && moves < n / 2,
+        "the level moved on {moves} samples"
+    );
 }
