@@ -133,14 +133,15 @@
 #define RESOTRACK_TRACKER_WORDS (RESOTRACK_TRACKER_SIZE / 8)
 
 /**
- * Bytes of a `resotrack_tracker32`.
+ * Bytes of a `resotrack_tracker32` (1152 until 2026-12-16: the float32 UD update's
+ * spare factors, the recursions' low parts and the spread read-out took it to 1176).
  */
-#define RESOTRACK_TRACKER32_SIZE 1152
+#define RESOTRACK_TRACKER32_SIZE 1280
 
 /**
  * `RESOTRACK_TRACKER32_SIZE` in 8-byte words.
  */
-#define RESOTRACK_TRACKER32_WORDS 144
+#define RESOTRACK_TRACKER32_WORDS 160
 
 /**
  * The commonly tuned settings of a tracker, in physical units (s, rad/s, V).

@@ -152,10 +152,11 @@ impl AbiTracker for Abi32 {
 // C ABI
 // ---------------------------------------------------------------------------
 
-/// Bytes of a `resotrack_tracker32`.
-pub const RESOTRACK_TRACKER32_SIZE: usize = 1152;
+/// Bytes of a `resotrack_tracker32` (1152 until 2026-12-16: the float32 UD update's
+/// spare factors, the recursions' low parts and the spread read-out took it to 1176).
+pub const RESOTRACK_TRACKER32_SIZE: usize = 1280;
 /// `RESOTRACK_TRACKER32_SIZE` in 8-byte words.
-pub const RESOTRACK_TRACKER32_WORDS: usize = 144;
+pub const RESOTRACK_TRACKER32_WORDS: usize = 160;
 const MAGIC32: u64 = 0x7265_736f_7472_6b32; // "resotrk2"
 
 /// A float32 tracker's state (a pole lock such as `robust` or the phase lock `pll`,
