@@ -101,6 +101,7 @@ class TrackerDict(TypedDict, total=False):
     acquisition_amplitude: float
     acquisition_quiet_s: float
     acquisition_probe: float
+    front_end_delay_s: float
 
 
 class BenchDict(TypedDict):
@@ -391,6 +392,11 @@ def tracker_presets(device: dict | None = None) -> dict[PresetName, TrackerDict]
     """Every preset for ``device`` (``resotrack.device.Device.core_args()``; None: the
     paper's, PAPER_DEVICE): every device-dependent setting derived by the core's
     ``presets::for_device``."""
+    ...
+
+
+def input_delay_taps(delay_s: float, ts: float, omega: float) -> tuple[float, float] | None:
+    """The estimator's front-end delay taps (h0, h1), exact at ``omega`` (``estimator::InputDelay``)."""
     ...
 
 

@@ -327,7 +327,7 @@ class Device:
         """The device as the core takes it (``_core.tracker_presets(device=...)``, ``presets::DeviceParams``)."""
         return dict(ts=self.sample_period, omega_r=self.resonance, xi=self.damping, k=self.gain,
                     window=self.omega_window, drift_rate=self.max_drift_rate, amplitude=self.drive_amplitude,
-                    u_limit=self.u_limit, noise_floor=self.noise_floor)
+                    u_limit=self.u_limit, noise_floor=self.noise_floor, delay=self.delay)
 
     # -- the drifts (issue 23) -------------------------------------------------------------------
     @property
@@ -412,7 +412,7 @@ class Device:
 
         return float(brentq(err, w0 - 1.9 * sigma, w0 + 1.9 * sigma, xtol=1e-9))
 
-    def _trimmed_theta(self, ts: float) -> np.ndarray:
+    def _trimmed_theta(self, ts: float, front_end_delay: float = 0.0) -> np.ndarray:
         """The model a trim at the reference temperature measures: the plant's F, and B fitted
         (least squares in relative error over the window, ``_TRIM_POINTS`` frequencies, the
         resonance itself weighted 1e6) to the response with the delay and the feedthrough in it:
@@ -426,15 +426,20 @@ class Device:
         zi = np.exp(-1j * np.outer(ws * ts, [1.0, 2.0, 3.0]))
         fz = 1.0 + zi @ f
         h = np.array([_coupled(_response(th, w, ts), w, self.delay, self.feedthrough_gain, ts) for w in ws])
+        # The estimator's own delay on u (its taps H, exact at the resonance): B is fitted to h / H.
+        taps = _core.input_delay_taps(float(front_end_delay), ts, self.resonance)
+        hz = 1.0 if taps is None else taps[0] + taps[1] * np.exp(-1j * ws * ts)
+        h = h / hz
         # The resonance weighs 1e6 times any other frequency: the trim's phase and gain at resonance
         # are held exactly (a real 3-tap B cannot follow a feedthrough's slope across the window).
         wgt = np.where(ws == self.resonance, 1e6, 1.0)
         a = zi / (h * fz)[:, None] * wgt[:, None]
         b, *_ = np.linalg.lstsq(np.r_[a.real, a.imag], np.r_[wgt, np.zeros(len(ws))], rcond=None)
         out = np.r_[b, f]
-        err = abs(np.angle(_response(out, self.resonance, ts) / _coupled(_response(th, self.resonance, ts),
-                                                                          self.resonance, self.delay,
-                                                                          self.feedthrough_gain, ts)))
+        h_r = 1.0 if taps is None else taps[0] + taps[1] * np.exp(-1j * self.resonance * ts)
+        err = abs(np.angle(_response(out, self.resonance, ts) * h_r / _coupled(_response(th, self.resonance, ts),
+                                                                               self.resonance, self.delay,
+                                                                               self.feedthrough_gain, ts)))
         if not err < 1e-3:
             raise ValueError(f"delay: the model's three b's cannot hold a delay of {self.delay:g} s with a "
                              f"feedthrough of {self.feedthrough:g} (phase error {err:.3g} rad at resonance)")
@@ -493,14 +498,18 @@ class Device:
         scale = (self.resonance / OMEGA_R_NOMINAL) * (_rr(NOMINAL.xi) / _rr(self.damping))
         return DriveMass(xi=self.damping, omega_n=NOMINAL.omega_n * scale, k=self.gain, kf=self.extra_pole)
 
-    def theta(self, ts: float | None = None) -> np.ndarray:
+    def theta(self, ts: float | None = None, front_end_delay: float = 0.0) -> np.ndarray:
         """The tracker's starting model (b1, b2, b3, f1, f2, f3) at ``ts`` s (default the
-        device's sample period): ``model_theta`` at its own rate, else the ZOH of ``model()``."""
+        device's sample period): ``model_theta`` at its own rate, else the ZOH of ``model()``.
+
+        ``front_end_delay`` (s): the delay the tracker's estimator puts on its u (its
+        setting ``front_end_delay_s``, the trimmed ``delay``): the model is then fitted
+        through the estimator's taps, so it holds the plant without that delay."""
         ts = self.sample_period if ts is None else ts
-        if self.model_theta is not None and ts == self.sample_period:
+        if self.model_theta is not None and ts == self.sample_period and not front_end_delay:
             return np.array(self.model_theta)
         if self.coupled:
-            return self._trimmed_theta(ts)
+            return self._trimmed_theta(ts, front_end_delay)
         return self.model().theta(ts)
 
     def omega_r_at(self, temperature_c):

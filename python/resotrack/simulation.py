@@ -152,6 +152,14 @@ class TrackerSettings:
         amplitude goes down to ``acquisition_probe``.
     acquisition_probe : float
         The reference's amplitude without a measurement, a fraction of A_x in (0, 1].
+    front_end_delay_s : float
+        The trimmed front-end delay d the estimator's u is delayed by, s, in [0, Ts]
+        (0: none, the paper; lock 'pole' only): a two-tap fractional delay exact at
+        the start frequency (the core's ``estimator::InputDelay``), so the model
+        identifies the plant without the delay and its pole is not moved to make up
+        for it. Derived from the device's ``delay`` for the pole-lock presets
+        (``presets::for_device``); the starting model is then fitted through the same
+        taps (``Device.theta(front_end_delay=...)``).
 
     Notes
     -----
@@ -200,6 +208,7 @@ class TrackerSettings:
     acquisition_amplitude: float = _PAPER["acquisition_amplitude"]
     acquisition_quiet_s: float = _PAPER["acquisition_quiet_s"]
     acquisition_probe: float = _PAPER["acquisition_probe"]
+    front_end_delay_s: float = _PAPER["front_end_delay_s"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:
@@ -604,7 +613,8 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
     loop = _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(ts),
-        tracker=cfg.effective_tracker().settings(), theta0=list(dev.theta(ts)), omega_start=dev.resonance,
+        tracker=(tr := cfg.effective_tracker().settings()),
+        theta0=list(dev.theta(ts, front_end_delay=tr["front_end_delay_s"])), omega_start=dev.resonance,
         seed=cfg.seed, precision=cfg.precision,
     )
     if dev.drifting:  # the drifts at the profile's start (simulate moves them block by block)
@@ -789,7 +799,8 @@ def _loop_description(cfg: SimConfig) -> dict:
             "settings": cfg.effective_tracker().settings() if adaptive else None,
             "precision": cfg.precision, "device": dev.asdict(), "omega_start": dev.resonance,
             "amplitude": cfg.amplitude, "ramp_s": cfg.ramp_s, "ramp": cfg.ramp,
-            "theta0": [float(v) for v in dev.theta(cfg.ts)]}
+            "theta0": [float(v) for v in dev.theta(cfg.ts, front_end_delay=(
+                cfg.effective_tracker().front_end_delay_s if adaptive else 0.0))]}
 
 
 @dataclass

@@ -1,5 +1,6 @@
-//! The tracker's estimator stage: an optional prefilter L(q) on u and x in front of
-//! the RPE recursion of [`crate::rpe`].
+//! The tracker's estimator stage: an optional front-end delay on u ([`InputDelay`])
+//! and an optional prefilter L(q) on u and x in front of the RPE recursion of
+//! [`crate::rpe`].
 //!
 //! The prefilter is a data path outside the recursion (a re-initialisation of the
 //! estimator leaves it running), so it is a stage of its own here rather than an
@@ -17,12 +18,71 @@ pub const PREFILTER_SECTIONS: usize = 2;
 /// The prefilter's coefficients (see [`crate::prefilter::butter_bandpass`]).
 pub type Prefilter = Cascade<PREFILTER_SECTIONS>;
 
+/// The trimmed front-end delay d as a setting of the estimator (issue 23 §2): the
+/// regressor's u is u delayed by d, so the model (6) identifies the plant without
+/// the delay and its pole is not moved to make up for it.
+///
+/// A two-tap fractional delay u_d(t) = h0 u(t) + h1 u(t−1), 0 ≤ d ≤ Ts, matched at
+/// the frequency ω_m where the tracker starts (the resonance at trim):
+/// H(e^{jω_m Ts}) = e^{−jω_m d} exactly (magnitude 1, phase −ω_m d), from
+/// h0 + h1 e^{−jω_m Ts} = e^{−jω_m d}:
+/// h1 = sin(ω_m d) / sin(ω_m Ts), h0 = sin(ω_m (Ts − d)) / sin(ω_m Ts).
+/// The only causal two-tap filter exact at ω_m (a Lagrange tap pair (1 − d/Ts, d/Ts)
+/// is exact at DC and 0.022 rad off at 0.19 of the sample rate for 2 µs at 62.5 kHz;
+/// a Thiran all-pass of order 1 needs d ≥ Ts/2). Its phase error over the band is
+/// in `docs/drifts.md` (a few 1e-6 rad over the paper's prefilter band at 2 µs).
+/// Longer delays than one sample are refused ([`InputDelay::matched`]): the
+/// estimator's u history holds one sample more.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InputDelay {
+    /// The delay d, s.
+    pub delay_s: f64,
+    /// The taps (h0, h1).
+    pub taps: (f64, f64),
+}
+
+impl InputDelay {
+    /// The two-tap delay of `delay_s` (s) at sampling time `ts` (s), exact at `omega`
+    /// (rad/s, in (0, π/ts)); None for no delay (0). Refuses a non-finite or negative
+    /// delay, and one longer than one sample (the longest the model holds), naming
+    /// the setting `front_end_delay_s`.
+    pub fn matched(delay_s: f64, ts: f64, omega: f64) -> Result<Option<Self>, Error> {
+        let d = finite("front_end_delay_s", delay_s)?;
+        if !(d >= 0.0 && d <= ts) {
+            return Err(Error::OutOfRange {
+                field: "front_end_delay_s",
+                expected: "in [0, ts]: the estimator's two-tap delay holds at most one sample \
+                           (16 us at 62.5 kHz)",
+            });
+        }
+        if d == 0.0 {
+            return Ok(None);
+        }
+        let w = finite("omega_start", omega)?;
+        let s = libm::sin(w * ts);
+        if !(w > 0.0 && s > 0.0) {
+            return Err(Error::OutOfRange {
+                field: "omega_start",
+                expected: "> 0 and below Nyquist (pi/ts)",
+            });
+        }
+        Ok(Some(Self {
+            delay_s: d,
+            taps: (libm::sin(w * (ts - d)) / s, libm::sin(w * d) / s),
+        }))
+    }
+}
+
 /// Prefilter (optional) + RPE recursion, in the float type `F` (θ̂ held as `T`, P as
 /// `C`, `N` parameters, `K` what the recursion keeps of its configuration, see
 /// [`crate::rpe::Rpe`]): the stage both trackers run. [`Estimator`] is the float64
 /// one; the float32 [`crate::rpe32::Estimator32`] adds its pole read-out.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stage<F: Real, T, C, const N: usize, K> {
+    /// The front-end delay's taps (h0, h1) on u (None: none, the paper).
+    delay: Option<(F, F)>,
+    /// u(t−2), the delay's second tap's input (0 without a delay).
+    u_last: F,
     prefilter: Option<Cascade<PREFILTER_SECTIONS, F>>,
     /// The prefilter's states for u (lane 0) and x (lane 1).
     pub(crate) pre: PairState<PREFILTER_SECTIONS, F>,
@@ -36,10 +96,24 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
     /// The recursion `rpe` behind `prefilter` (validated by the caller), at rest.
     pub(crate) fn of(prefilter: Option<Cascade<PREFILTER_SECTIONS, F>>, rpe: Rpe<F, T, C, N, K>) -> Self {
         Self {
+            delay: None,
+            u_last: F::ZERO,
             prefilter,
             pre: PairState::ZERO,
             rpe,
         }
+    }
+
+    /// This stage with u delayed by `delay` in front of everything (None: none).
+    pub fn with_input_delay(mut self, delay: Option<InputDelay>) -> Self {
+        self.delay = delay.map(|d| (F::of(d.taps.0), F::of(d.taps.1)));
+        self.u_last = F::ZERO;
+        self
+    }
+
+    /// The front-end delay's taps (h0, h1), if any.
+    pub fn input_delay_taps(&self) -> Option<(F, F)> {
+        self.delay
     }
 
     /// The recursion.
@@ -66,6 +140,7 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
     /// Back to the state right after construction (the prefilter at rest too).
     pub fn restart(&mut self) {
         self.pre = PairState::ZERO;
+        self.u_last = F::ZERO;
         self.rpe.restart();
     }
 
@@ -74,7 +149,14 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
     /// counts it with [`Self::skipped`]).
     #[inline(always)]
     pub(crate) fn step_finite(&mut self, u_prev: F, x: F, learn: bool) -> Option<F> {
-        match &self.prefilter {
+        let u_raw = u_prev;
+        // The front-end delay on u (committed, like the prefilter, only once the
+        // recursion has accepted the sample); without one, u as given.
+        let u_prev = match self.delay {
+            None => u_prev,
+            Some((h0, h1)) => h0 * u_prev + h1 * self.u_last,
+        };
+        let out = match &self.prefilter {
             None => self.rpe.step_inner(u_prev, x, learn),
             Some(pf) => {
                 let ([uf, xf], next) = pf.filter_pair(&self.pre, [u_prev, x]);
@@ -87,7 +169,11 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
                 self.pre = next;
                 Some(self.rpe.apply(st, learn))
             }
+        };
+        if self.delay.is_some() && out.is_some() {
+            self.u_last = u_raw;
         }
+        out
     }
 
     /// Counts a refused sample that the caller skipped.
@@ -180,17 +266,22 @@ impl<const N: usize> Estimator<N> {
 /// Snapshots ([`crate::snapshot`]): the prefilter's coefficients and states, then
 /// the recursion's.
 impl<const N: usize> Estimator<N> {
-    const TAG: u64 = crate::snapshot::tag(b"EST v1  ");
+    const TAG: u64 = crate::snapshot::tag(b"EST v2  ");
 
     /// Writes the whole state as words; [`Estimator::restore`] reads it back.
     pub fn save(&self, out: &mut impl FnMut(u64)) {
         use crate::snapshot::put_f64s;
         let Self {
+            delay,
+            u_last,
             prefilter,
             pre,
             rpe,
         } = self;
         out(Self::TAG);
+        out(delay.is_some() as u64);
+        let (h0, h1) = delay.unwrap_or((0.0, 0.0));
+        put_f64s(out, [h0, h1, *u_last].iter());
         out(prefilter.is_some() as u64);
         let pf = prefilter.unwrap_or(Prefilter::IDENTITY);
         for s in &pf.sections {
@@ -209,6 +300,9 @@ impl<const N: usize> Estimator<N> {
     pub fn restore(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
         use crate::prefilter::Biquad;
         r.expect(Self::TAG)?;
+        let has_delay = r.bool()?;
+        let [h0, h1, u_last] = r.f64s()?;
+        crate::error::all_finite("state", &[h0, h1, u_last])?;
         let has_pf = r.bool()?;
         let mut pf = Prefilter::IDENTITY;
         for s in pf.sections.iter_mut() {
@@ -226,6 +320,8 @@ impl<const N: usize> Estimator<N> {
         }
         let mut e = Self::of(prefilter, RpeOe::restore(r)?);
         e.pre = pre;
+        e.delay = has_delay.then_some((h0, h1));
+        e.u_last = u_last;
         Ok(e)
     }
 }

@@ -82,6 +82,7 @@ pub const PAPER: TrackerSettings = TrackerSettings {
     lock: Lock::Pole,
     excitation: PAPER_RBS,
     acquisition: None,
+    front_end_delay_s: 0.0,
 };
 
 /// The paper's scheme with the re-initialisation restoring the nominal model.
@@ -264,6 +265,10 @@ pub struct DeviceParams {
     /// The read-out's white floor, V rms (> 0; None: unknown, taken as the paper's
     /// relative to the drive amplitude, [`DeviceParams::noise`]).
     pub noise_floor: Option<f64>,
+    /// The front-end delay d at the reference temperature, what a trim measures, s
+    /// (≥ 0; 0: none). The pole lock's estimator delays its u by it
+    /// ([`TrackerSettings::front_end_delay_s`]).
+    pub delay: f64,
 }
 
 impl DeviceParams {
@@ -280,6 +285,7 @@ impl DeviceParams {
         amplitude: crate::closed_loop::BENCH.amplitude,
         u_limit: crate::closed_loop::BENCH.u_limit,
         noise_floor: Some(1e-4),
+        delay: 0.0,
     };
 
     /// Refuses a device that cannot be, naming the field and the conflict.
@@ -326,6 +332,12 @@ impl DeviceParams {
             return Err(Error::OutOfRange {
                 field: "resonance",
                 expected: "inside the window",
+            });
+        }
+        if !(finite("delay", self.delay)? >= 0.0) {
+            return Err(Error::OutOfRange {
+                field: "delay",
+                expected: ">= 0 s",
             });
         }
         for (field, v) in [
@@ -403,7 +415,9 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 /// - the sensor guard's threshold by the drive amplitude;
 /// - the random walk's q by (drift·Ts²·sin(ω_r Ts) / noise floor)²: the per-sample
 ///   change of F's coefficients at the fastest drift over the noise;
-/// - the Huber clip's scale time kept in seconds (samples by Ts), its σ₀ by the noise floor.
+/// - the Huber clip's scale time kept in seconds (samples by Ts), its σ₀ by the noise floor;
+/// - the pole lock's front-end delay is the device's trimmed delay (`delay`): the
+///   estimator's u delayed by it (a phase lock's target already holds it).
 ///
 /// Unchanged: the phase loop's gains (already in half-widths per read-out), the
 /// acquisition's phase thresholds, λ, P(0), the excitation. `as_written` (the
@@ -479,6 +493,10 @@ pub fn derive(
             probe: (a.probe * ((p.k.abs() / p.xi) / (d.k.abs() / d.xi))).min(a.amplitude),
             ..a
         }),
+        front_end_delay_s: match s.lock {
+            Lock::Pole => d.delay,
+            Lock::Phase(..) => s.front_end_delay_s,
+        },
         ..s
     })
 }

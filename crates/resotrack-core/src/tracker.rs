@@ -19,7 +19,7 @@
 //! (see [`crate::presets`] for the named trackers).
 
 use crate::error::{all_finite, finite, Error};
-use crate::estimator::{Estimator, Prefilter};
+use crate::estimator::{Estimator, InputDelay, Prefilter};
 use crate::phase_lock::{model_response, Acquisition, PhaseDetector, PhaseLock, PhaseLoop, Target};
 use crate::pole::resonance_frequency;
 use crate::pole::unit_pole;
@@ -59,6 +59,10 @@ pub struct TrackerSettings {
     pub excitation: Excitation,
     /// The acquisition phase (phase lock only; None: none).
     pub acquisition: Option<Acquisition>,
+    /// The trimmed front-end delay d the estimator's u is delayed by, s, in [0, Ts]
+    /// (0: none, the paper; [`crate::estimator::InputDelay`]). The pole lock only: a
+    /// phase loop's target already holds the trimmed delay.
+    pub front_end_delay_s: f64,
 }
 
 /// What the reference frequency follows.
@@ -180,6 +184,8 @@ pub struct TrackerConfig {
     pub excitation: ExcitationConfig,
     /// The acquisition phase (None: none).
     pub acquisition: Option<AcquisitionConfig>,
+    /// The front-end delay on the estimator's u (None: none).
+    pub input_delay: Option<InputDelay>,
 }
 
 impl TrackerConfig {
@@ -217,6 +223,14 @@ impl TrackerConfig {
                 LockConfig::Phase(lp, target, model_response(&theta0, ts, start)?)
             }
         };
+        let input_delay = InputDelay::matched(s.front_end_delay_s, ts, omega_start)?;
+        if input_delay.is_some() && !matches!(s.lock, Lock::Pole) {
+            return Err(Error::OutOfRange {
+                field: "front_end_delay_s",
+                expected: "0 with a phase lock (its target phase already holds the trimmed delay; \
+                           the delay is a setting of the pole lock's estimator)",
+            });
+        }
         let excitation = excitation_of(s.excitation, ts)?;
         let period = samples("readout_period_s", s.readout_period_s, ts)?;
         let acquisition = acquisition_of(s.acquisition, &lock, period, ts, &reference)?;
@@ -238,6 +252,7 @@ impl TrackerConfig {
             },
             sensor_guard,
             reference,
+            input_delay,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -247,6 +262,16 @@ impl TrackerConfig {
     pub fn validate(&self) -> Result<(), Error> {
         all_finite("theta0", &self.theta0)?;
         self.estimator.validate()?;
+        if let Some(d) = &self.input_delay {
+            let ok = InputDelay::matched(d.delay_s, self.ts, self.omega_start)?;
+            all_finite("front_end_delay_s", &[d.taps.0, d.taps.1])?;
+            if ok.is_none() {
+                return Err(Error::OutOfRange {
+                    field: "front_end_delay_s",
+                    expected: "> 0 s when the delay is set (None: no delay)",
+                });
+            }
+        }
         if let Some(pf) = &self.prefilter {
             pf.validate("prefilter")?;
         }
@@ -442,7 +467,8 @@ impl Tracker {
     pub fn new(cfg: TrackerConfig) -> Result<Self, Error> {
         cfg.validate()?;
         Ok(Self {
-            estimator: Estimator::new(cfg.theta0, cfg.estimator, cfg.prefilter)?,
+            estimator: Estimator::new(cfg.theta0, cfg.estimator, cfg.prefilter)?
+                .with_input_delay(cfg.input_delay),
             readout: Readout::new(cfg.readout, cfg.omega_start)?,
             guard_state: SensorGuardState::default(),
             reference: Reference::from_config(&match cfg.acquisition {
@@ -786,6 +812,7 @@ impl Tracker {
         let est = Estimator::restore(r)?;
         if est.rpe().config() != self.estimator.rpe().config()
             || est.prefilter() != self.estimator.prefilter()
+            || est.input_delay_taps() != self.estimator.input_delay_taps()
             || est.rpe().theta0() != self.estimator.rpe().theta0()
         {
             return Err(BAD_SNAPSHOT);

@@ -63,7 +63,7 @@ pub const UNSUPPORTED_LOCK: Error = Error::OutOfRange {
 /// too): the phase lock at the nominal target and the pole lock (every estimator
 /// form); not the hybrid.
 pub fn runs_in_float32(settings: &TrackerSettings) -> bool {
-    !matches!(settings.lock, Lock::Phase(_, Target::Model))
+    !matches!(settings.lock, Lock::Phase(_, Target::Model)) && settings.front_end_delay_s == 0.0
 }
 
 /// How the float32 pole lock holds θ̂ and P: the forms that follow float64 on the
@@ -386,6 +386,12 @@ impl Tracker32 {
         cfg.validate()?;
         if let LockConfig::Phase(_, Target::Model, _) = cfg.lock {
             return Err(UNSUPPORTED_LOCK);
+        }
+        if cfg.input_delay.is_some() {
+            return Err(Error::OutOfRange {
+                field: "front_end_delay_s",
+                expected: "0 in the float32 tracker (the estimator's front-end delay runs in float64 only)",
+            });
         }
         let (ts, omega_start) = (cfg.ts, cfg.omega_start);
         let counts_per_rad_s = TURN * ts / core::f64::consts::TAU;

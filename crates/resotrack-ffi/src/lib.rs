@@ -278,6 +278,8 @@ pub(crate) unsafe fn read_device(
         } else {
             Some(d.noise_floor)
         },
+        // The C device has no front-end delay (its struct is the ABI's): none.
+        delay: 0.0,
     };
     p.validate()?;
     Ok(p)

@@ -25,7 +25,7 @@ use controller::Controller;
 use estimator::RpeEstimator;
 use pole::{complex_pole, damping, is_stable, resonance_frequency};
 use presets::{
-    bench_for_device, butter_bandpass, normalize_tracker, preset_constants, runs_in_float32, tracker_presets,
+    bench_for_device, butter_bandpass, input_delay_taps, normalize_tracker, preset_constants, runs_in_float32, tracker_presets,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -52,6 +52,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(plant_zoh, m)?)?;
     m.add_function(wrap_pyfunction!(tracker_presets, m)?)?;
     m.add_function(wrap_pyfunction!(bench_for_device, m)?)?;
+    m.add_function(wrap_pyfunction!(input_delay_taps, m)?)?;
     m.add(
         "PAPER_DEVICE",
         settings::device_to_dict(m.py(), &resotrack_core::presets::DeviceParams::PAPER)?,

@@ -125,3 +125,13 @@ pub(crate) fn preset_constants(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     lim.set_item("acquisition", acq)?;
     Ok(lim)
 }
+
+/// The estimator's front-end delay taps (h0, h1) for a delay of `delay_s` s at `ts` s,
+/// exact at `omega` rad/s (`estimator::InputDelay::matched`), None for no delay: what
+/// the trim fits the model's B through (`Device.theta(front_end_delay=...)`).
+#[pyfunction]
+pub(crate) fn input_delay_taps(delay_s: f64, ts: f64, omega: f64) -> PyResult<Option<(f64, f64)>> {
+    resotrack_core::estimator::InputDelay::matched(delay_s, ts, omega)
+        .map(|d| d.map(|d| d.taps))
+        .map_err(crate::settings::err)
+}

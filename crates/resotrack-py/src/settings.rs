@@ -139,7 +139,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 35] = [
+pub const TRACKER_FIELDS: [&str; 36] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -175,6 +175,7 @@ pub const TRACKER_FIELDS: [&str; 35] = [
     "acquisition_amplitude",
     "acquisition_quiet_s",
     "acquisition_probe",
+    "front_end_delay_s",
 ];
 
 /// The settings renamed (issue 27: one name per concept), as (former name, name). A
@@ -317,6 +318,7 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("acquisition_amplitude", acq.amplitude)?;
     d.set_item("acquisition_quiet_s", acq.quiet_s)?;
     d.set_item("acquisition_probe", acq.probe)?;
+    d.set_item("front_end_delay_s", s.front_end_delay_s)?;
     Ok(d)
 }
 
@@ -382,6 +384,7 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         rate_limit: off_or(get(d, "omega_rate_limit", None)?),
         sensor_guard_threshold: threshold,
         sensor_guard_max_hold_s: max_hold,
+        front_end_delay_s: get(d, "front_end_delay_s", paper.front_end_delay_s)?,
     })
 }
 
@@ -680,7 +683,7 @@ pub fn noise_config(
 }
 
 /// The keys of a device as the core takes it (`resotrack.device.Device.core_args()`).
-pub const DEVICE_FIELDS: [&str; 9] = [
+pub const DEVICE_FIELDS: [&str; 10] = [
     "ts",
     "omega_r",
     "xi",
@@ -690,6 +693,7 @@ pub const DEVICE_FIELDS: [&str; 9] = [
     "amplitude",
     "u_limit",
     "noise_floor",
+    "delay",
 ];
 
 /// The device (`presets::DeviceParams`) from its dict: every key of DEVICE_FIELDS
@@ -721,6 +725,7 @@ pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
         amplitude: num("amplitude")?,
         u_limit: num("u_limit")?,
         noise_floor,
+        delay: num("delay")?,
     };
     dev.validate().map_err(err)?;
     Ok(dev)
@@ -738,5 +743,6 @@ pub fn device_to_dict<'py>(py: Python<'py>, d: &DeviceParams) -> PyResult<Bound<
     out.set_item("amplitude", d.amplitude)?;
     out.set_item("u_limit", d.u_limit)?;
     out.set_item("noise_floor", d.noise_floor)?;
+    out.set_item("delay", d.delay)?;
     Ok(out)
 }
