@@ -4,6 +4,16 @@
 //! θ = (b1, b2, \[b3,\] f1, f2, f3). `N` is the number of parameters: 6 (nb = 3) or
 //! 5 (nb = 2, the paper's footnote 3 with b3 = 0).
 //!
+//! `N` = 7 is the form with a direct term b0 (issue 23 §2, a capacitive feedthrough
+//! of u into x): G(z, θ) = b0 z⁻¹ + B(z)/F(z), θ = (b0, b1, b2, b3, f1, f2, f3). b0
+//! multiplies the newest u the step is given, u(t−1) (the DAC's held u, which is
+//! what a feedthrough couples into x(t)), outside 1/F; the motional part B/F, its
+//! pole and its gain are read with b0 excluded. Its regressor entry: u(t−1) in the
+//! output-error forms (x̂(t) = b0 u(t−1) + x̂ₘ(t), the predictor's history holds the
+//! motional x̂ₘ), (F̂u)(t−1) = u(t−1) + Σ f̂ᵢ u(t−1−i) in the equation-error form
+//! (F x = B u + b0 F u(t−1): the measured x stays in the prediction, and the f's
+//! gradient is −(x(t−i) − b̂0 u(t−1−i)), the measured x less the direct term).
+//!
 //! One step at sample t, from θ(t-1), u(t-1) and x(t):
 //! - predictor and gradient through the state space (5) of [G; ∂G/∂θ]:
 //!   x̂(t) = Σ bᵢ u(t-i) − Σ fᵢ x̂(t-i),
@@ -348,8 +358,14 @@ impl<F: Real> Terms<F> {
 pub trait ThetaStore<F: Real, const N: usize>: Copy + core::fmt::Debug + PartialEq {
     /// A proposed θ̂(t), not stored yet.
     type Candidate: Copy;
-    /// The model's output Σ bᵢ u(t−i) − Σ fᵢ `xh`(t−i) with θ̂ now.
+    /// The model's motional output Σ bᵢ u(t−i) − Σ fᵢ `xh`(t−i) with θ̂ now (the
+    /// direct term b0 of `N` = 7 not included: [`ThetaStore::direct`]).
     fn predict(&self, u: &[F; 3], xh: &[F; 3]) -> F;
+    /// The direct term b0 of the form `N` = 7 (0 for the other forms).
+    #[inline(always)]
+    fn direct(&self) -> F {
+        F::ZERO
+    }
     /// One step of 1/F: `v` − Σ fᵢ `h`(t−i).
     fn inverse_f(&self, v: F, h: &[F; 3]) -> F;
     /// θ̂ + `pp`·`step` (the update (4), P(t)ψε = Pψ·step).
@@ -414,10 +430,20 @@ impl<F: Real, const N: usize> ThetaStore<F, N> for Plain<F, N> {
     fn predict(&self, u: &[F; 3], xh: &[F; 3]) -> F {
         let th = &self.theta;
         let mut v = -th[N - 3] * xh[0] - th[N - 2] * xh[1] - th[N - 1] * xh[2];
-        for i in 0..N - 3 {
-            v += th[i] * u[i];
+        // The motional b's: θ[0..nb] (N = 5, 6), θ[1..4] after b0 (N = 7).
+        let (nb, off) = if N == 7 { (3, 1) } else { (N - 3, 0) };
+        for i in 0..nb {
+            v += th[off + i] * u[i];
         }
         v
+    }
+    #[inline(always)]
+    fn direct(&self) -> F {
+        if N == 7 {
+            self.theta[0]
+        } else {
+            F::ZERO
+        }
     }
     #[inline(always)]
     fn inverse_f(&self, v: F, h: &[F; 3]) -> F {
@@ -578,6 +604,8 @@ impl<F: Real, const N: usize> CovStore<F, N> for DenseMil<F, N> {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Prepared<F, const N: usize> {
     x: F,
+    /// The motional prediction x̂ₘ(t) (x̂(t) without the direct term; x̂ for N ≠ 7).
+    xhat_m: F,
     u: [F; 3],
     uf: [F; 3],
     xf: [F; 3],
@@ -657,7 +685,14 @@ pub type RpeOe<const N: usize> = Rpe<f64, Plain<f64, N>, DenseMil<f64, N>, N>;
 
 impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepConfig> Rpe<F, T, C, N, K> {
     const NB: usize = N - 3;
-    const ORDER_OK: () = assert!(N == 5 || N == 6, "Rpe: N must be 5 (nb = 2) or 6 (nb = 3)");
+    /// The form with the direct term b0 (θ[0]), the motional b's after it.
+    const DIRECT: bool = N == 7;
+    /// Where the motional b's start in θ.
+    const OFF: usize = if N == 7 { 1 } else { 0 };
+    const ORDER_OK: () = assert!(
+        N == 5 || N == 6 || N == 7,
+        "Rpe: N must be 5 (nb = 2), 6 (nb = 3) or 7 (nb = 3 and the direct term b0)"
+    );
 
     /// The recursion over the stores `theta` (at θ̂(0)) and `p` (at P(0)), all
     /// histories zero; `cfg` validated by the caller.
@@ -739,26 +774,50 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
         let h = &self.hist;
         // State space (5) with θ̂(t-1): shift in u(t-1), filter by 1/F.
         let u = [u_prev, h.u[0], h.u[1]];
-        let xhat = self.theta.predict(&u, &h.xhat);
-        let eps = x - xhat;
+        let xhat_m = self.theta.predict(&u, &h.xhat);
         let mut psi = [F::ZERO; N];
+        // The direct term's regressor (N = 7): u(t−1) (output error) or (F̂u)(t−1)
+        // (equation error; h.u[2] is u(t−4) until the shift below).
+        let d = if !Self::DIRECT {
+            F::ZERO
+        } else if self.terms.equation_error {
+            self.theta
+                .inverse_f(u_prev, &[-h.u[0], -h.u[1], -h.u[2]])
+        } else {
+            u_prev
+        };
+        let xhat = if Self::DIRECT {
+            psi[0] = d;
+            xhat_m + self.theta.direct() * d
+        } else {
+            xhat_m
+        };
+        let eps = x - xhat;
         let (uf, xf, check) = if self.terms.equation_error {
             // ψ = φ = (u(t-1..), −x(t-1), −x(t-2), −x(t-3)); h.xhat holds the measured
             // x, and the 1/F filters, unused, do not run.
-            for i in 0..Self::NB {
-                psi[i] = u[i];
+            for i in 0..Self::NB - Self::OFF {
+                psi[Self::OFF + i] = u[i];
             }
-            for j in 0..3 {
-                psi[Self::NB + j] = -h.xhat[j];
+            if Self::DIRECT {
+                // ∂x̂/∂fᵢ = −(x(t−i) − b0 u(t−1−i)): the measured x less the direct term.
+                let b0 = self.theta.direct();
+                for j in 0..3 {
+                    psi[Self::NB + j] = b0 * h.u[j] - h.xhat[j];
+                }
+            } else {
+                for j in 0..3 {
+                    psi[Self::NB + j] = -h.xhat[j];
+                }
             }
-            (h.uf, h.xf, eps + u_prev)
+            (h.uf, h.xf, eps + u_prev + d)
         } else {
             let uf0 = self.theta.inverse_f(u_prev, &h.uf);
             let xf0 = self.theta.inverse_f(h.xhat[0], &h.xf);
             let uf = [uf0, h.uf[0], h.uf[1]];
             let xf = [xf0, h.xf[0], h.xf[1]];
-            for i in 0..Self::NB {
-                psi[i] = uf[i];
+            for i in 0..Self::NB - Self::OFF {
+                psi[Self::OFF + i] = uf[i];
             }
             for j in 0..3 {
                 psi[Self::NB + j] = -xf[j];
@@ -772,6 +831,7 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
         }
         Some(Prepared {
             x,
+            xhat_m,
             u,
             uf,
             xf,
@@ -787,6 +847,7 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
     pub(crate) fn apply(&mut self, st: Prepared<F, N>, learn: bool) -> F {
         let Prepared {
             x,
+            xhat_m,
             u,
             uf,
             xf,
@@ -811,10 +872,11 @@ impl<F: Real, T: ThetaStore<F, N>, C: CovStore<F, N>, const N: usize, K: KeepCon
             if v.abs() < F::INFINITY {
                 v
             } else {
-                xhat
+                xhat_m
             }
         } else {
-            xhat
+            // The motional prediction (x̂ itself but for the form with b0).
+            xhat_m
         };
         self.hist = History {
             u,
@@ -971,7 +1033,11 @@ pub(crate) fn huber<F: Real>(eps: F, sigma2: &mut F, gate2: F, floor2: F, a: F, 
 /// histories, ε, σ̂² and the counters. The gain terms are derived from the
 /// configuration again, so a restored estimator continues bit for bit.
 impl<const N: usize> RpeOe<N> {
-    const TAG: u64 = crate::snapshot::tag(if N == 6 { b"RPE6 v1 " } else { b"RPE5 v1 " });
+    const TAG: u64 = crate::snapshot::tag(match N {
+        7 => b"RPE7 v1 ",
+        6 => b"RPE6 v1 ",
+        _ => b"RPE5 v1 ",
+    });
 
     /// Writes the whole state as words; [`RpeOe::restore`] reads it back.
     pub fn save(&self, out: &mut impl FnMut(u64)) {
@@ -1243,6 +1309,77 @@ mod tests {
         let (u, x) = (0.2, 0.1);
         assert_eq!(e.step(u, x).unwrap(), twin.step(u, x).unwrap());
         assert_eq!(full.step(u, x).unwrap(), before.theta()[0] * u);
+    }
+
+    /// A plant with a feedthrough: x(t) = D u(t−1) + (B/F) u, D = 0.3, F's complex pole
+    /// at radius 0.95 and 1.17 rad/sample (0.19 of the rate), a real one at 0.5.
+    fn feedthrough_data(n: usize) -> ([f64; 3], [f64; 3], f64, std::vec::Vec<(f64, f64)>) {
+        let c = libm::cos(1.17);
+        // F = (1 − 0.5 z⁻¹)(1 − 2·0.95 c z⁻¹ + 0.9025 z⁻²)
+        let (a1, a2) = (-2.0 * 0.95 * c, 0.9025);
+        let f = [a1 - 0.5, a2 - 0.5 * a1, -0.5 * a2];
+        let b = [0.1, 0.05, -0.02];
+        let dd = 0.3;
+        let (mut u, mut y) = ([0.0f64; 3], [0.0f64; 3]);
+        let mut s = 7u32;
+        let mut out = std::vec::Vec::with_capacity(n);
+        for _ in 0..n {
+            // y(t) = Σ bᵢ u(t−i) − Σ fᵢ y(t−i); x(t) = y(t) + D u(t−1)
+            let yt = b[0] * u[0] + b[1] * u[1] + b[2] * u[2] - f[0] * y[0] - f[1] * y[1] - f[2] * y[2];
+            let x = yt + dd * u[0];
+            out.push((u[0], x));
+            y = [yt, y[0], y[1]];
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            let ut = if s >> 31 == 1 { 1.0 } else { -1.0 };
+            u = [ut, u[0], u[1]];
+        }
+        (b, f, dd, out)
+    }
+
+    /// issue 23 §2: the form with the direct term (N = 7) identifies a feedthrough
+    /// exactly in both regressor forms (b0 = D, the motional B and F the plant's), from
+    /// b0 = 0 and B, F 10 % off; the form without it (N = 6) cannot hold it (its F moves).
+    #[test]
+    fn the_direct_term_identifies_a_feedthrough() {
+        let (b, f, dd, data) = feedthrough_data(20_000);
+        for regressor in [Regressor::OutputError, Regressor::EquationError] {
+            let cfg = RpeConfig {
+                regressor,
+                ..RpeConfig::new(0.999, 100.0)
+            };
+            let th0 = [0.0, 0.9 * b[0], 0.9 * b[1], 0.9 * b[2], 0.9 * f[0], f[1], f[2]];
+            let mut e = RpeOe::<7>::new(th0, cfg).unwrap();
+            for &(u, x) in &data {
+                e.step(u, x).unwrap();
+            }
+            let th = e.theta();
+            let want = [dd, b[0], b[1], b[2], f[0], f[1], f[2]];
+            for k in 0..7 {
+                assert!((th[k] - want[k]).abs() < 1e-6, "{regressor:?} θ[{k}] = {} against {}", th[k], want[k]);
+            }
+            assert_eq!(e.f(), [th[4], th[5], th[6]]);
+            let mut six = RpeOe::<6>::new([th0[1], th0[2], th0[3], th0[4], th0[5], th0[6]], cfg).unwrap();
+            for &(u, x) in &data {
+                six.step(u, x).unwrap();
+            }
+            let f6 = six.f();
+            assert!((f6[0] - f[0]).abs() > 1e-3, "{regressor:?}: N = 6 held the feedthrough: {f6:?}");
+        }
+    }
+
+    /// The direct term's snapshot tag is its own, and it restores bit for bit.
+    #[test]
+    fn the_direct_term_form_restores() {
+        let (b, f, _, data) = feedthrough_data(500);
+        let mut e = RpeOe::<7>::new([0.0, b[0], b[1], b[2], f[0], f[1], f[2]], RpeConfig::PAPER).unwrap();
+        for &(u, x) in &data {
+            e.step(u, x).unwrap();
+        }
+        let mut w = std::vec::Vec::new();
+        e.save(&mut |v| w.push(v));
+        let r = RpeOe::<7>::restore(&mut crate::snapshot::Reader::new(&w)).unwrap();
+        assert_eq!(r, e);
+        assert!(RpeOe::<6>::restore(&mut crate::snapshot::Reader::new(&w)).is_err());
     }
 
     #[test]
