@@ -3,7 +3,7 @@ the drifts of a real drive loop, at 0.3 mV, on the evaluation's profiles, agains
 oracle loop of the same cell, profile and seed; runs on the sweep engine (Dask), resumable.
 
     python benches/drifts.py [--seeds 5] [--profiles full-cycle,slow-cycle,range-ends,chamber-log]
-        [--trackers pll,robust,hybrid] [--cells all] [--set drift_b=1e-8] [--out out/drifts]
+        [--trackers pll,robust,hybrid] [--cells all | "clean;delay 2 us, drift 0"] [--set drift_b=1e-8] [--out out/drifts]
         [--json benches/results/drifts.json]
 
 Cells (the device's drift keys; docs/drifts.md): the clean bench; a 2 us front-end delay
@@ -74,7 +74,8 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--profiles", default="full-cycle,slow-cycle,range-ends,chamber-log")
     ap.add_argument("--trackers", default="pll,robust,hybrid")
-    ap.add_argument("--cells", default="all", help="comma-separated cell names, or all")
+    ap.add_argument("--cells", default="all",
+                    help="cell names separated by ';' (or by ',' when none has a comma), or all")
     ap.add_argument("--floor", type=float, default=3e-4)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="out/drifts")
@@ -83,7 +84,8 @@ def main(argv=None):
                     help="a tracker setting for every adaptive run (a sweep key, e.g. drift_b=1e-8)")
     args = ap.parse_args(argv)
     over = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.set)}
-    cells = CELLS if args.cells == "all" else {c: CELLS[c] for c in args.cells.split(",")}
+    sep = ";" if ";" in args.cells else ","  # some cells' names hold a comma ("delay 2 us, drift 0")
+    cells = CELLS if args.cells == "all" else {c.strip(): CELLS[c.strip()] for c in args.cells.split(sep)}
     profs = profiles(args.profiles.split(","))
     trackers = args.trackers.split(",")
     raws, index = [], {}

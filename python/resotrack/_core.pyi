@@ -20,7 +20,7 @@ FaultKind = Literal["dropout", "freeze", "spike", "saturate", "no-excitation", "
 Precision = Literal["f64", "f32"]
 PresetName = Literal[
     "paper", "paper-restore", "forgetting-bp", "kalman", "robust", "robust-oe",
-    "robust-unguarded", "robust-project", "robust-oe-aposteriori", "pll", "hybrid",
+    "robust-unguarded", "robust-project", "robust-oe-aposteriori", "robust-b0", "robust-oe-b0", "pll", "hybrid",
 ]
 """The core's presets in their order (tracker_presets()); tests/test_stub.py checks it."""
 
@@ -102,6 +102,7 @@ class TrackerDict(TypedDict, total=False):
     acquisition_quiet_s: float
     acquisition_probe: float
     front_end_delay_s: float
+    direct_term: bool
 
 
 class BenchDict(TypedDict):

@@ -412,7 +412,7 @@ class Device:
 
         return float(brentq(err, w0 - 1.9 * sigma, w0 + 1.9 * sigma, xtol=1e-9))
 
-    def _trimmed_theta(self, ts: float, front_end_delay: float = 0.0) -> np.ndarray:
+    def _trimmed_theta(self, ts: float, front_end_delay: float = 0.0, direct_term: bool = False) -> np.ndarray:
         """The model a trim at the reference temperature measures: the plant's F, and B fitted
         (least squares in relative error over the window, ``_TRIM_POINTS`` frequencies, the
         resonance itself weighted 1e6) to the response with the delay and the feedthrough in it:
@@ -426,6 +426,14 @@ class Device:
         zi = np.exp(-1j * np.outer(ws * ts, [1.0, 2.0, 3.0]))
         fz = 1.0 + zi @ f
         h = np.array([_coupled(_response(th, w, ts), w, self.delay, self.feedthrough_gain, ts) for w in ws])
+        # The direct term holds the feedthrough D z^-1 (B is fitted to the rest): it arrives with u(t-1)
+        # only behind less than a whole sample of delay.
+        dd = self.feedthrough_gain if direct_term else 0.0
+        if direct_term:
+            if math.floor(self.delay / ts + 1e-9) >= 1:
+                raise ValueError(f"direct_term: the direct term multiplies u(t-1), and a feedthrough behind a "
+                                 f"delay of {self.delay:g} s (a whole sample or more at {1 / ts:g} Hz) arrives later")
+            h = h - dd * np.exp(-1j * ws * ts)
         # The estimator's own delay on u (its taps H, exact at the resonance): B is fitted to h / H.
         taps = _core.input_delay_taps(float(front_end_delay), ts, self.resonance)
         hz = 1.0 if taps is None else taps[0] + taps[1] * np.exp(-1j * ws * ts)
@@ -437,13 +445,13 @@ class Device:
         b, *_ = np.linalg.lstsq(np.r_[a.real, a.imag], np.r_[wgt, np.zeros(len(ws))], rcond=None)
         out = np.r_[b, f]
         h_r = 1.0 if taps is None else taps[0] + taps[1] * np.exp(-1j * self.resonance * ts)
-        err = abs(np.angle(_response(out, self.resonance, ts) * h_r / _coupled(_response(th, self.resonance, ts),
-                                                                               self.resonance, self.delay,
-                                                                               self.feedthrough_gain, ts)))
+        model_r = _response(out, self.resonance, ts) * h_r + dd * np.exp(-1j * self.resonance * ts)
+        err = abs(np.angle(model_r / _coupled(_response(th, self.resonance, ts), self.resonance, self.delay,
+                                              self.feedthrough_gain, ts)))
         if not err < 1e-3:
             raise ValueError(f"delay: the model's three b's cannot hold a delay of {self.delay:g} s with a "
                              f"feedthrough of {self.feedthrough:g} (phase error {err:.3g} rad at resonance)")
-        return out
+        return np.r_[dd, out] if direct_term else out
 
     # -- files ------------------------------------------------------------------------------------
     @classmethod
@@ -498,19 +506,23 @@ class Device:
         scale = (self.resonance / OMEGA_R_NOMINAL) * (_rr(NOMINAL.xi) / _rr(self.damping))
         return DriveMass(xi=self.damping, omega_n=NOMINAL.omega_n * scale, k=self.gain, kf=self.extra_pole)
 
-    def theta(self, ts: float | None = None, front_end_delay: float = 0.0) -> np.ndarray:
+    def theta(self, ts: float | None = None, front_end_delay: float = 0.0, direct_term: bool = False) -> np.ndarray:
         """The tracker's starting model (b1, b2, b3, f1, f2, f3) at ``ts`` s (default the
         device's sample period): ``model_theta`` at its own rate, else the ZOH of ``model()``.
 
         ``front_end_delay`` (s): the delay the tracker's estimator puts on its u (its
         setting ``front_end_delay_s``, the trimmed ``delay``): the model is then fitted
-        through the estimator's taps, so it holds the plant without that delay."""
+        through the estimator's taps, so it holds the plant without that delay.
+        ``direct_term``: the model with the direct term (the tracker setting of that
+        name), (b0, b1, b2, b3, f1, f2, f3), b0 the trimmed feedthrough D and B fitted
+        to the response without it."""
         ts = self.sample_period if ts is None else ts
-        if self.model_theta is not None and ts == self.sample_period and not front_end_delay:
+        if self.model_theta is not None and ts == self.sample_period and not (front_end_delay or direct_term):
             return np.array(self.model_theta)
         if self.coupled:
-            return self._trimmed_theta(ts, front_end_delay)
-        return self.model().theta(ts)
+            return self._trimmed_theta(ts, front_end_delay, direct_term)
+        th = self.model().theta(ts)
+        return np.r_[0.0, th] if direct_term else th
 
     def omega_r_at(self, temperature_c):
         """Resonance (rad/s) at temperature(s) (°C), by ``thermal.omega_r_at``'s law."""

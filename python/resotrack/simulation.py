@@ -160,6 +160,12 @@ class TrackerSettings:
         for it. Derived from the device's ``delay`` for the pole-lock presets
         (``presets::for_device``); the starting model is then fitted through the same
         taps (``Device.theta(front_end_delay=...)``).
+    direct_term : bool
+        The model has a direct term b0 (lock 'pole' only): G = b0 z^-1 + B/F, b0
+        multiplying the DAC's held u(t-1) outside 1/F, for a capacitive feedthrough
+        of u into x (the core's form N = 7 of ``rpe.rs``). theta0 is then
+        (b0, b1, b2, b3, f1, f2, f3) (``Device.theta(direct_term=True)``: b0 the
+        trimmed feedthrough); the pole, damping and gain are read with b0 excluded.
 
     Notes
     -----
@@ -209,6 +215,7 @@ class TrackerSettings:
     acquisition_quiet_s: float = _PAPER["acquisition_quiet_s"]
     acquisition_probe: float = _PAPER["acquisition_probe"]
     front_end_delay_s: float = _PAPER["front_end_delay_s"]
+    direct_term: bool = _PAPER["direct_term"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:
@@ -614,7 +621,8 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     loop = _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(ts),
         tracker=(tr := cfg.effective_tracker().settings()),
-        theta0=list(dev.theta(ts, front_end_delay=tr["front_end_delay_s"])), omega_start=dev.resonance,
+        theta0=list(dev.theta(ts, front_end_delay=tr["front_end_delay_s"], direct_term=tr["direct_term"])),
+        omega_start=dev.resonance,
         seed=cfg.seed, precision=cfg.precision,
     )
     if dev.drifting:  # the drifts at the profile's start (simulate moves them block by block)
@@ -799,8 +807,9 @@ def _loop_description(cfg: SimConfig) -> dict:
             "settings": cfg.effective_tracker().settings() if adaptive else None,
             "precision": cfg.precision, "device": dev.asdict(), "omega_start": dev.resonance,
             "amplitude": cfg.amplitude, "ramp_s": cfg.ramp_s, "ramp": cfg.ramp,
-            "theta0": [float(v) for v in dev.theta(cfg.ts, front_end_delay=(
-                cfg.effective_tracker().front_end_delay_s if adaptive else 0.0))]}
+            "theta0": [float(v) for v in (dev.theta(cfg.ts, front_end_delay=cfg.effective_tracker().front_end_delay_s,
+                                                    direct_term=cfg.effective_tracker().direct_term)
+                                          if adaptive else dev.theta(cfg.ts))]}
 
 
 @dataclass

@@ -314,7 +314,8 @@ class Tracking:
         self.device_source = source
         if theta0 is None:
             theta0 = (NOMINAL.theta(ts) if device is None
-                      else device.theta(ts, front_end_delay=self.settings.front_end_delay_s))
+                      else device.theta(ts, front_end_delay=self.settings.front_end_delay_s,
+                                        direct_term=self.settings.direct_term))
         if omega_start is None:
             omega_start = OMEGA_R_NOMINAL if device is None else device.resonance
         if device is not None:

@@ -325,3 +325,147 @@ impl<const N: usize> Estimator<N> {
         Ok(e)
     }
 }
+
+/// The tracker's estimator: the model (6) (`N` = 6), or the form with the direct term
+/// b0 (`N` = 7, [`crate::rpe`]: a feedthrough of u into x). Everything the tracker
+/// reads of it is the motional part (b1, b2, b3, f1, f2, f3): the pole, the damping
+/// and the gain are read with b0 excluded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ModelEstimator {
+    /// θ = (b1, b2, b3, f1, f2, f3).
+    Motional(Estimator<6>),
+    /// θ = (b0, b1, b2, b3, f1, f2, f3).
+    Direct(Estimator<7>),
+}
+
+/// `$body` with `$e` the estimator of either form.
+macro_rules! either {
+    ($self:expr, $e:ident => $body:expr) => {
+        match $self {
+            ModelEstimator::Motional($e) => $body,
+            ModelEstimator::Direct($e) => $body,
+        }
+    };
+}
+
+impl ModelEstimator {
+    /// The estimator at θ̂(0) = `theta0` (the motional model) with the direct term
+    /// starting at `direct0` (None: the model (6) without one).
+    pub fn new(
+        theta0: [f64; 6],
+        direct0: Option<f64>,
+        cfg: RpeConfig,
+        prefilter: Option<Prefilter>,
+    ) -> Result<Self, Error> {
+        Ok(match direct0 {
+            None => Self::Motional(Estimator::new(theta0, cfg, prefilter)?),
+            Some(b0) => {
+                let [b1, b2, b3, f1, f2, f3] = theta0;
+                Self::Direct(Estimator::new([finite("direct0", b0)?, b1, b2, b3, f1, f2, f3], cfg, prefilter)?)
+            }
+        })
+    }
+
+    /// With u delayed by `delay` in front ([`Stage::with_input_delay`]).
+    pub fn with_input_delay(self, delay: Option<InputDelay>) -> Self {
+        match self {
+            Self::Motional(e) => Self::Motional(e.with_input_delay(delay)),
+            Self::Direct(e) => Self::Direct(e.with_input_delay(delay)),
+        }
+    }
+
+    /// One sample (see [`Stage::step_finite`]).
+    #[inline(always)]
+    pub(crate) fn step_finite(&mut self, u_prev: f64, x: f64, learn: bool) -> Option<f64> {
+        either!(self, e => e.step_finite(u_prev, x, learn))
+    }
+    /// Counts a refused sample that the caller skipped.
+    #[cold]
+    pub(crate) fn skipped(&mut self) {
+        either!(self, e => e.skipped())
+    }
+    /// The denominator (f1, f2, f3) of θ̂(t).
+    #[inline]
+    pub fn f(&self) -> [f64; 3] {
+        either!(self, e => e.f())
+    }
+    /// The motional part of θ̂(t), (b1, b2, b3, f1, f2, f3).
+    pub fn theta(&self) -> [f64; 6] {
+        match self {
+            Self::Motional(e) => (*e.rpe().theta()).into(),
+            Self::Direct(e) => {
+                let t = e.rpe().theta();
+                [t[1], t[2], t[3], t[4], t[5], t[6]]
+            }
+        }
+    }
+    /// The direct term b0 of θ̂(t) (None: the form without one).
+    pub fn direct(&self) -> Option<f64> {
+        match self {
+            Self::Motional(_) => None,
+            Self::Direct(e) => Some(e.rpe().theta()[0]),
+        }
+    }
+    /// The last prediction error ε(t), V.
+    pub fn last_error(&self) -> f64 {
+        either!(self, e => e.rpe().last_error())
+    }
+    /// What happened to the samples so far.
+    #[inline]
+    pub fn counts(&self) -> &Counts {
+        either!(self, e => e.counts())
+    }
+    /// Re-initialises the recursion ([`Stage::reset`]).
+    pub fn reset(&mut self, theta: ResetTheta) {
+        either!(self, e => e.reset(theta))
+    }
+    /// The recursion's configuration.
+    pub fn config(&self) -> RpeConfig {
+        either!(self, e => e.rpe().config())
+    }
+    /// The prefilter, if any.
+    pub fn prefilter(&self) -> Option<&Prefilter> {
+        either!(self, e => e.prefilter())
+    }
+    /// The front-end delay's taps, if any.
+    pub fn input_delay_taps(&self) -> Option<(f64, f64)> {
+        either!(self, e => e.input_delay_taps())
+    }
+    /// θ̂(0), the direct term first if there is one.
+    pub fn theta0(&self) -> ([f64; 6], Option<f64>) {
+        match self {
+            Self::Motional(e) => ((*e.rpe().theta0()).into(), None),
+            Self::Direct(e) => {
+                let t = e.rpe().theta0();
+                ([t[1], t[2], t[3], t[4], t[5], t[6]], Some(t[0]))
+            }
+        }
+    }
+    /// Runs the read-out policy's tick on the estimator of either form.
+    #[inline]
+    pub(crate) fn tick(&mut self, r: &mut crate::readout::Readout) -> Option<crate::readout::ReadoutEvent> {
+        either!(self, e => r.tick(e))
+    }
+
+    /// Writes the whole state: the form (0: motional, 1: direct), then its estimator's.
+    pub fn save(&self, out: &mut impl FnMut(u64)) {
+        match self {
+            Self::Motional(e) => {
+                out(0);
+                e.save(out)
+            }
+            Self::Direct(e) => {
+                out(1);
+                e.save(out)
+            }
+        }
+    }
+    /// The estimator [`ModelEstimator::save`] wrote.
+    pub fn restore(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
+        Ok(match r.word()? {
+            0 => Self::Motional(Estimator::restore(r)?),
+            1 => Self::Direct(Estimator::restore(r)?),
+            _ => return Err(crate::snapshot::BAD_SNAPSHOT),
+        })
+    }
+}

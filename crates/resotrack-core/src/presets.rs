@@ -83,6 +83,7 @@ pub const PAPER: TrackerSettings = TrackerSettings {
     excitation: PAPER_RBS,
     acquisition: None,
     front_end_delay_s: 0.0,
+    direct_term: false,
 };
 
 /// The paper's scheme with the re-initialisation restoring the nominal model.
@@ -195,6 +196,19 @@ pub const ROBUST_OE_APOSTERIORI: TrackerSettings = TrackerSettings {
     ..ROBUST_OE
 };
 
+/// `robust` with the direct term b0 in its model (issue 23 §2: a capacitive feedthrough
+/// of u into x, held exactly; the pole and the gain read with b0 excluded).
+pub const ROBUST_B0: TrackerSettings = TrackerSettings {
+    direct_term: true,
+    ..ROBUST
+};
+
+/// `robust-oe` with the direct term b0 in its model.
+pub const ROBUST_OE_B0: TrackerSettings = TrackerSettings {
+    direct_term: true,
+    ..ROBUST_OE
+};
+
 /// The industry's drive loop: a lock-in at the reference's phase and a PI loop
 /// ([`PHASE_LOOP`]) on the phase of G = X/U against the initial model's phase at its
 /// resonance; read every 10 ms, inside the physical interval, at the rate limit,
@@ -216,7 +230,7 @@ pub const HYBRID: TrackerSettings = TrackerSettings {
 };
 
 /// Every named tracker, in the order the CLI lists them.
-pub const PRESETS: [(&str, TrackerSettings); 11] = [
+pub const PRESETS: [(&str, TrackerSettings); 13] = [
     ("paper", PAPER),
     ("paper-restore", PAPER_RESTORE),
     ("forgetting-bp", FORGETTING_BP),
@@ -226,6 +240,8 @@ pub const PRESETS: [(&str, TrackerSettings); 11] = [
     ("robust-unguarded", ROBUST_UNGUARDED),
     ("robust-project", ROBUST_PROJECT),
     ("robust-oe-aposteriori", ROBUST_OE_APOSTERIORI),
+    ("robust-b0", ROBUST_B0),
+    ("robust-oe-b0", ROBUST_OE_B0),
     ("pll", PLL),
     ("hybrid", HYBRID),
 ];
@@ -417,7 +433,8 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 ///   change of F's coefficients at the fastest drift over the noise;
 /// - the Huber clip's scale time kept in seconds (samples by Ts), its σ₀ by the noise floor;
 /// - the pole lock's front-end delay is the device's trimmed delay (`delay`): the
-///   estimator's u delayed by it (a phase lock's target already holds it).
+///   estimator's u delayed by it (a phase lock's target already holds it; a model with
+///   the direct term keeps its u undelayed, its b0 multiplies the held u(t−1)).
 ///
 /// Unchanged: the phase loop's gains (already in half-widths per read-out), the
 /// acquisition's phase thresholds, λ, P(0), the excitation. `as_written` (the
@@ -494,8 +511,8 @@ pub fn derive(
             ..a
         }),
         front_end_delay_s: match s.lock {
-            Lock::Pole => d.delay,
-            Lock::Phase(..) => s.front_end_delay_s,
+            Lock::Pole if !s.direct_term => d.delay,
+            _ => s.front_end_delay_s,
         },
         ..s
     })

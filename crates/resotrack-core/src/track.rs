@@ -55,9 +55,8 @@ impl Track for Tracker {
         Tracker::identifies(self)
     }
     fn theta(&self) -> Option<[f64; N_THETA]> {
-        let mut th = [0.0; N_THETA];
-        th.copy_from_slice(self.estimator().rpe().theta().as_slice());
-        self.identifies().then_some(th)
+        // The motional part (b0 of the direct term excluded).
+        self.identifies().then(|| self.estimator().theta())
     }
     fn estimator_counts(&self) -> Counts {
         *self.estimator().counts()

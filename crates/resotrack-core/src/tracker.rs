@@ -19,7 +19,7 @@
 //! (see [`crate::presets`] for the named trackers).
 
 use crate::error::{all_finite, finite, Error};
-use crate::estimator::{Estimator, InputDelay, Prefilter};
+use crate::estimator::{InputDelay, ModelEstimator, Prefilter};
 use crate::phase_lock::{model_response, Acquisition, PhaseDetector, PhaseLock, PhaseLoop, Target};
 use crate::pole::resonance_frequency;
 use crate::pole::unit_pole;
@@ -63,6 +63,9 @@ pub struct TrackerSettings {
     /// (0: none, the paper; [`crate::estimator::InputDelay`]). The pole lock only: a
     /// phase loop's target already holds the trimmed delay.
     pub front_end_delay_s: f64,
+    /// The model has the direct term b0 (a feedthrough of u into x: the form `N` = 7
+    /// of [`crate::rpe`]), read out with b0 excluded. The pole lock only.
+    pub direct_term: bool,
 }
 
 /// What the reference frequency follows.
@@ -186,6 +189,8 @@ pub struct TrackerConfig {
     pub acquisition: Option<AcquisitionConfig>,
     /// The front-end delay on the estimator's u (None: none).
     pub input_delay: Option<InputDelay>,
+    /// The direct term's initial b0, V/V (None: the model without one).
+    pub direct0: Option<f64>,
 }
 
 impl TrackerConfig {
@@ -231,6 +236,19 @@ impl TrackerConfig {
                            the delay is a setting of the pole lock's estimator)",
             });
         }
+        if s.direct_term && !matches!(s.lock, Lock::Pole) {
+            return Err(Error::OutOfRange {
+                field: "direct_term",
+                expected: "false with a phase lock (the direct term is a form of the pole lock's model)",
+            });
+        }
+        if s.direct_term && input_delay.is_some() {
+            return Err(Error::OutOfRange {
+                field: "front_end_delay_s",
+                expected: "0 with the direct term (its b0 multiplies the held u(t-1), which the \
+                           estimator's delay would move)",
+            });
+        }
         let excitation = excitation_of(s.excitation, ts)?;
         let period = samples("readout_period_s", s.readout_period_s, ts)?;
         let acquisition = acquisition_of(s.acquisition, &lock, period, ts, &reference)?;
@@ -253,9 +271,23 @@ impl TrackerConfig {
             sensor_guard,
             reference,
             input_delay,
+            direct0: s.direct_term.then_some(0.0),
         };
         cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// These coefficients with the direct term starting at `b0` (V/V: the trimmed
+    /// feedthrough); refused for a tracker without a direct term or a non-finite `b0`.
+    pub fn with_direct0(mut self, b0: f64) -> Result<Self, Error> {
+        if self.direct0.is_none() {
+            return Err(Error::OutOfRange {
+                field: "direct0",
+                expected: "none: the tracker has no direct term (direct_term = false)",
+            });
+        }
+        self.direct0 = Some(finite("direct0", b0)?);
+        Ok(self)
     }
 
     /// Refuses coefficients that cannot run, naming the field.
@@ -444,7 +476,7 @@ pub struct Output {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Tracker {
     cfg: TrackerConfig,
-    estimator: Estimator<N_THETA>,
+    estimator: ModelEstimator,
     readout: Readout,
     guard_state: SensorGuardState,
     reference: Reference,
@@ -467,7 +499,7 @@ impl Tracker {
     pub fn new(cfg: TrackerConfig) -> Result<Self, Error> {
         cfg.validate()?;
         Ok(Self {
-            estimator: Estimator::new(cfg.theta0, cfg.estimator, cfg.prefilter)?
+            estimator: ModelEstimator::new(cfg.theta0, cfg.direct0, cfg.estimator, cfg.prefilter)?
                 .with_input_delay(cfg.input_delay),
             readout: Readout::new(cfg.readout, cfg.omega_start)?,
             guard_state: SensorGuardState::default(),
@@ -501,7 +533,7 @@ impl Tracker {
         &self.cfg
     }
     /// The estimator stage.
-    pub fn estimator(&self) -> &Estimator<N_THETA> {
+    pub fn estimator(&self) -> &ModelEstimator {
         &self.estimator
     }
     /// The read-out policy's state.
@@ -656,7 +688,7 @@ impl Tracker {
             }
         }
         let readout = match self.phase_lock.as_mut() {
-            None => self.readout.tick(&mut self.estimator),
+            None => self.estimator.tick(&mut self.readout),
             Some(pl) => {
                 let (read, reset) = self.readout.due();
                 let ev = read.then(|| {
@@ -696,7 +728,7 @@ impl Tracker {
     #[cold]
     fn read_phase(
         readout: &mut Readout,
-        estimator: &Estimator<N_THETA>,
+        estimator: &ModelEstimator,
         detector: &PhaseDetector,
         pl: &mut PhaseLock,
         g: Option<nalgebra::Complex<f64>>,
@@ -707,7 +739,7 @@ impl Tracker {
             return ReadoutEvent::Held; // the loop learns nothing from it
         }
         if pl.target() == Target::Model {
-            let theta: [f64; N_THETA] = (*estimator.rpe().theta()).into();
+            let theta: [f64; N_THETA] = estimator.theta();
             pl.retarget(&theta, ts, readout.config().interval);
         }
         let (omega, max_step) = (readout.omega_ref(), readout.max_step());
@@ -767,7 +799,7 @@ impl Tracker {
         if let Some(pl) = &self.phase_lock {
             return pl.gain();
         }
-        let theta: [f64; N_THETA] = (*self.estimator.rpe().theta()).into();
+        let theta: [f64; N_THETA] = self.estimator.theta();
         model_response(&theta, self.cfg.ts, self.readout.pole()).map_or(f64::NAN, |r| r.gain)
     }
 }
@@ -809,11 +841,11 @@ impl Tracker {
         use crate::snapshot::BAD_SNAPSHOT;
         r.expect(Self::TAG)?;
         let mut n = self.clone();
-        let est = Estimator::restore(r)?;
-        if est.rpe().config() != self.estimator.rpe().config()
+        let est = ModelEstimator::restore(r)?;
+        if est.config() != self.estimator.config()
             || est.prefilter() != self.estimator.prefilter()
             || est.input_delay_taps() != self.estimator.input_delay_taps()
-            || est.rpe().theta0() != self.estimator.rpe().theta0()
+            || est.theta0() != self.estimator.theta0()
         {
             return Err(BAD_SNAPSHOT);
         }

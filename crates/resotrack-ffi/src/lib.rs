@@ -168,8 +168,9 @@ pub(crate) fn field_of(e: &Error) -> &'static str {
 // ---------------------------------------------------------------------------
 
 /// Bytes of a `resotrack_tracker` (room for the core's `Tracker` to grow without
-/// changing the ABI; checked at compile time).
-pub const RESOTRACK_TRACKER_SIZE: usize = 2304;
+/// changing the ABI; checked at compile time). 2560 since the model's direct term
+/// (issue 23: the estimator of the form N = 7 beside the model (6)); 2304 before.
+pub const RESOTRACK_TRACKER_SIZE: usize = 2560;
 /// `RESOTRACK_TRACKER_SIZE` in 8-byte words.
 pub const RESOTRACK_TRACKER_WORDS: usize = RESOTRACK_TRACKER_SIZE / 8;
 /// Bytes of the field-name buffer in a state.
@@ -506,7 +507,7 @@ impl AbiTracker for Abi64 {
         Ok(Step { x_ref: o.x_ref, bits })
     }
     fn theta(&self) -> [f64; N_THETA] {
-        (*self.tracker.estimator().rpe().theta()).into()
+        self.tracker.estimator().theta()
     }
     fn omega_ref(&self) -> f64 {
         self.tracker.omega_ref()

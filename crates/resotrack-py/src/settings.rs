@@ -139,7 +139,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 36] = [
+pub const TRACKER_FIELDS: [&str; 37] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -176,6 +176,7 @@ pub const TRACKER_FIELDS: [&str; 36] = [
     "acquisition_quiet_s",
     "acquisition_probe",
     "front_end_delay_s",
+    "direct_term",
 ];
 
 /// The settings renamed (issue 27: one name per concept), as (former name, name). A
@@ -319,6 +320,7 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("acquisition_quiet_s", acq.quiet_s)?;
     d.set_item("acquisition_probe", acq.probe)?;
     d.set_item("front_end_delay_s", s.front_end_delay_s)?;
+    d.set_item("direct_term", s.direct_term)?;
     Ok(d)
 }
 
@@ -385,6 +387,7 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         sensor_guard_threshold: threshold,
         sensor_guard_max_hold_s: max_hold,
         front_end_delay_s: get(d, "front_end_delay_s", paper.front_end_delay_s)?,
+        direct_term: get(d, "direct_term", paper.direct_term)?,
     })
 }
 

@@ -52,13 +52,22 @@ fn config_from_settings(
     omega_start: f64,
     reference: ReferenceConfig,
 ) -> PyResult<TrackerConfig> {
-    let theta0: [f64; N_THETA] = theta0.as_slice().try_into().map_err(|_| {
-        PyValueError::new_err(format!(
-            "theta0: the tracker identifies the full model, length {N_THETA}, got {}",
+    // With the direct term, theta0 is (b0, b1, b2, b3, f1, f2, f3): b0 first.
+    let n = N_THETA + s.direct_term as usize;
+    if theta0.len() != n {
+        return Err(PyValueError::new_err(format!(
+            "theta0: the tracker identifies the full model{}, length {n}, got {}",
+            if s.direct_term { " with its direct term b0 first" } else { "" },
             theta0.len()
-        ))
-    })?;
-    TrackerConfig::from_settings(s, ts, theta0, omega_start, reference).map_err(err)
+        )));
+    }
+    let motional: [f64; N_THETA] = theta0[n - N_THETA..].try_into().expect("length checked");
+    let cfg = TrackerConfig::from_settings(s, ts, motional, omega_start, reference).map_err(err)?;
+    if s.direct_term {
+        cfg.with_direct0(theta0[0]).map_err(err)
+    } else {
+        Ok(cfg)
+    }
 }
 
 /// What a tracker was built from (the settings as validated, and the arguments of
@@ -294,14 +303,14 @@ impl RecordingStep for CoreTracker {
     }
     #[inline]
     fn last_error(&self) -> f64 {
-        self.estimator().rpe().last_error()
+        self.estimator().last_error()
     }
     fn row(&self) -> (u64, f64, [f64; N_THETA]) {
         // The read-out follows the sample the tracker has just counted.
         (self.samples() - 1, CoreTracker::omega_ref(self), self.theta_now())
     }
     fn theta_now(&self) -> [f64; N_THETA] {
-        (*self.estimator().rpe().theta()).into()
+        self.estimator().theta()
     }
     fn omega_ref(&self) -> f64 {
         CoreTracker::omega_ref(self)
