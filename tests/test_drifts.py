@@ -4,6 +4,7 @@ lock point against the predicted one, and bad drifts refused in one line."""
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,3 +178,74 @@ def test_a_refused_coupling_changes_nothing():
         b.set_coupling(0.0, float("nan"))
     sa, sb = a.run_block(625, OMEGA), b.run_block(625, OMEGA)
     assert sa.as_tuple() == sb.as_tuple()
+
+
+# -- issue 23 §2: the trackers' own terms (the estimator's front-end delay, the model's direct term) ----------
+
+def test_the_estimators_delay_is_exact_at_resonance_and_derived_from_the_device():
+    """The two taps are e^{-j omega_r d} at the resonance (one place: the core's InputDelay); for_device
+    gives the pole-lock presets the device's trimmed delay, not the phase locks nor the direct-term form."""
+    from resotrack import _core
+
+    d = 2e-6
+    h0, h1 = _core.input_delay_taps(d, TS, OMEGA)
+    assert h0 + h1 * np.exp(-1j * OMEGA * TS) == pytest.approx(np.exp(-1j * OMEGA * d), abs=1e-12)
+    assert _core.input_delay_taps(0.0, TS, OMEGA) is None
+    dev = Device.paper(delay=d)
+    got = {n: TrackerSettings.preset(n, dev).front_end_delay_s for n in ("robust", "robust-oe", "pll", "hybrid",
+                                                                         "robust-b0", "paper")}
+    assert got == {"robust": d, "robust-oe": d, "pll": 0.0, "hybrid": 0.0, "robust-b0": 0.0, "paper": 0.0}
+    assert TrackerSettings.preset("robust").front_end_delay_s == 0.0  # the paper's device: none
+    # The starting model through the taps holds the phase at resonance as the trim does.
+    th = dev.theta(front_end_delay=d)
+    assert np.angle(_core_response(th, OMEGA) * (h0 + h1 * np.exp(-1j * OMEGA * TS))) == pytest.approx(
+        dev.phase_at_resonance(30.0), abs=1e-5)
+
+
+def _core_response(theta, w):
+    from resotrack.device import _response
+
+    return _response(theta, w, TS)
+
+
+def test_the_direct_term_starts_at_the_trimmed_feedthrough():
+    """theta0 with the direct term: b0 = D first, and b0 z^-1 + B/F is the bench's response at resonance."""
+    dev = Device.paper(feedthrough=-0.01)
+    th = dev.theta(direct_term=True)
+    assert len(th) == 7 and th[0] == dev.feedthrough_gain
+    g = th[0] * np.exp(-1j * OMEGA * TS) + _core_response(th[1:], OMEGA)
+    assert g == pytest.approx(dev.response_at(30.0, OMEGA), rel=1e-5)
+    np.testing.assert_allclose(th[1:], NOMINAL_DEVICE.model().theta(TS), rtol=1e-4)  # B/F: the plant's own
+    assert np.array_equal(Device.paper().theta(direct_term=True), np.r_[0.0, NOMINAL_DEVICE.model().theta(TS)])
+
+
+def test_the_direct_term_holds_the_resonance_through_a_feedthrough():
+    """-40 dB (r = -0.01) at 30 °C, 0.3 mV, 40 s: robust loses the resonance (the feedthrough is outside its
+    model); robust-b0 holds it and reads the motional gain with b0 excluded."""
+    dev = Device.paper(feedthrough=-0.01)
+    out = {}
+    for name in ("robust", "robust-b0"):
+        cfg = SimConfig(profile=thermal.constant(30.0, 40.0), tracker=TrackerSettings.preset(name, dev), device=dev,
+                        noise=NoiseModel(floor=3e-4))
+        out[name] = simulate(cfg, progress=False).metrics
+    assert out["robust"]["omega_err_peak"] > 0.2 and out["robust"]["gain_err_peak"] > 0.1
+    assert out["robust-b0"]["omega_err_peak"] < 0.03 and out["robust-b0"]["gain_err_peak"] < 0.02
+
+
+def test_a_delay_the_estimator_cannot_hold_is_refused_in_one_line(capsys):
+    """lab12k at 160 kHz: one sample is 6.25 us, the longest delay the estimator holds."""
+    lab = Path(__file__).resolve().parent.parent / "benches" / "devices"
+    argv = ["--device", str(lab / "lab12k.toml"), "--controller", str(lab / "lab12k-controller.json"),
+            "--tracker", "robust", "--delay", "7e-6"]
+    field = "front_end_delay_s"
+    assert cli.main(["simulate", "--duration", "1", "--quiet", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"error: {field}:" in err and "one sample" in err
+
+
+def test_the_trackers_terms_are_refused_where_they_cannot_run():
+    for kw, field in ((dict(lock="phase", direct_term=True), "direct_term"),
+                      (dict(lock="hybrid", front_end_delay_s=2e-6), "front_end_delay_s"),
+                      (dict(direct_term=True, front_end_delay_s=2e-6), "front_end_delay_s")):
+        with pytest.raises(ValueError, match=f"^{field}:"):
+            TrackerSettings(**kw)

@@ -52,7 +52,7 @@ impl InputDelay {
             return Err(Error::OutOfRange {
                 field: "front_end_delay_s",
                 expected: "in [0, ts]: the estimator's two-tap delay holds at most one sample \
-                           (16 us at 62.5 kHz)",
+                           period (16 us at 62.5 kHz, 6.25 us at 160 kHz)",
             });
         }
         if d == 0.0 {
@@ -467,5 +467,42 @@ impl ModelEstimator {
             1 => Self::Direct(Estimator::restore(r)?),
             _ => return Err(crate::snapshot::BAD_SNAPSHOT),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The two taps are the delay exactly at the frequency they are matched at (magnitude
+    /// 1, phase −ω d), none for no delay, and a delay beyond one sample is refused by name.
+    #[test]
+    fn the_input_delay_is_exact_at_its_frequency() {
+        let (ts, w) = (crate::TS, crate::OMEGA_R_NOMINAL);
+        for d in [0.4e-6, 2e-6, 0.5 * ts, ts] {
+            let (h0, h1) = InputDelay::matched(d, ts, w).unwrap().unwrap().taps;
+            let (re, im) = (h0 + h1 * libm::cos(w * ts), -h1 * libm::sin(w * ts));
+            assert!((re - libm::cos(w * d)).abs() < 1e-12 && (im + libm::sin(w * d)).abs() < 1e-12, "{d}");
+        }
+        assert_eq!(InputDelay::matched(0.0, ts, w), Ok(None));
+        for bad in [-1e-9, 1.01 * ts, f64::NAN] {
+            let e = InputDelay::matched(bad, ts, w).unwrap_err();
+            assert!(matches!(e, Error::OutOfRange { field: "front_end_delay_s", .. } | Error::NonFinite("front_end_delay_s")), "{e:?}");
+        }
+    }
+
+    /// A sample the recursion refuses leaves the delay's state as it was: the next
+    /// accepted sample sees the same u(t−2) as without the refused one.
+    #[test]
+    fn a_refused_sample_leaves_the_delay_unchanged() {
+        let th = [-8.456e-6, -2.564e-5, -5.425e-6, -1.191914, 1.317423, -0.401714];
+        let d = InputDelay::matched(2e-6, crate::TS, crate::OMEGA_R_NOMINAL).unwrap();
+        let mut e = Estimator::<6>::new(th, RpeConfig::PAPER, None).unwrap().with_input_delay(d);
+        for t in 0..50 {
+            e.step(libm::sin(t as f64), 0.01, true).unwrap();
+        }
+        let before = e;
+        assert!(e.step(f64::MAX, -f64::MAX, true).is_err());
+        assert_eq!(e, before);
     }
 }
