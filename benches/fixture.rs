@@ -131,6 +131,7 @@ pub fn lab12k_device() -> resotrack_core::presets::DeviceParams {
         amplitude: f("drive_amplitude"),
         u_limit: f("u_limit"),
         noise_floor: Some(f("noise_floor")),
+        delay: 0.0,
     }
 }
 

@@ -1,11 +1,12 @@
 //! Runs the `robust` estimator stage (band-pass + RPE) a fixed number of samples in
 //! float64 or in float32 (delta + UD), for instruction counting:
 //! `valgrind --tool=callgrind target/release/examples/stage_steps 200000 f32`
-//! (`f64`, `f32`, `f32-compensated`; `solve32`: the float32 read-out n times).
+//! (`f64`, `f32`, `f32-compensated`; `solve32`: the float32 read-out n times; issue 23:
+//! `f64-delay`, `f64-b0`, `f64-oe`, `f64-oe-delay`, `f64-oe-b0`).
 #[path = "../../../benches/fixture.rs"]
 mod fixture;
 
-use resotrack_core::estimator::Estimator;
+use resotrack_core::estimator::{Estimator, InputDelay};
 use resotrack_core::prefilter::butter_bandpass;
 use resotrack_core::presets;
 use resotrack_core::rpe32::{Accumulation, Estimator32, Factor};
@@ -40,8 +41,25 @@ fn main() {
                 acc += r.offset as f64;
             }
         }
-        "f64" => {
-            let mut e = Estimator::<6>::new(fixture::THETA0, s.estimator, pf).unwrap();
+        "f64" | "f64-delay" | "f64-oe" | "f64-oe-delay" => {
+            // issue 23: `-delay` with the estimator's 2 us front-end delay on u; `-oe` the
+            // output-error form (robust-oe).
+            let est = if form.contains("oe") { presets::ROBUST_OE.estimator } else { s.estimator };
+            let d = form
+                .ends_with("delay")
+                .then(|| InputDelay::matched(2e-6, TS, OMEGA_R_NOMINAL).unwrap())
+                .flatten();
+            let mut e = Estimator::<6>::new(fixture::THETA0, est, pf).unwrap().with_input_delay(d);
+            for t in 0..n {
+                acc += e.step(u[t & 4095], x[t & 4095], true).unwrap();
+            }
+        }
+        "f64-b0" | "f64-oe-b0" => {
+            // issue 23: the form with the direct term b0 (N = 7), robust-b0 / robust-oe-b0.
+            let est = if form.contains("oe") { presets::ROBUST_OE.estimator } else { s.estimator };
+            let t0 = fixture::THETA0;
+            let th = [0.0, t0[0], t0[1], t0[2], t0[3], t0[4], t0[5]];
+            let mut e = Estimator::<7>::new(th, est, pf).unwrap();
             for t in 0..n {
                 acc += e.step(u[t & 4095], x[t & 4095], true).unwrap();
             }

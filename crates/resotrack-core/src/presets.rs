@@ -548,6 +548,27 @@ mod tests {
         assert_eq!(for_device("nope", &DeviceParams::PAPER), None);
     }
 
+    /// issue 23: the device's trimmed delay is the pole lock's estimator setting, not a
+    /// phase lock's (its target holds it) nor the direct-term form's; a negative one is refused.
+    #[test]
+    fn the_trimmed_delay_goes_to_the_pole_locks_estimator() {
+        let d = DeviceParams {
+            delay: 2e-6,
+            ..DeviceParams::PAPER
+        };
+        let get = |n| for_device(n, &d).unwrap().unwrap().front_end_delay_s;
+        assert_eq!(get("robust"), 2e-6);
+        assert_eq!(get("robust-oe"), 2e-6);
+        for n in ["pll", "hybrid", "robust-b0", "robust-oe-b0", "paper"] {
+            assert_eq!(get(n), 0.0, "{n}");
+        }
+        let bad = DeviceParams {
+            delay: -1e-9,
+            ..DeviceParams::PAPER
+        };
+        assert!(matches!(bad.validate(), Err(Error::OutOfRange { field: "delay", .. })));
+    }
+
     /// The other device of issue 21: 94247.78 rad/s, Q 30000, 250 kHz.
     fn other() -> DeviceParams {
         DeviceParams {
