@@ -116,22 +116,28 @@ def main(argv=None):
                 continue
             dmp = [m["damping_err_peak"] for m, _ in got if m.get("damping_err_peak") is not None]
             gn = [m["gain_err_peak"] for m, _ in got if m.get("gain_err_peak") is not None]
+            # The reads averaged over read-outs (simulation.averaged_readout), where the rows hold them.
+            dav = [m["damping_avg_err_peak"] for m, _ in got if m.get("damping_avg_err_peak") is not None]
+            gav = [m["gain_avg_err_peak"] for m, _ in got if m.get("gain_avg_err_peak") is not None]
             rows.append(dict(cell=cname, tracker=t, runs=len(got),
                              omega_err_peak=max(m["omega_err_peak"] for m, _ in got),
                              u_ratio=max(m["u_peak"] / o["u_peak"] for m, o in got),
                              damping_err_peak=max(dmp) if dmp else None, gain_err_peak=max(gn) if gn else None,
+                             damping_avg_err_peak=max(dav) if dav else None,
+                             gain_avg_err_peak=max(gav) if gav else None,
                              pll_predicted_bias=bias, pll_measured=max(pll) if pll else None))
     print(f"0.3 mV, profiles {args.profiles}, seeds 0..{args.seeds - 1}, worst over seeds and profiles")
     print("| cell | tracker | omega_err_peak (rad/s) | u_peak / oracle | damping_err_peak | gain_err_peak "
-          "| pll bias predicted (rad/s) | pll measured (rad/s) |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| damping, averaged | gain, averaged | pll bias predicted (rad/s) | pll measured (rad/s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     f = lambda v, fmt: "null" if v is None else format(v, fmt)  # noqa: E731
     for r in rows:
         print(f"| {r['cell']} | {r['tracker']} | {r['omega_err_peak']:.4f} | {r['u_ratio']:.4f} | "
-              f"{f(r['damping_err_peak'], '.3g')} | {f(r['gain_err_peak'], '.3g')} | {r['pll_predicted_bias']:.4f} | "
+              f"{f(r['damping_err_peak'], '.3g')} | {f(r['gain_err_peak'], '.3g')} | "
+              f"{f(r['damping_avg_err_peak'], '.3g')} | {f(r['gain_avg_err_peak'], '.3g')} | {r['pll_predicted_bias']:.4f} | "
               f"{f(r['pll_measured'], '.4f')} |")
     for k, why in NOT_RUN.items():
-        print(f"| {k} | - | not run: {why} | | | | | |")
+        print(f"| {k} | - | not run: {why} | | | | | | | |")
     if args.json:
         Path(args.json).write_text(json.dumps(dict(profiles=args.profiles, seeds=args.seeds, floor=args.floor,
                                                    rows=rows, not_run=NOT_RUN), indent=1))

@@ -249,3 +249,19 @@ def test_the_trackers_terms_are_refused_where_they_cannot_run():
                       (dict(direct_term=True, front_end_delay_s=2e-6), "front_end_delay_s")):
         with pytest.raises(ValueError, match=f"^{field}:"):
             TrackerSettings(**kw)
+
+
+def test_the_averaged_readout_is_a_first_order_low_pass():
+    """Known answer: a unit step through the averaged read-out rises as 1 - (1 - Ts/tau)^k, a missing read
+    holds its neighbours' line, and a paper-device run reports the averaged peaks with its time constant."""
+    from resotrack.simulation import READOUT_AVERAGE_S, averaged_readout, readout_average_s
+
+    t = np.arange(0.0, 4.0, 0.01)
+    r = np.where(t >= 1.0 - 1e-9, 2.0, 1.0)
+    r[50] = np.nan
+    y = averaged_readout(t, r, 0.5)
+    k = np.arange(len(t)) - 100
+    np.testing.assert_allclose(y[100:], 1.0 + (1.0 - 0.98 ** (k[100:] + 1)), rtol=1e-12)
+    assert np.all(y[:100] == 1.0)
+    assert averaged_readout(t, np.full(len(t), np.nan), 0.5) is None
+    assert readout_average_s(NOMINAL_DEVICE) == READOUT_AVERAGE_S

@@ -689,7 +689,9 @@ class SimResult:
     metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
     omega_err_rms (rad/s, t >= 30 s), damping_err_peak and gain_err_peak (the model's
     damping ratio and abs(G) at its resonance against the true plant's, relative, largest
-    after t >= 30 s; None for a tracker that identifies no model), samples, wall_s,
+    after t >= 30 s; None for a tracker that identifies no model), damping_avg_err_peak and
+    gain_avg_err_peak (the same reads from 30 s on, low-passed over read-outs with the time
+    constant readout_average_s: ``averaged_readout``), samples, wall_s,
     counters and warnings (a
     device outside the shipped controller's band, see ``resotrack.device``).
     """
@@ -987,7 +989,41 @@ def _metrics(cfg: SimConfig, loop, plan: _Plan, stats: np.ndarray, reads: np.nda
     for name, col in (("damping_err_peak", 1), ("gain_err_peak", 2)):
         rel = np.abs(reads[late, col] / reads[late, col + 3] - 1.0)
         m[name] = float(np.nanmax(rel)) if late.any() and np.isfinite(rel).any() else None
+    # The same read averaged over read-outs (issue 23 §2): a slow quantity read through a low-pass.
+    tau = readout_average_s(cfg.device)
+    m["readout_average_s"] = tau
+    for name, col in (("damping_avg_err_peak", 1), ("gain_avg_err_peak", 2)):
+        avg = averaged_readout(plan.t[late], reads[late, col], tau)
+        m[name] = (float(np.max(np.abs(avg / reads[late, col + 3] - 1.0)))
+                   if avg is not None else None)
     return m
+
+
+READOUT_AVERAGE_S = 3.0
+"""The time constant of the averaged damping and gain read-outs on the paper's device, s (1.3 of
+its resonator's time constants 1 / (xi omega_r)): the reads scatter by 0.2-0.8 % (gain) read-out to
+read-out and the true gain moves by less than 0.01 % in 3 s along the profiles (docs/drifts.md)."""
+
+
+def readout_average_s(device: Device) -> float:
+    """``READOUT_AVERAGE_S`` for ``device``, in its resonator's time constants (s)."""
+    return READOUT_AVERAGE_S * (NOMINAL_DEVICE.half_width / device.half_width)
+
+
+def averaged_readout(t, reads, tau_s: float):
+    """The read-outs ``reads`` (at times ``t``, s; NaN where none) low-passed by a first-order filter of
+    time constant ``tau_s`` (``scipy.signal.lfilter``), started at the first finite read (None: none)."""
+    from scipy.signal import lfilter
+
+    t = np.asarray(t, dtype=float)
+    r = np.asarray(reads, dtype=float)
+    ok = np.isfinite(r)
+    if len(r) < 2 or not ok.any():
+        return None
+    r = r.copy()
+    r[~ok] = np.interp(t[~ok], t[ok], r[ok])  # a missing read holds the neighbours' line
+    a = min(1.0, float(t[1] - t[0]) / tau_s)
+    return lfilter([a], [1.0, a - 1.0], r - r[0]) + r[0]
 
 
 def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None,
