@@ -123,9 +123,10 @@
 
 /**
  * Bytes of a `resotrack_tracker` (room for the core's `Tracker` to grow without
- * changing the ABI; checked at compile time).
+ * changing the ABI; checked at compile time). 2560 since the model's direct term
+ * (issue 23: the estimator of the form N = 7 beside the model (6)); 2304 before.
  */
-#define RESOTRACK_TRACKER_SIZE 2304
+#define RESOTRACK_TRACKER_SIZE 2560
 
 /**
  * `RESOTRACK_TRACKER_SIZE` in 8-byte words.
