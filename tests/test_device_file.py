@@ -24,7 +24,9 @@ PAPER_TEXT = PAPER_DEVICE_FILE.read_text()
 
 
 @pytest.mark.parametrize("dev", [NOMINAL_DEVICE, Device(**OTHER),
-                                 Device(**OTHER, noise_floor=3e-4, model_theta=tuple(Device(**OTHER).theta()))])
+                                 Device(**OTHER, noise_floor=3e-4, model_theta=tuple(Device(**OTHER).theta())),
+                                 Device(**OTHER, noise_floor=3e-4, model_theta=tuple(Device(**OTHER).theta()),
+                                        model_theta_sd=(1e-10, 2e-10, 1e-10, 3e-6, 5e-6, 3e-6))])
 def test_a_device_file_reads_back_equal(dev, tmp_path):
     back = Device.load(dev.to_toml(tmp_path / "d.toml"))
     assert back == dev and back.name == dev.name
@@ -46,6 +48,9 @@ def _edit(key, value):
     return "\n".join(lines + ([] if value is None else [f"{key} = {value}"])) + "\n"
 
 
+_THETA = "[" + ", ".join(repr(float(v)) for v in NOMINAL_DEVICE.theta()) + "]"
+"""The paper's model as a device file's model_theta."""
+
 BAD_FILES = [
     (_edit("resonanse", "72800.0"), r"^resonanse: unknown device key"),                  # a typo
     (_edit("resonance", "2e5"), r"^resonance: 200000 rad/s is at or above Nyquist"),
@@ -60,6 +65,14 @@ BAD_FILES = [
     (_edit("drift_rate", "0.0"), r"^drift_rate: must be > 0"),
     (_edit("noise_floor", "'1e-4'"), r"^noise_floor: must be a finite number"),
     (_edit("model_theta", "[1.0, 2.0]"), r"^model_theta: must be 6 numbers"),
+    (_edit("model_theta_sd", "[1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6]"), r"^model_theta_sd: given without model_theta"),
+    (_edit("model_theta", _THETA) + "model_theta_sd = [1e-9, 1e-9]\n", r"^model_theta_sd: must be 6 numbers"),
+    (_edit("model_theta", _THETA) + "model_theta_sd = [-1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6]\n",
+     r"^model_theta_sd: must be standard deviations >= 0, not all 0"),
+    (_edit("model_theta", _THETA) + "model_theta_sd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n",
+     r"^model_theta_sd: must be standard deviations >= 0, not all 0"),
+    (_edit("model_theta", _THETA) + "model_theta_sd = [1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 'x']\n",
+     r"^model_theta_sd: must be finite numbers"),
     (PAPER_TEXT + "resonance = = 1\n", r"not a device file \(TOML"),
 ]
 
@@ -97,11 +110,20 @@ def test_an_override_that_makes_the_device_impossible_exits_2(argv, msg, tmp_pat
     assert len(err) == 1 and msg in err[0] and not out.exists()
 
 
-def test_a_gain_that_leaves_the_measurement_range_is_warned_about(tmp_path, capsys):
+@pytest.mark.parametrize("gain, poles", [("1e3", 2), ("-1e-3", 4)])
+def test_a_gain_the_shipped_controller_cannot_hold_is_refused_naming_the_limit(gain, poles, tmp_path, capsys):
+    """--gain 1e3 (the issue's: eps_peak 6.3e8 V with exit 0) and ten times the paper's: the drive
+    loop with the shipped K_x is unstable (its closed-loop poles counted), refused before the run in
+    one line naming the gain and the interval K_x holds (the paper's -5.46e-5 V/V inside it)."""
     out = tmp_path / "s.json"
-    assert cli.main(["simulate", "--duration", "1", "--quiet", "--gain", "1e3", "--json", str(out)]) == 0
-    assert "beyond the measurement range" in capsys.readouterr().err
-    assert any("beyond the measurement range" in w for w in json.loads(out.read_text())["warnings"])
+    assert cli.main(["simulate", "--duration", "1", "--quiet", "--gain", gain, "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and not out.exists(), err
+    m = __import__("re").search(r"gain: (\S+) V/V makes the drive loop with the shipped K_x unstable \((\d) "
+                                r"closed-loop poles .* holds gains between (\S+) and (\S+) V/V", err[0])
+    assert m and float(m[1]) == float(gain) and int(m[2]) == poles, err[0]
+    lo, hi = float(m[3]), float(m[4])
+    assert lo < NOMINAL_DEVICE.gain < hi <= 0.0 and not lo <= float(gain) <= hi
 
 
 @pytest.mark.parametrize("omega_start, field", [(1e9, "omega_start"), (72900.5, "omega_start"),
@@ -110,9 +132,9 @@ def test_omega_start_outside_the_window_is_refused(omega_start, field):
     with pytest.raises(ValueError, match=f"^{field}: "):
         Tracking("robust", device=NOMINAL_DEVICE, omega_start=omega_start)
     with pytest.raises(ValueError, match=f"^{field}: "):  # the core: outside the read-out interval
-        TrackerSettings.preset("robust").build(omega_start=omega_start)
+        TrackerSettings.preset("robust").build(NOMINAL_DEVICE, omega_start=omega_start)
     with pytest.raises(ValueError, match="^omega_start: must be > 0 and below Nyquist"):  # no interval: Nyquist
-        TrackerSettings.preset("paper").build(omega_start=2e5)
+        TrackerSettings.preset("paper").build(NOMINAL_DEVICE, omega_start=2e5)
 
 
 def test_another_device_gets_its_own_settings_and_simulate_refuses_its_rate(tmp_path, capsys):
@@ -162,3 +184,38 @@ def test_core_device_refusals_name_the_field():
     with pytest.raises(ValueError, match="^window: "):
         _core.tracker_presets({**args, "window": (0.0, 72800.0)})
     assert replace(NOMINAL_DEVICE, name="x") == NOMINAL_DEVICE  # the name is a label
+
+
+@pytest.mark.parametrize("device", [None, "paper", OTHER])
+def test_a_tracker_is_built_for_a_device_never_for_a_default_one(device):
+    """TrackerSettings.build takes the device (its rate, model, resonance, drive): no paper's value
+    filled in silently for another device; anything but a Device is refused naming the field."""
+    with pytest.raises(ValueError, match="^device: must be a resotrack.device.Device"):
+        TrackerSettings.preset("robust").build(device)
+
+
+def test_a_built_tracker_starts_from_its_devices_model_rate_and_resonance():
+    dev = Device(**OTHER)
+    tr = TrackerSettings.preset("robust", dev).build(dev)
+    assert tr.omega_ref == dev.resonance and tr.samples == 0
+    assert np.array_equal(tr.theta, dev.theta())
+    ref = TrackerSettings.preset("robust", dev).build(dev, dev.theta(), ts=dev.sample_period,
+                                                      omega_start=dev.resonance)
+    u = np.random.default_rng(1).standard_normal(2000) * 1e-2
+    x = signal.lfilter(np.r_[0.0, dev.theta()[:3]], np.r_[1.0, dev.theta()[3:]], u)
+    a, b = tr.run(u, x), ref.run(u, x)
+    assert np.array_equal(a["omega_hat"], b["omega_hat"]) and len(a["omega_hat"]) > 0
+    paper = TrackerSettings.preset("robust").build(Device.paper())
+    assert paper.omega_ref == NOMINAL_DEVICE.resonance
+
+
+@pytest.mark.parametrize("sd, msg", [
+    ([-1e-9, 0.0, 0.0, 1e-6, 0.0, 0.0], "must be >= 0"),
+    ([0.0] * 6, "not all 0"),
+    ([float("nan")] + [1e-6] * 5, "must be finite"),
+    ([1e-9, 1e-9], "must be 6 numbers"),
+])
+def test_the_cores_device_refuses_bad_standard_deviations_by_name(sd, msg):
+    """The core's own check (a caller of _core.tracker_presets without a Device)."""
+    with pytest.raises(ValueError, match=f"^model_theta_sd: .*{msg}"):
+        _core.tracker_presets({**NOMINAL_DEVICE.core_args(), "model_theta_sd": sd})

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from resotrack import cli, scenarios, thermal
+from resotrack import _core, cli, scenarios, thermal
 from resotrack.controller import load, shipped
 from resotrack.device import NOMINAL_DEVICE, Device
 from resotrack.noise import NoiseModel
 from resotrack.simulation import (FREQ_STEP, LOCK_TOLERANCE, PAPER_HALF_WIDTH, Fault, SimConfig, TrackerSettings,
-                                  device_rad_s, simulate)
+                                  build_loop, device_rad_s, simulate)
 
 from test_ffi import track_exe  # noqa: F401 (the fixture: builds the C library)
 
@@ -63,6 +63,67 @@ def test_the_device_runs_at_its_own_rate_noise_and_presets():
 def test_float32_runs_at_the_devices_rate(tracker):
     r = simulate(_cfg(tracker, 3.0, precision="f32"), progress=False)
     assert r.metrics["omega_err_peak_half_widths"] < 0.02 and r.metrics["lock_s"] is not None
+
+
+@pytest.mark.parametrize("end", [0, 1])
+def test_pll_started_cold_at_either_end_locks_through_the_designed_loop(end):
+    # The tracker starts at the 25 °C resonance, 19.8 half-widths below the truth at 0 °C and
+    # 27.9 above it at 60 °C; the designed loop's phase lags ~3 read-outs, so a fixed-step
+    # sweep circles the resonance (±1.3 half-widths, u held at the acquisition's tenth), the
+    # derived bisection locks (docs/device-loop.md, "pll at high Q").
+    c = _cfg("pll", 3.0, temperature=DEV.temperature_range[end])
+    assert c.tracker.acquisition_crossing == 0.5
+    r = simulate(c, progress=False)
+    m = r.metrics
+    assert m["lock_s"] < 1.0 and m["omega_err_peak_half_widths"] < 0.01, m
+    assert r.u_max[-1] > 0.3  # the full drive (0.323 V at resonance), not the acquisition's tenth
+    if end == 1:
+        fixed = dataclasses.replace(c, tracker=dataclasses.replace(c.tracker, acquisition_crossing=1.0))
+        f = simulate(fixed, progress=False)
+        err = np.abs(f.omega_ref - f.omega_r)[f.t >= 2.0].max() / DEV.half_width
+        assert err > 0.5 and f.u_max[-1] < 0.1, (err, f.u_max[-1])
+
+
+@pytest.mark.parametrize("device, controller, period", [(DEV, K, 1600), (NOMINAL_DEVICE, None, 625)])
+def test_the_spike_fault_is_every_10_ms_at_ten_times_the_drive(device, controller, period):
+    # 10 ms and 10 A_x: the paper's 625 samples and 5 V to the bit, lab12k's 1600 samples.
+    c = scenarios.make_config(tracker="pll", mode="fixed", device=device, controller=controller, duration_s=1.0)
+    loop = build_loop(c)
+    loop.run_block(int(round(0.05 / c.ts)), float(device.resonance))  # |x| within A_x = 0.5 V
+    _, tr = loop.run_block(4 * period, float(device.resonance), traces=True, faults=_core.FAULT_KINDS["spike"])
+    at = np.flatnonzero(np.abs(tr["x"]) > 3.0)
+    assert len(at) == 4 and np.all(np.diff(at) == period), at
+    assert np.allclose(np.abs(tr["x"][at]), 10 * device.drive_amplitude, atol=0.6)
+    assert np.all(np.sign(tr["x"][at][1:]) == -np.sign(tr["x"][at][:-1]))  # alternating
+
+
+def test_peaks_count_from_the_devices_ramp_end():
+    # The paper's 4 s ramp and peaks_from_s in the resonator's time constant: lab12k's 0.911 s.
+    c = _cfg("pll", 2.0)
+    ratio = PAPER_HALF_WIDTH / DEV.half_width
+    assert c.peaks_from_s == c.ramp_s == pytest.approx(4.0 * ratio, rel=1e-12) and c.omega_err_from_s == 2.0
+    paper = scenarios.make_config(tracker="pll")
+    assert paper.peaks_from_s == 4.0 and paper.ramp_s == 4.0
+    m = simulate(c, progress=False).metrics
+    assert m["peaks_from_s"] == c.peaks_from_s and math.isfinite(m["u_peak"])
+
+
+def test_a_sweeps_yield_is_in_its_devices_units():
+    from resotrack import sweep
+    from resotrack.verification import DesignTarget, limits
+
+    paper_file = str(ROOT / "python" / "resotrack" / "data" / "paper.toml")
+    assert sweep.yield_limits(None) == sweep.yield_limits(paper_file) == sweep.YIELD  # to the bit
+    lim = sweep.yield_limits(str(DEVICE_FILE))
+    assert lim["u_peak"] == pytest.approx(limits(DesignTarget(DEV, DEV.sample_period, DEV.omega_window))["u_max"])
+    assert lim["u_peak"] == pytest.approx(0.4381, abs=1e-4) and lim["eps_peak"] == 0.02
+    assert lim["omega_err_peak"] / DEV.half_width == pytest.approx(0.05 / PAPER_HALF_WIDTH, rel=1e-12)
+    # lab12k's locked drive, 0.325 V, fails the paper's 0.25 V and meets its own 0.438 V
+    row = {"tracker": "pll", "mode": "adaptive", "key": "k", "u_peak": 0.325, "eps_peak": 0.015,
+           "omega_err_peak": 0.01}
+    assert not sweep.meets(row) and sweep.meets({**row, "device": str(DEVICE_FILE)})
+    s = sweep.summarise([{**row, "device": str(DEVICE_FILE)}])["pll"]
+    assert s["yield"] == 1.0 and s["yield_limits"] == {str(DEVICE_FILE): lim} and "u_peak" in s["yield_units"]
 
 
 def test_the_fixed_and_oracle_loops_use_the_device():
@@ -199,7 +260,7 @@ def test_the_papers_scenarios_and_profiles_come_from_its_thermal_law():
 class _Device(ctypes.Structure):
     _fields_ = [(n, ctypes.c_double) for n in ("sample_rate", "resonance", "damping", "gain", "window_low",
                                                 "window_high", "drift_rate", "drive_amplitude", "u_limit",
-                                                "noise_floor")]
+                                                "noise_floor")] + [("model_theta_sd", ctypes.c_double * 6)]
 
 
 @pytest.mark.parametrize("name", ["robust", "pll"])
@@ -223,9 +284,7 @@ def test_the_c_abi_tracker_of_the_device_is_pythons_at_160_khz(track_exe, tmp_pa
     lib.resotrack_tracker_omega_ref.argtypes = [ctypes.c_void_p]
     lib.resotrack_tracker_omega_ref.restype = ctypes.c_double
     assert lib.resotrack_tracker_init_device(state, name.encode(), ctypes.byref(dev), DEV.resonance, theta) == 0
-    bench = scenarios._core.bench_for_device(DEV.core_args())
-    py = TrackerSettings.preset(name, DEV).build(DEV.theta(), ts=DEV.sample_period, omega_start=DEV.resonance,
-                                                 amplitude=bench["amplitude"], ramp_s=bench["ramp_s"])
+    py = TrackerSettings.preset(name, DEV).build(DEV)  # the device's model, rate, resonance and bench
     want = py.run(u, x, traces=True)["x_ref"]
     xr = ctypes.c_double()
     got = np.empty(len(u))

@@ -78,7 +78,7 @@ impl InputDelay {
 /// [`crate::rpe::Rpe`]): the stage both trackers run. [`Estimator`] is the float64
 /// one; the float32 [`crate::rpe32::Estimator32`] adds its pole read-out.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Stage<F: Real, T, C, const N: usize, K> {
+pub struct Stage<F: Real, T: ThetaStore<F, N>, C, const N: usize, K> {
     /// The front-end delay's taps (h0, h1) on u (None: none, the paper).
     delay: Option<(F, F)>,
     /// u(t−2), the delay's second tap's input (0 without a delay).

@@ -70,11 +70,23 @@ pub enum Factor {
     Ud,
 }
 
-/// P = U D Uᵀ in float32 (the [`Factor::Ud`] form): u[j][i] = U(i, j) for i < j
-/// (column j above the unit diagonal), D held as d + dlo (its carried rounding error).
+/// Entries of U above its unit diagonal (U is N × N unit upper triangular).
+const NU: usize = N * (N - 1) / 2;
+
+/// Where column `j` of U starts in [`Ud32`]'s packed entries: U(i, j) (i < j) is
+/// `u[col(j) + i]`.
+#[inline(always)]
+const fn col(j: usize) -> usize {
+    (j * j - j) / 2
+}
+
+/// P = U D Uᵀ in float32 (the [`Factor::Ud`] form): U's entries above its unit
+/// diagonal packed column by column (U(i, j), i < j, at `u[col(j) + i]`: 15 numbers
+/// for N = 6 where a square array held 36), D held as d + dlo (its carried rounding
+/// error).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ud32 {
-    u: [[f32; N]; N],
+    u: [f32; NU],
     d: [f32; N],
     dlo: [f32; N],
 }
@@ -83,10 +95,16 @@ impl Ud32 {
     /// P = `p0`·I.
     fn identity(p0: f32) -> Self {
         Self {
-            u: [[0.0; N]; N],
+            u: [0.0; NU],
             d: [p0; N],
             dlo: [0.0; N],
         }
+    }
+
+    /// U(i, j) for i < j.
+    #[inline(always)]
+    fn at(&self, i: usize, j: usize) -> f32 {
+        self.u[col(j) + i]
     }
 
     /// trace(P) = Σ_j d_j (1 + Σ_{i<j} U(i, j)²).
@@ -96,21 +114,22 @@ impl Ud32 {
         for j in 0..N {
             let mut s = 1.0;
             for i in 0..j {
-                s += self.u[j][i] * self.u[j][i];
+                s += self.at(i, j) * self.at(i, j);
             }
             t += self.d[j] * s;
         }
         t
     }
 
-    /// A sum that is finite only if every number of U and D is.
+    /// A sum that is finite only if every number of U and D is (in the order
+    /// [`bierman`] adds them as it computes them).
     #[inline(always)]
     fn finite_sum(&self) -> f32 {
         let mut t = 0.0;
         for j in 0..N {
             t += self.d[j];
             for i in 0..j {
-                t += self.u[j][i];
+                t += self.at(i, j);
             }
         }
         t
@@ -118,16 +137,86 @@ impl Ud32 {
 
     /// P multiplied out, P(i, j) = Σ_k U(i, k) d_k U(j, k), k ≥ max(i, j).
     fn matrix(&self) -> SMatrix<f32, N, N> {
-        let (u, d) = (&self.u, &self.d);
         SMatrix::from_fn(|i, j| {
             let mut v = 0.0;
             for k in i.max(j)..N {
-                let uik = if i == k { 1.0 } else { u[k][i] };
-                let ujk = if j == k { 1.0 } else { u[k][j] };
-                v += uik * d[k] * ujk;
+                let uik = if i == k { 1.0 } else { self.at(i, k) };
+                let ujk = if j == k { 1.0 } else { self.at(j, k) };
+                v += uik * self.d[k] * ujk;
             }
             v
         })
+    }
+
+    /// U in the square layout of the snapshots (column j: U(i, j) for i < j, zero
+    /// elsewhere).
+    fn square(&self) -> [[f32; N]; N] {
+        core::array::from_fn(|j| core::array::from_fn(|i| if i < j { self.at(i, j) } else { 0.0 }))
+    }
+
+    /// U from [`Ud32::square`]'s layout; None if an entry outside the strict upper
+    /// triangle is not zero (not a unit upper triangular U).
+    fn from_square(&mut self, sq: &[[f32; N]; N]) -> Option<()> {
+        for (j, c) in sq.iter().enumerate() {
+            for (i, &v) in c.iter().enumerate() {
+                if i < j {
+                    self.u[col(j) + i] = v;
+                } else if v != 0.0 {
+                    return None;
+                }
+            }
+        }
+        Some(())
+    }
+}
+
+/// The UD form's factors twice: P(t−1) (`f[cur]`) and the spare an update is
+/// computed into, committed by switching `cur`, so no factor is copied (the copies
+/// of the new U and D into and out of the update were 230 of the float32 `robust`
+/// sample's 1,350 x86-64 instructions). Only P(t−1) is the state: equality and the
+/// snapshots see it alone.
+#[derive(Clone, Copy, Debug)]
+struct UdPair {
+    f: [Ud32; 2],
+    cur: u32,
+}
+
+impl PartialEq for UdPair {
+    fn eq(&self, other: &Self) -> bool {
+        self.now() == other.now()
+    }
+}
+
+impl UdPair {
+    fn identity(p0: f32) -> Self {
+        Self {
+            f: [Ud32::identity(p0); 2],
+            cur: 0,
+        }
+    }
+    /// P(t−1)'s factors.
+    #[inline(always)]
+    fn now(&self) -> &Ud32 {
+        &self.f[(self.cur & 1) as usize]
+    }
+    #[inline(always)]
+    fn now_mut(&mut self) -> &mut Ud32 {
+        &mut self.f[(self.cur & 1) as usize]
+    }
+    /// P(t−1)'s factors and the spare.
+    #[inline(always)]
+    fn split(&mut self) -> (&Ud32, &mut Ud32) {
+        let [a, b] = &mut self.f;
+        if self.cur & 1 == 0 {
+            (a, b)
+        } else {
+            (b, a)
+        }
+    }
+    /// The spare (the update computed into it) becomes P.
+    #[inline(always)]
+    fn flip(&mut self) {
+        self.cur = (self.cur & 1) ^ 1;
     }
 }
 
@@ -136,74 +225,77 @@ impl Ud32 {
 enum Form32 {
     /// The float64 form's dense matrix-inversion-lemma update, in float32.
     Dense(DenseMil<f32, N>),
-    Ud(Ud32),
+    Ud(UdPair),
 }
 
-/// What [`Cov32`]'s update computes before anything is stored.
+/// What [`Cov32`]'s update computes besides the new factors (which the UD form
+/// writes into its spare).
 #[derive(Clone, Copy, Debug)]
 pub enum Next32 {
     /// The dense form's (see [`DenseMil`]).
     Dense(MilNext<f32, N>),
-    /// The new factors and the random walk's count-down.
-    Ud(Ud32, u32),
+    /// 1/(c + ψᵀPψ) (Bierman's last reciprocal), a sum finite only if every new
+    /// factor is, and the random walk's count-down.
+    Ud(f32, f32, u32),
 }
 
-/// Bierman's measurement update of P = U D Uᵀ with regressor ψ and noise weight
-/// `c`: the new U and D (for P − PψψᵀP/(c + ψᵀPψ)), P(t−1)ψ and c + ψᵀPψ.
-/// One reciprocal per parameter. D is held as d + dlo (TwoSum), since its
+/// Bierman's measurement update of P = U D Uᵀ (`old`) with regressor ψ and noise
+/// weight `c`, written into `new` (U and D for P − PψψᵀP/(c + ψᵀPψ)); returns
+/// P(t−1)ψ, c + ψᵀPψ, its reciprocal and a sum finite only if every new number of
+/// U and D is. One reciprocal per parameter, the last one shared with the gain's step. D is held as d + dlo (TwoSum), since its
 /// per-sample changes in P's poorly excited directions are below a float32 step
 /// of d: measured on the thermal recording, |ω̂32 − ω̂64| at most 2.2e-3 rad/s with
 /// d alone, 2.1e-4 with d + dlo (as with P in float64: 2.3e-4).
 #[inline(always)]
-fn bierman(
-    u: &[[f32; N]; N],
-    d: &[f32; N],
-    dlo: &mut [f32; N],
-    psi: &[f32; N],
-    c: f32,
-) -> ([[f32; N]; N], [f32; N], [f32; N], f32) {
-    let mut u = *u;
-    let mut d = *d;
-    // f = Uᵀψ, v = D f.
-    let mut f = *psi;
-    for j in 1..N {
-        for i in 0..j {
-            f[j] += u[j][i] * psi[i];
-        }
-    }
-    let mut v = [0.0f32; N];
-    for j in 0..N {
-        v[j] = d[j] * f[j];
-    }
+fn bierman(old: &Ud32, new: &mut Ud32, psi: &[f32; N], c: f32) -> ([f32; N], f32, f32, f32) {
+    let (u, d, dlo) = (&old.u, &old.d, &old.dlo);
+    // Column by column: f_j = (Uᵀψ)_j and v_j = d_j f_j from U's old column j, then
+    // that column's update from the same loaded numbers (U read once, no f or v
+    // held across columns).
     let mut k = [0.0f32; N];
-    let mut alpha = c + v[0] * f[0];
+    let f0 = psi[0];
+    let v0 = d[0] * f0;
+    let mut alpha = c + v0 * f0;
     let mut inv_prev = 1.0 / alpha;
-    let dec = d[0] * (v[0] * f[0]) * inv_prev;
-    (d[0], dlo[0]) = two_sum(d[0], dlo[0] - dec);
-    k[0] = v[0];
+    let dec = d[0] * (v0 * f0) * inv_prev;
+    // The decrement is at most d_j (d_j f_j² ≤ α_j), so |d_j| ≥ |dlo_j − dec| and
+    // Fast2Sum is exact (the same numbers as TwoSum, half the operations).
+    (new.d[0], new.dlo[0]) = fast_two_sum(d[0], dlo[0] - dec);
+    let mut sum = new.d[0];
+    k[0] = v0;
     for j in 1..N {
-        let a_new = alpha + v[j] * f[j];
-        let inv = 1.0 / a_new;
-        let lambda = -f[j] * inv_prev;
-        // d_j α_{j−1}/α_j = d_j − d_j v_j f_j/α_j: the decrement (1e-7 of d_j and
-        // less in P's poorly excited directions) added by TwoSum into d + dlo.
-        let dec = d[j] * (v[j] * f[j]) * inv;
-        (d[j], dlo[j]) = two_sum(d[j], dlo[j] - dec);
+        let cj = col(j);
+        let mut fj = psi[j];
         for i in 0..j {
-            let uij = u[j][i];
-            u[j][i] = uij + lambda * k[i];
-            k[i] += v[j] * uij;
+            fj += u[cj + i] * psi[i];
         }
-        k[j] = v[j];
+        let vj = d[j] * fj;
+        let a_new = alpha + vj * fj;
+        let inv = 1.0 / a_new;
+        let lambda = -fj * inv_prev;
+        // d_j α_{j−1}/α_j = d_j − d_j v_j f_j/α_j: the decrement (1e-7 of d_j and
+        // less in P's poorly excited directions) added into d + dlo.
+        let dec = d[j] * (vj * fj) * inv;
+        (new.d[j], new.dlo[j]) = fast_two_sum(d[j], dlo[j] - dec);
+        sum += new.d[j];
+        for i in 0..j {
+            let uij = u[cj + i];
+            let un = uij + lambda * k[i];
+            new.u[cj + i] = un;
+            sum += un;
+            k[i] += vj * uij;
+        }
+        k[j] = vj;
         alpha = a_new;
         inv_prev = inv;
     }
-    (u, d, k, alpha)
+    (k, alpha, inv_prev, sum)
 }
 
 /// Agee-Turner's rank-one update U D Uᵀ + q e_j e_jᵀ (q > 0), in place.
 #[inline(always)]
-fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], dlo: &mut [f32; N], j: usize, q: f32) {
+fn add_diagonal(ud: &mut Ud32, j: usize, q: f32) {
+    let Ud32 { u, d, dlo } = ud;
     let mut a = [0.0f32; N];
     a[j] = 1.0;
     let mut c = q;
@@ -215,9 +307,10 @@ fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], dlo: &mut [f32; N], j: 
         let beta = s * b;
         c = b * d[k];
         (d[k], dlo[k]) = two_sum(d[k], dlo[k] + inc);
+        let ck = col(k);
         for i in 0..k {
-            a[i] -= s * u[k][i];
-            u[k][i] += beta * a[i];
+            a[i] -= s * u[ck + i];
+            u[ck + i] += beta * a[i];
         }
     }
     let inc = c * a[0] * a[0];
@@ -230,14 +323,43 @@ fn add_diagonal(u: &mut [[f32; N]; N], d: &mut [f32; N], dlo: &mut [f32; N], j: 
 /// 860 s thermal recording (examples/replay32, `robust`, D without its dlo):
 /// |ω̂32 − ω̂64| at most 4.2e-3 rad/s adding Q every sample, 2.2e-3 every 16, 2.5e-3
 /// every 256; with dlo, 2.2e-3 every sample and 2.1e-4 every 16. The float64 form
-/// adds it every sample.
+/// adds it every sample. Each parameter's lump comes on a sample of its own (the
+/// count-down at j + 1), so no sample carries more than one rank-one update.
 pub const Q_LUMP: u32 = 16;
+const _: () = assert!(Q_LUMP as usize >= N, "one lump per parameter per Q_LUMP samples");
 
 /// A float64 value as the sum of two float32 (hi + lo, about 48 bits).
 #[inline]
 fn split(v: f64) -> (f32, f32) {
     let hi = v as f32;
     (hi, (v - hi as f64) as f32)
+}
+
+/// Veltkamp's splitter for float32, 2¹² + 1: a = hi + lo with 12 bits each.
+const SPLITTER: f32 = 4097.0;
+
+/// Error-free product (Dekker, no fused multiply-add assumed): p + e = a·b exactly
+/// (17 operations; for |a|, |b| below 8e34, where the split cannot overflow).
+#[inline(always)]
+fn two_prod(a: f32, b: f32) -> (f32, f32) {
+    let p = a * b;
+    let split = |x: f32| {
+        let t = SPLITTER * x;
+        let h = t - (t - x);
+        (h, x - h)
+    };
+    let (ah, al) = split(a);
+    let (bh, bl) = split(b);
+    (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
+}
+
+/// Error-free sum for |a| ≥ |b| (more precisely: a's exponent at least b's):
+/// s + e = a + b exactly, s and e the same numbers as [`two_sum`]'s (Dekker's
+/// Fast2Sum, 3 operations).
+#[inline(always)]
+fn fast_two_sum(a: f32, b: f32) -> (f32, f32) {
+    let s = a + b;
+    (s, b - (s - a))
 }
 
 /// Error-free sum: s + e = a + b exactly (Knuth's TwoSum, 6 operations).
@@ -285,7 +407,7 @@ impl Stability32 {
     }
 
     /// `true` if F₀ + `d` is stable (`d` the change of (f1, f2, f3)).
-    #[inline]
+    #[inline(always)]
     pub fn is_stable(&self, d: [f32; 3]) -> bool {
         let [d1, d2, d3] = d;
         let [f1, _, f3] = self.f;
@@ -389,49 +511,32 @@ impl Pole32 {
     }
 
     /// [`Pole32::read`] without moving the warm start: the reading and its w
-    /// (hand it to [`Pole32::accept`] once the reading is used).
+    /// (hand it to [`Pole32::accept`] once the reading is used). All of
+    /// [`Pole32::begin`]'s pieces at once: the same arithmetic as the spread solve.
     pub fn solve(&self, d: [f32; 3]) -> Result<(Reading32, Complex<f32>), Error> {
+        let mut s = self.begin(d);
+        while !s.advance(self) {}
+        s.result().unwrap_or(Err(Error::NoComplexPole))
+    }
+
+    /// A solve from the change `d` of (f1, f2, f3) (the θ̂ snapshot) and the warm
+    /// start now, to be run one piece per call of [`Solve32::advance`] (on a card,
+    /// one piece per sample: see [`SOLVE32_PIECES`]). Forms Newton's polynomial
+    /// (a few float32 operations).
+    pub fn begin(&self, d: [f32; 3]) -> Solve32 {
         let [d1, d2, d3] = d;
         let z0 = self.z0;
         // P(w) = ((w + k2) w + k1) w + k0.
         let k0 = self.c[0] + self.z0sq * d1 + z0 * d2 + Complex::new(d3, 0.0);
         let k1 = self.c[1] + z0 * (2.0 * d1) + Complex::new(d2, 0.0);
         let k2 = self.c[2] + Complex::new(d1, 0.0);
-        let mut w = self.w;
-        let mut converged = false;
-        for _ in 0..NEWTON32_MAX_ITER {
-            let val = ((w + k2) * w + k1) * w + k0;
-            let der = (w * 3.0 + k2 * 2.0) * w + k1;
-            let dn = der.norm_sqr();
-            if !(dn > 0.0) {
-                break;
-            }
-            let dw = val * der.conj() / dn;
-            w -= dw;
-            if !(w.re.is_finite() && w.im.is_finite()) {
-                break;
-            }
-            // Converged when the step is within float32's rounding of w, or below
-            // 1e-10 (6e-6 rad/s at 62.5 kHz) when w itself is that small.
-            if dw.norm_sqr() <= 1e-13 * w.norm_sqr() + 1e-20 {
-                converged = true;
-                break;
-            }
-        }
-        if !(converged && (z0.im + w.im) > 0.0) {
-            return Err(Error::NoComplexPole);
-        }
-        let v = w / z0;
-        let angle = libm::atan2f(v.im, 1.0 + v.re);
-        let ln_r = self.ln_r0 + 0.5 * libm::log1pf(2.0 * v.re + v.norm_sqr());
-        let arg = self.arg0 + angle;
-        Ok((
-            Reading32 {
-                offset: angle / self.ts,
-                damping: -ln_r / libm::hypotf(ln_r, arg),
+        Solve32 {
+            w: self.w,
+            stage: SolveStage::Newton {
+                iter: 0,
+                k: [k0, k1, k2],
             },
-            w,
-        ))
+        }
     }
 
     /// Warm-starts the next solve at `w` (a used reading's).
@@ -442,6 +547,166 @@ impl Pole32 {
     /// Forgets the warm start (back to F₀'s pole).
     pub fn restart(&mut self) {
         self.w = Complex::new(0.0, 0.0);
+    }
+}
+
+/// The most pieces a [`Solve32`] takes ([`Solve32::advance`] calls until it
+/// returns the reading): [`NEWTON32_MAX_ITER`] Newton iterations, the angle
+/// (`atan2f`) and the damping (`log1pf`, `hypotf`). Fewer when Newton converges
+/// sooner (from the last used pole: 2-3 iterations).
+pub const SOLVE32_PIECES: usize = NEWTON32_MAX_ITER + 2;
+
+/// Where a [`Solve32`] is, with what the next piece needs (the state of a card's
+/// read-out between samples: 36 bytes with the solve's w).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SolveStage {
+    /// Newton, `iter` iterations run, on P(w) = ((w + k2) w + k1) w + k0 (`k`).
+    Newton {
+        /// Iterations run.
+        iter: u8,
+        /// (k0, k1, k2).
+        k: [Complex<f32>; 3],
+    },
+    /// Converged: the angle next.
+    Angle,
+    /// The angle known: the damping next.
+    Damping {
+        /// w / z₀.
+        v: Complex<f32>,
+        /// The pole's angle from z₀, rad.
+        angle: f32,
+    },
+    /// Finished: the reading (its pole's w is the solve's), or None: Newton did not
+    /// converge to a pole in the upper half plane ([`Error::NoComplexPole`]).
+    Done(Option<Reading32>),
+}
+
+/// A [`Pole32`] solve spread over calls (on a card: over samples), from one θ̂
+/// snapshot and warm start ([`Pole32::begin`]); the pieces run the arithmetic of
+/// the at-once [`Pole32::solve`] in the same order (it is this, run to the end),
+/// so the reading is the same to the bit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solve32 {
+    /// Newton's w (the warm start, then each iterate).
+    w: Complex<f32>,
+    stage: SolveStage,
+}
+
+impl Solve32 {
+    /// Where it is.
+    pub fn stage(&self) -> SolveStage {
+        self.stage
+    }
+
+    /// True once every piece has run (further [`Solve32::advance`] calls do nothing).
+    #[inline(always)]
+    pub fn is_done(&self) -> bool {
+        matches!(self.stage, SolveStage::Done(_))
+    }
+
+    /// The reading once finished (None: pieces left).
+    pub fn result(&self) -> Option<Result<(Reading32, Complex<f32>), Error>> {
+        match self.stage {
+            SolveStage::Done(r) => Some(r.map(|r| (r, self.w)).ok_or(Error::NoComplexPole)),
+            _ => None,
+        }
+    }
+
+    /// Runs the next piece (`pole`: the read-out it was begun from, unchanged since);
+    /// true once finished ([`Solve32::result`] has the reading).
+    pub fn advance(&mut self, pole: &Pole32) -> bool {
+        self.stage = match self.stage {
+            SolveStage::Newton { iter, k } => self.newton(pole, iter, k),
+            SolveStage::Angle => {
+                let v = self.w / pole.z0;
+                SolveStage::Damping {
+                    v,
+                    angle: libm::atan2f(v.im, 1.0 + v.re),
+                }
+            }
+            SolveStage::Damping { v, angle } => {
+                let ln_r = pole.ln_r0 + 0.5 * libm::log1pf(2.0 * v.re + v.norm_sqr());
+                let arg = pole.arg0 + angle;
+                // |s| Ts = √(ln²r + arg²) in float32 (libm's hypotf squares in
+                // float64 when the two are within 2²⁵ of each other, as here:
+                // ln r ≈ −7e-6, arg ≈ 1.16; nothing here can overflow: |ln r| < 104
+                // for a finite float32 pole, |arg| < 2π).
+                SolveStage::Done(Some(Reading32 {
+                    offset: angle / pole.ts,
+                    damping: -ln_r / libm::sqrtf(ln_r * ln_r + arg * arg),
+                }))
+            }
+            done @ SolveStage::Done(_) => done,
+        };
+        self.is_done()
+    }
+
+    /// Writes the solve's state as words ([`crate::snapshot`]).
+    pub fn save_state(&self, out: &mut impl FnMut(u64)) {
+        use crate::snapshot::put_f32s;
+        put_f32s(out, [self.w.re, self.w.im].iter());
+        let (stage, v): (u64, [f32; 6]) = match self.stage {
+            SolveStage::Newton { iter, k: [a, b, c] } => (iter as u64, [a.re, a.im, b.re, b.im, c.re, c.im]),
+            SolveStage::Angle => (100, [0.0; 6]),
+            SolveStage::Damping { v, angle } => (101, [v.re, v.im, angle, 0.0, 0.0, 0.0]),
+            SolveStage::Done(Some(r)) => (102, [r.offset, r.damping, 0.0, 0.0, 0.0, 0.0]),
+            SolveStage::Done(None) => (103, [0.0; 6]),
+        };
+        out(stage);
+        put_f32s(out, v.iter());
+    }
+
+    /// Reads what [`Solve32::save_state`] wrote (refused: a stage no solve reaches).
+    pub fn restore_state(r: &mut crate::snapshot::Reader<'_>) -> Result<Self, Error> {
+        let w = Complex::new(r.f32()?, r.f32()?);
+        let stage = r.word()?;
+        let [a, b, c, d, e, f] = r.f32s()?;
+        let stage = match stage {
+            i if (i as usize) < NEWTON32_MAX_ITER => SolveStage::Newton {
+                iter: i as u8,
+                k: [Complex::new(a, b), Complex::new(c, d), Complex::new(e, f)],
+            },
+            100 => SolveStage::Angle,
+            101 => SolveStage::Damping {
+                v: Complex::new(a, b),
+                angle: c,
+            },
+            102 => SolveStage::Done(Some(Reading32 { offset: a, damping: b })),
+            103 => SolveStage::Done(None),
+            _ => return Err(crate::snapshot::BAD_SNAPSHOT),
+        };
+        Ok(Self { w, stage })
+    }
+
+    /// Newton's iteration `i` (0-based) on w; what follows it.
+    fn newton(&mut self, pole: &Pole32, i: u8, k: [Complex<f32>; 3]) -> SolveStage {
+        let [k0, k1, k2] = k;
+        let w = self.w;
+        let val = ((w + k2) * w + k1) * w + k0;
+        let der = (w * 3.0 + k2 * 2.0) * w + k1;
+        let dn = der.norm_sqr();
+        let fail = SolveStage::Done(None);
+        if !(dn > 0.0) {
+            return fail;
+        }
+        let dw = val * der.conj() / dn;
+        self.w = w - dw;
+        if !(self.w.re.is_finite() && self.w.im.is_finite()) {
+            return fail;
+        }
+        // Converged when the step is within float32's rounding of w, or below
+        // 1e-10 (6e-6 rad/s at 62.5 kHz) when w itself is that small.
+        if dw.norm_sqr() <= 1e-13 * self.w.norm_sqr() + 1e-20 {
+            return if (pole.z0.im + self.w.im) > 0.0 {
+                SolveStage::Angle
+            } else {
+                fail
+            };
+        }
+        if i as usize + 1 >= NEWTON32_MAX_ITER {
+            return fail;
+        }
+        SolveStage::Newton { iter: i + 1, k }
     }
 }
 
@@ -463,7 +728,10 @@ pub struct Split32 {
     /// δ and its carried rounding error c.
     d: [f32; N],
     c: [f32; N],
-    /// lo + δ + c, what the predictor multiplies beside hi.
+    /// What the predictor multiplies: for the b entries θ̂ itself, hi + (lo + δ)
+    /// (b is ~1e-5: float32 resolves it whole), for the f entries lo + δ beside hi.
+    /// c is left out: it is below half a float32 step of δ (Fast2Sum's error), so
+    /// δ + c rounds to δ.
     tail: [f32; N],
     stability: Stability32,
 }
@@ -501,7 +769,8 @@ impl Split32 {
     #[inline(always)]
     fn refresh_tail(&mut self) {
         for i in 0..N {
-            self.tail[i] = self.lo[i] + (self.d[i] + self.c[i]);
+            let t = self.lo[i] + self.d[i];
+            self.tail[i] = if i < NB { self.hi[i] + t } else { t };
         }
     }
 
@@ -513,60 +782,112 @@ impl Split32 {
             + (tail[NB] * v[0] + tail[NB + 1] * v[1] + tail[NB + 2] * v[2])
     }
 
+    /// One step of a recursion y(t) = (v + vl) − Σ fᵢ (h + hl)(t−i) of the
+    /// output-error form (its x̂ and its 1/F filters, pole at radius 0.999993: a
+    /// rounding of y is remembered for ~10⁵ samples, ~270 times its size), with each
+    /// value held as a float32 pair (y, yl): the three large products hiᵢ·hᵢ exact
+    /// ([`two_prod`]) and summed by TwoSum, the small terms (tailᵢ·hᵢ, hiᵢ·hlᵢ, vl
+    /// and those errors) in float32 beside them, then renormalised. A non-finite
+    /// carry makes y non-finite (refused by the recursion's overflow test).
+    #[inline(always)]
+    fn recur(&self, v: f32, vl: f32, h: &[f32; 3], hl: &[f32; 3]) -> (f32, f32) {
+        let (hi, tail) = (&self.hi, &self.tail);
+        let mut s = v;
+        let mut lo = vl;
+        for i in 0..3 {
+            let (p, e) = two_prod(hi[NB + i], h[i]);
+            let (s2, e2) = two_sum(s, -p);
+            s = s2;
+            lo += (e2 - e) - (tail[NB + i] * h[i] + hi[NB + i] * hl[i]);
+        }
+        fast_two_sum(s, lo)
+    }
+
     /// θ₀ + `d` + `cc` in float64.
     fn sum64(&self, d: &[f32; N], cc: &[f32; N]) -> [f64; N] {
         core::array::from_fn(|i| self.hi[i] as f64 + self.lo[i] as f64 + d[i] as f64 + cc[i] as f64)
     }
 }
 
+/// A proposed θ̂(t) of [`Split32`]: δ, c and the sum of their numbers (finite
+/// only if each is), added as they are computed.
+#[derive(Clone, Copy, Debug)]
+pub struct Proposal32 {
+    d: [f32; N],
+    c: [f32; N],
+    sum: f32,
+}
+
 impl ThetaStore<f32, N> for Split32 {
-    /// δ and c.
-    type Candidate = ([f32; N], [f32; N]);
+    /// δ and c (and their sum).
+    type Candidate = Proposal32;
+    /// The compensated form's carry beside each value of a recursive history (the
+    /// other forms keep it zero).
+    type Lo = f32;
+    const LO_ZERO: f32 = 0.0;
     #[inline(always)]
     fn predict(&self, u: &[f32; 3], xh: &[f32; 3]) -> f32 {
         let mut bu = 0.0f32;
         for i in 0..NB {
-            bu += (self.hi[i] + self.tail[i]) * u[i];
+            bu += self.tail[i] * u[i];
         }
         bu - self.fdot(xh)
     }
     #[inline(always)]
-    fn inverse_f(&self, v: f32, h: &[f32; 3]) -> f32 {
-        v - self.fdot(h)
+    fn predict_recursive(&self, u: &[f32; 3], xh: &[f32; 3], xl: &[f32; 3]) -> (f32, f32) {
+        if self.acc != Accumulation::Compensated {
+            return (self.predict(u, xh), 0.0);
+        }
+        let mut bu = 0.0f32;
+        for i in 0..NB {
+            bu += self.tail[i] * u[i];
+        }
+        self.recur(bu, 0.0, xh, xl)
     }
     #[inline(always)]
+    fn inverse_f(&self, v: f32, vl: f32, h: &[f32; 3], hl: &[f32; 3]) -> (f32, f32) {
+        if self.acc != Accumulation::Compensated {
+            return (v - self.fdot(h), 0.0);
+        }
+        self.recur(v, vl, h, hl)
+    }
+    #[inline(always)]
+    /// The compensated form adds each increment by Fast2Sum (3 operations, not
+    /// TwoSum's 6): exact while |δ| ≥ |increment + c|, which holds but for the few
+    /// samples where δ crosses zero, and there the error is within a float32 step of
+    /// the new δ, which is then as small as one increment.
     fn propose(&self, pp: &[f32; N], step: f32) -> Self::Candidate {
         let (mut d, mut cc) = (self.d, self.c);
+        let mut sum = 0.0f32;
         for i in 0..N {
             let inc = pp[i] * step;
             match self.acc {
-                Accumulation::Compensated => (d[i], cc[i]) = two_sum(d[i], inc + cc[i]),
+                Accumulation::Compensated => (d[i], cc[i]) = fast_two_sum(d[i], inc + cc[i]),
                 _ => d[i] += inc,
             }
-        }
-        (d, cc)
-    }
-    #[inline(always)]
-    fn add_to((d, cc): &Self::Candidate, mut sum: f32) -> f32 {
-        for i in 0..N {
             sum += d[i] + cc[i];
         }
-        sum
+        Proposal32 { d, c: cc, sum }
     }
     #[inline(always)]
-    fn is_stable(&self, (d, cc): &Self::Candidate) -> bool {
+    fn add_to(p: &Self::Candidate, sum: f32) -> f32 {
+        p.sum + sum
+    }
+    #[inline(always)]
+    fn is_stable(&self, p: &Self::Candidate) -> bool {
+        let (d, cc) = (&p.d, &p.c);
         self.stability
             .is_stable([d[NB] + cc[NB], d[NB + 1] + cc[NB + 1], d[NB + 2] + cc[NB + 2]])
     }
     #[inline(always)]
-    fn accept(&mut self, (d, cc): Self::Candidate) {
-        self.d = d;
-        self.c = cc;
+    fn accept(&mut self, p: Self::Candidate) {
+        self.d = p.d;
+        self.c = p.c;
         self.refresh_tail();
     }
     /// In float64 (rare, so the card's software float64 is paid only then); the
     /// result is kept if float32's test finds it stable too.
-    fn project(&mut self, (mut d, mut cc): Self::Candidate, rho: f64) {
+    fn project(&mut self, Proposal32 { mut d, c: mut cc, .. }: Self::Candidate, rho: f64) {
         let t = self.sum64(&d, &cc);
         let Ok(fp) = crate::pole::project_stable(&[t[NB], t[NB + 1], t[NB + 2]], rho) else {
             return;
@@ -580,7 +901,7 @@ impl ThetaStore<f32, N> for Split32 {
             cc[i] = 0.0;
         }
         if self.stability.is_stable([d[NB], d[NB + 1], d[NB + 2]]) {
-            self.accept((d, cc));
+            self.accept(Proposal32 { d, c: cc, sum: 0.0 });
         }
     }
     fn restore_initial(&mut self) {
@@ -603,7 +924,7 @@ impl Cov32 {
         Self {
             form: match factor {
                 Factor::Dense => Form32::Dense(DenseMil::new(p0)),
-                Factor::Ud => Form32::Ud(Ud32::identity(p0)),
+                Factor::Ud => Form32::Ud(UdPair::identity(p0)),
             },
             q_left: 1,
         }
@@ -618,59 +939,73 @@ impl Cov32 {
 
 impl CovStore<f32, N> for Cov32 {
     type Next = Next32;
+    /// The UD form writes the new factors into its spare (not the state: nothing
+    /// is seen to change until [`CovStore::commit`]).
     #[inline(always)]
-    fn measure(&self, psi: &[f32; N], t: &Terms<f32>) -> Option<([f32; N], f32, Next32)> {
-        let ud = match &self.form {
+    fn measure(&mut self, psi: &[f32; N], t: &Terms<f32>) -> Option<([f32; N], f32, Next32)> {
+        let pair = match &mut self.form {
             Form32::Dense(m) => {
                 return m.measure(psi, t).map(|(pp, denom, n)| (pp, denom, Next32::Dense(n)));
             }
-            Form32::Ud(ud) => ud,
+            Form32::Ud(pair) => pair,
         };
         let Terms {
             c, scale, q_b, q_f, ..
         } = *t;
-        let mut dlo = ud.dlo;
-        let (mut u, mut d, pp, denom) = bierman(&ud.u, &ud.d, &mut dlo, psi, c);
+        let (old, new) = pair.split();
+        let (pp, denom, inv, mut sum) = bierman(old, new, psi, c);
         if !((denom > 0.0) & (denom < f32::INFINITY)) {
             return None;
         }
+        // Bierman's sum covers U and D as computed; scaling or a lump changes them,
+        // and then the sum is taken again.
+        let mut again = false;
         if scale != 1.0 {
-            for (v, lo) in d.iter_mut().zip(dlo.iter_mut()) {
+            for (v, lo) in new.d.iter_mut().zip(new.dlo.iter_mut()) {
                 *v *= scale;
                 *lo *= scale;
             }
+            again = true;
         }
-        let mut q_left = self.q_left;
-        if q_left <= 1 {
-            for j in 0..N {
-                let q = if j < NB { q_b } else { q_f };
-                if q > 0.0 {
-                    add_diagonal(&mut u, &mut d, &mut dlo, j, q * Q_LUMP as f32);
-                }
+        // Parameter j's lump when the count-down is at j + 1: one rank-one update on
+        // a sample at most (the sample's worst case), each once per Q_LUMP samples.
+        let q_left = self.q_left;
+        let j = (q_left - 1) as usize;
+        if j < N {
+            let q = if j < NB { q_b } else { q_f };
+            if q > 0.0 {
+                add_diagonal(new, j, q * Q_LUMP as f32);
+                again = true;
             }
-            q_left = Q_LUMP;
-        } else {
-            q_left -= 1;
         }
-        Some((pp, denom, Next32::Ud(Ud32 { u, d, dlo }, q_left)))
+        let q_left = if q_left <= 1 { Q_LUMP } else { q_left - 1 };
+        if again {
+            sum = new.finite_sum();
+        }
+        Some((pp, denom, Next32::Ud(inv, sum, q_left)))
     }
-    /// ε / (c + ψᵀPψ) (both forms).
+    /// ε·(1/(c + ψᵀPψ)) with Bierman's last reciprocal (the UD form: no division
+    /// of its own, as in float64), ε / (c + ψᵀPψ) in the dense form (as it was).
     #[inline(always)]
-    fn step(_next: &Next32, denom: f32, eps: f32) -> f32 {
-        eps / denom
+    fn step(next: &Next32, denom: f32, eps: f32) -> f32 {
+        match next {
+            Next32::Ud(inv, ..) => *inv * eps,
+            Next32::Dense(_) => eps / denom,
+        }
     }
     #[inline(always)]
     fn finite_sum(next: &Next32) -> f32 {
         match next {
             Next32::Dense(n) => DenseMil::finite_sum(n),
-            Next32::Ud(ud, _) => ud.finite_sum(),
+            Next32::Ud(_, sum, _) => *sum,
         }
     }
     #[inline(always)]
     fn commit(&mut self, pp: &[f32; N], next: Next32, t: &Terms<f32>) {
         match (&mut self.form, next) {
             (Form32::Dense(m), Next32::Dense(n)) => m.commit(pp, n, t),
-            (Form32::Ud(ud), Next32::Ud(mut n, q_left)) => {
+            (Form32::Ud(pair), Next32::Ud(_, _, q_left)) => {
+                let (_, n) = pair.split();
                 if t.max_trace.is_finite() {
                     let trace = n.trace();
                     if trace > t.max_trace {
@@ -680,7 +1015,7 @@ impl CovStore<f32, N> for Cov32 {
                         }
                     }
                 }
-                *ud = n;
+                pair.flip();
                 self.q_left = q_left;
             }
             _ => unreachable!("a covariance's update is of its own form"),
@@ -689,7 +1024,7 @@ impl CovStore<f32, N> for Cov32 {
     fn reset(&mut self, p0: f32) {
         match &mut self.form {
             Form32::Dense(m) => m.reset(p0),
-            Form32::Ud(ud) => *ud = Ud32::identity(p0),
+            Form32::Ud(pair) => *pair = UdPair::identity(p0),
         }
     }
     fn restart(&mut self, p0: f32) {
@@ -750,7 +1085,7 @@ impl Rpe32 {
     pub fn covariance(&self) -> SMatrix<f32, N, N> {
         match &self.p.form {
             Form32::Dense(m) => *m.matrix(),
-            Form32::Ud(ud) => ud.matrix(),
+            Form32::Ud(pair) => pair.now().matrix(),
         }
     }
     /// How P is held.
@@ -830,6 +1165,16 @@ impl Estimator32 {
     /// Eq. (8) on θ̂(t) without moving the warm start (see [`Pole32::solve`]).
     pub fn solve(&self) -> Result<(Reading32, Complex<f32>), Error> {
         self.pole.solve(self.rpe().delta_f())
+    }
+
+    /// Eq. (8) on θ̂(t) as a solve to spread over calls (see [`Pole32::begin`]).
+    pub fn begin(&self) -> Solve32 {
+        self.pole.begin(self.rpe().delta_f())
+    }
+
+    /// The read-out (what a [`Solve32`] from [`Estimator32::begin`] advances on).
+    pub fn pole(&self) -> &Pole32 {
+        &self.pole
     }
 
     /// Warm-starts the next solve at a used reading's w.
@@ -968,7 +1313,7 @@ mod tests {
         for j in 0..3 {
             d[NB + j] = (f[j] - THETA0[NB + j]) as f32;
         }
-        e.unstable((d, [0.0; N]));
+        e.unstable(Proposal32 { d, c: [0.0; N], sum: 0.0 });
         assert_eq!(e.counts().unstable, 1);
         let th = e.theta();
         let got = [th[3], th[4], th[5]];
@@ -980,12 +1325,13 @@ mod tests {
         // The rejecting guard keeps θ̂(t−1).
         let mut e = Rpe32::new(THETA0, presets::ROBUST.estimator, Accumulation::Compensated, Factor::Ud).unwrap();
         let before = e.theta();
-        e.unstable((d, [0.0; N]));
+        e.unstable(Proposal32 { d, c: [0.0; N], sum: 0.0 });
         assert_eq!(e.theta(), before);
     }
 
     /// U D Uᵀ in float64.
-    fn ud64(u: &[[f32; N]; N], d: &[f32; N]) -> [[f64; N]; N] {
+    fn ud64(ud: &Ud32) -> [[f64; N]; N] {
+        let (u, d) = (ud.square(), ud.d);
         let mut m = [[0.0; N]; N];
         for i in 0..N {
             for j in 0..N {
@@ -1018,9 +1364,17 @@ mod tests {
                 }
             }
             let psi: [f32; N] = core::array::from_fn(|_| rnd() as f32);
-            let p = ud64(&u, &d);
+            let mut ud = Ud32::identity(1.0);
+            ud.from_square(&u).unwrap();
+            ud.d = d;
+            let p = ud64(&ud);
             let c = 0.7f32;
-            let (u2, d2, pp, denom) = bierman(&u, &d, &mut [0.0; N], &psi, c);
+            let mut ud2 = Ud32::identity(f32::NAN);
+            let (pp, denom, inv, sum) = bierman(&ud, &mut ud2, &psi, c);
+            assert_eq!(inv, 1.0 / denom);
+            // Bierman writes every number of the new factors, and its sum is theirs.
+            assert_eq!(sum, ud2.finite_sum());
+            assert!(ud2.dlo.iter().all(|v| v.is_finite()));
             let mut pp64 = [0.0; N];
             for i in 0..N {
                 for j in 0..N {
@@ -1032,17 +1386,18 @@ mod tests {
             for i in 0..N {
                 assert!(((pp[i] as f64) - pp64[i]).abs() < 1e-5 * (1.0 + pp64[i].abs()));
             }
-            let p2 = ud64(&u2, &d2);
+            let p2 = ud64(&ud2);
             for i in 0..N {
                 for j in 0..N {
                     let want = p[i][j] - pp64[i] * pp64[j] / den64;
                     assert!((p2[i][j] - want).abs() < 1e-4 * (1.0 + want.abs()), "{i} {j}");
                 }
             }
-            let (mut u3, mut d3) = (u2, d2);
+            ud2.dlo = [0.0; N];
+            let mut ud3 = ud2;
             let k = (rnd().abs() * 5.99) as usize;
-            add_diagonal(&mut u3, &mut d3, &mut [0.0; N], k, 0.3);
-            let p3 = ud64(&u3, &d3);
+            add_diagonal(&mut ud3, k, 0.3);
+            let p3 = ud64(&ud3);
             for i in 0..N {
                 for j in 0..N {
                     let want = p2[i][j] + if i == k && j == k { 0.3 } else { 0.0 };
@@ -1057,6 +1412,69 @@ mod tests {
         let (s, e) = two_sum(1.0, 1e-9);
         assert_eq!(s, 1.0);
         assert_eq!(e as f64, 1e-9f32 as f64);
+    }
+
+    #[test]
+    fn two_prod_is_exact() {
+        let mut seed = 5u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for _ in 0..20000 {
+            let a = (rnd() * libm::exp2(60.0 * rnd())) as f32;
+            let b = (rnd() * libm::exp2(60.0 * rnd())) as f32;
+            let (p, e) = two_prod(a, b);
+            assert_eq!(p as f64 + e as f64, a as f64 * b as f64, "{a} {b}");
+        }
+    }
+
+    #[test]
+    fn compensated_recursions_follow_float64() {
+        // The 1/F filter of θ₀ (pole radius 0.999993) driven at its resonance for
+        // 0.8 s: float32 pairs against float64, and the plain float32 recursion.
+        let th64 = crate::rpe::Plain::new(THETA0);
+        let comp = Split32::new(&THETA0, Accumulation::Compensated);
+        let plain = Split32::new(&THETA0, Accumulation::Delta);
+        let (mut h64, mut hc, mut hl, mut hp) = ([0.0f64; 3], [0.0f32; 3], [0.0f32; 3], [0.0f32; 3]);
+        let (mut err_c, mut err_p, mut peak) = (0.0f64, 0.0f64, 0.0f64);
+        let w = crate::OMEGA_R_NOMINAL * crate::TS;
+        for t in 0..50_000 {
+            let v = libm::sin(w * t as f64) as f32;
+            let (y64, ()) = th64.inverse_f(v as f64, (), &h64, &[(); 3]);
+            let (yc, ycl) = comp.inverse_f(v, 0.0, &hc, &hl);
+            let (yp, _) = plain.inverse_f(v, 0.0, &hp, &[0.0; 3]);
+            h64 = [y64, h64[0], h64[1]];
+            hc = [yc, hc[0], hc[1]];
+            hl = [ycl, hl[0], hl[1]];
+            hp = [yp, hp[0], hp[1]];
+            err_c = err_c.max((yc as f64 + ycl as f64 - y64).abs());
+            err_p = err_p.max((yp as f64 - y64).abs());
+            peak = peak.max(y64.abs());
+        }
+        assert!(peak > 1e3, "{peak}");
+        assert!(err_p > 1e-5 * peak, "plain {err_p} of {peak}");
+        assert!(err_c < 1e-3 * err_p, "compensated {err_c}, plain {err_p}");
+    }
+
+    #[test]
+    fn fast_two_sum_equals_two_sum_where_it_applies() {
+        // |a| ≥ |b|, b of any sign and down to 2^-40 of a: the same s and e, and
+        // s + e = a + b exactly (in float64, which holds both).
+        let mut seed = 3u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for k in 0..20000 {
+            let a = ((0.5 + rnd()) * libm::exp2(40.0 * rnd() - 20.0)) as f32;
+            let m = if k % 3 == 0 { rnd() } else { libm::exp2(-40.0 * rnd()) };
+            let b = (a as f64 * m * if k % 2 == 0 { 1.0 } else { -1.0 }) as f32;
+            let (b, a) = if b.abs() > a.abs() { (a, b) } else { (b, a) };
+            let fast = fast_two_sum(a, b);
+            assert_eq!(fast, two_sum(a, b), "{a} {b}");
+            assert_eq!(fast.0 as f64 + fast.1 as f64, a as f64 + b as f64);
+        }
     }
 }
 
@@ -1076,17 +1494,18 @@ impl Rpe32 {
                 out(0);
                 put_f32s(out, p.matrix().iter());
             }
-            Form32::Ud(Ud32 { u, d, dlo }) => {
+            Form32::Ud(pair) => {
                 out(1);
-                for col in u {
+                let ud = pair.now();
+                for col in ud.square() {
                     put_f32s(out, col.iter());
                 }
-                put_f32s(out, d.iter());
-                put_f32s(out, dlo.iter());
+                put_f32s(out, ud.d.iter());
+                put_f32s(out, ud.dlo.iter());
             }
         }
         let h = &self.hist;
-        for a in [&h.u, &h.xhat, &h.uf, &h.xf] {
+        for a in [&h.u, &h.xhat, &h.uf, &h.xf, &h.xhat_lo, &h.uf_lo, &h.xf_lo] {
             put_f32s(out, a.iter());
         }
         out(self.p.q_left as u64);
@@ -1108,7 +1527,9 @@ impl Rpe32 {
         let mut n = *self;
         n.theta.d = r.f32s()?;
         n.theta.c = r.f32s()?;
-        n.theta.tail = r.f32s()?;
+        // The predictor's tail is derived from δ (in this build's definition), not read.
+        let _tail: [f32; N] = r.f32s()?;
+        n.theta.refresh_tail();
         let form = r.word()?;
         match &mut n.p.form {
             Form32::Dense(p) => {
@@ -1119,15 +1540,18 @@ impl Rpe32 {
                     *v = r.f32()?;
                 }
             }
-            Form32::Ud(Ud32 { u, d, dlo }) => {
+            Form32::Ud(pair) => {
                 if form != 1 {
                     return Err(BAD_SNAPSHOT);
                 }
-                for col in u.iter_mut() {
+                let mut sq = [[0.0f32; N]; N];
+                for col in sq.iter_mut() {
                     *col = r.f32s()?;
                 }
-                *d = r.f32s()?;
-                *dlo = r.f32s()?;
+                let ud = pair.now_mut();
+                ud.from_square(&sq).ok_or(BAD_SNAPSHOT)?;
+                ud.d = r.f32s()?;
+                ud.dlo = r.f32s()?;
             }
         }
         n.hist = History {
@@ -1135,6 +1559,9 @@ impl Rpe32 {
             xhat: r.f32s()?,
             uf: r.f32s()?,
             xf: r.f32s()?,
+            xhat_lo: r.f32s()?,
+            uf_lo: r.f32s()?,
+            xf_lo: r.f32s()?,
         };
         n.p.q_left = r.u32()?;
         n.theta.stability = Stability32 {

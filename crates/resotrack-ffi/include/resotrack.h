@@ -136,12 +136,12 @@
 /**
  * Bytes of a `resotrack_tracker32`.
  */
-#define RESOTRACK_TRACKER32_SIZE 1152
+#define RESOTRACK_TRACKER32_SIZE 1280
 
 /**
  * `RESOTRACK_TRACKER32_SIZE` in 8-byte words.
  */
-#define RESOTRACK_TRACKER32_WORDS 144
+#define RESOTRACK_TRACKER32_WORDS 160
 
 /**
  * The commonly tuned settings of a tracker, in physical units (s, rad/s, V).
@@ -279,6 +279,11 @@ typedef struct {
    * The read-out's white floor, V rms (0: unknown).
    */
   double noise_floor;
+  /**
+   * The starting model's standard deviations (b1, b2, b3, f1, f2, f3), as the
+   * device file's `model_theta_sd` (all 0: a nominal model, P(0) the preset's).
+   */
+  double model_theta_sd[6];
 } resotrack_device;
 
 /**

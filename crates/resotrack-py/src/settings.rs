@@ -139,7 +139,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 37] = [
+pub const TRACKER_FIELDS: [&str; 38] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -175,6 +175,7 @@ pub const TRACKER_FIELDS: [&str; 37] = [
     "acquisition_amplitude",
     "acquisition_quiet_s",
     "acquisition_probe",
+    "acquisition_crossing",
     "front_end_delay_s",
     "direct_term",
 ];
@@ -319,6 +320,7 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("acquisition_amplitude", acq.amplitude)?;
     d.set_item("acquisition_quiet_s", acq.quiet_s)?;
     d.set_item("acquisition_probe", acq.probe)?;
+    d.set_item("acquisition_crossing", acq.crossing)?;
     d.set_item("front_end_delay_s", s.front_end_delay_s)?;
     d.set_item("direct_term", s.direct_term)?;
     Ok(d)
@@ -503,7 +505,8 @@ fn excitation_from_dict(d: &Bound<'_, PyDict>, paper: Excitation) -> PyResult<Ex
 }
 
 /// The phase lock's acquisition (`acquisition_rate`, rad/s per s: None or +inf
-/// for none; `acquisition_amplitude`, `acquisition_quiet_s`, `acquisition_probe`).
+/// for none; `acquisition_amplitude`, `acquisition_quiet_s`, `acquisition_probe`,
+/// `acquisition_crossing`).
 fn acquisition_from_dict(
     d: &Bound<'_, PyDict>,
 ) -> PyResult<Option<resotrack_core::phase_lock::Acquisition>> {
@@ -511,12 +514,14 @@ fn acquisition_from_dict(
     let amplitude: f64 = get(d, "acquisition_amplitude", base.amplitude)?;
     let quiet_s: f64 = get(d, "acquisition_quiet_s", base.quiet_s)?;
     let probe: f64 = get(d, "acquisition_probe", base.probe)?;
+    let crossing: f64 = get(d, "acquisition_crossing", base.crossing)?;
     Ok(off_or(get(d, "acquisition_rate", None)?).map(|rate| {
         resotrack_core::phase_lock::Acquisition {
             rate,
             amplitude,
             quiet_s,
             probe,
+            crossing,
             ..base
         }
     }))
@@ -686,7 +691,7 @@ pub fn noise_config(
 }
 
 /// The keys of a device as the core takes it (`resotrack.device.Device.core_args()`).
-pub const DEVICE_FIELDS: [&str; 10] = [
+pub const DEVICE_FIELDS: [&str; 11] = [
     "ts",
     "omega_r",
     "xi",
@@ -696,11 +701,12 @@ pub const DEVICE_FIELDS: [&str; 10] = [
     "amplitude",
     "u_limit",
     "noise_floor",
+    "model_theta_sd",
     "delay",
 ];
 
 /// The device (`presets::DeviceParams`) from its dict: every key of DEVICE_FIELDS
-/// (noise_floor may be None), validated; a refusal names the key.
+/// (noise_floor and model_theta_sd may be None), validated; a refusal names the key.
 pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
     check_keys(d, "device", &DEVICE_FIELDS)?;
     let item = |k: &str| -> PyResult<Bound<'_, PyAny>> {
@@ -718,6 +724,9 @@ pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
     let noise_floor: Option<f64> = item("noise_floor")?
         .extract()
         .map_err(|e| bad("noise_floor", format!("wrong type ({e})")))?;
+    let model_theta_sd: Option<[f64; 6]> = item("model_theta_sd")?
+        .extract()
+        .map_err(|e| bad("model_theta_sd", format!("must be 6 numbers or None ({e})")))?;
     let dev = DeviceParams {
         ts: num("ts")?,
         omega_r: num("omega_r")?,
@@ -728,6 +737,7 @@ pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
         amplitude: num("amplitude")?,
         u_limit: num("u_limit")?,
         noise_floor,
+        model_theta_sd,
         delay: num("delay")?,
     };
     dev.validate().map_err(err)?;
@@ -746,6 +756,7 @@ pub fn device_to_dict<'py>(py: Python<'py>, d: &DeviceParams) -> PyResult<Bound<
     out.set_item("amplitude", d.amplitude)?;
     out.set_item("u_limit", d.u_limit)?;
     out.set_item("noise_floor", d.noise_floor)?;
+    out.set_item("model_theta_sd", d.model_theta_sd)?;
     out.set_item("delay", d.delay)?;
     Ok(out)
 }
