@@ -29,8 +29,9 @@ pub type Prefilter = Cascade<PREFILTER_SECTIONS>;
 /// h1 = sin(ω_m d) / sin(ω_m Ts), h0 = sin(ω_m (Ts − d)) / sin(ω_m Ts).
 /// The only causal two-tap filter exact at ω_m (a Lagrange tap pair (1 − d/Ts, d/Ts)
 /// is exact at DC and 0.022 rad off at 0.19 of the sample rate for 2 µs at 62.5 kHz;
-/// a Thiran all-pass of order 1 needs d ≥ Ts/2). Its phase error over the band is
-/// in `docs/drifts.md` (a few 1e-6 rad over the paper's prefilter band at 2 µs).
+/// a Thiran all-pass of order 1 needs d ≥ Ts/2). Its error over the band is in
+/// `docs/drifts.md`: at 2 µs and 62.5 kHz, ±5.6e-4 rad and ∓0.18 % at the edges of
+/// the paper's prefilter band, 8.8e-3 rad and 4 % at 50000 rad/s.
 /// Longer delays than one sample are refused ([`InputDelay::matched`]): the
 /// estimator's u history holds one sample more.
 #[derive(Clone, Copy, Debug, PartialEq)]
