@@ -132,6 +132,7 @@ pub fn lab12k_device() -> resotrack_core::presets::DeviceParams {
         u_limit: f("u_limit"),
         noise_floor: Some(f("noise_floor")),
         model_theta_sd: None,
+        delay: 0.0,
     }
 }
 

@@ -20,7 +20,7 @@ FaultKind = Literal["dropout", "freeze", "spike", "saturate", "no-excitation", "
 Precision = Literal["f64", "f32"]
 PresetName = Literal[
     "paper", "paper-restore", "forgetting-bp", "kalman", "robust", "robust-oe",
-    "robust-unguarded", "robust-project", "robust-oe-aposteriori", "pll", "hybrid",
+    "robust-unguarded", "robust-project", "robust-oe-aposteriori", "robust-b0", "robust-oe-b0", "pll", "hybrid",
 ]
 """The core's presets in their order (tracker_presets()); tests/test_stub.py checks it."""
 
@@ -103,6 +103,8 @@ class TrackerDict(TypedDict, total=False):
     acquisition_quiet_s: float
     acquisition_probe: float
     acquisition_crossing: float
+    front_end_delay_s: float
+    direct_term: bool
 
 
 class BenchDict(TypedDict):
@@ -393,6 +395,11 @@ def tracker_presets(device: dict | None = None) -> dict[PresetName, TrackerDict]
     """Every preset for ``device`` (``resotrack.device.Device.core_args()``; None: the
     paper's, PAPER_DEVICE): every device-dependent setting derived by the core's
     ``presets::for_device``."""
+    ...
+
+
+def input_delay_taps(delay_s: float, ts: float, omega: float) -> tuple[float, float] | None:
+    """The estimator's front-end delay taps (h0, h1), exact at ``omega`` (``estimator::InputDelay``)."""
     ...
 
 

@@ -158,6 +158,20 @@ class TrackerSettings:
         (0, 1]: 1 a fixed step (the presets, measured with the paper's drive loop),
         0.5 a bisection (the presets for any other plant: it converges whatever the
         drive loop's delay; docs/device-loop.md).
+    front_end_delay_s : float
+        The trimmed front-end delay d the estimator's u is delayed by, s, in [0, Ts]
+        (0: none, the paper; lock 'pole' only): a two-tap fractional delay exact at
+        the start frequency (the core's ``estimator::InputDelay``), so the model
+        identifies the plant without the delay and its pole is not moved to make up
+        for it. Derived from the device's ``delay`` for the pole-lock presets
+        (``presets::for_device``); the starting model is then fitted through the same
+        taps (``Device.theta(front_end_delay=...)``).
+    direct_term : bool
+        The model has a direct term b0 (lock 'pole' only): G = b0 z^-1 + B/F, b0
+        multiplying the DAC's held u(t-1) outside 1/F, for a capacitive feedthrough
+        of u into x (the core's form N = 7 of ``rpe.rs``). theta0 is then
+        (b0, b1, b2, b3, f1, f2, f3) (``Device.theta(direct_term=True)``: b0 the
+        trimmed feedthrough); the pole, damping and gain are read with b0 excluded.
 
     Notes
     -----
@@ -207,6 +221,8 @@ class TrackerSettings:
     acquisition_quiet_s: float = _PAPER["acquisition_quiet_s"]
     acquisition_probe: float = _PAPER["acquisition_probe"]
     acquisition_crossing: float = _PAPER["acquisition_crossing"]
+    front_end_delay_s: float = _PAPER["front_end_delay_s"]
+    direct_term: bool = _PAPER["direct_term"]
 
     def __post_init__(self):
         if self.prefilter_band is not None:
@@ -250,6 +266,12 @@ class TrackerSettings:
             max_step=self.max_step, equation_error=self.equation_error,
         )
 
+    def theta0_for(self, device: Device, ts: float | None = None) -> np.ndarray:
+        """This tracker's starting model for ``device`` at ``ts`` (default its rate): ``Device.theta``
+        through the estimator's delay (``front_end_delay_s``) and with the direct term first
+        (``direct_term``) when these settings have them."""
+        return device.theta(ts, front_end_delay=self.front_end_delay_s, direct_term=self.direct_term)
+
     def build(self, device: Device, theta0=None, *, ts: float | None = None, omega_start: float | None = None,
               amplitude: float | None = None, ramp_s: float | None = None, ramp: str | None = None,
               precision: str = "f64") -> "_core.Tracker":
@@ -286,7 +308,7 @@ class TrackerSettings:
         ts = device.sample_period if ts is None else ts
         bench = _core.bench_for_device(device.core_args())
         return _core.Tracker(
-            self.settings(), list(device.theta(ts) if theta0 is None else theta0), ts=ts,
+            self.settings(), list(self.theta0_for(device, ts) if theta0 is None else theta0), ts=ts,
             omega_start=device.resonance if omega_start is None else omega_start,
             amplitude=bench["amplitude"] if amplitude is None else amplitude,
             ramp_s=bench["ramp_s"] if ramp_s is None else ramp_s,
@@ -632,7 +654,8 @@ def build_loop(cfg: SimConfig, controller: DiscreteController | None = None) -> 
     plant = dict(xi=plant0.xi, omega_n=plant0.omega_n, k=plant0.k, kf=plant0.kf)
     loop = _core.ClosedLoop(
         bench=bench, plant=plant, controller=k.core(), noise=cfg.noise.core_args(ts),
-        tracker=cfg.effective_tracker().settings(), theta0=list(dev.theta(ts)), omega_start=dev.resonance,
+        tracker=cfg.effective_tracker().settings(), theta0=list(cfg.effective_tracker().theta0_for(dev, ts)),
+        omega_start=dev.resonance,
         seed=cfg.seed, precision=cfg.precision,
     )
     if dev.drifting:  # the drifts at the profile's start (simulate moves them block by block)
@@ -699,7 +722,9 @@ class SimResult:
     metrics : u_peak, eps_peak (V, t >= 4 s), omega_err_peak,
     omega_err_rms (rad/s, t >= 30 s), damping_err_peak and gain_err_peak (the model's
     damping ratio and abs(G) at its resonance against the true plant's, relative, largest
-    after t >= 30 s; None for a tracker that identifies no model), samples, wall_s,
+    after t >= 30 s; None for a tracker that identifies no model), damping_avg_err_peak and
+    gain_avg_err_peak (the same reads from 30 s on, low-passed over read-outs with the time
+    constant readout_average_s: ``averaged_readout``), samples, wall_s,
     counters and warnings (a
     device outside the shipped controller's band, see ``resotrack.device``).
     """
@@ -817,7 +842,8 @@ def _loop_description(cfg: SimConfig) -> dict:
             "settings": cfg.effective_tracker().settings() if adaptive else None,
             "precision": cfg.precision, "device": dev.asdict(), "omega_start": dev.resonance,
             "amplitude": cfg.amplitude, "ramp_s": cfg.ramp_s, "ramp": cfg.ramp,
-            "theta0": [float(v) for v in dev.theta(cfg.ts)]}
+            "theta0": [float(v) for v in (cfg.effective_tracker().theta0_for(dev, cfg.ts) if adaptive
+                                          else dev.theta(cfg.ts))]}
 
 
 @dataclass
@@ -1001,7 +1027,41 @@ def _metrics(cfg: SimConfig, loop, plan: _Plan, stats: np.ndarray, reads: np.nda
     for name, col in (("damping_err_peak", 1), ("gain_err_peak", 2)):
         rel = np.abs(reads[late, col] / reads[late, col + 3] - 1.0)
         m[name] = float(np.nanmax(rel)) if late.any() and np.isfinite(rel).any() else None
+    # The same read averaged over read-outs (issue 23 §2): a slow quantity read through a low-pass.
+    tau = readout_average_s(cfg.device)
+    m["readout_average_s"] = tau
+    for name, col in (("damping_avg_err_peak", 1), ("gain_avg_err_peak", 2)):
+        avg = averaged_readout(plan.t[late], reads[late, col], tau)
+        m[name] = (float(np.max(np.abs(avg / reads[late, col + 3] - 1.0)))
+                   if avg is not None else None)
     return m
+
+
+READOUT_AVERAGE_S = 3.0
+"""The time constant of the averaged damping and gain read-outs on the paper's device, s (1.3 of
+its resonator's time constants 1 / (xi omega_r)): the reads scatter by 0.2-0.8 % (gain) read-out to
+read-out and the true gain moves by less than 0.01 % in 3 s along the profiles (docs/drifts.md)."""
+
+
+def readout_average_s(device: Device) -> float:
+    """``READOUT_AVERAGE_S`` for ``device``, in its resonator's time constants (s)."""
+    return READOUT_AVERAGE_S * (NOMINAL_DEVICE.half_width / device.half_width)
+
+
+def averaged_readout(t, reads, tau_s: float):
+    """The read-outs ``reads`` (at times ``t``, s; NaN where none) low-passed by a first-order filter of
+    time constant ``tau_s`` (``scipy.signal.lfilter``), started at the first finite read (None: none)."""
+    from scipy.signal import lfilter
+
+    t = np.asarray(t, dtype=float)
+    r = np.asarray(reads, dtype=float)
+    ok = np.isfinite(r)
+    if len(r) < 2 or not ok.any():
+        return None
+    r = r.copy()
+    r[~ok] = np.interp(t[~ok], t[ok], r[ok])  # a missing read holds the neighbours' line
+    a = min(1.0, float(t[1] - t[0]) / tau_s)
+    return lfilter([a], [1.0, a - 1.0], r - r[0]) + r[0]
 
 
 def simulate(cfg: SimConfig, progress: bool = True, controller: DiscreteController | None = None,

@@ -87,6 +87,8 @@ pub const PAPER: TrackerSettings = TrackerSettings {
     lock: Lock::Pole,
     excitation: PAPER_RBS,
     acquisition: None,
+    front_end_delay_s: 0.0,
+    direct_term: false,
 };
 
 /// The paper's scheme with the re-initialisation restoring the nominal model.
@@ -199,6 +201,19 @@ pub const ROBUST_OE_APOSTERIORI: TrackerSettings = TrackerSettings {
     ..ROBUST_OE
 };
 
+/// `robust` with the direct term b0 in its model (issue 23 §2: a capacitive feedthrough
+/// of u into x, held exactly; the pole and the gain read with b0 excluded).
+pub const ROBUST_B0: TrackerSettings = TrackerSettings {
+    direct_term: true,
+    ..ROBUST
+};
+
+/// `robust-oe` with the direct term b0 in its model.
+pub const ROBUST_OE_B0: TrackerSettings = TrackerSettings {
+    direct_term: true,
+    ..ROBUST_OE
+};
+
 /// The industry's drive loop: a lock-in at the reference's phase and a PI loop
 /// ([`PHASE_LOOP`]) on the phase of G = X/U against the initial model's phase at its
 /// resonance; read every 10 ms, inside the physical interval, at the rate limit,
@@ -220,7 +235,7 @@ pub const HYBRID: TrackerSettings = TrackerSettings {
 };
 
 /// Every named tracker, in the order the CLI lists them.
-pub const PRESETS: [(&str, TrackerSettings); 11] = [
+pub const PRESETS: [(&str, TrackerSettings); 13] = [
     ("paper", PAPER),
     ("paper-restore", PAPER_RESTORE),
     ("forgetting-bp", FORGETTING_BP),
@@ -230,6 +245,8 @@ pub const PRESETS: [(&str, TrackerSettings); 11] = [
     ("robust-unguarded", ROBUST_UNGUARDED),
     ("robust-project", ROBUST_PROJECT),
     ("robust-oe-aposteriori", ROBUST_OE_APOSTERIORI),
+    ("robust-b0", ROBUST_B0),
+    ("robust-oe-b0", ROBUST_OE_B0),
     ("pll", PLL),
     ("hybrid", HYBRID),
 ];
@@ -274,6 +291,10 @@ pub struct DeviceParams {
     /// identified it (the device file's `model_theta_sd`, written by `resotrack
     /// identify`). None: a nominal model (a data sheet's), P(0) stays the preset's.
     pub model_theta_sd: Option<[f64; 6]>,
+    /// The front-end delay d at the reference temperature, what a trim measures, s
+    /// (≥ 0; 0: none). The pole lock's estimator delays its u by it
+    /// ([`TrackerSettings::front_end_delay_s`]).
+    pub delay: f64,
 }
 
 impl DeviceParams {
@@ -291,6 +312,7 @@ impl DeviceParams {
         u_limit: crate::closed_loop::BENCH.u_limit,
         noise_floor: Some(1e-4),
         model_theta_sd: None,
+        delay: 0.0,
     };
 
     /// Refuses a device that cannot be, naming the field and the conflict.
@@ -357,6 +379,12 @@ impl DeviceParams {
                     expected: "not all 0 (a model known exactly gives no P(0))",
                 });
             }
+        }
+        if !(finite("delay", self.delay)? >= 0.0) {
+            return Err(Error::OutOfRange {
+                field: "delay",
+                expected: ">= 0 s",
+            });
         }
         for (field, v) in [
             ("drift_rate", self.drift_rate),
@@ -459,6 +487,9 @@ pub fn for_device(name: &str, d: &DeviceParams) -> Option<Result<TrackerSettings
 /// - P(0) from how well the starting model is known, when the device says so
 ///   ([`DeviceParams::initial_covariance`]: an identified model's largest coefficient
 ///   variance over the floor²); a nominal model keeps the preset's P(0).
+/// - the pole lock's front-end delay is the device's trimmed delay (`delay`): the
+///   estimator's u delayed by it (a phase lock's target already holds it; a model with
+///   the direct term keeps its u undelayed, its b0 multiplies the held u(t−1)).
 ///
 /// Unchanged: the phase loop's gains (already in half-widths per read-out), the
 /// acquisition's phase thresholds, λ, the excitation, P(0). `as_written` (the
@@ -552,6 +583,10 @@ pub fn derive(
             },
             ..a
         }),
+        front_end_delay_s: match s.lock {
+            Lock::Pole if !s.direct_term => d.delay,
+            _ => s.front_end_delay_s,
+        },
         ..s
     })
 }
@@ -589,6 +624,27 @@ mod tests {
         }
         assert_eq!(bench_for_device(&DeviceParams::PAPER), Ok(BENCH));
         assert_eq!(for_device("nope", &DeviceParams::PAPER), None);
+    }
+
+    /// issue 23: the device's trimmed delay is the pole lock's estimator setting, not a
+    /// phase lock's (its target holds it) nor the direct-term form's; a negative one is refused.
+    #[test]
+    fn the_trimmed_delay_goes_to_the_pole_locks_estimator() {
+        let d = DeviceParams {
+            delay: 2e-6,
+            ..DeviceParams::PAPER
+        };
+        let get = |n| for_device(n, &d).unwrap().unwrap().front_end_delay_s;
+        assert_eq!(get("robust"), 2e-6);
+        assert_eq!(get("robust-oe"), 2e-6);
+        for n in ["pll", "hybrid", "robust-b0", "robust-oe-b0", "paper"] {
+            assert_eq!(get(n), 0.0, "{n}");
+        }
+        let bad = DeviceParams {
+            delay: -1e-9,
+            ..DeviceParams::PAPER
+        };
+        assert!(matches!(bad.validate(), Err(Error::OutOfRange { field: "delay", .. })));
     }
 
     /// The other device of issue 21: 94247.78 rad/s, Q 30000, 250 kHz.
