@@ -11,6 +11,7 @@ import pytest
 from scipy import signal
 
 from resotrack import _core, scenarios
+from resotrack.device import Device
 from resotrack.plant import NOMINAL, TS
 from resotrack.simulation import Fault, SimConfig, TrackerSettings, build_loop
 from resotrack.thermal import through
@@ -159,10 +160,12 @@ def test_identifies_is_the_cores_one_rule_in_both_formats(name):
     # The phase lock at the nominal target identifies nothing: its model stays theta0
     # and its estimator counts nothing; every other tracker runs the estimator.
     settings = scenarios.TRACKERS[name].settings()
-    t = _core.Tracker(settings, list(NOMINAL.theta()), **AT_PAPER)
+    # the starting model in the tracker's form: with the direct term b0 first where it has one
+    theta0 = list(Device.paper().theta(TS, direct_term=bool(settings.get("direct_term", False))))
+    t = _core.Tracker(settings, theta0, **AT_PAPER)
     assert t.identifies == (name != "pll")
     if _core.runs_in_float32(settings):
-        assert _core.Tracker(settings, list(NOMINAL.theta()), precision="f32", **AT_PAPER).identifies == t.identifies
+        assert _core.Tracker(settings, theta0, precision="f32", **AT_PAPER).identifies == t.identifies
 
 
 def _recording(seconds: float = 0.1):

@@ -10,7 +10,7 @@ use nalgebra::Complex;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 use resotrack_core::controller::Controller;
-use resotrack_core::estimator::Estimator;
+use resotrack_core::estimator::{Estimator, ModelEstimator};
 use resotrack_core::pole::{
     closed_form_pole, complex_pole, is_stable, resonance_frequency, unit_pole,
 };
@@ -39,6 +39,21 @@ fn cubic(r: f64, ang: f64, p: f64) -> [f64; 3] {
     let a1 = -2.0 * r * ang.cos();
     let a0 = r * r;
     [a1 - p, a0 - p * a1, -p * a0]
+}
+
+/// Every number the estimator stores (θ̂, P, the error scale) is finite, in
+/// either model form (with or without the direct term b0).
+fn stores_finite(e: &ModelEstimator) -> bool {
+    fn finite<const N: usize>(e: &Estimator<N>) -> bool {
+        let r = e.rpe();
+        r.theta().iter().all(|v| v.is_finite())
+            && r.covariance().iter().all(|v| v.is_finite())
+            && r.error_scale().is_finite()
+    }
+    match e {
+        ModelEstimator::Motional(e) => finite(e),
+        ModelEstimator::Direct(e) => finite(e),
+    }
 }
 
 proptest! {
@@ -146,7 +161,7 @@ proptest! {
                 Ok(o) => prop_assert!(o.x_ref.is_finite() && o.omega.is_finite()),
                 Err(_) => prop_assert_eq!(&tr, &before),
             }
-            prop_assert!(tr.estimator().rpe().theta().iter().all(|v| v.is_finite()));
+            prop_assert!(stores_finite(tr.estimator()));
             prop_assert!(tr.omega_ref().is_finite());
         }
     }
@@ -259,9 +274,7 @@ mod loop_props {
                     Ok(_) => prop_assert_eq!(lp.samples(), before + n as u64),
                     Err(_) => prop_assert_eq!(lp.samples(), before),
                 }
-                let est = lp.tracker().as_f64().unwrap().estimator().rpe();
-                prop_assert!(est.theta().iter().all(|v| v.is_finite()));
-                prop_assert!(est.covariance().iter().all(|v| v.is_finite()));
+                prop_assert!(super::stores_finite(lp.tracker().as_f64().unwrap().estimator()));
             }
         }
     }
