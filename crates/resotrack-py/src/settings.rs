@@ -139,7 +139,7 @@ impl RpeKnobs<'_> {
 }
 
 /// The names of a tracker's settings, in the order of `resotrack.simulation.TrackerSettings`.
-pub const TRACKER_FIELDS: [&str; 36] = [
+pub const TRACKER_FIELDS: [&str; 38] = [
     "forgetting_factor",
     "initial_covariance",
     "reset_period_s",
@@ -176,6 +176,8 @@ pub const TRACKER_FIELDS: [&str; 36] = [
     "acquisition_quiet_s",
     "acquisition_probe",
     "acquisition_crossing",
+    "front_end_delay_s",
+    "direct_term",
 ];
 
 /// The settings renamed (issue 27: one name per concept), as (former name, name). A
@@ -319,6 +321,8 @@ pub fn tracker_to_dict<'py>(py: Python<'py>, s: &TrackerSettings) -> PyResult<Bo
     d.set_item("acquisition_quiet_s", acq.quiet_s)?;
     d.set_item("acquisition_probe", acq.probe)?;
     d.set_item("acquisition_crossing", acq.crossing)?;
+    d.set_item("front_end_delay_s", s.front_end_delay_s)?;
+    d.set_item("direct_term", s.direct_term)?;
     Ok(d)
 }
 
@@ -384,6 +388,8 @@ pub fn tracker_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrackerSettings> {
         rate_limit: off_or(get(d, "omega_rate_limit", None)?),
         sensor_guard_threshold: threshold,
         sensor_guard_max_hold_s: max_hold,
+        front_end_delay_s: get(d, "front_end_delay_s", paper.front_end_delay_s)?,
+        direct_term: get(d, "direct_term", paper.direct_term)?,
     })
 }
 
@@ -685,7 +691,7 @@ pub fn noise_config(
 }
 
 /// The keys of a device as the core takes it (`resotrack.device.Device.core_args()`).
-pub const DEVICE_FIELDS: [&str; 10] = [
+pub const DEVICE_FIELDS: [&str; 11] = [
     "ts",
     "omega_r",
     "xi",
@@ -696,6 +702,7 @@ pub const DEVICE_FIELDS: [&str; 10] = [
     "u_limit",
     "noise_floor",
     "model_theta_sd",
+    "delay",
 ];
 
 /// The device (`presets::DeviceParams`) from its dict: every key of DEVICE_FIELDS
@@ -731,6 +738,7 @@ pub fn device_from_dict(d: &Bound<'_, PyDict>) -> PyResult<DeviceParams> {
         u_limit: num("u_limit")?,
         noise_floor,
         model_theta_sd,
+        delay: num("delay")?,
     };
     dev.validate().map_err(err)?;
     Ok(dev)
@@ -749,5 +757,6 @@ pub fn device_to_dict<'py>(py: Python<'py>, d: &DeviceParams) -> PyResult<Bound<
     out.set_item("u_limit", d.u_limit)?;
     out.set_item("noise_floor", d.noise_floor)?;
     out.set_item("model_theta_sd", d.model_theta_sd)?;
+    out.set_item("delay", d.delay)?;
     Ok(out)
 }
