@@ -407,6 +407,10 @@ impl ModelEstimator {
             Self::Direct(e) => Some(e.rpe().theta()[0]),
         }
     }
+    /// Whether every entry of the covariance P(t) is finite.
+    pub fn covariance_is_finite(&self) -> bool {
+        either!(self, e => e.rpe().covariance().iter().all(|v| v.is_finite()))
+    }
     /// The last prediction error ε(t), V.
     pub fn last_error(&self) -> f64 {
         either!(self, e => e.rpe().last_error())
