@@ -152,7 +152,8 @@ impl AbiTracker for Abi32 {
 // C ABI
 // ---------------------------------------------------------------------------
 
-/// Bytes of a `resotrack_tracker32`.
+/// Bytes of a `resotrack_tracker32` (1152 until 2026-12-16: the float32 UD update's
+/// spare factors, the recursions' low parts and the spread read-out took it to 1176).
 pub const RESOTRACK_TRACKER32_SIZE: usize = 1280;
 /// `RESOTRACK_TRACKER32_SIZE` in 8-byte words.
 pub const RESOTRACK_TRACKER32_WORDS: usize = 160;
