@@ -317,32 +317,6 @@ fn add_diagonal(ud: &mut Ud32, j: usize, q: f32) {
     (d[0], dlo[0]) = two_sum(d[0], dlo[0] + inc);
 }
 
-/// The parameter at each position of the UD factors: the f parameters first, then
-/// the b ones. Agee-Turner's update for the parameter at position p walks p
-/// columns (p divisions), so with the f parameters (the ones with a random walk in
-/// every preset) at positions 0-2 a lump costs 0, 1 or 2 steps where at 3-5 it cost
-/// 3, 4 or 5: the lump sample was the float32 tracker's worst (1,765 estimated
-/// cycles against a typical 1,202). P is the same matrix, its factors permuted.
-const UD_ORDER: [usize; N] = {
-    let mut o = [0; N];
-    let mut p = 0;
-    while p < N {
-        o[p] = if p < 3 { NB + p } else { p - 3 };
-        p += 1;
-    }
-    o
-};
-/// The factor position of each parameter (the inverse of [`UD_ORDER`]).
-const UD_POS: [usize; N] = {
-    let mut q = [0; N];
-    let mut p = 0;
-    while p < N {
-        q[UD_ORDER[p]] = p;
-        p += 1;
-    }
-    q
-};
-
 /// The UD form adds the random walk Q every this many updates, as Q_LUMP·Q: added
 /// every sample, q_f = 1e-6 is 1e-7 of P's unexcited eigenvalue (~10-50), below a
 /// float32 step of it, and Agee-Turner's changes of U are as small. Measured on the
@@ -985,14 +959,7 @@ impl CovStore<f32, N> for Cov32 {
             c, scale, q_b, q_f, ..
         } = *t;
         let (old, new) = pair.split();
-        // The factors are of P with the f parameters first (UD_ORDER), so that their
-        // random-walk lumps are the cheap rank-one updates (see UD_ORDER).
-        let psi_ud: [f32; N] = core::array::from_fn(|p| psi[UD_ORDER[p]]);
-        let (k_ud, denom, inv, mut sum) = bierman(old, new, &psi_ud, c);
-        let mut pp = [0.0f32; N];
-        for p in 0..N {
-            pp[UD_ORDER[p]] = k_ud[p];
-        }
+        let (pp, denom, inv, mut sum) = bierman(old, new, psi, c);
         if !((denom > 0.0) & (denom < f32::INFINITY)) {
             return None;
         }
@@ -1006,15 +973,14 @@ impl CovStore<f32, N> for Cov32 {
             }
             again = true;
         }
-        // The lump of the parameter at factor position p when the count-down is at
-        // p + 1: one rank-one update on a sample at most (the sample's worst case),
-        // each once per Q_LUMP samples.
+        // Parameter j's lump when the count-down is at j + 1: one rank-one update on
+        // a sample at most (the sample's worst case), each once per Q_LUMP samples.
         let q_left = self.q_left;
-        let p = (q_left - 1) as usize;
-        if p < N {
-            let q = if UD_ORDER[p] < NB { q_b } else { q_f };
+        let j = (q_left - 1) as usize;
+        if j < N {
+            let q = if j < NB { q_b } else { q_f };
             if q > 0.0 {
-                add_diagonal(new, p, q * Q_LUMP as f32);
+                add_diagonal(new, j, q * Q_LUMP as f32);
                 again = true;
             }
         }
@@ -1125,10 +1091,7 @@ impl Rpe32 {
     pub fn covariance(&self) -> SMatrix<f32, N, N> {
         match &self.p.form {
             Form32::Dense(m) => *m.matrix(),
-            Form32::Ud(pair) => {
-                let m = pair.now().matrix();
-                SMatrix::from_fn(|i, j| m[(UD_POS[i], UD_POS[j])])
-            }
+            Form32::Ud(pair) => pair.now().matrix(),
         }
     }
     /// How P is held.

@@ -1374,7 +1374,7 @@ mod tests {
 /// written: a snapshot is restored onto a tracker built by [`Tracker32::new`] from
 /// the same configuration.
 impl Tracker32 {
-    const TAG: u64 = crate::snapshot::tag(b"TRK32 v5"); // changed layouts: v2 the recursions' low parts (rpe32), v3 the spread read-out, v4 the acquisition's crossing state, v5 the UD factors with the f parameters first (rpe32)
+    const TAG: u64 = crate::snapshot::tag(b"TRK32 v4"); // changed layouts: v2 the recursions' low parts (rpe32), v3 the spread read-out, v4 the acquisition's crossing state
 
     /// Writes the state (not the configuration) as words;
     /// [`Tracker32::restore_state`] reads it back.

@@ -146,7 +146,7 @@ proptest! {
                 Ok(o) => prop_assert!(o.x_ref.is_finite() && o.omega.is_finite()),
                 Err(_) => prop_assert_eq!(&tr, &before),
             }
-            prop_assert!(tr.estimator().rpe().theta().iter().all(|v| v.is_finite()));
+            prop_assert!(tr.estimator().theta().iter().all(|v| v.is_finite()));
             prop_assert!(tr.omega_ref().is_finite());
         }
     }
@@ -259,9 +259,19 @@ mod loop_props {
                     Ok(_) => prop_assert_eq!(lp.samples(), before + n as u64),
                     Err(_) => prop_assert_eq!(lp.samples(), before),
                 }
-                let est = lp.tracker().as_f64().unwrap().estimator().rpe();
-                prop_assert!(est.theta().iter().all(|v| v.is_finite()));
-                prop_assert!(est.covariance().iter().all(|v| v.is_finite()));
+                // Either model form's θ̂ and P (h4-b0's ModelEstimator).
+                let (theta_ok, p_ok) = match lp.tracker().as_f64().unwrap().estimator() {
+                    resotrack_core::estimator::ModelEstimator::Motional(e) => (
+                        e.rpe().theta().iter().all(|v| v.is_finite()),
+                        e.rpe().covariance().iter().all(|v| v.is_finite()),
+                    ),
+                    resotrack_core::estimator::ModelEstimator::Direct(e) => (
+                        e.rpe().theta().iter().all(|v| v.is_finite()),
+                        e.rpe().covariance().iter().all(|v| v.is_finite()),
+                    ),
+                };
+                prop_assert!(theta_ok);
+                prop_assert!(p_ok);
             }
         }
     }
