@@ -115,7 +115,7 @@ fn the_float32_robust_tracker_replays_like_the_float64_one() {
     // 2.4e-4 V over the 40 s (6.4e-5 V when it solved at once at the read-out).
     assert!(worst_x < 5e-4, "{worst_x}");
     // The model's damping and gain as float64's, no acquisition.
-    let th: [f64; 6] = (*f64t.estimator().rpe().theta()).into();
+    let th: [f64; 6] = f64t.estimator().theta();
     let pole = resotrack_core::pole::unit_pole(f64t.omega_ref(), TS);
     let r64 = resotrack_core::phase_lock::model_response(&th, TS, pole).unwrap();
     let z64 = resotrack_core::pole::damping(r64.pole);

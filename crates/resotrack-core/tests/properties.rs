@@ -146,7 +146,7 @@ proptest! {
                 Ok(o) => prop_assert!(o.x_ref.is_finite() && o.omega.is_finite()),
                 Err(_) => prop_assert_eq!(&tr, &before),
             }
-            prop_assert!(tr.estimator().rpe().theta().iter().all(|v| v.is_finite()));
+            prop_assert!(tr.estimator().theta().iter().all(|v| v.is_finite()));
             prop_assert!(tr.omega_ref().is_finite());
         }
     }
@@ -259,9 +259,11 @@ mod loop_props {
                     Ok(_) => prop_assert_eq!(lp.samples(), before + n as u64),
                     Err(_) => prop_assert_eq!(lp.samples(), before),
                 }
-                let est = lp.tracker().as_f64().unwrap().estimator().rpe();
+                let est = lp.tracker().as_f64().unwrap().estimator();
                 prop_assert!(est.theta().iter().all(|v| v.is_finite()));
-                prop_assert!(est.covariance().iter().all(|v| v.is_finite()));
+                if let resotrack_core::estimator::ModelEstimator::Motional(e) = est {
+                    prop_assert!(e.rpe().covariance().iter().all(|v| v.is_finite()));
+                }
             }
         }
     }
