@@ -71,18 +71,8 @@ fn header_is_fresh() {
 
 #[test]
 fn header_compiles_as_c99() {
-    let gcc = std::env::var("CC").unwrap_or_else(|_| "gcc".into());
-    if Command::new(&gcc).arg("--version").output().is_err() {
-        eprintln!("skipped: no C compiler ({gcc})");
-        return;
-    }
-    let tmp = std::env::temp_dir().join(format!("resotrack-h-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp).unwrap();
-    let src = tmp.join("use.c");
     // Every declaration used once, with sizeof and the constants.
-    std::fs::write(
-        &src,
-        "#include \"resotrack.h\"\n\
+    let body = "#include \"resotrack.h\"\n\
          static resotrack_tracker t;\n\
          int main(void) {\n\
            double th[6] = {0}; double xr = 0.0; resotrack_settings s;\n\
@@ -93,36 +83,20 @@ fn header_compiles_as_c99() {
            (void)resotrack_error_message(c); (void)resotrack_tracker_error_field(&t);\n\
            return (int)(sizeof t + resotrack_tracker_size() + resotrack_tracker_align()\n\
              + (size_t)resotrack_tracker_omega_ref(&t) + (size_t)resotrack_tracker_damping(&t)) & RESOTRACK_STEP_READOUT;\n\
-         }\n",
-    )
-    .unwrap();
+         }\n";
     for std_flag in ["-std=c99", "-std=c11"] {
-        let out = Command::new(&gcc)
-            .args([
-                std_flag,
-                "-Wall",
-                "-Wextra",
-                "-Werror",
-                "-pedantic",
-                "-c",
-                "-o",
-            ])
-            .arg(tmp.join("use.o"))
-            .arg("-I")
-            .arg(crate_dir().join("include"))
-            .arg(&src)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "gcc {std_flag} failed:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let Some(r) = compile_c("use", body, std_flag, &[]) else {
+            return;
+        };
+        if let Err(e) = r {
+            panic!("gcc {std_flag} failed:\n{e}");
+        }
     }
 }
 
-/// Compiles `body` (C11) against the header; Ok, or gcc's message. None: no C compiler.
-fn compile_c11(name: &str, body: &str, defines: &[&str]) -> Option<Result<(), String>> {
+/// Compiles `body` against the header under `std_flag` (e.g. "-std=c99"), warnings as
+/// errors; Ok, or gcc's message. None: no C compiler.
+fn compile_c(name: &str, body: &str, std_flag: &str, defines: &[&str]) -> Option<Result<(), String>> {
     let gcc = std::env::var("CC").unwrap_or_else(|_| "gcc".into());
     if Command::new(&gcc).arg("--version").output().is_err() {
         eprintln!("skipped: no C compiler ({gcc})");
@@ -134,7 +108,7 @@ fn compile_c11(name: &str, body: &str, defines: &[&str]) -> Option<Result<(), St
     std::fs::write(&src, body).unwrap();
     let out = Command::new(&gcc)
         .args([
-            "-std=c11",
+            std_flag,
             "-Wall",
             "-Wextra",
             "-Werror",
@@ -167,14 +141,14 @@ fn the_former_field_names_are_the_new_fields_for_one_release() {
         _Static_assert(offsetof(resotrack_settings, guard_max_hold_s)\n\
           == offsetof(resotrack_settings, sensor_guard_max_hold_s), \"guard_max_hold_s\");\n\
         double f(resotrack_settings *s) { s->guard_threshold = 0.5; return s->sensor_guard_threshold; }\n";
-    let Some(r) = compile_c11("alias", body, &[]) else {
+    let Some(r) = compile_c("alias", body, "-std=c11", &[]) else {
         return;
     };
     r.unwrap();
     // Without the compatibility macros the former names are gone: not a field.
     let old = "#include \"resotrack.h\"\n\
         double f(resotrack_settings *s) { return s->guard_threshold; }\n";
-    let r = compile_c11("no-alias", old, &["RESOTRACK_NO_DEPRECATED_NAMES"]).unwrap();
+    let r = compile_c("no-alias", old, "-std=c11", &["RESOTRACK_NO_DEPRECATED_NAMES"]).unwrap();
     assert!(r.unwrap_err().contains("guard_threshold"));
     let header = std::fs::read_to_string(crate_dir().join("include/resotrack.h")).unwrap();
     assert!(
